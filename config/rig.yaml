@@ -1,0 +1,95 @@
+# The thesis rig as built: a three-axis pyramidal (linear-delta, 3-PUU) manipulator on three Festo
+# DGC-25-500 rodless cylinders, MPYE-5-M5 proportional valves, SDE1 pressure sensors and 1 um linear
+# encoders, read and driven through PCI-1720U, PCI-1710UL and PCI-6601 cards at 1 kHz.
+#
+# Units are in the key names. Every key is required; an unknown key is an error (pneu/config.py).
+# Values marked ESTIMATE are not in the thesis and must be identified on the rig (shared/physics/PLANT.md 6).
+
+rig:
+  name: afpcl-3puu
+
+geometry:                       # Table 4.1
+  base_radius_mm: 734.0         # R: O -> A_i
+  platform_radius_mm: 61.0      # r: P -> B_i
+  rod_length_mm: 746.0          # l: C_i -> B_i
+  guide_angle_deg: 38.0         # alpha, from the horizontal base to the guide axis (Fig. 4.2)
+  platform_offset_deg: 15.68    # psi: platform joints at gamma_i + psi
+  azimuths_deg: [0.0, 120.0, 240.0]   # gamma_i of limbs A, B, C
+  min_rod_guide_cos: 0.10       # |s_i.d0_i|/l below this is near-singular (rod ~ perpendicular to its guide)
+  min_rod_frame_det: 0.05       # |det[s_1 s_2 s_3]|/l^3 below this is near-singular (rods ~ coplanar, J loses rank)
+
+cylinders:                      # Table 2.1, Table 5.1
+  bore_mm: 25.0
+  stroke_mm: 500.0
+  stroke_origin_mm: -250.0      # d_i at piston position y_i = 0 (the upper end); y in [0, 500] <-> d in [-250, 250]
+  dead_volume_a_cm3: 5.0        # upper chamber (P1) inactive volume incl. port; PLANT.md 1.4
+  dead_volume_b_cm3: 5.0        # lower chamber (P2)
+
+pneumatics:                     # Table 5.1
+  supply_bar_abs: 7.013
+  ambient_bar_abs: 1.013
+  air_temperature_k: 293.0
+  heat_ratio: 1.4
+  gas_constant_j_per_kg_k: 287.0
+
+valves:                         # MPYE-5-M5-010-B
+  min_v: 0.0
+  max_v: 10.0
+  centre_v: 5.0                 # closed centre; also the safe state
+  sonic_conductance_m3_per_s_pa: 3.9e-9   # C at full opening, PLANT.md 1.3
+  critical_pressure_ratio: 0.3  # b
+  bandwidth_hz: 100.0
+  positive_v_fills_chamber: a   # u > 5 V connects supply to chamber A (P1, upper)
+
+sensors:
+  pressure_full_scale_bar: 10.0 # SDE1-D10: 0-10 bar gauge ...
+  pressure_full_scale_v: 10.0   # ... on 0-10 V
+  encoder_resolution_um: 1.0    # Jena LIA20
+  encoder_counts_increase_downward: true   # counts grow as the piston moves toward the lower end (y up)
+
+daq:                            # channel map (Table 2.1, Fig. 2.5)
+  ao_card: pci1720
+  valve_channels: [0, 1, 2]     # PCI-1720U AO0-2 -> valves A/B/C
+  ai_card: pci1710ul
+  pressure_channels: [[0, 1], [2, 3], [4, 5]]   # PCI-1710UL AI pairs -> (P1, P2) of A/B/C
+  extruder_do_bit: 0            # PCI-1710UL DO0 switches the extruder
+  counter_card: pci6601
+  encoder_counters: [0, 1, 2]   # PCI-6601 counters -> encoders A/B/C
+  pci1720_address: auto         # "auto" = discover by IDs in sysfs, or a PCI address like 0000:05:01.0
+  pci1710_address: auto
+  pci6601_address: auto
+
+masses:
+  moving_mass_kg: 0.732         # slider + piston per axis, Table 5.1
+  platform_mass_kg: 1.0         # ESTIMATE (PLANT.md 3.2)
+  rod_pair_mass_kg: 0.15        # ESTIMATE, two carbon-fibre rods per limb
+  gravity_m_per_s2: 9.81
+
+bed:
+  z_mm: -300.0                  # first layer height (thesis layers start at z = -300 mm)
+  centre_x_mm: 0.0
+  centre_y_mm: 0.0
+
+control:
+  period_s: 0.001               # 1 kHz (thesis 2.2.1)
+  inner_kp_v_per_bar: 2.0       # Eq. 5.2
+  inner_ki_v_per_bar_s: 40.0
+  inner_kb_per_s: 50.0          # back-calculation gain
+  outer_kp_per_s2: 2500.0       # Eq. 5.6, K_P
+  outer_kd_per_s: 70.0          # Eq. 5.6, K_D
+  derivative_filter_hz: 60.0
+
+limits:
+  soft_min_y_mm: 5.0            # soft limits on every piston, inside the 0-500 mm stroke
+  soft_max_y_mm: 495.0
+  max_speed_mm_s: 150.0         # task space
+  max_accel_mm_s2: 2000.0
+  max_jerk_mm_s3: 50000.0
+  max_joint_speed_mm_s: 250.0
+  max_joint_accel_mm_s2: 4000.0
+  corner_tolerance_mm: 0.05
+  print_speed_mm_s: 40.0
+  travel_speed_mm_s: 100.0
+  following_error_min_mm: 3.0   # FERROR at standstill
+  following_error_per_mm_s: 0.05 # added per mm/s of reference speed
+  max_job_points: 2000000

@@ -1,0 +1,282 @@
+"""The job format (`job.json`, docs/job-format.md): what the planner writes and the daemon prints.
+
+    {"format": "pneu-job", "version": 1, "units": "mm", "name": "...",
+     "grid": {"cell_mm": 5.0} | null,
+     "layers": [{"z": -300.0,
+                 "segments": [{"kind": "print" | "travel", "points": [[x, y, z], ...],
+                               "feed_mm_s": 40.0 (optional)}, ...]}, ...],
+     "stats": {...}}
+
+Structural rules checked on every read (:func:`from_dict`): the envelope, finite coordinates, at least
+one point per segment, segments chained (each starts where the previous one ended), layers bottom-up.
+With a ``grid`` (planner jobs) print points also lie at their layer's z and step only between
+4-adjacent cells; line trajectories (thesis 6.1.1-6.1.2) and slicer G-code have no grid. Semantic rules that need the rig (reachability, speeds, size) are in
+:func:`check_against_rig`. Every error names the layer, segment and point (1-based, as a user counts).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from pneu.errors import JobError
+
+FORMAT = "pneu-job"
+VERSION = 1
+KINDS = ("print", "travel")
+CHAIN_TOL_MM = 1e-6
+
+
+@dataclass
+class Segment:
+    kind: str
+    points: np.ndarray  # (n, 3) mm
+    feed_mm_s: float | None = None
+
+    @property
+    def length_mm(self) -> float:
+        return float(np.linalg.norm(np.diff(self.points, axis=0), axis=1).sum())
+
+
+@dataclass
+class Layer:
+    z: float
+    segments: list[Segment] = field(default_factory=list)
+
+
+@dataclass
+class Job:
+    name: str
+    layers: list[Layer]
+    cell_mm: float | None = None
+    stats: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def point_count(self) -> int:
+        return sum(len(s.points) for layer in self.layers for s in layer.segments)
+
+    def all_points(self) -> np.ndarray:
+        chunks = [s.points for layer in self.layers for s in layer.segments]
+        return np.concatenate(chunks) if chunks else np.zeros((0, 3))
+
+    def compute_stats(self) -> dict[str, Any]:
+        """Per-layer and total print/travel lengths and move counts."""
+        per_layer = []
+        for layer in self.layers:
+            prints = [s for s in layer.segments if s.kind == "print"]
+            travels = [s for s in layer.segments if s.kind == "travel"]
+            per_layer.append({
+                "z": layer.z,
+                "print_segments": len(prints),
+                "print_length_mm": round(sum(s.length_mm for s in prints), 6),
+                "travel_moves": len(travels),
+                "travel_length_mm": round(sum(s.length_mm for s in travels), 6),
+            })
+        return {
+            "layers": len(self.layers),
+            "print_segments": sum(x["print_segments"] for x in per_layer),
+            "print_length_mm": round(sum(x["print_length_mm"] for x in per_layer), 6),
+            "travel_moves": sum(x["travel_moves"] for x in per_layer),
+            "travel_length_mm": round(sum(x["travel_length_mm"] for x in per_layer), 6),
+            "per_layer": per_layer,
+        }
+
+    def to_dict(self) -> dict[str, Any]:
+        layers = []
+        for layer in self.layers:
+            segs = []
+            for s in layer.segments:
+                d: dict[str, Any] = {"kind": s.kind, "points": np.round(s.points, 9).tolist()}
+                if s.feed_mm_s is not None:
+                    d["feed_mm_s"] = float(s.feed_mm_s)
+                segs.append(d)
+            layers.append({"z": float(layer.z), "segments": segs})
+        stats = dict(self.stats)
+        stats.update(self.compute_stats())
+        return {"format": FORMAT, "version": VERSION, "units": "mm", "name": self.name,
+                "grid": {"cell_mm": self.cell_mm} if self.cell_mm else None,
+                "layers": layers, "stats": stats}
+
+
+# ---------------------------------------------------------------------- reading and checking
+def _where(li: int, si: int | None = None, pi: int | None = None) -> str:
+    s = f"layer {li + 1}"
+    if si is not None:
+        s += f" segment {si + 1}"
+    if pi is not None:
+        s += f" point {pi + 1}"
+    return s
+
+
+def from_dict(doc: Any, source: str = "job", max_points: int | None = None) -> Job:
+    """Parse and structurally validate a job document."""
+    def fail(msg):
+        raise JobError(f"{source}: {msg}")
+
+    if not isinstance(doc, dict):
+        fail("expected a JSON object at the top level")
+    if doc.get("format") != FORMAT:
+        fail(f"format: expected {FORMAT!r}, got {doc.get('format')!r}")
+    if doc.get("version") != VERSION:
+        fail(f"version: this pneu reads version {VERSION}, got {doc.get('version')!r}")
+    if doc.get("units") != "mm":
+        fail(f"units: expected 'mm', got {doc.get('units')!r}")
+    unknown = set(doc) - {"format", "version", "units", "name", "grid", "layers", "stats"}
+    if unknown:
+        fail(f"unknown key {sorted(unknown)[0]!r}")
+    name = doc.get("name", "job")
+    if not isinstance(name, str):
+        fail("name: expected a string")
+    cell = None
+    grid = doc.get("grid")
+    if grid is not None:
+        if not isinstance(grid, dict) or not isinstance(grid.get("cell_mm"), (int, float)) or isinstance(
+                grid.get("cell_mm"), bool) or not (grid["cell_mm"] > 0 and math.isfinite(grid["cell_mm"])):
+            fail("grid: expected {\"cell_mm\": a positive number} or null")
+        cell = float(grid["cell_mm"])
+    layers_doc = doc.get("layers")
+    if not isinstance(layers_doc, list) or not layers_doc:
+        fail("layers: expected a non-empty list")
+    stats = doc.get("stats", {})
+    if not isinstance(stats, dict):
+        fail("stats: expected an object")
+
+    total = 0
+    layers: list[Layer] = []
+    prev_z = -math.inf
+    for li, ld in enumerate(layers_doc):
+        if not isinstance(ld, dict):
+            fail(f"{_where(li)}: expected an object")
+        extra = set(ld) - {"z", "segments"}
+        if extra:
+            fail(f"{_where(li)}: unknown key {sorted(extra)[0]!r}")
+        z = ld.get("z")
+        if isinstance(z, bool) or not isinstance(z, (int, float)) or not math.isfinite(z):
+            fail(f"{_where(li)}: z must be a finite number, got {z!r}")
+        if z <= prev_z:
+            fail(f"{_where(li)}: layers must go bottom-up (z {z:g} after {prev_z:g})")
+        prev_z = float(z)
+        segs_doc = ld.get("segments")
+        if not isinstance(segs_doc, list) or not segs_doc:
+            fail(f"{_where(li)}: segments: expected a non-empty list")
+        segments = []
+        for si, sd in enumerate(segs_doc):
+            if not isinstance(sd, dict):
+                fail(f"{_where(li, si)}: expected an object")
+            extra = set(sd) - {"kind", "points", "feed_mm_s"}
+            if extra:
+                fail(f"{_where(li, si)}: unknown key {sorted(extra)[0]!r}")
+            kind = sd.get("kind")
+            if kind not in KINDS:
+                fail(f"{_where(li, si)}: kind must be 'print' or 'travel', got {kind!r}")
+            feed = sd.get("feed_mm_s")
+            if feed is not None and (isinstance(feed, bool) or not isinstance(feed, (int, float))
+                                     or not math.isfinite(feed) or feed <= 0):
+                fail(f"{_where(li, si)}: feed_mm_s must be a positive number, got {feed!r}")
+            pts_doc = sd.get("points")
+            if not isinstance(pts_doc, list) or len(pts_doc) < 1:
+                fail(f"{_where(li, si)}: points: expected a list of [x, y, z]")
+            total += len(pts_doc)
+            if max_points is not None and total > max_points:
+                fail(f"{_where(li, si)}: more than the configured maximum of {max_points} points")
+            for pi, pt in enumerate(pts_doc):
+                if (not isinstance(pt, list) or len(pt) != 3
+                        or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in pt)):
+                    fail(f"{_where(li, si, pi)}: expected [x, y, z] numbers, got {pt!r}")
+            pts = np.asarray(pts_doc, dtype=float)
+            bad = ~np.isfinite(pts).all(axis=1)
+            if bad.any():
+                pi = int(np.argmax(bad))
+                fail(f"{_where(li, si, pi)}: coordinates must be finite, got {pts_doc[pi]!r}")
+            segments.append(Segment(kind, pts, None if feed is None else float(feed)))
+        layer = Layer(float(z), segments)
+        _check_layer(layer, li, cell, fail)
+        layers.append(layer)
+    return Job(name, layers, cell, dict(stats))
+
+
+def _check_layer(layer: Layer, li: int, cell: float | None, fail) -> None:
+    last = None
+    for si, seg in enumerate(layer.segments):
+        pts = seg.points
+        if seg.kind == "print" and cell is not None:
+            off = np.abs(pts[:, 2] - layer.z) > CHAIN_TOL_MM
+            if off.any():
+                pi = int(np.argmax(off))
+                fail(f"{_where(li, si, pi)}: print point z {pts[pi, 2]:g} is not the layer's z {layer.z:g}")
+        if last is not None and np.abs(pts[0] - last).max() > CHAIN_TOL_MM:
+            fail(f"{_where(li, si, 0)}: segment does not start where the previous one ended "
+                 f"({_fmt(pts[0])} vs {_fmt(last)})")
+        if seg.kind == "print" and cell is not None and len(pts) > 1:
+            step = np.abs(np.diff(pts[:, :2], axis=0))
+            ok = ((np.abs(step[:, 0] - cell) < 1e-6 * max(cell, 1)) & (step[:, 1] < 1e-6 * max(cell, 1))) | (
+                (np.abs(step[:, 1] - cell) < 1e-6 * max(cell, 1)) & (step[:, 0] < 1e-6 * max(cell, 1)))
+            if not ok.all():
+                pi = int(np.argmin(ok)) + 1
+                fail(f"{_where(li, si, pi)}: print step is not between 4-adjacent cells of {cell:g} mm")
+        last = pts[-1]
+
+
+def _fmt(p) -> str:
+    return "(" + ", ".join(f"{v:g}" for v in p) + ")"
+
+
+def check_against_rig(job: Job, kin, limits=None) -> None:
+    """Refuse, before any motion, a job the rig cannot follow: unreachable points, feeds over the limits."""
+    for li, layer in enumerate(job.layers):
+        for si, seg in enumerate(layer.segments):
+            if not kin.reachable(seg.points).all():
+                try:
+                    kin.check_reachable(seg.points)
+                except ValueError as exc:
+                    k = getattr(exc, "index", 0)
+                    raise JobError(f"{_where(li, si, k)}: {_fmt(seg.points[k])} mm is out of reach: "
+                                   f"{str(exc).split(': ', 1)[-1]}") from None
+            if limits is not None and seg.feed_mm_s is not None and seg.feed_mm_s > limits.max_speed_mm_s + 1e-9:
+                raise JobError(f"{_where(li, si)}: feed {seg.feed_mm_s:g} mm/s exceeds limits.max_speed_mm_s "
+                               f"{limits.max_speed_mm_s:g}")
+
+
+def loads(text: str, source: str = "job", max_points: int | None = None) -> Job:
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise JobError(f"{source}: not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:
+        raise JobError(f"{source}: JSON nested too deeply") from None
+    return from_dict(doc, source, max_points)
+
+
+def load(path: str | os.PathLike, max_points: int | None = None) -> Job:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise JobError(f"{p}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise JobError(f"{p}: cannot read: {exc}") from None
+    return loads(text, str(p), max_points)
+
+
+def save(job: Job, path: str | os.PathLike) -> None:
+    """Write atomically: a crash never leaves a half-written job file."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(job.to_dict(), fh, separators=(",", ":"))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, p)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise

@@ -1,0 +1,1 @@
+"""Planning client: object -> layers -> grid points -> modified-DFS -> modified-GA -> layer cascade -> job (ch. 3)."""
