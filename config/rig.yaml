@@ -93,3 +93,32 @@ limits:
   following_error_min_mm: 3.0   # FERROR at standstill
   following_error_per_mm_s: 0.05 # added per mm/s of reference speed
   max_job_points: 2000000
+
+daemon:                         # pneud (docs/protocol.md); "auto" paths follow $XDG_RUNTIME_DIR etc.
+  command_endpoint: auto        # auto = ipc://<runtime_dir>/cmd.sock (local only)
+  telemetry_endpoint: auto      # auto = ipc://<runtime_dir>/telemetry.sock
+  runtime_dir: auto             # auto = $XDG_RUNTIME_DIR/pneu, else /run/pneu (root), else /tmp/pneu-<uid>
+  state_dir: auto               # journal + stored jobs + telemetry; auto = $STATE_DIRECTORY, /var/lib/pneu (root) or ~/.local/state/pneu
+  max_message_bytes: 134217728  # zmq MAXMSGSIZE on the command socket (128 MiB: a 2M-point job)
+  status_rate_hz: 25.0          # status publications on the telemetry socket
+  rt_priority: 80               # SCHED_FIFO priority of the loop process
+  rt_cpu: -1                    # pin the loop process to this CPU (-1 = no pinning)
+  late_threshold_s: 0.0005      # a tick waking later than this counts as late
+  watchdog_late_ticks: 50       # this many late ticks in a row -> FAULT
+  watchdog_max_gap_s: 0.010     # one tick-to-tick gap longer than this -> FAULT (a stalled loop)
+  encoder_jump_mm: 2.0          # a piston step per tick larger than this is implausible (2 m/s)
+  pressure_min_bar: -0.5        # plausible gauge pressure window; outside = broken sensor / wiring
+  pressure_max_bar: 7.5
+  frozen_valve_offset_v: 3.0    # valve driven this far off centre ...
+  frozen_time_s: 0.15           # ... this long with no encoder count change -> encoder frozen
+  homing_speed_mm_s: 40.0       # slider speed while seeking the end stops
+  homing_max_valve_offset_v: 1.5  # valve authority while homing (gentle push on the stop)
+  homing_kp_v_per_mm: 0.5       # relative position loop gain while homing
+  homing_lead_mm: 3.0           # the homing reference never runs further than this ahead of the piston
+  homing_stall_window_s: 0.3    # no more than homing_stall_mm of motion in this window = stalled
+  homing_stall_mm: 0.1
+  homing_stroke_tolerance_mm: 3.0  # upper-stop vs lower-stop measurements must agree with the stroke
+  park_height_mm: 50.0          # park pose above the bed centre after homing
+  move_speed_mm_s: 60.0         # peak piston speed of internal moves (park, to job start)
+  pause_ramp_s: 0.4             # time to ramp the path speed to 0 (pause/abort) or back (resume)
+  telemetry_ring_s: 60.0        # shared-memory sample ring between the loop and the writer

@@ -58,6 +58,12 @@ def _address(value: Any) -> str | None:
     return f"expected 'auto' or a PCI address like 0000:05:01.0, got {value!r}"
 
 
+def _endpoint(value: Any) -> str | None:
+    if value == "auto" or re.match(r"^(ipc|tcp)://.+", str(value)):
+        return None
+    return f"expected 'auto', ipc://PATH or tcp://HOST:PORT, got {value!r}"
+
+
 def _chamber(value: Any) -> str | None:
     return None if value in ("a", "b") else f"expected 'a' or 'b', got {value!r}"
 
@@ -145,6 +151,35 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "following_error_min_mm": _pos(),
         "following_error_per_mm_s": _num(0.0),
         "max_job_points": _int(1),
+    },
+    "daemon": {
+        "command_endpoint": Field(str, check=_endpoint),
+        "telemetry_endpoint": Field(str, check=_endpoint),
+        "runtime_dir": Field(str),
+        "state_dir": Field(str),
+        "max_message_bytes": _int(1024),
+        "status_rate_hz": _num(1.0, 200.0),
+        "rt_priority": _int(1, 99),
+        "rt_cpu": _int(-1, 1023),
+        "late_threshold_s": _pos(),
+        "watchdog_late_ticks": _int(1),
+        "watchdog_max_gap_s": _pos(),
+        "encoder_jump_mm": _pos(),
+        "pressure_min_bar": _num(),
+        "pressure_max_bar": _pos(),
+        "frozen_valve_offset_v": _pos(),
+        "frozen_time_s": _pos(),
+        "homing_speed_mm_s": _pos(),
+        "homing_max_valve_offset_v": _pos(),
+        "homing_kp_v_per_mm": _pos(),
+        "homing_lead_mm": _pos(),
+        "homing_stall_window_s": _pos(),
+        "homing_stall_mm": _pos(),
+        "homing_stroke_tolerance_mm": _pos(),
+        "park_height_mm": _num(0.0),
+        "move_speed_mm_s": _pos(),
+        "pause_ramp_s": _pos(),
+        "telemetry_ring_s": _num(1.0, 600.0),
     },
 }
 
