@@ -70,14 +70,25 @@ bed:
   centre_x_mm: 0.0
   centre_y_mm: 0.0
 
-control:
+control:                        # docs/control.md; gains of both schemes ("thesis" and "best")
   period_s: 0.001               # 1 kHz (thesis 2.2.1)
-  inner_kp_v_per_bar: 2.0       # Eq. 5.2
-  inner_ki_v_per_bar_s: 40.0
-  inner_kb_per_s: 50.0          # back-calculation gain
+  inner_kp_v_per_bar: 2.0       # Eq. 5.2, K_p,in: valve volts per bar of pressure-difference error
+  inner_ki_v_per_bar_s: 40.0    # Eq. 5.2, K_i,in
+  inner_kb_per_s: 50.0          # Eq. 5.2, K_b,in: back-calculation gain (Fig. 5.2)
   outer_kp_per_s2: 2500.0       # Eq. 5.6, K_P
   outer_kd_per_s: 70.0          # Eq. 5.6, K_D
-  derivative_filter_hz: 60.0
+  outer_ki_per_s3: 0.0          # best scheme: integral of the joint error added to u_q (0 = off)
+  outer_integral_limit_mm_s2: 2000.0  # clamp of that integral's contribution to u_q
+  derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference
+  observer_hz: 40.0             # best scheme: bandwidth of the position/velocity observer
+  valve_velocity_ff_v_per_m_s: 0.0     # best scheme: valve volts per m/s of reference piston speed
+  valve_pressure_rate_ff_v_per_bar_s: 0.0  # best scheme: valve volts per bar/s of dDeltaP_ref/dt
+  friction_coulomb_n: 0.0       # best scheme: nominal Stribeck model (PLANT.md 2.1), Coulomb level
+  friction_breakaway_n: 0.0     # breakaway force (>= Coulomb)
+  friction_breakaway_speed_mm_s: 10.0  # Stribeck velocity scale
+  friction_viscous_n_s_per_m: 0.0
+  hold_s: 0.5                   # stand still this long at the end of every job trajectory
+  settle_window_s: 0.0          # reports exclude this long after the approach (documented in docs/control.md)
 
 limits:
   soft_min_y_mm: 5.0            # soft limits on every piston, inside the 0-500 mm stroke
