@@ -1,0 +1,240 @@
+"""The simulated rig's plant: the whole 3-axis state advanced in numba sub-steps.
+
+One sub-step (h <= 0.1 ms, PLANT.md 5 "Timing") is Heun's method (explicit trapezoid) on the smooth
+states -- spool, chamber masses and temperatures, supply node, sensor lags and the multibody -- followed
+by the exact exponential update of the stiff LuGre bristle states (pneu.sim.friction) and a projection of
+the multibody onto its constraints (pneu.sim.multibody). Valve voltages are held over a whole call
+(the DAC's zero-order hold).
+
+Sign conventions: chamber A is the upper chamber (P1); a piston position y = q - q_origin grows downward
+along the guide and V_A = V_A0 + A y, V_B = V_B0 + A (L - y) (PLANT.md 1.4). The rig config's
+``positive_v_fills_chamber`` says which chamber u > 5 V fills; the Python side maps it to ``valve_sign``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from pneu.sim import layout as L
+from pneu.sim.chamber import temperature_rate, volume, wall_area
+from pneu.sim.friction import advance_bristle, force, levels
+from pneu.sim.multibody import accelerations, project, residual_m
+from pneu.sim.valve import edge_flow, opening, spool_accel
+
+N_AUX = 20
+AUX_LAM = 0      # 0..2 Lagrange multipliers (N/m^2 scale: rod force = 2 lambda s)
+AUX_NORMAL = 3   # 3..5 guide normal load on each slider (N)
+AUX_FRIC = 6     # 6..8 friction force along each guide (N, opposing +v)
+AUX_STOP = 9     # 9..11 end-stop force along each guide (N)
+AUX_SUPPLY_MDOT = 12  # mass flow drawn from the regulator (kg/s)
+AUX_FC = 13      # 13..15 Coulomb level of the last evaluation (N)
+AUX_FS = 16      # 16..18 breakaway level of the last evaluation (N)
+WORK = 96
+
+
+@njit(cache=True)
+def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, work, dx, aux):
+    """dx/dt of the full state; also fills aux (rod multipliers, normal loads, friction, stop forces)."""
+    area = sc[L.SC_AREA]
+    stroke = sc[L.SC_STROKE]
+    origin = sc[L.SC_ORIGIN]
+    r_gas = sc[L.SC_R]
+    kappa = sc[L.SC_KAPPA]
+    cv = r_gas / (kappa - 1.0)
+    cp = kappa * cv
+    t_sup = sc[L.SC_TSUP]
+    p_atm = sc[L.SC_PATM]
+    r_lam = sc[L.SC_RLAM]
+    p_sup = x[L.X_PS]
+    g = sc[L.SC_G]
+    m_p = sc[L.SC_MP]
+    m_r = sc[L.SC_MR]
+    fric_on = sc[L.SC_FRICTION]
+    gen = work[80:86]
+    acc = work[86:92]
+    lam = work[92:95]
+    supply_draw = 0.0
+    for i in range(3):
+        y = x[L.X_Q + i] - origin
+        v = x[L.X_V + i]
+        # --- valve spool (1.3): s_cmd = (u - 5)/5 - s_off, or held where a fault forces it
+        s = x[L.X_S + i]
+        sd = x[L.X_SD + i]
+        if math.isnan(forced_s[i]):
+            s_cmd = valve_sign * (u_v[i] - 5.0) / 5.0 - ax[L.AX_NULL, i]
+        else:
+            s_cmd = forced_s[i]
+        dx[L.X_S + i] = sd
+        dx[L.X_SD + i] = spool_accel(s, sd, s_cmd, ax[L.AX_WN, i], ax[L.AX_ZETA, i])
+        db = ax[L.AX_DB, i]
+        a_pa = opening(s, db)   # P->A and B->R open for s > d
+        a_pb = opening(-s, db)  # P->B and A->R open for s < -d
+        cmax = ax[L.AX_CMAX, i]
+        leak = ax[L.AX_LEAK, i]
+        b = ax[L.AX_B, i]
+        # --- chambers (1.4)
+        v_a = volume(ax[L.AX_V0A, i], area, y)
+        v_b = volume(ax[L.AX_V0B, i], area, stroke - y)
+        m_a = x[L.X_MA + i]
+        m_b = x[L.X_MB + i]
+        t_a = x[L.X_TA + i]
+        t_b = x[L.X_TB + i]
+        p_a = m_a * r_gas * t_a / v_a
+        p_b = m_b * r_gas * t_b / v_b
+        m_pa, tu_pa = edge_flow(cmax * (a_pa + leak), b, r_lam, p_sup, t_sup, p_a, t_a)
+        m_ar, tu_ar = edge_flow(cmax * (a_pb + leak), b, r_lam, p_a, t_a, p_atm, t_sup)
+        m_pb, tu_pb = edge_flow(cmax * (a_pb + leak), b, r_lam, p_sup, t_sup, p_b, t_b)
+        m_br, tu_br = edge_flow(cmax * (a_pa + leak), b, r_lam, p_b, t_b, p_atm, t_sup)
+        m_ab, tu_ab = edge_flow(ax[L.AX_CAB, i], b, r_lam, p_a, t_a, p_b, t_b)
+        supply_draw += m_pa + m_pb
+        dm_a = m_pa - m_ar - m_ab
+        dm_b = m_pb - m_br + m_ab
+        h_a = cp * (tu_pa * m_pa - tu_ar * m_ar - tu_ab * m_ab)
+        h_b = cp * (tu_pb * m_pb - tu_br * m_br + tu_ab * m_ab)
+        vdot_a = area * v
+        vdot_b = -area * v
+        hw = sc[L.SC_HWALL]
+        tw = sc[L.SC_TWALL]
+        dx[L.X_MA + i] = dm_a
+        dx[L.X_MB + i] = dm_b
+        dx[L.X_TA + i] = temperature_rate(m_a, t_a, v_a, vdot_a, dm_a, h_a, hw,
+                                          wall_area(area, sc[L.SC_BORE], v_a), tw, p_a, cv)
+        dx[L.X_TB + i] = temperature_rate(m_b, t_b, v_b, vdot_b, dm_b, h_b, hw,
+                                          wall_area(area, sc[L.SC_BORE], v_b), tw, p_b, cv)
+        # --- sensor lag (5): first order toward the true absolute pressure
+        tau = sc[L.SC_TAUP]
+        dx[L.X_LAG + 2 * i] = (p_a - x[L.X_LAG + 2 * i]) / tau
+        dx[L.X_LAG + 2 * i + 1] = (p_b - x[L.X_LAG + 2 * i + 1]) / tau
+        # --- friction (2): LuGre with pressure-dependent levels + mu |N| (normal load from the last eval)
+        f_fric = 0.0
+        if fric_on > 0.0:
+            fc, fs = levels(ax[L.AX_FC0, i], ax[L.AX_FCP, i], ax[L.AX_KBRK, i], ax[L.AX_RIP, i],
+                            ax[L.AX_RIPPH, i], sc[L.SC_RIPWL], y, p_a, p_b, p_atm, ax[L.AX_MU, i],
+                            aux[AUX_NORMAL + i])
+            aux[AUX_FC + i] = fc
+            aux[AUX_FS + i] = fs
+            f_fric, _ = force(v, x[L.X_Z + i], fc, fs, ax[L.AX_VS, i], ax[L.AX_SIG0, i], ax[L.AX_SIG1, i],
+                              ax[L.AX_SIG2, i])
+        dx[L.X_Z + i] = 0.0  # advanced exactly after the RK step
+        # --- end stops at y = 0 and y = L: spring-damper that only pushes
+        f_stop = 0.0
+        if y < 0.0:
+            f_stop = -sc[L.SC_KSTOP] * y - sc[L.SC_CSTOP] * v
+            if f_stop < 0.0:
+                f_stop = 0.0
+        elif y > stroke:
+            f_stop = -sc[L.SC_KSTOP] * (y - stroke) - sc[L.SC_CSTOP] * v
+            if f_stop > 0.0:
+                f_stop = 0.0
+        aux[AUX_FRIC + i] = f_fric
+        aux[AUX_STOP + i] = f_stop
+        # generalised force on q_i: pneumatic A (p_A - p_B) (1.4) - friction + stop - gravity gradient (3.3)
+        gen[i] = area * (p_a - p_b) - f_fric + f_stop - (ax[L.AX_MS, i] + 0.5 * m_r) * g * gu[i, 2]
+    gen[3] = 0.0
+    gen[4] = 0.0
+    gen[5] = -(m_p + 1.5 * m_r) * g
+    # --- supply node (5): isothermal line volume fed by the regulator through the shared line
+    p_reg = sc[L.SC_PREG] if supply_ok > 0.0 else p_atm
+    m_reg, _ = edge_flow(sc[L.SC_CREG], sc[L.SC_BREG], r_lam, p_reg, t_sup, p_sup, t_sup)
+    dx[L.X_PS] = r_gas * t_sup / sc[L.SC_VLINE] * (m_reg - supply_draw)
+    aux[AUX_SUPPLY_MDOT] = m_reg
+    # --- multibody (3.3)
+    accelerations(x[0:6], x[6:12], gen, minv, ga, gb, gu, sc[L.SC_ROD], sc[L.SC_BAUM], acc, lam, work)
+    for r in range(6):
+        dx[r] = x[6 + r]
+        dx[6 + r] = acc[r]
+    for i in range(3):
+        aux[AUX_LAM + i] = lam[i]
+        # normal load on slider i: the rod's reaction -2 lambda s_i plus the slider's weight, minus
+        # their components along the guide
+        su = 0.0
+        sx = x[3] + gb[i, 0] - ga[i, 0] - x[i] * gu[i, 0]
+        sy = x[4] + gb[i, 1] - ga[i, 1] - x[i] * gu[i, 1]
+        sz = x[5] + gb[i, 2] - ga[i, 2] - x[i] * gu[i, 2]
+        fx = -2.0 * lam[i] * sx
+        fy = -2.0 * lam[i] * sy
+        fz = -2.0 * lam[i] * sz - ax[L.AX_MS, i] * g
+        su = fx * gu[i, 0] + fy * gu[i, 1] + fz * gu[i, 2]
+        nx = fx - su * gu[i, 0]
+        ny = fy - su * gu[i, 1]
+        nz = fz - su * gu[i, 2]
+        aux[AUX_NORMAL + i] = math.sqrt(nx * nx + ny * ny + nz * nz)
+    dx[L.X_T] = 1.0
+
+
+@njit(cache=True)
+def advance(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, n_sub, h, aux, scratch):
+    """Advance the state x in place by n_sub sub-steps of h seconds. scratch: (3*NX + WORK,) floats."""
+    k1 = scratch[0:L.NX]
+    k2 = scratch[L.NX:2 * L.NX]
+    xt = scratch[2 * L.NX:3 * L.NX]
+    work = scratch[3 * L.NX:3 * L.NX + WORK]
+    for _ in range(n_sub):
+        derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, work, k1, aux)
+        for j in range(L.NX):
+            xt[j] = x[j] + h * k1[j]
+        derivatives(xt, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, work, k2, aux)
+        for j in range(L.NX):
+            x[j] += 0.5 * h * (k1[j] + k2[j])
+        for i in range(3):
+            # spool travel is mechanically limited to |s| <= 1
+            if x[L.X_S + i] > 1.0:
+                x[L.X_S + i] = 1.0
+                if x[L.X_SD + i] > 0.0:
+                    x[L.X_SD + i] = 0.0
+            elif x[L.X_S + i] < -1.0:
+                x[L.X_S + i] = -1.0
+                if x[L.X_SD + i] < 0.0:
+                    x[L.X_SD + i] = 0.0
+            if sc[L.SC_FRICTION] > 0.0:
+                # levels from the last (end-of-step) evaluation: they vary slowly next to z
+                fc = aux[AUX_FC + i]
+                fs = aux[AUX_FS + i]
+                x[L.X_Z + i] = advance_bristle(x[L.X_Z + i], x[L.X_V + i], fc, fs, ax[L.AX_VS, i],
+                                               ax[L.AX_SIG0, i], h)
+    # Baumgarte keeps the drift within a tick at ~1e-12 m; one Newton projection per call then puts the
+    # sampled state back on the manifold to round-off (PLANT.md 3.3 acceptance: |phi| <= 1e-9 m)
+    project(x[0:6], x[6:12], minv, ga, gb, gu, sc[L.SC_ROD], work, 1)
+
+
+@njit(cache=True)
+def chamber_pressures(x, ax, sc, out):
+    """True absolute chamber pressures (Pa) into out (3, 2)."""
+    area = sc[L.SC_AREA]
+    for i in range(3):
+        y = x[L.X_Q + i] - sc[L.SC_ORIGIN]
+        out[i, 0] = x[L.X_MA + i] * sc[L.SC_R] * x[L.X_TA + i] / volume(ax[L.AX_V0A, i], area, y)
+        out[i, 1] = x[L.X_MB + i] * sc[L.SC_R] * x[L.X_TB + i] / volume(ax[L.AX_V0B, i], area,
+                                                                         sc[L.SC_STROKE] - y)
+
+
+@njit(cache=True)
+def constraint_residual_m(x, ga, gb, gu, rod_m):
+    return residual_m(x[0:6], ga, gb, gu, rod_m)
+
+
+@njit(cache=True)
+def sample_sensors(x, ax, sc, enc_offset, count_sign, noise_bar, offset_bar, gain, bar_per_v, adc_codes_per_v,
+                   adc_codes, counter_raw):
+    """What the cards latch: 12-bit ADC codes of the six pressure sensors and the 32-bit counters (PLANT.md 5).
+
+    The ADC rule (floor of volts * 4096/10, clipped to 0..4095) is Calibration.volts_to_adc's; a test
+    checks the two agree. noise_bar: (3, 2) standard-normal draws already scaled to bar.
+    """
+    p_atm = sc[L.SC_PATM]
+    for i in range(3):
+        for j in range(2):
+            gauge_bar = x[L.X_LAG + 2 * i + j] * 1e-5 - p_atm * 1e-5
+            volts = (gain[i, j] * gauge_bar + offset_bar[i, j] + noise_bar[i, j]) / bar_per_v
+            code = math.floor(volts * adc_codes_per_v)
+            if code < 0.0:
+                code = 0.0
+            elif code > 4095.0:
+                code = 4095.0
+            adc_codes[i, j] = np.int64(code)
+        y_um = (x[L.X_Q + i] - sc[L.SC_ORIGIN]) * 1e6 * ax[L.AX_ENC, i]
+        counts = enc_offset[i] + count_sign * np.int64(math.floor(y_um + 0.5))
+        counter_raw[i] = counts & np.int64(0xFFFFFFFF)
