@@ -1,0 +1,161 @@
+"""Advantech PCI-1710UL: the six chamber pressures (AI), the extruder (DO) and the digital inputs.
+
+Register facts: REGISTERS.md 4 (BAR2, I/O space). Every sample read from the FIFO carries the number of
+the channel that produced it (bits 15..12); a sample with the wrong tag, an empty FIFO after the timeout
+or a FIFO overrun raises :class:`pneu.hal.HalFault`: the caller never sees a stale value.
+
+The digital-output register is write-only (reading 0x10 returns the inputs), so the outputs live in
+``do_shadow`` and every change writes the whole word.
+"""
+
+from __future__ import annotations
+
+import time
+
+from pneu.hal.base import HalFault
+
+FIFO = 0x00          # R16 data + tag / W16 software trigger
+RANGE = 0x02         # W16 range word for the channel the MUX start points to
+MUX = 0x04           # W16 low byte start, high byte stop; resets the scan position
+CONTROL = 0x06       # W16 control
+STATUS = 0x06        # R16 status
+CLEAR_IRQ = 0x08     # W8
+CLEAR_FIFO = 0x09    # W8
+DIO = 0x10           # W16 DO / R16 DI
+BOARD_ID = 0x14      # R8
+
+CONTROL_SW_TRIGGER = 0x0001
+STATUS_FE = 0x0100   # FIFO empty
+STATUS_FH = 0x0200   # half full
+STATUS_FF = 0x0400   # full: samples were lost
+RANGE_0_10V = 0x0010  # unipolar 0..10 V, single-ended (REGISTERS.md 4.2)
+N_CHANNELS = 16
+DEFAULT_TIMEOUT_S = 1e-3  # a conversion takes <= 10 us at 100 kS/s; 1 ms is generous (4.3 step 5)
+
+
+class Pci1710:
+    """Driver for one PCI-1710UL."""
+
+    def __init__(self, region, timeout_s: float = DEFAULT_TIMEOUT_S, clock=time.perf_counter):
+        self.region = region
+        self.timeout_s = float(timeout_s)
+        self._clock = clock
+        self.do_shadow = 0
+        self._mux = None
+        self._scan = ()
+
+    # ------------------------------------------------------------- set-up
+    def reset(self) -> None:
+        """Triggers and IRQ off, FIFO and interrupt cleared, all DO off (REGISTERS.md 4.3 initialize)."""
+        r = self.region
+        r.write16(CONTROL, 0x0000)
+        r.write8(CLEAR_FIFO, 0)
+        r.write8(CLEAR_IRQ, 0)
+        self.write_do(0)
+
+    def set_range(self, channel: int, range_word: int = RANGE_0_10V) -> None:
+        """Program one channel's range. Triggers must be off, or the word may land on another channel."""
+        _check_channel(channel)
+        self.region.write16(MUX, (channel << 8) | channel)
+        self.region.write16(RANGE, range_word)
+
+    def start_scan(self, first: int, last: int) -> None:
+        """Scan first..last (ranges already programmed), software trigger only."""
+        _check_channel(first)
+        _check_channel(last)
+        if last < first:
+            raise ValueError(f"scan {first}..{last}: last channel before first")
+        r = self.region
+        r.write16(CONTROL, 0x0000)
+        r.write8(CLEAR_FIFO, 0)
+        r.write8(CLEAR_IRQ, 0)
+        self._mux = (last << 8) | first
+        self._scan = tuple(range(first, last + 1))
+        r.write16(MUX, self._mux)
+        r.write16(CONTROL, CONTROL_SW_TRIGGER)
+
+    def stop(self) -> None:
+        r = self.region
+        r.write16(CONTROL, 0x0000)
+        r.write8(CLEAR_FIFO, 0)
+        r.write8(CLEAR_IRQ, 0)
+        self._mux = None
+
+    @property
+    def scan_channels(self) -> tuple[int, ...]:
+        return self._scan
+
+    # ------------------------------------------------------------- sampling
+    def _wait_sample(self, channel: int) -> int:
+        """Poll until the FIFO holds a sample, read it, check its tag; returns the 12-bit code."""
+        r = self.region
+        deadline = None
+        while True:
+            status = r.read16(STATUS)
+            if status & STATUS_FF:
+                raise HalFault(f"PCI-1710UL: A/D FIFO overrun while reading channel {channel} (samples lost)")
+            if not status & STATUS_FE:
+                break
+            now = self._clock()
+            if deadline is None:
+                deadline = now + self.timeout_s
+            elif now > deadline:
+                raise HalFault(f"PCI-1710UL: no sample from channel {channel} within "
+                               f"{self.timeout_s * 1e3:g} ms (A/D FIFO stayed empty)")
+        value = r.read16(FIFO)
+        tag = value >> 12
+        if tag != channel:
+            raise HalFault(f"PCI-1710UL: sample tagged channel {tag}, expected {channel} (data dropout)")
+        return value & 0x0FFF
+
+    def read_scan(self, out) -> None:
+        """One pass over the scan: ``out[i]`` = code of ``scan_channels[i]``.
+
+        The FIFO is cleared and the MUX rewritten first, so the pass starts at the first channel with no
+        sample left over from an earlier, interrupted pass.
+        """
+        if self._mux is None:
+            raise HalFault("PCI-1710UL: read_scan before start_scan")
+        r = self.region
+        r.write8(CLEAR_FIFO, 0)
+        r.write16(MUX, self._mux)
+        wait = self._wait_sample
+        for i, channel in enumerate(self._scan):
+            r.write16(FIFO, 0)  # software trigger: converts the channel at the scan position
+            out[i] = wait(channel)
+
+    def read_channel(self, channel: int) -> int:
+        """One software-triggered sample of one channel (REGISTERS.md 4.3, K10's single read). Leaves the scan stopped."""
+        _check_channel(channel)
+        r = self.region
+        r.write16(CONTROL, CONTROL_SW_TRIGGER)
+        r.write8(CLEAR_FIFO, 0)
+        r.write8(CLEAR_IRQ, 0)
+        r.write16(MUX, (channel << 8) | channel)
+        try:
+            r.write16(FIFO, 0)
+            return self._wait_sample(channel)
+        finally:
+            self.stop()
+
+    # ------------------------------------------------------------- digital I/O
+    def write_do(self, bits: int) -> None:
+        self.do_shadow = bits & 0xFFFF
+        self.region.write16(DIO, self.do_shadow)
+
+    def set_do_bit(self, bit: int, on: bool) -> None:
+        """Change one output; writes only when the shadow changes."""
+        bits = (self.do_shadow | (1 << bit)) if on else (self.do_shadow & ~(1 << bit))
+        if bits != self.do_shadow:
+            self.write_do(bits)
+
+    def read_di(self) -> int:
+        return self.region.read16(DIO)
+
+    def board_id(self) -> int:
+        return self.region.read8(BOARD_ID) & 0x0F
+
+
+def _check_channel(channel: int) -> None:
+    if not 0 <= channel < N_CHANNELS:
+        raise ValueError(f"PCI-1710UL has channels 0..15, not {channel}")
