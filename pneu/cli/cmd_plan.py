@@ -1,0 +1,66 @@
+"""`pneuctl plan INPUT -o job.json`: an STL, a points CSV, G-code or a sample -> a validated job (issue 3)."""
+
+from __future__ import annotations
+
+import sys
+import time
+
+from pneu.cli.common import load_config
+from pneu.errors import UserError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plan", help="plan a print path: STL / CSV points / G-code / sample:NAME -> job.json")
+    p.add_argument("input", help="model.stl, points.csv (header x,y,z), model.gcode, or sample:cuboid|polyhedron|"
+                                 "complex|circle|sphere")
+    p.add_argument("-o", "--output", required=True, help="job file to write")
+    p.add_argument("--layer", type=float, default=None, metavar="MM", help="layer height for STL (default: --cell)")
+    p.add_argument("--cell", type=float, default=None, metavar="MM",
+                   help="grid pitch (STL default 1 mm; CSV default: inferred)")
+    p.add_argument("--optimizer", choices=("best", "thesis"), default="best",
+                   help="best: straight runs + TSP ordering (default); thesis: modified-DFS + modified-GA")
+    p.add_argument("--seed", type=int, default=0, help="random seed of the thesis GA (default 0)")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pneu import job as jobmod
+    from pneu.kinematics import DeltaKinematics
+    from pneu.planning import inputs, planner, samples, validate
+    from pneu.planning.grid import GridObject
+    from pneu.planning.progress import Progress
+
+    for flag in ("layer", "cell"):
+        v = getattr(args, flag)
+        if v is not None and not v > 0:
+            raise UserError(f"--{flag} must be a positive number of mm, got {v:g}")
+    cfg = load_config(args)
+    kin = DeltaKinematics.from_config(cfg)
+    t0 = time.monotonic()
+    obj = inputs.load(args.input, cfg, args.layer, args.cell)
+    if isinstance(obj, GridObject):
+        inputs.check_reach(obj, kin)
+        start = samples.start_ij(args.input[len("sample:"):]) if args.input.startswith("sample:") else None
+        job = planner.plan(obj, args.optimizer, args.seed, start_ij=start, progress=Progress(obj.point_count))
+        validate.check_plan(job, [obj.layer_points_mm(k) for k in range(len(obj.layers))])
+        n_points = obj.point_count
+    else:
+        job = obj  # a line sample or G-code: already a path
+        jobmod.check_against_rig(job, kin)
+        n_points = job.point_count
+    jobmod.save(job, args.output)
+    dt = time.monotonic() - t0
+    st = job.compute_stats()
+    sub = job.stats.get("subpaths_per_layer")
+    print(f"{args.output}: {n_points} points, {st['layers']} layers, {st['print_segments']} print segments "
+          f"({st['print_length_mm']:.1f} mm), {st['travel_moves']} travel moves ({st['travel_length_mm']:.1f} mm)"
+          + (f", sub-paths per layer {_short(sub)}" if sub else "") + f" in {dt:.2f} s")
+    return 0
+
+
+def _short(xs, n=12) -> str:
+    return "/".join(map(str, xs[:n])) + ("/..." if len(xs) > n else "")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(1)

@@ -1,0 +1,55 @@
+"""Planner inputs by name: ``sample:NAME``, ``*.csv`` points, ``*.stl`` meshes, and G-code
+(``*.gcode``/``*.gco``/``*.g``, read by pneu.gcode.reader into a ready job)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from pneu.errors import InputError
+from pneu.planning.grid import GridObject
+
+GCODE_SUFFIXES = (".gcode", ".gco", ".g")
+
+
+def load(ref: str, cfg, layer_mm: float | None = None, cell_mm: float | None = None):
+    """A :class:`GridObject` to plan, or a finished :class:`pneu.job.Job` (line samples, G-code)."""
+    from pneu.planning import samples
+    if ref.startswith("sample:"):
+        name = ref[len("sample:"):]
+        if name in samples.LINE_SAMPLES:
+            return samples.load(name, cfg)
+        return samples.load_object(name, cfg)
+    suffix = Path(ref).suffix.lower()
+    if suffix in GCODE_SUFFIXES:
+        from pneu.gcode import reader  # another module's concern; imported only when needed
+        return reader.read(ref, cfg)
+    if suffix == ".csv":
+        from pneu.planning import points_csv
+        return points_csv.load(ref, cell_mm)
+    if suffix == ".stl":
+        from pneu.planning import slicer
+        mesh = slicer.load_mesh(ref)
+        return slicer.slice_mesh(mesh, layer_mm if layer_mm is not None else cfg_default_layer(cell_mm),
+                                 cell_mm if cell_mm is not None else 1.0, cfg.bed.z_mm,
+                                 (cfg.bed.centre_x_mm, cfg.bed.centre_y_mm), Path(ref).stem)
+    if not Path(ref).exists():
+        raise InputError(f"{ref}: no such file")
+    raise InputError(f"{ref}: unknown input type {suffix or '(none)'!r}: use .stl, .csv, .gcode or sample:NAME")
+
+
+def cfg_default_layer(cell_mm: float | None) -> float:
+    """Without --layer, layers as thick as the cells are wide (cubic component meshes, Fig. 3.3)."""
+    return cell_mm if cell_mm is not None else 1.0
+
+
+def check_reach(obj: GridObject, kin) -> None:
+    """Refuse an object the rig cannot reach, naming the first layer and point outside the workspace."""
+    for k in range(len(obj.layers)):
+        pts = obj.layer_points_mm(k)
+        ok = kin.reachable(pts)
+        if not ok.all():
+            p = pts[int(np.argmin(ok))]
+            raise InputError(f"layer {k + 1} (z {obj.layers[k].z_mm:g} mm): point ({p[0]:g}, {p[1]:g}, {p[2]:g}) mm "
+                             f"is outside the reachable workspace")

@@ -1,0 +1,104 @@
+"""Layer-to-layer planning (thesis 3.3) and the job it produces.
+
+Each layer is planned from a fixed start point (3.2): the first layer from the top-left point (the
+thesis' examples, Figs. 3.10-3.13) or a given one; every later layer from the point above the previous
+layer's end (Fig. 3.23). When that point is not in the layer, the nearest one becomes the start and the
+two are joined by the pre-path (Figs. 3.24-3.25), a travel move: printing at a point that is not in the
+object would put material outside it.
+
+A layer's segments: a travel move straight up from the previous layer's end (the layer change), the
+pre-path if any, then the visiting order of the layer's points cut into print runs wherever two
+consecutive points are not 4-adjacent cells; the cut is a travel move. So every object point is printed
+exactly once, print steps are grid steps, and the whole job is chained.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pneu.job import Job, Layer, Segment
+from pneu.planning import dfs, ga, grid, runs
+from pneu.planning.grid import GridObject
+
+OPTIMIZERS = ("best", "thesis")
+DETAIL_MAX_POINTS = 20000  # above this the per-sub-path detail is left out of the job's stats
+
+
+def layer_segments(xyz: np.ndarray, ij: np.ndarray, order: np.ndarray) -> list[Segment]:
+    """Print runs of 4-adjacent steps, joined by travel moves where a step is not one."""
+    steps_ok = grid.is_step(ij[order[:-1]], ij[order[1:]])
+    cuts = np.flatnonzero(~steps_ok)
+    starts = np.concatenate([[0], cuts + 1])
+    ends = np.concatenate([cuts, [len(order) - 1]])
+    segs: list[Segment] = []
+    for k, (s, e) in enumerate(zip(starts, ends)):
+        segs.append(Segment("print", xyz[order[s:e + 1]]))
+        if k < len(starts) - 1:
+            segs.append(Segment("travel", xyz[order[[e, e + 1]]]))
+    return segs
+
+
+def plan_single_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float, optimizer: str,
+                      seed, dfs_order=dfs.THESIS_ORDER):
+    """Visiting order of one layer from ``start``, its pieces (sub-paths or runs) and their count."""
+    if optimizer == "thesis":
+        found = dfs.modified_dfs(ij, start, dfs_order)
+        result = ga.ModifiedGA(found.subpaths, xy_mm, cell_mm, seed=seed).run()
+        return result.order, result.pieces, len(found.subpaths)
+    if optimizer == "best":
+        result = runs.plan_layer(ij, xy_mm, start, cell_mm)
+        return result.order, result.pieces, len(result.pieces)
+    raise ValueError(f"unknown optimizer {optimizer!r}")
+
+
+def plan(obj: GridObject, optimizer: str = "best", seed: int = 0, start_ij=None,
+         dfs_order=dfs.THESIS_ORDER, progress=None) -> Job:
+    """Plan every layer bottom-up and cascade them (3.3) into one chained job."""
+    layers: list[Layer] = []
+    subpaths_per_layer, points_per_layer, in_layer, pre_paths, details = [], [], [], [], []
+    prev_end = None
+    done = 0
+    for k, layer in enumerate(obj.layers):
+        ij = np.asarray(layer.ij, dtype=np.int64)
+        xy = obj.xy_mm(ij)
+        xyz = np.column_stack([xy, np.full(len(xy), layer.z_mm)])
+        segs: list[Segment] = []
+        if prev_end is None:
+            start = grid.default_start(ij) if start_ij is None else _index_of(ij, start_ij)
+        else:
+            above = np.array([prev_end[0], prev_end[1], layer.z_mm])
+            segs.append(Segment("travel", np.stack([prev_end, above])))  # the layer change
+            target_ij = (above[:2] - np.asarray(obj.origin_mm)) / obj.cell_mm
+            start = grid.nearest(ij, np.arange(len(ij)), target_ij)
+            if np.abs(xy[start] - above[:2]).max() > 1e-9:
+                segs.append(Segment("travel", np.stack([above, xyz[start]])))  # pre-path (Fig. 3.25)
+        pre_paths.append(len(segs) == 2)
+        order, pieces, count = plan_single_layer(ij, xy, start, obj.cell_mm, optimizer,
+                                                 np.random.default_rng([seed, k]), dfs_order)
+        body = layer_segments(xyz, ij, order)
+        in_layer.append(round(sum(s.length_mm for s in body) + sum(s.length_mm for s in segs[1:]), 6))
+        segs.extend(body)
+        layers.append(Layer(layer.z_mm, segs))
+        subpaths_per_layer.append(count)
+        points_per_layer.append(len(ij))
+        details.append([[int(g), bool(r), int(n)] for g, r, n in pieces])
+        prev_end = xyz[order[-1]]
+        done += len(ij)
+        if progress is not None:
+            progress(done, obj.point_count, k + 1, len(obj.layers))
+    stats = {
+        "optimizer": optimizer, "seed": int(seed), "cell_mm": obj.cell_mm, "points": obj.point_count,
+        "points_per_layer": points_per_layer, "subpaths_per_layer": subpaths_per_layer,
+        "pre_path_per_layer": pre_paths, "in_layer_length_mm": in_layer,
+    }
+    if obj.point_count <= DETAIL_MAX_POINTS:
+        # pieces in visiting order: [sub-path (thesis: 0 = starter, 1 = rest of Sub-path 1) or run, reversed, points]
+        stats["pieces_per_layer"] = details
+    return Job(obj.name, layers, obj.cell_mm, stats)
+
+
+def _index_of(ij: np.ndarray, target) -> int:
+    hit = np.flatnonzero((ij == np.asarray(target)).all(axis=1))
+    if not len(hit):
+        raise ValueError(f"start cell {tuple(target)} is not in the first layer")
+    return int(hit[0])

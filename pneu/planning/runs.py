@@ -1,0 +1,151 @@
+"""The default optimizer (``--optimizer best``): straight print runs, ordered like a travelling salesman.
+
+The thesis' modified-DFS produces winding sub-paths whose ends fall anywhere, so the links between them
+are long (6.1.4 needs four sub-paths for a 64-point layer). Here a layer is covered instead by its
+maximal straight runs of 4-adjacent cells along x (rows) or along y (columns), whichever gives the
+shorter layer path, and the runs are ordered and oriented to minimise the links:
+
+1. runs: sort the cells by (row, column) and cut where the row changes or a cell is missing; the run that
+   holds the layer's fixed start point (3.3) is cut there so that the layer begins at it;
+2. order: nearest-neighbour on run end points from the start, choosing for each run its nearer end;
+3. improve: 2-opt on the open sequence with orientation (reversing a block of runs also reverses each
+   run in it, which includes flipping a single run), vectorised over the block end, until no gain.
+
+Links that happen to join 4-adjacent cells (the serpentine turn at a row end) become print steps, so a
+convex layer is one print run with no travel at all. Lengths are Euclidean in mm, the same measure as
+the job statistics; bench/bench_planner.py compares the result with an LKH-3 reference.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass
+class RunsResult:
+    order: np.ndarray                      # point indices in visiting order, starting at the start point
+    pieces: list[tuple[int, bool, int]]    # (run, reversed, length) in visiting order
+    axis: str                              # "x" (rows) or "y" (columns)
+    link_length_mm: float
+
+
+def _runs_along(ij: np.ndarray, axis: int, start: int):
+    """Sorted order and (first, length) of each maximal run along ``axis``; the start's run is cut at it."""
+    minor, major = ij[:, axis], ij[:, 1 - axis]
+    order = np.lexsort((minor, major))
+    mi, ma = minor[order], major[order]
+    brk = np.ones(len(order), dtype=bool)
+    brk[1:] = (ma[1:] != ma[:-1]) | (mi[1:] - mi[:-1] != 1)
+    firsts = np.flatnonzero(brk)
+    lengths = np.diff(np.append(firsts, len(order)))
+    # locate the start point and make it the entry of run 0
+    p = int(np.flatnonzero(order == start)[0])
+    k = int(np.searchsorted(firsts, p, side="right") - 1)
+    f, ln = int(firsts[k]), int(lengths[k])
+    firsts = np.delete(firsts, k)
+    lengths = np.delete(lengths, k)
+    if p == f or p == f + ln - 1:
+        first_run = (f, ln, p != f)
+        rest = []
+    elif (f + ln - p) >= (p - f + 1):  # go towards the longer side, the other side becomes a run of its own
+        first_run = (p, f + ln - p, False)
+        rest = [(f, p - f)]
+    else:
+        first_run = (f, p - f + 1, True)
+        rest = [(p + 1, f + ln - p - 1)]
+    if rest:
+        firsts = np.append(firsts, rest[0][0])
+        lengths = np.append(lengths, rest[0][1])
+    return order, first_run, firsts.astype(np.int64), lengths.astype(np.int64)
+
+
+def _nearest_neighbour(a_xy, b_xy, pos):
+    """Greedy order of the free runs from ``pos``; each run entered at its nearer end."""
+    n = len(a_xy)
+    free = np.ones(n, dtype=bool)
+    seq = np.empty(n, dtype=np.int64)
+    rev = np.empty(n, dtype=bool)
+    for t in range(n):
+        idx = np.flatnonzero(free)
+        da = ((a_xy[idx] - pos) ** 2).sum(axis=1)
+        db = ((b_xy[idx] - pos) ** 2).sum(axis=1)
+        ka, kb = int(np.argmin(da)), int(np.argmin(db))
+        if da[ka] <= db[kb]:
+            r, reversed_ = idx[ka], False
+        else:
+            r, reversed_ = idx[kb], True
+        seq[t], rev[t] = r, reversed_
+        free[r] = False
+        pos = a_xy[r] if reversed_ else b_xy[r]
+    return seq, rev
+
+
+def _two_opt(entry, exit_, seq, rev, max_passes=100):
+    """2-opt with orientation on an open path whose position 0 is fixed. entry/exit_: (R, 2) per position."""
+    R = len(seq)
+    if R < 2:
+        return entry, exit_, seq, rev
+    for _ in range(max_passes):
+        improved = False
+        for k in range(1, R):
+            xk = exit_[k - 1]
+            ls = np.arange(k, R)
+            old = np.hypot(*(xk - entry[k]))
+            new = np.hypot(exit_[ls, 0] - xk[0], exit_[ls, 1] - xk[1])
+            nxt = np.minimum(ls + 1, R - 1)
+            has_next = ls < R - 1
+            old = old + np.where(has_next, np.hypot(exit_[ls, 0] - entry[nxt, 0], exit_[ls, 1] - entry[nxt, 1]), 0.0)
+            new = new + np.where(has_next, np.hypot(entry[k, 0] - entry[nxt, 0], entry[k, 1] - entry[nxt, 1]), 0.0)
+            gain = old - new
+            j = int(np.argmax(gain))
+            if gain[j] > 1e-9:
+                l = k + j
+                entry[k:l + 1], exit_[k:l + 1] = exit_[k:l + 1][::-1].copy(), entry[k:l + 1][::-1].copy()
+                seq[k:l + 1] = seq[k:l + 1][::-1].copy()
+                rev[k:l + 1] = ~rev[k:l + 1][::-1]
+                improved = True
+        if not improved:
+            break
+    return entry, exit_, seq, rev
+
+
+def _plan_axis(ij: np.ndarray, xy: np.ndarray, start: int, axis: int):
+    order, (f0, l0, r0), firsts, lengths = _runs_along(ij, axis, start)
+    all_f = np.concatenate([[f0], firsts])
+    all_l = np.concatenate([[l0], lengths])
+    a_xy = xy[order[all_f]]              # forward entry of each run
+    b_xy = xy[order[all_f + all_l - 1]]  # forward exit
+    pos = a_xy[0] if r0 else b_xy[0]
+    if len(firsts):
+        s_free, r_free = _nearest_neighbour(a_xy[1:], b_xy[1:], pos)
+        seq = np.concatenate([[0], s_free + 1])
+        rev = np.concatenate([[r0], r_free])
+    else:
+        seq, rev = np.array([0]), np.array([r0])
+    entry = np.where(rev[:, None], b_xy[seq], a_xy[seq])
+    exit_ = np.where(rev[:, None], a_xy[seq], b_xy[seq])
+    entry, exit_, seq, rev = _two_opt(entry.copy(), exit_.copy(), seq, rev)
+    links = float(np.hypot(*(entry[1:] - exit_[:-1]).T).sum()) if len(seq) > 1 else 0.0
+    # expand to the visiting order of points (vectorised: one arange per run via repeat)
+    lens = all_l[seq]
+    firsts_seq = all_f[seq]
+    offs = np.arange(int(lens.sum())) - np.repeat(np.cumsum(lens) - lens, lens)
+    base = np.repeat(firsts_seq, lens)
+    last = np.repeat(firsts_seq + lens - 1, lens)
+    pos_in_sorted = np.where(np.repeat(rev, lens), last - offs, base + offs)
+    pieces = [(int(s), bool(r), int(n)) for s, r, n in zip(seq, rev, lens)]
+    return order[pos_in_sorted], pieces, links
+
+
+def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) -> RunsResult:
+    """Cover the layer with straight runs (rows or columns, the shorter) and order them from ``start``."""
+    ij = np.asarray(ij, dtype=np.int64)
+    best = None
+    for axis, name in ((0, "x"), (1, "y")):
+        order, pieces, links = _plan_axis(ij, xy_mm, start, axis)
+        total = links - len(pieces) * cell_mm  # internal length is (n - runs) * cell
+        if best is None or total < best[0] - 1e-9:
+            best = (total, RunsResult(order, pieces, name, links))
+    return best[1]
