@@ -15,8 +15,9 @@ Contract (docs/gcode.md):
   move; every other move is travel; moves with no displacement (retract/prime, E only) add no point.
 - Slicer files: moves count from the first point where X, Y and Z are all known (the start G-code
   before it homes and lifts an unknown position); travel after the last print move (parking, end
-  G-code) is dropped. Layers are formed by the Z of print moves, bottom-up; travel before a layer's first
-  print belongs to that layer (it approaches it). Consecutive moves of the same kind and feed form one
+  G-code) is dropped. Layers are formed by the Z of horizontal print moves, bottom-up (a print that
+  climbs, as in vase mode or a helical arc, stays in its layer); travel before a layer's first print
+  belongs to that layer (it approaches it). Consecutive moves of the same kind and feed form one
   segment. Placement: the XY bounding-box centre of the print moves goes to ``cfg.bed.centre_x_mm``/
   ``centre_y_mm``; slicer Z = 0 (the bed; the first layer is printed one layer height above it) goes
   to ``cfg.bed.z_mm``.
@@ -41,7 +42,7 @@ import numpy as np
 
 from pneu.errors import InputError, JobError
 from pneu.gcode import arcs
-from pneu.job import Job, Layer, Segment, check_against_rig
+from pneu.job import Job, Layer, Segment, check_against_rig, from_dict
 
 ARC_TOLERANCE_MM = 0.01  # chord-to-arc deviation of linearized G2/G3
 SAME_Z_MM = 1e-6  # print moves within this of a layer's Z are on that layer
@@ -78,6 +79,7 @@ _TEXT_COMMANDS = {"M117", "M118"}
 
 # No exponent notation: "X10E5" is X10 then E5 in G-code.
 _WORD = re.compile(r"\s*([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
+_TEXT_HEAD = re.compile(r"\s*(?:[Nn]\s*\d+\s*)?[Mm]\s*(\d+)(?:\s|$)")
 _MARKER = re.compile(r";\s*pneu-([a-z]+)\s*:\s*(.*)$")
 
 
@@ -137,14 +139,17 @@ class _Parser:
         if text.startswith(";"):
             self.comment(text, line_no)
             return
-        code = text.split(";", 1)[0]
-        if "(" in code:
-            code = self._strip_parens(code, line_no)
-        code = code.strip()
+        code = text.split(";", 1)[0].strip()
+        if "*" in code:
+            code = self._checksum(code, line_no)  # over the line as sent, comments in ( ) included
+        if "(" in code or ")" in code:
+            code = self._strip_parens(code, line_no).strip()
         if not code or code == "%":
             return
-        if "*" in code:
-            code = self._checksum(code, line_no)
+        head = _TEXT_HEAD.match(code)
+        if head and f"M{int(head.group(1))}" in _TEXT_COMMANDS:
+            self.ignored[f"M{int(head.group(1))}"] += 1
+            return
         words = self._words(code, line_no)
         if words and words[0][0] == "N":
             words = words[1:]
@@ -157,9 +162,6 @@ class _Parser:
         if num != int(num):
             self.fail(line_no, f"unsupported command {letter}{value}")
         cmd = f"{letter}{int(num)}"
-        if cmd in _TEXT_COMMANDS:
-            self.ignored[cmd] += 1
-            return
         self.dispatch(cmd, words[1:], line_no, code)
 
     def _strip_parens(self, code: str, line_no: int) -> str:
@@ -245,6 +247,12 @@ class _Parser:
             if not isinstance(val, str):
                 self.fail(line_no, "';pneu-name:' expects a JSON string")
             self.moves.markers.append((len(self.moves.kind), "name", val, line_no))
+        elif name == "grid":
+            kv = self._kv(value, line_no, {"cell_mm"})
+            cell = None if kv["cell_mm"] == "none" else self._num(kv["cell_mm"], "cell_mm", line_no)
+            if cell is not None and cell <= 0:
+                self.fail(line_no, f"cell_mm must be positive, got {cell:g}")
+            self.moves.markers.append((len(self.moves.kind), "grid", cell, line_no))
         elif name == "layer":
             kv = self._kv(value, line_no, {"z"})
             self.moves.markers.append((len(self.moves.kind), "layer", self._num(kv["z"], "z", line_no), line_no))
@@ -478,12 +486,17 @@ def _build_slicer(mv: _Moves, parser: _Parser) -> _Builder:
         p = (mv.x[i], mv.y[i], mv.z[i])
         if math.dist(p, prev) <= ZERO_MOVE_MM:
             continue  # no motion: adds no point
-        prev = p
+        z_start, prev = prev[2], p
         if kinds[i] == 0:
             pending.append((mv.feed[i], p, mv.line[i]))
             continue
         z = p[2]
-        if layer_z is None or abs(z - layer_z) > SAME_Z_MM:
+        # A horizontal print at a new Z starts a layer; a climbing print (vase spiral, helical arc)
+        # continues the current one, so a spiral stays one layer instead of one layer per chord.
+        horizontal = abs(z - z_start) <= SAME_Z_MM
+        if layer_z is None and not horizontal:
+            z = z_start
+        if layer_z is None or (horizontal and abs(z - layer_z) > SAME_Z_MM):
             if layer_z is not None and z < layer_z:
                 raise InputError(f"{parser.source}:{mv.line[i]}: print move at Z{z:g} below the layer at "
                                  f"Z{layer_z:g}: object-by-object (sequential) printing is not supported")
@@ -497,10 +510,10 @@ def _build_slicer(mv: _Moves, parser: _Parser) -> _Builder:
     return b
 
 
-def _build_pneu(mv: _Moves, parser: _Parser) -> tuple[_Builder, str | None]:
+def _build_pneu(mv: _Moves, parser: _Parser) -> tuple[_Builder, str | None, float | None]:
     src = parser.source
     b = _Builder()
-    name = None
+    name = cell = None
     marks = {}
     for idx, mname, val, ln in mv.markers:
         marks.setdefault(idx, []).append((mname, val, ln))
@@ -511,6 +524,8 @@ def _build_pneu(mv: _Moves, parser: _Parser) -> tuple[_Builder, str | None]:
         for mname, val, ln in marks.get(i, ()):
             if mname == "name":
                 name = val
+            elif mname == "grid":
+                cell = val
             elif mname == "layer":
                 if b.layers and val <= b.layers[-1].z:
                     raise InputError(f"{src}:{ln}: layers must go bottom-up (z {val:g} after {b.layers[-1].z:g})")
@@ -541,7 +556,7 @@ def _build_pneu(mv: _Moves, parser: _Parser) -> tuple[_Builder, str | None]:
         if not layer.segments:
             raise InputError(f"{src}: layer at z {layer.z:g} has no segments")
     b.finish()
-    return b, name
+    return b, name, cell
 
 
 def _place(b: _Builder, cfg) -> np.ndarray:
@@ -591,21 +606,21 @@ def parse_text(text: str, cfg, source: str = "gcode", arc_tolerance_mm: float = 
         parser.feed_line(raw, line_no)
     mv = parser.moves
     if parser.pneu_frame:
-        b, name = _build_pneu(mv, parser)
+        b, name, cell = _build_pneu(mv, parser)
         offset = np.zeros(3)
     else:
         b = _build_slicer(mv, parser)
-        name = None
+        name = cell = None
         offset = _place(b, cfg)
     points = sum(len(s.points) for layer in b.layers for s in layer.segments)
     if points > cfg.limits.max_job_points:
         raise InputError(f"{source}: {points} points exceed limits.max_job_points {cfg.limits.max_job_points}")
     stem = Path(source).stem if source else "gcode"
-    job = Job(name or stem, b.layers, None, {"gcode": {
+    job = Job(name or stem, b.layers, cell, {"gcode": {
         "source": os.path.basename(source),
         "frame": "rig" if parser.pneu_frame else "slicer",
         "slicer": parser.slicer,
-        "offset_mm": [round(float(v), 9) for v in offset],
+        "offset_mm": [float(v) for v in offset],
         "arc_tolerance_mm": arc_tolerance_mm,
         "slicer_layer_marks": parser.layer_marks,
         "homes_ignored": parser.homes,
@@ -613,6 +628,12 @@ def parse_text(text: str, cfg, source: str = "gcode", arc_tolerance_mm: float = 
         "print_length_by_type_mm": {k: round(v, 6) for k, v in sorted(parser.print_by_type.items())},
     }})
     job.gcode_lines = b.lines  # per layer, per segment, per point: the G-code line that produced it
+    if cell is not None:
+        # a planner job's grid rules (print steps between 4-adjacent cells at the layer's z)
+        try:
+            from_dict(job.to_dict(), source)
+        except JobError as exc:
+            raise InputError(str(exc)) from None
     _check_rig(job, b, cfg, source, offset, kin)
     return job
 

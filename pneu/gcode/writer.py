@@ -39,6 +39,7 @@ def to_text(job: Job, print_feed_mm_s: float | None = None, travel_feed_mm_s: fl
         f"; pneu job {job.name!r} as G-code (pneu.gcode.writer): absolute rig-frame mm, z up",
         ";pneu-frame: rig",
         f";pneu-name: {json.dumps(job.name)}",
+        f";pneu-grid: cell_mm={'none' if job.cell_mm is None else repr(float(job.cell_mm))}",
         "G21",
         "G90",
         "M83",
