@@ -304,6 +304,25 @@ class SimHal(Hal):
             raise RuntimeError("known_zero_counts() needs an opened SimHal")
         return (self.enc_offset + self._ext_base).astype(np.int64)
 
+    def platform_mm(self) -> np.ndarray:
+        """True platform centre (mm), a cheap per-tick accessor (allocates one (3,) array)."""
+        return self.x[L.X_P:L.X_P + 3] * 1e3
+
+    def energy_j(self) -> dict:
+        """Kinetic, gravitational and gas internal energy (J) of the whole plant, for conservation checks:
+        T = 1/2 v^T M v (exact rod inertia, 3.3), V = sum (m_s + m_r/2) g z_slider + (m_p + 3 m_r/2) g z_p,
+        U = sum m cv T over the six chambers (1.4)."""
+        sc, ax, x = self.params.scalars, self.params.axis, self.x
+        v = x[L.X_V:L.X_V + 6]
+        kinetic = 0.5 * float(v @ self.mass @ v)
+        g = sc[L.SC_G]
+        potential = float(np.sum((ax[L.AX_MS] + 0.5 * sc[L.SC_MR]) * g * x[L.X_Q:L.X_Q + 3] * self.gu[:, 2])
+                          + (sc[L.SC_MP] + 1.5 * sc[L.SC_MR]) * g * x[L.X_P + 2])
+        cv = sc[L.SC_R] / (sc[L.SC_KAPPA] - 1.0)
+        internal = float(cv * (x[L.X_MA:L.X_MA + 3] @ x[L.X_TA:L.X_TA + 3] + x[L.X_MB:L.X_MB + 3] @ x[L.X_TB:L.X_TB + 3]))
+        return {"kinetic": kinetic, "potential": potential, "internal": internal,
+                "total": kinetic + potential + internal}
+
     def truth(self) -> dict:
         """Ground truth for tests and reports (allocates; not for the control loop)."""
         x = self.x
