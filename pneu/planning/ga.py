@@ -100,13 +100,13 @@ class ModifiedGA:
         return total
 
     # ------------------------------------------------------------------ operators
-    def crossover(self, first: Individual, second: Individual, first_round: bool) -> Individual:
-        """Step D. Slot k of the result keeps ``first[k]`` where picked, else the next unused gene of ``second``."""
+    def picks(self, first: Individual, first_round: bool) -> set[int]:
+        """Slots of ``first`` that the offspring keeps (step D)."""
         n = len(first)
         fixed = 1 if self.unsplit(first) else 0  # Sub-path 1 stays first without being picked
         pickable = np.arange(fixed, n)
         if len(pickable) == 0:
-            return first
+            return set(range(n))
         picks = self.rng.random(len(pickable)) < 0.5
         pos2, last = 0, len(pickable) - 1  # thesis positions 2 and last, within the pickable slots
         if first_round and pos2 != last:
@@ -115,10 +115,14 @@ class ModifiedGA:
             picks[one] = True  # exactly one of the 2nd and last (Figs. 3.19-3.20)
         if not picks.any():
             picks[self.rng.integers(len(picks))] = True
-        picked_slots = set(range(fixed)) | set(int(pickable[k]) for k in np.flatnonzero(picks))
+        return set(range(fixed)) | set(int(pickable[k]) for k in np.flatnonzero(picks))
+
+    def crossover(self, first: Individual, second: Individual, first_round: bool) -> Individual:
+        """Step D. Slot k of the result keeps ``first[k]`` where picked, else the next unused gene of ``second``."""
+        picked_slots = self.picks(first, first_round)
         picked_genes = {first[k][0] for k in picked_slots}
         fill = iter([s for s in second if s[0] not in picked_genes])
-        return tuple(first[k] if k in picked_slots else next(fill) for k in range(n))
+        return tuple(first[k] if k in picked_slots else next(fill) for k in range(len(first)))
 
     def mutate(self, ind: Individual) -> Individual:
         """Step E with the Sub-path-1 split rule (Fig. 3.21)."""

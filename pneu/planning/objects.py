@@ -4,10 +4,11 @@ The thesis shows these objects only as figures (Figs. 6.12-6.16, 6.24-6.28, 6.36
 stand-ins built to match what its text states:
 
 - cuboid (6.1.3): 75 points, 3 layers at z = -300/-270/-240 mm: a 5 x 5 grid of 30 mm cells per
-  layer (the cells are cubes, the layer pitch being 30 mm). Started at the top row's second cell, v(2,5)
+  layer (the cells are cubes, the layer pitch being 30 mm). Started at the top row's middle cell, v(3,5)
   in the thesis' 1-based (column, row) notation, modified-DFS + modified-GA give 2/1/2 sub-paths per
-  layer as Figs. 6.14-6.16 (tests/planning/test_samples.py). The start cell was chosen for that: on a
-  full 5 x 5 grid the top-left start gives a single sub-path, as the second layer of the thesis does.
+  layer as Figs. 6.14-6.16 for every GA seed tried (tests/planning/test_plan.py). The start cell was
+  chosen for that, as the figures do not show it: on a full 5 x 5 grid the top-left start gives a single
+  sub-path (like the thesis' 2nd layer), and some other starts give 2/1/2 only for some seeds.
 - polyhedron (6.1.4): 160 points, 3 layers: an octagonal frustum of 10 mm cells, rectangles with their
   corners cut (8 x 11 cut 3 = 64 points, 7 x 10 cut 2 = 58, 7 x 6 cut 1 = 38). Its sub-paths are 4/4/3
   like Figs. 6.26-6.28, and the 2nd layer's start point does not exist and needs the pre-path, as there.
@@ -23,7 +24,7 @@ import numpy as np
 
 from pneu.planning.grid import GridLayer, GridObject
 
-CUBOID_START_IJ = (1, 4)  # v(2,5): 0-based column 1 of the top row 4
+CUBOID_START_IJ = (2, 4)  # v(3,5): 0-based column 2 of the top row 4
 
 
 def _centred(ij: np.ndarray, nx: int, ny: int) -> np.ndarray:
