@@ -176,10 +176,13 @@ def pulse_valves(hal, cfg, pulse_v: float, pulse_s: float, out) -> bool:
         moved = np.abs(counts - base_counts).max(axis=0)
         dp = np.abs(pressures - base_p).max(axis=0)  # (3, 2)
         responded = moved[axis] >= MIN_RESPONSE_COUNTS and dp[axis].max() >= MIN_RESPONSE_BAR
-        others = [i for i in range(3) if i != axis and moved[i] > moved[axis]]
-        verdict = "ok" if responded and not others else (
-            "NO RESPONSE (air off? valve, encoder or sensor wiring?)" if not responded
-            else f"axis {'/'.join('ABC'[i] for i in others)} moved more: channels swapped?")
+        others = [i for i in range(3) if i != axis and moved[i] >= MIN_RESPONSE_COUNTS and moved[i] > moved[axis]]
+        if others:
+            verdict = f"encoder {'/'.join('ABC'[i] for i in others)} moved more: valve or encoder channels swapped?"
+        elif not responded:
+            verdict = "NO RESPONSE (air off? valve, encoder or sensor wiring?)"
+        else:
+            verdict = "ok"
         ok &= verdict == "ok"
         print(f"pulse valve {name} (AO{cfg.daq.valve_channels[axis]}) {pulse_v:g} V for {pulse_s * 1e3:.0f} ms: "
               f"encoder moved {int(moved[axis])} counts, chamber pressures changed "
