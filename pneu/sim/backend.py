@@ -160,10 +160,12 @@ class SimHal(Hal):
             self._t0_wall = time.monotonic() - self.x[L.X_T]
 
     def _do_read(self):
-        if self.clock == "realtime":
-            self._catch_up()
         if self.faults:
             self._update_faults()
+        if self.clock == "realtime":
+            self._catch_up()
+            if self.faults:
+                self._update_faults()
         self._sample_registers()
         cal, fb = self.cal, self.feedback
         for i in range(3):

@@ -1,0 +1,188 @@
+"""Channel-level realism of SimHal: DAC/ADC codes, 32-bit counters, sensor errors, ZOH delay, timing."""
+
+import time
+
+import numpy as np
+import pytest
+
+from pneu.errors import UserError
+from pneu.hal import make_backend
+from pneu.hal.calibration import Calibration
+from pneu.sim import layout as L
+from pneu.sim.backend import HOME_PLATFORM_MM, SimHal
+from pneu.sim.plant import sample_sensors
+
+
+def _drive(hal, n, seed=0):
+    rng = np.random.default_rng(seed)
+    out = []
+    for _ in range(n):
+        fb = hal.read()
+        out.append((fb.t_s, fb.counts.copy(), fb.pressures_bar.copy()))
+        hal.write(5.0 + 2.0 * rng.standard_normal(3), False)
+    return out
+
+
+def test_same_seed_is_bit_identical_and_seeds_differ(cfg):
+    runs = []
+    for seed in (7, 7, 8):
+        hal = SimHal(cfg, profile="mismatched", seed=seed, start="random")
+        hal.start()
+        runs.append((_drive(hal, 500), hal.truth()["chamber_pa"].copy()))
+        hal.close()
+    (a, pa), (b, pb), (c, pc) = runs
+    for (ta, ca, xa), (tb, cb, xb) in zip(a, b):
+        assert ta == tb and np.array_equal(ca, cb) and np.array_equal(xa, xb)
+    assert np.array_equal(pa, pb)
+    assert not np.array_equal(pa, pc)
+
+
+def test_pressures_are_12bit_adc_codes_through_calibration(cfg):
+    hal = SimHal(cfg, profile="mismatched", seed=1)
+    cal = Calibration(cfg)
+    hal.start()
+    for _ in range(50):
+        fb = hal.read()
+        hal.write([6.0, 4.0, 5.0], False)
+        assert hal.adc_codes.dtype == np.int64
+        assert np.all((hal.adc_codes >= 0) & (hal.adc_codes <= 4095))
+        np.testing.assert_array_equal(fb.pressures_bar, cal.adc_to_bar(hal.adc_codes))
+    hal.close()
+
+
+def test_adc_rule_matches_calibration_including_clipping(cfg):
+    """The kernel's ADC model must quantize exactly like Calibration.volts_to_adc (floor, clip 0..4095)."""
+    hal = SimHal(cfg)
+    cal = Calibration(cfg)
+    gauge_bar = np.array([[-0.5, 0.0], [0.00123, 3.3333], [9.999, 12.0]])
+    x = hal.x.copy()
+    p_atm = hal.params.scalars[L.SC_PATM]
+    x[L.X_LAG:L.X_LAG + 6] = (gauge_bar.ravel() * 1e5 + p_atm)
+    codes = np.zeros((3, 2), dtype=np.int64)
+    raw = np.zeros(3, dtype=np.int64)
+    sample_sensors(x, hal.params.axis, hal.params.scalars, hal.enc_offset, 1, np.zeros((3, 2)),
+                   np.zeros((3, 2)), np.ones((3, 2)), 1.0, 409.6, codes, raw)
+    expected = cal.volts_to_adc(cal.bar_to_volts(gauge_bar))
+    np.testing.assert_array_equal(codes, expected)
+    assert codes[0, 0] == 0 and codes[2, 1] == 4095
+
+
+def test_encoder_counts_wrap_at_32_bits_and_unwrap(cfg):
+    hal = SimHal(cfg, start="home")
+    y0_counts = int(hal.truth()["pistons_mm"][0] * 1000)
+    hal.enc_offset[:] = (1 << 32) - y0_counts - 50_000   # the register starts 50 mm below the wrap
+    hal.start()
+    hal.set_zero(hal.known_zero_counts())
+    raws = []
+    for _ in range(300):                            # drive down at full speed through the wrap
+        hal.write([10.0, 10.0, 10.0], False)
+        fb = hal.read()
+        raws.append(int(hal.counter_raw[0]))
+        scale = hal.params.axis[L.AX_ENC]
+        np.testing.assert_allclose(fb.pistons_mm, hal.truth()["pistons_mm"] * scale, atol=0.00051 + 1e-9)
+    assert max(raws) > (1 << 32) - 50_000 and min(raws) < 50_000   # the raw register really wrapped
+    assert all(0 <= r < (1 << 32) for r in raws)
+
+
+def test_known_zero_gives_true_positions_and_random_start_assembles(cfg, kin):
+    for seed in range(4):
+        hal = SimHal(cfg, profile="mismatched", seed=seed, start="random")
+        hal.start()
+        hal.set_zero(hal.known_zero_counts())
+        fb = hal.read()
+        truth = hal.truth()
+        # 1 um quantization plus the drawn encoder scale error (<= 20 ppm of the travel)
+        assert np.all(np.abs(fb.pistons_mm - truth["pistons_mm"]) <= 0.0005 + 20e-6 * truth["pistons_mm"] + 1e-9)
+        assert np.all((truth["pistons_mm"] > 0) & (truth["pistons_mm"] < 500))
+        np.testing.assert_allclose(kin.forward_pistons(truth["pistons_mm"]), truth["platform_mm"], atol=1e-6)
+        hal.close()
+    home = SimHal(cfg, start="home")
+    home.start()
+    np.testing.assert_allclose(home.truth()["platform_mm"], HOME_PLATFORM_MM, atol=1e-9)
+    # unhomed: pistons_mm is relative to an unknown zero (the counter's random start)
+    fb = home.read()
+    assert np.all(np.abs(fb.pistons_mm - home.truth()["pistons_mm"]) > 1.0)
+
+
+def test_sensor_offsets_gain_and_noise_per_seed(cfg):
+    hal = SimHal(cfg, profile="mismatched", seed=4, start="home")
+    hal.start()
+    error = []
+    lsb_bar = 10.0 / 4096
+    for _ in range(400):
+        hal.advance(1)
+        reading = hal.read().pressures_bar.copy()
+        gauge = (hal.truth()["chamber_pa"] - hal.params.scalars[L.SC_PATM]) / 1e5
+        error.append(reading - (hal.params.pressure_gain * gauge + hal.params.pressure_offset_bar))
+    error = np.array(error)[100:]
+    # what is left is noise, the ADC's floor (-1/2 LSB on average) and the 1 ms lag of slow drifts
+    np.testing.assert_allclose(error.mean(axis=0), -0.5 * lsb_bar, atol=0.003)
+    sd = error.std(axis=0)
+    assert np.all(sd > 0.5 * hal.params.pressure_noise_bar) and np.all(sd < 2.0 * hal.params.pressure_noise_bar)
+    assert np.any(np.abs(hal.params.pressure_offset_bar) > 0.02)  # mismatched draws real offsets
+    nominal = SimHal(cfg, profile="nominal", seed=4)
+    assert np.all(nominal.params.pressure_offset_bar == 0) and np.all(nominal.params.pressure_gain == 1)
+
+
+def test_dac_zoh_one_sample_delay(cfg):
+    hal = SimHal(cfg, start="home")
+    hal.start()
+    hal.write([5.0, 5.0, 5.0], False)
+    s0 = hal.truth()["spool"].copy()
+    hal.write([10.0, 5.0, 5.0], False)       # latched now; this period still runs on 5 V
+    assert np.array_equal(hal.truth()["spool"], s0)
+    assert list(hal.applied_codes) == [4095, 2048, 2048]
+    hal.write([10.0, 5.0, 5.0], False)       # the code acts over this period
+    assert hal.truth()["spool"][0] > 0.1     # 2nd order at 80-125 Hz: ~0.15 after 1 ms
+
+
+def test_supply_droops_when_all_valves_draw(cfg):
+    hal = SimHal(cfg, start="home")
+    hal.start()
+    p0 = hal.truth()["supply_pa"]
+    low = p0
+    for _ in range(150):
+        hal.write([10.0, 10.0, 10.0], False)
+        low = min(low, hal.truth()["supply_pa"])
+    assert 0.03e5 < p0 - low < 0.6e5
+
+
+def test_realtime_clock_follows_the_wall(cfg):
+    hal = SimHal(cfg, clock="realtime", start="home")
+    hal.start()
+    t0 = hal.read().t_s
+    plant0 = hal.truth()["t_s"]
+    time.sleep(0.05)
+    t1 = hal.read().t_s
+    assert 0.045 < t1 - t0 < 0.2
+    assert 0.045 < hal.truth()["t_s"] - plant0 < 0.2
+    assert abs(t1 - time.monotonic()) < 0.05
+    hal.close()
+
+
+def test_backend_selection_by_name_and_bad_options(cfg):
+    hal = make_backend("sim", cfg, seed=2, start="home")
+    assert isinstance(hal, SimHal) and hal.seed == 2
+    with pytest.raises(UserError, match="clock"):
+        SimHal(cfg, clock="wall")
+    with pytest.raises(UserError, match="profile"):
+        SimHal(cfg, profile="hard")
+    with pytest.raises(UserError, match="override"):
+        SimHal(cfg, overrides={"no_such_parameter": 1.0})
+
+
+def test_mismatched_parameters_within_ranges_and_reproducible(cfg):
+    from pneu.sim.params import SPECS, SimParams
+    a = SimParams(cfg, "mismatched", 9)
+    b = SimParams(cfg, "mismatched", 9)
+    n = SimParams(cfg, "nominal", 9)
+    for spec in SPECS:
+        va, vb = np.asarray(a.values[spec.name]), np.asarray(b.values[spec.name])
+        assert np.array_equal(va, vb)
+        if spec.lo != spec.hi:
+            assert not np.array_equal(va, np.asarray(n.values[spec.name])), spec.name
+    fc = np.asarray(a.values["coulomb_n"])
+    assert np.all((fc >= 8.0 * 0.7) & (fc <= 8.0 * 1.3))
+    db = np.asarray(a.values["dead_band"])
+    assert np.all((db >= 0) & (db <= 0.05))
+    assert np.allclose(n.values["dead_volume_a_m3"], cfg.cylinders.dead_volume_a_cm3 * 1e-6)
