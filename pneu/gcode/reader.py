@@ -79,6 +79,8 @@ _TEXT_COMMANDS = {"M117", "M118"}
 
 # No exponent notation: "X10E5" is X10 then E5 in G-code.
 _WORD = re.compile(r"\s*([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
+_PAIR = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
+_LINE = re.compile(r"\s*(?:[A-Za-z]\s*(?:[-+]?(?:\d+\.?\d*|\.\d+))?\s*)*")
 _TEXT_HEAD = re.compile(r"\s*(?:[Nn]\s*\d+\s*)?[Mm]\s*(\d+)(?:\s|$)")
 _MARKER = re.compile(r";\s*pneu-([a-z]+)\s*:\s*(.*)$")
 
@@ -194,6 +196,14 @@ class _Parser:
         return body
 
     def _words(self, code: str, line_no: int):
+        if _LINE.fullmatch(code):  # fast path: the whole line is letter-number words
+            words = [(letter.upper(), val or None) for letter, val in _PAIR.findall(code)]
+            if all(val is not None or letter in "GMTN" for letter, val in words):
+                return words
+        return self._words_checked(code, line_no)
+
+    def _words_checked(self, code: str, line_no: int):
+        """Word by word, to name what is malformed."""
         words, i, n = [], 0, len(code)
         while i < n:
             m = _WORD.match(code, i)
@@ -575,21 +585,24 @@ def _place(b: _Builder, cfg) -> np.ndarray:
 def _check_rig(job: Job, b: _Builder, cfg, source: str, offset: np.ndarray, kin=None) -> None:
     from pneu.kinematics import DeltaKinematics
     kin = kin or DeltaKinematics.from_config(cfg)
-    for li, layer in enumerate(job.layers):
-        for si, seg in enumerate(layer.segments):
-            ok = kin.reachable(seg.points)
-            if ok.all():
-                continue
-            k = int(np.argmin(ok))
-            p = seg.points[k]
-            reason = "out of reach"
-            try:
-                kin.check_reachable(p)
-            except ValueError as exc:
-                reason = str(exc).split(": ", 1)[-1]
-            g = p - offset
-            raise InputError(f"{source}:{b.lines[li][si][k]}: the move to X{g[0]:.3f} Y{g[1]:.3f} Z{g[2]:.3f} "
-                             f"(rig ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) mm) is out of the rig's reach: {reason}")
+    segs = [(li, si, seg) for li, layer in enumerate(job.layers) for si, seg in enumerate(layer.segments)]
+    pts = np.concatenate([seg.points for _, _, seg in segs])
+    ok = kin.reachable(pts)  # one vectorized call; the per-segment check below then only confirms
+    if not ok.all():
+        bad = int(np.argmin(ok))
+        ends = np.cumsum([len(seg.points) for _, _, seg in segs])
+        n = int(np.searchsorted(ends, bad, side="right"))
+        li, si, seg = segs[n]
+        k = bad - (int(ends[n - 1]) if n else 0)
+        p = seg.points[k]
+        reason = "out of reach"
+        try:
+            kin.check_reachable(p)
+        except ValueError as exc:
+            reason = str(exc).split(": ", 1)[-1]
+        g = p - offset
+        raise InputError(f"{source}:{b.lines[li][si][k]}: the move to X{g[0]:.3f} Y{g[1]:.3f} Z{g[2]:.3f} "
+                         f"(rig ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) mm) is out of the rig's reach: {reason}")
     try:
         check_against_rig(job, kin, cfg.limits)
     except JobError as exc:
