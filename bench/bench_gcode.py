@@ -9,7 +9,10 @@ print time on the simulated rig as the duration of the reference trajectory pneu
 builds for the job (the controller follows that reference; the closed-loop sim adds at most the final
 settling). Reader: median wall time of 5 parses per file (machine shared: medians).
 
-    .venv/bin/python bench/bench_gcode.py [--json]
+    .venv/bin/python bench/bench_gcode.py [--json] [--no-sim]
+
+With the simulator present, the disc is also printed closed-loop on the simulated rig (SimHal + the
+project's controller), reporting the platform's tracking error while printing.
 """
 
 from __future__ import annotations
@@ -67,6 +70,42 @@ def planner_job(stl: Path, cfg):
     return planner.plan(obj)
 
 
+def closed_loop(job, cfg, kin):
+    """Print ``job`` on the simulated rig (pneu.sim SimHal, virtual clock, nominal plant) under the
+    project's controller, following the trajectory from the home pose: wall time and platform error."""
+    import numpy as np
+    from pneu.control import trajectory
+    from pneu.control.controller import Controller
+    from pneu.sim.backend import SimHal
+
+    hal = SimHal(cfg, start="home")
+    hal.open()
+    hal.configure()
+    hal.set_zero(hal.known_zero_counts())
+    hal.activate()
+    try:
+        fb = hal.read()
+        ctl = Controller(cfg, kin)
+        ctl.reset(fb)
+        traj = trajectory.build(job, cfg, kin, start_q_mm=fb.pistons_mm.copy())
+        err = np.zeros(traj.n)
+        dt = cfg.control.period_s
+        t0 = time.perf_counter()
+        for k in range(traj.n):
+            fb = hal.read()
+            u = ctl.step(fb, traj.q_mm[k], traj.qd_mm_s[k], traj.qdd_mm_s2[k], dt)
+            hal.write(u, bool(traj.extrude[k]))  # virtual clock: the write runs one control period
+            err[k] = np.linalg.norm(hal.platform_mm() - traj.p_mm[k])
+        wall = time.perf_counter() - t0
+    finally:
+        hal.safe()
+        hal.deactivate()
+        hal.close()
+    on = traj.extrude
+    return {"sim_s": traj.duration_s, "wall_s": wall, "max_print_error_mm": float(err[on].max()),
+            "rms_print_error_mm": float(np.sqrt((err[on] ** 2).mean()))}
+
+
 def reader_speed(cfg, repeats=5):
     from pneu.gcode import reader
     res = {}
@@ -118,6 +157,23 @@ def main():
         t = "n/a" if r["time_s"] is None else f"{r['time_s']:.1f}"
         print(f"| {r['model']} | {r['source']} | {r['layers']} | {r['print_mm']:.1f} | {r['travel_mm']:.1f} | "
               f"{r['travel_moves']} | {r['points']} | {t} |")
+    sims = []
+    if "--no-sim" not in sys.argv:
+        # closed loop on the smallest model only: ~100 s of printing each, the shared machine's budget
+        disc = [("pneu planner", planner_job(DATA / "disc_r8x1p5.stl", cfg)),
+                ("Slic3r 1.3", reader.read(DATA / "disc_slic3r.gcode", cfg))]
+        for label, job in disc:
+            if job is None:
+                continue
+            try:
+                r = closed_loop(job, cfg, kin)
+            except Exception as exc:  # the simulator or controller not in a runnable state: say so
+                print(f"closed loop (disc, {label}): not run: {type(exc).__name__}: {str(exc).splitlines()[0]}")
+                continue
+            sims.append({"model": "disc r8x1.5", "source": label, **r})
+            print(f"closed loop (disc, {label}): {r['sim_s']:.1f} s printed in {r['wall_s']:.1f} s wall "
+                  f"({r['sim_s'] / r['wall_s']:.0f}x real time); platform error while printing max "
+                  f"{r['max_print_error_mm']:.3f} mm, rms {r['rms_print_error_mm']:.3f} mm")
     speed = reader_speed(cfg)
     big = stacked_gcode()
     times = []
@@ -133,7 +189,7 @@ def main():
         print(f"gcode reader: {name:24s} {s['lines']:6d} lines  {s['median_ms']:7.1f} ms  "
               f"{s['lines_per_s'] / 1e3:7.1f} k lines/s (median of {s.get('repeats', 5)})"
               + (f", {s['layers']} layers" if "layers" in s else ""))
-    return {"table": table, "reader": speed}
+    return {"table": table, "closed_loop": sims, "reader": speed}
 
 
 if __name__ == "__main__":
