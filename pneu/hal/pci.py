@@ -21,7 +21,6 @@ emulators (the kill -9 test, demos without cards). Without either, the cards are
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -30,7 +29,7 @@ from pneu.drivers.pci1710 import DEFAULT_TIMEOUT_S, RANGE_0_10V, Pci1710
 from pneu.drivers.pci1720 import Pci1720
 from pneu.drivers.pci6601 import Pci6601
 from pneu.hal.base import Feedback, Hal, HalFault
-from pneu.hal.calibration import Calibration
+from pneu.hal.calibration import DAC_CODES, Calibration
 
 
 class PciHal(Hal):
@@ -67,6 +66,9 @@ class PciHal(Hal):
         self._centre_code = int(self.cal.centre_code)
         self._extruder_on = False
         self._flat_pressures = self.feedback.pressures_bar.reshape(-1)  # a view: filled in place
+        self._volts_buf = np.empty(3)
+        self._finite_buf = np.empty(3, dtype=bool)
+        self._codes = np.empty(3, dtype=np.int64)
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _do_open(self) -> None:
@@ -142,11 +144,31 @@ class PciHal(Hal):
         fb.seq += 1
         return fb
 
+    def valve_codes(self, valve_v) -> np.ndarray:
+        """DAC codes of three valve voltages, in a reused buffer (no allocation per tick).
+
+        The same operations, in the same order, as :meth:`Calibration.volts_to_dac` (clip to the valve range,
+        * 4096 / 10, round half to even, clip to 0..4095), so the codes are identical to it bit for bit.
+        """
+        buf = self._volts_buf
+        buf[:] = valve_v
+        if not np.isfinite(buf, out=self._finite_buf).all():
+            raise HalFault(f"valve command must be 3 finite voltages, got {list(buf)!r}")
+        cal = self.cal
+        np.clip(buf, cal.valve_min_v, cal.valve_max_v, out=buf)
+        np.multiply(buf, DAC_CODES, out=buf)
+        np.divide(buf, cal.dac_full_scale_v, out=buf)
+        np.rint(buf, out=buf)
+        np.clip(buf, 0, DAC_CODES - 1, out=buf)
+        self._codes[:] = buf
+        return self._codes
+
     def _do_write(self, valve_v, extruder_on: bool) -> None:
-        volts = np.asarray(valve_v, dtype=float)
-        if volts.shape != (3,) or not np.isfinite(volts).all():
-            raise HalFault(f"valve command must be 3 finite voltages, got {valve_v!r}")
-        self.ao.write_codes(self.cal.volts_to_dac(volts))
+        try:
+            codes = self.valve_codes(valve_v)
+        except ValueError:  # wrong shape
+            raise HalFault(f"valve command must be 3 finite voltages, got {valve_v!r}") from None
+        self.ao.write_codes(codes.tolist())
         if extruder_on != self._extruder_on:
             self.ai.set_do_bit(self.extruder_bit, extruder_on)
             self._extruder_on = extruder_on

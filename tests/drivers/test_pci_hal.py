@@ -215,3 +215,38 @@ def test_conversion_delay_is_polled_through(cfg):
     status_reads = [e for e in hal.cards.ai.log if e[:3] == ("r", 16, ai_regs.STATUS)]
     assert len(status_reads) == 18 and [e[3] for e in status_reads[:3]] == [0x100, 0x100, 0x000]
     hal.close()
+
+
+def test_valve_codes_match_calibration_bit_for_bit(cfg):
+    from pneu.hal.calibration import Calibration
+    hal = EmulatedPciHal(cfg)
+    cal = Calibration(cfg)
+    rng = np.random.default_rng(7)
+    volts = np.concatenate([rng.uniform(-2, 12, (3000, 3)),
+                            (np.arange(4096 * 3).reshape(-1, 3) + 0.5) * 10 / 4096,   # exact half-code ties
+                            [[0.0, 5.0, 10.0], [9.99, 4.99999, 1e-9]]])
+    for v in volts:
+        assert hal.valve_codes(v).tolist() == cal.volts_to_dac(v).tolist()
+    for bad in ([np.inf, 5, 5], [5, 5], [[5, 5, 5]]):
+        with pytest.raises(HalFault, match="3 finite voltages"):
+            hal._do_write(bad, False)
+
+
+def test_open_through_sysfs_regions_centres_valves_then_fails_on_a_dead_counter_chip(cfg, tmp_path):
+    # the real-region path end to end: plain files stand in for the BARs, so the counter chip never arms
+    from drivers_fakesysfs import rig_sysfs
+    rig_sysfs(tmp_path)
+    dev = tmp_path / "bus/pci/devices"
+    hal = PciHal(cfg, sysfs_root=tmp_path)
+    with pytest.raises(HalFault, match="PCI-6601: counter 0 did not arm"):
+        hal.open()
+    ao = (dev / "0000:05:01.0/resource2").read_bytes()
+    assert ao[0:6] == b"\x00\x08" * 3 and ao[8] == 0x15 and ao[9] == 0    # centred, 0-10 V, strobed
+    ai = (dev / "0000:05:02.0/resource2").read_bytes()
+    assert ai[0x10:0x12] == b"\x00\x00" and ai[0x04:0x06] == b"\x00\x05"   # DO off; scan 0..5 was set up
+    mite = (dev / "0000:05:03.0/resource0").read_bytes()
+    assert mite[0xC4:0xC8] == (0xFEBFF000 | 0x80 | 0x0B).to_bytes(4, "little")
+    assert (dev / "0000:05:03.0/enable").read_text() == "1"
+    assert hal.state.value == "error" and "did not arm" in hal.error and hal.ao is None   # everything released
+    hal.close()
+    assert hal.state.value == "closed"
