@@ -52,7 +52,6 @@ CMD_SYNC_GATE = 0x0100
 COUNTING_QUAD_X4 = 0x0003
 COUNTING_ALT_SYNC = 0x2000  # forced by KTIO for every quadrature mode; the likely fix for NIF's X4 trouble
 SECOND_GATE_UP_DOWN = 0x0080  # gate-2 select 1 (UP_DOWN pin i), gate 2 disabled (5.6 step 9)
-INT_ENABLE_BITS = ((1 << 6) | (1 << 8), (1 << 9) | (1 << 10))  # TC and gate enables, even / odd counter
 
 N_COUNTERS = 4
 

@@ -16,6 +16,7 @@ device (permission, lockdown, a card that went away) is a :class:`pneu.hal.HalFa
 
 from __future__ import annotations
 
+import errno
 import mmap
 import os
 import struct
@@ -34,6 +35,12 @@ def _check(offset: int, nbytes: int, size: int, name: str) -> None:
         raise ValueError(f"{name}: {8 * nbytes}-bit access at 0x{offset:x} is not naturally aligned")
 
 
+def _permission_hint(exc: OSError) -> str:
+    if exc.errno in (errno.EPERM, errno.EACCES):
+        return " (BAR access needs root or CAP_SYS_RAWIO and a kernel without lockdown; see `pneuctl hw probe`)"
+    return ""
+
+
 class IoPortRegion:
     """An I/O-port BAR through sysfs: every access is one pread/pwrite of exactly its width."""
 
@@ -42,7 +49,7 @@ class IoPortRegion:
         try:
             self._fd = os.open(self.path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
         except OSError as exc:
-            raise HalFault(f"cannot open {self.path}: {exc.strerror}") from None
+            raise HalFault(f"cannot open {self.path}: {exc.strerror}{_permission_hint(exc)}") from None
         self.size = int(size) if size is not None else os.fstat(self._fd).st_size
 
     def _read(self, offset: int, nbytes: int) -> bytes:
@@ -151,7 +158,7 @@ class _MappedRegion(_BufferRegion):
             self._fd = os.open(self.path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
             self._map = mmap.mmap(self._fd, size, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
         except OSError as exc:
-            raise HalFault(f"cannot map {self.path}: {exc.strerror}") from None
+            raise HalFault(f"cannot map {self.path}: {exc.strerror}{_permission_hint(exc)}") from None
         except ValueError as exc:  # mmap of a file shorter than size
             raise HalFault(f"cannot map {self.path}: {exc}") from None
         super().__init__(self._map, name)

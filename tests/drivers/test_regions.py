@@ -82,3 +82,10 @@ def test_sub_region_offsets_and_bounds():
         sub.read16(0x40)
     with pytest.raises(ValueError):
         SubRegion(parent, 0x60, 0x40)
+
+
+def test_permission_errors_point_at_the_probe(tmp_path):
+    import errno as _errno
+    from pneu.drivers.regions import _permission_hint
+    assert "CAP_SYS_RAWIO" in _permission_hint(PermissionError(_errno.EPERM, "Operation not permitted"))
+    assert _permission_hint(FileNotFoundError(_errno.ENOENT, "No such file")) == ""
