@@ -229,6 +229,3 @@ class EmulatedPciHal(PciHal):
         self.cards = EmulatedCards(state_file, create=True, analog_in=analog_in, log=log)
         super().__init__(cfg, regions=self.cards.regions(), **options)
 
-    def _do_close(self) -> None:
-        super()._do_close()
-        # the emulated cards stay alive (their state is the point of a test); the file is closed on GC
