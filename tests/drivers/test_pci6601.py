@@ -167,3 +167,14 @@ def test_write_only_registers_cannot_be_read_back():
         emu.tio.read32(0x038)           # Load A of counter 0 shares no readable register
     with pytest.raises(EmulatorAccessError):
         emu.tio.write32(0x00C, 1)       # a 16-bit register written 32 bits wide
+
+
+def test_window_variants_the_emulator_accepts():
+    emu, _ = card()
+    emu.mite.write32(0x0C0, PHYS | 0x80)              # XPC's 6601 branch: window 0, no size bits
+    assert emu.window_open
+    emu.mite.write32(0x0C0, 0)
+    emu.mite.write32(0x0C4, PHYS | 0x80 | 0x0C)       # window 1 with the size code of an 8 KB BAR
+    assert not emu.window_open
+    emu.mite.write32(0x0C4, (PHYS + 0x1000) | 0x80 | 0x0B)   # another bus address
+    assert not emu.window_open

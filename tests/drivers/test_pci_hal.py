@@ -250,3 +250,19 @@ def test_open_through_sysfs_regions_centres_valves_then_fails_on_a_dead_counter_
     assert hal.state.value == "error" and "did not arm" in hal.error and hal.ao is None   # everything released
     hal.close()
     assert hal.state.value == "closed"
+
+
+def test_extended_counts_follow_a_long_random_walk_through_many_wraps(cfg):
+    hal = EmulatedPciHal(cfg, log=False)
+    hal.start()
+    rng = np.random.default_rng(11)
+    steps = rng.integers(-(2**30), 2**30, size=(300, 3))
+    steps[::7] = 2**31 - 1                    # the largest step the unwrap can tell from its opposite
+    expect = np.zeros(3, dtype=np.int64)
+    for step in steps:
+        for axis in range(3):
+            hal.cards.counter.move(axis, int(step[axis]))
+        expect += step
+        np.testing.assert_array_equal(hal.read().counts, expect)
+    assert np.abs(expect).max() > 2**33       # really went round the 32-bit register several times
+    hal.close()
