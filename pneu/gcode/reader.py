@@ -71,17 +71,23 @@ IGNORED = {
     "M300": "beep",
     "M400": "wait for moves to finish",
     "M486": "object labels",
+    "M862.1": "nozzle diameter check (Prusa)", "M862.3": "printer model check (Prusa)",
     "M900": "linear advance factor",
     "M907": "stepper current",
 }
-# Commands that carry free text after the code.
-_TEXT_COMMANDS = {"M117", "M118"}
 
 # No exponent notation: "X10E5" is X10 then E5 in G-code.
 _WORD = re.compile(r"\s*([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
 _PAIR = re.compile(r"([A-Za-z])\s*([-+]?(?:\d+\.?\d*|\.\d+))?")
 _LINE = re.compile(r"\s*(?:[A-Za-z]\s*(?:[-+]?(?:\d+\.?\d*|\.\d+))?\s*)*")
-_TEXT_HEAD = re.compile(r"\s*(?:[Nn]\s*\d+\s*)?[Mm]\s*(\d+)(?:\s|$)")
+# The command word (after an optional N line number): G1, M104, G38.2, M862.3, T0.
+_HEAD = re.compile(r"\s*(?:[Nn]\s*\d+\s*)?([GMTgmt])\s*(\d+)(?:\.(\d+))?")
+_LINE_NUMBER_ONLY = re.compile(r"\s*[Nn]\s*\d+\s*")
+_FREE_TEXT = {"M117", "M118", "M862.1", "M862.3"}  # parameters are text or quoted strings
+_SECOND_COMMAND = re.compile(r"[GgMm]\s*\d")
+_MODAL_ONLY = {"G17", "G90", "G91", "M82", "M83"}
+# Commands dispatch() interprets (T codes are checked there too).
+_HANDLED = {"G0", "G1", "G2", "G3", "G17", "G18", "G19", "G20", "G28", "G90", "G91", "G92", "M82", "M83"}
 _MARKER = re.compile(r";\s*pneu-([a-z]+)\s*:\s*(.*)$")
 
 
@@ -124,6 +130,7 @@ class _Parser:
         self.pneu_frame = False
         self.ignored = Counter()
         self.homes = 0
+        self.moves_unplaced = 0  # moves while X, Y or Z was still unknown (start G-code): no points
         self.layer_marks = 0
         self.layer_z_marks: list[float] = []
         self.type_now = None
@@ -148,23 +155,21 @@ class _Parser:
             code = self._strip_parens(code, line_no).strip()
         if not code or code == "%":
             return
-        head = _TEXT_HEAD.match(code)
-        if head and f"M{int(head.group(1))}" in _TEXT_COMMANDS:
-            self.ignored[f"M{int(head.group(1))}"] += 1
-            return
-        words = self._words(code, line_no)
-        if words and words[0][0] == "N":
-            words = words[1:]
-        if not words:
-            return
-        letter, value = words[0]
-        if letter not in "GMT" or value is None:
+        head = _HEAD.match(code)
+        if not head:
+            if _LINE_NUMBER_ONLY.fullmatch(code):
+                return
             self.fail(line_no, f"expected a G, M or T command, got {code!r}")
-        num = float(value)
-        if num != int(num):
-            self.fail(line_no, f"unsupported command {letter}{value}")
-        cmd = f"{letter}{int(num)}"
-        self.dispatch(cmd, words[1:], line_no, code)
+        letter, major, minor = head.group(1).upper(), int(head.group(2)), head.group(3)
+        cmd = f"{letter}{major}" + (f".{minor}" if minor is not None else "")
+        if cmd in IGNORED:
+            if cmd not in _FREE_TEXT and _SECOND_COMMAND.search(code, head.end()):
+                self.fail(line_no, f"one command per line, got {code!r}")
+            self.ignored[cmd] += 1  # its parameters (free text, quoted strings) are not read
+            return
+        if cmd not in _HANDLED and letter != "T":
+            self.fail(line_no, f"unsupported command {cmd} in {code!r}")
+        self.dispatch(cmd, self._words(code[head.end():], line_no), line_no, code)
 
     def _strip_parens(self, code: str, line_no: int) -> str:
         out, depth = [], 0
@@ -196,10 +201,8 @@ class _Parser:
         return body
 
     def _words(self, code: str, line_no: int):
-        if _LINE.fullmatch(code):  # fast path: the whole line is letter-number words
-            words = [(letter.upper(), val or None) for letter, val in _PAIR.findall(code)]
-            if all(val is not None or letter in "GMTN" for letter, val in words):
-                return words
+        if _LINE.fullmatch(code):  # fast path: the whole line is letter[number] words
+            return [(letter.upper(), val or None) for letter, val in _PAIR.findall(code)]
         return self._words_checked(code, line_no)
 
     def _words_checked(self, code: str, line_no: int):
@@ -214,8 +217,6 @@ class _Parser:
                 self.fail(line_no, f"malformed G-code near {rest[:20]!r}")
             letter = m.group(1).upper()
             val = m.group(2)
-            if val is None and letter not in "GMTN" and m.end() < n and not code[m.end()].isspace():
-                self.fail(line_no, f"malformed number after {letter} in {code.strip()!r}")
             words.append((letter, val))
             i = m.end()
         return words
@@ -302,6 +303,13 @@ class _Parser:
 
     # ------------------------------------------------------------------ commands
     def dispatch(self, cmd: str, words, line_no: int, code: str) -> None:
+        if cmd in _MODAL_ONLY and words:
+            letter, val = words[0]
+            self.fail(line_no, f"{cmd} takes no parameters, got {letter}{val or ''} (one command per line)")
+        if cmd == "G28":
+            for letter, val in words:
+                if letter not in "XYZW":
+                    self.fail(line_no, f"G28: unsupported word {letter}{val or ''}")
         if cmd in ("G0", "G1"):
             self.linear(words, line_no)
         elif cmd in ("G2", "G3"):
@@ -328,14 +336,14 @@ class _Parser:
             pass  # the single extruder
         elif cmd.startswith("T"):
             self.fail(line_no, f"{cmd}: tool change; the rig has one extruder (T0)")
-        elif cmd in IGNORED:
-            self.ignored[cmd] += 1
         else:
             self.fail(line_no, f"unsupported command {cmd} in {code.strip()!r}")
 
     def _values(self, words, allowed: str, line_no: int, cmd: str) -> dict:
         vals = {}
         for letter, val in words:
+            if letter in "GMTN":
+                self.fail(line_no, f"one command per line: {cmd} followed by {letter}{val or ''}")
             if letter not in allowed:
                 self.fail(line_no, f"{cmd}: unsupported word {letter}{val or ''}")
             if val is None:
@@ -410,9 +418,11 @@ class _Parser:
         if None in start:
             if adv > 0 and any(a is not None for a in tgt):
                 self.fail(line_no, "extruding move from a position the file never set (no X, Y and Z yet)")
-            if known:
+            if known:  # the first fully known position: where the job starts
                 self.moves.add(tgt, 2, self.feed_mm_s, line_no)
                 self.anchored = True
+            else:
+                self.moves_unplaced += 1
             return
         disp = math.dist(start, tgt)
         kind = 1 if (adv > 0 and disp > ZERO_MOVE_MM) else 0
@@ -453,6 +463,7 @@ class _Builder:
         self.layers: list[Layer] = []
         self.lines: list[list[list[int]]] = []  # per layer, per segment, per point
         self.cursor = None  # (point, line) where the next segment starts
+        self.dropped_trailing = 0  # travel moves after the last print (parking, end G-code)
 
     def new_layer(self, z: float) -> None:
         self.layers.append(Layer(z, []))
@@ -517,6 +528,7 @@ def _build_slicer(mv: _Moves, parser: _Parser) -> _Builder:
         pending = []
         b.add_move("print", mv.feed[i], p, mv.line[i])
     b.finish()
+    b.dropped_trailing = len(kinds) - 1 - last
     return b
 
 
@@ -559,6 +571,8 @@ def _build_pneu(mv: _Moves, parser: _Parser) -> tuple[_Builder, str | None, floa
             b.add_point(p, mv.line[i])
         elif b.layers:
             raise InputError(f"{src}:{mv.line[i]}: move outside a ';pneu-segment:'")
+        elif mv.kind[i] == 1:
+            raise InputError(f"{src}:{mv.line[i]}: extruding move before the first ';pneu-segment:'")
         pos = (p, mv.line[i])
     if not b.layers or not any(layer.segments for layer in b.layers):
         raise InputError(f"{src}: pneu G-code without layers or segments")
@@ -637,6 +651,8 @@ def parse_text(text: str, cfg, source: str = "gcode", arc_tolerance_mm: float = 
         "arc_tolerance_mm": arc_tolerance_mm,
         "slicer_layer_marks": parser.layer_marks,
         "homes_ignored": parser.homes,
+        "moves_before_position_known": parser.moves_unplaced,
+        "trailing_travel_dropped": b.dropped_trailing,
         "ignored": dict(sorted(parser.ignored.items())),
         "print_length_by_type_mm": {k: round(v, 6) for k, v in sorted(parser.print_by_type.items())},
     }})

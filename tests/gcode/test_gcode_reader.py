@@ -260,7 +260,7 @@ BAD = [
     ("G1 X0 Y0 Z0.3\nG1 X1 E1\nG5 X2\n", 3, "unsupported command G5"),
     ("G1 X0 Y0 Z0.3\nM999\n", 2, "unsupported command M999"),
     ("G1 X0 Y0 Z0.3\nG1 X1.2.3 E1\n", 2, "malformed G-code near '.3 E1'"),
-    ("G1 X0 Y0 Z0.3\nG1 Xabc E1\n", 2, "malformed number after X"),
+    ("G1 X0 Y0 Z0.3\nG1 Xabc E1\n", 2, "G1: X without a number"),
     ("G1 X0 Y0 Z0.3\nG1 X1 E1 Q4\n", 2, "unsupported word Q4"),
     ("G1 X0 Y0 Z0.3\nG1 X1 X2 E1\n", 2, "X given twice"),
     ("N1 G1 X0 Y0 Z0.3*99\n", 1, "checksum mismatch"),
@@ -318,3 +318,27 @@ def test_read_errors(tmp_path, cfg):
     p.write_bytes(b"G1 X0\xff\xfe\n")
     with pytest.raises(InputError, match="not a text G-code file"):
         reader.read(p, cfg)
+
+
+def test_start_and_end_gcode_accounting(real_jobs):
+    # PrusaSlicer: "G1 Z5", "G1 Z.3", "G1 Z.7" move before X/Y are known; the end G-code's lift after
+    # the last print is dropped (its "G28 X0" is ignored, like the start's "G28")
+    g = real_jobs["plate_prusa.gcode"].stats["gcode"]
+    assert (g["moves_before_position_known"], g["trailing_travel_dropped"], g["homes_ignored"]) == (3, 1, 2)
+    # Cura: "G1 Z15.0" and "G1 F600 Z1.3" before "G0 ... X94.623 Y94.349 Z1.3"; nothing moves after the last print
+    g = real_jobs["lbracket_cura.gcode"].stats["gcode"]
+    assert (g["moves_before_position_known"], g["trailing_travel_dropped"], g["homes_ignored"]) == (2, 0, 2)
+
+
+def test_prusa_printer_checks_and_free_text_are_ignored(cfg):
+    text = 'M862.3 P "MK3S"\nM862.1 P0.4\nM117 G1 X5 is only text\nM201 X1000 Y1000\nN7\n' \
+           "g1 x0 y0 z0.3 f600\nG28 X Y\nG01 X10 E1\n"
+    job = reader.parse_text(text, cfg, "prusa")
+    assert job.stats["gcode"]["ignored"] == {"M117": 1, "M201": 1, "M862.1": 1, "M862.3": 1}
+    assert len(job.layers[0].segments[0].points) == 2
+
+
+@pytest.mark.parametrize("line", ["G90 G21", "G21 G90", "G1 X1 G90 E1", "M82 E0"])
+def test_one_command_per_line(line, cfg):
+    with pytest.raises(InputError, match=r"^c.gcode:2: .*(one command per line|takes no parameters)"):
+        reader.parse_text(f"G1 X0 Y0 Z0.3\n{line}\nG1 X5 E1\n", cfg, "c.gcode")
