@@ -186,9 +186,12 @@ class FileRegion(_MappedRegion):
 
     def __init__(self, path: str, size: int, create: bool = False):
         if create:
-            with open(path, "ab") as fh:
-                if os.fstat(fh.fileno()).st_size < size:
-                    fh.truncate(size)
+            try:
+                with open(path, "ab") as fh:
+                    if os.fstat(fh.fileno()).st_size < size:
+                        fh.truncate(size)
+            except OSError as exc:
+                raise HalFault(f"cannot create register file {path}: {exc.strerror}") from None
         elif not os.path.exists(path):
             raise HalFault(f"{path}: no such register file")
         super().__init__(path, size, str(path))

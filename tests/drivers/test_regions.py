@@ -89,3 +89,8 @@ def test_permission_errors_point_at_the_probe(tmp_path):
     from pneu.drivers.regions import _permission_hint
     assert "CAP_SYS_RAWIO" in _permission_hint(PermissionError(_errno.EPERM, "Operation not permitted"))
     assert _permission_hint(FileNotFoundError(_errno.ENOENT, "No such file")) == ""
+
+
+def test_file_region_in_a_missing_directory_is_a_fault(tmp_path):
+    with pytest.raises(HalFault, match="cannot create register file .*: No such file or directory"):
+        FileRegion(str(tmp_path / "no" / "dir.bin"), 64, create=True)
