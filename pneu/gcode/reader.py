@@ -6,7 +6,7 @@ Contract (docs/gcode.md):
   :class:`pneu.errors.InputError` whose one-line message starts ``<source>:<line>:`` (1-based file line).
 - Supported: G0/G1 (X Y Z E F), G2/G3 arcs in XY with I/J or R (linearized within
   ``arc_tolerance_mm``), G90/G91, M82/M83 (Marlin semantics: M82/M83 override G90/G91 for E), G92
-  (any axis, no words = all zero), G21, N line numbers and ``*`` checksums, ``;`` and ``( )`` comments,
+  (any of X Y Z E; a bare G92 differs between firmwares and is refused), G21, N line numbers and ``*`` checksums, ``;`` and ``( )`` comments,
   PrusaSlicer/Slic3r/Cura layer and type comments. The harmless commands in :data:`IGNORED` are
   skipped and counted; anything else (G20 inches, unknown G/M codes, malformed numbers) is refused.
 - G28 (home) does not move and does not change the tracked position: the rig homes itself before a
@@ -35,7 +35,7 @@ import math
 import os
 import re
 from collections import Counter
-from dataclasses import dataclass, field
+from array import array
 from pathlib import Path
 
 import numpy as np
@@ -91,31 +91,38 @@ _HANDLED = {"G0", "G1", "G2", "G3", "G17", "G18", "G19", "G20", "G28", "G90", "G
 _MARKER = re.compile(r";\s*pneu-([a-z]+)\s*:\s*(.*)$")
 
 
-@dataclass
 class _Moves:
-    """The moves of a file, flat: end point, kind, feed, source line; markers by move index."""
+    """The moves of a file, flat and compact (8 bytes a number): end point, kind, feed (NaN = none),
+    source line; markers by move index."""
 
-    x: list = field(default_factory=list)
-    y: list = field(default_factory=list)
-    z: list = field(default_factory=list)
-    kind: list = field(default_factory=list)  # 0 travel, 1 print, 2 anchor (first known position)
-    feed: list = field(default_factory=list)  # mm/s or None
-    line: list = field(default_factory=list)
-    markers: list = field(default_factory=list)  # (move index, name, value, line)
+    def __init__(self, max_moves: int, source: str):
+        self.x, self.y, self.z = array("d"), array("d"), array("d")
+        self.kind = array("b")  # 0 travel, 1 print, 2 anchor (first known position)
+        self.feed = array("d")  # mm/s, NaN before any F
+        self.line = array("q")
+        self.markers: list = []  # (move index, name, value, line)
+        self.max_moves = max_moves
+        self.source = source
 
     def add(self, p, kind, feed, line):
         self.x.append(p[0])
         self.y.append(p[1])
         self.z.append(p[2])
         self.kind.append(kind)
-        self.feed.append(feed)
+        self.feed.append(math.nan if feed is None else feed)
         self.line.append(line)
+        if len(self.kind) > self.max_moves:
+            raise InputError(f"{self.source}:{line}: more moves than limits.max_job_points ({self.max_moves})")
+
+    def feed_at(self, i: int):
+        f = self.feed[i]
+        return None if f != f else f
 
 
 class _Parser:
     """Modal G-code state and the per-line interpreter."""
 
-    def __init__(self, source: str, max_speed_mm_s: float, arc_tolerance_mm: float):
+    def __init__(self, source: str, max_speed_mm_s: float, arc_tolerance_mm: float, max_moves: int):
         self.source = source
         self.max_speed_mm_s = max_speed_mm_s
         self.arc_tolerance_mm = arc_tolerance_mm
@@ -126,7 +133,7 @@ class _Parser:
         self.e_mode = None  # None: follow G90/G91; "abs" (M82) / "rel" (M83)
         self.feed_mm_s = None
         self.anchored = False
-        self.moves = _Moves()
+        self.moves = _Moves(max_moves, source)
         self.pneu_frame = False
         self.ignored = Counter()
         self.homes = 0
@@ -493,10 +500,9 @@ class _Builder:
 
 def _build_slicer(mv: _Moves, parser: _Parser) -> _Builder:
     kinds = mv.kind
-    prints = [i for i, k in enumerate(kinds) if k == 1]
-    if not prints:
+    if 1 not in kinds:
         raise InputError(f"{parser.source}: no print moves (no move advances E): nothing to print")
-    last = prints[-1]
+    last = len(kinds) - 1 - kinds[::-1].index(1)
     start = kinds.index(2)  # a print needs a known start, so an anchor precedes it
     b = _Builder()
     b.cursor = ((mv.x[start], mv.y[start], mv.z[start]), mv.line[start])
@@ -509,7 +515,7 @@ def _build_slicer(mv: _Moves, parser: _Parser) -> _Builder:
             continue  # no motion: adds no point
         z_start, prev = prev[2], p
         if kinds[i] == 0:
-            pending.append((mv.feed[i], p, mv.line[i]))
+            pending.append((mv.feed_at(i), p, mv.line[i]))
             continue
         z = p[2]
         # A horizontal print at a new Z starts a layer; a climbing print (vase spiral, helical arc)
@@ -526,7 +532,7 @@ def _build_slicer(mv: _Moves, parser: _Parser) -> _Builder:
         for feed, q, ln in pending:
             b.add_move("travel", feed, q, ln)
         pending = []
-        b.add_move("print", mv.feed[i], p, mv.line[i])
+        b.add_move("print", mv.feed_at(i), p, mv.line[i])
     b.finish()
     b.dropped_trailing = len(kinds) - 1 - last
     return b
@@ -626,7 +632,7 @@ def _check_rig(job: Job, b: _Builder, cfg, source: str, offset: np.ndarray, kin=
 def parse_text(text: str, cfg, source: str = "gcode", arc_tolerance_mm: float = ARC_TOLERANCE_MM,
                kin=None) -> Job:
     """Parse G-code text into a job placed in the rig frame and checked against the rig."""
-    parser = _Parser(source, cfg.limits.max_speed_mm_s, arc_tolerance_mm)
+    parser = _Parser(source, cfg.limits.max_speed_mm_s, arc_tolerance_mm, cfg.limits.max_job_points)
     if text.startswith("\ufeff"):
         text = text[1:]
     for line_no, raw in enumerate(text.splitlines(), start=1):
@@ -649,7 +655,8 @@ def parse_text(text: str, cfg, source: str = "gcode", arc_tolerance_mm: float = 
         "slicer": parser.slicer,
         "offset_mm": [float(v) for v in offset],
         "arc_tolerance_mm": arc_tolerance_mm,
-        "slicer_layer_marks": parser.layer_marks,
+        "slicer_layer_marks": parser.layer_marks,  # ;LAYER_CHANGE (Prusa) or ;LAYER:n (Cura) comments
+        "slicer_layer_z_mm": parser.layer_z_marks,  # ;Z: comments (PrusaSlicer), slicer frame
         "homes_ignored": parser.homes,
         "moves_before_position_known": parser.moves_unplaced,
         "trailing_travel_dropped": b.dropped_trailing,

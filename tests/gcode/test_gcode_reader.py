@@ -342,3 +342,11 @@ def test_prusa_printer_checks_and_free_text_are_ignored(cfg):
 def test_one_command_per_line(line, cfg):
     with pytest.raises(InputError, match=r"^c.gcode:2: .*(one command per line|takes no parameters)"):
         reader.parse_text(f"G1 X0 Y0 Z0.3\n{line}\nG1 X5 E1\n", cfg, "c.gcode")
+
+
+def test_point_limit_stops_reading_at_the_line(cfg):
+    small = cfg.with_overrides({"limits": {"max_job_points": 3}})
+    text = "G1 X0 Y0 Z0.3\nG1 X1 E1\nG1 X2 E2\nG1 X3 E3\nG1 X4 E4\n"
+    with pytest.raises(InputError, match=r"^lim.gcode:4: more moves than limits.max_job_points \(3\)"):
+        reader.parse_text(text, small, "lim.gcode")
+    assert len(reader.parse_text(text, cfg, "lim.gcode").layers[0].segments[0].points) == 5
