@@ -1,0 +1,688 @@
+"""The API process of pneud: ZeroMQ command and telemetry sockets, job queue, preparation, journal.
+
+It owns everything that may be slow (JSON, validation, trajectory building, files, sockets) and talks to
+the loop process only through shared memory (:mod:`pneu.daemon.shm`): commands through the mailbox,
+the prepared path streamed into the path ring ahead of the loop's index, and the loop's samples pulled
+from the telemetry ring into the job's telemetry file. Job parsing, validation and trajectory building
+run in a worker thread so the command socket keeps answering meanwhile; the reply to ``submit`` is
+sent when validation ends (ROUTER sockets allow a late reply to one client while answering others).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import queue
+import shutil
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import zmq
+
+from pneu.daemon import protocol as P
+from pneu.daemon import rt
+from pneu.daemon import shm as S
+from pneu.daemon.endpoints import ipc_path
+from pneu.daemon.jobs import JobQueue
+from pneu.daemon.states import Cmd, Fault, Refusal, State, fault_message
+from pneu.daemon.telemetry import TelemetryWriter
+from pneu.errors import UserError
+
+REFUSAL_TEXT = {
+    Refusal.WRONG_STATE: ("wrong_state", "not allowed in state {state}"),
+    Refusal.NOT_HOMED: ("not_homed", "the rig is not homed: run `pneuctl home`"),
+    Refusal.BAD_ARGS: ("bad_args", "the loop refused the arguments"),
+    Refusal.NOT_AT_START: ("wrong_state", "the rig is still moving"),
+}
+CHUNK = 8192  # path samples streamed per top-up
+
+
+def log(msg: str) -> None:
+    print(f"pneud: {msg}", file=sys.stderr, flush=True)
+
+
+def _clean(o):
+    """JSON-safe copy: NaN/inf -> None, numpy scalars -> Python."""
+    if isinstance(o, dict):
+        return {k: _clean(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_clean(v) for v in o]
+    if isinstance(o, np.generic):
+        o = o.item()
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
+class LoopGone(RuntimeError):
+    pass
+
+
+class Run:
+    """The job being executed: its path pieces, telemetry file and tracking statistics."""
+
+    def __init__(self, rec, pieces, traj_id, layer_offset, writer):
+        self.rec = rec
+        self.pieces = pieces
+        self.offsets = np.cumsum([0] + [p.n for p in pieces])
+        self.total = int(self.offsets[-1])
+        self.traj_id = traj_id
+        self.layer_offset = layer_offset
+        self.writer = writer
+        self.written = 0
+        self.t_start = None
+        self.err_max = np.zeros(3)
+        self.err_sq = np.zeros(3)
+        self.err_n = 0
+        self.print_err_max = np.zeros(3)
+        self.last_layer = -1
+        self.last_segment = -1
+
+
+class Daemon:
+    def __init__(self, cfg, hal_name: str, hal_options: dict, virtual: bool, command_ep: str,
+                 telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best"):
+        self.cfg = cfg
+        self.hal_name = hal_name
+        self.hal_options = hal_options
+        self.scheme = scheme
+        self.virtual = virtual
+        self.command_ep = command_ep
+        self.telemetry_ep = telemetry_ep
+        self.runtime_dir = Path(runtime_dir)
+        self.period_s = cfg.control.period_s
+        ring_n = int(round(cfg.daemon.telemetry_ring_s / self.period_s))
+        self.sh = S.Shared(ring_n, 1 << 16)
+        self.queue = JobQueue(state_dir)
+        self.prepared: dict[int, tuple] = {}
+        self.run: Run | None = None
+        self.traj_seq = 0
+        self.tel_read = 0
+        self.tel_drops = 0
+        self.last_row = np.zeros(len(S.TEL_FIELDS))
+        self.stream = False
+        self.stop = False
+        self.proc = None
+        self.work: queue.Queue = queue.Queue()
+        self.done: queue.Queue = queue.Queue()
+        self.validating = 0
+        self.kin = None
+        self.requests = 0
+        self.errors = 0
+
+    # ------------------------------------------------------------------ start / stop
+    def start(self) -> None:
+        import multiprocessing as mp
+        from pneu.daemon.loop import rt_main
+        from pneu.kinematics import DeltaKinematics
+
+        self.kin = DeltaKinematics.from_config(self.cfg)
+        # fork before any socket or thread exists in this process (zmq contexts do not survive a fork)
+        ctx = mp.get_context("fork")
+        self.proc = ctx.Process(target=rt_main, name="pneud-loop",
+                                args=(self.cfg, self.sh, self.hal_name, self.hal_options, self.virtual, os.getpid(),
+                                      self.scheme))
+        self.proc.start()
+        t_end = time.monotonic() + 60.0
+        while self.sh.ctl[S.CTL_RT_RUNNING] != 1:
+            if not self.proc.is_alive():
+                raise UserError(f"the loop process failed to start (hal {self.hal_name!r}); see the log above")
+            if time.monotonic() > t_end:
+                raise UserError("the loop process did not start within 60 s")
+            time.sleep(0.01)
+        self.zctx = zmq.Context()
+        self.cmd = self.zctx.socket(zmq.ROUTER)
+        self.cmd.setsockopt(zmq.MAXMSGSIZE, self.cfg.daemon.max_message_bytes)
+        self.cmd.setsockopt(zmq.LINGER, 0)
+        self.cmd.setsockopt(zmq.ROUTER_HANDOVER, 1)
+        self.pub = self.zctx.socket(zmq.PUB)
+        self.pub.setsockopt(zmq.LINGER, 0)
+        self.pub.setsockopt(zmq.SNDHWM, 2000)
+        for sock, ep in ((self.cmd, self.command_ep), (self.pub, self.telemetry_ep)):
+            path = ipc_path(ep)
+            if path is not None:
+                path.parent.mkdir(parents=True, exist_ok=True, mode=0o770)
+                if path.exists():
+                    self._check_not_running(path)
+                    path.unlink()
+            try:
+                sock.bind(ep)
+            except zmq.ZMQError as exc:
+                raise UserError(f"cannot listen on {ep}: {exc}") from None
+            if path is not None:
+                os.chmod(path, 0o660)  # owner and group (e.g. "pneu") only
+        self.worker = threading.Thread(target=self._worker, name="pneud-prepare", daemon=True)
+        self.worker.start()
+        sys.setswitchinterval(0.001)  # the preparation thread must yield the GIL to the socket quickly
+        rt.sd_notify("READY=1\nSTATUS=listening on " + self.command_ep)
+        log(f"listening on {self.command_ep} (telemetry {self.telemetry_ep}), state dir {self.queue.dir}")
+
+    def _check_not_running(self, path: Path) -> None:
+        probe = self.zctx.socket(zmq.REQ)
+        probe.setsockopt(zmq.LINGER, 0)
+        probe.setsockopt(zmq.RCVTIMEO, 300)
+        probe.connect(f"ipc://{path}")
+        try:
+            probe.send(P.request("ping"))
+            probe.recv()
+            raise UserError(f"another pneud already answers on ipc://{path}")
+        except zmq.Again:
+            pass  # a stale socket file from a crashed daemon
+        finally:
+            probe.close()
+
+    def close(self) -> None:
+        if self.run is not None:
+            rec = self.run.rec
+            self._finish_run("interrupted", f"interrupted at layer {rec.layer} of {rec.layers} (daemon stopped); "
+                                            f"resume with: pneuctl jobs --resume {rec.id}")
+        if self.proc is not None:
+            self.sh.ctl[S.CTL_STOP] = 1
+            self.proc.join(5.0)
+            if self.proc.is_alive():
+                self.proc.terminate()
+                self.proc.join(2.0)
+        for name in ("cmd", "pub"):
+            sock = getattr(self, name, None)
+            if sock is not None:
+                sock.close()
+        if getattr(self, "zctx", None) is not None:
+            self.zctx.term()
+        for ep in (self.command_ep, self.telemetry_ep):
+            path = ipc_path(ep)
+            if path is not None and path.exists():
+                path.unlink()
+        rt.sd_notify("STOPPING=1")
+
+    # ------------------------------------------------------------------ mailbox
+    def send_cmd(self, cmd: Cmd, *args: float, timeout_s: float = 2.0) -> int:
+        sh = self.sh
+        for i, a in enumerate(args):
+            sh.args[i] = a
+        sh.ctl[S.CTL_CMD_CODE] = int(cmd)
+        seq = int(sh.ctl[S.CTL_CMD_SEQ]) + 1
+        sh.ctl[S.CTL_CMD_SEQ] = seq
+        t_end = time.monotonic() + timeout_s
+        while sh.ctl[S.CTL_CMD_ACK] != seq:
+            if time.monotonic() > t_end or not self.proc.is_alive():
+                raise LoopGone("the loop did not take the command")
+            time.sleep(0.0001)
+        return int(sh.ctl[S.CTL_CMD_RESULT])
+
+    def state(self) -> State:
+        return State(int(self.sh.status[S.S["state"]]))
+
+    # ------------------------------------------------------------------ serving
+    def serve(self) -> int:
+        poller = zmq.Poller()
+        poller.register(self.cmd, zmq.POLLIN)
+        next_status = time.monotonic()
+        status_dt = 1.0 / self.cfg.daemon.status_rate_hz
+        wd = rt.watchdog_interval_s()
+        next_wd = time.monotonic()
+        last_tick = -1
+        rc = 0
+        while not self.stop:
+            events = dict(poller.poll(2))
+            if self.cmd in events:
+                for _ in range(64):  # drain a burst, but keep servicing the rings
+                    try:
+                        frames = self.cmd.recv_multipart(zmq.NOBLOCK, copy=True)
+                    except zmq.Again:
+                        break
+                    self._handle(frames)
+            self._drain_worker()
+            self._pump_telemetry()
+            self._feed_path()
+            self._supervise_jobs()
+            now = time.monotonic()
+            if now >= next_status:
+                next_status = now + status_dt
+                self.pub.send_multipart([b"status", json.dumps(_clean(self.status()), separators=(",", ":")).encode()])
+            if not self.proc.is_alive():
+                log("FATAL: the loop process died; outputs were made safe by its exit path")
+                self._emergency_safe()
+                rc = 1
+                break
+            if wd is not None and now >= next_wd:
+                tick = int(self.sh.status[S.S["tick"]])
+                if tick != last_tick:  # ping systemd only while the loop is really ticking
+                    rt.sd_notify("WATCHDOG=1")
+                    last_tick = tick
+                next_wd = now + wd
+        return rc
+
+    def _emergency_safe(self) -> None:
+        """The loop died: for real hardware run the independent safe-state helper as well."""
+        if self.hal_name != "sim" and shutil.which("pneu-safe"):
+            subprocess.call(["pneu-safe"])
+
+    def _handle(self, frames: list[bytes]) -> None:
+        self.requests += 1
+        if len(frames) < 3 or frames[1] != b"":
+            # a DEALER without the empty delimiter, or junk: answer on the same route if we can
+            if len(frames) >= 2:
+                self.cmd.send_multipart([frames[0], b"", P.reply_error(None, "bad_envelope",
+                                                                     "expected [empty delimiter, request]")])
+            self.errors += 1
+            return
+        ident, body, extra = frames[0], frames[2], frames[3:]
+        try:
+            rid, cmd, args = P.parse_request(body)
+            result = self._dispatch(ident, rid, cmd, args, extra)
+            if result is None:  # reply deferred (submit)
+                return
+            reply = P.reply_ok(rid, _clean(result))
+        except P.ProtocolError as exc:
+            self.errors += 1
+            reply = P.reply_error(getattr(exc, "rid", None), exc.code, exc.message)
+        except LoopGone as exc:
+            reply = P.reply_error(None, "internal", str(exc))
+        self.cmd.send_multipart([ident, b"", reply])
+
+    def _motion(self, cmd: Cmd, *args) -> dict:
+        res = self.send_cmd(cmd, *args)
+        if res != Refusal.OK:
+            code, text = REFUSAL_TEXT[Refusal(res)]
+            raise P.ProtocolError(code, f"{cmd.name.lower()}: " + text.format(state=self.state().name))
+        return {"state": self.state().name}
+
+    def _dispatch(self, ident, rid, cmd: str, args: dict, extra: list[bytes]):
+        if cmd == "ping":
+            return {"pong": True, "pid": os.getpid()}
+        if cmd == "status":
+            return self.status()
+        if cmd == "jobs":
+            return {"jobs": self.queue.listing()}
+        if cmd == "submit":
+            return self._submit(ident, rid, args, extra)
+        if cmd == "resume_job":
+            return self._resume_job(ident, rid, args)
+        if cmd == "cancel":
+            rec = self.queue.get(args["job_id"])
+            if rec is None:
+                raise P.ProtocolError("not_found", f"no job {args['job_id']}")
+            if rec.state not in ("queued", "preparing", "validating"):
+                raise P.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; abort a running job instead")
+            self.queue.update(rec, state="cancelled", finished_utc=time.time())
+            self.prepared.pop(rec.id, None)
+            return {"job_id": rec.id, "state": rec.state}
+        if cmd == "home":
+            if self.run is not None:
+                raise P.ProtocolError("wrong_state", "home: a job is running")
+            return self._motion(Cmd.HOME)
+        if cmd == "enable":
+            return self._motion(Cmd.ENABLE)
+        if cmd == "disable":
+            return self._motion(Cmd.DISABLE)
+        if cmd == "pause":
+            return self._motion(Cmd.PAUSE)
+        if cmd == "resume":
+            return self._motion(Cmd.RESUME)
+        if cmd == "abort":
+            return self._motion(Cmd.ABORT)
+        if cmd == "estop":
+            return self._motion(Cmd.ESTOP)
+        if cmd == "reset":
+            return self._motion(Cmd.RESET)
+        if cmd == "override":
+            return self._motion(Cmd.OVERRIDE, float(args["factor"]))
+        if cmd == "move":
+            y = np.asarray(args["y_mm"], dtype=float)
+            lim = self.cfg.limits
+            if (y < lim.soft_min_y_mm).any() or (y > lim.soft_max_y_mm).any():
+                raise P.ProtocolError("bad_args", f"move: y_mm must lie in [{lim.soft_min_y_mm:g}, "
+                                                  f"{lim.soft_max_y_mm:g}] mm")
+            if not self.kin.reachable(self.kin.forward_pistons(y, check=False)):
+                raise P.ProtocolError("bad_args", "move: the target pose is not reachable")
+            return self._motion(Cmd.MOVE, *y)
+        if cmd == "stream":
+            self.stream = bool(args["on"])
+            return {"stream": self.stream, "endpoint": self.telemetry_ep}
+        if cmd == "shutdown":
+            self.stop = True
+            return {"stopping": True}
+        raise P.ProtocolError("unknown_command", cmd)
+
+    # ------------------------------------------------------------------ jobs
+    def _submit(self, ident, rid, args, extra):
+        sources = [k for k in ("path", "job") if k in args] + (["frame"] if extra else [])
+        if len(sources) != 1:
+            raise P.ProtocolError("bad_args", "submit: give exactly one of args.path, args.job or a second frame")
+        if len(self.queue.records) and sum(r.state in ("validating", "preparing", "queued")
+                                           for r in self.queue.records) >= 16:
+            raise P.ProtocolError("queue_full", "submit: 16 jobs are already waiting")
+        name = args.get("name") or (Path(args["path"]).stem if "path" in args else "job")
+        rec = self.queue.new(name)
+        if "start_layer" in args:
+            rec.start_layer = int(args["start_layer"])
+        rec.speed_scale = float(args.get("speed_scale", 1.0))
+        source = args.get("path") if "path" in args else (args["job"] if "job" in args else extra[0])
+        self.validating += 1
+        self.work.put((rec, source, ident, rid))
+        return None
+
+    def _resume_job(self, ident, rid, args):
+        old = self.queue.get(args["job_id"])
+        if old is None:
+            raise P.ProtocolError("not_found", f"no job {args['job_id']}")
+        if old.state not in ("interrupted", "failed", "aborted"):
+            raise P.ProtocolError("wrong_state", f"job {old.id} is {old.state}; only interrupted, failed or "
+                                                 "aborted jobs resume")
+        layer = int(args.get("layer", max(old.layer, 1)))
+        if layer > old.layers:
+            raise P.ProtocolError("bad_args", f"resume_job: job {old.id} has {old.layers} layers")
+        path = self.queue.job_file(old.id)
+        if not path.exists():
+            raise P.ProtocolError("not_found", f"job {old.id}: its stored job file is gone")
+        rec = self.queue.new(old.name)
+        rec.start_layer = layer
+        rec.resumed_from = old.id
+        rec.speed_scale = old.speed_scale
+        self.validating += 1
+        self.work.put((rec, str(path), ident, rid))
+        return None
+
+    def _worker(self) -> None:
+        """Validation and trajectory preparation, off the socket's and the loop's way."""
+        from pneu import job as jobmod
+        from pneu.control import trajectory
+
+        while True:
+            rec, source, ident, rid = self.work.get()
+            try:
+                maxp = self.cfg.limits.max_job_points
+                if isinstance(source, bytes):
+                    job = jobmod.loads(source.decode("utf-8", errors="replace"), f"job {rec.id}", maxp)
+                    raw = source
+                elif isinstance(source, dict):
+                    job = jobmod.from_dict(source, f"job {rec.id}", maxp)
+                    raw = None
+                else:
+                    job = jobmod.load(source, maxp)
+                    raw = Path(source).read_bytes()
+                jobmod.check_against_rig(job, self.kin, self.cfg.limits)
+                if rec.start_layer > len(job.layers):
+                    raise UserError(f"job {rec.id}: start layer {rec.start_layer} beyond its {len(job.layers)} layers")
+                dest = self.queue.job_file(rec.id)
+                if raw is not None:
+                    tmp = dest.with_suffix(".tmp")
+                    with open(tmp, "wb") as fh:
+                        fh.write(raw)
+                        fh.flush()
+                        os.fsync(fh.fileno())
+                    os.replace(tmp, dest)
+                else:
+                    jobmod.save(job, dest)
+                self.done.put(("valid", rec, ident, rid, job))
+            except (UserError, ValueError, OSError) as exc:
+                self.done.put(("invalid", rec, ident, rid, str(exc)))
+                continue
+            except Exception as exc:  # a bug must not kill the worker thread
+                self.done.put(("invalid", rec, ident, rid, f"internal error: {type(exc).__name__}: {exc}"))
+                continue
+            try:
+                first = rec.start_layer - 1
+                part = jobmod.Job(job.name, job.layers[first:], job.cell_mm) if first else job
+                traj = trajectory.build(part, self.cfg, self.kin, speed_scale=rec.speed_scale)
+                if abs(traj.period_s - self.period_s) > 1e-12:
+                    raise UserError(f"trajectory period {traj.period_s} s differs from the loop's {self.period_s} s")
+                self.done.put(("prepared", rec, None, None, traj))
+            except Exception as exc:
+                self.done.put(("failed", rec, None, None, f"{type(exc).__name__}: {exc}" if not isinstance(
+                    exc, UserError) else str(exc)))
+
+    def _drain_worker(self) -> None:
+        while True:
+            try:
+                kind, rec, ident, rid, payload = self.done.get_nowait()
+            except queue.Empty:
+                return
+            if kind == "valid":
+                self.validating -= 1
+                job = payload
+                self.queue.update(rec, state="preparing", points=job.point_count, layers=len(job.layers))
+                self.cmd.send_multipart([ident, b"", P.reply_ok(rid, {"job_id": rec.id, "state": rec.state,
+                                                                      "points": rec.points, "layers": rec.layers,
+                                                                      "start_layer": rec.start_layer})])
+            elif kind == "invalid":
+                self.validating -= 1
+                self.queue.update(rec, state="failed", message=payload, finished_utc=time.time())
+                self.cmd.send_multipart([ident, b"", P.reply_error(rid, "job_invalid", payload)])
+            elif kind == "prepared":
+                if rec.state == "cancelled":
+                    continue
+                self.prepared[rec.id] = (payload,)
+                self.queue.update(rec, state="queued", duration_s=payload.duration_s)
+            elif kind == "failed":
+                self.queue.update(rec, state="failed", message=payload, finished_utc=time.time())
+
+    def _supervise_jobs(self) -> None:
+        sh = self.sh
+        st = self.state()
+        run = self.run
+        if run is not None:
+            if int(sh.ctl[S.CTL_DONE_ID]) == run.traj_id:
+                result = int(sh.ctl[S.CTL_DONE_RESULT])
+                if result == 1:
+                    self._finish_run("done", "")
+                elif result == 2:
+                    self._finish_run("aborted", f"aborted at layer {run.rec.layer} of {run.rec.layers}")
+                else:
+                    s = sh.status
+                    why = "emergency stop" if st is State.ESTOP else fault_message(
+                        int(s[S.S["fault_code"]]), int(s[S.S["fault_axis"]]), s[S.S["fault_value"]], s[S.S["fault_limit"]])
+                    self._finish_run("failed", f"{why} at layer {run.rec.layer} of {run.rec.layers}")
+                return
+            want = "paused" if st is State.PAUSED else "running"
+            if run.rec.state != want:
+                self.queue.update(run.rec, state=want)
+            return
+        rec = self.queue.next_queued()
+        if rec is None or rec.id not in self.prepared:
+            return
+        homed = self.sh.status[S.S["homed"]] == 1.0
+        if not homed:
+            if rec.message != "waiting for homing":
+                self.queue.update(rec, message="waiting for homing")
+            return
+        if st is State.SAFE:
+            self.send_cmd(Cmd.ENABLE)
+            return
+        if st is not State.READY:
+            return
+        self._start_run(rec)
+
+    def _start_run(self, rec) -> None:
+        from pneu.control import trajectory
+
+        (traj,) = self.prepared[rec.id]
+        q_now = self.sh.status[S.S["hold_a"]:S.S["hold_c"] + 1].copy()
+        if np.abs(q_now - traj.q_mm[0]).max() > 1e-3:
+            pieces = [trajectory.move_to(q_now, traj.q_mm[0], self.cfg, self.kin), traj]
+        else:
+            pieces = [traj]
+        self.traj_seq += 1
+        tel_path = self.queue.telemetry_file(rec.id)
+        writer = TelemetryWriter(tel_path, self.period_s, {"id": rec.id, "name": rec.name,
+                                                          "start_layer": rec.start_layer, "layers": rec.layers})
+        run = Run(rec, pieces, self.traj_seq, rec.start_layer - 1, writer)
+        sh = self.sh
+        sh.ctl[S.CTL_TRAJ_TOTAL] = run.total
+        sh.ctl[S.CTL_TRAJ_WRITTEN] = 0
+        sh.ctl[S.CTL_TRAJ_ID] = run.traj_id
+        self.run = run
+        self._feed_path(read_index=0)
+        res = self.send_cmd(Cmd.START, float(run.traj_id))
+        if res != Refusal.OK:
+            writer.close()
+            self.run = None
+            if res != Refusal.NOT_AT_START:  # still settling from a move: try again next pass
+                self.queue.update(rec, state="failed", message=f"the loop refused to start ({Refusal(res).name})")
+            return
+        run.t_start = time.monotonic()
+        self.prepared.pop(rec.id, None)
+        self.queue.update(rec, state="running", started_utc=time.time(), message="", telemetry=str(tel_path),
+                          layer=rec.start_layer)
+        log(f"job {rec.id} ({rec.name}) started: {run.total} samples, {run.total * self.period_s:.1f} s planned")
+
+    def _finish_run(self, state: str, message: str) -> None:
+        run = self.run
+        self.run = None
+        self._pump_telemetry()  # the tail of the job into its file
+        run.writer.close()
+        rec = run.rec
+        n = max(run.err_n, 1)
+        summary = {
+            "samples": run.writer.rows,
+            "telemetry_drops": run.writer.drops,
+            "following_error_max_mm": run.err_max.round(4).tolist(),
+            "following_error_rms_mm": np.sqrt(run.err_sq / n).round(4).tolist(),
+            "printing_error_max_mm": run.print_err_max.round(4).tolist(),
+            "wall_s": round(time.monotonic() - (run.t_start or time.monotonic()), 3),
+            "planned_s": round(run.total * self.period_s, 3),
+        }
+        percent = 100.0 if state == "done" else rec.percent
+        self.queue.update(rec, state=state, message=message, finished_utc=time.time(), summary=summary,
+                          percent=percent)
+        self.prepared.pop(rec.id, None)
+        log(f"job {rec.id} {state}" + (f": {message}" if message else ""))
+
+    # ------------------------------------------------------------------ rings
+    def _feed_path(self, read_index: int | None = None) -> None:
+        run = self.run
+        if run is None or run.written >= run.total:
+            return
+        sh = self.sh
+        n = sh.traj_n
+        if read_index is None:
+            read_index = int(sh.status[S.S["traj_index"]]) if self.state() in (State.PRINTING, State.PAUSED) else 0
+        limit = min(run.total, read_index + n - 4)  # never overwrite the two samples the loop interpolates
+        while run.written < limit:
+            w = run.written
+            m = min(limit - w, CHUNK, n - (w % n))  # stop at the ring's wrap
+            k = int(np.searchsorted(run.offsets, w, side="right")) - 1
+            piece = run.pieces[k]
+            local = w - int(run.offsets[k])
+            m = min(m, piece.n - local)
+            dst = sh.traj[w % n: w % n + m]
+            src = slice(local, local + m)
+            dst[:, 0:3] = piece.q_mm[src]
+            dst[:, 3:6] = piece.qd_mm_s[src]
+            dst[:, 6:9] = piece.qdd_mm_s2[src]
+            dst[:, 9] = piece.extrude[src]
+            lay = piece.layer[src]
+            dst[:, 10] = np.where(lay >= 0, lay + run.layer_offset, -1)
+            dst[:, 11] = piece.segment[src]
+            run.written = w + m
+            sh.ctl[S.CTL_TRAJ_WRITTEN] = run.written  # publish after the rows are in place
+
+    def _pump_telemetry(self) -> None:
+        sh = self.sh
+        head = int(sh.ctl[S.CTL_TEL_HEAD])
+        start = self.tel_read
+        if head <= start:
+            return
+        ring = sh.ring_n
+        if head - start > ring:
+            self.tel_drops += head - start - ring
+            start = head - ring
+        idx = np.arange(start, head) % ring
+        rows = sh.tel[idx]  # a copy
+        ok = rows[:, 0] == np.arange(start, head)  # rows overwritten while copying are dropped, not misfiled
+        if not ok.all():
+            self.tel_drops += int((~ok).sum())
+            rows = rows[ok]
+        self.tel_read = head
+        if len(rows) == 0:
+            return
+        self.last_row[:] = rows[-1]
+        if self.stream:
+            hdr = json.dumps({"first_seq": int(rows[0, 0]), "n": len(rows), "fields": list(S.TEL_FIELDS)}).encode()
+            self.pub.send_multipart([b"samples", hdr, rows.astype("<f8").tobytes()])
+        run = self.run
+        if run is None:
+            return
+        active = rows[rows[:, S.T["index"]] >= 0]
+        if len(active) == 0:
+            return
+        run.writer.append(active)
+        err = np.abs(active[:, 3:6] - active[:, 9:12])
+        run.err_max = np.maximum(run.err_max, err.max(axis=0))
+        run.err_sq += (err ** 2).sum(axis=0)
+        run.err_n += len(err)
+        pr = active[:, S.T["extrude"]] > 0.5
+        if pr.any():
+            run.print_err_max = np.maximum(run.print_err_max, err[pr].max(axis=0))
+        last = active[-1]
+        layer, seg = int(last[S.T["layer"]]), int(last[S.T["segment"]])
+        rec = run.rec
+        rec.percent = round(100.0 * last[S.T["index"]] / max(run.total - 1, 1), 2)
+        if layer >= 0 and (layer != run.last_layer or seg != run.last_segment):
+            run.last_layer, run.last_segment = layer, seg
+            self.queue.update(rec, layer=layer + 1, segment=seg + 1)  # journal: progress is durable
+
+    # ------------------------------------------------------------------ status
+    def status(self) -> dict:
+        sh = self.sh
+        s = sh.status_dict()
+        st = State(int(s["state"]))
+        row = self.last_row
+        lat = S.percentiles_us(sh.hist_late)
+        comp = S.percentiles_us(sh.hist_compute)
+        warnings = []
+        if not self.virtual:
+            if s["rt_fifo"] != 1.0:
+                warnings.append("WARNING: the loop is NOT running with SCHED_FIFO: ticks may be late "
+                                "(grant LimitRTPRIO / CAP_SYS_NICE)")
+            if s["rt_mlock"] != 1.0:
+                warnings.append("WARNING: the loop's memory is NOT locked (mlockall failed: raise LimitMEMLOCK)")
+        job = None
+        if self.run is not None:
+            rec = self.run.rec
+            remaining = max(0.0, (self.run.total - 1 - s["traj_index"]) * self.period_s / max(s["override"], 0.05))
+            job = {"id": rec.id, "name": rec.name, "state": rec.state, "layer": rec.layer, "layers": rec.layers,
+                   "segment": rec.segment, "percent": rec.percent, "eta_s": round(remaining, 1),
+                   "start_layer": rec.start_layer}
+        fault = None
+        if s["fault_code"]:
+            fault = {"code": Fault(int(s["fault_code"])).name.lower(),
+                     "message": fault_message(int(s["fault_code"]), int(s["fault_axis"]), s["fault_value"],
+                                              s["fault_limit"])}
+        return {
+            "state": st.name, "homed": s["homed"] == 1.0, "fault": fault,
+            "override": s["override"], "rate": round(s["rate"], 4),
+            "pistons_mm": row[9:12].round(4).tolist(), "reference_mm": row[3:6].round(4).tolist(),
+            "pressures_bar": [row[12:15].round(3).tolist(), row[15:18].round(3).tolist()],
+            "valves_v": row[18:21].round(3).tolist(), "extrude": bool(row[21] > 0.5),
+            "job": job,
+            "queue": {"waiting": sum(r.state in ("validating", "preparing", "queued") for r in self.queue.records)},
+            "homing": {"step": int(s["homing_step"]), "stroke_mm": [s["stroke_a"], s["stroke_b"], s["stroke_c"]]},
+            "loop": {"period_s": s["period_s"], "clock": "virtual" if self.virtual else "realtime",
+                     "ticks": int(s["tick"]), "elapsed_s": round(s["elapsed_s"], 3),
+                     "late_ticks": int(s["late_ticks"]), "late_run_max": int(s["late_run_max"]),
+                     "missed_ticks": int(s["missed_ticks"]),
+                     "lateness_us": dict(lat, max=round(s["max_late_us"], 1)),
+                     "compute_us": dict(comp, max=s["max_compute_us"]),
+                     "max_gap_us": round(s["max_gap_us"], 1),
+                     "faults": int(s["fault_count"]), "estops": int(s["estop_count"])},
+            "rt": {"sched_fifo": s["rt_fifo"] == 1.0, "mlockall": s["rt_mlock"] == 1.0, "warnings": warnings,
+                   "loop_pid": int(sh.ctl[S.CTL_RT_PID]), "api_pid": os.getpid()},
+            "telemetry": {"drops": self.tel_drops, "stream": self.stream},
+            "endpoints": {"command": self.command_ep, "telemetry": self.telemetry_ep},
+            "protocol": P.VERSION,
+        }
+
+
+def install_signals(daemon: Daemon) -> None:
+    def on_signal(signum, frame):
+        daemon.stop = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)

@@ -1,0 +1,154 @@
+"""The job queue and its journal (survives a crash and a restart; Moonraker users asked for this, #381).
+
+Layout under the state directory::
+
+    journal.json          {"format": "pneu-journal", "version": 1, "next_id": N, "jobs": [record, ...]}
+    jobs/<id>.json        the validated job as submitted (pneu.job format), written atomically
+    telemetry/<id>.tel    full-rate samples of the job's run (pneu.daemon.telemetry)
+
+Every change of a record's state and every layer or segment change of the running job rewrites the
+journal atomically: write a temporary file, fsync it, rename it over the old one, fsync the directory.
+A crash therefore leaves either the old or the new journal, never a torn one. On start-up, records that
+were ``running``/``paused``/``preparing`` become ``interrupted`` with the layer they were on, and
+``resume_job`` queues the rest of the job from that layer (after homing, like any job).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+FORMAT = "pneu-journal"
+VERSION = 1
+KEEP_FINISHED = 200
+ACTIVE = ("validating", "preparing", "queued", "running", "paused")
+UNFINISHED = ("validating", "preparing", "running", "paused")
+
+
+@dataclass
+class JobRecord:
+    id: int
+    name: str
+    state: str = "validating"   # validating, preparing, queued, running, paused, done, aborted, failed, interrupted, cancelled
+    submitted_utc: float = 0.0
+    started_utc: float | None = None
+    finished_utc: float | None = None
+    points: int = 0
+    layers: int = 0
+    start_layer: int = 1        # 1-based first layer of this run (resumed runs start later)
+    layer: int = 0              # 1-based layer being printed (0 = not started)
+    segment: int = 0
+    percent: float = 0.0
+    duration_s: float = 0.0     # planned, at override 1
+    speed_scale: float = 1.0
+    message: str = ""
+    resumed_from: int | None = None
+    telemetry: str | None = None
+    summary: dict = field(default_factory=dict)
+
+    def public(self) -> dict:
+        return asdict(self)
+
+
+def atomic_write_json(path: Path, doc) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            json.dump(doc, fh, separators=(",", ":"))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)  # the rename itself must reach the disk
+        finally:
+            os.close(dfd)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+class JobQueue:
+    def __init__(self, state_dir: Path):
+        self.dir = Path(state_dir)
+        self.journal_path = self.dir / "journal.json"
+        self.jobs_dir = self.dir / "jobs"
+        self.tel_dir = self.dir / "telemetry"
+        for d in (self.dir, self.jobs_dir, self.tel_dir):
+            d.mkdir(parents=True, exist_ok=True)
+        self.records: list[JobRecord] = []
+        self.next_id = 1
+        self.writes = 0
+        self._load()
+
+    # ------------------------------------------------------------------ journal
+    def _load(self) -> None:
+        if not self.journal_path.exists():
+            return
+        try:
+            doc = json.loads(self.journal_path.read_text())
+        except (OSError, json.JSONDecodeError):
+            # the atomic rename never leaves a torn file; an unreadable one is kept for inspection
+            self.journal_path.rename(self.journal_path.with_suffix(f".corrupt-{int(time.time())}"))
+            return
+        if doc.get("format") != FORMAT or doc.get("version") != VERSION:
+            return
+        self.next_id = int(doc.get("next_id", 1))
+        known = JobRecord.__dataclass_fields__
+        for r in doc.get("jobs", []):
+            rec = JobRecord(**{k: v for k, v in r.items() if k in known})
+            if rec.state in UNFINISHED:
+                rec.state = "interrupted"
+                rec.message = (f"interrupted at layer {rec.layer} of {rec.layers} (daemon stopped); "
+                               f"resume with: pneuctl jobs --resume {rec.id}")
+            self.records.append(rec)
+        self.save()
+
+    def save(self) -> None:
+        finished = [r for r in self.records if r.state not in ACTIVE and r.state != "interrupted"]
+        if len(finished) > KEEP_FINISHED:
+            drop = {r.id for r in finished[:len(finished) - KEEP_FINISHED]}
+            self.records = [r for r in self.records if r.id not in drop]
+        atomic_write_json(self.journal_path, {"format": FORMAT, "version": VERSION, "next_id": self.next_id,
+                                              "jobs": [r.public() for r in self.records]})
+        self.writes += 1
+
+    # ------------------------------------------------------------------ records
+    def new(self, name: str) -> JobRecord:
+        rec = JobRecord(id=self.next_id, name=name, submitted_utc=time.time())
+        self.next_id += 1
+        self.records.append(rec)
+        self.save()
+        return rec
+
+    def get(self, job_id: int) -> JobRecord | None:
+        for r in self.records:
+            if r.id == job_id:
+                return r
+        return None
+
+    def update(self, rec: JobRecord, **fields) -> None:
+        for k, v in fields.items():
+            setattr(rec, k, v)
+        self.save()
+
+    def next_queued(self) -> JobRecord | None:
+        for r in self.records:
+            if r.state == "queued":
+                return r
+        return None
+
+    def job_file(self, job_id: int) -> Path:
+        return self.jobs_dir / f"{job_id}.json"
+
+    def telemetry_file(self, job_id: int) -> Path:
+        return self.tel_dir / f"{job_id}.tel"
+
+    def listing(self) -> list[dict]:
+        return [r.public() for r in self.records]

@@ -1,0 +1,580 @@
+"""The real-time loop process: one tick per control period, nothing else.
+
+Per tick, in this order (thesis 2.2.1, 1 kHz):
+
+1. sleep to the absolute deadline (``rt.sleep_until_ns``), measure the wake-up lateness;
+2. ``hal.read()``;
+3. take a command from the mailbox, if one is pending (a few array stores, never parsing);
+4. the reference: homing loop, internal smooth move / hold, or the prepared path sampled at a
+   fractional index that advances at rate r (pause, resume, abort and override ramp r, see ``_ramp``);
+5. the controller (``Controller.step`` with the real elapsed time);
+6. safety checks (:mod:`pneu.daemon.safety`, the watchdog); a trip sets FAULT and calls ``hal.safe()``
+   in this same tick;
+7. ``hal.write()``, then one telemetry row into the shared ring and the status block.
+
+Everything the tick touches is preallocated; the garbage collector is disabled and the heap frozen
+after start-up (Klipper's habit), and collected only while SAFE and idle. A tick that wakes late is
+counted (``late_ticks``, histogram), missed deadlines are skipped and counted (``missed_ticks``), never
+replayed in a burst; ``watchdog_late_ticks`` late ticks in a row or one gap over ``watchdog_max_gap_s``
+while the machine can move trips the watchdog.
+
+In virtual-clock mode (tests, ``--clock virtual``) the loop does not sleep: time advances by exactly one
+period per tick, so a 10-minute print runs as fast as the simulated plant allows and deterministically.
+"""
+
+from __future__ import annotations
+
+import gc
+import math
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+
+from pneu.daemon import rt
+from pneu.daemon import shm as S
+from pneu.daemon.homing import DONE, FAILED, Homing
+from pneu.daemon.moves import SmoothMove
+from pneu.daemon.safety import SafetyMonitor
+from pneu.daemon.states import ALLOWED, LATCHED, MOVING, Cmd, Fault, Refusal, State
+from pneu.hal.base import HalFault
+
+_ST = S.S
+_TE = S.T
+IDLE_GC_S = 5.0
+START_TOLERANCE_MM = 2.0
+
+
+def log(msg: str) -> None:
+    print(f"pneud[loop]: {msg}", file=sys.stderr, flush=True)
+
+
+def make_controller(cfg, kin, scheme: str = "best"):
+    """The project's controller (pneu.control.controller, scheme "best" or "thesis"), or the documented
+    fallback P loop (scheme "fallback", or when pneu.control cannot be imported)."""
+    if scheme != "fallback":
+        try:
+            from pneu.control.controller import Controller
+            return Controller(cfg, kin, scheme=scheme), f"pneu.control.controller ({scheme})"
+        except ImportError as exc:
+            log(f"WARNING: pneu.control.controller unavailable ({exc}); using the fallback P loop")
+    from pneu.daemon.fallback import FallbackController
+    return FallbackController(cfg, kin), "fallback P loop"
+
+
+class RtLoop:
+    def __init__(self, cfg, kin, shared: S.Shared, hal, controller, virtual: bool):
+        self.cfg = cfg
+        self.sh = shared
+        self.hal = hal
+        self.ctrl = controller
+        self.virtual = virtual
+        self.period_s = cfg.control.period_s
+        self.period_ns = int(round(self.period_s * 1e9))
+        d = cfg.daemon
+        self.late_ns = int(d.late_threshold_s * 1e9)
+        self.watchdog_run = d.watchdog_late_ticks
+        self.max_gap_ns = int(d.watchdog_max_gap_s * 1e9)
+        self.ramp_s = d.pause_ramp_s
+        self.move_speed = d.move_speed_mm_s
+        self.centre_v = cfg.valves.centre_v
+        self.safety = SafetyMonitor(cfg)
+        self.homing = Homing(cfg)
+        self.move = SmoothMove()
+        park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + d.park_height_mm])
+        self.park_q = np.asarray(kin.inverse_pistons(park_p), dtype=float)
+        self.centre = np.full(3, self.centre_v)
+        self.u = np.full(3, self.centre_v)
+        self.u_prev = np.full(3, self.centre_v)
+        self.q_ref = np.zeros(3)
+        self.qd_ref = np.zeros(3)
+        self.qdd_ref = np.zeros(3)
+        self.hold = np.zeros(3)
+        self.row = np.zeros(len(S.TEL_FIELDS))
+        self.sample = np.zeros(len(S.TRAJ_FIELDS))
+        self.tmp = np.zeros(len(S.TRAJ_FIELDS))
+        self.state = State.SAFE
+        self.homed = False
+        self.post_home = False
+        self.leaving_stop = False
+        self.extrude = False
+        self.stop = False
+        # path following
+        self.traj_active = False
+        self.traj_id = 0
+        self.index = 0.0
+        self.rate = 0.0
+        self.rate_dot = 0.0
+        self.override = 1.0
+        self.aborting = False
+        self.r0, self.r1, self.r_t, self.r_T = 0.0, 0.0, 0.0, 0.0
+        self.layer = -1.0
+        self.segment = -1.0
+        # statistics
+        self.tick = 0
+        self.late_run = 0
+        self.t_s = 0.0
+        self.idle_s = 0.0
+
+    # ------------------------------------------------------------------ helpers
+    def _status(self, name, value):
+        self.sh.status[_ST[name]] = value
+
+    def _trip(self, code: int, axis: int = -1, value: float = 0.0, limit: float = 0.0) -> None:
+        """FAULT: outputs safe in this very tick, cause kept in status, path (if any) ended as faulted."""
+        try:
+            self.hal.safe()
+        finally:
+            self.u[:] = self.centre_v
+            self.extrude = False
+            st = self.sh.status
+            st[_ST["fault_code"]], st[_ST["fault_axis"]] = code, axis
+            st[_ST["fault_value"]], st[_ST["fault_limit"]] = value, limit
+            st[_ST["fault_count"]] += 1
+            if self.traj_active:
+                self._end_path(3)
+            self.state = State.FAULT
+            if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
+                self._set_homed(False)  # the zero can no longer be trusted
+            from pneu.daemon.states import fault_message
+            log(f"FAULT: {fault_message(code, axis, value, limit)}")
+
+    def _set_homed(self, homed: bool) -> None:
+        self.homed = homed
+        self._status("homed", 1.0 if homed else 0.0)
+
+    def _end_path(self, result: int) -> None:
+        self.traj_active = False
+        self.aborting = False
+        self.sh.ctl[S.CTL_DONE_RESULT] = result
+        self.sh.ctl[S.CTL_DONE_ID] = self.traj_id
+
+    def _ramp_to(self, target: float) -> None:
+        """Start a smooth change of the path rate r to ``target`` (smoothstep, C1, duration ~ |dr|)."""
+        self.r0, self.r1 = self.rate, target
+        self.r_t = 0.0
+        self.r_T = max(self.period_s, self.ramp_s * abs(target - self.rate))
+
+    def _ramp(self, dt_s: float) -> None:
+        if self.r_T <= 0.0:
+            self.rate_dot = 0.0
+            return
+        self.r_t += dt_s
+        s = self.r_t / self.r_T
+        if s >= 1.0:
+            self.rate, self.rate_dot, self.r_T = self.r1, 0.0, 0.0
+            return
+        dr = self.r1 - self.r0
+        self.rate = self.r0 + dr * s * s * (3.0 - 2.0 * s)
+        self.rate_dot = dr * 6.0 * s * (1.0 - s) / self.r_T
+
+    def _hold_here(self, q) -> None:
+        self.hold[:] = q
+        self.q_ref[:] = q
+        self.qd_ref[:] = 0.0
+        self.qdd_ref[:] = 0.0
+        self.move.active = False
+
+    # ------------------------------------------------------------------ commands
+    def _command(self, fb) -> None:
+        ctl = self.sh.ctl
+        seq = int(ctl[S.CTL_CMD_SEQ])
+        try:
+            cmd = Cmd(int(ctl[S.CTL_CMD_CODE]))
+        except ValueError:
+            ctl[S.CTL_CMD_RESULT] = Refusal.BAD_ARGS
+            ctl[S.CTL_CMD_ACK] = seq
+            return
+        ctl[S.CTL_CMD_RESULT] = self._apply(cmd, fb)
+        ctl[S.CTL_CMD_ACK] = seq
+
+    def _apply(self, cmd: Cmd, fb) -> int:
+        st = self.state
+        if cmd is Cmd.SHUTDOWN:
+            self.stop = True
+            return Refusal.OK
+        if cmd is Cmd.ESTOP:
+            self.hal.safe()
+            self.u[:] = self.centre_v
+            self.extrude = False
+            if self.traj_active:
+                self._end_path(3)
+            self.state = State.ESTOP
+            self.sh.status[_ST["estop_count"]] += 1
+            log("ESTOP")
+            return Refusal.OK
+        if cmd not in ALLOWED[st]:
+            return Refusal.WRONG_STATE
+        args = self.sh.args
+        if cmd is Cmd.RESET:
+            for k in ("fault_code", "fault_axis", "fault_value", "fault_limit"):
+                self._status(k, 0.0 if k != "fault_axis" else -1.0)
+            self.state = State.SAFE
+            return Refusal.OK
+        if cmd is Cmd.OVERRIDE:
+            r = float(args[0])
+            if not (0.05 <= r <= 1.0):
+                return Refusal.BAD_ARGS
+            self.override = r
+            self._status("override", r)
+            if st is State.PRINTING and not self.aborting:
+                self._ramp_to(r)
+            return Refusal.OK
+        if cmd is Cmd.HOME:
+            self._set_homed(False)
+            self.safety.reset()
+            self.homing.start(fb)
+            self.state = State.HOMING
+            log("homing started")
+            return Refusal.OK
+        if cmd is Cmd.ENABLE:
+            if not self.homed:
+                return Refusal.NOT_HOMED
+            if st is State.SAFE:
+                self._hold_here(fb.pistons_mm)
+                self.ctrl.reset(fb)  # bumpless: integrators and filters start from the present state
+                self.state = State.READY
+            return Refusal.OK
+        if cmd is Cmd.DISABLE:
+            self.hal.safe()
+            self.extrude = False
+            self.state = State.SAFE
+            return Refusal.OK
+        if cmd is Cmd.MOVE:
+            target = args[0:3]
+            if not np.isfinite(target).all():
+                return Refusal.BAD_ARGS
+            self.move.start(self.q_ref, target, self.move_speed)
+            return Refusal.OK
+        if cmd is Cmd.START:
+            ctl = self.sh.ctl
+            if int(args[0]) != int(ctl[S.CTL_TRAJ_ID]) or ctl[S.CTL_TRAJ_TOTAL] < 2 or ctl[S.CTL_TRAJ_WRITTEN] < 2:
+                return Refusal.BAD_ARGS
+            first = self.sh.traj[0, 0:3]
+            if np.abs(first - self.q_ref).max() > START_TOLERANCE_MM or self.move.active:
+                return Refusal.NOT_AT_START
+            self.traj_id = int(args[0])
+            self.traj_active = True
+            self.aborting = False
+            self.index = 0.0
+            self.rate, self.r_T, self.rate_dot = self.override, 0.0, 0.0
+            self.state = State.PRINTING
+            self._status("traj_id", self.traj_id)
+            return Refusal.OK
+        if cmd is Cmd.PAUSE:
+            if st is State.PRINTING:
+                self._ramp_to(0.0)
+                self.state = State.PAUSED
+            return Refusal.OK
+        if cmd is Cmd.RESUME:
+            self._ramp_to(self.override)
+            self.state = State.PRINTING
+            return Refusal.OK
+        if cmd is Cmd.ABORT:
+            if st is State.HOMING:
+                self.hal.safe()
+                self.state = State.SAFE
+            elif st is State.READY:
+                self._hold_here(self.q_ref)
+            else:
+                self.aborting = True
+                self.extrude = False
+                self._ramp_to(0.0)
+            return Refusal.OK
+        return Refusal.WRONG_STATE
+
+    # ------------------------------------------------------------------ references
+    def _path_reference(self, dt_s: float) -> int:
+        """Sample the shared path ring at the fractional index; returns a fault code (underrun) or 0."""
+        ctl = self.sh.ctl
+        total = int(ctl[S.CTL_TRAJ_TOTAL])
+        written = int(ctl[S.CTL_TRAJ_WRITTEN])
+        self._ramp(dt_s)
+        self.index += self.rate * dt_s / self.period_s
+        last = total - 1
+        if self.index >= last:
+            self.index = float(last)
+        k = int(self.index)
+        f = self.index - k
+        k1 = k + 1 if k < last else k
+        if k1 >= written:
+            return Fault.UNDERRUN
+        n = self.sh.traj_n
+        a = self.sh.traj[k % n]
+        np.subtract(self.sh.traj[k1 % n], a, out=self.tmp)
+        self.tmp *= f
+        np.add(self.tmp, a, out=self.sample)
+        smp = self.sample
+        self.q_ref[:] = smp[0:3]
+        r = self.rate
+        # time scaling, s' = r: q' r, q'' r^2 + q' r'  (see pneu.control.trajectory.Trajectory.scaled)
+        np.multiply(smp[3:6], r, out=self.qd_ref)
+        np.multiply(smp[6:9], r * r, out=self.qdd_ref)
+        self.qdd_ref += smp[3:6] * self.rate_dot
+        self.layer, self.segment = smp[10], smp[11]
+        self.extrude = smp[9] > 0.5 and r > 0.2 * self.override and not self.aborting and self.state is State.PRINTING
+        if self.index >= last:
+            self._end_path(1)
+            self._hold_here(self.q_ref)
+            self.extrude = False
+            self.state = State.READY
+        elif self.rate == 0.0 and self.r_T == 0.0:
+            self.qd_ref[:] = 0.0
+            self.qdd_ref[:] = 0.0
+            if self.aborting:
+                self._end_path(2)
+                self._hold_here(self.q_ref)
+                self.state = State.READY
+        return 0
+
+    # ------------------------------------------------------------------ one tick
+    def step(self, dt_s: float, late_ns: int) -> None:
+        sh = self.sh
+        t0 = time.perf_counter_ns()
+        try:
+            fb = self.hal.read()
+        except HalFault as exc:
+            log(f"HAL fault on read: {exc}")
+            if self.state is not State.FAULT:
+                self._trip(Fault.HAL)
+            return
+        if sh.ctl[S.CTL_CMD_SEQ] != sh.ctl[S.CTL_CMD_ACK]:
+            self._command(fb)
+        if self.post_home:
+            self.post_home = False
+            self._hold_here(fb.pistons_mm)
+            self.ctrl.reset(fb)
+            self.state = State.READY
+            self.move.start(self.q_ref, self.park_q, self.move_speed)
+            self.leaving_stop = True
+        elif self.leaving_stop and not self.move.active:
+            self.leaving_stop = False
+        st = self.state
+        code = 0
+        closed_loop = False
+        if st is State.HOMING:
+            res = self.homing.update(fb, dt_s, self.u)
+            if res == DONE:
+                self.hal.set_zero(self.homing.upper_counts)  # y = 0 at the upper stops
+                self._set_homed(True)
+                for i, k in enumerate(("stroke_a", "stroke_b", "stroke_c")):
+                    self._status(k, self.homing.measured_stroke_mm[i])
+                self.safety.reset()  # positions jump by the new zero: not an encoder jump
+                self.post_home = True
+                self.u[:] = self.centre_v
+                log("homed: zero counts " + ", ".join(str(int(c)) for c in self.homing.upper_counts))
+            elif res == FAILED:
+                code = Fault.HOMING
+        elif st is State.READY:
+            if self.move.active:
+                self.move.sample(dt_s, self.q_ref, self.qd_ref, self.qdd_ref)
+            closed_loop = True
+        elif st is State.PRINTING or st is State.PAUSED:
+            code = self._path_reference(dt_s)
+            closed_loop = code == 0
+        if code == 0 and closed_loop:
+            self.u[:] = self.ctrl.step(fb, self.q_ref, self.qd_ref, self.qdd_ref, dt_s)
+        elif st not in MOVING:
+            self.u[:] = self.centre_v
+            self.extrude = False
+        if code == 0 and not self.post_home:
+            code = self.safety.sensors(fb, self.u_prev, dt_s)
+            if code == 0 and closed_loop and self.homed:
+                code = self.safety.tracking(fb.pistons_mm, self.q_ref, self.qd_ref,
+                                            not (self.leaving_stop and self.move.active))
+        if code:
+            if code == Fault.HOMING:
+                self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)
+            elif code == Fault.UNDERRUN:
+                self._trip(code, -1, self.index, float(sh.ctl[S.CTL_TRAJ_WRITTEN]))
+            else:
+                s = self.safety
+                self._trip(code, s.axis, s.value, s.limit)
+        elif self.state in MOVING:
+            try:
+                self.hal.write(self.u, self.extrude)
+            except HalFault as exc:
+                log(f"HAL fault on write: {exc}")
+                self._trip(Fault.HAL)
+        else:
+            # centred outputs, written so a virtual-clock plant keeps advancing while nothing moves
+            try:
+                self.hal.write(self.centre, False)
+            except Exception:
+                self.hal.safe()
+        self.u_prev[:] = self.u
+        t1 = time.perf_counter_ns()
+        compute_us = (t1 - t0) // 1000
+        self._record(fb, late_ns, compute_us)
+
+    def _record(self, fb, late_ns: int, compute_us: int) -> None:
+        sh = self.sh
+        head = int(sh.ctl[S.CTL_TEL_HEAD])
+        row = self.row
+        row[0] = head
+        row[1] = self.t_s
+        row[2] = self.state
+        row[3:6] = self.q_ref
+        row[6:9] = self.qd_ref
+        row[9:12] = fb.pistons_mm
+        row[12:15] = fb.pressures_bar[:, 0]
+        row[15:18] = fb.pressures_bar[:, 1]
+        row[18:21] = self.u
+        row[21] = self.extrude
+        row[22] = self.layer
+        row[23] = self.segment
+        row[24] = self.index if self.traj_active else -1.0
+        row[25] = late_ns * 1e-3
+        row[26] = compute_us
+        sh.tel[head % sh.ring_n] = row
+        sh.ctl[S.CTL_TEL_HEAD] = head + 1
+        hc = compute_us if compute_us < S.HIST_BINS else S.HIST_BINS - 1
+        sh.hist_compute[hc] += 1
+        st = sh.status
+        st[_ST["t_s"]] = row[1]
+        st[_ST["state"]] = self.state
+        st[_ST["tick"]] = self.tick
+        st[_ST["traj_index"]] = self.index
+        st[_ST["rate"]] = self.rate
+        st[_ST["layer"]] = self.layer
+        st[_ST["segment"]] = self.segment
+        st[_ST["hold_a"]:_ST["hold_c"] + 1] = self.q_ref
+        st[_ST["homing_step"]] = self.homing.step if self.state is State.HOMING else -1
+        if compute_us > st[_ST["max_compute_us"]]:
+            st[_ST["max_compute_us"]] = compute_us
+
+    # ------------------------------------------------------------------ timing
+    def _account_lateness(self, late_ns: int, gap_ns: int) -> None:
+        sh = self.sh
+        st = sh.status
+        us = late_ns // 1000
+        sh.hist_late[us if us < S.HIST_BINS else S.HIST_BINS - 1] += 1
+        if late_ns > st[_ST["max_late_us"]] * 1000:
+            st[_ST["max_late_us"]] = late_ns * 1e-3
+        if gap_ns > st[_ST["max_gap_us"]] * 1000:
+            st[_ST["max_gap_us"]] = gap_ns * 1e-3
+        if late_ns > self.late_ns:
+            self.late_run += 1
+            st[_ST["late_ticks"]] += 1
+            if self.late_run > st[_ST["late_run_max"]]:
+                st[_ST["late_run_max"]] = self.late_run
+        else:
+            self.late_run = 0
+        st[_ST["late_run"]] = self.late_run
+        if self.state in MOVING:
+            if self.late_run >= self.watchdog_run:
+                self._trip(Fault.WATCHDOG_LATE, -1, self.late_run, self.watchdog_run)
+            elif gap_ns > self.max_gap_ns and self.tick > 1:
+                self._trip(Fault.WATCHDOG_GAP, -1, gap_ns * 1e-9, self.max_gap_ns * 1e-9)
+
+    def run(self) -> None:
+        sh = self.sh
+        st = sh.status
+        st[_ST["period_s"]] = self.period_s
+        st[_ST["virtual"]] = 1.0 if self.virtual else 0.0
+        st[_ST["override"]] = self.override
+        st[_ST["fault_axis"]] = -1
+        sh.ctl[S.CTL_RT_RUNNING] = 1
+        period_ns = self.period_ns
+        start_ns = rt.monotonic_ns()
+        deadline = start_ns + period_ns
+        prev_wake = start_ns
+        while not self.stop and not sh.ctl[S.CTL_STOP]:
+            if self.virtual:
+                dt_s = self.period_s
+                late_ns = 0
+                self.t_s += dt_s
+                self.step(dt_s, 0)
+            else:
+                rt.sleep_until_ns(deadline)
+                wake = rt.monotonic_ns()
+                late_ns = wake - deadline
+                gap_ns = wake - prev_wake
+                dt_s = gap_ns * 1e-9  # the controller integrates over the real elapsed time
+                prev_wake = wake
+                self.t_s = (wake - start_ns) * 1e-9
+                self._account_lateness(late_ns, gap_ns)
+                self.step(dt_s, late_ns)
+                deadline += period_ns
+                behind = rt.monotonic_ns() - deadline
+                if behind > 0:  # whole periods already missed: skip them (counted), never burst-run
+                    skipped = behind // period_ns + 1
+                    st[_ST["missed_ticks"]] += skipped
+                    deadline += skipped * period_ns
+            self.tick += 1
+            st[_ST["elapsed_s"]] = self.t_s
+            if self.state is State.SAFE or self.state in LATCHED:
+                self.idle_s += dt_s
+                if self.idle_s >= IDLE_GC_S:  # nothing moves: a collection cannot hurt anyone now
+                    self.idle_s = 0.0
+                    gc.collect()
+            else:
+                self.idle_s = 0.0
+
+
+def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bool, parent_pid: int,
+            scheme: str = "best") -> None:
+    """Entry point of the loop process (forked by the API process before it opens any socket)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the API side decides
+    stop = {"flag": False}
+
+    def on_term(signum, frame):
+        stop["flag"] = True
+        shared.ctl[S.CTL_STOP] = 1
+
+    signal.signal(signal.SIGTERM, on_term)
+    rt.set_parent_death_signal(signal.SIGTERM)
+    if os.getppid() != parent_pid:  # the API process died before prctl took effect
+        return
+    shared.ctl[S.CTL_RT_PID] = os.getpid()
+    hal = None
+    try:
+        from pneu.hal import make_backend
+        from pneu.kinematics import DeltaKinematics
+
+        kin = DeltaKinematics.from_config(cfg)
+        hal = make_backend(hal_name, cfg, **hal_options)
+        hal.start()
+        controller, ctrl_name = make_controller(cfg, kin, scheme)
+        loop = RtLoop(cfg, kin, shared, hal, controller, virtual)
+        if not virtual:
+            ok_m, msg_m = rt.lock_memory()
+            ok_f, msg_f = rt.set_fifo(cfg.daemon.rt_priority)
+            shared.status[_ST["rt_mlock"]] = 1.0 if ok_m else 0.0
+            shared.status[_ST["rt_fifo"]] = 1.0 if ok_f else 0.0
+            for ok, msg in ((ok_m, msg_m), (ok_f, msg_f)):
+                log(msg if ok else "WARNING: " + msg)
+            if cfg.daemon.rt_cpu >= 0:
+                ok, msg = rt.set_affinity(cfg.daemon.rt_cpu)
+                log(msg if ok else "WARNING: " + msg)
+        # warm every code path once, then keep the collector out of the loop
+        hal.read()
+        hal.safe()
+        gc.collect()
+        gc.disable()
+        gc.freeze()
+        log(f"running: period {cfg.control.period_s * 1e3:g} ms, {'virtual' if virtual else 'real-time'} clock, "
+            f"hal {hal_name}, controller {ctrl_name}")
+        loop.run()
+    except BaseException as exc:  # crash path: outputs safe first, then report
+        if hal is not None:
+            try:
+                hal.safe()
+            except Exception:
+                pass
+        shared.status[_ST["state"]] = State.FAULT
+        shared.status[_ST["fault_code"]] = Fault.INTERNAL
+        log(f"loop crashed: {type(exc).__name__}: {exc}")
+        import traceback
+        traceback.print_exc(file=sys.stderr)
+    finally:
+        if hal is not None:
+            try:
+                hal.close()  # centres the valves and switches the extruder off
+            except Exception as exc:
+                log(f"close failed: {exc}")
+        shared.ctl[S.CTL_RT_RUNNING] = 0
+        if os.getppid() != parent_pid:
+            shared.status[_ST["fault_code"]] = Fault.API_DIED

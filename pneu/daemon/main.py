@@ -1,0 +1,70 @@
+"""`pneud`: the rig daemon. Two processes: the real-time loop (pneu.daemon.loop) and the API
+(pneu.daemon.api). Logs go to stderr (the journal under systemd). See docs/protocol.md.
+
+    pneud --hal sim                      # simulated rig, real-time clock
+    pneud --hal sim --clock virtual      # as fast as the plant computes (tests, CI)
+    pneud --hal pci                      # the real rig
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from pneu.errors import UserError
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="pneud", description="pneu rig daemon: 1 kHz loop + ZeroMQ job API")
+    p.add_argument("--config", help="rig configuration (default: $PNEU_CONFIG, /etc/pneu/rig.yaml, config/rig.yaml)")
+    p.add_argument("--hal", default="sim", help="HAL backend: sim, pci or module:Class (default sim)")
+    p.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
+                   help="realtime: absolute 1 ms deadlines; virtual: no sleeping, time advances one period per tick")
+    p.add_argument("--start", choices=("random", "home"), default="random",
+                   help="simulated rig only: initial pose and encoder offsets (default random)")
+    p.add_argument("--seed", type=int, default=0, help="simulated rig only: random seed")
+    p.add_argument("--profile", default=None, help="simulated rig only: plant profile (see pneu.sim)")
+    p.add_argument("--controller", choices=("best", "thesis", "fallback"), default="best",
+                   help="control scheme (pneu.control.controller); fallback = the daemon's plain P loop")
+    p.add_argument("--endpoint", help="command endpoint (default ipc://<runtime dir>/cmd.sock; also $PNEU_ENDPOINT)")
+    p.add_argument("--telemetry-endpoint", help="telemetry endpoint (default derived from the command endpoint)")
+    p.add_argument("--runtime-dir", help="directory of the ipc sockets (default $XDG_RUNTIME_DIR/pneu or /run/pneu)")
+    p.add_argument("--state-dir", help="journal, stored jobs and telemetry (default /var/lib/pneu or ~/.local/state/pneu)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return run(args)
+    except UserError as exc:
+        print(f"pneud: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+
+
+def run(args) -> int:
+    from pneu import config
+    from pneu.daemon.api import Daemon, install_signals
+    from pneu.daemon.endpoints import endpoints, runtime_dir, state_dir
+    from pneu.hal import backend_class
+
+    cfg = config.load(args.config) if args.config else config.default()
+    backend_class(args.hal)  # an unknown backend is a one-line error before anything forks
+    options = {}
+    if args.hal != "pci":
+        options = {"clock": args.clock, "start": args.start, "seed": args.seed}
+        if args.profile:
+            options["profile"] = args.profile
+    cmd_ep, tel_ep = endpoints(cfg, args.endpoint, args.telemetry_endpoint, args.runtime_dir)
+    daemon = Daemon(cfg, args.hal, options, args.clock == "virtual", cmd_ep, tel_ep,
+                    state_dir(cfg, args.state_dir), runtime_dir(cfg, args.runtime_dir), args.controller)
+    install_signals(daemon)
+    try:
+        daemon.start()
+        return daemon.serve()
+    finally:
+        daemon.close()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

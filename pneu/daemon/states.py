@@ -1,0 +1,126 @@
+"""The daemon's machine states, commands and fault causes, shared by the loop and the API process.
+
+    SAFE --home--> HOMING --done--> READY --start--> PRINTING <--pause/resume--> PAUSED
+      ^              |                |  ^              |  (end of path / abort)     |
+      +--disable-----+----------------+  +--------------+----------------------------+
+    any --trip--> FAULT (latched)      any --estop--> ESTOP (latched)      FAULT/ESTOP --reset--> SAFE
+
+SAFE means valves centred, extruder off, no closed loop. FAULT and ESTOP are left only by ``reset``,
+which lands in SAFE (never straight into motion). A job only starts from READY, and READY is only
+reached through homing (or, after a reset, by ``enable`` when the zero is still trusted).
+The numeric codes travel through shared memory and appear in telemetry files; never renumber them.
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class State(enum.IntEnum):
+    SAFE = 0
+    HOMING = 1
+    READY = 2
+    PRINTING = 3
+    PAUSED = 4
+    FAULT = 5
+    ESTOP = 6
+
+
+class Cmd(enum.IntEnum):
+    """Commands of the mailbox from the API process to the loop."""
+
+    HOME = 1
+    ENABLE = 2     # SAFE (homed) -> READY, bumpless hold where the pistons are
+    DISABLE = 3    # READY -> SAFE
+    START = 4      # READY -> PRINTING on the trajectory in the shared ring (args: traj id)
+    PAUSE = 5
+    RESUME = 6
+    ABORT = 7
+    ESTOP = 8
+    RESET = 9
+    OVERRIDE = 10  # args: speed factor
+    SHUTDOWN = 11
+    MOVE = 12      # READY: smooth internal move to piston positions (args: y_mm x3)
+
+
+class Fault(enum.IntEnum):
+    NONE = 0
+    FOLLOWING_ERROR = 1
+    SOFT_LIMIT = 2
+    PRESSURE = 3
+    ENCODER_JUMP = 4
+    ENCODER_FROZEN = 5
+    WATCHDOG_LATE = 6
+    WATCHDOG_GAP = 7
+    HAL = 8
+    UNDERRUN = 9
+    HOMING = 10
+    INTERNAL = 11
+    API_DIED = 12
+
+
+class Refusal(enum.IntEnum):
+    """Mailbox result codes (0 = accepted)."""
+
+    OK = 0
+    WRONG_STATE = 1
+    NOT_HOMED = 2
+    BAD_ARGS = 3
+    NOT_AT_START = 4
+
+
+# Commands accepted in each state (anything else is refused with WRONG_STATE, never silently ignored).
+ALLOWED: dict[State, frozenset[Cmd]] = {
+    State.SAFE: frozenset({Cmd.HOME, Cmd.ENABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.DISABLE, Cmd.OVERRIDE}),
+    State.HOMING: frozenset({Cmd.ABORT, Cmd.DISABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
+    State.READY: frozenset({Cmd.HOME, Cmd.START, Cmd.DISABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.MOVE, Cmd.OVERRIDE,
+                            Cmd.ABORT, Cmd.ENABLE}),
+    State.PRINTING: frozenset({Cmd.PAUSE, Cmd.ABORT, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
+    State.PAUSED: frozenset({Cmd.RESUME, Cmd.ABORT, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE, Cmd.PAUSE}),
+    State.FAULT: frozenset({Cmd.RESET, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
+    State.ESTOP: frozenset({Cmd.RESET, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
+}
+
+MOVING = frozenset({State.HOMING, State.READY, State.PRINTING, State.PAUSED})
+LATCHED = frozenset({State.FAULT, State.ESTOP})
+
+AXES = "ABC"
+
+
+def fault_message(code: int, axis: int, value: float, limit: float) -> str:
+    """Human text for a fault code and its numbers (the loop stores only numbers)."""
+    ax = AXES[axis] if 0 <= axis < 3 else "?"
+    f = Fault(code)
+    if f is Fault.NONE:
+        return ""
+    if f is Fault.FOLLOWING_ERROR:
+        return f"following error on axis {ax}: {value:.2f} mm > limit {limit:.2f} mm"
+    if f is Fault.SOFT_LIMIT:
+        return f"soft limit on axis {ax}: piston at {value:.2f} mm (limit {limit:.2f} mm)"
+    if f is Fault.PRESSURE:
+        return f"implausible pressure on axis {ax}: {value:.2f} bar (plausible up to {limit:.2f} bar)" if value > limit \
+            else f"implausible pressure on axis {ax}: {value:.2f} bar (plausible from {limit:.2f} bar)"
+    if f is Fault.ENCODER_JUMP:
+        return f"encoder jump on axis {ax}: {value:.3f} mm in one tick (limit {limit:.3f} mm)"
+    if f is Fault.ENCODER_FROZEN:
+        return f"encoder frozen on axis {ax}: no count change for {value:.3f} s with the valve {limit:.2f} V off centre"
+    if f is Fault.WATCHDOG_LATE:
+        return f"watchdog: {value:.0f} late ticks in a row (limit {limit:.0f})"
+    if f is Fault.WATCHDOG_GAP:
+        return f"watchdog: {value * 1e3:.2f} ms between ticks (limit {limit * 1e3:.2f} ms)"
+    if f is Fault.HAL:
+        return "hardware fault: the HAL could not deliver a trustworthy sample"
+    if f is Fault.UNDERRUN:
+        return f"trajectory underrun at sample {value:.0f} (prepared {limit:.0f})"
+    if f is Fault.HOMING:
+        return HOMING_REASONS.get(int(limit), "homing failed") .format(ax=ax, value=value)
+    if f is Fault.API_DIED:
+        return "the daemon's API process died; valves centred"
+    return "internal error in the loop"
+
+
+HOMING_REASONS = {
+    1: "homing: axis {ax} did not stall at an end stop in time",
+    2: "homing: axis {ax} stroke measured {value:.2f} mm between its stops, not the configured stroke",
+    3: "homing: park pose is not reachable",
+}
