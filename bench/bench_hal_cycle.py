@@ -82,10 +82,11 @@ def main() -> dict:
     for log in (False, True):
         t, (accesses, io_accesses) = cycle_times(log)
         key = "log_on" if log else "log_off"
-        res[key] = {"median_us": float(np.median(t)), "p99_us": float(np.percentile(t, 99)), "cycles": len(t)}
+        res[key] = {"median_us": float(np.median(t)), "p90_us": float(np.percentile(t, 90)),
+                    "p99_us": float(np.percentile(t, 99)), "cycles": len(t)}
         print(f"hal cycle (read+write, emulators, access log {'on ' if log else 'off'}): "
-              f"median {res[key]['median_us']:.1f} us  p99 {res[key]['p99_us']:.1f} us  over {len(t)} cycles "
-              f"(target <= 150 us)")
+              f"median {res[key]['median_us']:.1f} us  p90 {res[key]['p90_us']:.1f} us  p99 {res[key]['p99_us']:.1f} us"
+              f"  over {len(t)} cycles (target <= 150 us; p99 includes preemption on a loaded machine)")
     res["register_accesses_per_tick"] = accesses
     res["io_port_accesses_per_tick"] = io_accesses
     res["pread_2_bytes_us"] = pread_cost_us()
