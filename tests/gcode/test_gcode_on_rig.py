@@ -1,0 +1,34 @@
+"""Slicer jobs are consumable by the rig's trajectory generator (pneu.control.trajectory): the reference
+starts and ends on the job, follows its print path with the extruder on, within the corner tolerance.
+(Closed-loop printing on the simulated rig is measured in bench/bench_gcode.py.)"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pneu.gcode import reader
+
+trajectory = pytest.importorskip("pneu.control.trajectory")
+DATA = Path(__file__).parent / "data"
+
+
+@pytest.mark.parametrize("name", ["lbracket_prusa.gcode", "disc_slic3r.gcode"])
+def test_slicer_job_becomes_a_reference(name, cfg, kin):
+    job = reader.read(DATA / name, cfg)
+    traj = trajectory.build(job, cfg, kin)
+    st = job.compute_stats()
+    first = job.layers[0].segments[0].points[0]
+    last = job.layers[-1].segments[-1].points[-1]
+    assert np.abs(traj.p_mm[0] - first).max() < 1e-9
+    assert np.abs(traj.p_mm[-1] - last).max() < 1e-9
+    # blended corners cut at most corner_tolerance_mm each, so the sampled paths are a little shorter
+    printed = traj.path_length_mm(print_only=True)
+    assert 0.99 * st["print_length_mm"] < printed <= st["print_length_mm"] + 1e-6
+    whole = traj.path_length_mm()
+    total = st["print_length_mm"] + st["travel_length_mm"]
+    assert 0.995 * total < whole <= total + 1e-6
+    # no faster than the feeds allow (every feed is capped at max_speed_mm_s)
+    assert traj.duration_s > total / cfg.limits.max_speed_mm_s
