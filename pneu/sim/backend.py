@@ -28,9 +28,9 @@ from pneu.kinematics import DeltaKinematics, Unreachable
 from pneu.errors import ConfigError
 from pneu.sim import layout as L
 from pneu.sim import faults as F
-from pneu.sim.multibody import mass_matrix
+from pneu.sim.multibody import Scratch, mass_matrix
 from pneu.sim.params import SimParams
-from pneu.sim.plant import (AUX_FRIC, AUX_NORMAL, AUX_STOP, N_AUX, WORK, advance, chamber_pressures,
+from pneu.sim.plant import (AUX_FRIC, AUX_NORMAL, AUX_STOP, N_AUX, advance, chamber_pressures,
                             constraint_residual_m, sample_sensors)
 
 HOME_PLATFORM_MM = (0.0, 0.0, -250.0)  # start="home": the platform centre, pistons by inverse kinematics
@@ -70,7 +70,8 @@ class SimHal(Hal):
         # ---- preallocated per-tick buffers
         self.x = np.zeros(L.NX)
         self.aux = np.zeros(N_AUX)
-        self._scratch = np.zeros(3 * L.NX + WORK)
+        self._scratch = (np.zeros(L.NX), np.zeros(L.NX), np.zeros(L.NX), np.zeros(6), np.zeros(6), np.zeros(3),
+                         *Scratch().arrays())
         self._forced_s = np.full(3, np.nan)
         self._supply_ok = 1.0
         # the PCI-1720U's output registers: the last code written; in virtual time it starts acting at the
@@ -211,7 +212,7 @@ class SimHal(Hal):
     # ------------------------------------------------------------------ plant stepping
     def _step(self, n_sub: int):
         advance(self.x, self._u_v, self._forced_s, self.valve_sign, self._supply_ok, self.ga, self.gb, self.gu,
-                self.minv, self.params.axis, self.params.scalars, n_sub, self.substep_s, self.aux, self._scratch)
+                self.minv, self.params.axis, self.params.scalars, n_sub, self.substep_s, self.aux, *self._scratch)
 
     def _catch_up(self):
         stall = self._stall_pending_s

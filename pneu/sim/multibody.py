@@ -35,7 +35,7 @@ def mass_matrix(m_slider_kg, m_platform_kg, m_rod_kg, u) -> np.ndarray:
     return m
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def solve3(a, rhs, out):
     """out = a^-1 rhs for a 3x3 matrix by cofactors (the Schur complement here is SPD and well scaled)."""
     c00 = a[1, 1] * a[2, 2] - a[1, 2] * a[2, 1]
@@ -58,15 +58,15 @@ def solve3(a, rhs, out):
     out[2] = i20 * r0 + i21 * r1 + i22 * r2
 
 
-@njit(cache=True)
-def jacobian_rows(pos, ga, gb, gu, s, phi_y, phi):
-    """Rod vectors s (3,3), constraint Jacobian Phi_y (3,6) and residual phi (3,) at positions pos (6,)."""
+@njit(cache=True, inline="always")
+def jacobian_rows(x, ga, gb, gu, s, phi_y, phi):
+    """Rod vectors s (3,3), constraint Jacobian Phi_y (3,6) and |s_i|^2 (3,) at the positions x[0:6]."""
     for i in range(3):
-        q = pos[i]
+        q = x[i]
         sq = 0.0
         su = 0.0
         for k in range(3):
-            s[i, k] = pos[3 + k] + gb[i, k] - ga[i, k] - q * gu[i, k]
+            s[i, k] = x[3 + k] + gb[i, k] - ga[i, k] - q * gu[i, k]
             sq += s[i, k] * s[i, k]
             su += s[i, k] * gu[i, k]
         for j in range(6):
@@ -77,34 +77,41 @@ def jacobian_rows(pos, ga, gb, gu, s, phi_y, phi):
         phi[i] = sq
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def schur(phi_y, minv, w, a3):
-    """W = M^-1 Phi_y^T (6,3) and A = Phi_y W (3,3)."""
+    """W = M^-1 Phi_y^T (6,3) and A = Phi_y W (3,3). Row i of Phi_y is non-zero only in column i and
+    columns 3..5, which the loops use (a third of the work of the dense products)."""
     for r in range(6):
         for i in range(3):
-            acc = 0.0
-            for c in range(6):
-                acc += minv[r, c] * phi_y[i, c]
-            w[r, i] = acc
+            w[r, i] = (minv[r, i] * phi_y[i, i] + minv[r, 3] * phi_y[i, 3] + minv[r, 4] * phi_y[i, 4]
+                       + minv[r, 5] * phi_y[i, 5])
     for i in range(3):
         for j in range(3):
-            acc = 0.0
-            for c in range(6):
-                acc += phi_y[i, c] * w[c, j]
-            a3[i, j] = acc
+            a3[i, j] = (phi_y[i, i] * w[i, j] + phi_y[i, 3] * w[3, j] + phi_y[i, 4] * w[4, j]
+                        + phi_y[i, 5] * w[5, j])
 
 
-@njit(cache=True)
-def accelerations(pos, vel, gen_force, minv, ga, gb, gu, rod_m, omega, acc, lam, work):
-    """y'' and lambda for generalised forces Q (6,). work: scratch (>= 80,)."""
-    s = work[0:9].reshape((3, 3))
-    phi_y = work[9:27].reshape((3, 6))
-    phi = work[27:30]
-    w = work[30:48].reshape((6, 3))
-    a3 = work[48:57].reshape((3, 3))
-    rhs = work[57:60]
-    mq = work[60:66]
-    jacobian_rows(pos, ga, gb, gu, s, phi_y, phi)
+class Scratch:
+    """Preallocated work arrays of the multibody kernels (numba gets them as separate arguments)."""
+
+    def __init__(self):
+        self.s = np.zeros((3, 3))
+        self.phi_y = np.zeros((3, 6))
+        self.w = np.zeros((6, 3))
+        self.a3 = np.zeros((3, 3))
+        self.vec = np.zeros(16)
+
+    def arrays(self):
+        return self.s, self.phi_y, self.w, self.a3, self.vec
+
+
+@njit(cache=True, inline="always")
+def accelerations(x, gen_force, minv, ga, gb, gu, rod_m, omega, acc, lam, s, phi_y, w, a3, vec):
+    """y'' (6,) and lambda (3,) for the state x (positions x[0:6], velocities x[6:12]) and forces Q (6,)."""
+    phi = vec[0:3]
+    rhs = vec[3:6]
+    mq = vec[6:12]
+    jacobian_rows(x, ga, gb, gu, s, phi_y, phi)
     schur(phi_y, minv, w, a3)
     l2 = rod_m * rod_m
     for r in range(6):
@@ -117,59 +124,53 @@ def accelerations(pos, vel, gen_force, minv, ga, gb, gu, rod_m, omega, acc, lam,
         sd2 = 0.0
         sds = 0.0
         for k in range(3):
-            sdk = vel[3 + k] - vel[i] * gu[i, k]
+            sdk = x[9 + k] - x[6 + i] * gu[i, k]
             sd2 += sdk * sdk
             sds += s[i, k] * sdk
         phidot = 2.0 * sds
         gamma = -2.0 * sd2 - 2.0 * omega * phidot - omega * omega * (phi[i] - l2)
-        pm = 0.0
-        for c in range(6):
-            pm += phi_y[i, c] * mq[c]
+        pm = phi_y[i, i] * mq[i] + phi_y[i, 3] * mq[3] + phi_y[i, 4] * mq[4] + phi_y[i, 5] * mq[5]
         rhs[i] = gamma - pm
     solve3(a3, rhs, lam)
     for r in range(6):
         acc[r] = mq[r] + w[r, 0] * lam[0] + w[r, 1] * lam[1] + w[r, 2] * lam[2]
 
 
-@njit(cache=True)
-def project(pos, vel, minv, ga, gb, gu, rod_m, work, iterations):
-    """Move (pos, vel) onto phi = 0 and Phi_y v = 0 with the least M-weighted change."""
-    s = work[0:9].reshape((3, 3))
-    phi_y = work[9:27].reshape((3, 6))
-    phi = work[27:30]
-    w = work[30:48].reshape((6, 3))
-    a3 = work[48:57].reshape((3, 3))
-    rhs = work[57:60]
-    mu = work[66:69]
+@njit(cache=True, inline="always")
+def project(x, minv, ga, gb, gu, rod_m, iterations, s, phi_y, w, a3, vec):
+    """Move positions x[0:6] onto phi = 0 and velocities x[6:12] onto Phi_y v = 0 (least M-weighted change)."""
+    phi = vec[0:3]
+    rhs = vec[3:6]
+    mu = vec[12:15]
     l2 = rod_m * rod_m
     for _ in range(iterations):
-        jacobian_rows(pos, ga, gb, gu, s, phi_y, phi)
+        jacobian_rows(x, ga, gb, gu, s, phi_y, phi)
         schur(phi_y, minv, w, a3)
         for i in range(3):
             rhs[i] = phi[i] - l2
         solve3(a3, rhs, mu)
         for r in range(6):
-            pos[r] -= w[r, 0] * mu[0] + w[r, 1] * mu[1] + w[r, 2] * mu[2]
-    jacobian_rows(pos, ga, gb, gu, s, phi_y, phi)
+            x[r] -= w[r, 0] * mu[0] + w[r, 1] * mu[1] + w[r, 2] * mu[2]
+    jacobian_rows(x, ga, gb, gu, s, phi_y, phi)
     schur(phi_y, minv, w, a3)
     for i in range(3):
         acc = 0.0
         for c in range(6):
-            acc += phi_y[i, c] * vel[c]
+            acc += phi_y[i, c] * x[6 + c]
         rhs[i] = acc
     solve3(a3, rhs, mu)
     for r in range(6):
-        vel[r] -= w[r, 0] * mu[0] + w[r, 1] * mu[1] + w[r, 2] * mu[2]
+        x[6 + r] -= w[r, 0] * mu[0] + w[r, 1] * mu[1] + w[r, 2] * mu[2]
 
 
 @njit(cache=True)
-def residual_m(pos, ga, gb, gu, rod_m):
-    """max_i | |s_i| - l | in m: the constraint residual as a length."""
+def residual_m(x, ga, gb, gu, rod_m):
+    """max_i | |s_i| - l | in m at the positions x[0:6]: the constraint residual as a length."""
     worst = 0.0
     for i in range(3):
         sq = 0.0
         for k in range(3):
-            sk = pos[3 + k] + gb[i, k] - ga[i, k] - pos[i] * gu[i, k]
+            sk = x[3 + k] + gb[i, k] - ga[i, k] - x[i] * gu[i, k]
             sq += sk * sk
         e = abs(math.sqrt(sq) - rod_m)
         if e > worst:

@@ -18,7 +18,10 @@ import math
 import numpy as np
 from numba import njit
 
+from pneu.sim import _jitcache
 from pneu.sim import layout as L
+
+_jitcache.refresh()  # before any kernel below loads its cached machine code
 from pneu.sim.chamber import temperature_rate, volume, wall_area
 from pneu.sim.friction import advance_bristle, force, levels
 from pneu.sim.multibody import accelerations, project, residual_m
@@ -32,11 +35,11 @@ AUX_STOP = 9     # 9..11 end-stop force along each guide (N)
 AUX_SUPPLY_MDOT = 12  # mass flow drawn from the regulator (kg/s)
 AUX_FC = 13      # 13..15 Coulomb level of the last evaluation (N)
 AUX_FS = 16      # 16..18 breakaway level of the last evaluation (N)
-WORK = 96
 
 
-@njit(cache=True)
-def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, work, dx, aux):
+@njit(cache=True, inline="always")
+def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, gen, acc, lam, s, phi_y, w, a3,
+                vec, dx, aux):
     """dx/dt of the full state; also fills aux (rod multipliers, normal loads, friction, stop forces)."""
     area = sc[L.SC_AREA]
     stroke = sc[L.SC_STROKE]
@@ -53,25 +56,22 @@ def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, s
     m_p = sc[L.SC_MP]
     m_r = sc[L.SC_MR]
     fric_on = sc[L.SC_FRICTION]
-    gen = work[80:86]
-    acc = work[86:92]
-    lam = work[92:95]
     supply_draw = 0.0
     for i in range(3):
         y = x[L.X_Q + i] - origin
         v = x[L.X_V + i]
         # --- valve spool (1.3): s_cmd = (u - 5)/5 - s_off, or held where a fault forces it
-        s = x[L.X_S + i]
+        spool = x[L.X_S + i]
         sd = x[L.X_SD + i]
         if math.isnan(forced_s[i]):
             s_cmd = valve_sign * (u_v[i] - 5.0) / 5.0 - ax[L.AX_NULL, i]
         else:
             s_cmd = forced_s[i]
         dx[L.X_S + i] = sd
-        dx[L.X_SD + i] = spool_accel(s, sd, s_cmd, ax[L.AX_WN, i], ax[L.AX_ZETA, i])
+        dx[L.X_SD + i] = spool_accel(spool, sd, s_cmd, ax[L.AX_WN, i], ax[L.AX_ZETA, i])
         db = ax[L.AX_DB, i]
-        a_pa = opening(s, db)   # P->A and B->R open for s > d
-        a_pb = opening(-s, db)  # P->B and A->R open for s < -d
+        a_pa = opening(spool, db)   # P->A and B->R open for s > d
+        a_pb = opening(-spool, db)  # P->B and A->R open for s < -d
         cmax = ax[L.AX_CMAX, i]
         leak = ax[L.AX_LEAK, i]
         b = ax[L.AX_B, i]
@@ -142,7 +142,7 @@ def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, s
     dx[L.X_PS] = r_gas * t_sup / sc[L.SC_VLINE] * (m_reg - supply_draw)
     aux[AUX_SUPPLY_MDOT] = m_reg
     # --- multibody (3.3)
-    accelerations(x[0:6], x[6:12], gen, minv, ga, gb, gu, sc[L.SC_ROD], sc[L.SC_BAUM], acc, lam, work)
+    accelerations(x, gen, minv, ga, gb, gu, sc[L.SC_ROD], sc[L.SC_BAUM], acc, lam, s, phi_y, w, a3, vec)
     for r in range(6):
         dx[r] = x[6 + r]
         dx[6 + r] = acc[r]
@@ -166,17 +166,17 @@ def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, s
 
 
 @njit(cache=True)
-def advance(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, n_sub, h, aux, scratch):
-    """Advance the state x in place by n_sub sub-steps of h seconds. scratch: (3*NX + WORK,) floats."""
-    k1 = scratch[0:L.NX]
-    k2 = scratch[L.NX:2 * L.NX]
-    xt = scratch[2 * L.NX:3 * L.NX]
-    work = scratch[3 * L.NX:3 * L.NX + WORK]
+def advance(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
+            k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec):
+    """Advance the state x in place by n_sub sub-steps of h seconds. k1, k2, xt: (NX,) scratch;
+    gen, acc (6,), lam (3,) and the multibody Scratch arrays s, phi_y, w, a3, vec."""
     for _ in range(n_sub):
-        derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, work, k1, aux)
+        derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, gen, acc, lam,
+                    s, phi_y, w, a3, vec, k1, aux)
         for j in range(L.NX):
             xt[j] = x[j] + h * k1[j]
-        derivatives(xt, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, work, k2, aux)
+        derivatives(xt, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, gen, acc, lam,
+                    s, phi_y, w, a3, vec, k2, aux)
         for j in range(L.NX):
             x[j] += 0.5 * h * (k1[j] + k2[j])
         for i in range(3):
@@ -197,7 +197,7 @@ def advance(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, n
                                                ax[L.AX_SIG0, i], h)
     # Baumgarte keeps the drift within a tick at ~1e-12 m; one Newton projection per call then puts the
     # sampled state back on the manifold to round-off (PLANT.md 3.3 acceptance: |phi| <= 1e-9 m)
-    project(x[0:6], x[6:12], minv, ga, gb, gu, sc[L.SC_ROD], work, 1)
+    project(x, minv, ga, gb, gu, sc[L.SC_ROD], 1, s, phi_y, w, a3, vec)
 
 
 @njit(cache=True)
@@ -213,7 +213,7 @@ def chamber_pressures(x, ax, sc, out):
 
 @njit(cache=True)
 def constraint_residual_m(x, ga, gb, gu, rod_m):
-    return residual_m(x[0:6], ga, gb, gu, rod_m)
+    return residual_m(x, ga, gb, gu, rod_m)
 
 
 @njit(cache=True)
