@@ -81,12 +81,14 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   outer_integral_limit_mm_s2: 2000.0  # clamp of that integral's contribution to u_q
   derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference
   observer_hz: 40.0             # best scheme: bandwidth of the position/velocity observer
-  valve_velocity_ff_v_per_m_s: 0.0     # best scheme: valve volts per m/s of reference piston speed
-  valve_pressure_rate_ff_v_per_bar_s: 0.0  # best scheme: valve volts per bar/s of dDeltaP_ref/dt
-  friction_coulomb_n: 0.0       # best scheme: nominal Stribeck model (PLANT.md 2.1), Coulomb level
-  friction_breakaway_n: 0.0     # breakaway force (>= Coulomb)
-  friction_breakaway_speed_mm_s: 10.0  # Stribeck velocity scale
-  friction_viscous_n_s_per_m: 0.0
+  pressure_loop_hz: 30.0        # best scheme: bandwidth of the pressure-difference loop (model-inverted valve)
+  pressure_loop_ki_per_s2: 0.0  # best scheme: integral gain of that loop, (bar/s) per (bar s)
+  valve_dead_band: 0.02         # best scheme: nominal spool overlap skipped by the command (fraction of half range)
+  friction_coulomb_n: 8.0       # best scheme: nominal friction (PLANT.md 2.1-2.2 mid-range, NOT identified):
+  friction_coulomb_per_bar_n: 2.0   #   Coulomb level F_C = F_C0 + k (P1 + P2 gauge, bar)
+  friction_breakaway_ratio: 1.45    #   F_S / F_C
+  friction_stribeck_speed_mm_s: 15.0
+  friction_viscous_n_s_per_m: 60.0
   hold_s: 0.5                   # stand still this long at the end of every job trajectory
   settle_window_s: 0.0          # reports exclude this long after the approach (documented in docs/control.md)
 

@@ -29,38 +29,75 @@ import math
 import numpy as np
 from numba import njit
 
-from pneu.control.models import ManipulatorModel, model_terms, stribeck_force
+from pneu.control.models import ManipulatorModel, model_terms, stribeck_force, valve_opening_for_rate
 
 SCHEMES = ("thesis", "best")
 
 # indices into the parameter vector of the compiled step
-P_KP_IN, P_KI_IN, P_KB_IN, P_KP_OUT, P_KD_OUT, P_KI_OUT, P_I_LIM, P_DFILT_HZ, P_OBS_HZ, P_KV, P_KDP, \
-    P_FC, P_FBRK, P_VBRK, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_BEST, N_PARAMS = range(22)
+(P_KP_IN, P_KI_IN, P_KB_IN, P_KP_OUT, P_KD_OUT, P_KI_OUT, P_I_LIM, P_DFILT_HZ, P_OBS_HZ, P_PL_HZ, P_PL_KI,
+ P_DEADBAND, P_FC, P_FCP, P_FRATIO, P_VS, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_PAMB,
+ P_F_FRICTION, P_F_ESO, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, N_PARAMS) = range(29)
+
+# the improvements over the thesis scheme, each switchable for the ablation in bench/bench_control.py
+FEATURES = ("friction_ff", "eso", "valve_inversion", "outer_integral", "reference_velocity_model")
 
 
 @njit(cache=True)
-def _step(par, geom, masses, y_mm, dp_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
-          st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_uq, first, out_v, out_sat,
-          out_dpref_bar):
-    best = par[P_BEST] > 0.5
+def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
+          st_y, st_v, st_d, st_yprev, st_oint, st_iint, st_dpref, st_dprate, first, out_v, out_sat,
+          out_dpref_bar, out_dp_bar):
     mm = 1e-3
-    # 1. velocity estimate (mm/s)
+    use_fric = par[P_F_FRICTION] > 0.5
+    use_eso = par[P_F_ESO] > 0.5
+    use_valve = par[P_F_VALVE] > 0.5
+    use_int = par[P_F_INTEGRAL] > 0.5 and par[P_KI_OUT] > 0.0
+    use_refvel = par[P_F_REFVEL] > 0.5
     if first:
         for i in range(3):
             st_y[i] = y_mm[i]
             st_v[i] = 0.0
+            st_d[i] = 0.0
             st_yprev[i] = y_mm[i]
             st_oint[i] = 0.0
-            st_uq[i] = 0.0
-    if best:
+    # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
+    m = np.empty((3, 3))
+    n = np.empty(3)
+    p = np.empty(3)
+    vc = np.empty(3)
+    for i in range(3):
+        vc[i] = yd_ref_mm_s[i] if use_refvel else st_v[i]
+    ok = model_terms(geom, masses, y_mm, vc, m, n, p)
+    if not ok:  # a measurement off the assembly: use the reference pose (never NaN to the valves)
+        ok = model_terms(geom, masses, y_ref_mm, vc, m, n, p)
+        if not ok:
+            for i in range(3):
+                n[i] = 0.0
+                for k in range(3):
+                    m[i, k] = masses[0] if i == k else 0.0
+    fric = np.zeros(3)
+    if use_fric:
+        for i in range(3):
+            fc = par[P_FC] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
+            fric[i] = stribeck_force(yd_ref_mm_s[i] * mm, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
+    # 1. velocity (and disturbance) estimate
+    if use_eso:
+        # extended state observer per axis: y' = v, v' = (f - d)/m_ii, d' = 0, poles at -w (triple);
+        # f = A dP - N - coupling of the other axes' reference accelerations - nominal friction
         w = 2.0 * math.pi * par[P_OBS_HZ]
         for i in range(3):
-            a_in = st_uq[i] / mm  # mm/s^2
-            st_y[i] += st_v[i] * dt + 0.5 * a_in * dt * dt
-            st_v[i] += a_in * dt
-            r = y_mm[i] - st_y[i]
-            st_y[i] += 2.0 * w * dt * r
-            st_v[i] += w * w * dt * r
+            f = par[P_AREA] * (pr_bar[i, 0] - pr_bar[i, 1]) * 1e5 - n[i] - fric[i]
+            for k in range(3):
+                if k != i:
+                    f -= m[i, k] * ydd_ref_mm_s2[k] * mm
+            mi = m[i, i]
+            r = (y_mm[i] - st_y[i]) * mm
+            yv = st_y[i] * mm
+            vv = st_v[i] * mm
+            yv += dt * (vv + 3.0 * w * r)
+            vv += dt * ((f - st_d[i]) / mi + 3.0 * w * w * r)
+            st_d[i] -= dt * mi * w * w * w * r
+            st_y[i] = yv / mm
+            st_v[i] = vv / mm
     else:
         alpha = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
         for i in range(3):
@@ -74,7 +111,7 @@ def _step(par, geom, masses, y_mm, dp_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2,
         e = (y_ref_mm[i] - y_mm[i]) * mm
         ed = (yd_ref_mm_s[i] - st_v[i]) * mm
         u = ydd_ref_mm_s2[i] * mm + par[P_KD_OUT] * ed + par[P_KP_OUT] * e
-        if best and par[P_KI_OUT] > 0.0:
+        if use_int:
             st_oint[i] += e * dt
             lim = par[P_I_LIM] * mm / par[P_KI_OUT]
             if st_oint[i] > lim:
@@ -83,43 +120,49 @@ def _step(par, geom, masses, y_mm, dp_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2,
                 st_oint[i] = -lim
             u += par[P_KI_OUT] * st_oint[i]
         uq[i] = u
-        st_uq[i] = u
-    # 3. inverse dynamics, Eq. 5.4: tau = M u_q + C v + G, evaluated at the measured pistons
-    m = np.empty((3, 3))
-    n = np.empty(3)
-    p = np.empty(3)
-    vc = np.empty(3)
+    # 3. inverse dynamics, Eq. 5.4: tau = M u_q + C v + G (+ friction + disturbance estimate)
+    alpha_d = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
     for i in range(3):
-        vc[i] = yd_ref_mm_s[i] if best else st_v[i]
-    ok = model_terms(geom, masses, y_mm, vc, m, n, p)
-    if not ok:  # a measurement off the assembly: use the reference pose (never NaN to the valves)
-        ok = model_terms(geom, masses, y_ref_mm, vc, m, n, p)
-    for i in range(3):
-        tau = 0.0
-        if ok:
-            tau = n[i]
-            for k in range(3):
-                tau += m[i, k] * uq[k]
-        if best:
-            tau += stribeck_force(yd_ref_mm_s[i] * mm, par[P_FC], par[P_FBRK], par[P_VBRK], par[P_FVISC])
+        tau = n[i] + fric[i]
+        for k in range(3):
+            tau += m[i, k] * uq[k]
+        if use_eso:
+            tau += st_d[i]
         dp_ref = tau / par[P_AREA] * 1e-5  # Fig. 5.4 force -> pressure difference, bar
         out_dpref_bar[i] = dp_ref
-        # 4. inner PI with back-calculation anti-windup, Eq. 5.2 / Fig. 5.2
+        dp = pr_bar[i, 0] - pr_bar[i, 1]
+        out_dp_bar[i] = dp
+        ep = dp_ref - dp
         if first:
             st_dpref[i] = dp_ref
             st_dprate[i] = 0.0
-        alpha_d = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
         st_dprate[i] += alpha_d * ((dp_ref - st_dpref[i]) / dt - st_dprate[i])
         st_dpref[i] = dp_ref
-        ep = dp_ref - dp_bar[i]
-        ff = 0.0
-        if best:
-            ff = par[P_KV] * yd_ref_mm_s[i] * mm + par[P_KDP] * st_dprate[i]
-        if first:
-            st_iint[i] = -(par[P_KP_IN] * ep + ff)  # bumpless: the first output is the centre voltage
-        u = par[P_VC] + par[P_SIGN] * (par[P_KP_IN] * ep + st_iint[i] + ff)
-        us = min(max(u, par[P_VMIN]), par[P_VMAX])
-        st_iint[i] += dt * (par[P_KI_IN] * ep + par[P_KB_IN] * (us - u) * par[P_SIGN])
+        if use_valve:
+            # 4b. pressure-rate loop through the inverted valve/chamber model (docs/control.md)
+            if first:
+                st_iint[i] = 0.0
+            rate = st_dprate[i] + 2.0 * math.pi * par[P_PL_HZ] * ep + st_iint[i]  # bar/s
+            p_a = (pr_bar[i, 0] + par[P_PAMB]) * 1e5
+            p_b = (pr_bar[i, 1] + par[P_PAMB]) * 1e5
+            a, gain = valve_opening_for_rate(pneumatic, y_mm[i] * mm, st_v[i] * mm, p_a, p_b, rate * 1e5)
+            d = par[P_DEADBAND]
+            # spool command: skip the overlap d with a smooth step so noise around a = 0 does not chatter
+            s_cmd = a * (1.0 - d) + d * math.tanh(a / 0.005)
+            u = par[P_VC] + par[P_SIGN] * s_cmd * (par[P_VMAX] - par[P_VC])
+            us = min(max(u, par[P_VMIN]), par[P_VMAX])
+            # back-calculation on the rate integrator: the rate the saturated output can deliver
+            excess_bar_s = (us - u) * par[P_SIGN] / (par[P_VMAX] - par[P_VC]) * gain * 1e-5
+            if first:
+                us = par[P_VC]
+            st_iint[i] += dt * (par[P_PL_KI] * ep + par[P_KB_IN] * excess_bar_s)
+        else:
+            # 4a. inner PI with back-calculation anti-windup, Eq. 5.2 / Fig. 5.2
+            if first:
+                st_iint[i] = -par[P_KP_IN] * ep  # bumpless: the first output is the centre voltage
+            u = par[P_VC] + par[P_SIGN] * (par[P_KP_IN] * ep + st_iint[i])
+            us = min(max(u, par[P_VMIN]), par[P_VMAX])
+            st_iint[i] += dt * (par[P_KI_IN] * ep + par[P_KB_IN] * (us - u) * par[P_SIGN])
         out_v[i] = us
         out_sat[i] = us != u
 
@@ -127,9 +170,15 @@ def _step(par, geom, masses, y_mm, dp_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2,
 class Controller:
     """Position controller of the three axes; ``scheme`` "thesis" (ch. 5 as written) or "best"."""
 
-    def __init__(self, cfg, kin, scheme: str = "best"):
+    def __init__(self, cfg, kin, scheme: str = "best", features=None):
         if scheme not in SCHEMES:
             raise ValueError(f"unknown control scheme {scheme!r}: use one of {', '.join(SCHEMES)}")
+        if features is None:
+            features = FEATURES if scheme == "best" else ()
+        unknown = set(features) - set(FEATURES)
+        if unknown:
+            raise ValueError(f"unknown controller feature {sorted(unknown)[0]!r}: use {', '.join(FEATURES)}")
+        self.features = tuple(f for f in FEATURES if f in features)
         self.scheme = scheme
         self.model = ManipulatorModel(cfg, kin)
         c, v = cfg.control, cfg.valves
@@ -143,24 +192,29 @@ class Controller:
         par[P_I_LIM] = c.outer_integral_limit_mm_s2
         par[P_DFILT_HZ] = c.derivative_filter_hz
         par[P_OBS_HZ] = c.observer_hz
-        par[P_KV] = c.valve_velocity_ff_v_per_m_s
-        par[P_KDP] = c.valve_pressure_rate_ff_v_per_bar_s
-        par[P_FC], par[P_FBRK], par[P_VBRK], par[P_FVISC] = self.model.friction  # N, N, m/s, N s/m
+        par[P_PL_HZ] = c.pressure_loop_hz
+        par[P_PL_KI] = c.pressure_loop_ki_per_s2
+        par[P_DEADBAND] = c.valve_dead_band
+        par[P_FC], par[P_FCP] = self.model.coulomb_n, self.model.coulomb_per_bar_n
+        par[P_FRATIO], par[P_VS], par[P_FVISC] = self.model.friction  # -, m/s, N s/m
+        par[P_PAMB] = cfg.pneumatics.ambient_bar_abs
         par[P_AREA] = self.model.piston_area_m2
         par[P_VMIN], par[P_VMAX], par[P_VC] = v.min_v, v.max_v, v.centre_v
         par[P_SIGN] = 1.0 if v.positive_v_fills_chamber == "a" else -1.0
-        par[P_BEST] = 1.0 if scheme == "best" else 0.0
+        for flag, name in ((P_F_FRICTION, "friction_ff"), (P_F_ESO, "eso"), (P_F_VALVE, "valve_inversion"),
+                           (P_F_INTEGRAL, "outer_integral"), (P_F_REFVEL, "reference_velocity_model")):
+            par[flag] = 1.0 if name in self.features else 0.0
         self.params = par
         self.period_s = c.period_s
         self.centre_v = v.centre_v
         self._y_est = np.zeros(3)
         self._v_est = np.zeros(3)
+        self._d_est = np.zeros(3)
         self._y_prev = np.zeros(3)
         self._outer_int = np.zeros(3)
         self._inner_int = np.zeros(3)
         self._dp_ref_prev = np.zeros(3)
         self._dp_rate = np.zeros(3)
-        self._uq = np.zeros(3)
         self._dp_bar = np.zeros(3)
         self._first = True
         self.valve_v = np.full(3, v.centre_v)
@@ -172,32 +226,32 @@ class Controller:
         """The current piston velocity estimate (mm/s)."""
         return self._v_est
 
+    @property
+    def dp_bar(self) -> np.ndarray:
+        """The measured pressure differences P1 - P2 (bar) of the last step."""
+        return self._dp_bar
+
     def reset(self, fb) -> None:
         """Take over bumplessly from the measured state in ``fb`` (a HAL Feedback)."""
         y = fb.pistons_mm
         self._y_est[:] = y
         self._y_prev[:] = y
         self._v_est[:] = 0.0
+        self._d_est[:] = 0.0
         self._outer_int[:] = 0.0
         self._inner_int[:] = 0.0
-        self._uq[:] = 0.0
         self._first = True
         self.valve_v[:] = self.centre_v
         self.saturated[:] = False
 
     def step(self, fb, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s: float) -> np.ndarray:
         """One control period: measured feedback + reference -> valve volts (3,). ``dt_s`` is the real
-        elapsed time since the previous step (the nominal period on the first)."""
-        pr = fb.pressures_bar
-        dp = self._dp_bar
-        dp[0] = pr[0, 0] - pr[0, 1]
-        dp[1] = pr[1, 0] - pr[1, 1]
-        dp[2] = pr[2, 0] - pr[2, 1]
+        elapsed time since the previous step (the nominal period is used if it is not positive)."""
         if not dt_s > 0.0:
             dt_s = self.period_s
-        _step(self.params, self.model.geom, self.model.masses, fb.pistons_mm, dp,
-              q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
-              self._y_est, self._v_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
-              self._dp_rate, self._uq, self._first, self.valve_v, self.saturated, self.dp_ref_bar)
+        _step(self.params, self.model.geom, self.model.masses, self.model.pneumatics, fb.pistons_mm,
+              fb.pressures_bar, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
+              self._y_est, self._v_est, self._d_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
+              self._dp_rate, self._first, self.valve_v, self.saturated, self.dp_ref_bar, self._dp_bar)
         self._first = False
         return self.valve_v

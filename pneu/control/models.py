@@ -161,18 +161,71 @@ def model_terms(geom, masses, y_mm, yd_mm_s, m_out, n_out, p_out):
 
 
 @njit(cache=True)
-def stribeck_force(v_m_s, coulomb_n, breakaway_n, breakaway_speed_m_s, viscous_n_s_per_m):
-    """Steady-state Stribeck friction (PLANT.md 2.1, Simscape form), N, opposing v: returns +F for v > 0.
+def stribeck_force(v_m_s, coulomb_n, breakaway_ratio, stribeck_speed_m_s, viscous_n_s_per_m):
+    """Steady-state Stribeck friction (PLANT.md 2.1), N, with the sign of v (the force motion must overcome):
 
-    F = sqrt(2e)(F_brk - F_C) exp(-(v/v_St)^2) v/v_St + F_C tanh(v/v_Coul) + f v,
-    v_St = v_brk sqrt(2), v_Coul = v_brk / 10.
+    F = [F_C + (F_S - F_C) exp(-(v/v_s)^2)] tanh(v / v_t) + f v,   F_S = ratio * F_C,  v_t = v_s / 20.
+
+    The tanh replaces sign(v) so the compensation is continuous through a reversal; it is the steady
+    state of LuGre's g(v) (the plant's dynamic model), without its bristle dynamics.
     """
-    v_st = breakaway_speed_m_s * math.sqrt(2.0)
-    v_coul = breakaway_speed_m_s / 10.0
-    x = v_m_s / v_st
-    peak = max(breakaway_n - coulomb_n, 0.0)
-    return (math.sqrt(2.0 * math.e) * peak * math.exp(-x * x) * x + coulomb_n * math.tanh(v_m_s / v_coul)
-            + viscous_n_s_per_m * v_m_s)
+    x = v_m_s / stribeck_speed_m_s
+    level = coulomb_n * (1.0 + (breakaway_ratio - 1.0) * math.exp(-x * x))
+    return level * math.tanh(20.0 * x) + viscous_n_s_per_m * v_m_s
+
+
+RHO0_KG_M3 = 1.185  # ISO 6358 reference density (PLANT.md 1.1)
+T0_K = 293.15
+
+
+@njit(cache=True)
+def iso6358_flow(c_m3_s_pa, b, p_up_pa, p_dn_pa, t_up_k, psi_min):
+    """Mass flow (kg/s) through a fully open edge, ISO 6358 (PLANT.md 1.1), flow function floored at psi_min.
+
+    The floor keeps the inverted valve gain finite as p_dn -> p_up (the plant's laminar branch goes to 0
+    there; the controller only needs a bounded, monotone estimate).
+    """
+    if p_up_pa <= 0.0:
+        return 0.0
+    r = p_dn_pa / p_up_pa
+    psi = 1.0
+    if r >= 1.0:
+        psi = 0.0
+    elif r > b:
+        x = (r - b) / (1.0 - b)
+        psi = math.sqrt(1.0 - x * x)
+    if psi < psi_min:
+        psi = psi_min
+    return c_m3_s_pa * RHO0_KG_M3 * p_up_pa * math.sqrt(T0_K / t_up_k) * psi
+
+
+@njit(cache=True)
+def valve_opening_for_rate(pn, y_m, v_m_s, p_a_pa, p_b_pa, rate_pa_s):
+    """Spool opening a in [-1, 1] that makes d(p_A - p_B)/dt equal rate_pa_s (inverse of Eq. 5.1's
+    chamber equations, PLANT.md 1.4 polytropic form), and the gain d(rate)/da used there.
+
+    pn: (11,) k, R T, supply Pa abs, ambient Pa abs, air T, C, b, area m^2, V0A m^3, V0B m^3, stroke m.
+    a > 0 connects supply -> A and B -> ambient; a < 0 supply -> B and A -> ambient.
+    d(dP)/dt = a k R T (mdot_A,full / V_A + mdot_B,full / V_B) - k A v (p_A / V_A + p_B / V_B).
+    """
+    k, rt, ps, pa, temp, c, b, area, v0a, v0b, stroke = (pn[0], pn[1], pn[2], pn[3], pn[4], pn[5], pn[6],
+                                                         pn[7], pn[8], pn[9], pn[10])
+    va = v0a + area * min(max(y_m, 0.0), stroke)
+    vb = v0b + area * (stroke - min(max(y_m, 0.0), stroke))
+    motion = k * area * v_m_s * (p_a_pa / va + p_b_pa / vb)
+    demand = rate_pa_s + motion
+    if demand >= 0.0:
+        gain = k * rt * (iso6358_flow(c, b, ps, p_a_pa, temp, 0.05) / va
+                         + iso6358_flow(c, b, p_b_pa, pa, temp, 0.05) / vb)
+    else:
+        gain = k * rt * (iso6358_flow(c, b, p_a_pa, pa, temp, 0.05) / va
+                         + iso6358_flow(c, b, ps, p_b_pa, temp, 0.05) / vb)
+    a = demand / gain
+    if a > 1.0:
+        a = 1.0
+    elif a < -1.0:
+        a = -1.0
+    return a, gain
 
 
 class ManipulatorModel:
@@ -192,8 +245,18 @@ class ManipulatorModel:
         self.geom[9, 1] = kin.stroke_origin_mm
         self.piston_area_m2 = math.pi * (cfg.cylinders.bore_mm * MM) ** 2 / 4.0
         c = cfg.control
-        self.friction = (c.friction_coulomb_n, max(c.friction_breakaway_n, c.friction_coulomb_n),
-                         c.friction_breakaway_speed_mm_s * MM, c.friction_viscous_n_s_per_m)
+        # Coulomb level F_C = F_C0 + k (P1 + P2) (Simscape cylinder-friction form, PLANT.md 2.1)
+        self.coulomb_n = c.friction_coulomb_n
+        self.coulomb_per_bar_n = c.friction_coulomb_per_bar_n
+        self.friction = (c.friction_breakaway_ratio, c.friction_stribeck_speed_mm_s * MM,
+                         c.friction_viscous_n_s_per_m)
+        pn, cyl, val = cfg.pneumatics, cfg.cylinders, cfg.valves
+        rt = pn.gas_constant_j_per_kg_k * pn.air_temperature_k
+        self.pneumatics = np.array([pn.heat_ratio, rt, pn.supply_bar_abs * 1e5, pn.ambient_bar_abs * 1e5,
+                                    pn.air_temperature_k, val.sonic_conductance_m3_per_s_pa,
+                                    val.critical_pressure_ratio, self.piston_area_m2,
+                                    cyl.dead_volume_a_cm3 * 1e-6, cyl.dead_volume_b_cm3 * 1e-6,
+                                    cyl.stroke_mm * MM])
         self._m = np.zeros((3, 3))
         self._n = np.zeros(3)
         self._p = np.zeros(3)
@@ -211,6 +274,9 @@ class ManipulatorModel:
         m, n, _ = self.terms(y_mm, yd_mm_s)
         return m @ (np.asarray(ydd_mm_s2, dtype=float) * MM) + n
 
-    def friction_force(self, yd_mm_s):
-        """Nominal friction (N) per axis at the given piston speeds (mm/s); opposing motion."""
-        return np.array([stribeck_force(v * MM, *self.friction) for v in np.asarray(yd_mm_s, dtype=float)])
+    def friction_force(self, yd_mm_s, pressure_sum_bar=None):
+        """Nominal friction (N) per axis at piston speeds (mm/s) and P1 + P2 gauge sums (bar; 0 if None)."""
+        v = np.asarray(yd_mm_s, dtype=float)
+        ps = np.zeros(3) if pressure_sum_bar is None else np.asarray(pressure_sum_bar, dtype=float)
+        return np.array([stribeck_force(v[i] * MM, self.coulomb_n + self.coulomb_per_bar_n * ps[i], *self.friction)
+                         for i in range(3)])

@@ -1,0 +1,75 @@
+"""`pneuctl sim JOB --report report.json [--plots DIR] [--profile P] [--seed N] [--scheme S]`.
+
+Runs a job (a file or sample:NAME) through the same ControlLoop the daemon uses, on the simulated rig in
+virtual time (start at home with a known encoder zero, so no homing), and writes the tracking report.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+from pneu.cli.common import load_config
+from pneu.errors import UserError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sim", help="run a job on the simulated rig in virtual time and report the tracking")
+    p.add_argument("job", help="job file (job.json) or sample:NAME")
+    p.add_argument("--report", required=True, help="write the JSON report here")
+    p.add_argument("--plots", help="draw thesis-style figures (PNG) into this directory")
+    p.add_argument("--profile", default="nominal", choices=("nominal", "mismatched"), help="simulated rig profile")
+    p.add_argument("--seed", type=int, default=0, help="seed of the simulated rig's random draws")
+    p.add_argument("--scheme", default="best", choices=("best", "thesis"), help="control scheme")
+    p.add_argument("--speed", type=float, default=1.0, help="feed scale (still capped by the limits)")
+    p.set_defaults(func=run)
+
+
+def _load_job(ref: str, cfg):
+    from pneu import job as jobmod
+    if ref.startswith("sample:"):
+        from pneu.planning import samples
+        return samples.load(ref[len("sample:"):], cfg)
+    return jobmod.load(ref, max_points=cfg.limits.max_job_points)
+
+
+def _write_json(path: Path, doc) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(doc, fh, indent=2)
+    os.replace(tmp, path)
+
+
+def run(args) -> int:
+    from pneu.control.loop import run_virtual
+    from pneu.control.report import build_report
+    from pneu.kinematics import DeltaKinematics
+    from pneu.sim.backend import SimHal
+
+    cfg = load_config(args)
+    if not args.speed > 0:
+        raise UserError(f"--speed must be positive, got {args.speed:g}")
+    report_path = Path(args.report)
+    if report_path.is_dir():
+        raise UserError(f"--report {report_path}: is a directory, expected a file name")
+    kin = DeltaKinematics.from_config(cfg)
+    job = _load_job(args.job, cfg)
+    hal = SimHal(cfg, profile=args.profile, seed=args.seed, clock="virtual", start="home")
+    try:
+        result = run_virtual(job, hal, cfg, kin, scheme=args.scheme, speed_scale=args.speed)
+    finally:
+        hal.close()
+    report = build_report(result, cfg, kin, job_name=args.job, profile=args.profile, seed=args.seed)
+    if args.plots:
+        from pneu.control.plots import draw
+        report["plots"] = draw(result, kin, args.plots, title=f"{args.job} ({args.scheme}, {args.profile})")
+    _write_json(report_path, report)
+    ee = report["end_effector_error"]
+    print(f"{args.job}: {report['duration_s']:.2f} s, {report['path_length_mm']:.1f} mm at "
+          f"{report['average_path_speed_mm_s']:.1f} mm/s; end-effector error max {ee['max_mm']:.3f} mm, "
+          f"RMS {ee['rms_mm']:.3f} mm ({args.scheme}, {args.profile}, seed {args.seed})"
+          + (f"; FAULT: {report['faults'][0]['message']}" if report["faults"] else ""))
+    return 1 if report["faults"] else 0
