@@ -272,7 +272,8 @@ def save(job: Job, path: str | os.PathLike) -> None:
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "w") as fh:
-            json.dump(job.to_dict(), fh, separators=(",", ":"))
+            # dumps, not dump: json.dump streams through the pure-Python encoder, ~5x slower on big jobs
+            fh.write(json.dumps(job.to_dict(), separators=(",", ":")))
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, p)

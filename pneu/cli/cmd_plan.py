@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import sys
+import gc
 import time
 
 from pneu.cli.common import load_config
@@ -24,11 +24,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from pneu import job as jobmod
     from pneu.kinematics import DeltaKinematics
-    from pneu.planning import inputs, planner, samples, validate
-    from pneu.planning.grid import GridObject
-    from pneu.planning.progress import Progress
 
     for flag in ("layer", "cell"):
         v = getattr(args, flag)
@@ -37,6 +33,23 @@ def run(args) -> int:
     cfg = load_config(args)
     kin = DeltaKinematics.from_config(cfg)
     t0 = time.monotonic()
+    # millions of small arrays and lists: the cyclic GC would rescan them all again and again (a 5x
+    # slowdown of writing a big job); nothing here makes reference cycles worth collecting
+    gc_was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        return _plan(args, cfg, kin, t0)
+    finally:
+        if gc_was_enabled:
+            gc.enable()
+
+
+def _plan(args, cfg, kin, t0) -> int:
+    from pneu import job as jobmod
+    from pneu.planning import inputs, planner, samples, validate
+    from pneu.planning.grid import GridObject
+    from pneu.planning.progress import Progress
+
     obj = inputs.load(args.input, cfg, args.layer, args.cell)
     if isinstance(obj, GridObject):
         inputs.check_reach(obj, kin)
@@ -61,6 +74,3 @@ def run(args) -> int:
 def _short(xs, n=12) -> str:
     return "/".join(map(str, xs[:n])) + ("/..." if len(xs) > n else "")
 
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(1)

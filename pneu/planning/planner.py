@@ -76,7 +76,9 @@ def plan(obj: GridObject, optimizer: str = "best", seed: int = 0, start_ij=None,
         order, pieces, count = plan_single_layer(ij, xy, start, obj.cell_mm, optimizer,
                                                  np.random.default_rng([seed, k]), dfs_order)
         body = layer_segments(xyz, ij, order)
-        in_layer.append(round(sum(s.length_mm for s in body) + sum(s.length_mm for s in segs[1:]), 6))
+        path = xyz[order]
+        pre_mm = segs[1].length_mm if len(segs) == 2 else 0.0
+        in_layer.append(round(float(np.sqrt((np.diff(path, axis=0) ** 2).sum(axis=1)).sum()) + pre_mm, 6))
         segs.extend(body)
         layers.append(Layer(layer.z_mm, segs))
         subpaths_per_layer.append(count)

@@ -9,7 +9,9 @@ shorter layer path, and the runs are ordered and oriented to minimise the links:
    holds the layer's fixed start point (3.3) is cut there so that the layer begins at it;
 2. order: nearest-neighbour on run end points from the start, choosing for each run its nearer end;
 3. improve: 2-opt on the open sequence with orientation (reversing a block of runs also reverses each
-   run in it, which includes flipping a single run), vectorised over the block end, until no gain.
+   run in it, which includes flipping a single run), vectorised over the block end, until no gain;
+4. polish: point-level 2-opt and Or-opt on neighbour lists (polish.py) for the defects runs cannot
+   fix (ragged borders, the way round a hole).
 
 Links that happen to join 4-adjacent cells (the serpentine turn at a row end) become print steps, so a
 convex layer is one print run with no travel at all. Lengths are Euclidean in mm, the same measure as
@@ -21,12 +23,15 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
+
+from pneu.planning import grid, polish
 
 
 @dataclass
 class RunsResult:
     order: np.ndarray                      # point indices in visiting order, starting at the start point
-    pieces: list[tuple[int, bool, int]]    # (run, reversed, length) in visiting order
+    pieces: list[tuple[int, bool, int]]    # (print run, False, length) in visiting order
     axis: str                              # "x" (rows) or "y" (columns)
     link_length_mm: float
 
@@ -61,54 +66,68 @@ def _runs_along(ij: np.ndarray, axis: int, start: int):
     return order, first_run, firsts.astype(np.int64), lengths.astype(np.int64)
 
 
-def _nearest_neighbour(a_xy, b_xy, pos):
-    """Greedy order of the free runs from ``pos``; each run entered at its nearer end."""
-    n = len(a_xy)
-    free = np.ones(n, dtype=bool)
+@njit(cache=True)
+def _nearest_neighbour(a_xy, b_xy, px, py):
+    """Greedy order of the free runs from (px, py); each run entered at its nearer end."""
+    n = a_xy.shape[0]
+    free = np.ones(n, dtype=np.bool_)
     seq = np.empty(n, dtype=np.int64)
-    rev = np.empty(n, dtype=bool)
+    rev = np.empty(n, dtype=np.bool_)
     for t in range(n):
-        idx = np.flatnonzero(free)
-        da = ((a_xy[idx] - pos) ** 2).sum(axis=1)
-        db = ((b_xy[idx] - pos) ** 2).sum(axis=1)
-        ka, kb = int(np.argmin(da)), int(np.argmin(db))
-        if da[ka] <= db[kb]:
-            r, reversed_ = idx[ka], False
+        best, best_r, best_rev = np.inf, -1, False
+        for r in range(n):
+            if not free[r]:
+                continue
+            da = (a_xy[r, 0] - px) ** 2 + (a_xy[r, 1] - py) ** 2
+            db = (b_xy[r, 0] - px) ** 2 + (b_xy[r, 1] - py) ** 2
+            if da < best:
+                best, best_r, best_rev = da, r, False
+            if db < best:
+                best, best_r, best_rev = db, r, True
+        seq[t], rev[t] = best_r, best_rev
+        free[best_r] = False
+        if best_rev:
+            px, py = a_xy[best_r, 0], a_xy[best_r, 1]
         else:
-            r, reversed_ = idx[kb], True
-        seq[t], rev[t] = r, reversed_
-        free[r] = False
-        pos = a_xy[r] if reversed_ else b_xy[r]
+            px, py = b_xy[best_r, 0], b_xy[best_r, 1]
     return seq, rev
 
 
-def _two_opt(entry, exit_, seq, rev, max_passes=100):
+@njit(cache=True, inline="always")
+def _h(p, i, q, j):
+    return np.sqrt((p[i, 0] - q[j, 0]) ** 2 + (p[i, 1] - q[j, 1]) ** 2)
+
+
+@njit(cache=True)
+def _two_opt(entry, exit_, seq, rev, max_passes):
     """2-opt with orientation on an open path whose position 0 is fixed. entry/exit_: (R, 2) per position."""
-    R = len(seq)
-    if R < 2:
-        return entry, exit_, seq, rev
+    R = seq.shape[0]
     for _ in range(max_passes):
         improved = False
         for k in range(1, R):
-            xk = exit_[k - 1]
-            ls = np.arange(k, R)
-            old = np.hypot(*(xk - entry[k]))
-            new = np.hypot(exit_[ls, 0] - xk[0], exit_[ls, 1] - xk[1])
-            nxt = np.minimum(ls + 1, R - 1)
-            has_next = ls < R - 1
-            old = old + np.where(has_next, np.hypot(exit_[ls, 0] - entry[nxt, 0], exit_[ls, 1] - entry[nxt, 1]), 0.0)
-            new = new + np.where(has_next, np.hypot(entry[k, 0] - entry[nxt, 0], entry[k, 1] - entry[nxt, 1]), 0.0)
-            gain = old - new
-            j = int(np.argmax(gain))
-            if gain[j] > 1e-9:
-                l = k + j
-                entry[k:l + 1], exit_[k:l + 1] = exit_[k:l + 1][::-1].copy(), entry[k:l + 1][::-1].copy()
-                seq[k:l + 1] = seq[k:l + 1][::-1].copy()
-                rev[k:l + 1] = ~rev[k:l + 1][::-1]
+            best_gain, best_l = 1e-9, -1
+            for l in range(k, R):
+                old = _h(exit_, k - 1, entry, k)
+                new = _h(exit_, k - 1, exit_, l)
+                if l < R - 1:
+                    old += _h(exit_, l, entry, l + 1)
+                    new += _h(entry, k, entry, l + 1)
+                if old - new > best_gain:
+                    best_gain, best_l = old - new, l
+            if best_l >= 0:
+                i, j = k, best_l
+                while i <= j:  # reverse the block and every run in it
+                    ei0, ei1, xi0, xi1 = entry[i, 0], entry[i, 1], exit_[i, 0], exit_[i, 1]
+                    ej0, ej1, xj0, xj1 = entry[j, 0], entry[j, 1], exit_[j, 0], exit_[j, 1]
+                    entry[i, 0], entry[i, 1], exit_[i, 0], exit_[i, 1] = xj0, xj1, ej0, ej1
+                    entry[j, 0], entry[j, 1], exit_[j, 0], exit_[j, 1] = xi0, xi1, ei0, ei1
+                    si, ri, sj, rj = seq[i], rev[i], seq[j], rev[j]
+                    seq[i], rev[i], seq[j], rev[j] = sj, not rj, si, not ri
+                    i += 1
+                    j -= 1
                 improved = True
         if not improved:
             break
-    return entry, exit_, seq, rev
 
 
 def _plan_axis(ij: np.ndarray, xy: np.ndarray, start: int, axis: int):
@@ -119,14 +138,17 @@ def _plan_axis(ij: np.ndarray, xy: np.ndarray, start: int, axis: int):
     b_xy = xy[order[all_f + all_l - 1]]  # forward exit
     pos = a_xy[0] if r0 else b_xy[0]
     if len(firsts):
-        s_free, r_free = _nearest_neighbour(a_xy[1:], b_xy[1:], pos)
+        s_free, r_free = _nearest_neighbour(np.ascontiguousarray(a_xy[1:]), np.ascontiguousarray(b_xy[1:]),
+                                            float(pos[0]), float(pos[1]))
         seq = np.concatenate([[0], s_free + 1])
         rev = np.concatenate([[r0], r_free])
     else:
         seq, rev = np.array([0]), np.array([r0])
     entry = np.where(rev[:, None], b_xy[seq], a_xy[seq])
     exit_ = np.where(rev[:, None], a_xy[seq], b_xy[seq])
-    entry, exit_, seq, rev = _two_opt(entry.copy(), exit_.copy(), seq, rev)
+    entry, exit_ = np.ascontiguousarray(entry, dtype=np.float64), np.ascontiguousarray(exit_, dtype=np.float64)
+    seq, rev = seq.astype(np.int64), rev.astype(np.bool_)
+    _two_opt(entry, exit_, seq, rev, 100)
     links = float(np.hypot(*(entry[1:] - exit_[:-1]).T).sum()) if len(seq) > 1 else 0.0
     # expand to the visiting order of points (vectorised: one arange per run via repeat)
     lens = all_l[seq]
@@ -147,5 +169,12 @@ def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) ->
         order, pieces, links = _plan_axis(ij, xy_mm, start, axis)
         total = links - len(pieces) * cell_mm  # internal length is (n - runs) * cell
         if best is None or total < best[0] - 1e-9:
-            best = (total, RunsResult(order, pieces, name, links))
-    return best[1]
+            best = (total, order, name)
+    _, order, name = best
+    order = polish.polish(xy_mm, ij, order, cell_mm)
+    # the pieces are now the print runs of the polished order (cut where a step is not a grid step)
+    ok = grid.is_step(ij[order[:-1]], ij[order[1:]])
+    bounds = np.concatenate([[0], np.flatnonzero(~ok) + 1, [len(order)]])
+    pieces = [(k, False, int(n)) for k, n in enumerate(np.diff(bounds))]
+    links = float(np.hypot(*(xy_mm[order[bounds[1:-1]]] - xy_mm[order[bounds[1:-1] - 1]]).T).sum())
+    return RunsResult(order, pieces, name, links)

@@ -75,9 +75,7 @@ def slice_mesh(mesh, layer_mm: float, cell_mm: float, bed_z_mm: float, centre_xy
     seg_layer, p, q = _section_segments(tri, mids)
     ij_layer = _fill(seg_layer, p, q, origin, cell_mm, n_cells)
     layers = []
-    if len(ij_layer):
-        order = np.lexsort((ij_layer[:, 1], ij_layer[:, 0], ij_layer[:, 2]))
-        ij_layer = ij_layer[order]
+    if len(ij_layer):  # already sorted by (layer, row, column): the unique keys are in that order
         cuts = np.flatnonzero(np.diff(ij_layer[:, 2])) + 1
         for chunk in np.split(ij_layer, cuts):
             k = int(chunk[0, 2])
@@ -144,6 +142,8 @@ def _fill(seg_layer, p, q, origin, cell_mm, n_cells):
     i_hi = np.minimum(np.ceil((x_out - origin[0]) / cell_mm), n_cells[0]).astype(np.int64)
     c = np.maximum(i_hi - i_lo, 0)
     i = np.repeat(i_lo, c) + (np.arange(c.sum()) - np.repeat(np.cumsum(c) - c, c))
-    out = np.column_stack([i, np.repeat(jj, c), np.repeat(ll, c)])
-    # abutting spans of overlapping crossings could repeat a cell: keep each once
-    return np.unique(out, axis=0) if len(out) else out
+    jj, ll = np.repeat(jj, c), np.repeat(ll, c)
+    # abutting spans of overlapping crossings could repeat a cell: keep each once (one int64 key per cell)
+    key = (ll * (int(n_cells[1]) + 1) + jj) * (int(n_cells[0]) + 1) + i
+    _, first = np.unique(key, return_index=True)
+    return np.column_stack([i[first], jj[first], ll[first]])

@@ -31,7 +31,15 @@ def _fmt(p) -> str:
 
 
 def _quantise(p: np.ndarray) -> np.ndarray:
-    return np.round(np.asarray(p, float)[:, :2] / TOL_MM).astype(np.int64)
+    """One int64 per x-y position at TOL_MM resolution (|x|, |y| < 2000 mm fit in 32 bits each)."""
+    q = np.round(np.asarray(p, float)[:, :2] / TOL_MM).astype(np.int64)
+    return (q[:, 0] << 32) + q[:, 1]
+
+
+def _unquantise(key) -> tuple[float, float]:
+    key = int(key)
+    qy = ((key + (1 << 31)) & 0xFFFFFFFF) - (1 << 31)
+    return (key - qy) // (1 << 32) * TOL_MM, qy * TOL_MM
 
 
 def check_plan(job: Job, layers_points: list[np.ndarray]) -> None:
@@ -86,22 +94,19 @@ def check_plan(job: Job, layers_points: list[np.ndarray]) -> None:
 
 
 def _check_coverage(where: str, printed: np.ndarray, obj_pts: np.ndarray, z: float) -> None:
-    q_print = _quantise(printed)
-    q_obj = _quantise(obj_pts)
-    up, counts = np.unique(q_print, axis=0, return_counts=True) if len(q_print) else (q_print, np.zeros(0, int))
-    if (counts > 1).any():
-        p = up[int(np.argmax(counts > 1))] * TOL_MM
-        raise PlanInvalid(f"{where}: point {_fmt([*p, z])} printed {int(counts.max())} times")
-    uo = np.unique(q_obj, axis=0) if len(q_obj) else q_obj
-    # set differences on the quantised rows
-    view = np.dtype((np.void, 16))
-    a = np.ascontiguousarray(up).view(view).ravel()
-    b = np.ascontiguousarray(uo).view(view).ravel()
-    extra = ~np.isin(a, b)
+    q_print = np.sort(_quantise(printed))
+    q_obj = np.unique(_quantise(obj_pts))
+    if len(q_print) > 1:
+        twice = np.flatnonzero(q_print[1:] == q_print[:-1])
+        if len(twice):
+            key = q_print[twice[0]]
+            n = int((q_print == key).sum())
+            raise PlanInvalid(f"{where}: point {_fmt([*_unquantise(key), z])} printed {n} times")
+    extra = ~np.isin(q_print, q_obj, assume_unique=True)
     if extra.any():
-        p = up[int(np.argmax(extra))] * TOL_MM
-        raise PlanInvalid(f"{where}: point {_fmt([*p, z])} is printed but not part of the object")
-    missing = ~np.isin(b, a)
+        raise PlanInvalid(f"{where}: point {_fmt([*_unquantise(q_print[int(np.argmax(extra))]), z])} is printed "
+                          f"but not part of the object")
+    missing = ~np.isin(q_obj, q_print, assume_unique=True)
     if missing.any():
-        p = uo[int(np.argmax(missing))] * TOL_MM
-        raise PlanInvalid(f"{where}: object point {_fmt([*p, z])} is never printed")
+        raise PlanInvalid(f"{where}: object point {_fmt([*_unquantise(q_obj[int(np.argmax(missing))]), z])} is "
+                          f"never printed")
