@@ -1,0 +1,218 @@
+"""pneud as users run it: two processes, the ZeroMQ API, pneuctl. Virtual clock + toy rig for speed,
+one real-time run, and the simulated rig for the sample cuboid."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+import zmq
+
+from pneu.cli.main import main as pneuctl
+from pneu.daemon import protocol as P
+from pneu.daemon import telemetry
+from pneu.daemon.client import Client, DaemonError
+from pneu.planning import samples
+
+
+def _job_bytes(cfg, name="circle"):
+    return json.dumps(samples.load(name, cfg).to_dict()).encode()
+
+
+def test_print_end_to_end_with_pneuctl(pneud, capsys):
+    d = pneud()
+    rc = pneuctl(["print", "sample:circle", "--endpoint", d.endpoint])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert "homing" in out.err and "job 1 accepted: 469 points, 1 layers" in out.err
+    assert "%  layer 1/1" in out.err  # progress lines (not a tty)
+    assert "job 1 (circle): done" in out.out and "piston tracking error max" in out.out
+    rec = d.job(1)
+    assert rec["state"] == "done" and rec["percent"] == 100.0
+    tel = telemetry.read(rec["telemetry"])
+    assert tel.drops == 0 and rec["summary"]["telemetry_drops"] == 0
+    # every planned sample of the path was executed and recorded, one row per tick, in sequence
+    assert len(tel.data) == rec["summary"]["samples"] >= rec["summary"]["planned_s"] * 1000 - 2
+    assert np.all(np.diff(tel["seq"]) == 1)
+    err = np.abs(tel.columns("q_ref_a", "q_ref_b", "q_ref_c") - tel.columns("y_a", "y_b", "y_c")).max(axis=0)
+    assert np.allclose(err, rec["summary"]["following_error_max_mm"], atol=1e-3)
+    assert err.max() < 3.0  # inside the standstill FERROR: nothing tripped
+    assert tel["extrude"].sum() > 0.5 * len(tel.data)  # the circle is printed, not travelled
+
+
+def test_status_json_reports_endpoints_and_loop_stats(pneud, capsys):
+    d = pneud()
+    assert pneuctl(["status", "--json", "--endpoint", d.endpoint]) == 0
+    st = json.loads(capsys.readouterr().out)
+    assert st["endpoints"] == {"command": d.endpoint, "telemetry": d.endpoint.replace("cmd.sock", "telemetry.sock")}
+    assert st["state"] == "SAFE" and st["homed"] is False and st["protocol"] == 1
+    assert st["loop"]["period_s"] == 0.001 and st["loop"]["clock"] == "virtual" and st["loop"]["ticks"] > 0
+    assert set(st["loop"]["lateness_us"]) == {"p50", "p99", "p99.9", "max"}
+    assert os.stat(d.endpoint[len("ipc://"):]).st_mode & 0o777 == 0o660
+
+
+def test_missing_daemon_is_one_line_exit_2(tmp_path, capsys):
+    rc = pneuctl(["status", "--endpoint", f"ipc://{tmp_path}/none.sock"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "no answer from pneud" in err
+
+
+def test_pause_resume_abort_estop_mid_print(pneud, cfg):
+    d = pneud()
+    d.home()
+    job = samples.load("circle", cfg)
+    res = d.call("submit", {"name": "c"}, frames=[json.dumps(job.to_dict()).encode()])
+    jid = res["job_id"]
+    d.wait(lambda s: s["state"] == "PRINTING" and s["job"] and s["job"]["percent"] > 20, 60, "printing 20%")
+    assert d.call("pause")["state"] == "PAUSED"
+    st = d.wait(lambda s: s["rate"] == 0.0, 10, "rate ramped to 0")
+    held = st["job"]["percent"]
+    time.sleep(0.3)
+    st = d.call("status")
+    assert st["state"] == "PAUSED" and st["job"]["percent"] == held and st["extrude"] is False
+    assert d.call("resume")["state"] == "PRINTING"
+    d.wait(lambda s: s["job"] and s["job"]["percent"] > held + 5, 30, "progress after resume")
+    assert d.call("override", {"factor": 0.5})["state"] == "PRINTING"
+    d.wait(lambda s: abs(s["rate"] - 0.5) < 1e-9, 10, "override ramp")
+    d.call("abort")
+    d.wait(lambda s: s["state"] == "READY", 30, "abort to READY")
+    rec = d.job(jid)
+    assert rec["state"] == "aborted" and "aborted at layer 1 of 1" in rec["message"]
+    # the pause really held: in the telemetry the path index stood still for a while at the held point
+    tel = telemetry.read(rec["telemetry"])
+    idx = tel["index"]
+    still = np.diff(idx) == 0
+    assert still.sum() > 200  # >= 0.2 s of hold at 1 kHz
+    assert np.all(np.diff(idx) >= 0)  # never went backwards: pause decelerates along the path
+    assert tel["extrude"][-1] == 0
+    # ESTOP mid print: latched, valves centred, job failed; reset -> SAFE
+    res = d.call("submit", {"name": "c2"}, frames=[json.dumps(job.to_dict()).encode()])
+    d.wait(lambda s: s["state"] == "PRINTING" and s["job"] and s["job"]["percent"] > 10, 60, "second print")
+    d.call("estop")
+    st = d.call("status")
+    assert st["state"] == "ESTOP"
+    time.sleep(0.2)
+    st = d.call("status")
+    assert st["valves_v"] == [5.0, 5.0, 5.0] and st["extrude"] is False
+    with pytest.raises(DaemonError) as exc:
+        d.call("home")
+    assert exc.value.code == "wrong_state"
+    d.wait(lambda s: d.job(res["job_id"])["state"] == "failed", 10, "job failed")
+    assert "emergency stop" in d.job(res["job_id"])["message"]
+    assert d.call("reset")["state"] == "SAFE"
+
+
+def test_bad_jobs_refused_before_motion(pneud, capsys, tmp_path, cfg):
+    d = pneud()
+    d.home()
+    doc = samples.load("circle", cfg).to_dict()
+    doc["layers"][0]["segments"][0]["points"][3] = [0.0, 0.0, 5000.0]
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(doc))
+    rc = pneuctl(["print", str(bad), "--endpoint", d.endpoint])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "layer 1 segment 1 point 4" in err and "out of reach" in err
+    doc = samples.load("circle", cfg).to_dict()
+    doc["version"] = 7
+    with pytest.raises(DaemonError) as exc:
+        d.call("submit", {}, frames=[json.dumps(doc).encode()])
+    assert exc.value.code == "job_invalid" and "version" in str(exc.value)
+    st = d.call("status")
+    assert st["state"] == "READY" and st["job"] is None  # nothing moved on
+    assert [r["state"] for r in d.call("jobs")["jobs"]] == ["failed", "failed"]
+
+
+def test_malformed_messages_each_get_an_error(pneud):
+    d = pneud()
+    ctx = zmq.Context.instance()
+    s = ctx.socket(zmq.REQ)
+    s.setsockopt(zmq.LINGER, 0)
+    s.setsockopt(zmq.RCVTIMEO, 5000)
+    s.connect(d.endpoint)
+    rng = np.random.default_rng(5)
+    cases = [b"", b"{", b"[]", b"null", b'{"v":2,"cmd":"status"}', b'{"v":1}', b'{"v":1,"cmd":"fly"}',
+             b'{"v":1,"cmd":"override","args":{"factor":"fast"}}', b'{"v":1,"cmd":"override","args":{}}',
+             b'{"v":1,"cmd":"override","args":{"factor":9}}', b'{"v":1,"cmd":"move","args":{"y_mm":[1,2]}}',
+             b'{"v":1,"cmd":"status","args":{"x":1}}', b'{"v":1,"cmd":"status","zzz":1}', b"\xff\xfe",
+             b'{"v":1,"cmd":"submit","args":{}}', b'{"v":1,"cmd":"cancel","args":{"job_id":99}}',
+             b'{"v":1,"cmd":"override","args":{"factor":NaN}}', b"[" * 100000]
+    cases += [bytes(rng.integers(0, 256, int(rng.integers(1, 300))).astype(np.uint8)) for _ in range(200)]
+    codes = set()
+    for body in cases:
+        s.send(body)
+        rep = json.loads(s.recv())
+        assert rep["ok"] is False and rep["v"] == 1, body[:80]
+        codes.add(rep["error"]["code"])
+    assert {"bad_json", "bad_envelope", "unsupported_version", "unknown_command", "bad_args", "not_found"} <= codes
+    s.close()
+    assert d.call("ping")["pong"] is True
+
+
+def test_message_size_limit_drops_oversized(pneud, tmp_path):
+    import yaml
+    from pneu import config
+    data = yaml.safe_load(open(config.default_path()))
+    data["daemon"]["max_message_bytes"] = 4096
+    path = tmp_path / "rig.yaml"
+    path.write_text(yaml.safe_dump(data))
+    d = pneud(["--config", str(path), "--hal", "toyrig:ToyRig", "--clock", "virtual", "--controller", "fallback"])
+    big = Client(d.endpoint, 0.5)
+    with pytest.raises(DaemonError):
+        big.call("status", {}, frames=[b"x" * 10000])
+    big.close()
+    assert d.call("ping")["pong"] is True  # dropped, and the daemon is unharmed
+
+
+def test_journal_survives_kill_and_resumes_from_layer(pneud, tmp_path, cfg):
+    state = tmp_path / "state"
+    d = pneud(state_dir=state)
+    d.home()
+    res = d.call("submit", {"name": "cuboid"}, frames=[_job_bytes(cfg, "cuboid")], timeout_s=60)
+    assert res["layers"] == 3
+    d.wait(lambda s: s["job"] and s["job"]["layer"] >= 2, 120, "layer 2")
+    loop_pid = d.call("status")["rt"]["loop_pid"]
+    os.kill(d.proc.pid, signal.SIGKILL)  # the API process dies mid-print
+    d.proc.wait(5)
+    for _ in range(100):  # PDEATHSIG: the loop centres the valves and exits on its own
+        try:
+            os.kill(loop_pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.05)
+    else:
+        pytest.fail("the loop process outlived the API process")
+    journal = json.loads((state / "journal.json").read_text())
+    rec = journal["jobs"][0]
+    assert rec["state"] == "running" and rec["layer"] >= 2  # durable progress at the crash
+    d.stop()
+    (tmp_path / "cmd.sock").unlink(missing_ok=True)
+    d2 = pneud(state_dir=state)
+    jobs = d2.call("jobs")["jobs"]
+    assert jobs[0]["state"] == "interrupted" and jobs[0]["layer"] == rec["layer"]
+    assert f"pneuctl jobs --resume {jobs[0]['id']}" in jobs[0]["message"]
+    d2.home()
+    res = d2.call("resume_job", {"job_id": jobs[0]["id"]}, timeout_s=60)
+    assert res["start_layer"] == rec["layer"]
+    d2.wait(lambda s: d2.job(res["job_id"])["state"] == "done", 120, "resumed job done")
+    done = d2.job(res["job_id"])
+    assert done["resumed_from"] == jobs[0]["id"] and done["start_layer"] == rec["layer"]
+    tel = telemetry.read(done["telemetry"])
+    printed_layers = set(np.unique(tel["layer"][tel["extrude"] > 0.5]).astype(int))
+    assert printed_layers == set(range(rec["layer"] - 1, 3))  # 0-based: only the interrupted layer onward
+
+
+def test_realtime_loop_statistics(pneud):
+    d = pneud(["--hal", "toyrig:ToyRig", "--clock", "realtime", "--controller", "fallback"])
+    time.sleep(1.5)
+    st = d.call("status")
+    loop = st["loop"]
+    assert loop["clock"] == "realtime"
+    assert abs(loop["ticks"] - 1000 * loop["elapsed_s"]) <= 5 + loop["missed_ticks"]
+    assert loop["lateness_us"]["p50"] is not None and loop["lateness_us"]["p50"] < 1000
+    assert loop["compute_us"]["p50"] < 1000
+    assert st["rt"]["sched_fifo"] == (not st["rt"]["warnings"] or "SCHED_FIFO" not in " ".join(st["rt"]["warnings"]))
