@@ -39,11 +39,11 @@ def slicer_layer_z(text: str) -> list[float]:
     return zs
 
 
-def extruding_length(text: str) -> tuple[float, int]:
+def extruding_length(text: str) -> tuple[float, int, set]:
     """Sum of the lengths of moves that advance E, computed directly from the G0/G1 words (the real files
-    use neither arcs nor G91 nor G92 on X/Y/Z), and the count of such moves."""
+    use neither arcs nor G91 nor G92 on X/Y/Z), the count of such moves and their F values (mm/min)."""
     pos = {"X": None, "Y": None, "Z": None}
-    e, rel_e, total, count = 0.0, False, 0.0, 0
+    e, rel_e, total, count, f, feeds = 0.0, False, 0.0, 0, None, set()
     for line in text.splitlines():
         code = line.split(";")[0].strip()
         if code.startswith("M83"):
@@ -56,6 +56,7 @@ def extruding_length(text: str) -> tuple[float, int]:
                 e = float(m.group(1))
         elif code.startswith(("G0 ", "G1 ")):
             words = dict((w[0], float(w[1:])) for w in code.split()[1:])
+            f = words.get("F", f)
             new = {a: words.get(a, pos[a]) for a in "XYZ"}
             adv = 0.0
             if "E" in words:
@@ -66,8 +67,9 @@ def extruding_length(text: str) -> tuple[float, int]:
                 if d > 0:
                     total += d
                     count += 1
+                    feeds.add(f)
             pos = new
-    return total, count
+    return total, count, feeds
 
 
 @pytest.fixture(scope="module")
@@ -92,12 +94,21 @@ def test_layers_are_the_slicers_layers(name, real_jobs, cfg):
 
 
 @pytest.mark.parametrize("name", sorted(REAL))
-def test_print_length_equals_the_extruding_moves(name, real_jobs):
+def test_print_length_equals_the_extruding_moves(name, real_jobs, cfg):
     job = real_jobs[name]
-    want, moves = extruding_length((DATA / name).read_text())
+    want, moves, feeds = extruding_length((DATA / name).read_text())
     assert moves > 300
     got = sum(s.length_mm for layer in job.layers for s in layer.segments if s.kind == "print")
     assert got == pytest.approx(want, rel=1e-12, abs=1e-9)
+    # the print segments carry exactly the slicer's print feeds, F/60, capped by the rig
+    cap = cfg.limits.max_speed_mm_s
+    got_feeds = {s.feed_mm_s for layer in job.layers for s in layer.segments if s.kind == "print"}
+    assert sorted(got_feeds) == pytest.approx(sorted({min(f / 60, cap) for f in feeds}), abs=1e-12)
+    assert len(got_feeds) >= 2
+    # ;TYPE: comments: every extruding move of these files is under one (PrusaSlicer, Cura)
+    by_type = job.stats["gcode"]["print_length_by_type_mm"]
+    if by_type:
+        assert sum(by_type.values()) == pytest.approx(want, abs=1e-4)
     # and the count of print steps is the count of extruding moves (one point per move, no arcs here)
     steps = sum(len(s.points) - 1 for layer in job.layers for s in layer.segments if s.kind == "print")
     assert steps == moves
