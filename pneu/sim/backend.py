@@ -73,7 +73,7 @@ class SimHal(Hal):
         self._scratch = (np.zeros(L.NX), np.zeros(L.NX), np.zeros(L.NX), np.zeros(6), np.zeros(6), np.zeros(3),
                          *Scratch().arrays())
         self._forced_s = np.full(3, np.nan)
-        self._supply_ok = 1.0
+        self._flags = np.array([0.0, 1.0])  # [valve_sign, supply_ok], read by the kernel
         # the PCI-1720U's output registers: the last code written; in virtual time it starts acting at the
         # next tick boundary (one sample of ZOH delay, see the module doc)
         self.applied_codes = np.full(3, self.cal.centre_code, dtype=np.int64)
@@ -90,7 +90,12 @@ class SimHal(Hal):
         self._t0_wall = 0.0
         # encoders: incremental, so the counter starts anywhere (unknown zero until homing)
         self.enc_offset = self._rng.integers(0, COUNTER_MODULUS, size=3, dtype=np.int64)
+        self._flags[0] = self.valve_sign
         self._init_state()
+        # the kernel's arguments, bound once (no per-tick tuple building beyond the call itself)
+        self._head = (self.x, self._u_v, self._forced_s, self._flags, self.ga, self.gb, self.gu, self.minv,
+                      self.params.axis, self.params.scalars)
+        self._tail = (self.substep_s, self.aux) + self._scratch
         self.faults: list[F.Fault] = [F.parse(f) for f in (faults or [])]
         self._stall_pending_s = 0.0
 
@@ -211,8 +216,7 @@ class SimHal(Hal):
 
     # ------------------------------------------------------------------ plant stepping
     def _step(self, n_sub: int):
-        advance(self.x, self._u_v, self._forced_s, self.valve_sign, self._supply_ok, self.ga, self.gb, self.gu,
-                self.minv, self.params.axis, self.params.scalars, n_sub, self.substep_s, self.aux, *self._scratch)
+        advance(*self._head, n_sub, *self._tail)
 
     def _catch_up(self):
         stall = self._stall_pending_s
@@ -274,7 +278,7 @@ class SimHal(Hal):
             if f.name == "valve_stuck_open":
                 self._forced_s[p["axis"]] = float(p["spool"])
             elif f.name == "supply_lost":
-                self._supply_ok = 0.0
+                self._flags[1] = 0.0
             elif f.name == "tick_stall":
                 self._stall_pending_s = float(p["duration_s"])
                 f.done = True

@@ -38,9 +38,12 @@ AUX_FS = 16      # 16..18 breakaway level of the last evaluation (N)
 
 
 @njit(cache=True, inline="always")
-def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, gen, acc, lam, s, phi_y, w, a3,
+def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam, s, phi_y, w, a3,
                 vec, dx, aux):
-    """dx/dt of the full state; also fills aux (rod multipliers, normal loads, friction, stop forces)."""
+    """dx/dt of the full state; also fills aux (rod multipliers, normal loads, friction, stop forces).
+    flags: [valve_sign (+1: u > 5 V fills chamber A), supply_ok (1, or 0 after a supply loss)]."""
+    valve_sign = flags[0]
+    supply_ok = flags[1]
     area = sc[L.SC_AREA]
     stroke = sc[L.SC_STROKE]
     origin = sc[L.SC_ORIGIN]
@@ -166,16 +169,16 @@ def derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, s
 
 
 @njit(cache=True)
-def advance(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
+def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
             k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec):
     """Advance the state x in place by n_sub sub-steps of h seconds. k1, k2, xt: (NX,) scratch;
     gen, acc (6,), lam (3,) and the multibody Scratch arrays s, phi_y, w, a3, vec."""
     for _ in range(n_sub):
-        derivatives(x, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, gen, acc, lam,
+        derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam,
                     s, phi_y, w, a3, vec, k1, aux)
         for j in range(L.NX):
             xt[j] = x[j] + h * k1[j]
-        derivatives(xt, u_v, forced_s, valve_sign, supply_ok, ga, gb, gu, minv, ax, sc, gen, acc, lam,
+        derivatives(xt, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam,
                     s, phi_y, w, a3, vec, k2, aux)
         for j in range(L.NX):
             x[j] += 0.5 * h * (k1[j] + k2[j])
