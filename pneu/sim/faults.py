@@ -84,3 +84,24 @@ def parse(spec) -> Fault:
             raise FaultError(f"sim fault {spec!r}: missing 'name'")
         return make_fault(name, d.pop("at_s", 0.0), **d)
     raise FaultError(f"sim fault {spec!r}: expected a name or a mapping")
+
+
+def parse_cli(word: str) -> Fault:
+    """A fault from one command-line word: ``name[@at_s][:key=value,...]``, e.g.
+    ``encoder_jump@0.5:axis=1,counts=-7000`` or ``supply_lost@2``."""
+    head, _, tail = word.partition(":")
+    name, _, at = head.partition("@")
+    try:
+        at_s = float(at) if at else 0.0
+    except ValueError:
+        raise FaultError(f"sim fault {word!r}: onset {at!r} is not a number of seconds") from None
+    params = {}
+    for item in filter(None, tail.split(",")):
+        key, eq, value = item.partition("=")
+        if not eq:
+            raise FaultError(f"sim fault {word!r}: expected key=value, got {item!r}")
+        try:
+            params[key.strip()] = int(value) if value.strip().lstrip("+-").isdigit() else float(value)
+        except ValueError:
+            raise FaultError(f"sim fault {word!r}: {key}={value!r} is not a number") from None
+    return make_fault(name.strip(), at_s, **params)

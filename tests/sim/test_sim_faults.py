@@ -120,3 +120,21 @@ def test_bad_fault_specs_are_user_errors(cfg):
         hal.inject("supply_lost", axis=1)
     with pytest.raises(UserError, match="duration_s"):
         hal.inject("tick_stall", duration_s=5.0)
+
+
+def test_fault_from_a_command_line_word(cfg):
+    from pneu.sim.faults import parse_cli
+    f = parse_cli("encoder_jump@0.5:axis=1,counts=-7000")
+    assert (f.name, f.at_s, f.params) == ("encoder_jump", 0.5, {"axis": 1, "counts": -7000})
+    f = parse_cli("tick_stall@1.25:duration_s=0.03")
+    assert f.params["duration_s"] == 0.03 and f.at_s == 1.25
+    assert parse_cli("supply_lost").at_s == 0.0
+    with pytest.raises(UserError, match="not a number of seconds"):
+        parse_cli("supply_lost@soon")
+    with pytest.raises(UserError, match="key=value"):
+        parse_cli("encoder_frozen:axis")
+    hal = SimHal(cfg, start="home", faults=[parse_cli("pressure_open@0.003:axis=1,chamber=0")])
+    hal.start()
+    for _ in range(5):
+        hal.write([5.0, 5.0, 5.0], False)
+    assert hal.read().pressures_bar[1, 0] == 0.0
