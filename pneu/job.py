@@ -230,15 +230,24 @@ def _fmt(p) -> str:
 
 def check_against_rig(job: Job, kin, limits=None) -> None:
     """Refuse, before any motion, a job the rig cannot follow: unreachable points, feeds over the limits."""
+    # One vectorized reach test over the whole job; only a failure walks back to its layer/segment/point.
+    segs = [(li, si, seg) for li, layer in enumerate(job.layers) for si, seg in enumerate(layer.segments)]
+    if segs:
+        ok = kin.reachable(np.concatenate([seg.points for _, _, seg in segs]))
+        if not ok.all():
+            first = int(np.argmin(ok))
+            for li, si, seg in segs:
+                if first < len(seg.points):
+                    try:
+                        kin.check_reachable(seg.points[first])
+                        reason = "unreachable"
+                    except ValueError as exc:
+                        reason = str(exc).split(": ", 2)[-1]
+                    raise JobError(f"{_where(li, si, first)}: {_fmt(seg.points[first])} mm is out of reach: "
+                                   f"{reason}")
+                first -= len(seg.points)
     for li, layer in enumerate(job.layers):
         for si, seg in enumerate(layer.segments):
-            if not kin.reachable(seg.points).all():
-                try:
-                    kin.check_reachable(seg.points)
-                except ValueError as exc:
-                    k = getattr(exc, "index", 0)
-                    raise JobError(f"{_where(li, si, k)}: {_fmt(seg.points[k])} mm is out of reach: "
-                                   f"{str(exc).split(': ', 1)[-1]}") from None
             if limits is not None and seg.feed_mm_s is not None and seg.feed_mm_s > limits.max_speed_mm_s + 1e-9:
                 raise JobError(f"{_where(li, si)}: feed {seg.feed_mm_s:g} mm/s exceeds limits.max_speed_mm_s "
                                f"{limits.max_speed_mm_s:g}")
