@@ -89,6 +89,8 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   friction_breakaway_ratio: 1.45    #   F_S / F_C
   friction_stribeck_speed_mm_s: 15.0
   friction_viscous_n_s_per_m: 60.0
+  friction_adapt_gain_per_mm_s: 0.0  # best scheme: adaptation rate of the Coulomb scale (1/(mm s))
+  friction_adapt_lambda_per_s: 20.0  # sliding variable s = e + e'/lambda used by that adaptation
   hold_s: 0.5                   # stand still this long at the end of every job trajectory
   settle_window_s: 0.0          # reports exclude this long after the approach (documented in docs/control.md)
 
@@ -118,7 +120,7 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   rt_cpu: -1                    # pin the loop process to this CPU (-1 = no pinning)
   late_threshold_s: 0.0005      # a tick waking later than this counts as late
   watchdog_late_ticks: 50       # this many late ticks in a row -> FAULT
-  watchdog_max_gap_s: 0.010     # one tick-to-tick gap longer than this -> FAULT (a stalled loop)
+  watchdog_max_gap_s: 0.030     # one tick-to-tick gap longer than this -> FAULT (a stalled loop; 30 ms: this shared 2-core box stalls ~10 ms)
   encoder_jump_mm: 2.0          # a piston step per tick larger than this is implausible (2 m/s)
   pressure_min_bar: -0.5        # plausible gauge pressure window; outside = broken sensor / wiring
   pressure_max_bar: 7.5

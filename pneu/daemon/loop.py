@@ -379,7 +379,7 @@ class RtLoop:
         elif st not in MOVING:
             self.u[:] = self.centre_v
             self.extrude = False
-        if code == 0 and not self.post_home:
+        if code == 0 and not self.post_home and self.state not in LATCHED:  # a latched trip is not re-tripped
             code = self.safety.sensors(fb, self.u_prev, dt_s)
             if code == 0 and closed_loop and self.homed:
                 code = self.safety.tracking(fb.pistons_mm, self.q_ref, self.qd_ref,

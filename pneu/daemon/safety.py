@@ -7,8 +7,8 @@ and leaves the axis, the offending value and the limit in ``axis``/``value``/``l
 - Soft limits: every piston inside [limits.soft_min_y_mm, limits.soft_max_y_mm] once homed.
 - Pressure plausibility: gauge pressures inside [daemon.pressure_min_bar, daemon.pressure_max_bar]; a
   reading outside cannot come from a 6 bar supply and means an open, shorted or failed sensor.
-- Encoder plausibility: a step larger than daemon.encoder_jump_mm in one tick (2 m/s at 1 kHz; the
-  pistons never approach that, PLANT.md 1.5) is a jump; no count change for daemon.frozen_time_s while
+- Encoder plausibility: a step larger than daemon.encoder_jump_mm per period of elapsed time (2 m/s at
+  1 kHz; the pistons never approach that, PLANT.md 1.5) is a jump; no count change for daemon.frozen_time_s while
   the valve is driven more than daemon.frozen_valve_offset_v off centre is a frozen encoder (a piston
   with a fully open valve moves within milliseconds).
 Work arrays are preallocated: the checks allocate nothing per tick.
@@ -34,6 +34,7 @@ class SafetyMonitor:
         self.frozen_offset_v = dmn.frozen_valve_offset_v
         self.frozen_time_s = dmn.frozen_time_s
         self.centre_v = cfg.valves.centre_v
+        self.period_s = cfg.control.period_s
         self.prev_y = np.zeros(3)
         self.prev_counts = np.zeros(3, dtype=np.int64)
         self.still_s = np.zeros(3)
@@ -64,9 +65,11 @@ class SafetyMonitor:
         if self.have_prev:
             np.subtract(y, self.prev_y, out=self._a)
             np.abs(self._a, out=self._a)
-            if self._a.max() > self.jump_mm:
+            # the limit is a speed (jump_mm per period): a late tick legitimately sees a longer step
+            limit = self.jump_mm * max(1.0, dt_s / self.period_s)
+            if self._a.max() > limit:
                 k = int(np.argmax(self._a))
-                return self._trip(Fault.ENCODER_JUMP, k, self._a[k], self.jump_mm)
+                return self._trip(Fault.ENCODER_JUMP, k, self._a[k], limit)
             np.subtract(u_prev_v, self.centre_v, out=self._b)
             np.abs(self._b, out=self._b)
             for i in range(3):

@@ -92,6 +92,7 @@ def percentiles_us(hist: np.ndarray, qs=(50.0, 99.0, 99.9)) -> dict[str, float |
         return {f"p{q:g}": None for q in qs}
     cum = np.cumsum(hist)
     for q in qs:
-        k = int(np.searchsorted(cum, q / 100.0 * total))
+        rank = max(1, int(np.ceil(q * total / 100.0 - 1e-9)))  # nearest-rank percentile, float-safe
+        k = int(np.searchsorted(cum, rank))
         out[f"p{q:g}"] = float(min(k, HIST_BINS - 1) + 1)
     return out
