@@ -18,7 +18,8 @@ X_Z = 30       # 30..32 LuGre bristle deflection z (m), PLANT.md 2.1
 X_PS = 33      # supply node pressure after the shared line (Pa abs), PLANT.md 5
 X_LAG = 34     # 34..39 pressure-sensor first-order lag states (Pa abs), order (axis, chamber) row-major
 X_T = 40       # plant time (s)
-NX = 41
+X_HYS = 41     # 41..43 valve command after the spool's hysteresis (backlash) band, PLANT.md 5
+NX = 44
 
 # ---------------------------------------------------------------- per-axis parameters ax (NAX, 3)
 AX_MS = 0        # slider + piston mass (kg)
@@ -43,7 +44,8 @@ AX_MU = 18       # guide friction coefficient on the normal load
 AX_RIP = 19      # relative position ripple of the Coulomb level
 AX_RIPPH = 20    # ripple phase (rad)
 AX_ENC = 21      # encoder scale factor (1 + error)
-NAX = 22
+AX_HYST = 22     # valve hysteresis half-width (fraction of half range)
+NAX = 23
 
 # ---------------------------------------------------------------- scalars sc (NSC,)
 SC_MP = 0        # platform mass (kg)

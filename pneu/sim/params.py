@@ -75,6 +75,8 @@ SPECS: tuple[Spec, ...] = (
     Spec("spool_bandwidth_hz", "axis", L.AX_WN, _c("valves.bandwidth_hz"), 80.0, 125.0, False, "[U] 1.3",
          "spool 2nd-order natural frequency (stored as rad/s)"),
     Spec("spool_damping", "axis", L.AX_ZETA, 0.7, 0.6, 0.8, False, "[U] 1.3", "spool damping ratio"),
+    Spec("valve_hysteresis", "axis", L.AX_HYST, 0.0, 0.0, 0.003, False, "[U] 1.3, 5",
+         "spool hysteresis: half-width of a backlash band on the command (fraction of half range)"),
     Spec("leak_fraction", "axis", L.AX_LEAK, 0.02, 0.01, 0.03, False, "[U] 1.3",
          "laminar leakage conductance on every valve edge, as a fraction of C_max"),
     Spec("seal_leak_m3_per_s_pa", "axis", L.AX_CAB, 2e-11, 0.5e-11, 4e-11, False, "[U] 1.4",
@@ -198,7 +200,7 @@ class SimParams:
 
 
 # Specs whose range is absolute (the drawn value replaces the nominal instead of offsetting it).
-_ABSOLUTE_DRAWS = {"dead_band", "spool_bandwidth_hz", "spool_damping", "leak_fraction",
+_ABSOLUTE_DRAWS = {"dead_band", "spool_bandwidth_hz", "spool_damping", "valve_hysteresis", "leak_fraction",
                    "seal_leak_m3_per_s_pa", "laminar_ratio", "breakaway_ratio", "stribeck_m_s",
                    "bristle_stiffness_n_m", "guide_mu", "ripple", "ripple_phase_rad", "ripple_wavelength_m",
                    "encoder_scale_abs", "pressure_lag_s", "pressure_noise_bar"}

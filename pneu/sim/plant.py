@@ -41,8 +41,8 @@ AUX_FS = 16      # 16..18 breakaway level of the last evaluation (N)
 def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam, s, phi_y, w, a3,
                 vec, dx, aux):
     """dx/dt of the full state; also fills aux (rod multipliers, normal loads, friction, stop forces).
-    flags: [valve_sign (+1: u > 5 V fills chamber A), supply_ok (1, or 0 after a supply loss)]."""
-    valve_sign = flags[0]
+    flags: [valve_sign (+1: u > 5 V fills chamber A; applied in advance), supply_ok (1, or 0 after a
+    supply loss)]."""
     supply_ok = flags[1]
     area = sc[L.SC_AREA]
     stroke = sc[L.SC_STROKE]
@@ -67,10 +67,11 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
         spool = x[L.X_S + i]
         sd = x[L.X_SD + i]
         if math.isnan(forced_s[i]):
-            s_cmd = valve_sign * (u_v[i] - 5.0) / 5.0 - ax[L.AX_NULL, i]
+            s_cmd = x[L.X_HYS + i] - ax[L.AX_NULL, i]
         else:
             s_cmd = forced_s[i]
         dx[L.X_S + i] = sd
+        dx[L.X_HYS + i] = 0.0  # updated once per call from the held command (advance)
         dx[L.X_SD + i] = spool_accel(spool, sd, s_cmd, ax[L.AX_WN, i], ax[L.AX_ZETA, i])
         db = ax[L.AX_DB, i]
         a_pa = opening(spool, db)   # P->A and B->R open for s > d
@@ -173,6 +174,16 @@ def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
             k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec):
     """Advance the state x in place by n_sub sub-steps of h seconds. k1, k2, xt: (NX,) scratch;
     gen, acc (6,), lam (3,) and the multibody Scratch arrays s, phi_y, w, a3, vec."""
+    flags_sign = flags[0]
+    for i in range(3):
+        # hysteresis (PLANT.md 5): the effective command follows the DAC's only beyond a backlash band;
+        # the MPYE centre is 5 V with 5 V of half range (thesis Table 2.1)
+        cmd = flags_sign * (u_v[i] - 5.0) / 5.0
+        width = ax[L.AX_HYST, i]
+        if cmd > x[L.X_HYS + i] + width:
+            x[L.X_HYS + i] = cmd - width
+        elif cmd < x[L.X_HYS + i] - width:
+            x[L.X_HYS + i] = cmd + width
     for _ in range(n_sub):
         derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam,
                     s, phi_y, w, a3, vec, k1, aux)

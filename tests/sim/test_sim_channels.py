@@ -186,3 +186,37 @@ def test_mismatched_parameters_within_ranges_and_reproducible(cfg):
     db = np.asarray(a.values["dead_band"])
     assert np.all((db >= 0) & (db <= 0.05))
     assert np.allclose(n.values["dead_volume_a_m3"], cfg.cylinders.dead_volume_a_cm3 * 1e-6)
+
+
+def test_valve_hysteresis_is_a_backlash_band(cfg):
+    cal = Calibration(cfg)
+
+    def cmd(volts):  # the command the DAC really outputs, as a fraction of half range
+        return (float(cal.dac_to_volts(cal.volts_to_dac(volts))) - 5.0) / 5.0
+
+    hal = SimHal(cfg, start="home", overrides={"valve_hysteresis": 0.01, "null_offset": 0.0})
+    hal.start()
+    for volts, expected in ((6.0, cmd(6.0) - 0.01),        # rising: lags by the half-width
+                            (5.96, cmd(6.0) - 0.01),       # back by 0.008: inside the band, holds
+                            (5.5, cmd(5.5) + 0.01)):       # well back: follows from above
+        hal.write([volts, 5.0, 5.0], False)
+        hal.write([volts, 5.0, 5.0], False)                # (acts one tick late)
+        assert hal.x[L.X_HYS] == pytest.approx(expected, abs=1e-12)
+
+
+def test_mismatched_draws_stay_finite_and_assembled(cfg):
+    """20 seeds of the mismatched profile under random valve commands: no NaN, constraints held."""
+    rng = np.random.default_rng(0)
+    for seed in range(20):
+        hal = SimHal(cfg, profile="mismatched", seed=seed, start="random")
+        hal.start()
+        for k in range(500):
+            if k % 50 == 0:
+                u = rng.uniform(2.0, 8.0, size=3)
+            hal.write(u, False)
+        assert np.all(np.isfinite(hal.x))
+        tr = hal.truth()
+        assert tr["constraint_residual_m"] <= 1e-9
+        assert np.all(tr["chamber_pa"] > 0.5e5) and np.all(tr["chamber_pa"] < 8.0e5)
+        assert np.all((tr["pistons_mm"] > -5.0) & (tr["pistons_mm"] < 505.0))
+        hal.close()
