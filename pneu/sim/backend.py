@@ -98,6 +98,7 @@ class SimHal(Hal):
         self._tail = (self.substep_s, self.aux) + self._scratch
         self.faults: list[F.Fault] = [F.parse(f) for f in (faults or [])]
         self._stall_pending_s = 0.0
+        self._substeps_done = 0
 
     # ------------------------------------------------------------------ initial state
     def _init_state(self):
@@ -217,6 +218,9 @@ class SimHal(Hal):
     # ------------------------------------------------------------------ plant stepping
     def _step(self, n_sub: int):
         advance(*self._head, n_sub, *self._tail)
+        # time from a sub-step count, not from summing h: t_s stays an exact multiple of the step
+        self._substeps_done += n_sub
+        self.x[L.X_T] = self._substeps_done * self.substep_s
 
     def _catch_up(self):
         stall = self._stall_pending_s

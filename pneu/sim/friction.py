@@ -26,7 +26,9 @@ def levels(fc0, fcp, kbrk, ripple, ripple_phase, wavelength, y, p_a, p_b, p_atm,
     gauge = p_a + p_b - 2.0 * p_atm
     if gauge < 0.0:
         gauge = 0.0
-    fc = (fc0 + fcp * gauge) * (1.0 + ripple * math.sin(2.0 * math.pi * y / wavelength + ripple_phase))
+    fc = fc0 + fcp * gauge
+    if ripple != 0.0:
+        fc *= 1.0 + ripple * math.sin(2.0 * math.pi * y / wavelength + ripple_phase)
     fc += mu * abs(normal_n)
     return fc, kbrk * fc
 

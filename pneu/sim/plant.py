@@ -25,7 +25,7 @@ _jitcache.refresh()  # before any kernel below loads its cached machine code
 from pneu.sim.chamber import temperature_rate, volume, wall_area
 from pneu.sim.friction import advance_bristle, force, levels
 from pneu.sim.multibody import accelerations, project, residual_m
-from pneu.sim.valve import edge_flow, opening, spool_accel
+from pneu.sim.valve import edge_flow, opening, spool_accel, temperature_factor
 
 N_AUX = 20
 AUX_LAM = 0      # 0..2 Lagrange multipliers (N/m^2 scale: rod force = 2 lambda s)
@@ -55,6 +55,7 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
     p_atm = sc[L.SC_PATM]
     r_lam = sc[L.SC_RLAM]
     p_sup = x[L.X_PS]
+    f_sup = temperature_factor(t_sup)  # supply and ambient air both at T_sup
     g = sc[L.SC_G]
     m_p = sc[L.SC_MP]
     m_r = sc[L.SC_MR]
@@ -88,11 +89,13 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
         t_b = x[L.X_TB + i]
         p_a = m_a * r_gas * t_a / v_a
         p_b = m_b * r_gas * t_b / v_b
-        m_pa, tu_pa = edge_flow(cmax * (a_pa + leak), b, r_lam, p_sup, t_sup, p_a, t_a)
-        m_ar, tu_ar = edge_flow(cmax * (a_pb + leak), b, r_lam, p_a, t_a, p_atm, t_sup)
-        m_pb, tu_pb = edge_flow(cmax * (a_pb + leak), b, r_lam, p_sup, t_sup, p_b, t_b)
-        m_br, tu_br = edge_flow(cmax * (a_pa + leak), b, r_lam, p_b, t_b, p_atm, t_sup)
-        m_ab, tu_ab = edge_flow(ax[L.AX_CAB, i], b, r_lam, p_a, t_a, p_b, t_b)
+        f_a = temperature_factor(t_a)
+        f_b = temperature_factor(t_b)
+        m_pa, tu_pa = edge_flow(cmax * (a_pa + leak), b, r_lam, p_sup, t_sup, f_sup, p_a, t_a, f_a)
+        m_ar, tu_ar = edge_flow(cmax * (a_pb + leak), b, r_lam, p_a, t_a, f_a, p_atm, t_sup, f_sup)
+        m_pb, tu_pb = edge_flow(cmax * (a_pb + leak), b, r_lam, p_sup, t_sup, f_sup, p_b, t_b, f_b)
+        m_br, tu_br = edge_flow(cmax * (a_pa + leak), b, r_lam, p_b, t_b, f_b, p_atm, t_sup, f_sup)
+        m_ab, tu_ab = edge_flow(ax[L.AX_CAB, i], b, r_lam, p_a, t_a, f_a, p_b, t_b, f_b)
         supply_draw += m_pa + m_pb
         dm_a = m_pa - m_ar - m_ab
         dm_b = m_pb - m_br + m_ab
@@ -142,7 +145,7 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
     gen[5] = -(m_p + 1.5 * m_r) * g
     # --- supply node (5): isothermal line volume fed by the regulator through the shared line
     p_reg = sc[L.SC_PREG] if supply_ok > 0.0 else p_atm
-    m_reg, _ = edge_flow(sc[L.SC_CREG], sc[L.SC_BREG], r_lam, p_reg, t_sup, p_sup, t_sup)
+    m_reg, _ = edge_flow(sc[L.SC_CREG], sc[L.SC_BREG], r_lam, p_reg, t_sup, f_sup, p_sup, t_sup, f_sup)
     dx[L.X_PS] = r_gas * t_sup / sc[L.SC_VLINE] * (m_reg - supply_draw)
     aux[AUX_SUPPLY_MDOT] = m_reg
     # --- multibody (3.3)

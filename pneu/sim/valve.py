@@ -32,13 +32,20 @@ def opening(x, dead_band):
 
 
 @njit(cache=True, inline="always")
-def iso6358(c, b, r_lam, p_up, p_dn, t_up):
+def temperature_factor(t_k):
+    """sqrt(T0 / T): the ISO 6358 temperature correction of the upstream node (once per node and eval)."""
+    return math.sqrt(T0 / t_k)
+
+
+@njit(cache=True, inline="always")
+def iso6358(c, b, r_lam, p_up, p_dn, factor_up):
     """Mass flow (kg/s) from p_up to p_dn >= 0 through conductance c (m^3/(s Pa)), ISO 6358 with the
-    laminar branch for r >= r_lam chosen so the branches meet (PLANT.md 1.1). Requires p_up >= p_dn."""
+    laminar branch for r >= r_lam chosen so the branches meet (PLANT.md 1.1). Requires p_up >= p_dn.
+    factor_up = sqrt(T0 / T_up) (:func:`temperature_factor`)."""
     if c <= 0.0 or p_up <= 0.0:
         return 0.0
     r = p_dn / p_up
-    choked = c * RHO0 * p_up * math.sqrt(T0 / t_up)
+    choked = c * RHO0 * p_up * factor_up
     if r <= b:
         return choked
     if r < r_lam:
@@ -49,9 +56,9 @@ def iso6358(c, b, r_lam, p_up, p_dn, t_up):
 
 
 @njit(cache=True, inline="always")
-def edge_flow(c, b, r_lam, p_1, t_1, p_2, t_2):
+def edge_flow(c, b, r_lam, p_1, t_1, f_1, p_2, t_2, f_2):
     """Signed mass flow from node 1 to node 2 (kg/s) and the upstream temperature (flow follows the
-    pressure difference, 1.1)."""
+    pressure difference, 1.1). f_n = sqrt(T0 / t_n)."""
     if p_1 >= p_2:
-        return iso6358(c, b, r_lam, p_1, p_2, t_1), t_1
-    return -iso6358(c, b, r_lam, p_2, p_1, t_2), t_2
+        return iso6358(c, b, r_lam, p_1, p_2, f_1), t_1
+    return -iso6358(c, b, r_lam, p_2, p_1, f_2), t_2
