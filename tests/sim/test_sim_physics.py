@@ -1,6 +1,7 @@
 """Physics acceptance tests of the simulated rig (PLANT.md 1.5, 3.3; issue 4 item 5)."""
 
 import numpy as np
+import pytest
 
 from pneu.sim import layout as L
 from conftest import LOSSLESS
@@ -149,3 +150,39 @@ def test_end_stops_hold_at_full_speed(make_sim):
         y_min = min(y_min, hal2.truth()["pistons_mm"][0])
     assert -3.0 <= y_min < 0.0
     assert abs(hal2.truth()["pistons_mm"][0]) < 1.0
+
+
+def _drive_and_record(hal, ticks):
+    area = hal.params.scalars[L.SC_AREA]
+    ys, vs, taus = [], [], []
+    for k in range(ticks):
+        u = 5.0 + 1.5 * np.sin(2 * np.pi * np.array([1.0, 1.7, 2.3]) * k * 1e-3)
+        hal.write(u, False)
+        tr = hal.truth()
+        ys.append(tr["pistons_mm"])
+        vs.append(tr["piston_speed_mm_s"])
+        taus.append(area * (tr["chamber_pa"][:, 0] - tr["chamber_pa"][:, 1]))
+    return np.array(ys), np.array(vs), np.array(taus)
+
+
+@pytest.mark.parametrize("rod_kg", [0.0, 0.15])
+def test_lumped_controller_model_matches_plant_up_to_rod_inertia(cfg, rod_kg):
+    """PLANT.md 3.3 acceptance 3: with matched parameters and no friction, the controller's lumped model
+    (pneu.control.models, J^-1 based) reproduces the joint forces of this multibody plant (no J^-1). With
+    massless rods the two models are the same mechanics: agreement to the finite-difference error of the
+    acceleration. With rods the gap is the exact-vs-lumped rod inertia, of order m_r |q''|."""
+    models = pytest.importorskip("pneu.control.models")
+    from pneu.kinematics import DeltaKinematics
+    from pneu.sim.backend import SimHal
+    rig = cfg.with_overrides({"masses": {"rod_pair_mass_kg": rod_kg}})
+    model = models.ManipulatorModel(rig, DeltaKinematics.from_config(rig))
+    hal = SimHal(rig, start="home", overrides=LOSSLESS)
+    hal.start()
+    ys, vs, taus = _drive_and_record(hal, 600)
+    acc = (vs[2:] - vs[:-2]) / 2e-3                      # central difference, mm/s^2
+    gap = np.array([model.joint_force(ys[k], vs[k], acc[k - 1]) - taus[k] for k in range(1, len(ys) - 1)])
+    assert np.abs(taus).max() > 20.0 and np.abs(acc).max() > 5000.0   # a real dynamic test, not statics
+    if rod_kg == 0.0:
+        assert np.abs(gap).max() < 0.02                  # N, out of ~30 N
+    else:
+        assert 0.1 < np.abs(gap).max() <= rod_kg * np.abs(acc).max() * 1e-3
