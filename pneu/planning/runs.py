@@ -11,7 +11,9 @@ shorter layer path, and the runs are ordered and oriented to minimise the links:
 3. improve: 2-opt on the open sequence with orientation (reversing a block of runs also reverses each
    run in it, which includes flipping a single run), vectorised over the block end, until no gain;
 4. polish: point-level 2-opt and Or-opt on neighbour lists (polish.py) for the defects runs cannot
-   fix (ragged borders, the way round a hole).
+   fix (ragged borders, the way round a hole);
+5. while the result is over 1% above the bound (n - 1) * cell: the same polish on Warnsdorff walks
+   (walk.py, which follow thin strips) under each of the 24 direction priorities; the shortest is kept.
 
 Links that happen to join 4-adjacent cells (the serpentine turn at a row end) become print steps, so a
 convex layer is one print run with no travel at all. Lengths are Euclidean in mm, the same measure as
@@ -25,14 +27,17 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from pneu.planning import grid, polish
+from pneu.planning import grid, polish, walk
+
+
+GOOD_ENOUGH = 1.01  # stop trying constructions within 1% of the (n - 1) * cell bound
 
 
 @dataclass
 class RunsResult:
     order: np.ndarray                      # point indices in visiting order, starting at the start point
     pieces: list[tuple[int, bool, int]]    # (print run, False, length) in visiting order
-    axis: str                              # "x" (rows) or "y" (columns)
+    axis: str                              # "x" (rows), "y" (columns) or "walk" (walk.py)
     link_length_mm: float
 
 
@@ -161,6 +166,10 @@ def _plan_axis(ij: np.ndarray, xy: np.ndarray, start: int, axis: int):
     return order[pos_in_sorted], pieces, links
 
 
+def _path_mm(xy: np.ndarray, order: np.ndarray) -> float:
+    return float(np.sqrt((np.diff(xy[order], axis=0) ** 2).sum(axis=1)).sum())
+
+
 def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) -> RunsResult:
     """Cover the layer with straight runs (rows or columns, the shorter) and order them from ``start``."""
     ij = np.asarray(ij, dtype=np.int64)
@@ -172,6 +181,22 @@ def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) ->
             best = (total, order, name)
     _, order, name = best
     order = polish.polish(xy_mm, ij, order, cell_mm)
+    length = _path_mm(xy_mm, order)
+    # Thin strips and ragged layers: try Warnsdorff walks (walk.py) under each direction priority until
+    # the path is within GOOD_ENOUGH of the bound (n - 1) * cell, which no path can beat; solid layers
+    # usually stop before the first walk.
+    bound = (len(ij) - 1) * cell_mm
+    orders = walk.PRIORITIES if len(ij) <= 50_000 else walk.PRIORITIES[:4]
+    for k, priority in enumerate(orders):
+        if length <= GOOD_ENOUGH * bound:
+            break
+        walked = walk.walk(ij, start, priority)
+        if walked is None:
+            break
+        walked = polish.polish(xy_mm, ij, walked, cell_mm)
+        w_len = _path_mm(xy_mm, walked)
+        if w_len < length - 1e-9:
+            order, length, name = walked, w_len, f"walk {k + 1}"
     # the pieces are now the print runs of the polished order (cut where a step is not a grid step)
     ok = grid.is_step(ij[order[:-1]], ij[order[1:]])
     bounds = np.concatenate([[0], np.flatnonzero(~ok) + 1, [len(order)]])
