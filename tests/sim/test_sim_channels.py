@@ -220,3 +220,24 @@ def test_mismatched_draws_stay_finite_and_assembled(cfg):
         assert np.all(tr["chamber_pa"] > 0.5e5) and np.all(tr["chamber_pa"] < 8.0e5)
         assert np.all((tr["pistons_mm"] > -5.0) & (tr["pistons_mm"] < 505.0))
         hal.close()
+
+
+def test_realtime_catch_up_is_bounded_after_a_long_pause(cfg, monkeypatch):
+    """A caller that stops reading for 5 s does not get a 5 s integration burst in one read(): the plant
+    integrates at most 1 s and skips the rest, and t_s still tells the caller's monotonic time."""
+    import pneu.sim.backend as backend
+    now = [1000.0]
+    monkeypatch.setattr(backend.time, "monotonic", lambda: now[0])
+    hal = SimHal(cfg, clock="realtime", start="home")
+    hal.start()
+    hal.read()
+    plant0 = hal.truth()["t_s"]
+    now[0] += 0.0105
+    fb = hal.read()
+    assert hal.truth()["t_s"] - plant0 == pytest.approx(0.0105, abs=1e-4)   # whole 0.1 ms sub-steps
+    assert fb.t_s == pytest.approx(now[0], abs=1e-4)
+    now[0] += 5.0
+    fb = hal.read()
+    assert hal.truth()["t_s"] - plant0 == pytest.approx(1.0105, abs=2e-4)
+    assert fb.t_s == pytest.approx(now[0], abs=1e-4)
+    hal.close()
