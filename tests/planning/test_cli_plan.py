@@ -110,3 +110,28 @@ def test_stl_plan_end_to_end(tmp_path, capsys):
     # a disc is a serpentine: every layer within 3% of the bound (n - 1) * cell (each step >= one cell)
     for n_k, length in zip(doc["stats"]["points_per_layer"], doc["stats"]["in_layer_length_mm"]):
         assert (n_k - 1) * 1.0 <= length <= 1.03 * (n_k - 1) * 1.0
+
+
+def test_gcode_input_is_dispatched_to_the_gcode_reader(tmp_path, capsys):
+    from pathlib import Path
+    src = Path(__file__).resolve().parents[1] / "gcode" / "data" / "plate_prusa.gcode"
+    if not src.is_file():
+        pytest.skip("G-code test data not present")
+    out = tmp_path / "g.json"
+    rc, so, _ = _run(["plan", str(src), "-o", str(out)], capsys)
+    assert rc == 0
+    job = jobmod.load(out)
+    assert job.cell_mm is None and job.point_count > 0 and "gcode" in job.stats
+
+
+def test_progress_bar_only_on_big_inputs():
+    import io
+    from pneu.planning.progress import MIN_POINTS, Progress
+    small, big = io.StringIO(), io.StringIO()
+    Progress(10, stream=small)(10, 10, 1, 1)
+    p = Progress(MIN_POINTS, stream=big, min_interval_s=0.0)
+    p(MIN_POINTS // 2, MIN_POINTS, 1, 2)
+    p(MIN_POINTS, MIN_POINTS, 2, 2)
+    assert small.getvalue() == ""
+    text = big.getvalue()
+    assert " 50.0%  layer 1/2" in text and "100.0%  layer 2/2" in text and text.endswith("\n")
