@@ -45,6 +45,17 @@ class Calibration:
     def dac_to_volts(self, code):
         return np.asarray(code, dtype=float) * (self.dac_full_scale_v / DAC_CODES)
 
+    def volts_to_dac_into(self, volts, out) -> None:
+        """volts_to_dac for the per-tick path: the same arithmetic (clip to the valve range, rint of
+        v * 4096 / full scale, clip to the codes) written into ``out`` (int64) without allocating.
+        Python's round() is round-half-even like np.rint. The caller rejects non-finite volts first."""
+        lo, hi, scale_max = self.valve_min_v, self.valve_max_v, DAC_CODES - 1
+        for i in range(len(out)):
+            v = float(volts[i])
+            v = lo if v < lo else (hi if v > hi else v)
+            code = round(v * DAC_CODES / self.dac_full_scale_v)
+            out[i] = 0 if code < 0 else (scale_max if code > scale_max else code)
+
     # --- pressure inputs (PCI-1710UL, 12 bit, 0-10 V, SDE1 0-10 bar gauge)
     def adc_to_volts(self, code):
         return np.asarray(code, dtype=float) * (self.adc_full_scale_v / ADC_CODES)
@@ -58,6 +69,11 @@ class Calibration:
 
     def adc_to_bar(self, code):
         return self.volts_to_bar(self.adc_to_volts(code))
+
+    def adc_to_bar_into(self, code, out) -> None:
+        """adc_to_bar into a float array ``out`` of the same shape, without allocating (same two products)."""
+        np.multiply(code, self.adc_full_scale_v / ADC_CODES, out=out)
+        np.multiply(out, self.bar_per_v, out=out)
 
     def volts_to_adc(self, volts):
         """What the ADC reads for an input voltage: quantized and clipped to 0..4095 (for simulators)."""
@@ -87,6 +103,11 @@ class Calibration:
     def counts_to_mm(self, counts, zero_counts=0):
         """Piston position y (mm, 0 at the upper end) from extended counts and the homed zero."""
         return (np.asarray(counts, dtype=float) - zero_counts) * (self.count_sign * self.mm_per_count)
+
+    def counts_to_mm_into(self, counts, zero_counts, out) -> None:
+        """counts_to_mm into a float array ``out`` without allocating (exact for |counts| < 2^53)."""
+        np.subtract(counts, zero_counts, out=out, casting="unsafe")
+        np.multiply(out, self.count_sign * self.mm_per_count, out=out)
 
     def mm_to_counts(self, y_mm, zero_counts=0):
         """Counts an ideal encoder shows at piston position y (for simulators and homing)."""

@@ -77,6 +77,7 @@ class SimHal(Hal):
         # the PCI-1720U's output registers: the last code written; in virtual time it starts acting at the
         # next tick boundary (one sample of ZOH delay, see the module doc)
         self.applied_codes = np.full(3, self.cal.centre_code, dtype=np.int64)
+        self._new_codes = self.applied_codes.copy()
         self._v_per_code = float(self.cal.dac_to_volts(1))
         self._u_v = self.cal.dac_to_volts(self.applied_codes)
         self.extruder_on = False
@@ -178,8 +179,8 @@ class SimHal(Hal):
         for i in range(3):
             self._ext[i] = cal.unwrap_counts(self._ext[i], int(self.counter_raw[i]))
             fb.counts[i] = self._ext[i]
-        fb.pistons_mm[:] = cal.counts_to_mm(fb.counts, self.zero_counts)
-        fb.pressures_bar[:] = cal.adc_to_bar(self.adc_codes)
+        cal.counts_to_mm_into(fb.counts, self.zero_counts, fb.pistons_mm)
+        cal.adc_to_bar_into(self.adc_codes, fb.pressures_bar)
         fb.t_s = self.x[L.X_T] if self.clock == "virtual" else self._t0_wall + self.x[L.X_T]
         fb.seq += 1
         fb.digital_in = 0
@@ -193,7 +194,8 @@ class SimHal(Hal):
             finite = False
         if not finite:
             raise HalFault(f"sim: valve command must be 3 finite voltages, got {valve_v!r}")
-        codes = self.cal.volts_to_dac(valve_v)
+        codes = self._new_codes
+        self.cal.volts_to_dac_into(valve_v, codes)
         if self.clock == "realtime":
             self._latch(codes, extruder_on)
             return
