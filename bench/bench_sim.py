@@ -58,15 +58,18 @@ def main(repeats: int = 5) -> dict:
     res = {}
     for name, wall, cpu in (("plant", plant_wall, plant_cpu), ("hal", hal_wall, hal_cpu)):
         per_tick_us = statistics.median(wall) / TICKS * 1e6
-        res[name] = {"us_per_tick": per_tick_us, "cpu_us_per_tick": statistics.median(cpu) / TICKS * 1e6,
-                     "x_real_time": 1e3 / per_tick_us, "print_70s_s": per_tick_us * 1e-6 * PRINT_S * 1e3}
+        cpu_us = statistics.median(cpu) / TICKS * 1e6
+        res[name] = {"us_per_tick": per_tick_us, "cpu_us_per_tick": cpu_us,
+                     "x_real_time": 1e3 / per_tick_us, "x_real_time_cpu": 1e3 / cpu_us,
+                     "print_70s_s": per_tick_us * 1e-6 * PRINT_S * 1e3}
     res["first_call_s"] = first_call_s
     res["substeps_per_tick"] = hal.n_sub
     res["constraint_residual_m"] = residual
     for name in ("plant", "hal"):
         r = res[name]
-        print(f"sim {name:5s}: {r['us_per_tick']:6.1f} us/tick (cpu {r['cpu_us_per_tick']:5.1f})  "
-              f"{r['x_real_time']:5.1f}x real time  70 s print in {r['print_70s_s']:.2f} s  (median of {repeats})")
+        print(f"sim {name:5s}: {r['us_per_tick']:6.1f} us/tick wall ({r['cpu_us_per_tick']:5.1f} cpu)  "
+              f"{r['x_real_time']:5.1f}x real time wall ({r['x_real_time_cpu']:5.1f}x cpu)  "
+              f"70 s print in {r['print_70s_s']:.2f} s wall  (median of {repeats})")
     print(f"sim: {hal.n_sub} sub-steps per 1 ms tick; first kernel call {first_call_s:.2f} s (compile or cache load); "
           f"constraint residual {residual:.1e} m")
     hal.close()
