@@ -56,6 +56,7 @@ def _plan(args, cfg, kin, t0) -> int:
         start = samples.start_ij(args.input[len("sample:"):]) if args.input.startswith("sample:") else None
         job = planner.plan(obj, args.optimizer, args.seed, start_ij=start, progress=Progress(obj.point_count))
         validate.check_plan(job, [obj.layer_points_mm(k) for k in range(len(obj.layers))])
+        inputs.check_travel_reach(job, kin)
         n_points = obj.point_count
     else:
         job = obj  # a line sample or G-code: already a path

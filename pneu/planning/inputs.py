@@ -53,3 +53,23 @@ def check_reach(obj: GridObject, kin) -> None:
             p = pts[int(np.argmin(ok))]
             raise InputError(f"layer {k + 1} (z {obj.layers[k].z_mm:g} mm): point ({p[0]:g}, {p[1]:g}, {p[2]:g}) mm "
                              f"is outside the reachable workspace")
+
+
+def check_travel_reach(job, kin) -> None:
+    """The planner adds travel points (layer changes, pre-paths) above object points: check them too."""
+    chunks, where = [], []
+    for li, layer in enumerate(job.layers):
+        for si, seg in enumerate(layer.segments):
+            if seg.kind == "travel":
+                chunks.append(seg.points)
+                where.extend([(li, si)] * len(seg.points))
+    if not chunks:
+        return
+    pts = np.concatenate(chunks)
+    ok = kin.reachable(pts)
+    if not ok.all():
+        k = int(np.argmin(ok))
+        li, si = where[k]
+        p = pts[k]
+        raise InputError(f"layer {li + 1} segment {si + 1}: travel point ({p[0]:g}, {p[1]:g}, {p[2]:g}) mm is "
+                         f"outside the reachable workspace")
