@@ -85,6 +85,11 @@ class RtLoop:
         self.move = SmoothMove()
         park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + d.park_height_mm])
         self.park_q = np.asarray(kin.inverse_pistons(park_p), dtype=float)
+        self.backoff_q = np.zeros(3)
+        self.backoff_lo_mm = cfg.limits.soft_min_y_mm + 5.0
+        self.backoff_hi_mm = cfg.limits.soft_max_y_mm - 5.0
+        self.backoff_speed = 0.25 * d.homing_speed_mm_s
+        self.breakaway_mm = d.homing_lead_mm + 2.0  # FERROR allowance while easing off the stops
         self.centre = np.full(3, self.centre_v)
         self.u = np.full(3, self.centre_v)
         self.u_prev = np.full(3, self.centre_v)
@@ -347,10 +352,11 @@ class RtLoop:
             self._hold_here(fb.pistons_mm)
             self.ctrl.reset(fb)
             self.state = State.READY
-            self.move.start(self.q_ref, self.park_q, self.move_speed)
+            # first ease off the end stops slowly (the seals stick there: LuGre breakaway, PLANT.md 2),
+            # then move to the park pose at the normal speed
+            np.clip(self.q_ref, self.backoff_lo_mm, self.backoff_hi_mm, out=self.backoff_q)
+            self.move.start(self.q_ref, self.backoff_q, self.backoff_speed)
             self.leaving_stop = True
-        elif self.leaving_stop and not self.move.active:
-            self.leaving_stop = False
         st = self.state
         code = 0
         closed_loop = False
@@ -369,7 +375,9 @@ class RtLoop:
                 code = Fault.HOMING
         elif st is State.READY:
             if self.move.active:
-                self.move.sample(dt_s, self.q_ref, self.qd_ref, self.qdd_ref)
+                if not self.move.sample(dt_s, self.q_ref, self.qd_ref, self.qdd_ref) and self.leaving_stop:
+                    self.leaving_stop = False
+                    self.move.start(self.q_ref, self.park_q, self.move_speed)
             closed_loop = True
         elif st is State.PRINTING or st is State.PAUSED:
             code = self._path_reference(dt_s)
@@ -383,7 +391,8 @@ class RtLoop:
             code = self.safety.sensors(fb, self.u_prev, dt_s)
             if code == 0 and closed_loop and self.homed:
                 code = self.safety.tracking(fb.pistons_mm, self.q_ref, self.qd_ref,
-                                            not (self.leaving_stop and self.move.active))
+                                            not self.leaving_stop,
+                                            self.breakaway_mm if self.leaving_stop else 0.0)
         if code:
             if code == Fault.HOMING:
                 self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)

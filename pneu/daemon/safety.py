@@ -84,9 +84,10 @@ class SafetyMonitor:
         self.have_prev = True
         return 0
 
-    def tracking(self, y_mm, q_ref_mm, qd_ref_mm_s, soft_limits: bool = True) -> int:
-        """Following error and soft limits (closed loop on a homed rig). ``soft_limits`` is False only
-        while the park move leaves the end stop homing ended on (y = 0 is outside the soft limits)."""
+    def tracking(self, y_mm, q_ref_mm, qd_ref_mm_s, soft_limits: bool = True, extra_mm: float = 0.0) -> int:
+        """Following error and soft limits (closed loop on a homed rig). While the first move eases the
+        pistons off the end stops homing ended on, ``soft_limits`` is False (y = 0 lies outside them) and
+        ``extra_mm`` widens FERROR for the seals' breakaway from the stop (PLANT.md 2)."""
         if soft_limits and (y_mm.min() < self.soft_min_mm or y_mm.max() > self.soft_max_mm):
             k = int(np.argmin(y_mm)) if y_mm.min() < self.soft_min_mm else int(np.argmax(y_mm))
             lim = self.soft_min_mm if y_mm[k] < self.soft_min_mm else self.soft_max_mm
@@ -95,7 +96,7 @@ class SafetyMonitor:
         np.abs(self._a, out=self._a)
         np.abs(qd_ref_mm_s, out=self._b)
         self._b *= self.fe_per_mm_s
-        self._b += self.fe_min_mm
+        self._b += self.fe_min_mm + extra_mm
         if (self._a > self._b).any():
             k = int(np.argmax(self._a - self._b))
             return self._trip(Fault.FOLLOWING_ERROR, k, self._a[k], self._b[k])
