@@ -72,16 +72,18 @@ bed:
 
 control:                        # docs/control.md; gains of both schemes ("thesis" and "best")
   period_s: 0.001               # 1 kHz (thesis 2.2.1)
-  inner_kp_v_per_bar: 2.0       # Eq. 5.2, K_p,in: valve volts per bar of pressure-difference error
-  inner_ki_v_per_bar_s: 40.0    # Eq. 5.2, K_i,in
+  inner_kp_v_per_bar: 6.0       # Eq. 5.2, K_p,in: valve volts per bar of pressure-difference error
+  inner_ki_v_per_bar_s: 60.0    # Eq. 5.2, K_i,in
   inner_kb_per_s: 50.0          # Eq. 5.2, K_b,in: back-calculation gain (Fig. 5.2)
   outer_kp_per_s2: 2500.0       # Eq. 5.6, K_P
   outer_kd_per_s: 70.0          # Eq. 5.6, K_D
-  outer_ki_per_s3: 0.0          # best scheme: integral of the joint error added to u_q (0 = off)
-  outer_integral_limit_mm_s2: 2000.0  # clamp of that integral's contribution to u_q
+  thesis_outer_kp_per_s2: 5000.0  # thesis scheme's K_P (no friction compensation: needs more stiffness)
+  thesis_outer_kd_per_s: 100.0  # thesis scheme's K_D
+  outer_ki_per_s3: 10000.0        # best scheme: integral of the joint error added to u_q (0 = off)
+  outer_integral_limit_mm_s2: 10000.0  # clamp of that integral's contribution to u_q
   derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference
-  observer_hz: 40.0             # best scheme: bandwidth of the position/velocity observer
-  pressure_loop_hz: 30.0        # best scheme: bandwidth of the pressure-difference loop (model-inverted valve)
+  observer_hz: 20.0             # best scheme: bandwidth of the position/velocity observer
+  pressure_loop_hz: 20.0        # best scheme: bandwidth of the pressure-difference loop (model-inverted valve)
   pressure_loop_ki_per_s2: 0.0  # best scheme: integral gain of that loop, (bar/s) per (bar s)
   valve_dead_band: 0.02         # best scheme: nominal spool overlap skipped by the command (fraction of half range)
   friction_coulomb_n: 8.0       # best scheme: nominal friction (PLANT.md 2.1-2.2 mid-range, NOT identified):
@@ -89,8 +91,12 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   friction_breakaway_ratio: 1.45    #   F_S / F_C
   friction_stribeck_speed_mm_s: 15.0
   friction_viscous_n_s_per_m: 60.0
-  friction_adapt_gain_per_mm_s: 0.0  # best scheme: adaptation rate of the Coulomb scale (1/(mm s))
+  friction_lead_s: 0.03         #   the friction direction is taken from q_d'(t + lead): a reversal is anticipated
+  friction_adapt_gain_per_mm_s: 2.0  # best scheme: adaptation rate of the Coulomb scale (1/(mm s))
   friction_adapt_lambda_per_s: 20.0  # sliding variable s = e + e'/lambda used by that adaptation
+  sliding_force_n: 10.0         # best scheme: sliding-mode force bound (N per axis)
+  sliding_lambda_per_s: 30.0    #   s = e + e'/lambda
+  sliding_layer_mm: 0.1         #   boundary layer: force = bound * tanh(s / layer)
   hold_s: 0.5                   # stand still this long at the end of every job trajectory
   settle_window_s: 0.0          # reports exclude this long after the approach (documented in docs/control.md)
 
@@ -99,12 +105,12 @@ limits:
   soft_max_y_mm: 495.0
   max_speed_mm_s: 150.0         # task space
   max_accel_mm_s2: 2000.0
-  max_jerk_mm_s3: 50000.0
+  max_jerk_mm_s3: 200000.0
   max_joint_speed_mm_s: 250.0
   max_joint_accel_mm_s2: 4000.0
   corner_tolerance_mm: 0.05
-  print_speed_mm_s: 40.0
-  travel_speed_mm_s: 100.0
+  print_speed_mm_s: 100.0
+  travel_speed_mm_s: 150.0
   following_error_min_mm: 3.0   # FERROR at standstill
   following_error_per_mm_s: 0.05 # added per mm/s of reference speed
   max_job_points: 2000000

@@ -36,15 +36,20 @@ SCHEMES = ("thesis", "best")
 # indices into the parameter vector of the compiled step
 (P_KP_IN, P_KI_IN, P_KB_IN, P_KP_OUT, P_KD_OUT, P_KI_OUT, P_I_LIM, P_DFILT_HZ, P_OBS_HZ, P_PL_HZ, P_PL_KI,
  P_DEADBAND, P_FC, P_FCP, P_FRATIO, P_VS, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_PAMB,
- P_F_FRICTION, P_F_ESO, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, N_PARAMS) = range(29)
+ P_F_FRICTION, P_F_ESO, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, P_F_OBS, P_F_ADAPT, P_ADAPT_GAIN, P_ADAPT_LAMBDA,
+ P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_F_SMC, P_SMC_N, P_SMC_LAMBDA, P_SMC_LAYER, P_FLEAD, N_PARAMS) = range(41)
 
 # the improvements over the thesis scheme, each switchable for the ablation in bench/bench_control.py
-FEATURES = ("friction_ff", "eso", "valve_inversion", "outer_integral", "reference_velocity_model")
+FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "sliding_mode", "observer", "eso",
+            "valve_inversion", "outer_integral", "reference_velocity_model")
+# kept because they measurably helped on the simulated rig (docs/control.md, bench/bench_control.py)
+BEST_FEATURES = ("friction_ff", "friction_adapt", "observer", "valve_inversion", "outer_integral",
+                 "reference_velocity_model")
 
 
 @njit(cache=True)
 def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
-          st_y, st_v, st_d, st_yprev, st_oint, st_iint, st_dpref, st_dprate, first, out_v, out_sat,
+          st_y, st_v, st_d, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, first, out_v, out_sat,
           out_dpref_bar, out_dp_bar):
     mm = 1e-3
     use_fric = par[P_F_FRICTION] > 0.5
@@ -52,6 +57,10 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     use_valve = par[P_F_VALVE] > 0.5
     use_int = par[P_F_INTEGRAL] > 0.5 and par[P_KI_OUT] > 0.0
     use_refvel = par[P_F_REFVEL] > 0.5
+    use_obs = par[P_F_OBS] > 0.5
+    use_adapt = par[P_F_ADAPT] > 0.5
+    use_fest = par[P_F_FEST] > 0.5
+    use_smc = par[P_F_SMC] > 0.5
     if first:
         for i in range(3):
             st_y[i] = y_mm[i]
@@ -59,6 +68,8 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
             st_d[i] = 0.0
             st_yprev[i] = y_mm[i]
             st_oint[i] = 0.0
+            if st_theta[i] <= 0.0:
+                st_theta[i] = 1.0
     # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
     m = np.empty((3, 3))
     n = np.empty(3)
@@ -78,7 +89,21 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     if use_fric:
         for i in range(3):
             fc = par[P_FC] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
-            fric[i] = stribeck_force(yd_ref_mm_s[i] * mm, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
+            # anticipate a reversal: the pressure difference needs ~the lead time to swing by 2 F_C,
+            # so the friction direction is taken from q_d'(t + lead) ~ q_d' + lead q_d''
+            v_lead = (yd_ref_mm_s[i] + par[P_FLEAD] * ydd_ref_mm_s2[i]) * mm
+            if use_fest:
+                # Stribeck level at the estimated speed (cancels the friction curve's negative slope, the
+                # cause of stick-slip), direction and viscous part from the reference
+                vr = yd_ref_mm_s[i] * mm
+                ve = st_v[i] * mm if st_v[i] * yd_ref_mm_s[i] > 0.0 else 0.0
+                x = ve / par[P_VS]
+                fric[i] = (fc * (1.0 + (par[P_FRATIO] - 1.0) * math.exp(-x * x)) * math.tanh(20.0 * vr / par[P_VS])
+                           + par[P_FVISC] * vr)
+            else:
+                fric[i] = stribeck_force(v_lead, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
+            if use_adapt:
+                fric[i] *= st_theta[i]
     # 1. velocity (and disturbance) estimate
     if use_eso:
         # extended state observer per axis: y' = v, v' = (f - d)/m_ii, d' = 0, poles at -w (triple);
@@ -98,6 +123,17 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
             st_d[i] -= dt * mi * w * w * w * r
             st_y[i] = yv / mm
             st_v[i] = vv / mm
+    elif use_obs:
+        # kinematic observer: y^ += v^ dt + a dt^2/2, v^ += a dt with a = q_d'' (the expected acceleration),
+        # corrected by r = y - y^ with poles at -w (double): y^ += 2 w dt r, v^ += w^2 dt r
+        w = 2.0 * math.pi * par[P_OBS_HZ]
+        for i in range(3):
+            a_in = ydd_ref_mm_s2[i]
+            st_y[i] += st_v[i] * dt + 0.5 * a_in * dt * dt
+            st_v[i] += a_in * dt
+            r = y_mm[i] - st_y[i]
+            st_y[i] += 2.0 * w * dt * r
+            st_v[i] += w * w * dt * r
     else:
         alpha = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
         for i in range(3):
@@ -120,6 +156,15 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
                 st_oint[i] = -lim
             u += par[P_KI_OUT] * st_oint[i]
         uq[i] = u
+        if use_fric and use_adapt:
+            # adaptive Coulomb scale: theta' = gamma s sign(q_d'), s = e + e'/lambda (a sliding variable);
+            # a positive s while moving forward means too little friction compensation
+            sv = e + ed / par[P_ADAPT_LAMBDA]
+            st_theta[i] += dt * par[P_ADAPT_GAIN] * (sv / mm) * math.tanh(yd_ref_mm_s[i] / 1.0)
+            if st_theta[i] < par[P_ADAPT_MIN]:
+                st_theta[i] = par[P_ADAPT_MIN]
+            elif st_theta[i] > par[P_ADAPT_MAX]:
+                st_theta[i] = par[P_ADAPT_MAX]
     # 3. inverse dynamics, Eq. 5.4: tau = M u_q + C v + G (+ friction + disturbance estimate)
     alpha_d = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
     for i in range(3):
@@ -128,6 +173,11 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
             tau += m[i, k] * uq[k]
         if use_eso:
             tau += st_d[i]
+        if use_smc:
+            # sliding-mode term with a boundary layer (thesis refs [28], [31]): a bounded, high-gain push
+            # toward s = e + e'/lambda = 0 that overcomes the friction's stick (F_S - F(v)) the model misses
+            sv = (y_ref_mm[i] - y_mm[i]) + (yd_ref_mm_s[i] - st_v[i]) / par[P_SMC_LAMBDA]  # mm
+            tau += par[P_SMC_N] * math.tanh(sv / par[P_SMC_LAYER])
         dp_ref = tau / par[P_AREA] * 1e-5  # Fig. 5.4 force -> pressure difference, bar
         out_dpref_bar[i] = dp_ref
         dp = pr_bar[i, 0] - pr_bar[i, 1]
@@ -174,7 +224,7 @@ class Controller:
         if scheme not in SCHEMES:
             raise ValueError(f"unknown control scheme {scheme!r}: use one of {', '.join(SCHEMES)}")
         if features is None:
-            features = FEATURES if scheme == "best" else ()
+            features = BEST_FEATURES if scheme == "best" else ()
         unknown = set(features) - set(FEATURES)
         if unknown:
             raise ValueError(f"unknown controller feature {sorted(unknown)[0]!r}: use {', '.join(FEATURES)}")
@@ -186,8 +236,9 @@ class Controller:
         par[P_KP_IN] = c.inner_kp_v_per_bar
         par[P_KI_IN] = c.inner_ki_v_per_bar_s
         par[P_KB_IN] = c.inner_kb_per_s
-        par[P_KP_OUT] = c.outer_kp_per_s2
-        par[P_KD_OUT] = c.outer_kd_per_s
+        # the thesis scheme has no friction compensation and needs its own, stiffer PD (tuned on the sim)
+        par[P_KP_OUT] = c.outer_kp_per_s2 if scheme == "best" else c.thesis_outer_kp_per_s2
+        par[P_KD_OUT] = c.outer_kd_per_s if scheme == "best" else c.thesis_outer_kd_per_s
         par[P_KI_OUT] = c.outer_ki_per_s3
         par[P_I_LIM] = c.outer_integral_limit_mm_s2
         par[P_DFILT_HZ] = c.derivative_filter_hz
@@ -198,11 +249,20 @@ class Controller:
         par[P_FC], par[P_FCP] = self.model.coulomb_n, self.model.coulomb_per_bar_n
         par[P_FRATIO], par[P_VS], par[P_FVISC] = self.model.friction  # -, m/s, N s/m
         par[P_PAMB] = cfg.pneumatics.ambient_bar_abs
+        par[P_ADAPT_GAIN] = c.friction_adapt_gain_per_mm_s
+        par[P_ADAPT_LAMBDA] = c.friction_adapt_lambda_per_s
+        par[P_FLEAD] = c.friction_lead_s
+        par[P_SMC_N] = c.sliding_force_n
+        par[P_SMC_LAMBDA] = c.sliding_lambda_per_s
+        par[P_SMC_LAYER] = c.sliding_layer_mm
+        par[P_ADAPT_MIN], par[P_ADAPT_MAX] = 0.3, 2.0  # projection: the Coulomb level is known within x0.3..x2
         par[P_AREA] = self.model.piston_area_m2
         par[P_VMIN], par[P_VMAX], par[P_VC] = v.min_v, v.max_v, v.centre_v
         par[P_SIGN] = 1.0 if v.positive_v_fills_chamber == "a" else -1.0
         for flag, name in ((P_F_FRICTION, "friction_ff"), (P_F_ESO, "eso"), (P_F_VALVE, "valve_inversion"),
-                           (P_F_INTEGRAL, "outer_integral"), (P_F_REFVEL, "reference_velocity_model")):
+                           (P_F_INTEGRAL, "outer_integral"), (P_F_REFVEL, "reference_velocity_model"),
+                           (P_F_OBS, "observer"), (P_F_ADAPT, "friction_adapt"),
+                           (P_F_FEST, "friction_estimated_speed"), (P_F_SMC, "sliding_mode")):
             par[flag] = 1.0 if name in self.features else 0.0
         self.params = par
         self.period_s = c.period_s
@@ -210,6 +270,7 @@ class Controller:
         self._y_est = np.zeros(3)
         self._v_est = np.zeros(3)
         self._d_est = np.zeros(3)
+        self._theta = np.ones(3)
         self._y_prev = np.zeros(3)
         self._outer_int = np.zeros(3)
         self._inner_int = np.zeros(3)
@@ -252,6 +313,6 @@ class Controller:
         _step(self.params, self.model.geom, self.model.masses, self.model.pneumatics, fb.pistons_mm,
               fb.pressures_bar, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
               self._y_est, self._v_est, self._d_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
-              self._dp_rate, self._first, self.valve_v, self.saturated, self.dp_ref_bar, self._dp_bar)
+              self._dp_rate, self._theta, self._first, self.valve_v, self.saturated, self.dp_ref_bar, self._dp_bar)
         self._first = False
         return self.valve_v

@@ -58,13 +58,14 @@ class Telemetry:
 
 
 class ControlLoop:
-    def __init__(self, cfg, kin, hal, controller, telemetry_capacity: int = 60_000):
+    def __init__(self, cfg, kin, hal, controller, telemetry_capacity: int = 60_000, following_error: bool = True):
         self.hal = hal
         self.kin = kin
         self.controller = controller
         self.period_s = cfg.control.period_s
         self.ferror_min_mm = cfg.limits.following_error_min_mm
         self.ferror_per_mm_s = cfg.limits.following_error_per_mm_s
+        self.check_following_error = following_error
         self.telemetry = Telemetry(telemetry_capacity)
         self._t_prev = None
         self._err = np.zeros(3)
@@ -92,7 +93,7 @@ class ControlLoop:
                                    fb.t_s)
             np.subtract(q_ref, fb.pistons_mm, out=self._err)
             limit = self.ferror_min_mm + self.ferror_per_mm_s * np.abs(qd_ref)
-            if (np.abs(self._err) > limit).any():
+            if self.check_following_error and (np.abs(self._err) > limit).any():
                 axis = int(np.argmax(np.abs(self._err) - limit))
                 raise ControlFault("following_error",
                                    f"following error on axis {'ABC'[axis]}: {self._err[axis]:+.3f} mm exceeds "
@@ -162,17 +163,19 @@ def prepare_sim_hal(hal) -> None:
 
 
 def run_virtual(job_or_traj, hal, cfg, kin, scheme: str = "best", record_truth: bool = True,
-                speed_scale: float = 1.0) -> RunResult:
+                speed_scale: float = 1.0, following_error: bool = True, features=None) -> RunResult:
     """Run a job (or a ready trajectory) on a virtual-clock HAL through :class:`ControlLoop`.
 
     A job gets an approach from the measured start pose (``trajectory.build(start_q_mm=...)``).
     Faults are caught and returned (the HAL is already safe), so a report can name them.
+    ``following_error=False`` lets a measurement run finish past the following-error limit (to compare
+    schemes that cannot hold it); ``features`` selects controller options (``Controller(features=...)``).
     """
     from pneu.control.controller import Controller
     from pneu.control.trajectory import Trajectory, build
 
     prepare_sim_hal(hal)
-    controller = Controller(cfg, kin, scheme)
+    controller = Controller(cfg, kin, scheme, features=features)
     fb = hal.read()
     if isinstance(job_or_traj, Trajectory):
         traj = job_or_traj
@@ -180,7 +183,7 @@ def run_virtual(job_or_traj, hal, cfg, kin, scheme: str = "best", record_truth: 
         traj = build(job_or_traj, cfg, kin, speed_scale=speed_scale, start_q_mm=fb.pistons_mm.copy())
     approach = np.flatnonzero(traj.layer >= 0)
     approach_end = int(approach[0]) if approach.size else 0
-    loop = ControlLoop(cfg, kin, hal, controller, telemetry_capacity=traj.n + 1)
+    loop = ControlLoop(cfg, kin, hal, controller, telemetry_capacity=traj.n + 1, following_error=following_error)
     truth = np.full((traj.n, 3), np.nan) if record_truth and hasattr(hal, "truth") else None
     faults: list[dict] = []
     loop.start()
