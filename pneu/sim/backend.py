@@ -79,6 +79,9 @@ class SimHal(Hal):
         self.applied_codes = np.full(3, self.cal.centre_code, dtype=np.int64)
         self._new_codes = self.applied_codes.copy()
         self._v_per_code = float(self.cal.dac_to_volts(1))
+        delay_ticks = int(round(self.params.line_delay_s / self.period_s))
+        self._delay = np.full((delay_ticks + 1, 3), self.cal.centre_code, dtype=np.int64) if delay_ticks else None
+        self._delay_i = 0
         self._u_v = self.cal.dac_to_volts(self.applied_codes)
         self.extruder_on = False
         self.adc_codes = np.zeros((3, 2), dtype=np.int64)
@@ -210,11 +213,18 @@ class SimHal(Hal):
 
     def _latch(self, codes, extruder_on):
         self.applied_codes[:] = codes
-        # the DAC's output voltage: code * full scale / 4096, i.e. Calibration.dac_to_volts without allocating
-        np.multiply(self.applied_codes, self._v_per_code, out=self._u_v)
         self.extruder_on = extruder_on
+        seen = self.applied_codes
+        if self._delay is not None:  # line delay: the chambers see the command of delay_ticks writes ago
+            self._delay[self._delay_i] = codes
+            self._delay_i = (self._delay_i + 1) % len(self._delay)
+            seen = self._delay[self._delay_i]
+        # the DAC's output voltage: code * full scale / 4096, i.e. Calibration.dac_to_volts without allocating
+        np.multiply(seen, self._v_per_code, out=self._u_v)
 
     def _do_safe(self):
+        if self._delay is not None:  # safe() is not delayed (see docs/hal.md, "hard" profile)
+            self._delay[:] = self.cal.centre_code
         self._latch(self.cal.centre_code, False)
 
     # ------------------------------------------------------------------ plant stepping

@@ -7,6 +7,7 @@ Profiles:
   errors are zero, so the controller's config matches the plant up to the model-structure differences.
 - ``mismatched``: every uncertain parameter drawn uniformly across its range from the seed
   (``numpy.random.default_rng(seed)``), independently per axis / valve / sensor.
+- ``hard``: the mismatched draws with friction 1.5x, C and b over +-20 % and a 3 ms line delay (PLANT.md 4).
 
 Tags: [S] stated in a source, [D] derived, [U] a starting guess (PLANT.md's convention); the PLANT.md
 section follows the tag. ``overrides`` (name -> value or 3 values) replace values after drawing, which is
@@ -23,7 +24,13 @@ import numpy as np
 from pneu.errors import ConfigError
 from pneu.sim import layout as L
 
-PROFILES = ("nominal", "mismatched")
+PROFILES = ("nominal", "mismatched", "hard")
+
+# The "hard" profile (PLANT.md 4, target 4): the mismatched draws, with friction levels 1.5x their nominal,
+# C and b drawn over +-20 %, and a 3 ms valve-to-chamber line delay (a 1 m tube, PLANT.md 1.3).
+HARD_SCALE = {"coulomb_n": 1.5, "coulomb_per_pa": 1.5, "viscous_n_s_m": 1.5}
+HARD_RANGE = {"sonic_conductance_m3_per_s_pa": (-0.2, 0.2), "critical_pressure_ratio": (-0.2, 0.2)}
+HARD_VALUE = {"line_delay_s": 0.003}
 
 
 @dataclass(frozen=True)
@@ -119,6 +126,8 @@ SPECS: tuple[Spec, ...] = (
          "pressure white noise RMS (0.05-0.1 % FS)"),
     Spec("ambient_pa", "scalar", L.SC_PATM, lambda c: c.pneumatics.ambient_bar_abs * 1e5, -1000.0, 1000.0, False,
          "[U] 5", "true ambient pressure (the sensors read gauge against it)"),
+    Spec("line_delay_s", "scalar", None, 0.0, 0.0, 0.0, True, "[D] 1.3",
+         "valve-to-chamber tube delay, modelled as a dead time on the valve command (3 ms in 'hard')"),
     Spec("baumgarte_rad_s", "scalar", L.SC_BAUM, 200.0, 0.0, 0.0, True, "[D]",
          "constraint stabilisation frequency (positions are also projected each sub-step)"),
     Spec("friction_on", "scalar", L.SC_FRICTION, 1.0, 0.0, 0.0, True, "-", "1 = LuGre + guide friction on"),
@@ -140,12 +149,19 @@ class SimParams:
         self.pressure_offset_bar = np.zeros((3, 2))
         self.pressure_gain = np.ones((3, 2))
         self.pressure_noise_bar = 0.0
+        self.line_delay_s = 0.0
         self.values: dict[str, np.ndarray | float] = {}
+        hard = profile == "hard"
         for spec in SPECS:
             nominal = spec.nominal(cfg) if callable(spec.nominal) else float(spec.nominal)
+            if hard:
+                nominal *= HARD_SCALE.get(spec.name, 1.0)
+            lo, hi = HARD_RANGE.get(spec.name, (spec.lo, spec.hi)) if hard else (spec.lo, spec.hi)
             shape = {"axis": (3,), "scalar": (), "sensor": (3, 2)}[spec.kind]
-            if profile == "mismatched" and (spec.lo != spec.hi):
-                draw = rng.uniform(spec.lo, spec.hi, size=shape)
+            if hard and spec.name in HARD_VALUE:
+                value = HARD_VALUE[spec.name]
+            elif profile != "nominal" and lo != hi:
+                draw = rng.uniform(lo, hi, size=shape)
                 value = nominal * (1.0 + draw) if spec.rel else (
                     draw if spec.name in _ABSOLUTE_DRAWS else nominal + draw)
             else:
@@ -190,8 +206,8 @@ class SimParams:
             v = float(value)
             if spec.slot is not None:
                 self.scalars[spec.slot] = v
-            else:
-                self.pressure_noise_bar = v
+            else:  # Python-side scalars: pressure_noise_bar, line_delay_s
+                setattr(self, spec.name, v)
             self.values[spec.name] = v
 
     def describe(self) -> dict:

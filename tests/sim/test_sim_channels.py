@@ -166,7 +166,7 @@ def test_backend_selection_by_name_and_bad_options(cfg):
     with pytest.raises(UserError, match="clock"):
         SimHal(cfg, clock="wall")
     with pytest.raises(UserError, match="profile"):
-        SimHal(cfg, profile="hard")
+        SimHal(cfg, profile="brutal")
     with pytest.raises(UserError, match="override"):
         SimHal(cfg, overrides={"no_such_parameter": 1.0})
 
@@ -241,3 +241,27 @@ def test_realtime_catch_up_is_bounded_after_a_long_pause(cfg, monkeypatch):
     assert hal.truth()["t_s"] - plant0 == pytest.approx(1.0105, abs=2e-4)
     assert fb.t_s == pytest.approx(now[0], abs=1e-4)
     hal.close()
+
+
+def test_hard_profile_line_delay_and_heavier_friction(cfg):
+    from pneu.sim.params import SimParams
+    hard = SimParams(cfg, "hard", 5)
+    mism = SimParams(cfg, "mismatched", 5)
+    assert hard.line_delay_s == 0.003 and mism.line_delay_s == 0.0
+    fc = np.asarray(hard.values["coulomb_n"])
+    assert np.all((fc >= 8.0 * 1.5 * 0.7) & (fc <= 8.0 * 1.5 * 1.3))
+    c = np.asarray(hard.values["sonic_conductance_m3_per_s_pa"]) / cfg.valves.sonic_conductance_m3_per_s_pa
+    assert np.all((c >= 0.8) & (c <= 1.2))
+    hal = SimHal(cfg, profile="hard", seed=5, start="home", overrides={"null_offset": 0.0})
+    hal.start()
+    moved_at = None
+    for k in range(8):
+        hal.write([10.0, 5.0, 5.0], False)
+        assert list(hal.applied_codes) == [4095, 2048, 2048]        # the DAC itself is not delayed
+        if moved_at is None and abs(hal.truth()["spool"][0]) > 1e-3:
+            moved_at = k
+    assert moved_at == 4            # 1 tick of ZOH + 3 ticks of line delay
+    hal.write([10.0, 5.0, 5.0], False)
+    hal.safe()                      # safe() is not delayed
+    hal.advance(10)
+    assert abs(hal.truth()["spool"][0]) < 0.05
