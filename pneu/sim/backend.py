@@ -159,6 +159,7 @@ class SimHal(Hal):
     # ------------------------------------------------------------------ lifecycle hooks
     def _do_open(self):
         self._do_safe()  # first thing, as on the real cards
+        self._warm_kernels()
         self._t0_wall = time.monotonic() - self.x[L.X_T]
         self._sample_registers()
         for i in range(3):
@@ -226,6 +227,12 @@ class SimHal(Hal):
         if self._delay is not None:  # safe() is not delayed (see docs/hal.md, "hard" profile)
             self._delay[:] = self.cal.centre_code
         self._latch(self.cal.centre_code, False)
+
+    def _warm_kernels(self):
+        """Compile (or load from numba's cache) the plant kernel now, on a copy of the state, so the first
+        control tick is not late by the ~0.5 s cache load (or a compile)."""
+        scratch = tuple(a.copy() for a in self._scratch)
+        advance(self.x.copy(), *self._head[1:], 0, self.substep_s, self.aux.copy(), *scratch)
 
     # ------------------------------------------------------------------ plant stepping
     def _step(self, n_sub: int):
