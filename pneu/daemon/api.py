@@ -237,10 +237,15 @@ class Daemon:
                     except zmq.Again:
                         break
                     self._handle(frames)
-            self._drain_worker()
-            self._pump_telemetry()
-            self._feed_path()
-            self._supervise_jobs()
+            try:
+                self._drain_worker()
+                self._pump_telemetry()
+                self._feed_path()
+                self._supervise_jobs()
+            except LoopGone:
+                pass  # handled below by the liveness check
+            except Exception as exc:  # keep answering; the loop's own safety does not depend on us
+                self._internal_error(exc)
             now = time.monotonic()
             if now >= next_status:
                 next_status = now + status_dt
@@ -284,7 +289,16 @@ class Daemon:
             reply = P.reply_error(getattr(exc, "rid", None), exc.code, exc.message)
         except LoopGone as exc:
             reply = P.reply_error(None, "internal", str(exc))
+        except Exception as exc:
+            self._internal_error(exc)
+            reply = P.reply_error(None, "internal", f"{type(exc).__name__}: {exc}")
         self.cmd.send_multipart([ident, b"", reply])
+
+    def _internal_error(self, exc: Exception) -> None:
+        import traceback
+        self.errors += 1
+        log(f"internal error: {type(exc).__name__}: {exc}")
+        traceback.print_exc(file=sys.stderr)
 
     def _motion(self, cmd: Cmd, *args) -> dict:
         res = self.send_cmd(cmd, *args)
@@ -495,15 +509,23 @@ class Daemon:
         if st is State.SAFE:
             self.send_cmd(Cmd.ENABLE)
             return
-        if st is not State.READY:
-            return
-        self._start_run(rec)
+        if st is not State.READY or self.sh.status[S.S["moving"]] == 1.0:
+            return  # wait until the park (or any internal) move has ended
+        try:
+            self._start_run(rec)
+        except Exception as exc:  # a bug or an unreachable approach must fail the job, not the daemon
+            log(f"job {rec.id}: cannot start: {type(exc).__name__}: {exc}")
+            if self.run is not None and self.run.rec is rec:
+                self.run.writer.close()
+                self.run = None
+            self.prepared.pop(rec.id, None)
+            self.queue.update(rec, state="failed", message=f"cannot start: {exc}", finished_utc=time.time())
 
     def _start_run(self, rec) -> None:
         from pneu.control import trajectory
 
         (traj,) = self.prepared[rec.id]
-        q_now = self.sh.status[S.S["hold_a"]:S.S["hold_c"] + 1].copy()
+        q_now = np.clip(self.sh.status[S.S["hold_a"]:S.S["hold_c"] + 1], 0.0, self.cfg.cylinders.stroke_mm)
         if np.abs(q_now - traj.q_mm[0]).max() > 1e-3:
             pieces = [trajectory.move_to(q_now, traj.q_mm[0], self.cfg, self.kin), traj]
         else:
@@ -656,7 +678,7 @@ class Daemon:
                      "message": fault_message(int(s["fault_code"]), int(s["fault_axis"]), s["fault_value"],
                                               s["fault_limit"])}
         return {
-            "state": st.name, "homed": s["homed"] == 1.0, "fault": fault,
+            "state": st.name, "homed": s["homed"] == 1.0, "moving": s["moving"] == 1.0, "fault": fault,
             "override": s["override"], "rate": round(s["rate"], 4),
             "pistons_mm": row[9:12].round(4).tolist(), "reference_mm": row[3:6].round(4).tolist(),
             "pressures_bar": [row[12:15].round(3).tolist(), row[15:18].round(3).tolist()],

@@ -451,6 +451,7 @@ class RtLoop:
         st[_ST["segment"]] = self.segment
         st[_ST["hold_a"]:_ST["hold_c"] + 1] = self.q_ref
         st[_ST["homing_step"]] = self.homing.step if self.state is State.HOMING else -1
+        st[_ST["moving"]] = 1.0 if (self.move.active or self.post_home) else 0.0
         if compute_us > st[_ST["max_compute_us"]]:
             st[_ST["max_compute_us"]] = compute_us
 
@@ -477,6 +478,9 @@ class RtLoop:
                 self._trip(Fault.WATCHDOG_LATE, -1, self.late_run, self.watchdog_run)
             elif gap_ns > self.max_gap_ns and self.tick > 1:
                 self._trip(Fault.WATCHDOG_GAP, -1, gap_ns * 1e-9, self.max_gap_ns * 1e-9)
+                # tell a scheduling stall (late wake-up) from a slow tick (compute) in the log
+                log(f"watchdog detail: woke {late_ns / 1e3:.0f} us late, previous tick computed in "
+                    f"{self.row[26]:.0f} us")
 
     def run(self) -> None:
         sh = self.sh

@@ -40,7 +40,7 @@ STATUS_FIELDS = (
     "late_ticks", "late_run", "late_run_max", "missed_ticks", "max_late_us", "max_compute_us",
     "max_gap_us", "traj_id", "traj_index", "rate", "override", "layer", "segment",
     "hold_a", "hold_b", "hold_c", "homing_step", "stroke_a", "stroke_b", "stroke_c",
-    "rt_fifo", "rt_mlock", "period_s", "virtual", "estop_count", "fault_count", "elapsed_s",
+    "rt_fifo", "rt_mlock", "period_s", "virtual", "estop_count", "fault_count", "elapsed_s", "moving",
 )
 S = {name: i for i, name in enumerate(STATUS_FIELDS)}
 

@@ -216,3 +216,20 @@ def test_realtime_loop_statistics(pneud):
     assert loop["lateness_us"]["p50"] is not None and loop["lateness_us"]["p50"] < 1000
     assert loop["compute_us"]["p50"] < 1000
     assert st["rt"]["sched_fifo"] == (not st["rt"]["warnings"] or "SCHED_FIFO" not in " ".join(st["rt"]["warnings"]))
+
+
+def test_cuboid_on_the_simulated_rig(pneud, capsys):
+    """The done criterion: pneud on the simulated rig (random start, unknown encoder offsets) homes and
+    prints sample:cuboid to the end under the project's controller; virtual clock for CI speed."""
+    d = pneud(["--hal", "sim", "--clock", "virtual", "--seed", "3"])
+    rc = pneuctl(["print", "sample:cuboid", "--endpoint", d.endpoint])
+    out = capsys.readouterr()
+    assert rc == 0, out.err + d.log_text()[-2000:]
+    rec = d.job(1)
+    assert rec["state"] == "done" and rec["layers"] == 3 and rec["layer"] == 3
+    st = d.call("status")
+    assert all(abs(s - 500.0) < 3.0 for s in st["homing"]["stroke_mm"])  # both stops of every axis found
+    tel = telemetry.read(rec["telemetry"])
+    assert tel.drops == 0 and set(np.unique(tel["layer"][tel["extrude"] > 0.5]).astype(int)) == {0, 1, 2}
+    fe = np.array(rec["summary"]["following_error_max_mm"])
+    assert fe.max() < 3.0  # never near the FERROR trip
