@@ -12,7 +12,7 @@ Timing:
   a write (homing before activation, waiting in tests).
 - clock="realtime": read() first integrates the plant up to time.monotonic(); write() only latches the
   code, which acts from the moment of the write until the next one.
-safe() acts at once in both modes (centre code and extruder off for the applied and latched outputs).
+safe() acts at once in both modes: centre codes, extruder off, and no delayed command left in a line delay.
 """
 
 from __future__ import annotations
@@ -41,6 +41,16 @@ _MAX_CATCHUP_S = 1.0                   # realtime: never integrate more than thi
 
 
 class SimHal(Hal):
+    """The simulated rig as a HAL backend (``make_backend("sim", cfg, **options)``).
+
+    profile    "nominal" | "mismatched" | "hard": parameter draws (pneu.sim.params)
+    seed       reproducible draws of parameters, start pose, encoder offsets and sensor noise
+    clock      "virtual" (write() advances one period) | "realtime" (read() follows time.monotonic())
+    start      "home" (platform at HOME_PLATFORM_MM) | "random" (each piston random, mechanism assembled)
+    faults     fault specs (pneu.sim.faults); more with inject()
+    overrides  parameter name -> value (or 3 values), applied after the draws
+    """
+
     name = "sim"
 
     def __init__(self, cfg, profile: str = "nominal", seed: int = 0, clock: str = "virtual",
@@ -141,7 +151,6 @@ class SimHal(Hal):
             x[L.X_S + i] = -ax[L.AX_NULL, i]  # spool resting at the centred command
         x[L.X_PS] = sc[L.SC_PREG]
         x[L.X_T] = 0.0
-        self._start_y_mm = np.array(y_mm, dtype=float)
 
     def static_pressure_difference_pa(self, pos=None) -> np.ndarray:
         """p_A - p_B per axis that holds the mechanism still against gravity (no friction), from the rod
