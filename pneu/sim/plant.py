@@ -157,7 +157,6 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
         aux[AUX_LAM + i] = lam[i]
         # normal load on slider i: the rod's reaction -2 lambda s_i plus the slider's weight, minus
         # their components along the guide
-        su = 0.0
         sx = x[3] + gb[i, 0] - ga[i, 0] - x[i] * gu[i, 0]
         sy = x[4] + gb[i, 1] - ga[i, 1] - x[i] * gu[i, 1]
         sz = x[5] + gb[i, 2] - ga[i, 2] - x[i] * gu[i, 2]
