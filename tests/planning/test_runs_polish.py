@@ -1,0 +1,69 @@
+"""The default optimizer on random layers: a permutation from the start, never longer than its input."""
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pneu.planning import grid, polish, runs, walk
+
+
+def _length(xy, order):
+    return float(np.hypot(*np.diff(xy[order], axis=0).T).sum())
+
+
+@st.composite
+def layers(draw):
+    w = draw(st.integers(2, 25))
+    h = draw(st.integers(2, 25))
+    seed = draw(st.integers(0, 2 ** 31 - 1))
+    density = draw(st.floats(0.3, 1.0))
+    rng = np.random.default_rng(seed)
+    mask = rng.random((w, h)) < density
+    if not mask.any():
+        mask[0, 0] = True
+    i, j = np.nonzero(mask)
+    ij = np.column_stack([i, j]).astype(np.int64)
+    return ij, int(rng.integers(len(ij)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(layers())
+def test_plan_layer_visits_every_point_once_from_the_start(layer):
+    ij, start = layer
+    xy = ij * 2.0
+    res = runs.plan_layer(ij, xy, start, 2.0)
+    assert res.order[0] == start
+    assert sorted(res.order.tolist()) == list(range(len(ij)))
+    assert sum(n for _, _, n in res.pieces) == len(ij)
+    assert _length(xy, res.order) >= (len(ij) - 1) * 2.0 - 1e-9
+
+
+@settings(max_examples=60, deadline=None)
+@given(layers(), st.integers(0, 2 ** 31 - 1))
+def test_polish_only_shortens_and_keeps_the_start(layer, seed):
+    ij, start = layer
+    xy = ij * 1.0
+    rng = np.random.default_rng(seed)
+    rest = rng.permutation(np.delete(np.arange(len(ij)), start))
+    order = np.concatenate([[start], rest]).astype(np.int64)
+    out = polish.polish(xy, ij, order, 1.0, travel_penalty_cells=0.0)
+    assert out[0] == start and sorted(out.tolist()) == list(range(len(ij)))
+    assert _length(xy, out) <= _length(xy, order) + 1e-9
+
+
+def test_walk_follows_a_one_cell_wide_spiral():
+    # a square spiral one cell wide: the walk must trace it without a single jump
+    cells = set()
+    x = y = 0
+    d = [(1, 0), (0, -1), (-1, 0), (0, 1)]
+    k = 0
+    for n in (10, 10, 8, 8, 6, 6, 4, 4):
+        for _ in range(n):
+            cells.add((x, y))
+            x, y = x + d[k][0], y + d[k][1]
+        k = (k + 1) % 4
+    ij = np.array(sorted(cells))
+    start = int(np.flatnonzero((ij == (0, 0)).all(axis=1))[0])
+    order = walk.walk(ij, start)
+    assert order[0] == start and len(set(order.tolist())) == len(ij)
+    assert grid.is_step(ij[order[:-1]], ij[order[1:]]).all()
