@@ -186,3 +186,27 @@ def test_lumped_controller_model_matches_plant_up_to_rod_inertia(cfg, rod_kg):
         assert np.abs(gap).max() < 0.02                  # N, out of ~30 N
     else:
         assert 0.1 < np.abs(gap).max() <= rod_kg * np.abs(acc).max() * 1e-3
+
+
+def test_chamber_gas_relaxes_to_wall_temperature_with_the_thermal_time_constant(make_sim):
+    """PLANT.md 1.4 (thermal chamber): gas 30 K above the wall cools as m cv dT/dt = h A_w (T_w - T), so
+    T - T_w decays with tau = m cv / (h A_w) while the pressure follows p = m R T / V."""
+    hal = make_sim(start="home", overrides=dict(leak_fraction=0.0, seal_leak_m3_per_s_pa=0.0, dead_band=0.05,
+                                                null_offset=0.0))
+    hal.start()
+    sc, ax, x = hal.params.scalars, hal.params.axis, hal.x
+    t_w = sc[L.SC_TWALL]
+    x[L.X_TA] = x[L.X_TB] = t_w + 30.0                  # axis A's gas, both chambers; the friction holds it
+    y = x[L.X_Q] - sc[L.SC_ORIGIN]
+    v_a = ax[L.AX_V0A, 0] + sc[L.SC_AREA] * y
+    a_wall = 2 * sc[L.SC_AREA] + np.pi * sc[L.SC_BORE] * v_a / sc[L.SC_AREA]
+    cv = sc[L.SC_R] / (sc[L.SC_KAPPA] - 1)
+    tau = x[L.X_MA] * cv / (sc[L.SC_HWALL] * a_wall)
+    assert 0.3 < tau < 3.0                              # ~1 s, as PLANT.md's estimate
+    n = int(round(tau / 1e-3))
+    hal.advance(n)
+    excess = hal.truth()["chamber_temperature_k"][0, 0] - t_w
+    assert excess == pytest.approx(30.0 * np.exp(-1.0), rel=0.05)
+    p = hal.truth()["chamber_pa"][0, 0]
+    v_now = ax[L.AX_V0A, 0] + sc[L.SC_AREA] * (x[L.X_Q] - sc[L.SC_ORIGIN])
+    assert p == pytest.approx(x[L.X_MA] * sc[L.SC_R] * (t_w + excess) / v_now, rel=1e-12)
