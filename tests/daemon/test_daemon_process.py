@@ -233,3 +233,28 @@ def test_cuboid_on_the_simulated_rig(pneud, capsys):
     assert tel.drops == 0 and set(np.unique(tel["layer"][tel["extrude"] > 0.5]).astype(int)) == {0, 1, 2}
     fe = np.array(rec["summary"]["following_error_max_mm"])
     assert fe.max() < 3.0  # never near the FERROR trip
+
+
+def test_systemd_notify_ready_and_watchdog(tmp_path, monkeypatch, pneud):
+    import socket
+    path = str(tmp_path / "notify.sock")
+    srv = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    srv.bind(path)
+    srv.settimeout(20)
+    monkeypatch.setenv("NOTIFY_SOCKET", path)
+    monkeypatch.setenv("WATCHDOG_USEC", "400000")  # pings every 0.2 s while the loop ticks
+    d = pneud()
+    got = []
+    t_end = time.monotonic() + 20
+    while time.monotonic() < t_end and sum(m == b"WATCHDOG=1" for m in got) < 3:
+        got.append(srv.recv(200))
+    assert got[0].startswith(b"READY=1\nSTATUS=listening on " + d.endpoint.encode())
+    assert sum(m == b"WATCHDOG=1" for m in got) >= 3
+    srv.close()
+
+
+def test_print_sim_embedded_daemon(capsys):
+    rc = pneuctl(["print", "--sim", "--fast", "sample:circle", "--quiet"])
+    out = capsys.readouterr()
+    assert rc == 0, out.err
+    assert "job 1 (circle): done" in out.out

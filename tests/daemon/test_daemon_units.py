@@ -354,3 +354,24 @@ def test_percentiles_from_histogram():
     p = S.percentiles_us(h)
     assert p == {"p50": 11.0, "p99": 11.0, "p99.9": 201.0}  # 999 of 1000 samples are <= 200 us
     assert S.percentiles_us(np.zeros(S.HIST_BINS, dtype=np.int64))["p50"] is None
+
+
+def test_plot_run_writes_the_four_thesis_figures(tmp_path, capsys):
+    from pneu.cli.main import main as pneuctl
+    path = tmp_path / "run.tel"
+    w = telemetry.TelemetryWriter(path, 1e-3, {"id": 1, "name": "t"})
+    n = 500
+    rows = np.zeros((n, len(S.TEL_FIELDS)))
+    rows[:, 0] = np.arange(n)
+    rows[:, 1] = np.arange(n) * 1e-3
+    for k, ax in enumerate("abc"):
+        rows[:, S.T[f"q_ref_{ax}"]] = 243.0 + 10 * np.sin(np.arange(n) * 1e-2 + k)
+        rows[:, S.T[f"y_{ax}"]] = rows[:, S.T[f"q_ref_{ax}"]] - 0.1
+        rows[:, S.T[f"u_{ax}"]] = 5.0
+    w.append(rows)
+    w.close()
+    assert pneuctl(["plot-run", str(path), "--out", str(tmp_path / "p")]) == 0
+    names = sorted(p.name for p in (tmp_path / "p").iterdir())
+    assert names == ["fig_6_70_axis_A.png", "fig_6_71_axis_B.png", "fig_6_72_axis_C.png", "fig_6_73_end_effector.png"]
+    assert all((tmp_path / "p" / nm).stat().st_size > 10_000 for nm in names)
+    assert pneuctl(["plot-run", str(tmp_path / "missing.tel")]) == 2
