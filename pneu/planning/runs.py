@@ -1,7 +1,7 @@
 """The default optimizer (``--optimizer best``): straight print runs, ordered like a travelling salesman.
 
 The thesis' modified-DFS produces winding sub-paths whose ends fall anywhere, so the links between them
-are long (6.1.4 needs four sub-paths for a 64-point layer). Here a layer is covered instead by its
+are long (6.1.4: four sub-paths on the polyhedron's first layer). Here a layer is covered instead by its
 maximal straight runs of 4-adjacent cells along x (rows) or along y (columns), whichever gives the
 shorter layer path, and the runs are ordered and oriented to minimise the links:
 
@@ -9,14 +9,14 @@ shorter layer path, and the runs are ordered and oriented to minimise the links:
    holds the layer's fixed start point (3.3) is cut there so that the layer begins at it;
 2. order: nearest-neighbour on run end points from the start, choosing for each run its nearer end;
 3. improve: 2-opt on the open sequence with orientation (reversing a block of runs also reverses each
-   run in it, which includes flipping a single run), vectorised over the block end, until no gain;
+   run in it, which includes flipping a single run), compiled with numba, until no gain;
 4. polish: point-level 2-opt and Or-opt on neighbour lists (polish.py) for the defects runs cannot
    fix (ragged borders, the way round a hole);
 5. while the result is over 1% above the bound (n - 1) * cell: the same polish on Warnsdorff walks
    (walk.py, which follow thin strips) under each of the 24 direction priorities; the shortest is kept.
 
 Links that happen to join 4-adjacent cells (the serpentine turn at a row end) become print steps, so a
-convex layer is one print run with no travel at all. Lengths are Euclidean in mm, the same measure as
+rectangle is one print run with no travel at all. Lengths are Euclidean in mm, the same measure as
 the job statistics; bench/bench_planner.py compares the result with an LKH-3 reference.
 """
 
@@ -29,7 +29,6 @@ from numba import njit
 
 from pneu.planning import grid, polish, walk
 
-
 GOOD_ENOUGH = 1.01  # stop trying constructions within 1% of the (n - 1) * cell bound
 
 
@@ -37,7 +36,7 @@ GOOD_ENOUGH = 1.01  # stop trying constructions within 1% of the (n - 1) * cell 
 class RunsResult:
     order: np.ndarray                      # point indices in visiting order, starting at the start point
     pieces: list[tuple[int, bool, int]]    # (print run, False, length) in visiting order
-    axis: str                              # "x" (rows), "y" (columns) or "walk" (walk.py)
+    axis: str                              # "x" (rows), "y" (columns) or "walk K" (walk.py, K-th priority)
     link_length_mm: float
 
 
