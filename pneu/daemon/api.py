@@ -87,7 +87,8 @@ class Run:
 
 class Daemon:
     def __init__(self, cfg, hal_name: str, hal_options: dict, virtual: bool, command_ep: str,
-                 telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best"):
+                 telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best",
+                 path_ring_samples: int = 1 << 16):
         self.cfg = cfg
         self.hal_name = hal_name
         self.hal_options = hal_options
@@ -98,7 +99,7 @@ class Daemon:
         self.runtime_dir = Path(runtime_dir)
         self.period_s = cfg.control.period_s
         ring_n = int(round(cfg.daemon.telemetry_ring_s / self.period_s))
-        self.sh = S.Shared(ring_n, 1 << 16)
+        self.sh = S.Shared(ring_n, int(path_ring_samples))
         self.queue = JobQueue(state_dir)
         self.prepared: dict[int, tuple] = {}
         self.run: Run | None = None

@@ -258,3 +258,30 @@ def test_print_sim_embedded_daemon(capsys):
     out = capsys.readouterr()
     assert rc == 0, out.err
     assert "job 1 (circle): done" in out.out
+
+
+def test_path_streams_through_a_small_ring_exactly(pneud, cfg, kin):
+    """A path 3x longer than the shared ring: the loop executes exactly the prepared samples, in order."""
+    from pneu.control import trajectory
+    d = pneud(["--hal", "toyrig:ToyRig", "--clock", "virtual", "--controller", "fallback",
+               "--path-ring-samples", "1024"])
+    d.home()
+    d.wait(lambda s: not s["moving"], 60, "park")
+    job = samples.load("circle", cfg)
+    res = d.call("submit", {"name": "ring"}, frames=[json.dumps(job.to_dict()).encode()])
+    d.wait(lambda s: d.job(res["job_id"])["state"] in ("done", "failed"), 120, "print")
+    rec = d.job(res["job_id"])
+    assert rec["state"] == "done", rec["message"]
+    traj = trajectory.build(samples.load("circle", cfg), cfg, kin)
+    assert traj.n > 3 * 1024
+    tel = telemetry.read(rec["telemetry"])
+    idx = tel["index"]
+    # virtual clock, rate 1: the index advances by exactly 1 per tick over approach + job
+    assert np.all(np.diff(idx) == 1.0)
+    # the job starts at the park pose (no approach move): tick k of the run executes sample k (sample 0
+    # is the hold pose the run starts from; the final sample is the hold the loop stays at)
+    k = idx.astype(int)
+    assert k[0] == 1 and k[-1] == traj.n - 2 and len(k) == traj.n - 2
+    q_ref = tel.columns("q_ref_a", "q_ref_b", "q_ref_c")
+    assert np.abs(q_ref - traj.q_mm[k]).max() < 1e-9  # sample for sample the prepared path
+    assert np.array_equal(tel["extrude"] > 0.5, traj.extrude[k])
