@@ -249,7 +249,7 @@ def _sample_profile(moves: list[_Move], accel: float, kernel: _Kernel, limits: _
     for i in range(k - 1, 0, -1):  # backward pass: what deceleration allows
         w[i] = min(w[i], math.sqrt(w[i + 1] ** 2 + 2.0 * accel * length[i]))
 
-    dwell_s = kernel.support_s + 2 * dt  # longer than the kernel: the smoothed path reaches the stop point
+    dwell_s = kernel.support_s + 4 * dt  # longer than the kernel: the smoothed path reaches the stop point
     # elements: (start point, dir, w_in, v_peak, t_acc, t_cruise, t_dec, duration, tags)
     el_start, el_dir, el_w, el_v, el_ta, el_tc, el_td, el_dur, el_tags = [], [], [], [], [], [], [], [], []
 
@@ -265,7 +265,8 @@ def _sample_profile(moves: list[_Move], accel: float, kernel: _Kernel, limits: _
         el_tags.append(tags)
 
     first = moves[0]
-    add_dwell(first.start, (False, first.layer, -1), dwell_s / 2)
+    add_dwell(first.start, (False, first.layer, -1), dwell_s / 2)  # at rest; the extruder may switch on at
+    add_dwell(first.start, (first.extrude, first.layer, first.segment), dwell_s / 2)  # the dwell's middle
     for i, m in enumerate(moves):
         w_in, w_out, ln = w[i], w[i + 1], length[i]
         v_peak = min(cap[i], math.sqrt(accel * ln + 0.5 * (w_in ** 2 + w_out ** 2)))

@@ -1,0 +1,210 @@
+"""Trajectory generation: limits, corner deviation, extrusion mask, inter-layer moves, time scaling."""
+
+import numpy as np
+import pytest
+
+from pneu.control import trajectory as T
+from pneu.errors import JobError
+from pneu.job import Job, Layer, Segment
+from pneu.planning import lines
+
+
+def _grid_job(z0=-300.0, cell=5.0, layers=2):
+    """A small planner-like job: per layer a serpentine of 4-adjacent steps, a travel, and a print back."""
+    out = []
+    for li in range(layers):
+        z = z0 + li * 2.0
+        pts = []
+        for row in range(4):
+            xs = np.arange(0, 6) * cell if row % 2 == 0 else np.arange(5, -1, -1) * cell
+            for x in xs:
+                pts.append((x - 12.5, row * cell - 7.5, z))
+        pts = np.array(pts)
+        travel = np.array([pts[-1], pts[-1] + (0, 10.0, 0)])
+        back = np.array([travel[-1], travel[-1] + (cell, 0, 0), travel[-1] + (cell, cell, 0)])
+        out.append(Layer(z, [Segment("print", pts), Segment("travel", travel), Segment("print", back)]))
+    return Job("grid", out, cell_mm=cell)
+
+
+def _polyline_distance(points, polylines):
+    """Distance from each point to the nearest segment of any polyline."""
+    best = np.full(len(points), np.inf)
+    for pl in polylines:
+        a, b = pl[:-1], pl[1:]
+        ab = b - a
+        ll = np.maximum((ab ** 2).sum(axis=1), 1e-18)
+        for lo in range(0, len(points), 4000):
+            p = points[lo:lo + 4000, None, :]
+            t = np.clip(((p - a[None]) * ab[None]).sum(axis=2) / ll[None], 0.0, 1.0)
+            d = np.linalg.norm(p - (a[None] + t[..., None] * ab[None]), axis=2).min(axis=1)
+            best[lo:lo + 4000] = np.minimum(best[lo:lo + 4000], d)
+    return best
+
+
+def _derivatives(x, dt):
+    v = np.diff(x, axis=0) / dt
+    a = np.diff(v, axis=0) / dt
+    j = np.diff(a, axis=0) / dt
+    return v, a, j
+
+
+@pytest.fixture(scope="module")
+def grid_traj(cfg, kin):
+    return T.build(_grid_job(), cfg, kin)
+
+
+@pytest.fixture(scope="module")
+def circle_traj(cfg, kin):
+    return T.build(lines.circle(cfg.bed.z_mm), cfg, kin)
+
+
+@pytest.mark.parametrize("name", ["grid_traj", "circle_traj"])
+def test_task_and_joint_limits_hold_by_numerical_differentiation(name, request, cfg):
+    traj = request.getfixturevalue(name)
+    lim, dt = cfg.limits, cfg.control.period_s
+    v, a, j = _derivatives(traj.p_mm, dt)
+    assert np.linalg.norm(v, axis=1).max() <= lim.max_speed_mm_s * 1.01
+    assert np.linalg.norm(a, axis=1).max() <= lim.max_accel_mm_s2 * 1.02
+    assert np.linalg.norm(j, axis=1).max() <= lim.max_jerk_mm_s3 * 1.05
+    qv, qa, _ = _derivatives(traj.q_mm, dt)
+    assert np.abs(qv).max() <= lim.max_joint_speed_mm_s * 1.01
+    assert np.abs(qa).max() <= lim.max_joint_accel_mm_s2 * 1.02
+    # the stored derivatives are the derivatives of the stored positions
+    assert np.abs(traj.qd_mm_s[1:-1] - (traj.q_mm[2:] - traj.q_mm[:-2]) / (2 * dt)).max() < 1e-6
+    # starts and ends at rest
+    assert np.abs(traj.qd_mm_s[[0, -1]]).max() < 1e-9 and np.abs(traj.qdd_mm_s2[[0, -1]]).max() < 1e-6
+
+
+def test_corner_deviation_is_bounded(grid_traj, cfg):
+    job = _grid_job()
+    polylines = [s.points for layer in job.layers for s in layer.segments]
+    # the inserted inter-layer moves: up from the end of layer 1, then over to the start of layer 2
+    end, start = job.layers[0].segments[-1].points[-1], job.layers[1].segments[0].points[0]
+    up = np.array([end[0], end[1], start[2]])
+    polylines.append(np.array([end, up, start]))
+    dev = _polyline_distance(grid_traj.p_mm, polylines)
+    assert dev.max() <= cfg.limits.corner_tolerance_mm + 1e-9
+    # and the corners are really blended (not all exact stops): some samples cut a corner measurably
+    assert dev.max() > 0.2 * cfg.limits.corner_tolerance_mm
+
+
+def test_extruder_on_exactly_during_print_segments(grid_traj, cfg):
+    job = _grid_job()
+    prints = [s.points for layer in job.layers for s in layer.segments if s.kind == "print"]
+    travels = [s.points for layer in job.layers for s in layer.segments if s.kind == "travel"]
+    on = grid_traj.extrude
+    assert on.any() and not on.all()
+    # every extruding sample lies on a print segment
+    assert _polyline_distance(grid_traj.p_mm[on], prints).max() <= cfg.limits.corner_tolerance_mm + 1e-9
+    # every moving sample off a print segment is not extruding
+    moving = np.linalg.norm(grid_traj.qd_mm_s, axis=1) > 1e-6
+    off_print = _polyline_distance(grid_traj.p_mm, prints) > cfg.limits.corner_tolerance_mm + 1e-6
+    assert not (on & moving & off_print).any()
+    assert _polyline_distance(grid_traj.p_mm[~on & moving & off_print], travels + [
+        np.array([job.layers[0].segments[-1].points[-1], job.layers[1].segments[0].points[0]])]).size > 0
+    # the extruder switches only at rest, exactly at a segment boundary point
+    switch = np.flatnonzero(np.diff(on.astype(int)) != 0)
+    assert len(switch) == 2 * 2 * 2  # 2 layers x 2 print segments, each switched on and off
+    ends = np.array([p for pl in prints for p in (pl[0], pl[-1])])
+    for k in switch:
+        assert np.linalg.norm(grid_traj.qd_mm_s[k]) < 1e-9
+        assert np.linalg.norm(ends - grid_traj.p_mm[k], axis=1).min() < 1e-9
+    # the print length traversed with the extruder on is the job's print length
+    step = np.linalg.norm(np.diff(grid_traj.p_mm, axis=0), axis=1)
+    printed = step[on[1:] & on[:-1]].sum()
+    expected = sum(np.linalg.norm(np.diff(pl, axis=0), axis=1).sum() for pl in prints)
+    assert printed == pytest.approx(expected, rel=0.01)
+
+
+def test_inter_layer_move_is_vertical_first(grid_traj):
+    job = _grid_job()
+    end, start = job.layers[0].segments[-1].points[-1], job.layers[1].segments[0].points[0]
+    k = np.flatnonzero((grid_traj.layer == 1) & (grid_traj.segment == -1))
+    assert k.size > 0
+    p = grid_traj.p_mm[k]
+    rising = p[:, 2] < start[2] - 1e-6
+    # while below the new layer's z the platform stays above the last point of the old layer
+    assert np.abs(p[rising, :2] - end[:2]).max() < 1e-6
+    assert np.abs(p[~rising, 2] - start[2]).max() < 1e-6
+    assert not grid_traj.extrude[k].any()
+
+
+def test_collinear_runs_merge_into_one_move():
+    run = np.stack([np.arange(10.0), np.zeros(10), np.full(10, -300.0)], axis=1)
+    assert T._merge_collinear(run).tolist() == [[0.0, 0.0, -300.0], [9.0, 0.0, -300.0]]
+    ell = np.concatenate([run, np.stack([np.full(5, 9.0), np.arange(1.0, 6.0), np.full(5, -300.0)], axis=1)])
+    assert T._merge_collinear(ell).tolist() == [[0.0, 0.0, -300.0], [9.0, 0.0, -300.0], [9.0, 5.0, -300.0]]
+    dup = np.array([[0.0, 0, -300], [0.0, 0, -300], [1.0, 0, -300]])
+    assert len(T._merge_collinear(dup)) == 2
+
+
+def test_circle_takes_under_five_seconds_and_holds_at_the_end(circle_traj, cfg):
+    job = circle_traj.layer >= 0
+    assert (job.sum() - 1) * cfg.control.period_s < 5.0
+    n_hold = int(round(cfg.control.hold_s / cfg.control.period_s))
+    assert np.abs(circle_traj.q_mm[-n_hold:] - circle_traj.q_mm[-1]).max() == 0.0
+    assert not circle_traj.extrude[-n_hold:].any()
+
+
+def test_approach_from_start_pose(cfg, kin):
+    start = kin.inverse_pistons(np.array([20.0, -10.0, -260.0]))
+    traj = T.build(lines.circle(cfg.bed.z_mm), cfg, kin, start_q_mm=start)
+    assert np.abs(traj.q_mm[0] - start).max() < 1e-9
+    head = traj.layer < 0
+    assert head[0] and not traj.extrude[head].any()
+    first_job = np.flatnonzero(traj.layer >= 0)[0]
+    assert np.abs(traj.p_mm[first_job] - lines.circle(cfg.bed.z_mm).layers[0].segments[0].points[0]).max() < 1e-6
+
+
+def test_move_to_is_jerk_limited_and_exact(cfg, kin):
+    a = kin.inverse_pistons(np.array([0.0, 0.0, -260.0]))
+    b = kin.inverse_pistons(np.array([40.0, 30.0, -320.0]))
+    traj = T.move_to(a, b, cfg, kin)
+    assert np.abs(traj.q_mm[0] - a).max() < 1e-9 and np.abs(traj.q_mm[-1] - b).max() < 1e-9
+    dt = cfg.control.period_s
+    v, acc, _ = _derivatives(traj.q_mm, dt)
+    assert np.abs(v).max() <= cfg.limits.max_joint_speed_mm_s
+    assert np.abs(acc).max() <= cfg.limits.max_joint_accel_mm_s2
+    pv, _, pj = _derivatives(traj.p_mm, dt)
+    assert np.linalg.norm(pv, axis=1).max() <= cfg.limits.travel_speed_mm_s * 1.01
+    assert np.linalg.norm(pj, axis=1).max() <= cfg.limits.max_jerk_mm_s3
+
+
+def test_sample_at_and_time_scaling(circle_traj):
+    k = 1234
+    q, qd, qdd = circle_traj.sample_at(k + 0.25)
+    assert np.allclose(q, 0.75 * circle_traj.q_mm[k] + 0.25 * circle_traj.q_mm[k + 1])
+    assert np.allclose(qd, 0.75 * circle_traj.qd_mm_s[k] + 0.25 * circle_traj.qd_mm_s[k + 1])
+    q2, qd2, qdd2 = circle_traj.scaled(k, 0.5, 2.0)
+    assert np.allclose(q2, circle_traj.q_mm[k])
+    assert np.allclose(qd2, 0.5 * circle_traj.qd_mm_s[k])
+    assert np.allclose(qdd2, 0.25 * circle_traj.qdd_mm_s2[k] + 2.0 * circle_traj.qd_mm_s[k])
+    q3, _, _ = circle_traj.sample_at(-5.0)
+    assert np.allclose(q3, circle_traj.q_mm[0])
+    q4, _, _ = circle_traj.sample_at(1e9)
+    assert np.allclose(q4, circle_traj.q_mm[-1])
+
+
+def test_hold_is_still(cfg, kin):
+    q = kin.inverse_pistons(np.array([0.0, 0.0, -300.0]))
+    h = T.hold(q, 7, cfg, kin)
+    assert h.n == 7 and np.abs(h.q_mm - q).max() == 0.0 and not h.qd_mm_s.any() and not h.extrude.any()
+
+
+def test_unreachable_point_names_layer_segment_point(cfg, kin):
+    job = Job("bad", [Layer(-300.0, [Segment("print", np.array([[0.0, 0, -300], [900.0, 0, -300]]))])])
+    with pytest.raises(JobError, match="layer 1 segment 1 point 2"):
+        T.build(job, cfg, kin)
+    with pytest.raises(JobError, match="speed scale"):
+        T.build(_grid_job(), cfg, kin, speed_scale=0.0)
+
+
+def test_feed_override_by_segment_and_scale(cfg, kin):
+    pts = np.array([[-40.0, 0, -300], [40.0, 0, -300]])
+    slow = Job("slow", [Layer(-300.0, [Segment("print", pts, feed_mm_s=20.0)])])
+    traj = T.build(slow, cfg, kin)
+    speed = np.linalg.norm(np.diff(traj.p_mm, axis=0), axis=1) / cfg.control.period_s
+    assert speed.max() == pytest.approx(20.0, rel=1e-3)
+    fast = T.build(slow, cfg, kin, speed_scale=2.0)
+    assert (np.linalg.norm(np.diff(fast.p_mm, axis=0), axis=1) / cfg.control.period_s).max() == pytest.approx(
+        40.0, rel=1e-3)
