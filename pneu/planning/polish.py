@@ -24,9 +24,11 @@ from pneu.planning import grid
 # grid offsets nearest first: 4 axial (1 cell), 4 diagonal (1.41), 4 at 2 cells, 8 knight's moves (2.24)
 OFFSETS = np.array([(1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1), (2, 0), (-2, 0), (0, 2),
                     (0, -2), (2, 1), (2, -1), (-2, 1), (-2, -1), (1, 2), (1, -2), (-1, 2), (-1, -2)], dtype=np.int64)
-# Each travel move costs a little extra (a fraction of a cell) so that, between two orders of about the
-# same length, the one with fewer travel moves (extruder stops) wins; lengths are barely affected.
-TRAVEL_PENALTY_CELLS = 0.3
+# Each travel move (extruder stop) costs extra, in cells: a first pass with a large penalty removes
+# travel moves, a second with a small one wins back length while keeping most of them removed. Measured
+# on bunny.stl at 1 mm (273,541 points): 3,301 -> 2,785 in-layer travel moves and 0.06% less length than
+# a single 0.3 pass; the complex sample 315 -> 287 (bench/bench_planner.py for the lengths vs LKH-3).
+TRAVEL_PENALTY_CELLS = (2.0, 0.3)
 
 
 @njit(cache=True, inline="always")
@@ -220,9 +222,17 @@ def neighbour_table(ij: np.ndarray) -> np.ndarray:
 
 
 def polish(xy_mm: np.ndarray, ij: np.ndarray, order: np.ndarray, cell_mm: float,
-           travel_penalty_cells: float = TRAVEL_PENALTY_CELLS, max_passes: int = 50) -> np.ndarray:
-    """A shorter visiting order with the same first point and the same set of points."""
+           travel_penalty_cells=None, max_passes: int = 50) -> np.ndarray:
+    """A shorter visiting order with the same first point and the same set of points.
+    ``travel_penalty_cells``: one penalty or a sequence of passes (default TRAVEL_PENALTY_CELLS)."""
     if len(order) < 4:
         return np.asarray(order, dtype=np.int64)
-    return _polish(np.ascontiguousarray(xy_mm, dtype=np.float64), np.array(order, dtype=np.int64),
-                   neighbour_table(ij), float(cell_mm), float(travel_penalty_cells * cell_mm), int(max_passes))
+    if travel_penalty_cells is None:
+        travel_penalty_cells = TRAVEL_PENALTY_CELLS
+    passes = np.atleast_1d(np.asarray(travel_penalty_cells, dtype=float))
+    xy = np.ascontiguousarray(xy_mm, dtype=np.float64)
+    neigh = neighbour_table(ij)
+    out = np.array(order, dtype=np.int64)
+    for penalty in passes:
+        out = _polish(xy, out, neigh, float(cell_mm), float(penalty * cell_mm), int(max_passes))
+    return out
