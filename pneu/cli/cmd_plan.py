@@ -68,8 +68,13 @@ def _plan(args, cfg, kin, t0) -> int:
     sub = job.stats.get("subpaths_per_layer")
     print(f"{args.output}: {n_points} points, {st['layers']} layers, {st['print_segments']} print segments "
           f"({st['print_length_mm']:.1f} mm), {st['travel_moves']} travel moves ({st['travel_length_mm']:.1f} mm)"
-          + (f", sub-paths per layer {_short(sub)}" if sub else "") + f" in {dt:.2f} s")
+          + (f", {_pieces_name(job)} per layer {_short(sub)}" if sub else "") + f" in {dt:.2f} s")
     return 0
+
+
+def _pieces_name(job) -> str:
+    """The thesis optimizer counts modified-DFS sub-paths; the default counts its print runs."""
+    return "sub-paths" if job.stats.get("optimizer") == "thesis" else "print runs"
 
 
 def _short(xs, n=12) -> str:
