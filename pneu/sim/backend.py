@@ -30,8 +30,8 @@ from pneu.sim import layout as L
 from pneu.sim import faults as F
 from pneu.sim.multibody import Scratch, mass_matrix
 from pneu.sim.params import SimParams
-from pneu.sim.plant import (AUX_FRIC, AUX_NORMAL, AUX_STOP, N_AUX, advance, chamber_pressures,
-                            constraint_residual_m, sample_sensors)
+from pneu.sim.plant import AUX_FRIC, AUX_NORMAL, AUX_STOP, N_AUX, advance, chamber_pressures, constraint_residual_m
+from pneu.sim.sensors import sample_sensors
 
 HOME_PLATFORM_MM = (0.0, 0.0, -250.0)  # start="home": the platform centre, pistons by inverse kinematics
 MAX_SUBSTEP_S = 1e-4                   # PLANT.md 5: inner plant step <= 0.1 ms

@@ -10,7 +10,7 @@ from pneu.hal import make_backend
 from pneu.hal.calibration import Calibration
 from pneu.sim import layout as L
 from pneu.sim.backend import HOME_PLATFORM_MM, SimHal
-from pneu.sim.plant import sample_sensors
+from pneu.sim.sensors import sample_sensors
 
 
 def _drive(hal, n, seed=0):
