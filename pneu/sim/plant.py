@@ -2,9 +2,11 @@
 
 One sub-step (h <= 0.1 ms, PLANT.md 5 "Timing") is Heun's method (explicit trapezoid) on the smooth
 states -- spool, chamber masses and temperatures, supply node, sensor lags and the multibody -- followed
-by the exact exponential update of the stiff LuGre bristle states (pneu.sim.friction) and a projection of
-the multibody onto its constraints (pneu.sim.multibody). Valve voltages are held over a whole call
-(the DAC's zero-order hold).
+by the exact exponential update of the stiff LuGre bristle states (pneu.sim.friction). Baumgarte
+stabilisation holds the constraints within a call, and one Newton projection at the end of every call
+(= every control tick) puts positions and velocities back on the constraint manifold (pneu.sim.multibody).
+Valve voltages are held over a whole call (the DAC's zero-order hold); the valve hysteresis state is
+updated once per call from them.
 
 Sign conventions: chamber A is the upper chamber (P1); a piston position y = q - q_origin grows downward
 along the guide and V_A = V_A0 + A y, V_B = V_B0 + A (L - y) (PLANT.md 1.4). The rig config's
