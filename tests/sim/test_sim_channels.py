@@ -154,9 +154,10 @@ def test_realtime_clock_follows_the_wall(cfg):
     plant0 = hal.truth()["t_s"]
     time.sleep(0.05)
     t1 = hal.read().t_s
-    assert 0.045 < t1 - t0 < 0.2
-    assert 0.045 < hal.truth()["t_s"] - plant0 < 0.2
-    assert abs(t1 - time.monotonic()) < 0.05
+    # bounds wide enough for a loaded 2-core machine; the exact catch-up arithmetic is tested with a fake clock
+    assert 0.045 < t1 - t0 < 0.5
+    assert 0.045 < hal.truth()["t_s"] - plant0 < 0.5
+    assert abs(t1 - time.monotonic()) < 0.2
     hal.close()
 
 

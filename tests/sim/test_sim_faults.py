@@ -99,14 +99,14 @@ def test_tick_stall_virtual_skips_the_update(cfg):
 def test_tick_stall_realtime_stalls_the_read(cfg):
     hal = SimHal(cfg, clock="realtime", start="home")
     hal.start()
-    hal.inject("tick_stall", duration_s=0.02)
+    hal.inject("tick_stall", duration_s=0.05)
     t0 = time.monotonic()
     fb = hal.read()
-    assert time.monotonic() - t0 >= 0.02
-    assert fb.t_s - t0 >= 0.019
+    assert time.monotonic() - t0 >= 0.05
+    assert fb.t_s - t0 >= 0.049
     t1 = time.monotonic()
     hal.read()
-    assert time.monotonic() - t1 < 0.015                      # one-shot
+    assert time.monotonic() - t1 < 0.04                       # one-shot (margin for a loaded machine)
     hal.close()
 
 
