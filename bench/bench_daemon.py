@@ -83,8 +83,12 @@ def main() -> int:
                 raise SystemExit(f"homing failed: {st['fault']}")
             time.sleep(0.2)
         time.sleep(8.0)  # the park move
-        circle_s = 2 * np.pi * 50.0 / cfg.limits.print_speed_mm_s + 3.0
-        layers = int(args.duration / circle_s) + 2
+        from pneu import job as jobmod
+        from pneu.control import trajectory
+        from pneu.kinematics import DeltaKinematics
+        two = jobmod.from_dict(circles_job("probe", 2, 629, 50.0, cfg.bed.z_mm, 0.3))
+        per_layer_s = trajectory.build(two, cfg, DeltaKinematics.from_config(cfg)).duration_s / 2
+        layers = int(np.ceil((args.duration + 20.0) / per_layer_s)) + 1
         long_job = circles_job("bench-long", layers, 629, 50.0, cfg.bed.z_mm, 0.3)
         res = client.call("submit", {"name": "bench-long"}, frames=[json.dumps(long_job).encode()], timeout_s=120)
         long_id = res["job_id"]

@@ -13,12 +13,10 @@ from __future__ import annotations
 import json
 import math
 import os
-import queue
 import shutil
 import signal
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -110,8 +108,7 @@ class Daemon:
         self.stream = False
         self.stop = False
         self.proc = None
-        self.work: queue.Queue = queue.Queue()
-        self.done: queue.Queue = queue.Queue()
+        self.pending: dict[int, tuple] = {}
         self.validating = 0
         self.kin = None
         self.requests = 0
@@ -137,6 +134,15 @@ class Daemon:
             if time.monotonic() > t_end:
                 raise UserError("the loop process did not start within 60 s")
             time.sleep(0.01)
+        from pneu.daemon.prepare import shm_dir, worker_main
+        for stale in shm_dir().glob("pneu-path-*-*.f64"):  # left by a daemon that was killed
+            pid = stale.name.split("-")[2]
+            if pid.isdigit() and not Path(f"/proc/{pid}").exists():
+                stale.unlink(missing_ok=True)
+        self.prep_conn, child_conn = ctx.Pipe(duplex=True)
+        self.prep = ctx.Process(target=worker_main, name="pneud-prepare", args=(child_conn, self.cfg, os.getpid()))
+        self.prep.start()
+        child_conn.close()
         self.zctx = zmq.Context()
         self.cmd = self.zctx.socket(zmq.ROUTER)
         self.cmd.setsockopt(zmq.MAXMSGSIZE, self.cfg.daemon.max_message_bytes)
@@ -158,9 +164,6 @@ class Daemon:
                 raise UserError(f"cannot listen on {ep}: {exc}") from None
             if path is not None:
                 os.chmod(path, 0o660)  # owner and group (e.g. "pneu") only
-        self.worker = threading.Thread(target=self._worker, name="pneud-prepare", daemon=True)
-        self.worker.start()
-        sys.setswitchinterval(0.001)  # the preparation thread must yield the GIL to the socket quickly
         rt.sd_notify("READY=1\nSTATUS=listening on " + self.command_ep)
         log(f"listening on {self.command_ep} (telemetry {self.telemetry_ep}), state dir {self.queue.dir}")
 
@@ -183,6 +186,17 @@ class Daemon:
             rec = self.run.rec
             self._finish_run("interrupted", f"interrupted at layer {rec.layer} of {rec.layers} (daemon stopped); "
                                             f"resume with: pneuctl jobs --resume {rec.id}")
+        for entry in self.prepared.values():
+            entry[0].release()
+        self.prepared.clear()
+        if getattr(self, "prep", None) is not None:
+            try:
+                self.prep_conn.send(None)
+            except OSError:
+                pass
+            self.prep.join(2.0)
+            if self.prep.is_alive():
+                self.prep.terminate()
         if self.proc is not None:
             self.sh.ctl[S.CTL_STOP] = 1
             self.proc.join(5.0)
@@ -251,6 +265,10 @@ class Daemon:
             if now >= next_status:
                 next_status = now + status_dt
                 self.pub.send_multipart([b"status", json.dumps(_clean(self.status()), separators=(",", ":")).encode()])
+            if not self.prep.is_alive():
+                log("FATAL: the preparation process died")
+                rc = 1
+                break
             if not self.proc.is_alive():
                 log("FATAL: the loop process died; outputs were made safe by its exit path")
                 self._emergency_safe()
@@ -326,7 +344,9 @@ class Daemon:
             if rec.state not in ("queued", "preparing", "validating"):
                 raise P.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; abort a running job instead")
             self.queue.update(rec, state="cancelled", finished_utc=time.time())
-            self.prepared.pop(rec.id, None)
+            entry = self.prepared.pop(rec.id, None)
+            if entry:
+                entry[0].release()
             return {"job_id": rec.id, "state": rec.state}
         if cmd == "home":
             if self.run is not None:
@@ -378,10 +398,24 @@ class Daemon:
         if "start_layer" in args:
             rec.start_layer = int(args["start_layer"])
         rec.speed_scale = float(args.get("speed_scale", 1.0))
-        source = args.get("path") if "path" in args else (args["job"] if "job" in args else extra[0])
-        self.validating += 1
-        self.work.put((rec, source, ident, rid))
+        dest = self.queue.job_file(rec.id)
+        if extra:
+            part = dest.with_suffix(".part")
+            part.write_bytes(extra[0])  # one write; parsing happens in the preparation process
+            task = (rec.id, str(part), True)
+        elif "job" in args:
+            task = (rec.id, args["job"], False)
+        else:
+            task = (rec.id, args["path"], False)
+        self._send_task(rec, task, ident, rid)
         return None
+
+    def _send_task(self, rec, task, ident, rid) -> None:
+        self.validating += 1
+        self.pending[rec.id] = (rec, ident, rid)
+        job_id, source, owned = task
+        self.prep_conn.send((job_id, source, owned, str(self.queue.job_file(rec.id)), rec.speed_scale,
+                             rec.start_layer))
 
     def _resume_job(self, ident, rid, args):
         old = self.queue.get(args["job_id"])
@@ -400,83 +434,39 @@ class Daemon:
         rec.start_layer = layer
         rec.resumed_from = old.id
         rec.speed_scale = old.speed_scale
-        self.validating += 1
-        self.work.put((rec, str(path), ident, rid))
+        self._send_task(rec, (rec.id, str(path), False), ident, rid)
         return None
 
-    def _worker(self) -> None:
-        """Validation and trajectory preparation, off the socket's and the loop's way."""
-        from pneu import job as jobmod
-        from pneu.control import trajectory
-
-        while True:
-            rec, source, ident, rid = self.work.get()
-            try:
-                maxp = self.cfg.limits.max_job_points
-                if isinstance(source, bytes):
-                    job = jobmod.loads(source.decode("utf-8", errors="replace"), f"job {rec.id}", maxp)
-                    raw = source
-                elif isinstance(source, dict):
-                    job = jobmod.from_dict(source, f"job {rec.id}", maxp)
-                    raw = None
-                else:
-                    job = jobmod.load(source, maxp)
-                    raw = Path(source).read_bytes()
-                jobmod.check_against_rig(job, self.kin, self.cfg.limits)
-                if rec.start_layer > len(job.layers):
-                    raise UserError(f"job {rec.id}: start layer {rec.start_layer} beyond its {len(job.layers)} layers")
-                dest = self.queue.job_file(rec.id)
-                if raw is not None:
-                    tmp = dest.with_suffix(".tmp")
-                    with open(tmp, "wb") as fh:
-                        fh.write(raw)
-                        fh.flush()
-                        os.fsync(fh.fileno())
-                    os.replace(tmp, dest)
-                else:
-                    jobmod.save(job, dest)
-                self.done.put(("valid", rec, ident, rid, job))
-            except (UserError, ValueError, OSError) as exc:
-                self.done.put(("invalid", rec, ident, rid, str(exc)))
-                continue
-            except Exception as exc:  # a bug must not kill the worker thread
-                self.done.put(("invalid", rec, ident, rid, f"internal error: {type(exc).__name__}: {exc}"))
-                continue
-            try:
-                first = rec.start_layer - 1
-                part = jobmod.Job(job.name, job.layers[first:], job.cell_mm) if first else job
-                traj = trajectory.build(part, self.cfg, self.kin, speed_scale=rec.speed_scale)
-                if abs(traj.period_s - self.period_s) > 1e-12:
-                    raise UserError(f"trajectory period {traj.period_s} s differs from the loop's {self.period_s} s")
-                self.done.put(("prepared", rec, None, None, traj))
-            except Exception as exc:
-                self.done.put(("failed", rec, None, None, f"{type(exc).__name__}: {exc}" if not isinstance(
-                    exc, UserError) else str(exc)))
-
     def _drain_worker(self) -> None:
-        while True:
-            try:
-                kind, rec, ident, rid, payload = self.done.get_nowait()
-            except queue.Empty:
-                return
+        from pneu.daemon.prepare import PreparedPath
+
+        while self.prep_conn.poll(0):
+            msg = self.prep_conn.recv()
+            kind, job_id = msg[0], msg[1]
+            rec, ident, rid = self.pending.get(job_id, (self.queue.get(job_id), None, None))
+            if rec is None:
+                continue
             if kind == "valid":
                 self.validating -= 1
-                job = payload
-                self.queue.update(rec, state="preparing", points=job.point_count, layers=len(job.layers))
+                self.pending.pop(job_id, None)
+                self.queue.update(rec, state="preparing", points=msg[2], layers=msg[3])
                 self.cmd.send_multipart([ident, b"", P.reply_ok(rid, {"job_id": rec.id, "state": rec.state,
                                                                       "points": rec.points, "layers": rec.layers,
                                                                       "start_layer": rec.start_layer})])
             elif kind == "invalid":
                 self.validating -= 1
-                self.queue.update(rec, state="failed", message=payload, finished_utc=time.time())
-                self.cmd.send_multipart([ident, b"", P.reply_error(rid, "job_invalid", payload)])
+                self.pending.pop(job_id, None)
+                self.queue.update(rec, state="failed", message=msg[2], finished_utc=time.time())
+                self.cmd.send_multipart([ident, b"", P.reply_error(rid, "job_invalid", msg[2])])
             elif kind == "prepared":
+                path = PreparedPath(msg[2], msg[3], msg[4])
                 if rec.state == "cancelled":
+                    path.release()
                     continue
-                self.prepared[rec.id] = (payload,)
-                self.queue.update(rec, state="queued", duration_s=payload.duration_s)
+                self.prepared[rec.id] = (path,)
+                self.queue.update(rec, state="queued", duration_s=path.duration_s)
             elif kind == "failed":
-                self.queue.update(rec, state="failed", message=payload, finished_utc=time.time())
+                self.queue.update(rec, state="failed", message=msg[2], finished_utc=time.time())
 
     def _supervise_jobs(self) -> None:
         sh = self.sh
@@ -519,7 +509,9 @@ class Daemon:
             if self.run is not None and self.run.rec is rec:
                 self.run.writer.close()
                 self.run = None
-            self.prepared.pop(rec.id, None)
+            entry = self.prepared.pop(rec.id, None)
+            if entry:
+                entry[0].release()
             self.queue.update(rec, state="failed", message=f"cannot start: {exc}", finished_utc=time.time())
 
     def _start_run(self, rec) -> None:
@@ -535,7 +527,7 @@ class Daemon:
         tel_path = self.queue.telemetry_file(rec.id)
         writer = TelemetryWriter(tel_path, self.period_s, {"id": rec.id, "name": rec.name,
                                                           "start_layer": rec.start_layer, "layers": rec.layers})
-        run = Run(rec, pieces, self.traj_seq, rec.start_layer - 1, writer)
+        run = Run(rec, pieces, self.traj_seq, 0, writer)  # prepared layers already count from the job's first
         sh = self.sh
         sh.ctl[S.CTL_TRAJ_TOTAL] = run.total
         sh.ctl[S.CTL_TRAJ_WRITTEN] = 0
@@ -550,7 +542,7 @@ class Daemon:
                 self.queue.update(rec, state="failed", message=f"the loop refused to start ({Refusal(res).name})")
             return
         run.t_start = time.monotonic()
-        self.prepared.pop(rec.id, None)
+        self.prepared.pop(rec.id, None)  # now owned by the run; released when it ends
         self.queue.update(rec, state="running", started_utc=time.time(), message="", telemetry=str(tel_path),
                           layer=rec.start_layer)
         log(f"job {rec.id} ({rec.name}) started: {run.total} samples, {run.total * self.period_s:.1f} s planned")
@@ -574,7 +566,9 @@ class Daemon:
         percent = 100.0 if state == "done" else rec.percent
         self.queue.update(rec, state=state, message=message, finished_utc=time.time(), summary=summary,
                           percent=percent)
-        self.prepared.pop(rec.id, None)
+        for piece in run.pieces:
+            if hasattr(piece, "release"):
+                piece.release()
         log(f"job {rec.id} {state}" + (f": {message}" if message else ""))
 
     # ------------------------------------------------------------------ rings

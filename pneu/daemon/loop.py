@@ -193,6 +193,7 @@ class RtLoop:
             ctl[S.CTL_CMD_ACK] = seq
             return
         ctl[S.CTL_CMD_RESULT] = self._apply(cmd, fb)
+        self.sh.status[_ST["state"]] = self.state  # the reply reads the state the command produced
         ctl[S.CTL_CMD_ACK] = seq
 
     def _apply(self, cmd: Cmd, fb) -> int:
