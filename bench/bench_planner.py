@@ -13,7 +13,8 @@ in total): load, slice, reach check, plan, validate, write job.json. Wall time (
 and the child's peak RSS (os.wait4); RSS at three cell sizes of one model shows memory is linear.
 Target >= 100,000 points/s end to end with the default optimizer.
 
-Usage: bench_planner.py [--quick] (quick: fewer quality instances, one throughput repeat).
+Usage: bench_planner.py [--quick] [--throughput-only]
+(quick: fewer quality instances, one throughput repeat).
 """
 
 from __future__ import annotations
@@ -184,9 +185,12 @@ def throughput(repeats: int) -> dict:
 
 
 def main(argv=None) -> dict:
-    quick = "--quick" in (argv or sys.argv[1:])
+    argv = sys.argv[1:] if argv is None else argv
+    quick = "--quick" in argv
     print("throughput: pneuctl plan on STL models (wall, median of repeats)")
     t = throughput(1 if quick else 3)
+    if "--throughput-only" in argv:
+        return dict(throughput=t)
     print("quality: in-layer length from the layer's start, vs LKH-3 open path (elkai)")
     q = quality(quick)
     worst = max(r["best_gap"] for r in q)

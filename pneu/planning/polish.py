@@ -222,16 +222,18 @@ def neighbour_table(ij: np.ndarray) -> np.ndarray:
 
 
 def polish(xy_mm: np.ndarray, ij: np.ndarray, order: np.ndarray, cell_mm: float,
-           travel_penalty_cells=None, max_passes: int = 50) -> np.ndarray:
+           travel_penalty_cells=None, max_passes: int = 50, neigh: np.ndarray | None = None) -> np.ndarray:
     """A shorter visiting order with the same first point and the same set of points.
-    ``travel_penalty_cells``: one penalty or a sequence of passes (default TRAVEL_PENALTY_CELLS)."""
+    ``travel_penalty_cells``: one penalty or a sequence of passes (default TRAVEL_PENALTY_CELLS);
+    ``neigh``: the layer's neighbour_table(ij), when the caller polishes several orders of one layer."""
     if len(order) < 4:
         return np.asarray(order, dtype=np.int64)
     if travel_penalty_cells is None:
         travel_penalty_cells = TRAVEL_PENALTY_CELLS
     passes = np.atleast_1d(np.asarray(travel_penalty_cells, dtype=float))
     xy = np.ascontiguousarray(xy_mm, dtype=np.float64)
-    neigh = neighbour_table(ij)
+    if neigh is None:
+        neigh = neighbour_table(ij)
     out = np.array(order, dtype=np.int64)
     for penalty in passes:
         out = _polish(xy, out, neigh, float(cell_mm), float(penalty * cell_mm), int(max_passes))

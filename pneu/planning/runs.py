@@ -179,20 +179,23 @@ def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) ->
         if best is None or total < best[0] - 1e-9:
             best = (total, order, name)
     _, order, name = best
-    order = polish.polish(xy_mm, ij, order, cell_mm)
+    neigh = polish.neighbour_table(ij)
+    order = polish.polish(xy_mm, ij, order, cell_mm, neigh=neigh)
     length = _path_mm(xy_mm, order)
     # Thin strips and ragged layers: try Warnsdorff walks (walk.py) under each direction priority until
     # the path is within GOOD_ENOUGH of the bound (n - 1) * cell, which no path can beat; solid layers
     # usually stop before the first walk.
     bound = (len(ij) - 1) * cell_mm
     orders = walk.PRIORITIES if len(ij) <= 50_000 else walk.PRIORITIES[:4]
+    walker = None
     for k, priority in enumerate(orders):
         if length <= GOOD_ENOUGH * bound:
             break
-        walked = walk.walk(ij, start, priority)
+        walker = walker or walk.Walker(ij)
+        walked = walker.walk(start, priority)
         if walked is None:
             break
-        walked = polish.polish(xy_mm, ij, walked, cell_mm)
+        walked = polish.polish(xy_mm, ij, walked, cell_mm, neigh=neigh)
         w_len = _path_mm(xy_mm, walked)
         if w_len < length - 1e-9:
             order, length, name = walked, w_len, f"walk {k + 1}"

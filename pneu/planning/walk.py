@@ -73,16 +73,27 @@ def _walk(image, local, start, steps):
     return order
 
 
+class Walker:
+    """The layer's index image, built once for all the walks tried on it."""
+
+    def __init__(self, ij: np.ndarray):
+        ij = np.asarray(ij, dtype=np.int64)
+        n = len(ij)
+        lo = ij.min(axis=0) - 1
+        span = ij.max(axis=0) + 2 - lo
+        self.ok = bool(span[0] * span[1] <= 16 * n + 4096)  # too sparse for an image: no walks
+        if self.ok:
+            self.image = np.full((int(span[0]), int(span[1])), -1, dtype=np.int64)
+            self.local = np.ascontiguousarray(ij - lo)
+            self.image[self.local[:, 0], self.local[:, 1]] = np.arange(n)
+
+    def walk(self, start: int, priority: np.ndarray = STEPS) -> np.ndarray | None:
+        if not self.ok:
+            return None
+        return _walk(self.image, self.local, int(start), np.ascontiguousarray(priority, dtype=np.int64))
+
+
 def walk(ij: np.ndarray, start: int, priority: np.ndarray = STEPS) -> np.ndarray | None:
     """Visiting order from ``start``, or None when the layer is too sparse for an index image.
     ``priority``: the four unit steps in tie-break order (one of PRIORITIES)."""
-    ij = np.asarray(ij, dtype=np.int64)
-    n = len(ij)
-    lo = ij.min(axis=0) - 1
-    span = ij.max(axis=0) + 2 - lo
-    if span[0] * span[1] > 16 * n + 4096:
-        return None
-    image = np.full((int(span[0]), int(span[1])), -1, dtype=np.int64)
-    local = ij - lo
-    image[local[:, 0], local[:, 1]] = np.arange(n)
-    return _walk(image, np.ascontiguousarray(local), int(start), np.ascontiguousarray(priority, dtype=np.int64))
+    return Walker(ij).walk(start, priority)
