@@ -62,7 +62,10 @@ def _plan(args, cfg, kin, t0) -> int:
         job = obj  # a line sample or G-code: already a path
         jobmod.check_against_rig(job, kin)
         n_points = job.point_count
-    jobmod.save(job, args.output)
+    try:
+        jobmod.save(job, args.output)
+    except OSError as exc:
+        raise UserError(f"{args.output}: cannot write the job: {exc.strerror or exc}") from None
     dt = time.monotonic() - t0
     st = job.compute_stats()
     sub = job.stats.get("subpaths_per_layer")

@@ -135,3 +135,14 @@ def test_progress_bar_only_on_big_inputs():
     assert small.getvalue() == ""
     text = big.getvalue()
     assert " 50.0%  layer 1/2" in text and "100.0%  layer 2/2" in text and text.endswith("\n")
+
+
+def test_unreadable_stl_and_unwritable_output(tmp_path, capsys):
+    bad = tmp_path / "bad.stl"
+    bad.write_bytes(b"garbage\x00\x01")
+    rc, _, err = _run(["plan", str(bad), "-o", str(tmp_path / "j.json")], capsys)
+    _assert_one_error(rc, err, "bad.stl")
+    blocker = tmp_path / "file"
+    blocker.write_text("not a directory")
+    rc, _, err = _run(["plan", "sample:cuboid", "-o", str(blocker / "j.json")], capsys)
+    _assert_one_error(rc, err, "cannot write the job")
