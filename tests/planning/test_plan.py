@@ -145,3 +145,12 @@ def test_check_plan_catches_broken_jobs():
                       + job.layers[1:], job.cell_mm)
     with pytest.raises(validate.PlanInvalid, match="layer 1 segment 1 point 2: print step"):
         validate.check_plan(jump, pts)
+
+
+def test_stl_is_placed_on_the_configured_bed(tmp_path):
+    cfg = CFG.with_overrides({"bed": {"z_mm": -320.0, "centre_x_mm": 15.0, "centre_y_mm": -5.0}})
+    obj = inputs.load(str(_box_stl(tmp_path)), cfg, layer_mm=2.0, cell_mm=2.0)
+    pts = obj.all_points_mm()
+    assert obj.layers[0].z_mm == -320.0
+    assert (pts[:, 0].min() + pts[:, 0].max()) / 2 == pytest.approx(15.0)
+    assert (pts[:, 1].min() + pts[:, 1].max()) / 2 == pytest.approx(-5.0)
