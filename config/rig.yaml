@@ -75,20 +75,21 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   inner_kp_v_per_bar: 6.0       # Eq. 5.2, K_p,in: valve volts per bar of pressure-difference error
   inner_ki_v_per_bar_s: 60.0    # Eq. 5.2, K_i,in
   inner_kb_per_s: 50.0          # Eq. 5.2, K_b,in: back-calculation gain (Fig. 5.2)
-  outer_kp_per_s2: 2500.0       # Eq. 5.6, K_P
-  outer_kd_per_s: 70.0          # Eq. 5.6, K_D
+  outer_kp_per_s2: 7000.0       # Eq. 5.6, K_P
+  outer_kd_per_s: 80.0          # Eq. 5.6, K_D
   thesis_outer_kp_per_s2: 5000.0  # thesis scheme's K_P (no friction compensation: needs more stiffness)
   thesis_outer_kd_per_s: 100.0  # thesis scheme's K_D
   outer_ki_per_s3: 10000.0        # best scheme: integral of the joint error added to u_q (0 = off)
   outer_integral_limit_mm_s2: 10000.0  # clamp of that integral's contribution to u_q
   derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference
+  best_derivative_filter_hz: 250.0  # best scheme: the same filter, and the one on dDeltaP_ref/dt
   observer_hz: 20.0             # best scheme: bandwidth of the position/velocity observer
   pressure_loop_hz: 20.0        # best scheme: bandwidth of the pressure-difference loop (model-inverted valve)
   pressure_loop_ki_per_s2: 0.0  # best scheme: integral gain of that loop, (bar/s) per (bar s)
   valve_dead_band: 0.02         # best scheme: nominal spool overlap skipped by the command (fraction of half range)
   friction_coulomb_n: 8.0       # best scheme: nominal friction (PLANT.md 2.1-2.2 mid-range, NOT identified):
   friction_coulomb_per_bar_n: 2.0   #   Coulomb level F_C = F_C0 + k (P1 + P2 gauge, bar)
-  friction_breakaway_ratio: 1.45    #   F_S / F_C
+  friction_breakaway_ratio: 1.2     #   F_S / F_C in the feed-forward (measured best; the plant's nominal is 1.45)
   friction_stribeck_speed_mm_s: 15.0
   friction_viscous_n_s_per_m: 60.0
   friction_lead_s: 0.03         #   the friction direction is taken from q_d'(t + lead): a reversal is anticipated

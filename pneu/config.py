@@ -140,6 +140,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "outer_ki_per_s3": _num(0.0),
         "outer_integral_limit_mm_s2": _num(0.0),
         "derivative_filter_hz": _pos(),
+        "best_derivative_filter_hz": _pos(),
         "observer_hz": _pos(),
         "pressure_loop_hz": _pos(),
         "pressure_loop_ki_per_s2": _num(0.0),

@@ -43,8 +43,8 @@ SCHEMES = ("thesis", "best")
 FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "sliding_mode", "observer", "eso",
             "valve_inversion", "outer_integral", "reference_velocity_model")
 # kept because they measurably helped on the simulated rig (docs/control.md, bench/bench_control.py)
-BEST_FEATURES = ("friction_ff", "friction_adapt", "observer", "valve_inversion", "outer_integral",
-                 "reference_velocity_model")
+BEST_FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "valve_inversion",
+                 "outer_integral", "reference_velocity_model")
 
 
 @njit(cache=True)
@@ -241,7 +241,9 @@ class Controller:
         par[P_KD_OUT] = c.outer_kd_per_s if scheme == "best" else c.thesis_outer_kd_per_s
         par[P_KI_OUT] = c.outer_ki_per_s3
         par[P_I_LIM] = c.outer_integral_limit_mm_s2
-        par[P_DFILT_HZ] = c.derivative_filter_hz
+        # the best scheme's raw speed and pressure-rate filters are much faster (measured: section 5 of
+        # docs/control.md); the thesis scheme keeps its derivative filter
+        par[P_DFILT_HZ] = c.derivative_filter_hz if scheme == "thesis" else c.best_derivative_filter_hz
         par[P_OBS_HZ] = c.observer_hz
         par[P_PL_HZ] = c.pressure_loop_hz
         par[P_PL_KI] = c.pressure_loop_ki_per_s2
