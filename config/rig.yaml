@@ -92,8 +92,8 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   friction_breakaway_ratio: 1.2     #   F_S / F_C in the feed-forward (measured best; the plant's nominal is 1.45)
   friction_stribeck_speed_mm_s: 15.0
   friction_viscous_n_s_per_m: 60.0
-  friction_lead_s: 0.03         #   the friction direction is taken from q_d'(t + lead): a reversal is anticipated
-  friction_adapt_gain_per_mm_s: 2.0  # best scheme: adaptation rate of the Coulomb scale (1/(mm s))
+  friction_lead_s: 0.0          #   the friction direction is taken from q_d'(t + lead): a reversal is anticipated
+  friction_adapt_gain_per_mm_s: 4.0  # best scheme: adaptation rate of the Coulomb scale (1/(mm s))
   friction_adapt_lambda_per_s: 20.0  # sliding variable s = e + e'/lambda used by that adaptation
   sliding_force_n: 10.0         # best scheme: sliding-mode force bound (N per axis)
   sliding_lambda_per_s: 30.0    #   s = e + e'/lambda
@@ -127,7 +127,8 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   rt_cpu: -1                    # pin the loop process to this CPU (-1 = no pinning)
   late_threshold_s: 0.0005      # a tick waking later than this counts as late
   watchdog_late_ticks: 50       # this many late ticks in a row -> FAULT
-  watchdog_max_gap_s: 0.030     # one tick-to-tick gap longer than this -> FAULT (a stalled loop; 30 ms: this shared 2-core box stalls ~10 ms)
+  watchdog_max_gap_s: 0.100     # one tick-to-tick gap longer than this -> FAULT (stalled loop). 100 ms: the shared VM
+                                # this was developed on deschedules even SCHED_FIFO for 40-120 ms; use ~0.005 on a real RT host
   encoder_jump_mm: 2.0          # a piston step per tick larger than this is implausible (2 m/s)
   pressure_min_bar: -0.5        # plausible gauge pressure window; outside = broken sensor / wiring
   pressure_max_bar: 7.5

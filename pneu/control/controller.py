@@ -98,8 +98,8 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
                 vr = yd_ref_mm_s[i] * mm
                 ve = st_v[i] * mm if st_v[i] * yd_ref_mm_s[i] > 0.0 else 0.0
                 x = ve / par[P_VS]
-                fric[i] = (fc * (1.0 + (par[P_FRATIO] - 1.0) * math.exp(-x * x)) * math.tanh(20.0 * vr / par[P_VS])
-                           + par[P_FVISC] * vr)
+                fric[i] = (fc * (1.0 + (par[P_FRATIO] - 1.0) * math.exp(-x * x))
+                           * math.tanh(20.0 * v_lead / par[P_VS]) + par[P_FVISC] * vr)
             else:
                 fric[i] = stribeck_force(v_lead, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
             if use_adapt:
