@@ -135,8 +135,6 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "inner_kb_per_s": _num(0.0),
         "outer_kp_per_s2": _num(0.0),
         "outer_kd_per_s": _num(0.0),
-        "thesis_outer_kp_per_s2": _num(0.0),
-        "thesis_outer_kd_per_s": _num(0.0),
         "outer_ki_per_s3": _num(0.0),
         "outer_integral_limit_mm_s2": _num(0.0),
         "derivative_filter_hz": _pos(),

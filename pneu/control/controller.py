@@ -236,9 +236,8 @@ class Controller:
         par[P_KP_IN] = c.inner_kp_v_per_bar
         par[P_KI_IN] = c.inner_ki_v_per_bar_s
         par[P_KB_IN] = c.inner_kb_per_s
-        # the thesis scheme has no friction compensation and needs its own, stiffer PD (tuned on the sim)
-        par[P_KP_OUT] = c.outer_kp_per_s2 if scheme == "best" else c.thesis_outer_kp_per_s2
-        par[P_KD_OUT] = c.outer_kd_per_s if scheme == "best" else c.thesis_outer_kd_per_s
+        par[P_KP_OUT] = c.outer_kp_per_s2  # the same PD in both schemes: they differ in everything else
+        par[P_KD_OUT] = c.outer_kd_per_s
         par[P_KI_OUT] = c.outer_ki_per_s3
         par[P_I_LIM] = c.outer_integral_limit_mm_s2
         # the best scheme's raw speed and pressure-rate filters are much faster (measured: section 5 of

@@ -37,18 +37,18 @@ def test_best_scheme_tracks_a_short_job_within_the_bound(runs):
     result, report, _ = runs["best"]
     assert report["completed"] and not report["faults"]
     assert result.ticks == result.traj.n
-    # measured on this job (seed 3): max 1.55 mm, RMS 0.65 mm; the thesis scheme 6.0 / 4.3 mm
-    assert report["end_effector_error"]["max_mm"] < 2.0
-    assert report["end_effector_error"]["rms_mm"] < 0.85
-    assert report["true_platform_error"]["max_mm"] < 2.0
+    # measured on this job (seed 3): max 0.46 mm, RMS 0.13 mm; the thesis scheme 6.0 / 4.3 mm
+    assert report["end_effector_error"]["max_mm"] < 0.6
+    assert report["end_effector_error"]["rms_mm"] < 0.2
+    assert report["true_platform_error"]["max_mm"] < 0.6
     for axis in "ABC":
-        assert report["axis_error"][axis]["max_mm"] < 1.6
+        assert report["axis_error"][axis]["max_mm"] < 0.4
     assert report["saturation"]["any_axis_s"] < 0.05
 
 
 def test_best_scheme_beats_the_thesis_scheme(runs):
     best, thesis = runs["best"][1], runs["thesis"][1]
-    assert best["end_effector_error"]["rms_mm"] < 0.5 * thesis["end_effector_error"]["rms_mm"]
+    assert best["end_effector_error"]["rms_mm"] < 0.1 * thesis["end_effector_error"]["rms_mm"]
     assert best["end_effector_error"]["max_mm"] < thesis["end_effector_error"]["max_mm"]
 
 
