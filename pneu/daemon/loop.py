@@ -119,6 +119,7 @@ class RtLoop:
         self.segment = -1.0
         # statistics
         self.tick = 0
+        self.read_ns = 0
         self.late_run = 0
         self.t_s = 0.0
         self.idle_s = 0.0
@@ -346,6 +347,7 @@ class RtLoop:
             if self.state is not State.FAULT:
                 self._trip(Fault.HAL)
             return
+        self.read_ns = time.perf_counter_ns() - t0
         if sh.ctl[S.CTL_CMD_SEQ] != sh.ctl[S.CTL_CMD_ACK]:
             self._command(fb)
         if self.post_home:
@@ -481,7 +483,7 @@ class RtLoop:
                 self._trip(Fault.WATCHDOG_GAP, -1, gap_ns * 1e-9, self.max_gap_ns * 1e-9)
                 # tell a scheduling stall (late wake-up) from a slow tick (compute) in the log
                 log(f"watchdog detail: woke {late_ns / 1e3:.0f} us late, previous tick computed in "
-                    f"{self.row[26]:.0f} us")
+                    f"{self.row[26]:.0f} us of which hal.read {self.read_ns / 1e3:.0f} us")
 
     def run(self) -> None:
         sh = self.sh
@@ -563,8 +565,19 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
             if cfg.daemon.rt_cpu >= 0:
                 ok, msg = rt.set_affinity(cfg.daemon.rt_cpu)
                 log(msg if ok else "WARNING: " + msg)
-        # warm every code path once, then keep the collector out of the loop
-        hal.read()
+        # warm every code path the tick uses (HAL read/write, controller, checks; lazily compiled or
+        # cache-loaded numba code in a simulated plant), then keep the collector out of the loop
+        centre = np.full(3, cfg.valves.centre_v)
+        for _ in range(200):
+            fb = hal.read()
+            controller.reset(fb)
+            controller.step(fb, fb.pistons_mm, np.zeros(3), np.zeros(3), cfg.control.period_s)
+            loop.safety.sensors(fb, centre, cfg.control.period_s)
+            hal.write(centre, False)
+            if not virtual:
+                time.sleep(cfg.control.period_s)
+        controller.reset(hal.read())
+        loop.safety.reset()
         hal.safe()
         gc.collect()
         gc.disable()

@@ -53,6 +53,9 @@ def test_status_json_reports_endpoints_and_loop_stats(pneud, capsys):
     assert st["loop"]["period_s"] == 0.001 and st["loop"]["clock"] == "virtual" and st["loop"]["ticks"] > 0
     assert set(st["loop"]["lateness_us"]) == {"p50", "p99", "p99.9", "max"}
     assert os.stat(d.endpoint[len("ipc://"):]).st_mode & 0o777 == 0o660
+    assert pneuctl(["monitor", "--count", "2", "--rate-hz", "20", "--endpoint", d.endpoint]) == 0
+    mon = capsys.readouterr().out
+    assert mon.count("state SAFE") == 2 and mon.count("  A: y ") == 2 and "lateness p99" in mon
 
 
 def test_missing_daemon_is_one_line_exit_2(tmp_path, capsys):
