@@ -171,7 +171,7 @@ def test_message_size_limit_drops_oversized(pneud, tmp_path):
     assert d.call("ping")["pong"] is True  # dropped, and the daemon is unharmed
 
 
-def test_journal_survives_kill_and_resumes_from_layer(pneud, tmp_path, cfg):
+def test_journal_survives_kill_and_resumes_from_layer(pneud, tmp_path, cfg, capsys):
     state = tmp_path / "state"
     d = pneud(state_dir=state)
     d.home()
@@ -199,11 +199,12 @@ def test_journal_survives_kill_and_resumes_from_layer(pneud, tmp_path, cfg):
     assert jobs[0]["state"] == "interrupted" and jobs[0]["layer"] == rec["layer"]
     assert f"pneuctl jobs --resume {jobs[0]['id']}" in jobs[0]["message"]
     d2.home()
-    res = d2.call("resume_job", {"job_id": jobs[0]["id"]}, timeout_s=60)
-    assert res["start_layer"] == rec["layer"]
+    assert pneuctl(["jobs", "--resume", str(jobs[0]["id"]), "--endpoint", d2.endpoint]) == 0
+    res = {"job_id": jobs[0]["id"] + 1}
     d2.wait(lambda s: d2.job(res["job_id"])["state"] == "done", 120, "resumed job done")
     done = d2.job(res["job_id"])
     assert done["resumed_from"] == jobs[0]["id"] and done["start_layer"] == rec["layer"]
+    assert f"queued again as job {res['job_id']} from layer {rec['layer']}" in capsys.readouterr().out
     tel = telemetry.read(done["telemetry"])
     printed_layers = set(np.unique(tel["layer"][tel["extrude"] > 0.5]).astype(int))
     assert printed_layers == set(range(rec["layer"] - 1, 3))  # 0-based: only the interrupted layer onward
@@ -288,3 +289,19 @@ def test_path_streams_through_a_small_ring_exactly(pneud, cfg, kin):
     q_ref = tel.columns("q_ref_a", "q_ref_b", "q_ref_c")
     assert np.abs(q_ref - traj.q_mm[k]).max() < 1e-9  # sample for sample the prepared path
     assert np.array_equal(tel["extrude"] > 0.5, traj.extrude[k])
+
+
+def test_sigterm_mid_print_stops_cleanly_and_journals(pneud, cfg):
+    d = pneud()
+    d.home()
+    res = d.call("submit", {"name": "c"}, frames=[_job_bytes(cfg, "cuboid")], timeout_s=60)
+    d.wait(lambda s: s["state"] == "PRINTING" and s["job"] and s["job"]["percent"] > 5, 60, "printing")
+    loop_pid = d.call("status")["rt"]["loop_pid"]
+    d.proc.send_signal(signal.SIGTERM)
+    assert d.proc.wait(20) == 0  # a clean stop, not a crash
+    with pytest.raises(ProcessLookupError):
+        os.kill(loop_pid, 0)
+    journal = json.loads((d.state_dir / "journal.json").read_text())
+    rec = {r["id"]: r for r in journal["jobs"]}[res["job_id"]]
+    assert rec["state"] == "interrupted" and rec["layer"] >= 1 and "--resume" in rec["message"]
+    assert "job 1 interrupted" in d.log_text()

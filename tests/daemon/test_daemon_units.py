@@ -375,3 +375,30 @@ def test_plot_run_writes_the_four_thesis_figures(tmp_path, capsys):
     assert names == ["fig_6_70_axis_A.png", "fig_6_71_axis_B.png", "fig_6_72_axis_C.png", "fig_6_73_end_effector.png"]
     assert all((tmp_path / "p" / nm).stat().st_size > 10_000 for nm in names)
     assert pneuctl(["plot-run", str(tmp_path / "missing.tel")]) == 2
+
+
+def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
+    """rt_main in this process on a HAL that throws a bug mid-homing: outputs safe, HAL closed, cause kept."""
+    import gc
+    import signal as sig
+    from pneu.daemon.loop import rt_main
+    from toyrig import CrashingRig
+
+    sh = S.Shared(1 << 12, 1 << 12)
+    sh.args[0] = 0
+    sh.ctl[S.CTL_CMD_CODE] = Cmd.HOME
+    sh.ctl[S.CTL_CMD_SEQ] = 1
+    CrashingRig.instances.clear()
+    old_int, old_term = sig.getsignal(sig.SIGINT), sig.getsignal(sig.SIGTERM)
+    try:
+        rt_main(cfg, sh, "toyrig:CrashingRig", {"clock": "virtual"}, True, os.getppid(), "fallback")
+    finally:
+        sig.signal(sig.SIGINT, old_int)
+        sig.signal(sig.SIGTERM, old_term)
+        gc.unfreeze()
+        gc.enable()
+    rig = CrashingRig.instances[-1]
+    assert rig.writes > CrashingRig.crash_after  # it really was driving (homing) when it crashed
+    assert (rig.u == 5.0).all() and rig.extruder is False and rig.state.value == "closed"
+    assert sh.status[S.S["state"]] == State.FAULT and sh.status[S.S["fault_code"]] == Fault.INTERNAL
+    assert sh.ctl[S.CTL_RT_RUNNING] == 0

@@ -107,3 +107,20 @@ class ToyRig(Hal):
         self.u[:] = 5.0
         self.extruder = False
         self.safe_calls += 1
+
+
+class CrashingRig(ToyRig):
+    """A ToyRig whose write raises a programming error (not a HalFault) after ``crash_after`` writes:
+    the loop's crash path must still leave the valves centred and the extruder off."""
+
+    instances: list = []
+    crash_after = 1500
+
+    def __init__(self, cfg, **kw):
+        super().__init__(cfg, **kw)
+        CrashingRig.instances.append(self)
+
+    def _do_write(self, valve_v, extruder_on):
+        super()._do_write(valve_v, extruder_on)
+        if self.writes > self.crash_after:
+            raise ZeroDivisionError("a bug in the HAL")
