@@ -133,6 +133,7 @@ def main() -> int:
         tel = telemetry.read(rec["telemetry"])
         printing = tel["state"] == 3
         late, comp = tel["late_us"][printing], tel["compute_us"][printing]
+        own = comp - tel["read_us"][printing]  # the daemon's share: controller, checks, rings
         rtt = np.array(rtt)
         t_rtt = np.array(t_rtt)
         in_prep = (t_rtt >= (prep_start or 0) - t0) & (t_rtt <= ((prep_end or time.monotonic()) - t0))
@@ -142,6 +143,7 @@ def main() -> int:
         print(f"printing ticks recorded {printing.sum()} (telemetry drops {tel.drops}), duration {args.duration:g} s")
         print(f"tick wake-up lateness us: {pct(late)}  (target p99.9 <= 150, max <= 1000)")
         print(f"tick compute us (read->write, plant incl.): {pct(comp)}  (target p99 <= 150)")
+        print(f"tick compute us without hal.read (controller + safety + rings): {pct(own)}")
         print(f"late ticks (> {cfg.daemon.late_threshold_s * 1e6:g} us) {int((late > cfg.daemon.late_threshold_s * 1e6).sum())}, "
               f"missed ticks (whole run) {status['loop']['missed_ticks']}, max gap {status['loop']['max_gap_us']} us")
         print(f"status round trip ms ({len(rtt)} polls at 100 Hz): {pct(rtt)}  (target p99 <= 5)")

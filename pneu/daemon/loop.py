@@ -440,6 +440,7 @@ class RtLoop:
         row[24] = self.index if self.traj_active else -1.0
         row[25] = late_ns * 1e-3
         row[26] = compute_us
+        row[27] = self.read_ns * 1e-3  # hal.read alone (a simulated rig integrates its plant here)
         sh.tel[head % sh.ring_n] = row
         sh.ctl[S.CTL_TEL_HEAD] = head + 1
         hc = compute_us if compute_us < S.HIST_BINS else S.HIST_BINS - 1

@@ -50,7 +50,7 @@ TEL_FIELDS = (
     "y_a", "y_b", "y_c",
     "p1_a", "p1_b", "p1_c", "p2_a", "p2_b", "p2_c",
     "u_a", "u_b", "u_c",
-    "extrude", "layer", "segment", "index", "late_us", "compute_us",
+    "extrude", "layer", "segment", "index", "late_us", "compute_us", "read_us",
 )
 T = {name: i for i, name in enumerate(TEL_FIELDS)}
 

@@ -13,7 +13,8 @@ Fields (pneu.daemon.shm.TEL_FIELDS): ``seq`` (the loop's tick sequence number, +
 (loop time), ``state`` (pneu.daemon.states.State), piston references ``q_ref_*`` (mm) and ``qd_ref_*``
 (mm/s), measured pistons ``y_*`` (mm), pressures ``p1_*``/``p2_*`` (bar gauge, upper/lower chamber),
 valve outputs ``u_*`` (V), ``extrude`` (0/1), ``layer``/``segment`` (0-based job indices, -1 for inserted
-moves), ``index`` (fractional path index), ``late_us`` (wake-up lateness), ``compute_us`` (read->write).
+moves), ``index`` (fractional path index), ``late_us`` (wake-up lateness), ``compute_us`` (read->write),
+``read_us`` (``hal.read`` alone; on the simulated rig this includes integrating the plant).
 
 The file is appended as samples arrive and flushed + fsynced at every layer boundary and at the end,
 so a crash loses at most the current layer's tail. Samples lost between the loop and the writer (ring

@@ -305,3 +305,26 @@ def test_sigterm_mid_print_stops_cleanly_and_journals(pneud, cfg):
     rec = {r["id"]: r for r in journal["jobs"]}[res["job_id"]]
     assert rec["state"] == "interrupted" and rec["layer"] >= 1 and "--resume" in rec["message"]
     assert "job 1 interrupted" in d.log_text()
+
+
+def test_full_rate_samples_on_request(pneud):
+    from pneu.daemon.client import subscribe
+    from pneu.daemon.shm import TEL_FIELDS
+    d = pneud()
+    st = d.call("status")
+    sub = subscribe(st["endpoints"]["telemetry"], topics=(b"samples",))
+    time.sleep(0.3)  # let the subscription reach the publisher
+    assert d.call("stream", {"on": True})["stream"] is True
+    seqs = []
+    t_end = time.monotonic() + 10
+    while len(seqs) < 5000 and time.monotonic() < t_end:
+        if sub.poll(1000):
+            topic, hdr, body = sub.recv_multipart()
+            h = json.loads(hdr)
+            assert topic == b"samples" and h["fields"] == list(TEL_FIELDS)
+            rows = np.frombuffer(body, dtype="<f8").reshape(h["n"], len(TEL_FIELDS))
+            assert rows[0, 0] == h["first_seq"]
+            seqs.extend(rows[:, 0].tolist())
+    d.call("stream", {"on": False})
+    sub.close()
+    assert len(seqs) >= 5000 and np.all(np.diff(seqs) == 1)  # every tick, in order, none lost
