@@ -5,21 +5,23 @@ first ``step`` (bumpless); ``step(fb, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s
 the returned array is the controller's own and is overwritten by the next step; ``saturated`` (3,) bool
 tells which outputs hit 0 V or 10 V this tick.
 
-Per tick, in execution order (units: SI inside, mm and bar at the edges):
+Per tick, in execution order (units: SI inside, mm and bar at the edges; docs/control.md 2.1-2.2):
 
-1. velocity estimate v
-   - thesis: raw backward difference of the encoder, first-order low-pass at ``derivative_filter_hz``;
-   - best:   observer y^ += v^ dt + u_q dt^2/2, v^ += u_q dt (model input: last tick's commanded
-             acceleration), corrected by r = y - y^: y^ += 2 w dt r, v^ += w^2 dt r (w = 2 pi observer_hz).
-2. outer loop, Eq. 5.6: e = q_d - q, u_q = q_d'' + K_D (q_d' - v) + K_P e [+ K_I int e, best only, clamped].
-3. inverse dynamics, Eq. 5.4 with 5.5: tau = M(q) u_q + C(q, v_c) v_c + G(q) [+ F_fric(q_d'), best only],
-   v_c = v (thesis) or q_d' (best: noise-free). Force to pressure (Fig. 5.4): dP_ref = tau / A_p.
-4. inner loop, Eq. 5.2 / Fig. 5.2, per axis: e_p = dP_ref - dP, u = 5 V + s (K_p,in e_p + I + u_ff),
-   u_sat = clip(u, 0, 10), I += dt (K_i,in e_p + K_b,in (u_sat - u) s); s = +1 if a positive valve
-   voltage fills chamber A (P1), else -1. u_ff (best) = K_v q_d' + K_dp d(dP_ref)/dt.
+1. speed v: backward difference of the encoder, first-order low-pass (``derivative_filter_hz`` for the
+   thesis scheme, ``best_derivative_filter_hz`` for best). Options: kinematic ``observer``, ``eso``.
+2. outer loop, Eq. 5.6: e = q_d - q, u_q = q_d'' + K_D (q_d' - v) + K_P e [+ K_I int e: outer_integral].
+3. inverse dynamics, Eq. 5.4 with 5.5: tau = M(q) u_q + C(q, v_c) v_c + G(q) [+ friction]; v_c = v
+   (thesis) or q_d' (reference_velocity_model). Friction (friction_ff): the Stribeck curve of
+   models.stribeck_force, its level at the estimated speed (friction_estimated_speed), scaled by the
+   adapted theta (friction_adapt). Force to pressure (Fig. 5.4): dP_ref = tau / A_p.
+4. pressure loop per axis, e_p = dP_ref - (P1 - P2):
+   - thesis, Eq. 5.2 / Fig. 5.2: u = centre + s (K_p,in e_p + I), u_sat = clip(u),
+     I += dt (K_i,in e_p + K_b,in s (u_sat - u)); s = +1 if a positive voltage fills chamber A (P1);
+   - best (valve_inversion): desired d(dP)/dt = dP_ref' + 2 pi pressure_loop_hz e_p + I, turned into a
+     spool opening by inverting the chamber and ISO 6358 valve model (models.valve_opening_for_rate).
 
-``reset`` sets y^ = q, v^ = 0 and every integrator so the first output equals the centre voltage, the
-valves' state when a controller takes over: no jump.
+``reset`` zeroes the estimators and integrators and makes the first output the centre voltage (the valves'
+state when a controller takes over): no jump. The adapted friction scale survives resets.
 """
 
 from __future__ import annotations
