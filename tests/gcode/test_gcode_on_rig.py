@@ -29,6 +29,10 @@ def test_slicer_job_becomes_a_reference(name, cfg, kin):
     assert 0.99 * st["print_length_mm"] < printed <= st["print_length_mm"] + 1e-6
     whole = traj.path_length_mm()
     total = st["print_length_mm"] + st["travel_length_mm"]
-    assert 0.995 * total < whole <= total + 1e-6
+    # each blended corner deviates <= corner_tolerance_mm from the vertex, which shortens the path by at
+    # most a few tolerances per vertex (a 90 deg corner at 0.05 mm deviation cuts ~0.06 mm)
+    vertices = sum(len(s.points) for layer in job.layers for s in layer.segments)
+    assert total - 4 * cfg.limits.corner_tolerance_mm * vertices < whole <= total + 1e-6
+    assert 0.99 * total < whole
     # no faster than the feeds allow (every feed is capped at max_speed_mm_s)
     assert traj.duration_s > total / cfg.limits.max_speed_mm_s
