@@ -46,22 +46,10 @@ def run(args) -> int:
 
 def _plan(args, cfg, kin, t0) -> int:
     from pneu import job as jobmod
-    from pneu.planning import inputs, planner, samples, validate
-    from pneu.planning.grid import GridObject
-    from pneu.planning.progress import Progress
+    from pneu.planning import inputs
 
-    obj = inputs.load(args.input, cfg, args.layer, args.cell)
-    if isinstance(obj, GridObject):
-        inputs.check_reach(obj, kin)
-        start = samples.start_ij(args.input[len("sample:"):]) if args.input.startswith("sample:") else None
-        job = planner.plan(obj, args.optimizer, args.seed, start_ij=start, progress=Progress(obj.point_count))
-        validate.check_plan(job, [obj.layer_points_mm(k) for k in range(len(obj.layers))])
-        inputs.check_travel_reach(job, kin)
-        n_points = obj.point_count
-    else:
-        job = obj  # a line sample or G-code: already a path
-        jobmod.check_against_rig(job, kin)
-        n_points = job.point_count
+    job, n_points = inputs.plan_input(args.input, cfg, kin, args.layer, args.cell, args.optimizer, args.seed,
+                                      progress=True)
     try:
         jobmod.save(job, args.output)
     except OSError as exc:

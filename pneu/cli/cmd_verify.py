@@ -11,17 +11,9 @@ from pneu.errors import UserError
 def register(sub) -> None:
     p = sub.add_parser("verify-kinematics", help="IK -> FK round trip on trajectories (thesis 6.1)")
     p.add_argument("jobs", nargs="*", default=["sample:circle", "sample:sphere"],
-                   help="job files or sample:NAME (default: sample:circle sample:sphere)")
+                   help="job files, planner inputs (STL, CSV, G-code) or sample:NAME "
+                        "(default: sample:circle sample:sphere)")
     p.set_defaults(func=run)
-
-
-def load_trajectory_job(ref: str, cfg):
-    """A job from a file or a built-in sample name."""
-    from pneu import job as jobmod
-    if ref.startswith("sample:"):
-        from pneu.planning import samples
-        return samples.load(ref[len("sample:"):], cfg)
-    return jobmod.load(ref)
 
 
 def verify(points_mm: np.ndarray, kin) -> np.ndarray:
@@ -33,11 +25,12 @@ def verify(points_mm: np.ndarray, kin) -> np.ndarray:
 
 def run(args) -> int:
     from pneu.kinematics import DeltaKinematics
+    from pneu.planning.inputs import load_job
     cfg = load_config(args)
     kin = DeltaKinematics.from_config(cfg)
     worst = 0.0
     for ref in args.jobs:
-        job = load_trajectory_job(ref, cfg)
+        job = load_job(ref, cfg, kin)
         pts = job.all_points()
         if len(pts) == 0:
             raise UserError(f"{ref}: job has no points")

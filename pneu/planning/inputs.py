@@ -73,3 +73,40 @@ def check_travel_reach(job, kin) -> None:
         p = pts[k]
         raise InputError(f"layer {li + 1} segment {si + 1}: travel point ({p[0]:g}, {p[1]:g}, {p[2]:g}) mm is "
                          f"outside the reachable workspace")
+
+
+def plan_input(ref: str, cfg, kin, layer_mm: float | None = None, cell_mm: float | None = None,
+               optimizer: str = "best", seed: int = 0, progress: bool = False):
+    """Any planner input -> a checked job: plan a grid object (samples, CSV, STL) or take a ready path
+    (line samples, G-code). Returns (job, object point count)."""
+    from pneu import job as jobmod
+    from pneu.planning import planner, samples, validate
+
+    obj = load(ref, cfg, layer_mm, cell_mm)
+    if isinstance(obj, GridObject):
+        check_reach(obj, kin)
+        start = samples.start_ij(ref[len("sample:"):]) if ref.startswith("sample:") else None
+        bar = None
+        if progress:
+            from pneu.planning.progress import Progress
+            bar = Progress(obj.point_count)
+        job = planner.plan(obj, optimizer, seed, start_ij=start, progress=bar)
+        validate.check_plan(job, [obj.layer_points_mm(k) for k in range(len(obj.layers))])
+        check_travel_reach(job, kin)
+        return job, obj.point_count
+    jobmod.check_against_rig(obj, kin, cfg.limits)  # a line sample or G-code: already a path
+    return obj, obj.point_count
+
+
+def load_job(ref: str, cfg, kin=None, **plan_options):
+    """What `pneuctl print/sim/verify-kinematics` accept: a job.json, or anything `pneuctl plan` takes
+    (planned on the fly with the default optimizer). The job is checked against the rig."""
+    from pneu import job as jobmod
+    from pneu.kinematics import DeltaKinematics
+
+    kin = kin or DeltaKinematics.from_config(cfg)
+    if not ref.startswith("sample:") and Path(ref).suffix.lower() == ".json":
+        job = jobmod.load(ref, max_points=cfg.limits.max_job_points)
+        jobmod.check_against_rig(job, kin, cfg.limits)
+        return job
+    return plan_input(ref, cfg, kin, **plan_options)[0]
