@@ -62,8 +62,16 @@ def main() -> int:
     args = ap.parse_args()
     cfg = config.load()
     tmp = Path(tempfile.mkdtemp(prefix="pneu-bench-"))
+    print("note: daemon.watchdog_max_gap_s relaxed to 5 s for this measurement (gaps are reported below)")
     log = open(tmp / "pneud.log", "w")
+    # This benchmark measures timing: a descheduled VM (seen here: SCHED_FIFO woken 40-120 ms late) must
+    # show up in the numbers, not end the run through the gap watchdog, so that one limit is relaxed.
+    import yaml
+    doc = yaml.safe_load(open(config.default_path()))
+    doc["daemon"]["watchdog_max_gap_s"] = 5.0
+    (tmp / "rig.yaml").write_text(yaml.safe_dump(doc))
     proc = subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", "realtime",
+                             "--config", str(tmp / "rig.yaml"),
                              "--runtime-dir", str(tmp), "--state-dir", str(tmp / "state")],
                             stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     client = Client(f"ipc://{tmp}/cmd.sock", 10.0)
