@@ -320,8 +320,9 @@ class RtLoop:
         np.multiply(smp[3:6], r, out=self.qd_ref)
         np.multiply(smp[6:9], r * r, out=self.qdd_ref)
         self.qdd_ref += smp[3:6] * self.rate_dot
-        self.layer, self.segment = smp[10], smp[11]
-        self.extrude = smp[9] > 0.5 and r > 0.2 * self.override and not self.aborting and self.state is State.PRINTING
+        # tags are not interpolated: layer, segment and extruder come from the sample at or before the index
+        self.layer, self.segment = a[10], a[11]
+        self.extrude = a[9] > 0.5 and r > 0.2 * self.override and not self.aborting and self.state is State.PRINTING
         if self.index >= last:
             self._end_path(1)
             self._hold_here(self.q_ref)

@@ -257,7 +257,12 @@ def test_pause_decelerates_along_the_path_and_resume_continues(cfg, kin):
     assert path[k] <= ref[-1] <= path[k + 1] + 1e-12
     assert st.loop.extrude is False
     assert st.cmd(Cmd.RESUME) == 0
-    st.until(lambda: st.loop.state is State.READY)
+    st.sh.traj[3000:, 10] = 1.0  # a layer change at sample 3000: tags switch at it, never interpolated
+    layers = []
+    while st.loop.state is not State.READY:
+        st.step()
+        layers.append(st.loop.layer)
+    assert set(layers) == {0.0, 1.0} and np.all(np.diff(layers) >= 0)
     assert st.sh.ctl[S.CTL_DONE_RESULT] == 1 and st.sh.ctl[S.CTL_DONE_ID] == 1
     assert st.loop.q_ref[0] == pytest.approx(path[-1])
 
