@@ -98,6 +98,10 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   sliding_layer_mm: 0.1         #   boundary layer: force = bound * tanh(s / layer)
   hold_s: 0.5                   # stand still this long at the end of every job trajectory
   settle_window_s: 0.0          # reports exclude this long after the approach (0: nothing excluded)
+  prime_loops: 2                # warm-up before every job (trajectory.prime): circles, extruder off (0 = none)
+  prime_radius_mm: 10.0         #   circle radius (halved until it fits the workspace and soft limits)
+  prime_speed_mm_s: 60.0        #   path speed of the warm-up
+  prime_lift_mm: 2.0            #   done this far above the job's first point (clear of the bed / print)
 
 limits:
   soft_min_y_mm: 5.0            # soft limits on every piston, inside the 0-500 mm stroke

@@ -156,6 +156,10 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "sliding_layer_mm": _pos(),
         "hold_s": _num(0.0),
         "settle_window_s": _num(0.0),
+        "prime_loops": _int(0, 10),
+        "prime_radius_mm": _pos(),
+        "prime_speed_mm_s": _pos(),
+        "prime_lift_mm": _num(0.0),
     },
     "limits": {
         "soft_min_y_mm": _num(0.0),

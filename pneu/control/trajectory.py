@@ -402,7 +402,8 @@ def _joint_excess(traj: Trajectory, limits: _Limits) -> float:
 
 
 def build(job, cfg, kin, speed_scale: float = 1.0, start_q_mm=None) -> Trajectory:
-    """The reference for a whole job: [approach from ``start_q_mm``] + job + final hold.
+    """The reference for a whole job: [approach from ``start_q_mm``] + [warm-up, :func:`prime`] + job +
+    final hold. The approach, warm-up and hold carry layer -1 (not job samples).
 
     ``speed_scale`` multiplies every feed (still capped by the limits). Raises :class:`JobError` naming the
     layer/segment/point when a point is out of reach.
@@ -434,10 +435,52 @@ def build(job, cfg, kin, speed_scale: float = 1.0, start_q_mm=None) -> Trajector
         joint_scale /= excess * 1.05
     n_hold = max(2, int(round(limits.hold_s / limits.period_s)))
     tail = hold(traj.q_mm[-1], n_hold, cfg, kin)
+    warm = prime(traj.p_mm[0], cfg, kin)
+    if warm is not None:
+        traj = warm.concat(traj)
     if start_q_mm is not None:
         head = move_to(start_q_mm, traj.q_mm[0], cfg, kin)
         return head.concat(traj).concat(tail)
     return traj.concat(tail)
+
+
+def prime(p0_mm, cfg, kin) -> Trajectory | None:
+    """The warm-up before a job: lift, ``control.prime_loops`` horizontal circles, back down to ``p0_mm``.
+
+    Every piston runs through both directions several times with the extruder off, so the controller's
+    adapted friction scale and its position integral (which takes up the pressure sensors' offsets and the
+    valves' null offsets, PLANT.md 5 / 1.3) have settled before the first job sample: measured, this
+    removes the mismatched profile's peaks in the first ~1.3 s of a job (docs/control.md 5). The circle
+    (radius ``prime_radius_mm``, ``prime_lift_mm`` above p0, at ``prime_speed_mm_s``) shrinks if it would
+    leave the reachable space or the soft limits; ``None`` when priming is off or nothing fits.
+    """
+    c = cfg.control
+    if c.prime_loops <= 0:
+        return None
+    limits = _Limits.from_config(cfg)
+    kernel = _Kernel(limits)
+    p0 = np.asarray(p0_mm, dtype=float)
+    lift = np.array([0.0, 0.0, c.prime_lift_mm])
+    angles = np.linspace(0.0, 2.0 * math.pi * c.prime_loops, 36 * c.prime_loops + 1)
+    radius = c.prime_radius_mm
+    while radius >= 1.0:
+        # the circle starts and ends at the lifted point: centre offset by -radius in x
+        ring = p0 + lift + radius * np.stack([np.cos(angles) - 1.0, np.sin(angles), 0.0 * angles], axis=1)
+        pts = np.vstack([p0, ring, p0])
+        q = kin.inverse_pistons(pts) if kin.reachable(pts).all() else None
+        if q is not None and q.min() >= cfg.limits.soft_min_y_mm and q.max() <= cfg.limits.soft_max_y_mm:
+            break
+        radius *= 0.5
+    else:
+        return None
+    speed = min(c.prime_speed_mm_s, limits.travel_speed_mm_s)
+    moves = []
+    for i, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
+        cap = _joint_speed_cap(kin, a, b, speed, limits.max_joint_speed_mm_s)
+        # exact stops after the lift and before the descent; the ring itself is blended
+        moves.append(_Move(a.copy(), b.copy(), cap, False, -1, -1, stop_after=i in (0, len(pts) - 3)))
+    p_raw, ext, lay, seg = _sample_profile(moves, 0.5 * limits.max_accel_mm_s2, kernel, limits)
+    return _finish(p_raw, ext, lay, seg, kernel, limits, kin)
 
 
 def move_to(q_from_mm, q_to_mm, cfg, kin) -> Trajectory:

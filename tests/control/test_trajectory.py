@@ -49,13 +49,50 @@ def _derivatives(x, dt):
 
 
 @pytest.fixture(scope="module")
-def grid_traj(cfg, kin):
-    return T.build(_grid_job(), cfg, kin)
+def cfg_job_only(cfg):
+    """The job's own geometry, without the warm-up circles in front (those are tested on their own)."""
+    return cfg.with_overrides({"control": {"prime_loops": 0}})
 
 
 @pytest.fixture(scope="module")
-def circle_traj(cfg, kin):
-    return T.build(lines.circle(cfg.bed.z_mm), cfg, kin)
+def grid_traj(cfg_job_only, kin):
+    return T.build(_grid_job(), cfg_job_only, kin)
+
+
+@pytest.fixture(scope="module")
+def circle_traj(cfg_job_only, kin):
+    return T.build(lines.circle(cfg_job_only.bed.z_mm), cfg_job_only, kin)
+
+
+def test_warm_up_circles_before_the_job(cfg, kin):
+    c, lim, dt = cfg.control, cfg.limits, cfg.control.period_s
+    job = lines.circle(cfg.bed.z_mm)
+    p0 = job.layers[0].segments[0].points[0]
+    warm = T.prime(p0, cfg, kin)
+    # starts and ends at rest exactly on the job's first point, extruder off, not a job sample
+    assert np.abs(warm.p_mm[[0, -1]] - p0).max() < 1e-9
+    assert np.abs(warm.qd_mm_s[[0, -1]]).max() < 1e-9
+    assert not warm.extrude.any() and (warm.layer == -1).all() and (warm.segment == -1).all()
+    # never below the first point (the bed), and the ring is lifted_mm above it
+    assert warm.p_mm[:, 2].min() >= p0[2] - 1e-9
+    assert warm.p_mm[:, 2].max() == pytest.approx(p0[2] + c.prime_lift_mm, abs=1e-9)
+    ring = np.abs(warm.p_mm[:, 2] - (p0[2] + c.prime_lift_mm)) < 1e-9
+    centre = p0[:2] - (c.prime_radius_mm, 0.0)
+    radial = np.linalg.norm(warm.p_mm[ring, :2] - centre, axis=1)
+    # chords of a 36-gon blended at its corners: inside the circle by at most the sagitta + tolerance
+    sagitta = c.prime_radius_mm * (1 - np.cos(np.pi / 36))
+    assert radial.max() <= c.prime_radius_mm + 1e-6
+    assert radial.min() >= c.prime_radius_mm - sagitta - lim.corner_tolerance_mm - 1e-6
+    # every piston runs both ways, within the speed and acceleration limits
+    v, a, _ = _derivatives(warm.q_mm, dt)
+    assert (warm.qd_mm_s.max(axis=0) > 20.0).all() and (warm.qd_mm_s.min(axis=0) < -20.0).all()
+    assert np.abs(v).max() <= lim.max_joint_speed_mm_s * 1.01 and np.abs(a).max() <= lim.max_joint_accel_mm_s2 * 1.02
+    # build() puts it in front of the job: the first job sample follows the warm-up's last
+    traj = T.build(job, cfg, kin)
+    first_job = int(np.flatnonzero(traj.layer >= 0)[0])
+    assert first_job >= warm.n - 1 and np.abs(traj.q_mm[:warm.n] - warm.q_mm).max() < 1e-9
+    # off: nothing in front of the job
+    assert T.prime(p0, cfg.with_overrides({"control": {"prime_loops": 0}}), kin) is None
 
 
 @pytest.mark.parametrize("name", ["grid_traj", "circle_traj"])
@@ -199,7 +236,8 @@ def test_unreachable_point_names_layer_segment_point(cfg, kin):
         T.build(_grid_job(), cfg, kin, speed_scale=0.0)
 
 
-def test_feed_override_by_segment_and_scale(cfg, kin):
+def test_feed_override_by_segment_and_scale(cfg_job_only, kin):
+    cfg = cfg_job_only
     pts = np.array([[-40.0, 0, -300], [40.0, 0, -300]])
     slow = Job("slow", [Layer(-300.0, [Segment("print", pts, feed_mm_s=20.0)])])
     traj = T.build(slow, cfg, kin)
