@@ -65,6 +65,10 @@ def worker_main(conn, cfg, api_pid: int) -> None:
     from pneu.kinematics import DeltaKinematics
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # the API process's SIGTERM handler was inherited through fork: restore the default so that the
+    # parent-death signal really ends this process (its pipe never reports EOF: the fork inherited the
+    # API end of it too)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     rt.set_parent_death_signal(signal.SIGTERM)
     if os.getppid() != api_pid:
         return

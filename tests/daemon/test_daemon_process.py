@@ -179,16 +179,19 @@ def test_journal_survives_kill_and_resumes_from_layer(pneud, tmp_path, cfg, caps
     assert res["layers"] == 3
     d.wait(lambda s: s["job"] and s["job"]["layer"] >= 2, 120, "layer 2")
     loop_pid = d.call("status")["rt"]["loop_pid"]
+    children = [int(p) for p in (open(f"/proc/{d.proc.pid}/task/{d.proc.pid}/children").read().split()
+                                 if os.path.exists(f"/proc/{d.proc.pid}") else [])]
     os.kill(d.proc.pid, signal.SIGKILL)  # the API process dies mid-print
     d.proc.wait(5)
-    for _ in range(100):  # PDEATHSIG: the loop centres the valves and exits on its own
-        try:
-            os.kill(loop_pid, 0)
-        except ProcessLookupError:
-            break
-        time.sleep(0.05)
-    else:
-        pytest.fail("the loop process outlived the API process")
+    for pid in [loop_pid] + children:  # PDEATHSIG: the loop centres the valves and exits, preparation too
+        for _ in range(100):
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                break
+            time.sleep(0.05)
+        else:
+            pytest.fail(f"child {pid} outlived the API process")
     journal = json.loads((state / "journal.json").read_text())
     rec = journal["jobs"][0]
     assert rec["state"] == "running" and rec["layer"] >= 2  # durable progress at the crash
