@@ -40,9 +40,11 @@ def _common(p) -> None:
 
 def register(sub) -> None:
     p = sub.add_parser("print", help="print a job on the rig through pneud (progress, waits, summary)")
-    p.add_argument("job", help="job.json or sample:NAME")
+    p.add_argument("job", help="job.json, or anything `pneuctl plan` takes (sample:NAME, STL, CSV, G-code)")
     p.add_argument("--sim", action="store_true", help="start an embedded pneud on the simulated rig for this print")
     p.add_argument("--fast", action="store_true", help="with --sim: virtual clock, as fast as the plant computes")
+    p.add_argument("--sim-dir", metavar="DIR", help="with --sim: keep the embedded daemon's sockets, log, journal and "
+                   "telemetry here (default: a new temporary directory)")
     p.add_argument("--speed-scale", type=float, default=None, help="scale every feed by this factor (0.05-1)")
     p.add_argument("--start-layer", type=int, default=None, help="begin at this layer (1-based)")
     p.add_argument("--no-wait", action="store_true", help="submit and return the job id")
@@ -96,17 +98,20 @@ def _fmt_s(s) -> str:
 
 
 def _job_bytes(ref: str, cfg) -> tuple[bytes, str]:
-    if ref.startswith("sample:"):
-        from pneu.planning import samples
-        job = samples.load(ref[len("sample:"):], cfg)
-        return json.dumps(job.to_dict(), separators=(",", ":")).encode(), ref[len("sample:"):]
+    """A job file is sent as it is (pneud validates it); anything else `pneuctl plan` takes (samples,
+    STL, CSV, G-code) is planned here first and sent as a job."""
     path = Path(ref)
-    try:
-        return path.read_bytes(), path.stem
-    except FileNotFoundError:
-        raise UserError(f"{ref}: no such file") from None
-    except OSError as exc:
-        raise UserError(f"{ref}: cannot read: {exc.strerror}") from None
+    if not ref.startswith("sample:") and path.suffix.lower() == ".json":
+        try:
+            return path.read_bytes(), path.stem
+        except FileNotFoundError:
+            raise UserError(f"{ref}: no such file") from None
+        except OSError as exc:
+            raise UserError(f"{ref}: cannot read: {exc.strerror}") from None
+    from pneu.planning.inputs import load_job
+    job = load_job(ref, cfg)
+    name = ref[len("sample:"):] if ref.startswith("sample:") else path.stem
+    return json.dumps(job.to_dict(), separators=(",", ":")).encode(), name
 
 
 def _wait_homed(client, quiet: bool) -> dict:
@@ -171,7 +176,11 @@ class EmbeddedDaemon:
     """`pneuctl print --sim`: a private pneud on the simulated rig, stopped when the print ends."""
 
     def __init__(self, args, fast: bool):
-        self.dir = Path(tempfile.mkdtemp(prefix="pneu-sim-"))
+        if getattr(args, "sim_dir", None):
+            self.dir = Path(args.sim_dir).resolve()
+            self.dir.mkdir(parents=True, exist_ok=True)
+        else:
+            self.dir = Path(tempfile.mkdtemp(prefix="pneu-sim-"))
         cmd = [sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", "virtual" if fast else "realtime",
                "--runtime-dir", str(self.dir), "--state-dir", str(self.dir / "state")]
         if getattr(args, "config", None):
