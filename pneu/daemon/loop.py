@@ -183,6 +183,21 @@ class RtLoop:
         self.qdd_ref[:] = 0.0
         self.move.active = False
 
+    def adopt_zero(self, zero_counts) -> None:
+        """Take a known encoder zero instead of homing (headless runs on a simulated rig whose zero is known,
+        :mod:`pneu.daemon.headless`): what the end of homing does, without the ease-off and park moves. Sets
+        the zero, reads one sample, marks the loop homed, holds where the pistons are and resets the
+        controller from that sample (bumpless), state READY. Only between ticks of an in-process loop."""
+        self.hal.set_zero(zero_counts)
+        fb = self.hal.read()
+        self._set_homed(True)
+        self.safety.reset()  # positions jump by the new zero: not an encoder jump
+        self._hold_here(fb.pistons_mm)
+        self.ctrl.reset(fb)
+        self.u[:] = self.centre_v
+        self.state = State.READY
+        self._status("state", self.state)
+
     # ------------------------------------------------------------------ commands
     def _command(self, fb) -> None:
         ctl = self.sh.ctl
@@ -487,6 +502,14 @@ class RtLoop:
                 log(f"watchdog detail: woke {late_ns / 1e3:.0f} us late, previous tick computed in "
                     f"{self.row[26]:.0f} us of which hal.read {self.read_ns / 1e3:.0f} us")
 
+    def step_virtual(self) -> None:
+        """One tick on the virtual clock: time advances by exactly one period, no sleep, no lateness
+        (``run`` in virtual mode, and :func:`pneu.daemon.headless.run_headless` stepping in-process)."""
+        self.t_s += self.period_s
+        self.step(self.period_s, 0)
+        self.tick += 1
+        self.sh.status[_ST["elapsed_s"]] = self.t_s
+
     def run(self) -> None:
         sh = self.sh
         st = sh.status
@@ -502,9 +525,7 @@ class RtLoop:
         while not self.stop and not sh.ctl[S.CTL_STOP]:
             if self.virtual:
                 dt_s = self.period_s
-                late_ns = 0
-                self.t_s += dt_s
-                self.step(dt_s, 0)
+                self.step_virtual()
             else:
                 rt.sleep_until_ns(deadline)
                 wake = rt.monotonic_ns()
@@ -521,8 +542,8 @@ class RtLoop:
                     skipped = behind // period_ns + 1
                     st[_ST["missed_ticks"]] += skipped
                     deadline += skipped * period_ns
-            self.tick += 1
-            st[_ST["elapsed_s"]] = self.t_s
+                self.tick += 1
+                st[_ST["elapsed_s"]] = self.t_s
             if self.state is State.SAFE or self.state in LATCHED:
                 self.idle_s += dt_s
                 if self.idle_s >= IDLE_GC_S:  # nothing moves: a collection cannot hurt anyone now
