@@ -19,7 +19,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -27,6 +26,7 @@ from typing import Any
 import numpy as np
 
 from pneu.errors import JobError
+from pneu.fsutil import atomic_write
 
 FORMAT = "pneu-job"
 VERSION = 1
@@ -276,17 +276,5 @@ def load(path: str | os.PathLike, max_points: int | None = None) -> Job:
 
 def save(job: Job, path: str | os.PathLike) -> None:
     """Write atomically: a crash never leaves a half-written job file."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            # dumps, not dump: json.dump streams through the pure-Python encoder, ~5x slower on big jobs
-            fh.write(json.dumps(job.to_dict(), separators=(",", ":")))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    # dumps, not dump: json.dump streams through the pure-Python encoder, ~5x slower on big jobs
+    atomic_write(path, json.dumps(job.to_dict(), separators=(",", ":")))

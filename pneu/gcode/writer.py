@@ -11,11 +11,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
-from pathlib import Path
+
 
 import numpy as np
 
+from pneu.fsutil import atomic_write
 from pneu.job import Job
 
 # E per mm of path: a 0.4 x 0.3 mm bead from 1.75 mm filament (0.12 / 2.405 mm^2). Nominal only: the
@@ -68,16 +68,4 @@ def to_text(job: Job, print_feed_mm_s: float | None = None, travel_feed_mm_s: fl
 
 def export(job: Job, path: str | os.PathLike, **feeds) -> None:
     """Write :func:`to_text` atomically: a crash never leaves half a G-code file."""
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(to_text(job, **feeds))
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, p)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    atomic_write(path, to_text(job, **feeds))

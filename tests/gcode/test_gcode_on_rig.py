@@ -27,7 +27,9 @@ def test_slicer_job_becomes_a_reference(name, cfg, kin):
     # blended corners cut at most corner_tolerance_mm each, so the sampled paths are a little shorter
     printed = traj.path_length_mm(print_only=True)
     assert 0.99 * st["print_length_mm"] < printed <= st["print_length_mm"] + 1e-6
-    whole = traj.path_length_mm()
+    # the job's own samples (layer >= 0): the trajectory also carries inserted moves (approach, warm-up)
+    job_part = traj.layer >= 0
+    whole = float(np.linalg.norm(np.diff(traj.p_mm[job_part], axis=0), axis=1).sum())
     total = st["print_length_mm"] + st["travel_length_mm"]
     # each blended corner deviates <= corner_tolerance_mm from the vertex, which shortens the path by at
     # most a few tolerances per vertex (a 90 deg corner at 0.05 mm deviation cuts ~0.06 mm)
