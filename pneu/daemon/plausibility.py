@@ -17,9 +17,11 @@ for the signature the fault leaves in the signals the loop already has, within a
 - Stuck pressure sensor: the same reading (the same ADC code) for ``daemon.pressure_stuck_ticks`` ticks
   in a row. Sensor noise (0.05-0.1 % FS, PLANT.md 4) moves a live 12-bit reading by several codes per
   tick; fault-free prints never showed more than 5 identical samples in a row.
-- Supply lost: the mean of the six chamber pressures below ``daemon.supply_min_mean_bar``. With the
-  supply present that mean is held near 0.7 of the supply gauge pressure by the valves' flow balance
-  (4.2-4.4 bar gauge measured); without it, every chamber empties towards ambient through the valves.
+- Supply lost: the mean of the six chamber pressures below ``daemon.supply_min_mean_bar``, or falling
+  by more than ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks. With the supply
+  present that mean is held near 0.7 of the supply gauge pressure by the valves' flow balance (4.2-4.4
+  bar gauge measured, never falling more than 0.033 bar in 5 ticks); without it, every chamber empties
+  towards ambient through the valves together (PLANT.md 5, the shared supply line).
 - Valve not responding (stuck spool): a command saturated the same way (``|u - centre| >
   daemon.valve_saturated_v``) for ``daemon.valve_check_ticks`` ticks while the following error grew by
   more than ``daemon.valve_against_mm`` in the direction that command should reduce (u > centre fills
@@ -47,6 +49,9 @@ class Plausibility:
         self.open_bar = float(d.pressure_open_bar)
         self.stuck_ticks = int(d.pressure_stuck_ticks)
         self.supply_min_bar = float(d.supply_min_mean_bar)
+        self.drop_bar = float(d.supply_drop_bar)
+        self.drop_ticks = int(d.supply_drop_ticks)
+        self.mean_hist = np.zeros(self.drop_ticks + 1)
         self.valve_ticks = int(d.valve_check_ticks)
         self.valve_sat_v = float(d.valve_saturated_v)
         self.valve_against_mm = float(d.valve_against_mm)
@@ -92,6 +97,7 @@ class Plausibility:
             self.have_prev = True
             for i in range(3):
                 self.e_hist[:, i] = q_ref_mm[i] - y_mm[i]
+            self.mean_hist[:] = p.mean()
             return 0
         code = 0
         # ---- pressure sensors: open circuit, stuck; supply
@@ -117,6 +123,13 @@ class Plausibility:
         mean = total / 6.0
         if mean < self.supply_min_bar:
             return self._trip(Fault.SUPPLY_LOST, -1, mean, self.supply_min_bar)
+        self.k += 1
+        m = self.drop_ticks + 1
+        self.mean_hist[self.k % m] = mean
+        if self.k > self.drop_ticks:
+            drop = self.mean_hist[(self.k - self.drop_ticks) % m] - mean
+            if drop > self.drop_bar:
+                return self._trip(Fault.SUPPLY_LOST, -1, mean, -drop)  # a negative limit: the drop
         # ---- encoders: frozen while the reference moves
         for i in range(3):
             if counts[i] == self.prev_counts[i]:
@@ -135,7 +148,6 @@ class Plausibility:
             return code
         # ---- valves: saturated command, error growing the wrong way
         n = self.valve_ticks
-        self.k += 1
         slot = self.k % (n + 1)
         old = (self.k - n) % (n + 1)
         for i in range(3):

@@ -27,7 +27,11 @@ from pneu.sim.plant import AUX_STOP
 
 TRUTH_FIELDS = ("n", "t_s", "active", "y_a", "y_b", "y_c", "v_a", "v_b", "v_c",
                 "meas_a", "meas_b", "meas_c", "code_a", "code_b", "code_c", "extruder", "safe_calls",
-                "spool_a", "spool_b", "spool_c", "supply_pa", "stop_n")
+                "spool_a", "spool_b", "spool_c", "supply_pa", "stop_n",
+                # what each pressure sensor would read without noise (bar, its gain and offset applied),
+                # and what it did read (the HAL's value): (axis, chamber) row-major
+                "live_a1", "live_a2", "live_b1", "live_b2", "live_c1", "live_c2",
+                "read_a1", "read_a2", "read_b1", "read_b2", "read_c1", "read_c2")
 TF = {k: i for i, k in enumerate(TRUTH_FIELDS)}
 RING_N = 1 << 18
 HEADER = 8
@@ -105,6 +109,13 @@ class FaultRig(SimHal):
             r[17:20] = x[L.X_S:L.X_S + 3]
             r[20] = x[L.X_PS]
             r[21] = np.abs(self.aux[AUX_STOP:AUX_STOP + 3]).max()
+            p_atm = self.params.scalars[L.SC_PATM]
+            gain, offset = self.params.pressure_gain, self.params.pressure_offset_bar
+            for i in range(3):
+                for j in range(2):
+                    gauge = (x[L.X_LAG + 2 * i + j] - p_atm) * 1e-5
+                    r[22 + 2 * i + j] = gain[i, j] * gauge + offset[i, j]
+                    r[28 + 2 * i + j] = fb.pressures_bar[i, j]
             self._n += 1
             self._ring[0] = self._n
         return fb
