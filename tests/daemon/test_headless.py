@@ -146,3 +146,21 @@ def test_headless_matches_run_virtual(cfg, kin, name, profile, seed):
         for stat in ("max_mm", "rms_mm"):
             assert abs(a[key][stat] - b[key][stat]) < EE_DIFF_BOUND_MM, (key, stat)
     assert abs(a["saturation"]["any_axis_s"] - b["saturation"]["any_axis_s"]) <= 0.002
+
+
+def test_non_finite_reference_trips_the_loop_with_outputs_safe(cfg, kin):
+    """A reference that turns NaN at sample 50 (extruder on from sample 1): the controller's output is not
+    finite, the HAL refuses it, the loop trips in that tick with valves centred and the extruder off."""
+    from pneu.control.trajectory import hold
+    hal = sim.SimHal(cfg, seed=3, start="home")
+    bring_up(hal)
+    traj = hold(hal.read().pistons_mm, 200, cfg, kin)
+    traj.extrude[1:] = True
+    traj.q_mm[50:] = np.nan
+    res = run_headless(traj, hal, cfg, kin)
+    assert [f["kind"] for f in res.faults] == ["hal"]
+    # the loop interpolates between samples k and k+1 (f = 0 at rate 1, but 0 * NaN is NaN): the NaN at
+    # sample 50 reaches the reference in tick 49, which trips and is not a row
+    assert res.ticks == 49 and res.telemetry["extrude"][1:].all()
+    assert np.isfinite(res.telemetry["valve_v"]).all()
+    assert np.array_equal(hal.applied_codes, np.full(3, hal.cal.centre_code)) and not hal.extruder_on
