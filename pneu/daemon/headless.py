@@ -119,6 +119,8 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
     from pneu.control.trajectory import Trajectory, build, move_to
     from pneu.daemon.loop import RtLoop
 
+    if getattr(hal, "clock", "virtual") != "virtual":
+        raise ValueError(f"run_headless steps in virtual time: the HAL's clock is {hal.clock!r}")
     bring_up(hal)
     try:
         fb = hal.read()
