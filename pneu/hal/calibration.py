@@ -56,6 +56,17 @@ class Calibration:
             code = round(v * DAC_CODES / self.dac_full_scale_v)
             out[i] = 0 if code < 0 else (scale_max if code > scale_max else code)
 
+    def kernel_constants(self) -> dict:
+        """The float constants of the per-tick conversions, for compiled code that repeats them operation for
+        operation (pneu.sim.tick): volts_to_dac = clip(rint(clip(v, valve_min_v, valve_max_v) * dac_codes /
+        dac_full_scale_v), 0, dac_codes - 1); dac_to_volts = code * dac_v_per_code; adc_to_bar =
+        (code * adc_v_per_code) * bar_per_v; counts_to_mm = float(counts - zero) * mm_per_count_signed."""
+        return {"valve_min_v": float(self.valve_min_v), "valve_max_v": float(self.valve_max_v),
+                "dac_codes": float(DAC_CODES), "dac_full_scale_v": float(self.dac_full_scale_v),
+                "dac_v_per_code": self.dac_full_scale_v / DAC_CODES,
+                "adc_v_per_code": self.adc_full_scale_v / ADC_CODES, "bar_per_v": float(self.bar_per_v),
+                "mm_per_count_signed": self.count_sign * self.mm_per_count}
+
     # --- pressure inputs (PCI-1710UL, 12 bit, 0-10 V, SDE1 0-10 bar gauge)
     def adc_to_volts(self, code):
         return np.asarray(code, dtype=float) * (self.adc_full_scale_v / ADC_CODES)
