@@ -40,6 +40,10 @@ class HalState(enum.Enum):
     CLOSED = "closed"
 
 
+_READABLE = (HalState.INACTIVE, HalState.CONFIGURED, HalState.ACTIVE)
+_ACTIVE = HalState.ACTIVE
+
+
 class HalFault(RuntimeError):
     """The hardware (or simulated hardware) cannot deliver a trustworthy sample or output."""
 
@@ -155,13 +159,25 @@ class Hal(ABC):
         self.close()
 
     # ------------------------------------------------------------------ per tick
+    # read() and write() run once per control tick, so they spell out _require and _guard inline (the same
+    # checks and the same HalFault -> fail() -> ERROR path, without two extra calls and an argument tuple)
     def read(self) -> Feedback:
-        self._require(HalState.INACTIVE, HalState.CONFIGURED, HalState.ACTIVE)
-        return self._guard(self._do_read)
+        if self.state not in _READABLE:
+            self._require(*_READABLE)
+        try:
+            return self._do_read()
+        except HalFault as exc:
+            self.fail(str(exc))
+            raise
 
     def write(self, valve_v, extruder_on: bool) -> None:
-        self._require(HalState.ACTIVE)
-        self._guard(self._do_write, valve_v, bool(extruder_on))
+        if self.state is not _ACTIVE:
+            self._require(_ACTIVE)
+        try:
+            self._do_write(valve_v, bool(extruder_on))
+        except HalFault as exc:
+            self.fail(str(exc))
+            raise
 
     def safe(self) -> None:
         if self.state in (HalState.UNCONFIGURED, HalState.CLOSED):
