@@ -1,8 +1,10 @@
 """SimHal: the simulated rig behind the HAL contract (pneu.hal.base), at channel level.
 
 It keeps the raw quantities the cards do -- 12-bit DAC codes for the valves, 12-bit ADC codes for the
-six pressure sensors, 32-bit wrapping encoder counters at 1 um -- and converts them through
-pneu.hal.calibration.Calibration exactly as the PCI backend does. See docs/hal.md.
+six pressure sensors, 32-bit wrapping encoder counters at 1 um -- and converts them with the arithmetic and
+the constants of pneu.hal.calibration.Calibration (Calibration.kernel_constants(), compiled into the
+per-tick kernels of pneu.sim.tick and tested bit-equal to Calibration's functions), as the PCI backend
+does. See docs/hal.md.
 
 Timing:
 - clock="virtual": write() advances the plant by exactly one control period (cfg.control.period_s) in
@@ -13,6 +15,12 @@ Timing:
 - clock="realtime": read() first integrates the plant up to time.monotonic(); write() only latches the
   code, which acts from the moment of the write until the next one.
 safe() acts at once in both modes: centre codes, extruder off, and no delayed command left in a line delay.
+
+Per-tick cost: read() and write() are one numba call each (pneu.sim.tick) on three packed blocks
+(pneu.sim.layout FW_/KC_/IW_); x, aux, the card registers, the Feedback arrays and zero_counts are views
+into them, so tests and tools that read or poke those arrays in place see what the kernels see. Faults keep
+their Python hooks (registers are latched, faults applied, then converted). A plant state that is no longer
+finite after a tick is a HalFault.
 """
 
 from __future__ import annotations
@@ -28,16 +36,26 @@ from pneu.kinematics import DeltaKinematics, Unreachable
 from pneu.errors import ConfigError
 from pneu.sim import layout as L
 from pneu.sim import faults as F
-from pneu.sim.multibody import Scratch, mass_matrix
+from pneu.sim import tick as T
+from pneu.sim.multibody import mass_matrix
 from pneu.sim.params import SimParams
-from pneu.sim.plant import AUX_FRIC, AUX_NORMAL, AUX_STOP, N_AUX, advance, chamber_pressures, constraint_residual_m
-from pneu.sim.sensors import sample_sensors
+from pneu.sim.plant import AUX_FRIC, AUX_NORMAL, AUX_STOP, N_AUX, chamber_pressures, constraint_residual_m
 
 HOME_PLATFORM_MM = (0.0, 0.0, -250.0)  # start="home": the platform centre, pistons by inverse kinematics
 MAX_SUBSTEP_S = 1e-4                   # PLANT.md 5: inner plant step <= 0.1 ms
 START_PRESSURE_PA = 4.5e5              # mean chamber pressure at start (about the leak equilibrium)
 _NOISE_BLOCK = 4096                    # ticks of pressure noise drawn at once (no per-tick allocation)
 _MAX_CATCHUP_S = 1.0                   # realtime: never integrate more than this in one read()
+_DIVERGED = "sim: plant state is no longer finite (diverged)"
+
+# the per-tick kernels and their mode words, bound at module level (no attribute lookups per tick)
+_write_tick = T.write_tick
+_read_tick = T.read_tick
+_isfinite = math.isfinite
+_W_TICK = T.W_CODES | T.W_ADVANCE | T.W_LATCH
+_W_STALLED = T.W_CODES | T.W_ADVANCE    # the stalled update is converted but never reaches the DAC
+_W_LATCH_NEW = T.W_CODES | T.W_LATCH
+_R_BOTH = T.R_SAMPLE | T.R_CONVERT
 
 
 class SimHal(Hal):
@@ -67,52 +85,99 @@ class SimHal(Hal):
         self.period_s = float(cfg.control.period_s)
         self.n_sub = max(1, int(math.ceil(self.period_s / MAX_SUBSTEP_S - 1e-9)))
         self.substep_s = self.period_s / self.n_sub
+        # ---- the three packed blocks the per-tick kernels work on (pneu.sim.layout FW_/KC_/IW_, pneu.sim.tick);
+        # every named array below is a view into one of them
+        delay_ticks = int(round(self.params.line_delay_s / self.period_s))
+        delay_rows = delay_ticks + 1 if delay_ticks else 0
+        self._fw = fw = np.zeros(L.FW_N)
+        self._kc = kc = np.zeros(L.KC_N)
+        self._iw = iw = np.zeros(L.IW_N + 3 * delay_rows, dtype=np.int64)
         # geometry in m; the plant recomputes nothing from the controller side
-        self.ga = np.ascontiguousarray(self.kin.a * 1e-3)
-        self.gb = np.ascontiguousarray(self.kin.b * 1e-3)
-        self.gu = np.ascontiguousarray(self.kin.d0)
+        self.ga = kc[L.KC_GA:L.KC_GA + 9].reshape(3, 3)
+        self.gb = kc[L.KC_GB:L.KC_GB + 9].reshape(3, 3)
+        self.gu = kc[L.KC_GU:L.KC_GU + 9].reshape(3, 3)
+        self.ga[:] = self.kin.a * 1e-3
+        self.gb[:] = self.kin.b * 1e-3
+        self.gu[:] = self.kin.d0
         ax, sc = self.params.axis, self.params.scalars
         self.mass = mass_matrix(ax[L.AX_MS], sc[L.SC_MP], sc[L.SC_MR], self.gu)
-        self.minv = np.ascontiguousarray(np.linalg.inv(self.mass))
+        self.minv = kc[L.KC_MINV:L.KC_MINV + 36].reshape(6, 6)
+        self.minv[:] = np.linalg.inv(self.mass)
         self.valve_sign = 1.0 if cfg.valves.positive_v_fills_chamber == "a" else -1.0
         self.count_sign = int(self.cal.count_sign)
         self._rng = np.random.default_rng([self.seed, 0xE7C0])
         # ---- preallocated per-tick buffers
-        self.x = np.zeros(L.NX)
-        self.aux = np.zeros(N_AUX)
-        self._scratch = (np.zeros(L.NX), np.zeros(L.NX), np.zeros(L.NX), np.zeros(6), np.zeros(6), np.zeros(3),
-                         *Scratch().arrays())
-        self._forced_s = np.full(3, np.nan)
-        self._flags = np.array([0.0, 1.0])  # [valve_sign, supply_ok], read by the kernel
+        self.x = fw[L.FW_X:L.FW_X + L.NX]
+        self.aux = fw[L.FW_AUX:L.FW_AUX + N_AUX]
+        self._forced_s = fw[L.FW_FORCED:L.FW_FORCED + 3]
+        self._forced_s[:] = np.nan
+        self._flags = fw[L.FW_FLAGS:L.FW_FLAGS + 2]  # [valve_sign, supply_ok], read by the kernel
+        self._flags[:] = (0.0, 1.0)
+        self._vin = fw[L.FW_VIN:L.FW_VIN + 3]
         # the PCI-1720U's output registers: the last code written; in virtual time it starts acting at the
         # next tick boundary (one sample of ZOH delay, see the module doc)
-        self.applied_codes = np.full(3, self.cal.centre_code, dtype=np.int64)
-        self._new_codes = self.applied_codes.copy()
+        self.applied_codes = iw[L.IW_APPLIED:L.IW_APPLIED + 3]
+        self.applied_codes[:] = self.cal.centre_code
+        self._new_codes = iw[L.IW_NEW:L.IW_NEW + 3]
+        self._new_codes[:] = self.applied_codes
         self._v_per_code = float(self.cal.dac_to_volts(1))
-        delay_ticks = int(round(self.params.line_delay_s / self.period_s))
-        self._delay = np.full((delay_ticks + 1, 3), self.cal.centre_code, dtype=np.int64) if delay_ticks else None
-        self._delay_i = 0
-        self._u_v = self.cal.dac_to_volts(self.applied_codes)
+        iw[L.IW_DELAY_ROWS] = delay_rows
+        self._delay = iw[L.IW_DELAY:L.IW_DELAY + 3 * delay_rows].reshape(delay_rows, 3) if delay_rows else None
+        if self._delay is not None:
+            self._delay[:] = self.cal.centre_code
+        self._u_v = fw[L.FW_UV:L.FW_UV + 3]
+        self._u_v[:] = self.cal.dac_to_volts(self.applied_codes)
         self.extruder_on = False
-        self.adc_codes = np.zeros((3, 2), dtype=np.int64)
-        self.counter_raw = np.zeros(3, dtype=np.int64)
-        self._ext = [0, 0, 0]
+        self.adc_codes = iw[L.IW_ADC:L.IW_ADC + 6].reshape(3, 2)
+        self.counter_raw = iw[L.IW_RAW:L.IW_RAW + 3]
+        self._ext = iw[L.IW_EXT:L.IW_EXT + 3]
         self._noise = np.zeros((_NOISE_BLOCK, 3, 2))
         self._noise_i = _NOISE_BLOCK
         self._bar_per_v = float(self.cal.bar_per_v)
         self._codes_per_v = 4096.0 / self.cal.adc_full_scale_v
         self._t0_wall = 0.0
         # encoders: incremental, so the counter starts anywhere (unknown zero until homing)
-        self.enc_offset = self._rng.integers(0, COUNTER_MODULUS, size=3, dtype=np.int64)
+        self.enc_offset = iw[L.IW_ENC:L.IW_ENC + 3]
+        self.enc_offset[:] = self._rng.integers(0, COUNTER_MODULUS, size=3, dtype=np.int64)
+        iw[L.IW_SIGN] = self.count_sign
         self._flags[0] = self.valve_sign
         self._init_state()
-        # the kernel's arguments, bound once (no per-tick tuple building beyond the call itself)
-        self._head = (self.x, self._u_v, self._forced_s, self._flags, self.ga, self.gb, self.gu, self.minv,
-                      self.params.axis, self.params.scalars)
-        self._tail = (self.substep_s, self.aux) + self._scratch
+        # sensor errors and calibration constants for the kernels (fixed from here on)
+        kc[L.KC_OFFSET:L.KC_OFFSET + 6] = self.params.pressure_offset_bar.ravel()
+        kc[L.KC_GAIN:L.KC_GAIN + 6] = self.params.pressure_gain.ravel()
+        kc[L.KC_H] = self.substep_s
+        kc[L.KC_BAR_PER_V] = self._bar_per_v
+        kc[L.KC_ADC_CODES_PER_V] = self._codes_per_v
+        k = self.cal.kernel_constants()
+        kc[L.KC_ADC_V_PER_CODE] = k["adc_v_per_code"]
+        kc[L.KC_CAL_BAR_PER_V] = k["bar_per_v"]
+        kc[L.KC_MM_PER_COUNT] = k["mm_per_count_signed"]
+        kc[L.KC_VALVE_MIN_V] = k["valve_min_v"]
+        kc[L.KC_VALVE_MAX_V] = k["valve_max_v"]
+        kc[L.KC_DAC_CODES] = k["dac_codes"]
+        kc[L.KC_DAC_FULL_SCALE_V] = k["dac_full_scale_v"]
+        kc[L.KC_DAC_V_PER_CODE] = k["dac_v_per_code"]
+        # the Feedback arrays and the homing zero live in the blocks too, so read() converts straight into them
+        fb = self.feedback
+        fb.counts = iw[L.IW_COUNTS:L.IW_COUNTS + 3]
+        fb.pistons_mm = fw[L.FW_PIST:L.FW_PIST + 3]
+        fb.pressures_bar = fw[L.FW_PRESS:L.FW_PRESS + 6].reshape(3, 2)
+        self.zero_counts = iw[L.IW_ZERO:L.IW_ZERO + 3]
+        # the kernels' arguments, bound once
+        self._wargs = (fw, kc, ax, self.params.scalars, iw)
+        self._rargs = (fw, kc, ax, self.params.scalars, iw, self._noise)
+        self._realtime = clock == "realtime"
+        self._platform_m = self.x[L.X_P:L.X_P + 3]
         self.faults: list[F.Fault] = [F.parse(f) for f in (faults or [])]
         self._stall_pending_s = 0.0
-        self._substeps_done = 0
+
+    @property
+    def _substeps_done(self) -> int:
+        return int(self._iw[L.IW_SUBSTEPS])
+
+    @property
+    def _delay_i(self) -> int:
+        return int(self._iw[L.IW_DELAY_I])
 
     # ------------------------------------------------------------------ initial state
     def _init_state(self):
@@ -181,20 +246,25 @@ class SimHal(Hal):
             self._t0_wall = time.monotonic() - self.x[L.X_T]
 
     def _do_read(self):
-        if self.faults:
+        faults = self.faults
+        if faults:
             self._update_faults()
-        if self.clock == "realtime":
+        if self._realtime:
             self._catch_up()
-            if self.faults:
+            if faults:
                 self._update_faults()
-        self._sample_registers()
-        cal, fb = self.cal, self.feedback
-        for i in range(3):
-            self._ext[i] = cal.unwrap_counts(self._ext[i], int(self.counter_raw[i]))
-            fb.counts[i] = self._ext[i]
-        cal.counts_to_mm_into(fb.counts, self.zero_counts, fb.pistons_mm)
-        cal.adc_to_bar_into(self.adc_codes, fb.pressures_bar)
-        fb.t_s = self.x[L.X_T] if self.clock == "virtual" else self._t0_wall + self.x[L.X_T]
+        i = self._noise_i
+        if i >= _NOISE_BLOCK:
+            i = self._draw_noise()
+        self._noise_i = i + 1
+        if faults:  # sensor faults act on the registers, between latching them and converting them
+            _read_tick(*self._rargs, i, T.R_SAMPLE)
+            self._apply_sensor_faults()
+            _read_tick(*self._rargs, i, T.R_CONVERT)
+        else:
+            _read_tick(*self._rargs, i, _R_BOTH)
+        fb = self.feedback
+        fb.t_s = self._t0_wall + self.x[L.X_T] if self._realtime else self.x[L.X_T]
         fb.seq += 1
         fb.digital_in = 0
         return fb
@@ -202,35 +272,36 @@ class SimHal(Hal):
     def _do_write(self, valve_v, extruder_on):
         try:
             u0, u1, u2 = valve_v
-            finite = math.isfinite(u0) and math.isfinite(u1) and math.isfinite(u2)
+            finite = _isfinite(u0) and _isfinite(u1) and _isfinite(u2)
         except (TypeError, ValueError):
             finite = False
         if not finite:
             raise HalFault(f"sim: valve command must be 3 finite voltages, got {valve_v!r}")
-        codes = self._new_codes
-        self.cal.volts_to_dac_into(valve_v, codes)
-        if self.clock == "realtime":
-            self._latch(codes, extruder_on)
+        vin = self._vin
+        vin[0] = u0
+        vin[1] = u1
+        vin[2] = u2
+        if self._realtime:  # the code acts from now until the next write; read() integrates
+            _write_tick(*self._wargs, 0, _W_LATCH_NEW)
+            self.extruder_on = extruder_on
             return
         if self.faults:
             self._update_faults()
         if self._stall_pending_s > 0.0:  # a stalled tick: this update never reaches the DAC
             stall, self._stall_pending_s = self._stall_pending_s, 0.0
-            self._step(self.n_sub * max(1, int(round(stall / self.period_s))))
-            return
-        self._step(self.n_sub)  # this period runs on the previously latched code (ZOH, one sample late)
-        self._latch(codes, extruder_on)
+            status = _write_tick(*self._wargs, self.n_sub * max(1, int(round(stall / self.period_s))), _W_STALLED)
+        else:
+            # this period runs on the previously latched code (ZOH, one sample late), then the new one latches
+            status = _write_tick(*self._wargs, self.n_sub, _W_TICK)
+            self.extruder_on = extruder_on
+        if status:
+            raise HalFault(_DIVERGED)
 
     def _latch(self, codes, extruder_on):
-        self.applied_codes[:] = codes
+        """The DAC takes ``codes`` (the chambers see them at once, or after the line delay)."""
+        self._new_codes[:] = codes
+        _write_tick(*self._wargs, 0, T.W_LATCH)
         self.extruder_on = extruder_on
-        seen = self.applied_codes
-        if self._delay is not None:  # line delay: the chambers see the command of delay_ticks writes ago
-            self._delay[self._delay_i] = codes
-            self._delay_i = (self._delay_i + 1) % len(self._delay)
-            seen = self._delay[self._delay_i]
-        # the DAC's output voltage: code * full scale / 4096, i.e. Calibration.dac_to_volts without allocating
-        np.multiply(seen, self._v_per_code, out=self._u_v)
 
     def _do_safe(self):
         if self._delay is not None:  # safe() is not delayed (see docs/hal.md, "hard" profile)
@@ -238,17 +309,17 @@ class SimHal(Hal):
         self._latch(self.cal.centre_code, False)
 
     def _warm_kernels(self):
-        """Compile (or load from numba's cache) the plant kernel now, on a copy of the state, so the first
-        control tick is not late by the ~0.5 s cache load (or a compile)."""
-        scratch = tuple(a.copy() for a in self._scratch)
-        advance(self.x.copy(), *self._head[1:], 0, self.substep_s, self.aux.copy(), *scratch)
+        """Compile (or load from numba's cache) the per-tick kernels now, on copies of the blocks, so the
+        first control tick is not late by the ~0.5 s cache load (or a compile)."""
+        fw, iw = self._fw.copy(), self._iw.copy()
+        args = (fw, self._kc, self.params.axis, self.params.scalars, iw)
+        _write_tick(*args, 0, _W_TICK)
+        _read_tick(*args, self._noise.copy(), 0, _R_BOTH)
 
     # ------------------------------------------------------------------ plant stepping
-    def _step(self, n_sub: int):
-        advance(*self._head, n_sub, *self._tail)
-        # time from a sub-step count, not from summing h: t_s stays an exact multiple of the step
-        self._substeps_done += n_sub
-        self.x[L.X_T] = self._substeps_done * self.substep_s
+    def _step(self, n_sub: int) -> int:
+        """n_sub plant sub-steps on the latched voltages; nonzero when the state is no longer finite."""
+        return _write_tick(*self._wargs, n_sub, T.W_ADVANCE)
 
     def _catch_up(self):
         stall = self._stall_pending_s
@@ -260,8 +331,8 @@ class SimHal(Hal):
             self._t0_wall += behind - _MAX_CATCHUP_S
             behind = _MAX_CATCHUP_S
         n = int(behind / self.substep_s)
-        if n > 0:
-            self._step(n)
+        if n > 0 and self._step(n):
+            raise HalFault(_DIVERGED)
 
     def advance(self, n_ticks: int = 1) -> None:
         """Virtual clock: let n_ticks control periods pass with the outputs as they are (any open state)."""
@@ -269,7 +340,9 @@ class SimHal(Hal):
             raise RuntimeError("advance() is for the virtual clock; the realtime clock follows the wall")
         if self.faults:
             self._update_faults()
-        self._step(self.n_sub * int(n_ticks))
+        if self._step(self.n_sub * int(n_ticks)):
+            self.fail(_DIVERGED)
+            raise HalFault(_DIVERGED)
 
     def now_s(self) -> float:
         """Plant time (s) in virtual mode; the monotonic clock's time in realtime mode."""
@@ -279,16 +352,18 @@ class SimHal(Hal):
         y_um = (self.x[L.X_Q:L.X_Q + 3] - self.params.scalars[L.SC_ORIGIN]) * 1e6 * self.params.axis[L.AX_ENC]
         return np.floor(y_um + 0.5).astype(np.int64)
 
+    def _draw_noise(self) -> int:
+        """Refill the block of pressure noise (standard normal draws scaled to bar); returns row 0."""
+        self._rng.standard_normal(out=self._noise)
+        self._noise *= self.params.pressure_noise_bar
+        return 0
+
     def _sample_registers(self):
         i = self._noise_i
         if i >= _NOISE_BLOCK:
-            self._rng.standard_normal(out=self._noise)
-            self._noise *= self.params.pressure_noise_bar
-            i = 0
+            i = self._draw_noise()
         self._noise_i = i + 1
-        sample_sensors(self.x, self.params.axis, self.params.scalars, self.enc_offset, self.count_sign,
-                       self._noise[i], self.params.pressure_offset_bar, self.params.pressure_gain,
-                       self._bar_per_v, self._codes_per_v, self.adc_codes, self.counter_raw)
+        _read_tick(*self._rargs, i, T.R_SAMPLE)
         if self.faults:
             self._apply_sensor_faults()
 
@@ -346,6 +421,11 @@ class SimHal(Hal):
     def platform_mm(self) -> np.ndarray:
         """True platform centre (mm), a cheap per-tick accessor (allocates one (3,) array)."""
         return self.x[L.X_P:L.X_P + 3] * 1e3
+
+    def platform_mm_into(self, out) -> None:
+        """platform_mm() into a float (3,) array (e.g. a row of a preallocated log), without allocating:
+        the same product as truth()["platform_mm"], bit for bit, at ~1 us instead of truth()'s ~15 us."""
+        np.multiply(self._platform_m, 1e3, out=out)
 
     def energy_j(self) -> dict:
         """Kinetic, gravitational and gas internal energy (J) of the whole plant, for conservation checks:

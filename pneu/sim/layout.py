@@ -74,3 +74,64 @@ SC_RIPWL = 22    # friction ripple wavelength (m)
 SC_BAUM = 23     # Baumgarte natural frequency (rad/s) of the constraint stabilisation
 SC_FRICTION = 24 # 1 = friction on, 0 = off (physics tests)
 NSC = 25
+
+# ---------------------------------------------------------------- SimHal's packed per-tick buffers
+# numba charges ~65 ns per array argument of a call from Python, so SimHal keeps everything one tick touches
+# in three flat blocks (its named arrays -- x, aux, adc_codes, counter_raw, the Feedback arrays -- are views
+# into them) and the per-tick kernels (pneu.sim.tick) take slices of the blocks inside.
+# float work block fw (FW_N,): plant state and everything the kernels write
+FW_X = 0                    # the plant state x (NX)
+FW_AUX = FW_X + NX          # the plant's auxiliary outputs (N_AUX_SLOTS)
+N_AUX_SLOTS = 20            # = pneu.sim.plant.N_AUX
+FW_UV = FW_AUX + N_AUX_SLOTS  # (3,) DAC output voltages the chambers see (after any line delay)
+FW_FORCED = FW_UV + 3       # (3,) spool positions forced by a fault (NaN = free)
+FW_FLAGS = FW_FORCED + 3    # (2,) [valve_sign, supply_ok]
+FW_VIN = FW_FLAGS + 2       # (3,) the valve voltages of the write() being processed
+FW_K1 = FW_VIN + 3          # (NX,) Heun stage 1
+FW_K2 = FW_K1 + NX          # (NX,) Heun stage 2
+FW_XT = FW_K2 + NX          # (NX,) Heun predictor
+FW_GEN = FW_XT + NX         # (6,) generalised forces
+FW_ACC = FW_GEN + 6         # (6,) accelerations
+FW_LAM = FW_ACC + 6         # (3,) Lagrange multipliers
+FW_S = FW_LAM + 3           # (3, 3) rod vectors (multibody scratch)
+FW_PHIY = FW_S + 9          # (3, 6) constraint Jacobian
+FW_W = FW_PHIY + 18         # (6, 3) M^-1 Phi_y^T
+FW_A3 = FW_W + 18           # (3, 3) Schur complement
+FW_VEC = FW_A3 + 9          # (16,) multibody vectors
+FW_PIST = FW_VEC + 16       # (3,) Feedback.pistons_mm
+FW_PRESS = FW_PIST + 3      # (3, 2) Feedback.pressures_bar
+FW_N = FW_PRESS + 6
+# constant block kc (KC_N,): geometry, sensor errors and the calibration constants, fixed after construction
+KC_GA = 0                   # (3, 3) guide top points A_i (m)
+KC_GB = 9                   # (3, 3) platform joint offsets b_i (m)
+KC_GU = 18                  # (3, 3) guide unit vectors u_i
+KC_MINV = 27                # (6, 6) inverse mass matrix
+KC_OFFSET = 63              # (3, 2) pressure-sensor offsets (bar)
+KC_GAIN = 69                # (3, 2) pressure-sensor gains
+KC_H = 75                   # plant sub-step (s)
+KC_BAR_PER_V = 76           # sensor bar per volt (sensor side, as drawn)
+KC_ADC_CODES_PER_V = 77     # ADC codes per volt (4096 / full scale)
+KC_ADC_V_PER_CODE = 78      # Calibration: ADC volts per code
+KC_CAL_BAR_PER_V = 79       # Calibration: bar per volt
+KC_MM_PER_COUNT = 80        # Calibration: count_sign * mm per count
+KC_VALVE_MIN_V = 81         # Calibration: valve range
+KC_VALVE_MAX_V = 82
+KC_DAC_CODES = 83           # 4096.0
+KC_DAC_FULL_SCALE_V = 84    # 10.0
+KC_DAC_V_PER_CODE = 85      # DAC volts per code
+KC_N = 86
+# int64 block iw (IW_N + 3 * delay rows,): the card registers, counters and bookkeeping
+IW_APPLIED = 0              # (3,) PCI-1720U output codes (the last latched write)
+IW_NEW = 3                  # (3,) codes of the write() being processed
+IW_ADC = 6                  # (3, 2) PCI-1710UL codes
+IW_RAW = 12                 # (3,) 32-bit counter registers
+IW_EXT = 15                 # (3,) extended counts (unwrap state)
+IW_ENC = 18                 # (3,) encoder counter start offsets
+IW_COUNTS = 21              # (3,) Feedback.counts
+IW_ZERO = 24                # (3,) Hal.zero_counts (homing)
+IW_SIGN = 27                # encoder count sign (+1: counts grow downward)
+IW_DELAY_I = 28             # line-delay ring index
+IW_SUBSTEPS = 29            # plant sub-steps done (t = substeps * h, exact multiple of the step)
+IW_DELAY_ROWS = 30          # rows of the line-delay ring (0 = no line delay)
+IW_DELAY = 31               # (rows, 3) line-delay ring of codes
+IW_N = 31

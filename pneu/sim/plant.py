@@ -38,7 +38,7 @@ AUX_FC = 13      # 13..15 Coulomb level of the last evaluation (N)
 AUX_FS = 16      # 16..18 breakaway level of the last evaluation (N)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam, s, phi_y, w, a3,
                 vec, dx, aux):
     """dx/dt of the full state; also fills aux (rod multipliers, normal loads, friction, stop forces).
@@ -172,7 +172,7 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
     dx[L.X_T] = 1.0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
             k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec):
     """Advance the state x in place by n_sub sub-steps of h seconds. k1, k2, xt: (NX,) scratch;
