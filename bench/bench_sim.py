@@ -1,16 +1,20 @@
 #!/usr/bin/env python3
 """Simulated-rig speed without a controller (issue 4 target: >= 50x real time, a 70 s print < 1.5 s).
 
-Three numbers, each the median of several runs of 10 s of plant time with moving valve commands:
-- plant: the numba sub-step kernel alone, one call per 1 ms tick (10 sub-steps of 0.1 ms each);
+Numbers, each the median of several runs of 10 s of plant time with moving valve commands:
+- plant: the plant kernel alone, one call per 1 ms tick (10 sub-steps of 0.1 ms each), no sensors or DAC;
 - hal:   the whole per-tick path a control loop pays, SimHal.read() + SimHal.write() (calibration included);
+- hal+truth: read() + write() + the true platform position per tick, once through platform_mm_into()
+  (the allocation-free accessor for logs) and once through truth()["platform_mm"] (the full ground truth);
 - first call: time of the first kernel call in this process (JIT compile, or loading numba's disk cache).
-Wall-clock medians on a shared 2-core machine; CPU time is printed alongside because other jobs share it.
+Wall-clock medians on a shared 2-core machine; CPU time (time.process_time) is printed alongside because
+other jobs share the cores, and the load average is printed with them.
 """
 
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import sys
 import time
@@ -21,6 +25,7 @@ from pneu import config
 from pneu.sim.backend import SimHal
 
 TICKS = 10_000           # 10 s of plant time per run
+TRUTH_TICKS = 2_000      # truth() is slow; 2 s of plant time is enough for its median
 PRINT_S = 70.0           # the reference job length of the target
 
 
@@ -28,6 +33,12 @@ def _commands(n):
     t = np.arange(n) * 1e-3
     phase = np.array([0.0, 2.1, 4.2])
     return 5.0 + 0.8 * np.sin(2 * np.pi * 0.7 * t[:, None] + phase)
+
+
+def _timed(fn, n):
+    w0, c0 = time.perf_counter(), time.process_time()
+    fn(n)
+    return (time.perf_counter() - w0) / n * 1e6, (time.process_time() - c0) / n * 1e6
 
 
 def main(repeats: int = 5) -> dict:
@@ -40,38 +51,63 @@ def main(repeats: int = 5) -> dict:
     first_call_s = time.perf_counter() - t0
     hal.read()
     u = _commands(TICKS)
-    plant_wall, plant_cpu, hal_wall, hal_cpu = [], [], [], []
+    u_v, step, n_sub, read, write = hal._u_v, hal._step, hal.n_sub, hal.read, hal.write
+    log = np.zeros((TICKS, 3))
+
+    def plant(n):
+        for k in range(n):
+            u_v[:] = u[k]           # command straight into the plant's DAC voltage buffer
+            step(n_sub)
+
+    def hal_path(n):
+        for k in range(n):
+            read()
+            write(u[k], False)
+
+    def hal_platform_into(n):
+        into = hal.platform_mm_into
+        for k in range(n):
+            read()
+            write(u[k], False)
+            into(log[k])
+
+    def hal_truth(n):
+        truth = hal.truth
+        for k in range(n):
+            read()
+            write(u[k], False)
+            log[k] = truth()["platform_mm"]
+
+    cases = (("plant", plant, TICKS), ("hal", hal_path, TICKS), ("hal+platform_mm_into", hal_platform_into, TICKS),
+             ("hal+truth()", hal_truth, TRUTH_TICKS))
+    times = {name: ([], []) for name, _, _ in cases}
+    load = []
     for _ in range(repeats):
-        w0, c0 = time.perf_counter(), time.process_time()
-        for k in range(TICKS):
-            hal._u_v[:] = u[k]      # command straight into the plant's DAC voltage buffer
-            hal._step(hal.n_sub)
-        plant_wall.append(time.perf_counter() - w0)
-        plant_cpu.append(time.process_time() - c0)
-        w0, c0 = time.perf_counter(), time.process_time()
-        for k in range(TICKS):
-            hal.read()
-            hal.write(u[k], False)
-        hal_wall.append(time.perf_counter() - w0)
-        hal_cpu.append(time.process_time() - c0)
+        load.append(os.getloadavg()[0])
+        for name, fn, n in cases:
+            wall, cpu = _timed(fn, n)
+            times[name][0].append(wall)
+            times[name][1].append(cpu)
     residual = hal.truth()["constraint_residual_m"]
     res = {}
-    for name, wall, cpu in (("plant", plant_wall, plant_cpu), ("hal", hal_wall, hal_cpu)):
-        per_tick_us = statistics.median(wall) / TICKS * 1e6
-        cpu_us = statistics.median(cpu) / TICKS * 1e6
+    for name, (wall, cpu) in times.items():
+        per_tick_us = statistics.median(wall)
+        cpu_us = statistics.median(cpu)
         res[name] = {"us_per_tick": per_tick_us, "cpu_us_per_tick": cpu_us,
                      "x_real_time": 1e3 / per_tick_us, "x_real_time_cpu": 1e3 / cpu_us,
                      "print_70s_s": per_tick_us * 1e-6 * PRINT_S * 1e3}
     res["first_call_s"] = first_call_s
     res["substeps_per_tick"] = hal.n_sub
     res["constraint_residual_m"] = residual
-    for name in ("plant", "hal"):
+    res["load_average_1min"] = load
+    for name in times:
         r = res[name]
-        print(f"sim {name:5s}: {r['us_per_tick']:6.1f} us/tick wall ({r['cpu_us_per_tick']:5.1f} cpu)  "
+        print(f"sim {name:21s}: {r['us_per_tick']:6.1f} us/tick wall ({r['cpu_us_per_tick']:5.1f} cpu)  "
               f"{r['x_real_time']:5.1f}x real time wall ({r['x_real_time_cpu']:5.1f}x cpu)  "
               f"70 s print in {r['print_70s_s']:.2f} s wall  (median of {repeats})")
     print(f"sim: {hal.n_sub} sub-steps per 1 ms tick; first kernel call {first_call_s:.2f} s (compile or cache load); "
-          f"constraint residual {residual:.1e} m")
+          f"constraint residual {residual:.1e} m; 1-min load average during the runs "
+          f"{min(load):.2f}-{max(load):.2f} on {os.cpu_count()} cores")
     hal.close()
     return res
 
