@@ -75,12 +75,12 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   inner_kp_v_per_bar: 6.0       # Eq. 5.2, K_p,in: valve volts per bar of pressure-difference error
   inner_ki_v_per_bar_s: 60.0    # Eq. 5.2, K_i,in
   inner_kb_per_s: 50.0          # Eq. 5.2, K_b,in: back-calculation gain (Fig. 5.2)
-  outer_kp_per_s2: 7000.0       # Eq. 5.6, K_P (both schemes)
-  outer_kd_per_s: 80.0          # Eq. 5.6, K_D (both schemes)
+  outer_kp_per_s2: 8000.0       # Eq. 5.6, K_P (both schemes)
+  outer_kd_per_s: 85.0          # Eq. 5.6, K_D (both schemes)
   outer_ki_per_s3: 10000.0      # best scheme: integral of the joint error added to u_q (0 = off)
   outer_integral_limit_mm_s2: 10000.0  # clamp of that integral's contribution to u_q
   derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference
-  best_derivative_filter_hz: 250.0  # best scheme: the same filter, and the one on dDeltaP_ref/dt
+  best_derivative_filter_hz: 350.0  # best scheme: the same filter, and the one on dDeltaP_ref/dt
   observer_hz: 20.0             # options observer/eso (measured, not in best): observer bandwidth
   pressure_loop_hz: 20.0        # best scheme: bandwidth of the pressure-difference loop (model-inverted valve)
   pressure_loop_ki_per_s2: 0.0  # best scheme: integral gain of that loop, (bar/s) per (bar s)
@@ -90,7 +90,7 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   friction_breakaway_ratio: 1.2     #   F_S / F_C in the feed-forward (measured best; the plant's nominal is 1.45)
   friction_stribeck_speed_mm_s: 15.0
   friction_viscous_n_s_per_m: 60.0
-  friction_lead_s: 0.0          #   friction direction from q_d'(t + lead); 0 = q_d' (a lead measured worse)
+  friction_lead_s: 0.013        #   friction direction from q_d'(t + lead), 2nd-order Taylor (the pressure difference needs ~this long to swing)
   friction_adapt_gain_per_mm_s: 4.0  # best scheme: adaptation rate of the Coulomb scale (1/(mm s))
   friction_adapt_lambda_per_s: 20.0  # sliding variable s = e + e'/lambda used by that adaptation
   sliding_force_n: 10.0         # option sliding_mode (measured, not in best): force bound (N per axis)

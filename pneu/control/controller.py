@@ -51,8 +51,8 @@ BEST_FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "v
 
 @njit(cache=True)
 def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
-          st_y, st_v, st_d, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, first, out_v, out_sat,
-          out_dpref_bar, out_dp_bar):
+          st_y, st_v, st_d, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, first, out_v,
+          out_sat, out_dpref_bar, out_dp_bar):
     mm = 1e-3
     use_fric = par[P_F_FRICTION] > 0.5
     use_eso = par[P_F_ESO] > 0.5
@@ -70,6 +70,7 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
             st_d[i] = 0.0
             st_yprev[i] = y_mm[i]
             st_oint[i] = 0.0
+            st_yddref[i] = ydd_ref_mm_s2[i]
             if st_theta[i] <= 0.0:
                 st_theta[i] = 1.0
     # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
@@ -91,9 +92,14 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     if use_fric:
         for i in range(3):
             fc = par[P_FC] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
-            # anticipate a reversal: the pressure difference needs ~the lead time to swing by 2 F_C,
-            # so the friction direction is taken from q_d'(t + lead) ~ q_d' + lead q_d''
-            v_lead = (yd_ref_mm_s[i] + par[P_FLEAD] * ydd_ref_mm_s2[i]) * mm
+            # anticipate a reversal: the pressure difference needs ~the lead time L to swing by 2 F_C,
+            # so the friction direction is taken from q_d'(t + L) ~ q_d' + L q_d'' + L^2/2 jerk (Taylor to
+            # second order; the jerk is the difference of the reference's q_d''). The jerk term matters at
+            # a stop: there q_d'' -> 0 together with q_d', and the first-order guess flips the direction
+            # before the stop (pushing backwards as if reversing); the second-order one stays >= 0.
+            jerk = (ydd_ref_mm_s2[i] - st_yddref[i]) / dt
+            lead = par[P_FLEAD]
+            v_lead = (yd_ref_mm_s[i] + lead * ydd_ref_mm_s2[i] + 0.5 * lead * lead * jerk) * mm
             if use_fest:
                 # Stribeck level at the estimated speed (cancels the friction curve's negative slope, the
                 # cause of stick-slip), direction and viscous part from the reference
@@ -143,6 +149,7 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
             st_v[i] += alpha * (raw - st_v[i])
     for i in range(3):
         st_yprev[i] = y_mm[i]
+        st_yddref[i] = ydd_ref_mm_s2[i]
     # 2. outer loop, Eq. 5.6 (m/s^2)
     uq = np.empty(3)
     for i in range(3):
@@ -274,6 +281,7 @@ class Controller:
         self._v_est = np.zeros(3)
         self._d_est = np.zeros(3)
         self._theta = np.ones(3)
+        self._qdd_ref_prev = np.zeros(3)
         self._y_prev = np.zeros(3)
         self._outer_int = np.zeros(3)
         self._inner_int = np.zeros(3)
@@ -316,6 +324,7 @@ class Controller:
         _step(self.params, self.model.geom, self.model.masses, self.model.pneumatics, fb.pistons_mm,
               fb.pressures_bar, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
               self._y_est, self._v_est, self._d_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
-              self._dp_rate, self._theta, self._first, self.valve_v, self.saturated, self.dp_ref_bar, self._dp_bar)
+              self._dp_rate, self._theta, self._qdd_ref_prev, self._first, self.valve_v, self.saturated,
+              self.dp_ref_bar, self._dp_bar)
         self._first = False
         return self.valve_v

@@ -114,3 +114,39 @@ def test_schemes_and_features_are_checked(cfg, kin):
     assert Controller(cfg, kin, "best").features == BEST_FEATURES
     assert Controller(cfg, kin, "thesis").features == ()
     assert set(BEST_FEATURES) <= set(FEATURES)
+
+
+def _friction_n(cfg, kin, qd_seq, qdd_seq):
+    """Per tick, the friction feed-forward force (N, axis A) the best scheme adds for the reference speeds:
+    the pressure-difference demand with the friction model on minus the same controller's with it off."""
+    model = ManipulatorModel(cfg, kin)
+    q = kin.inverse_pistons(BED_MM)
+    on = Controller(cfg, kin, "best", features=("friction_ff", "friction_estimated_speed"))
+    off = Controller(cfg, kin, "best", features=())
+    fb = _feedback(q, [0.0, 0.0, 0.0])
+    on.reset(fb)
+    off.reset(fb)
+    out = []
+    for qd, qdd in zip(qd_seq, qdd_seq):
+        ref_v, ref_a = np.array([qd, 0.0, 0.0]), np.array([qdd, 0.0, 0.0])
+        on.step(fb, q, ref_v, ref_a, cfg.control.period_s)
+        off.step(fb, q, ref_v, ref_a, cfg.control.period_s)
+        out.append((on.dp_ref_bar[0] - off.dp_ref_bar[0]) * 1e5 * model.piston_area_m2)
+    return np.array(out)
+
+
+def test_friction_direction_leads_a_reversal_but_not_a_stop(cfg, kin):
+    lead, dt = cfg.control.friction_lead_s, cfg.control.period_s
+    assert lead > 0.0
+    jerk = 1e5  # mm/s^3, a jerk-limited end of a deceleration: q_d' = j tau^2 / 2, q_d'' = -j tau
+    tau = np.arange(30, -1, -1) * dt
+    stop = _friction_n(cfg, kin, 0.5 * jerk * tau ** 2, -jerk * tau)
+    # first order (q_d' + L q_d'') would turn negative once tau < 2L; the jerk term keeps it forward
+    assert stop[2:].min() > -0.5 and stop[2] > 5.0
+    # a reversal at constant deceleration a: the direction flips ~L before the reference speed crosses zero
+    accel = 1000.0
+    t = np.arange(-40, 41) * dt
+    rev = _friction_n(cfg, kin, -accel * t, np.full(t.size, -accel))
+    flip = t[np.flatnonzero(rev[2:] < 0.0)[0] + 2]
+    assert flip == pytest.approx(-lead, abs=2 * dt)
+    assert rev[2] > 5.0 and rev[-1] < -5.0

@@ -30,6 +30,9 @@ def runs(cfg, kin):
         hal = sim.SimHal(cfg, profile="nominal", seed=3, clock="virtual", start="home")
         result = run_virtual(_short_job(), hal, cfg, kin, scheme=scheme, following_error=False)
         out[scheme] = (result, build_report(result, cfg, kin, "short", "nominal", 3), hal)
+    hal = sim.SimHal(cfg, profile="mismatched", seed=3, clock="virtual", start="home")
+    result = run_virtual(_short_job(), hal, cfg, kin, scheme="best", following_error=False)
+    out["best_mismatched"] = (result, build_report(result, cfg, kin, "short", "mismatched", 3), hal)
     return out
 
 
@@ -37,13 +40,24 @@ def test_best_scheme_tracks_a_short_job_within_the_bound(runs):
     result, report, _ = runs["best"]
     assert report["completed"] and not report["faults"]
     assert result.ticks == result.traj.n
-    # measured on this job (seed 3): max 0.46 mm, RMS 0.13 mm; the thesis scheme 6.0 / 4.3 mm
-    assert report["end_effector_error"]["max_mm"] < 0.6
+    # issue 5's nominal target: max <= 0.5 mm, RMS <= 0.2 mm (measured on this job, seed 3: 0.42 / 0.10 mm;
+    # seeds 1-4: 0.41-0.42 / 0.10; the thesis scheme 6.0 / 4.3 mm); the warm-up in front is not evaluated
+    assert report["end_effector_error"]["max_mm"] < 0.5
     assert report["end_effector_error"]["rms_mm"] < 0.2
-    assert report["true_platform_error"]["max_mm"] < 0.6
+    assert report["true_platform_error"]["max_mm"] < 0.5
     for axis in "ABC":
         assert report["axis_error"][axis]["max_mm"] < 0.4
     assert report["saturation"]["any_axis_s"] < 0.05
+
+
+def test_best_scheme_tracks_within_the_bound_on_a_mismatched_plant(runs):
+    # issue 5's mismatched target: max <= 1.0 mm (friction +-30 %, sensor offsets, valve null offsets drawn
+    # from seed 3); measured 0.45 / 0.16 mm (seeds 1-4: 0.25-0.45 mm max, RMS <= 0.20 mm)
+    result, report, _ = runs["best_mismatched"]
+    assert report["completed"] and not report["faults"]
+    assert report["end_effector_error"]["max_mm"] < 1.0
+    assert report["end_effector_error"]["rms_mm"] < 0.25
+    assert report["true_platform_error"]["max_mm"] < 1.0
 
 
 def test_best_scheme_beats_the_thesis_scheme(runs):
