@@ -148,6 +148,7 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
         n = traj.n
         tm = Telemetry(n + 1)
         truth = np.full((n, 3), np.nan) if record_truth and hasattr(hal, "platform_mm") else None
+        truth_into = getattr(hal, "platform_mm_into", None)  # the allocation-free accessor, if the HAL has it
         faults: list[dict] = []
         fbk = hal.feedback
         ctrl = controller
@@ -172,7 +173,10 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
             tm.dp_ref_bar[k] = ctrl.dp_ref_bar
             tm.count = k + 1
             if truth is not None:
-                truth[k] = hal.platform_mm()
+                if truth_into is not None:
+                    truth_into(truth[k])
+                else:
+                    truth[k] = hal.platform_mm()
             k += 1
             if start_seq == 0:  # tick 0 held the start pose (sample 0): now start the path
                 start_seq = post_command(sh, Cmd.START, float(TRAJ_ID))
