@@ -4,6 +4,7 @@
     bench/bench_control.py                 step cost + the five-sample table, both profiles
     bench/bench_control.py --quick         step cost + the table without the 365 s complex sample
     bench/bench_control.py --ablation      also: each best-scheme option switched off/on, circle + cuboid
+                                           (--no-table: only that)
     bench/bench_control.py --json out.json also write every number as JSON
 
 The table is what docs/control.md quotes. Errors are the end-effector error (FK of the measured pistons vs
@@ -90,6 +91,7 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--json", help="write the numbers here")
     ap.add_argument("--samples", help="comma-separated sample names (default: all)")
+    ap.add_argument("--no-table", action="store_true", help="skip the five-sample table (with --ablation)")
     args = ap.parse_args()
     cfg = config.default()
     kin = DeltaKinematics.from_config(cfg)
@@ -104,7 +106,7 @@ def main() -> int:
     out["loop_tick_with_sim_us"] = {"median": med, "p99": p99}
     print(f"ControlLoop.tick on SimHal (read + step + write + plant 1 ms): median {med:.1f} us, p99 {p99:.1f} us")
 
-    names = args.samples.split(",") if args.samples else list(samples.NAMES)
+    names = [] if args.no_table else (args.samples.split(",") if args.samples else list(samples.NAMES))
     if args.quick:
         names = [n for n in names if n != "complex"]
     print("\n| sample | thesis sim (ch. 6.2) max | profile | thesis scheme max / RMS | best max / RMS "
@@ -129,17 +131,23 @@ def main() -> int:
 
     if args.ablation:
         print("\nablation (nominal / mismatched, circle + cuboid): worst max and mean RMS of the end-effector error")
-        variants = [("best", BEST_FEATURES)]
-        variants += [(f"best - {f}", tuple(x for x in BEST_FEATURES if x != f)) for f in BEST_FEATURES]
-        variants += [(f"best + {f}", BEST_FEATURES + (f,)) for f in FEATURES if f not in BEST_FEATURES]
-        for label, feats in variants:
+        variants = [("best", BEST_FEATURES, cfg)]
+        variants += [(f"best - {f}", tuple(x for x in BEST_FEATURES if x != f), cfg) for f in BEST_FEATURES]
+        variants += [(f"best + {f}", BEST_FEATURES + (f,), cfg) for f in FEATURES if f not in BEST_FEATURES]
+        # the configuration-level choices: the warm-up before the job, the friction direction's lead
+        variants += [("best, no warm-up (prime_loops 0)", BEST_FEATURES,
+                      cfg.with_overrides({"control": {"prime_loops": 0}})),
+                     ("best, no friction lead (friction_lead_s 0)", BEST_FEATURES,
+                      cfg.with_overrides({"control": {"friction_lead_s": 0.0}}))]
+        for label, feats, vcfg in variants:
             row = {"variant": label}
             for profile in ("nominal", "mismatched"):
-                reps = [run_case(cfg, kin, n, "best", profile, args.seed, features=feats) for n in ("circle", "cuboid")]
+                reps = [run_case(vcfg, kin, n, "best", profile, args.seed, features=feats)
+                        for n in ("circle", "cuboid")]
                 row[profile] = {"max_mm": max(r["end_effector_error"]["max_mm"] for r in reps),
                                 "rms_mm": float(np.mean([r["end_effector_error"]["rms_mm"] for r in reps]))}
             out["ablation"].append(row)
-            print(f"  {label:40s} nominal {row['nominal']['max_mm']:.2f} / {row['nominal']['rms_mm']:.2f}   "
+            print(f"  {label:44s} nominal {row['nominal']['max_mm']:.2f} / {row['nominal']['rms_mm']:.2f}   "
                   f"mismatched {row['mismatched']['max_mm']:.2f} / {row['mismatched']['rms_mm']:.2f}", flush=True)
     if args.json:
         Path(args.json).write_text(json.dumps(out, indent=2))

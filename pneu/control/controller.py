@@ -13,7 +13,8 @@ Per tick, in execution order (units: SI inside, mm and bar at the edges; docs/co
 3. inverse dynamics, Eq. 5.4 with 5.5: tau = M(q) u_q + C(q, v_c) v_c + G(q) [+ friction]; v_c = v
    (thesis) or q_d' (reference_velocity_model). Friction (friction_ff): the Stribeck curve of
    models.stribeck_force, its level at the estimated speed (friction_estimated_speed), scaled by the
-   adapted theta (friction_adapt). Force to pressure (Fig. 5.4): dP_ref = tau / A_p.
+   adapted theta (friction_adapt), its direction from q_d'(t + friction_lead_s) by a second-order Taylor
+   step (q_d', q_d'' and the difference of q_d''). Force to pressure (Fig. 5.4): dP_ref = tau / A_p.
 4. pressure loop per axis, e_p = dP_ref - (P1 - P2):
    - thesis, Eq. 5.2 / Fig. 5.2: u = centre + s (K_p,in e_p + I), u_sat = clip(u),
      I += dt (K_i,in e_p + K_b,in s (u_sat - u)); s = +1 if a positive voltage fills chamber A (P1);
