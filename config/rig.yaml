@@ -76,7 +76,7 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   inner_ki_v_per_bar_s: 60.0    # Eq. 5.2, K_i,in
   inner_kb_per_s: 50.0          # Eq. 5.2, K_b,in: back-calculation gain (Fig. 5.2)
   outer_kp_per_s2: 10000.0      # Eq. 5.6, K_P (both schemes)
-  outer_kd_per_s: 95.0          # Eq. 5.6, K_D (both schemes)
+  outer_kd_per_s: 110.0         # Eq. 5.6, K_D (both schemes)
   outer_ki_per_s3: 10000.0      # best scheme: integral of the joint error added to u_q (0 = off)
   outer_integral_limit_mm_s2: 10000.0  # clamp of that integral's contribution to u_q
   derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference

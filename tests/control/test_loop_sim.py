@@ -40,8 +40,8 @@ def test_best_scheme_tracks_a_short_job_within_the_bound(runs):
     result, report, _ = runs["best"]
     assert report["completed"] and not report["faults"]
     assert result.ticks == result.traj.n
-    # issue 5's nominal target: max <= 0.5 mm, RMS <= 0.2 mm (measured on this job, seed 3: 0.42 / 0.11 mm;
-    # seeds 1-4: 0.41-0.44 / 0.11-0.12; the thesis scheme ~6 / ~4 mm); the warm-up in front is not evaluated
+    # issue 5's nominal target: max <= 0.5 mm, RMS <= 0.2 mm (measured on this job, seed 3: 0.41 / 0.13 mm;
+    # seeds 1-4: 0.39-0.43 / 0.13-0.14; the thesis scheme ~6 / ~4 mm); the warm-up in front is not evaluated
     assert report["end_effector_error"]["max_mm"] < 0.5
     assert report["end_effector_error"]["rms_mm"] < 0.2
     assert report["true_platform_error"]["max_mm"] < 0.5
@@ -52,7 +52,7 @@ def test_best_scheme_tracks_a_short_job_within_the_bound(runs):
 
 def test_best_scheme_tracks_within_the_bound_on_a_mismatched_plant(runs):
     # issue 5's mismatched target: max <= 1.0 mm (friction +-30 %, sensor offsets, valve null offsets drawn
-    # from seed 3); measured 0.53 / 0.18 mm (seeds 1-4: 0.26-0.65 mm max, RMS <= 0.18 mm)
+    # from seed 3); measured 0.49 / 0.17 mm (seeds 1-4: 0.27-0.73 mm max, RMS <= 0.19 mm)
     result, report, _ = runs["best_mismatched"]
     assert report["completed"] and not report["faults"]
     assert report["end_effector_error"]["max_mm"] < 1.0
