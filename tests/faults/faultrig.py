@@ -60,11 +60,12 @@ def read_truth(path) -> np.ndarray:
 class FaultRig(SimHal):
     name = "faultrig"
 
-    def __init__(self, cfg, faults=None, **options):
+    def __init__(self, cfg, faults=None, clock: str = "virtual", start: str = "random", seed: int = 0,
+                 profile: str = "nominal"):
         words = os.environ.get("PNEU_TEST_FAULTS", "").split()
         self._armed_specs = [F.parse_cli(w) for w in words]
         self._arm_file = os.environ.get("PNEU_FAULT_ARM")
-        super().__init__(cfg, faults=faults, **options)
+        super().__init__(cfg, profile=profile, seed=seed, clock=clock, start=start, faults=faults)
         path = os.environ.get("PNEU_TRUTH_FILE")
         self._ring = open_ring(path, True) if path else None
         self._rows = self._ring[HEADER:].reshape(RING_N, len(TRUTH_FIELDS)) if path else None
