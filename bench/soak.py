@@ -91,7 +91,7 @@ class Fuzzer(threading.Thread):
     def run(self):
         import zmq
         from fuzz import BadRequests
-        gen = BadRequests(self.seed)
+        gen = BadRequests(self.seed, exclude=("order",))  # pause/abort are valid mid-print
         s = zmq.Context.instance().socket(zmq.DEALER)
         s.setsockopt(zmq.LINGER, 0)
         s.connect(self.endpoint)
@@ -185,7 +185,7 @@ def main(argv=None) -> int:
                 failed += 1
                 messages.append(f"job {jid}: {rec['state']}: {rec.get('message')}")
                 st = client.call("status")
-                if st["state"] == "FAULT":
+                if st["state"] in ("FAULT", "ESTOP"):
                     client.call("reset")
                     client.call("home")
                     while not (client.call("status")["state"] == "READY"):

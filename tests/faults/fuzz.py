@@ -34,12 +34,17 @@ def _dump(doc) -> bytes:
 
 
 class BadRequests:
-    """``next()`` -> (family, frames to send after the DEALER's empty delimiter, or None for the wire
-    family whose frames are complete)."""
+    """``next()`` -> (family, the frames of one request as a DEALER sends them).
 
-    def __init__(self, seed: int = 0):
+    ``exclude`` drops families: a rig that is printing accepts the "order" family's pause/abort, so the
+    soak, which fuzzes during prints, leaves it out."""
+
+    def __init__(self, seed: int = 0, exclude=()):
         self.rng = np.random.default_rng(seed)
         self.n = 0
+        keep = [i for i, f in enumerate(FAMILIES) if f not in exclude]
+        self.families = [FAMILIES[i] for i in keep]
+        self.weights = WEIGHTS[keep] / WEIGHTS[keep].sum()
 
     def _pick(self, seq):
         return seq[int(self.rng.integers(len(seq)))]
@@ -48,7 +53,7 @@ class BadRequests:
         return self._pick(NASTY_VALUES)
 
     def next(self):
-        fam = FAMILIES[int(self.rng.choice(len(FAMILIES), p=WEIGHTS))]
+        fam = self.families[int(self.rng.choice(len(self.families), p=self.weights))]
         self.n += 1
         return fam, getattr(self, "_" + fam)()
 
