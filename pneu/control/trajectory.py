@@ -474,13 +474,22 @@ def prime(p0_mm, cfg, kin) -> Trajectory | None:
     else:
         return None
     speed = min(c.prime_speed_mm_s, limits.travel_speed_mm_s)
-    moves = []
-    for i, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
-        cap = _joint_speed_cap(kin, a, b, speed, limits.max_joint_speed_mm_s)
-        # exact stops after the lift and before the descent; the ring itself is blended
-        moves.append(_Move(a.copy(), b.copy(), cap, False, -1, -1, stop_after=i in (0, len(pts) - 3)))
-    p_raw, ext, lay, seg = _sample_profile(moves, 0.5 * limits.max_accel_mm_s2, kernel, limits)
-    return _finish(p_raw, ext, lay, seg, kernel, limits, kin)
+    accel = 0.5 * limits.max_accel_mm_s2
+    for _ in range(4):
+        moves = []
+        for i, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
+            cap = _joint_speed_cap(kin, a, b, speed, limits.max_joint_speed_mm_s)
+            # exact stops after the lift and before the descent; the ring itself is blended
+            moves.append(_Move(a.copy(), b.copy(), cap, False, -1, -1, stop_after=i in (0, len(pts) - 3)))
+        p_raw, ext, lay, seg = _sample_profile(moves, accel, kernel, limits)
+        warm = _finish(p_raw, ext, lay, seg, kernel, limits, kin)
+        excess = _joint_excess(warm, limits)
+        if excess <= 1.0:
+            break
+        # near the edge of the workspace the Jacobian amplifies: slow down as build() does
+        speed /= excess * 1.05
+        accel /= excess * 1.05
+    return warm
 
 
 def move_to(q_from_mm, q_to_mm, cfg, kin) -> Trajectory:
