@@ -147,3 +147,18 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   move_speed_mm_s: 60.0         # peak piston speed of internal moves (park, to job start)
   pause_ramp_s: 0.4             # time to ramp the path speed to 0 (pause/abort) or back (resume)
   telemetry_ring_s: 60.0        # shared-memory sample ring between the loop and the writer
+  # issue 8 (docs/security.md): access, and the fast plausibility checks of pneu.daemon.plausibility
+  # (PRINTING/PAUSED only); thresholds 1.6-2x above the worst fault-free print of the simulated rig's
+  # nominal, mismatched and hard profiles (pneu/daemon/plausibility.py)
+  keys_dir: none                # CURVE keys directory (pneuctl keys init); none = local access only
+  frozen_ref_travel_mm: 0.5     # no count change for >= 2 ticks while the reference moved this far -> frozen
+  frozen_open_v: 2.0            # ... or on frozen_open_ticks ticks with the valve this far off centre
+  frozen_open_ticks: 12
+  pressure_open_bar: 0.05       # a chamber reading at/below this while printing = sensor open circuit (0 V)
+  pressure_stuck_ticks: 10      # identical readings on this many ticks with the axis's pneumatics changing -> stuck
+  supply_fall_bar: 0.4          # mean chamber pressure this far below its value at the path's start -> supply lost
+  supply_drop_bar: 0.08         # ... or falling this much ...
+  supply_drop_ticks: 5          # ... within this many ticks
+  valve_check_ticks: 5          # command saturated the same way this many ticks ...
+  valve_saturated_v: 4.5        # ... (|u - centre| above this) ...
+  valve_against_mm: 2.0         # ... while the following error grew this much the wrong way -> valve stuck

@@ -204,6 +204,19 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "move_speed_mm_s": _pos(),
         "pause_ramp_s": _pos(),
         "telemetry_ring_s": _num(1.0, 600.0),
+        # issue 8: access and the fast plausibility checks (pneu.daemon.auth, pneu.daemon.plausibility)
+        "keys_dir": Field(str),
+        "frozen_ref_travel_mm": _pos(),
+        "frozen_open_v": _pos(),
+        "frozen_open_ticks": _int(2),
+        "pressure_open_bar": _num(0.0),
+        "pressure_stuck_ticks": _int(2),
+        "supply_fall_bar": _pos(),
+        "supply_drop_bar": _pos(),
+        "supply_drop_ticks": _int(1),
+        "valve_check_ticks": _int(1),
+        "valve_saturated_v": _pos(),
+        "valve_against_mm": _pos(),
     },
 }
 

@@ -37,6 +37,7 @@ from pneu.daemon import rt
 from pneu.daemon import shm as S
 from pneu.daemon.homing import DONE, FAILED, Homing
 from pneu.daemon.moves import SmoothMove
+from pneu.daemon.plausibility import Plausibility
 from pneu.daemon.safety import SafetyMonitor
 from pneu.daemon.states import ALLOWED, LATCHED, MOVING, Cmd, Fault, Refusal, State
 from pneu.hal.base import HalFault
@@ -81,6 +82,7 @@ class RtLoop:
         self.move_speed = d.move_speed_mm_s
         self.centre_v = cfg.valves.centre_v
         self.safety = SafetyMonitor(cfg)
+        self.plaus = Plausibility(cfg)  # fast sensor/valve plausibility in the closed-loop states (issue 8)
         self.homing = Homing(cfg)
         self.move = SmoothMove()
         park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + d.park_height_mm])
@@ -234,6 +236,8 @@ class RtLoop:
             for k in ("fault_code", "fault_axis", "fault_value", "fault_limit"):
                 self._status(k, 0.0 if k != "fault_axis" else -1.0)
             self.state = State.SAFE
+            self.safety.reset()  # the trip tick's sample was never accepted: start the checks afresh
+            self.plaus.reset()
             return Refusal.OK
         if cmd is Cmd.OVERRIDE:
             r = float(args[0])
@@ -379,6 +383,7 @@ class RtLoop:
         st = self.state
         code = 0
         closed_loop = False
+        monitor = self.safety  # which checker tripped (its axis/value/limit go to the status)
         if st is State.HOMING:
             res = self.homing.update(fb, dt_s, self.u)
             if res == DONE:
@@ -412,13 +417,22 @@ class RtLoop:
                 code = self.safety.tracking(fb.pistons_mm, self.q_ref, self.qd_ref,
                                             not self.leaving_stop,
                                             self.breakaway_mm if self.leaving_stop else 0.0)
+                if code == 0 and self.traj_active:
+                    # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
+                    # homing, the easing off the stops and the park move have other transients
+                    code = self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s)
+                    monitor = self.plaus
+                elif self.plaus.have_prev:
+                    self.plaus.reset()  # each path starts the checks afresh
+            elif self.plaus.have_prev:
+                self.plaus.reset()
         if code:
             if code == Fault.HOMING:
                 self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)
             elif code == Fault.UNDERRUN:
                 self._trip(code, -1, self.index, float(sh.ctl[S.CTL_TRAJ_WRITTEN]))
             else:
-                s = self.safety
+                s = monitor
                 self._trip(code, s.axis, s.value, s.limit)
         elif self.state in MOVING:
             try:
@@ -596,11 +610,13 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
             controller.reset(fb)
             controller.step(fb, fb.pistons_mm, np.zeros(3), np.zeros(3), cfg.control.period_s)
             loop.safety.sensors(fb, centre, cfg.control.period_s)
+            loop.plaus.check(fb, centre, fb.pistons_mm, fb.pistons_mm, np.zeros(3), cfg.control.period_s)
             hal.write(centre, False)
             if not virtual:
                 time.sleep(cfg.control.period_s)
         controller.reset(hal.read())
         loop.safety.reset()
+        loop.plaus.reset()
         hal.safe()
         gc.collect()
         gc.disable()

@@ -57,6 +57,10 @@ class Fault(enum.IntEnum):
     HOMING = 10
     INTERNAL = 11
     API_DIED = 12
+    PRESSURE_STUCK = 13   # pneu.daemon.plausibility (issue 8)
+    PRESSURE_OPEN = 14
+    SUPPLY_LOST = 15
+    VALVE_STUCK = 16
 
 
 class Refusal(enum.IntEnum):
@@ -114,6 +118,18 @@ def fault_message(code: int, axis: int, value: float, limit: float) -> str:
         return f"trajectory underrun at sample {value:.0f} (prepared {limit:.0f})"
     if f is Fault.HOMING:
         return HOMING_REASONS.get(int(limit), "homing failed") .format(ax=ax, value=value)
+    if f is Fault.PRESSURE_STUCK:
+        return (f"pressure sensor stuck on axis {ax} ({'P1' if limit == 0 else 'P2'}): the same reading on "
+                f"{value:.0f} ticks in a row while the valve command changed")
+    if f is Fault.PRESSURE_OPEN:
+        return f"pressure sensor open circuit on axis {ax}: reads {value:.2f} bar (a pressurized chamber reads above {limit:.2f} bar)"
+    if f is Fault.SUPPLY_LOST:
+        if limit < 0:
+            return f"supply pressure lost: mean chamber pressure fell {-limit:.3f} bar within a few ticks, to {value:.2f} bar"
+        return f"supply pressure lost: mean chamber pressure {value:.2f} bar, below {limit:.2f} bar"
+    if f is Fault.VALVE_STUCK:
+        return (f"valve of axis {ax} not responding (stuck spool): following error grew {value:.2f} mm against a "
+                f"saturated command (limit {limit:.2f} mm); safe() cannot close a stuck spool: cut the supply")
     if f is Fault.API_DIED:
         return "the daemon's API process died; valves centred"
     return "internal error in the loop"

@@ -106,7 +106,8 @@ def test_following_error_trip_ends_the_run_safe(cfg, kin):
     res = run_headless(_square_job(), hal, cfg, kin)
     assert len(res.faults) == 1
     f = res.faults[0]
-    assert f["kind"] == "following_error" and "following error on axis" in f["message"]
+    # named by the plausibility check since issue 8 (it used to show up later as a following error)
+    assert f["kind"] == "supply_lost" and "supply pressure lost" in f["message"]
     assert 0.3 < f["t_s"] < 1.0 and res.ticks < res.traj.n
     assert res.telemetry["t_s"][-1] < f["t_s"]  # the trip's tick is not a telemetry row
     truth = hal.truth()
