@@ -28,14 +28,28 @@ def _endpoint(args) -> str:
                      getattr(args, "runtime_dir", None))[0]
 
 
+def _curve(args):
+    """CURVE credentials from --key/--server-key (or $PNEU_CLIENT_KEY/$PNEU_SERVER_KEY), else None."""
+    key = getattr(args, "key", None) or os.environ.get("PNEU_CLIENT_KEY")
+    server = getattr(args, "server_key", None) or os.environ.get("PNEU_SERVER_KEY")
+    if not key and not server:
+        return None
+    if not (key and server):
+        raise UserError("CURVE access needs both --key (the client's .key_secret) and --server-key (server.key)")
+    from pneu.daemon.auth import client_curve
+    return client_curve(key, server)
+
+
 def _client(args, timeout_s: float = 5.0):
     from pneu.daemon.client import Client
-    return Client(_endpoint(args), timeout_s)
+    return Client(_endpoint(args), timeout_s, curve=_curve(args))
 
 
 def _common(p) -> None:
     p.add_argument("--endpoint", help="pneud command endpoint (default: the local ipc socket; also $PNEU_ENDPOINT)")
     p.add_argument("--runtime-dir", help="runtime directory of the default ipc sockets")
+    p.add_argument("--key", help="remote access: this client's CURVE secret key file (pneuctl keys add-client)")
+    p.add_argument("--server-key", help="remote access: the daemon's public key file (server.key)")
 
 
 def register(sub) -> None:

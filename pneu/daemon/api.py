@@ -23,6 +23,7 @@ from pathlib import Path
 import numpy as np
 import zmq
 
+from pneu.daemon import auth
 from pneu.daemon import protocol as P
 from pneu.daemon import rt
 from pneu.daemon import shm as S
@@ -86,8 +87,12 @@ class Run:
 class Daemon:
     def __init__(self, cfg, hal_name: str, hal_options: dict, virtual: bool, command_ep: str,
                  telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best",
-                 path_ring_samples: int = 1 << 16):
+                 path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None):
         self.cfg = cfg
+        self.config_path = config_path
+        # access rules first (docs/security.md): a public tcp endpoint without keys never gets bound
+        self.curve = auth.check_endpoints([command_ep, telemetry_ep], keys_dir)
+        self.access = auth.Access(keys_dir) if self.curve else None
         self.hal_name = hal_name
         self.hal_options = hal_options
         self.scheme = scheme
@@ -144,6 +149,8 @@ class Daemon:
         self.prep.start()
         child_conn.close()
         self.zctx = zmq.Context()
+        if self.access is not None:
+            self.access.start(self.zctx)  # the ZAP handler thread (after the forks: threads do not survive them)
         self.cmd = self.zctx.socket(zmq.ROUTER)
         self.cmd.setsockopt(zmq.MAXMSGSIZE, self.cfg.daemon.max_message_bytes)
         self.cmd.setsockopt(zmq.LINGER, 0)
@@ -152,6 +159,8 @@ class Daemon:
         self.pub.setsockopt(zmq.LINGER, 0)
         self.pub.setsockopt(zmq.SNDHWM, 2000)
         for sock, ep in ((self.cmd, self.command_ep), (self.pub, self.telemetry_ep)):
+            if self.access is not None and ep.startswith("tcp://"):
+                self.access.make_server(sock)
             path = ipc_path(ep)
             if path is not None:
                 path.parent.mkdir(parents=True, exist_ok=True, mode=0o770)
@@ -207,6 +216,8 @@ class Daemon:
             sock = getattr(self, name, None)
             if sock is not None:
                 sock.close()
+        if self.access is not None:
+            self.access.stop()
         if getattr(self, "zctx", None) is not None:
             self.zctx.term()
         for ep in (self.command_ep, self.telemetry_ep):
@@ -248,10 +259,16 @@ class Daemon:
             if self.cmd in events:
                 for _ in range(64):  # drain a burst, but keep servicing the rings
                     try:
-                        frames = self.cmd.recv_multipart(zmq.NOBLOCK, copy=True)
+                        parts = self.cmd.recv_multipart(zmq.NOBLOCK, copy=False)
                     except zmq.Again:
                         break
-                    self._handle(frames)
+                    role = auth.OPERATOR
+                    if self.access is not None:
+                        try:
+                            role = self.access.role(parts[0].get("User-Id"))
+                        except zmq.ZMQError:  # no ZAP on this connection (ipc)
+                            role = auth.OPERATOR
+                    self._handle([f.bytes for f in parts], role)
             try:
                 self._drain_worker()
                 self._pump_telemetry()
@@ -283,11 +300,24 @@ class Daemon:
         return rc
 
     def _emergency_safe(self) -> None:
-        """The loop died: for real hardware run the independent safe-state helper as well."""
-        if self.hal_name != "sim" and shutil.which("pneu-safe"):
-            subprocess.call(["pneu-safe"])
+        """The loop died: on the PCI cards (or their emulators) run the independent safe-state helper as
+        well, on the same configuration (channel map, calibration) as this daemon."""
+        from pneu.hal import backend_class
+        from pneu.hal.pci import PciHal
+        try:
+            pci = issubclass(backend_class(self.hal_name), PciHal)
+        except Exception:
+            pci = False
+        exe = shutil.which("pneu-safe") or shutil.which("pneu-safe", path=str(Path(sys.executable).parent))
+        if not pci or exe is None:
+            return
+        cmd = [exe] + (["--config", str(self.config_path)] if self.config_path else [])
+        if "state_file" in self.hal_options:
+            cmd += ["--emulator", str(self.hal_options["state_file"])]
+        log("running " + " ".join(cmd))
+        subprocess.call(cmd)
 
-    def _handle(self, frames: list[bytes]) -> None:
+    def _handle(self, frames: list[bytes], role: str = auth.OPERATOR) -> None:
         self.requests += 1
         if len(frames) < 3 or frames[1] != b"":
             # a DEALER without the empty delimiter, or junk: answer on the same route if we can
@@ -299,6 +329,9 @@ class Daemon:
         ident, body, extra = frames[0], frames[2], frames[3:]
         try:
             rid, cmd, args = P.parse_request(body)
+            if not auth.allowed(role, cmd):
+                raise P.RequestError(rid, "forbidden", f"{cmd}: observers may not {cmd}: this needs an operator key "
+                                                       "(docs/security.md)")
             result = self._dispatch(ident, rid, cmd, args, extra)
             if result is None:  # reply deferred (submit)
                 return
@@ -549,8 +582,8 @@ class Daemon:
 
     def _finish_run(self, state: str, message: str) -> None:
         run = self.run
-        self.run = None
-        self._pump_telemetry()  # the tail of the job into its file
+        self._pump_telemetry()  # the tail of the job into its file (while self.run still names it: issue 8
+        self.run = None         # found the last ticks before a trip missing from the file)
         run.writer.close()
         rec = run.rec
         n = max(run.err_n, 1)

@@ -22,8 +22,9 @@ class DaemonError(UserError):
 
 
 class Client:
-    def __init__(self, endpoint: str, timeout_s: float = 5.0):
+    def __init__(self, endpoint: str, timeout_s: float = 5.0, curve=None):
         self.endpoint = endpoint
+        self.curve = curve  # (client public, client secret, server public): pneu.daemon.auth.client_curve
         self.timeout_ms = int(timeout_s * 1000)
         self.ctx = zmq.Context.instance()
         self._ids = itertools.count(1)
@@ -35,6 +36,9 @@ class Client:
             self.sock.close(linger=0)
         self.sock = self.ctx.socket(zmq.REQ)
         self.sock.setsockopt(zmq.LINGER, 0)
+        if self.curve is not None:
+            from pneu.daemon.auth import make_client
+            make_client(self.sock, self.curve)
         self.sock.connect(self.endpoint)
 
     def call(self, cmd: str, args: dict | None = None, frames: list[bytes] | None = None,
@@ -59,9 +63,12 @@ class Client:
             self.sock = None
 
 
-def subscribe(endpoint: str, topics=(b"status",)) -> zmq.Socket:
+def subscribe(endpoint: str, topics=(b"status",), curve=None) -> zmq.Socket:
     sock = zmq.Context.instance().socket(zmq.SUB)
     sock.setsockopt(zmq.LINGER, 0)
+    if curve is not None:
+        from pneu.daemon.auth import make_client
+        make_client(sock, curve)
     for t in topics:
         sock.setsockopt(zmq.SUBSCRIBE, t)
     sock.connect(endpoint)

@@ -32,6 +32,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--telemetry-endpoint", help="telemetry endpoint (default derived from the command endpoint)")
     p.add_argument("--runtime-dir", help="directory of the ipc sockets (default $XDG_RUNTIME_DIR/pneu or /run/pneu)")
     p.add_argument("--state-dir", help="journal, stored jobs and telemetry (default /var/lib/pneu or ~/.local/state/pneu)")
+    p.add_argument("--keys", metavar="DIR", help="CURVE keys directory (pneuctl keys init): required for a non-loopback "
+                   "tcp endpoint; roles from DIR/operators and DIR/observers (docs/security.md)")
+    p.add_argument("--fault", action="append", default=[], metavar="SPEC",
+                   help="simulated rig only: inject a fault, name[@at_s][:key=value,...] (pneu.sim.faults), repeatable")
+    p.add_argument("--hal-opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="a keyword argument of the HAL backend, e.g. state_file=cards.bin for pneu.hal.pci:EmulatedPciHal")
     return p
 
 
@@ -44,6 +50,40 @@ def main(argv: list[str] | None = None) -> int:
         return exc.exit_code
 
 
+def _value(text: str):
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return {"true": True, "false": False}.get(text.lower(), text)
+
+
+def hal_options(cls, args) -> dict:
+    """Keyword arguments for the backend class: the simulated-rig options (clock, start, seed, profile,
+    faults) only where its constructor names them (a PCI backend takes none of them), then --hal-opt."""
+    import inspect
+    named = {p.name for p in inspect.signature(cls.__init__).parameters.values()
+             if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+    options = {}
+    for key, value in (("clock", args.clock), ("start", args.start), ("seed", args.seed),
+                       ("profile", args.profile)):
+        if key in named and value is not None:
+            options[key] = value
+    if args.fault:
+        if "faults" not in named:
+            raise UserError(f"--fault needs a simulated backend (one whose constructor takes faults=); "
+                            f"{args.hal!r} does not")
+        from pneu.sim.faults import parse_cli
+        options["faults"] = [parse_cli(w) for w in args.fault]
+    for item in args.hal_opt:
+        key, eq, value = item.partition("=")
+        if not eq or not key.isidentifier():
+            raise UserError(f"--hal-opt {item!r}: expected KEY=VALUE")
+        options[key] = _value(value)
+    return options
+
+
 def run(args) -> int:
     from pneu import config
     from pneu.daemon.api import Daemon, install_signals
@@ -51,16 +91,13 @@ def run(args) -> int:
     from pneu.hal import backend_class
 
     cfg = config.load(args.config) if args.config else config.default()
-    backend_class(args.hal)  # an unknown backend is a one-line error before anything forks
-    options = {}
-    if args.hal != "pci":
-        options = {"clock": args.clock, "start": args.start, "seed": args.seed}
-        if args.profile:
-            options["profile"] = args.profile
+    cls = backend_class(args.hal)  # an unknown backend is a one-line error before anything forks
+    options = hal_options(cls, args)
+    keys = args.keys or (cfg.daemon.keys_dir if cfg.daemon.keys_dir != "none" else None)
     cmd_ep, tel_ep = endpoints(cfg, args.endpoint, args.telemetry_endpoint, args.runtime_dir)
     daemon = Daemon(cfg, args.hal, options, args.clock == "virtual", cmd_ep, tel_ep,
                     state_dir(cfg, args.state_dir), runtime_dir(cfg, args.runtime_dir), args.controller,
-                    max(1024, args.path_ring_samples))
+                    max(1024, args.path_ring_samples), keys_dir=keys, config_path=args.config)
     install_signals(daemon)
     try:
         daemon.start()

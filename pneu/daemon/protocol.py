@@ -31,9 +31,18 @@ class ProtocolError(Exception):
         self.message = message
 
 
+def _finite(v) -> bool:
+    """A JSON number that is a finite float; ints too large for a float are not (fuzz finding: 10**400
+    raised OverflowError inside math.isfinite)."""
+    try:
+        return math.isfinite(v)
+    except OverflowError:
+        return False
+
+
 def _number(lo=None, hi=None):
     def check(v):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not _finite(v):
             return "a finite number"
         if (lo is not None and v < lo) or (hi is not None and v > hi):
             return f"a number in [{lo:g}, {hi:g}]"
@@ -63,7 +72,7 @@ def _object(v):
 
 def _triple(v):
     if (not isinstance(v, list) or len(v) != 3
-            or any(isinstance(c, bool) or not isinstance(c, (int, float)) or not math.isfinite(c) for c in v)):
+            or any(isinstance(c, bool) or not isinstance(c, (int, float)) or not _finite(c) for c in v)):
         return "a list of 3 finite numbers"
     return None
 
@@ -109,7 +118,7 @@ def parse_request(frame: bytes) -> tuple[Any, str, dict]:
     if not (rid is None or isinstance(rid, (str, int)) and not isinstance(rid, bool)):
         rid = None
     v = doc.get("v")
-    if v != VERSION:
+    if isinstance(v, bool) or v != VERSION:  # JSON true is not the number 1 (fuzz finding)
         raise RequestError(rid, "unsupported_version", f"protocol version {v!r} not supported (this daemon speaks v{VERSION})")
     extra = set(doc) - {"v", "id", "cmd", "args"}
     if extra:
