@@ -5,8 +5,8 @@
     pneuctl keys list DIR
 
 Then run ``pneud --keys DIR --endpoint tcp://0.0.0.0:PORT`` on the rig, and give a client its
-``DIR/clients/NAME.key_secret`` and ``DIR/server.key``: ``pneuctl --key NAME.key_secret --server-key
-server.key status --endpoint tcp://RIG:PORT``.
+``DIR/clients/NAME.key_secret`` and ``DIR/server.key``: ``pneuctl status --key NAME.key_secret
+--server-key server.key --endpoint tcp://RIG:PORT`` (every command that talks to pneud takes them).
 """
 
 from __future__ import annotations
