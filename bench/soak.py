@@ -115,6 +115,22 @@ class Fuzzer(threading.Thread):
         s.close()
 
 
+def home(client, faults: list, attempts: int = 3):
+    """Home (reset and retry after a fault, recording it); the READY status, or None."""
+    for _ in range(attempts):
+        client.call("home")
+        while True:
+            st = client.call("status")
+            if st["homed"] and st["state"] == "READY" and not st["moving"]:
+                return st
+            if st["state"] == "FAULT":
+                faults.append(st["fault"]["message"])
+                client.call("reset")
+                break
+            time.sleep(0.2)
+    return None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=30.0)
@@ -148,15 +164,11 @@ def main(argv=None) -> int:
                     print(open(tmp / "pneud.log").read()[-2000:])
                     return 2
         print(f"soak: pneud up ({tmp}); homing ...", flush=True)
-        client.call("home")
-        while True:
-            st = client.call("status")
-            if st["homed"] and st["state"] == "READY" and not st["moving"]:
-                break
-            if st["state"] == "FAULT":
-                print(f"soak: homing failed: {st['fault']}")
-                return 1
-            time.sleep(0.2)
+        homing_faults = []
+        st = home(client, homing_faults)
+        if st is None:
+            print(f"soak: homing failed 3 times: {homing_faults}")
+            return 1
         api_pid = st["rt"]["api_pid"]
         loop_pid = st["rt"]["loop_pid"]
         prep_pids = [p for p in children(api_pid) if p != loop_pid]
@@ -187,9 +199,9 @@ def main(argv=None) -> int:
                 st = client.call("status")
                 if st["state"] in ("FAULT", "ESTOP"):
                     client.call("reset")
-                    client.call("home")
-                    while not (client.call("status")["state"] == "READY"):
-                        time.sleep(0.2)
+                    if home(client, homing_faults) is None:
+                        messages.append(f"homing failed 3 times: {homing_faults[-3:]}")
+                        break
             print(f"soak: {time.monotonic() - (t_stop - seconds):7.0f} s  jobs done {done} failed {failed}  "
                   f"fuzz {fuzzer.sent}", flush=True)
         fuzzer.stop = True
@@ -204,6 +216,7 @@ def main(argv=None) -> int:
             ("duration", f"{args.minutes:g} min real time, job {args.job}"),
             ("jobs done / failed", f"{done} / {failed}"),
             ("faults / estops", f"{lp['faults']} / {lp['estops']}"),
+            ("faults while homing", f"{len(homing_faults)}"),
             ("ticks", f"{lp['ticks'] - ticks0['ticks']}"),
             ("late ticks (> 0.5 ms)", f"{lp['late_ticks'] - ticks0['late_ticks']}"),
             ("missed ticks", f"{lp['missed_ticks'] - ticks0['missed_ticks']}"),
@@ -222,7 +235,7 @@ def main(argv=None) -> int:
         print("\n| measure | value |\n|---|---|")
         for k, v in rows:
             print(f"| {k:<{w}} | {v} |")
-        for m in messages[:10]:
+        for m in messages[:10] + [f"homing: {h}" for h in homing_faults[:5]]:
             print("  " + m)
         ok = failed == 0 and lp["faults"] == 0 and fuzzer.wrong == 0 and fuzzer.unanswered == 0 and poller.lost == 0
         return 0 if ok else 1
