@@ -97,3 +97,28 @@ def test_kill9_real_pneud_on_emulated_cards_then_pneu_safe(pneud, tmp_path):
         assert r.returncode == 0, r.stderr
         codes, ranges, do = _outputs(state)
         assert codes == [2048, 2048, 2048] and ranges == [1, 1, 1] and do & 1 == 0
+
+
+def test_loop_killed_pneud_runs_pneu_safe_itself(pneud, tmp_path):
+    """SIGKILL of the loop process alone (its exit path never runs): the API process notices, runs
+    `pneu-safe --config <its config> --emulator FILE` and exits 1; the valves end centred."""
+    import os
+    import signal
+    from pneu import config
+    state = tmp_path / "cards.bin"
+    cfg_path = config.default_path()
+    d = pneud(["--hal", "pneu.hal.pci:EmulatedPciHal", "--hal-opt", f"state_file={state}", "--clock", "realtime",
+               "--config", str(cfg_path)])
+    loop_pid = d.call("status")["rt"]["loop_pid"]
+    d.call("home")
+    t_end = time.monotonic() + 20
+    while max(abs(c - 2048) for c in _outputs(state)[0]) <= 100:
+        assert time.monotonic() < t_end, "pneud never drove the valves"
+        time.sleep(0.002)
+    os.kill(loop_pid, signal.SIGKILL)
+    assert d.proc.wait(30) == 1
+    codes, ranges, do = _outputs(state)
+    assert codes == [2048, 2048, 2048] and ranges == [1, 1, 1] and do & 1 == 0
+    log = d.log_text()
+    assert "FATAL: the loop process died" in log
+    assert f"pneu-safe --config {cfg_path} --emulator {state}" in log
