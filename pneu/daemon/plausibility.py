@@ -20,22 +20,22 @@ for the signature the fault leaves in the signals the loop already has, within a
   0 V = 0 bar gauge with its wire off (PLANT.md 4); a chamber of a pressurized, closed-loop rig sits far
   above ambient (3.5-4.9 bar gauge measured in prints), so ~0 bar is a broken sensor, not a pressure.
 - Stuck pressure sensor: the same reading (the same ADC code) on ``daemon.pressure_stuck_ticks`` ticks
-  in a row in which that axis's valve command or its other chamber's reading changed. Sensor noise (0.05-0.1 % FS, PLANT.md 4) moves a
-  live 12-bit reading by several codes per tick, and a changing valve opening moves the chamber
-  pressure; fault-free prints never showed more than 5 identical samples in a row. Ticks with an
+  in a row in which that axis's valve command or its other chamber's reading changed. Sensor noise
+  (0.05-0.1 % FS, PLANT.md 4) moves a live 12-bit reading by several codes per tick, and a changing
+  valve opening moves the chamber pressure; fault-free prints never showed more than 5 identical samples in a row. Ticks with an
   unchanged command and sibling do not count (a noise-free reading of a still chamber may repeat).
 - Supply lost: the mean of the six chamber pressures more than ``daemon.supply_fall_bar`` below its
   value when the checks started (enable, job start after homing), or falling by more than
   ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks. With the supply present that
   mean is held by the valves' flow balance (4.17-4.39 bar gauge over whole prints of the nominal
-  profile, never falling more than 0.033 bar in 5 ticks); without it, every chamber empties towards ambient through the valves
-  together (PLANT.md 5, the shared supply line).
+  profile, never falling more than 0.033 bar in 5 ticks); without it, every chamber empties towards
+  ambient through the valves together (PLANT.md 5, the shared supply line).
 - Valve not responding (stuck spool): a command saturated the same way (``|u - centre| >
   daemon.valve_saturated_v``) for ``daemon.valve_check_ticks`` ticks while the following error grew by
   more than ``daemon.valve_against_mm`` in the direction that command should reduce (u > centre fills
   chamber A and pushes the piston to +y, so q_ref - y must fall). Fault-free prints grew at most 0.52 mm
-  (nominal) and 1.25 mm (hard profile) that way over 5 saturated ticks (pneumatic lag after a reversal). safe() cannot close a stuck spool:
-  detection names the cause and stops the other axes and the extruder; only removing the supply stops
+  (nominal) and 1.25 mm (hard profile) that way over 5 saturated ticks (pneumatic lag after a
+  reversal). safe() cannot close a stuck spool: detection names the cause and stops the other axes and the extruder; only removing the supply stops
   that axis.
 
 No allocation per tick: fixed arrays and Python floats only. Each check returns a
