@@ -22,7 +22,8 @@ for the signature the fault leaves in the signals the loop already has, within a
 - Stuck pressure sensor: the same reading (the same ADC code) on ``daemon.pressure_stuck_ticks`` ticks
   in a row in which that axis's valve command or its other chamber's reading changed. Sensor noise
   (0.05-0.1 % FS, PLANT.md 4) moves a live 12-bit reading by several codes per tick, and a changing
-  valve opening moves the chamber pressure; fault-free prints never showed more than 5 identical samples in a row. Ticks with an
+  valve opening moves the chamber pressure; fault-free prints never showed more than 5 identical
+  samples in a row. Ticks with an
   unchanged command and sibling do not count (a noise-free reading of a still chamber may repeat).
 - Supply lost: the mean of the six chamber pressures more than ``daemon.supply_fall_bar`` below its
   value when the checks started (enable, job start after homing), or falling by more than
@@ -35,7 +36,8 @@ for the signature the fault leaves in the signals the loop already has, within a
   more than ``daemon.valve_against_mm`` in the direction that command should reduce (u > centre fills
   chamber A and pushes the piston to +y, so q_ref - y must fall). Fault-free prints grew at most 0.52 mm
   (nominal) and 1.25 mm (hard profile) that way over 5 saturated ticks (pneumatic lag after a
-  reversal). safe() cannot close a stuck spool: detection names the cause and stops the other axes and the extruder; only removing the supply stops
+  reversal). safe() cannot close a stuck spool: detection names the cause and stops the other axes
+  and the extruder; only removing the supply stops
   that axis.
 
 No allocation per tick: fixed arrays and Python floats only. Each check returns a
