@@ -26,7 +26,7 @@ for the signature the fault leaves in the signals the loop already has, within a
   samples in a row. Ticks with an
   unchanged command and sibling do not count (a noise-free reading of a still chamber may repeat).
 - Supply lost: the mean of the six chamber pressures more than ``daemon.supply_fall_bar`` below its
-  value when the checks started (enable, job start after homing), or falling by more than
+  value when the checks started (the start of the job's path), or falling by more than
   ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks. With the supply present that
   mean is held by the valves' flow balance (4.17-4.39 bar gauge over whole prints of the nominal
   profile, never falling more than 0.033 bar in 5 ticks); without it, every chamber empties towards
