@@ -55,19 +55,21 @@ def step_cost(cfg, kin, scheme: str, n: int = 20000):
 
 
 def tick_cost(cfg, kin, n: int = 5000):
-    from pneu.control.loop import ControlLoop, prepare_sim_hal
+    """The daemon loop's tick (RtLoop.step_virtual) holding on the SimHal: what every headless run costs."""
+    from pneu.daemon import shm as S
+    from pneu.daemon.headless import bring_up
+    from pneu.daemon.loop import RtLoop
     from pneu.sim.backend import SimHal
     hal = SimHal(cfg, profile="nominal", seed=0, clock="virtual", start="home")
-    prepare_sim_hal(hal)
-    loop = ControlLoop(cfg, kin, hal, Controller(cfg, kin, "best"), telemetry_capacity=n)
-    fb = loop.start()
-    q = fb.pistons_mm.copy()
-    z = np.zeros(3)
+    bring_up(hal)
+    loop = RtLoop(cfg, kin, S.Shared(256, 1024), hal, Controller(cfg, kin, "best"), virtual=True)
+    loop.adopt_zero(hal.zero_counts.copy())
     times = np.empty(n)
     for k in range(n):
         t0 = time.perf_counter()
-        loop.tick((q, z, z, False))
+        loop.step_virtual()
         times[k] = time.perf_counter() - t0
+    hal.safe()
     return float(np.median(times) * 1e6), float(np.percentile(times, 99) * 1e6)
 
 
@@ -104,7 +106,7 @@ def main() -> int:
         print(f"controller step ({scheme}): median {med:.1f} us, p99 {p99:.1f} us")
     med, p99 = tick_cost(cfg, kin)
     out["loop_tick_with_sim_us"] = {"median": med, "p99": p99}
-    print(f"ControlLoop.tick on SimHal (read + step + write + plant 1 ms): median {med:.1f} us, p99 {p99:.1f} us")
+    print(f"RtLoop tick on SimHal (read + mailbox + reference + step + safety + write + telemetry row + plant 1 ms): median {med:.1f} us, p99 {p99:.1f} us")
 
     names = [] if args.no_table else (args.samples.split(",") if args.samples else list(samples.NAMES))
     if args.quick:

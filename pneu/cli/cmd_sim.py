@@ -1,7 +1,8 @@
 """`pneuctl sim JOB --report report.json [--plots DIR] [--profile P] [--seed N] [--scheme S]`.
 
-Runs a job (a file or sample:NAME) through the same ControlLoop the daemon uses, on the simulated rig in
-virtual time (start at home with a known encoder zero, so no homing), and writes the tracking report.
+Runs a job (a file or sample:NAME) through the daemon's own loop (pneu.daemon.headless: RtLoop stepped
+in-process), on the simulated rig in virtual time (start at home with a known encoder zero, so no homing),
+and writes the tracking report.
 """
 
 from __future__ import annotations

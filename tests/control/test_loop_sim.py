@@ -1,4 +1,5 @@
-"""The shared control loop on the simulated rig in virtual time: tracking bound, safety, pneuctl sim."""
+"""Headless runs (the daemon's loop, pneu.daemon.headless) on the simulated rig in virtual time: tracking
+bound, safety, pneuctl sim. A non-finite controller output: tests/daemon/test_headless.py."""
 
 import json
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 
 from pneu.cli.main import main
-from pneu.control.loop import ControlFault, ControlLoop, run_virtual
+from pneu.control.loop import run_virtual
 from pneu.control.report import build_report
 from pneu.job import Job, Layer, Segment
 
@@ -78,33 +79,18 @@ def test_report_numbers_are_consistent(runs, cfg):
     assert np.allclose(tel["q_ref_mm"], traj.q_mm[:result.ticks])
 
 
-def test_following_error_stops_with_valves_centred_and_extruder_off(cfg, kin):
+def test_supply_loss_stops_with_valves_centred_and_extruder_off(cfg, kin):
+    # the daemon loop's plausibility check names it within a few ticks (before ControlLoop went, this run
+    # ended at 0.425 s as a following error); FERROR trips themselves: tests/daemon/test_headless.py
     hal = sim.SimHal(cfg, profile="nominal", seed=3, clock="virtual", start="home")
     hal.inject("supply_lost", at_s=0.3)
     result = run_virtual(_short_job(), hal, cfg, kin, scheme="best")
-    assert result.faults and result.faults[0]["kind"] == "following_error"
+    assert result.faults and result.faults[0]["kind"] == "supply_lost"
+    assert 0.3 < result.faults[0]["t_s"] < 0.35
     assert result.ticks < result.traj.n
     truth = hal.truth()
     assert np.array_equal(truth["valve_codes"], np.full(3, hal.cal.centre_code))
     assert truth["extruder_on"] is False
-
-
-def test_tick_exception_makes_the_hal_safe(cfg, kin):
-    hal = sim.SimHal(cfg, profile="nominal", seed=3, clock="virtual", start="home")
-    from pneu.control.controller import Controller
-    from pneu.control.loop import prepare_sim_hal
-    prepare_sim_hal(hal)
-    loop = ControlLoop(cfg, kin, hal, Controller(cfg, kin, "best"), telemetry_capacity=16)
-    fb = loop.start()
-    q = fb.pistons_mm.copy()
-    for _ in range(20):  # the ring keeps the last 16 records in time order
-        loop.tick((q, np.zeros(3), np.zeros(3), True))
-    tel = loop.telemetry.arrays()
-    assert tel["t_s"].shape == (16,) and np.all(np.diff(tel["t_s"]) > 0)
-    assert hal.extruder_on
-    with pytest.raises(ControlFault, match="non-finite"):
-        loop.tick((np.array([np.nan, 0.0, 0.0]), np.zeros(3), np.zeros(3), True))
-    assert not hal.extruder_on and np.array_equal(hal.applied_codes, np.full(3, hal.cal.centre_code))
 
 
 def test_pneuctl_sim_writes_report_and_plots(tmp_path, cfg):

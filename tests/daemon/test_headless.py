@@ -129,24 +129,21 @@ def test_following_error_switch_only_widens_ferror(cfg, kin):
     assert out.faults and out.faults[0]["kind"] == "soft_limit" and out.ticks == 0
 
 
-@pytest.mark.parametrize("name, profile, seed", [("circle", "nominal", 3), ("square", "mismatched", 2)])
-def test_headless_matches_run_virtual(cfg, kin, name, profile, seed):
-    """`pneuctl sim`'s entry point (pneu.control.loop.run_virtual) and the headless daemon loop: same report."""
+def test_run_virtual_is_the_headless_daemon_loop(cfg, kin):
+    """`pneuctl sim`'s entry point, pneu.control.loop.run_virtual, runs the daemon's loop. Before it became a
+    wrapper, this compared ControlLoop's run with run_headless: on all five samples, both profiles (seed 1),
+    the end-effector error agreed tick for tick (difference 0.0 mm), same ticks and extrude masks. Now:
+    its options reach the headless run (scheme, FERROR switch, truth, speed scale)."""
     from pneu.control.loop import run_virtual
-    job = samples.load(name, cfg) if name != "square" else _square_job()
-    reps, runs = [], []
-    for fn in (run_virtual, run_headless):
-        res = fn(job, sim.SimHal(cfg, profile=profile, seed=seed, start="home"), cfg, kin, following_error=False)
-        runs.append(res)
-        reps.append(build_report(res, cfg, kin, name, profile, seed))
-    a, b = reps
-    assert a["duration_s"] == b["duration_s"] and a["total_duration_s"] == b["total_duration_s"]
-    assert runs[0].ticks == runs[1].ticks
-    assert np.array_equal(runs[0].telemetry["extrude"], runs[1].telemetry["extrude"])
-    for key in ("end_effector_error", "true_platform_error", "end_effector_error_printing"):
-        for stat in ("max_mm", "rms_mm"):
-            assert abs(a[key][stat] - b[key][stat]) < EE_DIFF_BOUND_MM, (key, stat)
-    assert abs(a["saturation"]["any_axis_s"] - b["saturation"]["any_axis_s"]) <= 0.002
+    job = _square_job()
+    a = run_virtual(job, sim.SimHal(cfg, profile="mismatched", seed=2, start="home"), cfg, kin, scheme="thesis",
+                    record_truth=False, following_error=False, speed_scale=0.8)
+    b = run_headless(job, sim.SimHal(cfg, profile="mismatched", seed=2, start="home"), cfg, kin, scheme="thesis",
+                     record_truth=False, following_error=False, speed_scale=0.8)
+    assert a.scheme == "thesis" and a.truth_platform_mm is None and not a.faults
+    assert a.ticks == b.ticks == a.traj.n
+    for key in a.telemetry:
+        assert np.array_equal(a.telemetry[key], b.telemetry[key]), key
 
 
 def test_non_finite_reference_trips_the_loop_with_outputs_safe(cfg, kin):
