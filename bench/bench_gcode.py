@@ -151,7 +151,7 @@ def main():
             table.append({"model": model, **row(f"pneu planner ({CELL_MM:g} mm cells)", job, cfg, kin)})
         for label, gcode in slices:
             table.append({"model": model, **row(label, reader.read(DATA / gcode, cfg), cfg, kin)})
-    print(f"| model | source | layers | print mm | travel mm | travel moves | points | time on rig s |")
+    print("| model | source | layers | print mm | travel mm | travel moves | points | time on rig s |")
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     for r in table:
         t = "n/a" if r["time_s"] is None else f"{r['time_s']:.1f}"

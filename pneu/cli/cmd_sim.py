@@ -8,40 +8,24 @@ and writes the tracking report.
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from pathlib import Path
 
 from pneu.cli.common import load_config
 from pneu.errors import UserError
+from pneu.fsutil import atomic_write
 
 
 def register(sub) -> None:
     p = sub.add_parser("sim", help="run a job on the simulated rig in virtual time and report the tracking")
-    p.add_argument("job", help="job file (job.json) or sample:NAME")
+    p.add_argument("job", help="job.json, or anything `pneuctl plan` takes (sample:NAME, STL, CSV, G-code)")
     p.add_argument("--report", required=True, help="write the JSON report here")
     p.add_argument("--plots", help="draw thesis-style figures (PNG) into this directory")
-    p.add_argument("--profile", default="nominal", choices=("nominal", "mismatched"), help="simulated rig profile")
+    p.add_argument("--profile", default="nominal", choices=("nominal", "mismatched", "hard"),
+                   help="simulated rig profile (hard: friction +50 %%, 3 ms line delay)")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated rig's random draws")
     p.add_argument("--scheme", default="best", choices=("best", "thesis"), help="control scheme")
     p.add_argument("--speed", type=float, default=1.0, help="feed scale (still capped by the limits)")
     p.set_defaults(func=run)
-
-
-def _load_job(ref: str, cfg):
-    from pneu import job as jobmod
-    if ref.startswith("sample:"):
-        from pneu.planning import samples
-        return samples.load(ref[len("sample:"):], cfg)
-    return jobmod.load(ref, max_points=cfg.limits.max_job_points)
-
-
-def _write_json(path: Path, doc) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        json.dump(doc, fh, indent=2)
-    os.replace(tmp, path)
 
 
 def run(args) -> int:
@@ -57,7 +41,8 @@ def run(args) -> int:
     if report_path.is_dir():
         raise UserError(f"--report {report_path}: is a directory, expected a file name")
     kin = DeltaKinematics.from_config(cfg)
-    job = _load_job(args.job, cfg)
+    from pneu.planning.inputs import load_job
+    job = load_job(args.job, cfg, kin)
     hal = SimHal(cfg, profile=args.profile, seed=args.seed, clock="virtual", start="home")
     try:
         result = run_virtual(job, hal, cfg, kin, scheme=args.scheme, speed_scale=args.speed)
@@ -67,7 +52,10 @@ def run(args) -> int:
     if args.plots:
         from pneu.control.plots import draw
         report["plots"] = draw(result, kin, args.plots, title=f"{args.job} ({args.scheme}, {args.profile})")
-    _write_json(report_path, report)
+    try:
+        atomic_write(report_path, json.dumps(report, indent=2))
+    except OSError as exc:
+        raise UserError(f"{report_path}: cannot write the report: {exc.strerror or exc}") from None
     ee = report["end_effector_error"]
     print(f"{args.job}: {report['duration_s']:.2f} s, {report['path_length_mm']:.1f} mm at "
           f"{report['average_path_speed_mm_s']:.1f} mm/s; end-effector error max {ee['max_mm']:.3f} mm, "

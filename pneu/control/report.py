@@ -28,7 +28,6 @@ def build_report(result, cfg, kin, job_name: str = "", profile: str = "", seed: 
     p_ref = traj.p_mm[:n]
     job = np.flatnonzero(traj.layer[:n] >= 0)
     job_start = int(job[0]) if job.size else 0
-    job_end = int(job[-1]) + 1 if job.size else n
     settle = int(round(cfg.control.settle_window_s / dt))
     window = np.zeros(n, dtype=bool)
     window[min(n, job_start + settle):] = True

@@ -25,7 +25,6 @@ period per tick, so a 10-minute print runs as fast as the simulated plant allows
 from __future__ import annotations
 
 import gc
-import math
 import os
 import signal
 import sys

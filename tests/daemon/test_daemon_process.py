@@ -13,7 +13,6 @@ import pytest
 import zmq
 
 from pneu.cli.main import main as pneuctl
-from pneu.daemon import protocol as P
 from pneu.daemon import telemetry
 from pneu.daemon.client import Client, DaemonError
 from pneu.planning import samples
