@@ -623,13 +623,7 @@ class Daemon:
             m = min(m, piece.n - local)
             dst = sh.traj[w % n: w % n + m]
             src = slice(local, local + m)
-            dst[:, 0:3] = piece.q_mm[src]
-            dst[:, 3:6] = piece.qd_mm_s[src]
-            dst[:, 6:9] = piece.qdd_mm_s2[src]
-            dst[:, 9] = piece.extrude[src]
-            lay = piece.layer[src]
-            dst[:, 10] = np.where(lay >= 0, lay + run.layer_offset, -1)
-            dst[:, 11] = piece.segment[src]
+            S.write_path_rows(dst, piece, src, run.layer_offset)
             run.written = w + m
             sh.ctl[S.CTL_TRAJ_WRITTEN] = run.written  # publish after the rows are in place
 

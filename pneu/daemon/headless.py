@@ -76,12 +76,7 @@ class PathFeeder:
             m = min(limit - w, _FEED_CHUNK, n - (w % n))  # stop at the ring's wrap
             dst = sh.traj[w % n: w % n + m]
             src = slice(w, w + m)
-            dst[:, 0:3] = tr.q_mm[src]
-            dst[:, 3:6] = tr.qd_mm_s[src]
-            dst[:, 6:9] = tr.qdd_mm_s2[src]
-            dst[:, 9] = tr.extrude[src]
-            dst[:, 10] = tr.layer[src]
-            dst[:, 11] = tr.segment[src]
+            S.write_path_rows(dst, tr, src)
             self.written = w + m
             sh.ctl[S.CTL_TRAJ_WRITTEN] = self.written  # publish after the rows are in place
 

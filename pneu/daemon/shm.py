@@ -56,6 +56,18 @@ T = {name: i for i, name in enumerate(TEL_FIELDS)}
 
 TRAJ_FIELDS = ("q_a", "q_b", "q_c", "qd_a", "qd_b", "qd_c", "qdd_a", "qdd_b", "qdd_c",
                "extrude", "layer", "segment")
+
+
+def write_path_rows(dst: np.ndarray, traj, src: slice, layer_offset: int = 0) -> None:
+    """Pack trajectory samples ``src`` into path-ring rows ``dst`` (TRAJ_FIELDS order). Job layers are
+    shifted by ``layer_offset`` (a job split into parts, or resumed); inserted moves keep layer -1."""
+    dst[:, 0:3] = traj.q_mm[src]
+    dst[:, 3:6] = traj.qd_mm_s[src]
+    dst[:, 6:9] = traj.qdd_mm_s2[src]
+    dst[:, 9] = traj.extrude[src]
+    lay = traj.layer[src]
+    dst[:, 10] = np.where(lay >= 0, lay + layer_offset, -1) if layer_offset else lay
+    dst[:, 11] = traj.segment[src]
 HIST_BINS = 5001  # 0..4999 us, then overflow
 
 
