@@ -82,6 +82,8 @@ def test_pause_resume_abort_estop_mid_print(pneud, cfg):
     d.wait(lambda s: abs(s["rate"] - 0.5) < 1e-9, 10, "override ramp")
     d.call("abort")
     d.wait(lambda s: s["state"] == "READY", 30, "abort to READY")
+    # the loop is READY first; the API process closes the job record on its next pump
+    d.wait(lambda s: d.job(jid)["state"] == "aborted", 10, "job record aborted")
     rec = d.job(jid)
     assert rec["state"] == "aborted" and "aborted at layer 1 of 1" in rec["message"]
     # the pause really held: in the telemetry the path index stood still for a while at the held point

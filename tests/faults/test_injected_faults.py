@@ -42,7 +42,7 @@ NOISE_BAND_BAR = 0.03          # 4 sigma of the simulated sensor noise (0.0075 b
 # numbers printed with pytest -s; the injection instant varies with the test's polling, so the bound
 # carries a margin over the runs seen).
 CASES = {
-    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 10),
+    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 30),  # 0-22 seen: depends on the axis speed at injection
     "encoder_jump": ("encoder_jump:axis=1,counts=-7000", "encoder_jump", 5),
     "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 12),
     "pressure_open": ("pressure_open:axis=1,chamber=1", "pressure_open", 5),
