@@ -79,7 +79,8 @@ def _onset(name, spec, truth, a, tel, tel_first_tick):
         # the reading is wrong by more than a healthy encoder on a sticking seal explains (100 counts)
         ax = 0
         moved = np.abs(truth[a:, TF["y_a"] + ax] - truth[a, TF["y_a"] + ax]) > FROZEN_BAND_MM
-        return a + int(np.argmax(moved))
+        # a piston that never strays 0.1 mm from the frozen reading before the trip: no effect yet
+        return a + int(np.argmax(moved)) if moved.any() else len(truth)
     if name == "pressure_stuck":
         k = 2 * 2 + 0
         off = np.abs(truth[a:, TF["read_a1"] + k] - truth[a:, TF["live_a1"] + k]) > NOISE_BAND_BAR
