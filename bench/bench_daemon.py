@@ -59,6 +59,8 @@ def pct(x, qs=(50, 99, 99.9)):
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--duration", type=float, default=600.0, help="seconds of printing measured (default 600)")
+    ap.add_argument("--spin-us", type=float, default=None, help="override daemon.spin_s (us)")
+    ap.add_argument("--rt-cpu", type=int, default=None, help="override daemon.rt_cpu (-1 = no pinning)")
     args = ap.parse_args()
     cfg = config.load()
     tmp = Path(tempfile.mkdtemp(prefix="pneu-bench-"))
@@ -69,6 +71,11 @@ def main() -> int:
     import yaml
     doc = yaml.safe_load(open(config.default_path()))
     doc["daemon"]["watchdog_max_gap_s"] = 5.0
+    if args.spin_us is not None:
+        doc["daemon"]["spin_s"] = args.spin_us * 1e-6
+    if args.rt_cpu is not None:
+        doc["daemon"]["rt_cpu"] = args.rt_cpu
+    print(f"daemon.spin_s {doc['daemon']['spin_s'] * 1e6:g} us, daemon.rt_cpu {doc['daemon']['rt_cpu']}")
     (tmp / "rig.yaml").write_text(yaml.safe_dump(doc))
     proc = subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", "realtime",
                              "--config", str(tmp / "rig.yaml"),

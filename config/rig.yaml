@@ -127,6 +127,8 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   status_rate_hz: 25.0          # status publications on the telemetry socket
   rt_priority: 80               # SCHED_FIFO priority of the loop process
   rt_cpu: -1                    # pin the loop process to this CPU (-1 = no pinning)
+  spin_s: 0.0003                # wake this long before each deadline and spin to it (0 = sleep only): the
+                                # wake-up latency of a sleep (timer, scheduler, VM) is what makes ticks late
   late_threshold_s: 0.0005      # a tick waking later than this counts as late
   watchdog_late_ticks: 50       # this many late ticks in a row -> FAULT
   watchdog_max_gap_s: 0.100     # one tick-to-tick gap longer than this -> FAULT (stalled loop). 100 ms: the shared VM

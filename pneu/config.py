@@ -185,6 +185,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "status_rate_hz": _num(1.0, 200.0),
         "rt_priority": _int(1, 99),
         "rt_cpu": _int(-1, 1023),
+        "spin_s": _num(0.0, 0.01),
         "late_threshold_s": _pos(),
         "watchdog_late_ticks": _int(1),
         "watchdog_max_gap_s": _pos(),

@@ -34,6 +34,7 @@ import numpy as np
 
 from pneu.daemon import rt
 from pneu.daemon import shm as S
+from pneu.daemon import tick as tk
 from pneu.daemon.homing import DONE, FAILED, Homing
 from pneu.daemon.moves import SmoothMove
 from pneu.daemon.plausibility import Plausibility
@@ -73,6 +74,7 @@ class RtLoop:
         self.virtual = virtual
         self.period_s = cfg.control.period_s
         self.period_ns = int(round(self.period_s * 1e9))
+        self.spin_ns = min(int(round(cfg.daemon.spin_s * 1e9)), self.period_ns // 2)
         d = cfg.daemon
         self.late_ns = int(d.late_threshold_s * 1e9)
         self.watchdog_run = d.watchdog_late_ticks
@@ -98,9 +100,7 @@ class RtLoop:
         self.qd_ref = np.zeros(3)
         self.qdd_ref = np.zeros(3)
         self.hold = np.zeros(3)
-        self.row = np.zeros(len(S.TEL_FIELDS))
-        self.sample = np.zeros(len(S.TRAJ_FIELDS))
-        self.tmp = np.zeros(len(S.TRAJ_FIELDS))
+        self.last_compute_us = 0
         self.state = State.SAFE
         self.homed = False
         self.post_home = False
@@ -322,25 +322,16 @@ class RtLoop:
         if self.index >= last:
             self.index = float(last)
         k = int(self.index)
-        f = self.index - k
         k1 = k + 1 if k < last else k
         if k1 >= written:
             return Fault.UNDERRUN
-        n = self.sh.traj_n
-        a = self.sh.traj[k % n]
-        np.subtract(self.sh.traj[k1 % n], a, out=self.tmp)
-        self.tmp *= f
-        np.add(self.tmp, a, out=self.sample)
-        smp = self.sample
-        self.q_ref[:] = smp[0:3]
+        traj = self.sh.traj
+        a = tk.sample_path(traj, k, k1, self.index - k, self.rate, self.rate_dot, self.q_ref, self.qd_ref,
+                             self.qdd_ref)
         r = self.rate
-        # time scaling, s' = r: q' r, q'' r^2 + q' r'  (see pneu.control.trajectory.Trajectory.scaled)
-        np.multiply(smp[3:6], r, out=self.qd_ref)
-        np.multiply(smp[6:9], r * r, out=self.qdd_ref)
-        self.qdd_ref += smp[3:6] * self.rate_dot
         # tags are not interpolated: layer, segment and extruder come from the sample at or before the index
-        self.layer, self.segment = a[10], a[11]
-        self.extrude = a[9] > 0.5 and r > 0.2 * self.override and not self.aborting and self.state is State.PRINTING
+        self.layer, self.segment = float(traj[a, 10]), float(traj[a, 11])
+        self.extrude = traj[a, 9] > 0.5 and r > 0.2 * self.override and not self.aborting and self.state is State.PRINTING
         if self.index >= last:
             self._end_path(1)
             self._hold_here(self.q_ref)
@@ -411,20 +402,19 @@ class RtLoop:
             self.u[:] = self.centre_v
             self.extrude = False
         if code == 0 and not self.post_home and self.state not in LATCHED:  # a latched trip is not re-tripped
-            code = self.safety.sensors(fb, self.u_prev, dt_s)
-            if code == 0 and closed_loop and self.homed:
-                code = self.safety.tracking(fb.pistons_mm, self.q_ref, self.qd_ref,
-                                            not self.leaving_stop,
-                                            self.breakaway_mm if self.leaving_stop else 0.0)
-                if code == 0 and self.traj_active:
-                    # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
-                    # homing, the easing off the stops and the park move have other transients
-                    code = self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s)
-                    monitor = self.plaus
-                elif self.plaus.have_prev:
-                    self.plaus.reset()  # each path starts the checks afresh
+            # sensors in every state; following error and soft limits in closed loop on a homed rig (while
+            # easing off the stops homing ended on, no soft limits and FERROR widened for the breakaway)
+            track = closed_loop and self.homed
+            leaving = self.leaving_stop
+            code = self.safety.check(fb, self.u_prev, dt_s, self.q_ref, self.qd_ref, track, not leaving,
+                                     self.breakaway_mm if leaving else 0.0)
+            if code == 0 and track and self.traj_active:
+                # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
+                # homing, the easing off the stops and the park move have other transients
+                code = self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s)
+                monitor = self.plaus
             elif self.plaus.have_prev:
-                self.plaus.reset()
+                self.plaus.reset()  # each path starts the checks afresh
         if code:
             if code == Fault.HOMING:
                 self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)
@@ -453,40 +443,15 @@ class RtLoop:
     def _record(self, fb, late_ns: int, compute_us: int) -> None:
         sh = self.sh
         head = int(sh.ctl[S.CTL_TEL_HEAD])
-        row = self.row
-        row[0] = head
-        row[1] = self.t_s
-        row[2] = self.state
-        row[3:6] = self.q_ref
-        row[6:9] = self.qd_ref
-        row[9:12] = fb.pistons_mm
-        row[12:15] = fb.pressures_bar[:, 0]
-        row[15:18] = fb.pressures_bar[:, 1]
-        row[18:21] = self.u
-        row[21] = self.extrude
-        row[22] = self.layer
-        row[23] = self.segment
-        row[24] = self.index if self.traj_active else -1.0
-        row[25] = late_ns * 1e-3
-        row[26] = compute_us
-        row[27] = self.read_ns * 1e-3  # hal.read alone (a simulated rig integrates its plant here)
-        sh.tel[head % sh.ring_n] = row
-        sh.ctl[S.CTL_TEL_HEAD] = head + 1
-        hc = compute_us if compute_us < S.HIST_BINS else S.HIST_BINS - 1
-        sh.hist_compute[hc] += 1
-        st = sh.status
-        st[_ST["t_s"]] = row[1]
-        st[_ST["state"]] = self.state
-        st[_ST["tick"]] = self.tick
-        st[_ST["traj_index"]] = self.index
-        st[_ST["rate"]] = self.rate
-        st[_ST["layer"]] = self.layer
-        st[_ST["segment"]] = self.segment
-        st[_ST["hold_a"]:_ST["hold_c"] + 1] = self.q_ref
-        st[_ST["homing_step"]] = self.homing.step if self.state is State.HOMING else -1
-        st[_ST["moving"]] = 1.0 if (self.move.active or self.post_home) else 0.0
-        if compute_us > st[_ST["max_compute_us"]]:
-            st[_ST["max_compute_us"]] = compute_us
+        traj_active = self.traj_active
+        tk.record(sh.tel, head, sh.status, sh.hist_compute, self.q_ref, self.qd_ref, fb.pistons_mm,
+                    fb.pressures_bar, self.u, self.t_s, float(self.state), 1.0 if self.extrude else 0.0,
+                    self.layer, self.segment, self.index if traj_active else -1.0, late_ns * 1e-3,
+                    float(compute_us), self.read_ns * 1e-3, float(self.tick), self.index, self.rate,
+                    float(self.homing.step) if self.state is State.HOMING else -1.0,
+                    1.0 if (self.move.active or self.post_home) else 0.0)
+        sh.ctl[S.CTL_TEL_HEAD] = head + 1  # published after the row is in place
+        self.last_compute_us = compute_us
 
     # ------------------------------------------------------------------ timing
     def _account_lateness(self, late_ns: int, gap_ns: int) -> None:
@@ -513,7 +478,7 @@ class RtLoop:
                 self._trip(Fault.WATCHDOG_GAP, -1, gap_ns * 1e-9, self.max_gap_ns * 1e-9)
                 # tell a scheduling stall (late wake-up) from a slow tick (compute) in the log
                 log(f"watchdog detail: woke {late_ns / 1e3:.0f} us late, previous tick computed in "
-                    f"{self.row[26]:.0f} us of which hal.read {self.read_ns / 1e3:.0f} us")
+                    f"{self.last_compute_us:.0f} us of which hal.read {self.read_ns / 1e3:.0f} us")
 
     def step_virtual(self) -> None:
         """One tick on the virtual clock: time advances by exactly one period, no sleep, no lateness
@@ -540,7 +505,7 @@ class RtLoop:
                 dt_s = self.period_s
                 self.step_virtual()
             else:
-                rt.sleep_until_ns(deadline)
+                rt.wait_until_ns(deadline, self.spin_ns)
                 wake = rt.monotonic_ns()
                 late_ns = wake - deadline
                 gap_ns = wake - prev_wake
@@ -604,11 +569,12 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
         # warm every code path the tick uses (HAL read/write, controller, checks; lazily compiled or
         # cache-loaded numba code in a simulated plant), then keep the collector out of the loop
         centre = np.full(3, cfg.valves.centre_v)
+        tk.warm_up()
         for _ in range(200):
             fb = hal.read()
             controller.reset(fb)
             controller.step(fb, fb.pistons_mm, np.zeros(3), np.zeros(3), cfg.control.period_s)
-            loop.safety.sensors(fb, centre, cfg.control.period_s)
+            loop.safety.check(fb, centre, cfg.control.period_s, fb.pistons_mm, np.zeros(3), True)
             loop.plaus.check(fb, centre, fb.pistons_mm, fb.pistons_mm, np.zeros(3), cfg.control.period_s)
             hal.write(centre, False)
             if not virtual:

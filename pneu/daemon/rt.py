@@ -2,6 +2,10 @@
 
 - :func:`sleep_until_ns`: ``clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME)``. An absolute deadline
   does not drift: a late wake-up shortens the next sleep instead of shifting every later tick.
+- :func:`wait_until_ns`: the same, waking ``spin_ns`` early and spinning on the clock to the deadline.
+  The wake-up from a sleep is where the lateness comes from (timer and scheduler latency, and on a VM
+  the hypervisor waking an idle vCPU): measured here with a bare loop under SCHED_FIFO, sleeping to the
+  deadline gave p50 41 us / p99 155 us, waking 300 us early and spinning p50 0.2 us / p99 0.4-7 us.
 - :func:`lock_memory`: ``mlockall(MCL_CURRENT | MCL_FUTURE)`` so no page fault stalls a tick.
 - :func:`set_fifo`: ``sched_setscheduler(SCHED_FIFO)``.
 - :func:`set_parent_death_signal`: ``prctl(PR_SET_PDEATHSIG)``, so the loop process learns at once
@@ -61,6 +65,18 @@ def sleep_until_ns(deadline_ns: int) -> None:
         rc = _nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, _deadline_ref, None)
         if rc != errno.EINTR:  # clock_nanosleep returns the error number itself, not -1
             return
+
+
+def wait_until_ns(deadline_ns: int, spin_ns: int) -> None:
+    """Sleep until ``deadline_ns - spin_ns``, then spin on CLOCK_MONOTONIC until ``deadline_ns``. The cost
+    is a core busy for ``spin_ns`` of every period; ``spin_ns = 0`` is a plain :func:`sleep_until_ns`."""
+    if spin_ns <= 0:
+        sleep_until_ns(deadline_ns)
+        return
+    sleep_until_ns(deadline_ns - spin_ns)
+    clock = time.monotonic_ns
+    while clock() < deadline_ns:
+        pass
 
 
 def lock_memory() -> tuple[bool, str]:

@@ -11,93 +11,171 @@ and leaves the axis, the offending value and the limit in ``axis``/``value``/``l
   1 kHz; the pistons never approach that, PLANT.md 1.5) is a jump; no count change for daemon.frozen_time_s while
   the valve is driven more than daemon.frozen_valve_offset_v off centre is a frozen encoder (a piston
   with a fully open valve moves within milliseconds).
-Work arrays are preallocated: the checks allocate nothing per tick.
+The arithmetic is one numba kernel per call (``_check``) over preallocated state arrays: the loop calls
+:meth:`SafetyMonitor.check` once per tick (sensors, then following error and soft limits), which costs
+one dispatch instead of the ~20 small numpy operations of a Python version (13.6 us p50 per printing tick
+measured before, see bench/bench_daemon.py). Nothing is allocated per tick.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from pneu.daemon.states import Fault
+
+_PRESSURE = int(Fault.PRESSURE)
+_JUMP = int(Fault.ENCODER_JUMP)
+_FROZEN = int(Fault.ENCODER_FROZEN)
+_SOFT = int(Fault.SOFT_LIMIT)
+_FERROR = int(Fault.FOLLOWING_ERROR)
+
+# prm slots
+P_MIN, P_MAX, JUMP_MM, PERIOD_S, FROZEN_V, FROZEN_S, CENTRE_V, SOFT_MIN, SOFT_MAX, FE_MIN, FE_PER = range(11)
+# fst slots: prev_y 0..2, still_s 3..5, have_prev 6
+
+
+@njit(cache=True, nogil=True)
+def _sensors(p, y, counts, u_prev, dt_s, prm, fst, cst, res):
+    # pressure window; a NaN reading (failed conversion) counts as out of range before anything else
+    k_nan, k_lo, k_hi = -1, 0, 0
+    for k in range(6):
+        v = p.flat[k]
+        if v != v:
+            if k_nan < 0:
+                k_nan = k
+        else:
+            if v < p.flat[k_lo]:
+                k_lo = k
+            if v > p.flat[k_hi]:
+                k_hi = k
+    if k_nan >= 0:
+        res[0], res[1], res[2] = k_nan // 2, p.flat[k_nan], prm[P_MAX]
+        return _PRESSURE
+    if p.flat[k_lo] < prm[P_MIN]:
+        res[0], res[1], res[2] = k_lo // 2, p.flat[k_lo], prm[P_MIN]
+        return _PRESSURE
+    if p.flat[k_hi] > prm[P_MAX]:
+        res[0], res[1], res[2] = k_hi // 2, p.flat[k_hi], prm[P_MAX]
+        return _PRESSURE
+    if fst[6] != 0.0:
+        # the jump limit is a speed (jump_mm per period): a late tick legitimately sees a longer step
+        limit = prm[JUMP_MM] * max(1.0, dt_s / prm[PERIOD_S])
+        k_max, a_max = 0, -1.0
+        for i in range(3):
+            a = abs(y[i] - fst[i])
+            if a > a_max:
+                k_max, a_max = i, a
+        if a_max > limit:
+            res[0], res[1], res[2] = k_max, a_max, limit
+            return _JUMP
+        for i in range(3):
+            off = abs(u_prev[i] - prm[CENTRE_V])
+            if counts[i] == cst[i] and off > prm[FROZEN_V]:
+                fst[3 + i] += dt_s
+                if fst[3 + i] >= prm[FROZEN_S]:
+                    res[0], res[1], res[2] = i, fst[3 + i], off
+                    return _FROZEN
+            else:
+                fst[3 + i] = 0.0
+    for i in range(3):
+        fst[i] = y[i]
+        cst[i] = counts[i]
+    fst[6] = 1.0
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _tracking(y, q_ref, qd_ref, soft, extra_mm, prm, res):
+    if soft:
+        k_lo, k_hi = 0, 0
+        for i in range(1, 3):
+            if y[i] < y[k_lo]:
+                k_lo = i
+            if y[i] > y[k_hi]:
+                k_hi = i
+        if y[k_lo] < prm[SOFT_MIN]:
+            res[0], res[1], res[2] = k_lo, y[k_lo], prm[SOFT_MIN]
+            return _SOFT
+        if y[k_hi] > prm[SOFT_MAX]:
+            res[0], res[1], res[2] = k_hi, y[k_hi], prm[SOFT_MAX]
+            return _SOFT
+    k_worst, worst = -1, -math.inf
+    for i in range(3):
+        a = abs(q_ref[i] - y[i])
+        b = prm[FE_MIN] + extra_mm + prm[FE_PER] * abs(qd_ref[i])
+        if a > b and a - b > worst:
+            k_worst, worst = i, a - b
+            res[0], res[1], res[2] = i, a, b
+    if k_worst >= 0:
+        return _FERROR
+    return 0
+
+
+@njit(cache=True, nogil=True)
+def _check(p, y, counts, u_prev, dt_s, q_ref, qd_ref, track, soft, extra_mm, prm, fst, cst, res):
+    code = _sensors(p, y, counts, u_prev, dt_s, prm, fst, cst, res)
+    if code == 0 and track:
+        code = _tracking(y, q_ref, qd_ref, soft, extra_mm, prm, res)
+    return code
 
 
 class SafetyMonitor:
     def __init__(self, cfg):
         lim, dmn = cfg.limits, cfg.daemon
-        self.fe_min_mm = lim.following_error_min_mm
-        self.fe_per_mm_s = lim.following_error_per_mm_s
-        self.soft_min_mm = lim.soft_min_y_mm
-        self.soft_max_mm = lim.soft_max_y_mm
-        self.p_min_bar = dmn.pressure_min_bar
-        self.p_max_bar = dmn.pressure_max_bar
-        self.jump_mm = dmn.encoder_jump_mm
-        self.frozen_offset_v = dmn.frozen_valve_offset_v
-        self.frozen_time_s = dmn.frozen_time_s
-        self.centre_v = cfg.valves.centre_v
-        self.period_s = cfg.control.period_s
-        self.prev_y = np.zeros(3)
-        self.prev_counts = np.zeros(3, dtype=np.int64)
-        self.still_s = np.zeros(3)
-        self.have_prev = False
-        self._a = np.zeros(3)
-        self._b = np.zeros(3)
-        self._p = np.zeros((3, 2))
-        self.axis, self.value, self.limit = -1, 0.0, 0.0
+        self.prm = np.zeros(11)
+        self.prm[P_MIN], self.prm[P_MAX] = dmn.pressure_min_bar, dmn.pressure_max_bar
+        self.prm[JUMP_MM], self.prm[PERIOD_S] = dmn.encoder_jump_mm, cfg.control.period_s
+        self.prm[FROZEN_V], self.prm[FROZEN_S] = dmn.frozen_valve_offset_v, dmn.frozen_time_s
+        self.prm[CENTRE_V] = cfg.valves.centre_v
+        self.prm[SOFT_MIN], self.prm[SOFT_MAX] = lim.soft_min_y_mm, lim.soft_max_y_mm
+        self.prm[FE_MIN], self.prm[FE_PER] = lim.following_error_min_mm, lim.following_error_per_mm_s
+        self._fst = np.zeros(7)
+        self._cst = np.zeros(3, dtype=np.int64)
+        self._res = np.array([-1.0, 0.0, 0.0])
+
+    @property
+    def fe_min_mm(self) -> float:
+        return float(self.prm[FE_MIN])
+
+    @fe_min_mm.setter
+    def fe_min_mm(self, value: float) -> None:  # headless measurement runs switch FERROR off with inf
+        self.prm[FE_MIN] = value
+
+    @property
+    def axis(self) -> int:
+        return int(self._res[0])
+
+    @property
+    def value(self) -> float:
+        return float(self._res[1])
+
+    @property
+    def limit(self) -> float:
+        return float(self._res[2])
+
+    @property
+    def have_prev(self) -> bool:
+        return self._fst[6] != 0.0
 
     def reset(self) -> None:
-        self.have_prev = False
-        self.still_s[:] = 0.0
+        self._fst[3:7] = 0.0
 
-    def _trip(self, code, axis, value, limit) -> int:
-        self.axis, self.value, self.limit = int(axis), float(value), float(limit)
-        return int(code)
+    def check(self, fb, u_prev_v, dt_s: float, q_ref_mm, qd_ref_mm_s, track: bool, soft_limits: bool = True,
+              extra_mm: float = 0.0) -> int:
+        """One tick: :meth:`sensors`, then (``track``: closed loop on a homed rig) :meth:`tracking`."""
+        return _check(fb.pressures_bar, fb.pistons_mm, fb.counts, u_prev_v, dt_s, q_ref_mm, qd_ref_mm_s,
+                      track, soft_limits, extra_mm, self.prm, self._fst, self._cst, self._res)
 
     def sensors(self, fb, u_prev_v, dt_s: float) -> int:
         """Pressure and encoder plausibility (every state, homed or not)."""
-        p = fb.pressures_bar
-        lo = p.min()
-        hi = p.max()
-        if lo < self.p_min_bar or hi > self.p_max_bar or not np.isfinite(hi + lo):
-            k = int(np.argmin(p)) if lo < self.p_min_bar else int(np.argmax(np.nan_to_num(p, nan=1e9)))
-            val = float(p.flat[k])
-            return self._trip(Fault.PRESSURE, k // 2, val, self.p_min_bar if val < self.p_min_bar else self.p_max_bar)
-        y = fb.pistons_mm
-        if self.have_prev:
-            np.subtract(y, self.prev_y, out=self._a)
-            np.abs(self._a, out=self._a)
-            # the limit is a speed (jump_mm per period): a late tick legitimately sees a longer step
-            limit = self.jump_mm * max(1.0, dt_s / self.period_s)
-            if self._a.max() > limit:
-                k = int(np.argmax(self._a))
-                return self._trip(Fault.ENCODER_JUMP, k, self._a[k], limit)
-            np.subtract(u_prev_v, self.centre_v, out=self._b)
-            np.abs(self._b, out=self._b)
-            for i in range(3):
-                if fb.counts[i] == self.prev_counts[i] and self._b[i] > self.frozen_offset_v:
-                    self.still_s[i] += dt_s
-                    if self.still_s[i] >= self.frozen_time_s:
-                        return self._trip(Fault.ENCODER_FROZEN, i, self.still_s[i], self._b[i])
-                else:
-                    self.still_s[i] = 0.0
-        self.prev_y[:] = y
-        self.prev_counts[:] = fb.counts
-        self.have_prev = True
-        return 0
+        return _sensors(fb.pressures_bar, fb.pistons_mm, fb.counts, u_prev_v, dt_s, self.prm, self._fst,
+                        self._cst, self._res)
 
     def tracking(self, y_mm, q_ref_mm, qd_ref_mm_s, soft_limits: bool = True, extra_mm: float = 0.0) -> int:
         """Following error and soft limits (closed loop on a homed rig). While the first move eases the
         pistons off the end stops homing ended on, ``soft_limits`` is False (y = 0 lies outside them) and
         ``extra_mm`` widens FERROR for the seals' breakaway from the stop (PLANT.md 2)."""
-        if soft_limits and (y_mm.min() < self.soft_min_mm or y_mm.max() > self.soft_max_mm):
-            k = int(np.argmin(y_mm)) if y_mm.min() < self.soft_min_mm else int(np.argmax(y_mm))
-            lim = self.soft_min_mm if y_mm[k] < self.soft_min_mm else self.soft_max_mm
-            return self._trip(Fault.SOFT_LIMIT, k, y_mm[k], lim)
-        np.subtract(q_ref_mm, y_mm, out=self._a)
-        np.abs(self._a, out=self._a)
-        np.abs(qd_ref_mm_s, out=self._b)
-        self._b *= self.fe_per_mm_s
-        self._b += self.fe_min_mm + extra_mm
-        if (self._a > self._b).any():
-            k = int(np.argmax(self._a - self._b))
-            return self._trip(Fault.FOLLOWING_ERROR, k, self._a[k], self._b[k])
-        return 0
+        return _tracking(y_mm, q_ref_mm, qd_ref_mm_s, soft_limits, extra_mm, self.prm, self._res)
