@@ -153,11 +153,20 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   # (PRINTING/PAUSED only); thresholds 1.6-2x above the worst fault-free print of the simulated rig's
   # nominal, mismatched and hard profiles (pneu/daemon/plausibility.py)
   keys_dir: none                # CURVE keys directory (pneuctl keys init); none = local access only
-  frozen_ref_travel_mm: 0.5     # no count change for >= 2 ticks while the reference moved this far -> frozen
+  frozen_ref_travel_mm: 0.6     # no count change for >= 2 ticks while the reference moved this far -> frozen
+                                # (fault-free max 0.49 mm: a sticking seal at a move's start, hard profile)
+  frozen_moving_mm_s: 8.0       # ... or a piston measured moving this fast stops counting ...
+  frozen_moving_ticks: 3        # ... for this many ticks (fault-free: <= 1 tick above 10 mm/s, <= 3 at 5-10)
   frozen_open_v: 2.0            # ... or on frozen_open_ticks ticks with the valve this far off centre
-  frozen_open_ticks: 12
+  frozen_open_ticks: 14         # (fault-free max 11, hard profile)
   pressure_open_bar: 0.05       # a chamber reading at/below this while printing = sensor open circuit (0 V)
   pressure_stuck_ticks: 10      # identical readings on this many ticks with the axis's pneumatics changing -> stuck
+  pressure_stuck_short_ticks: 3 # ... or on this many while the chamber model says the pressure changed by more
+  pressure_stuck_gap_bar: 0.02  # ... than this (fault-free max 0.0023 bar over runs of >= 3 identical codes)
+  model_residual_bar: 0.08      # chamber pressure change this far outside the model envelope (fault-free max
+                                # 0.043 bar) -> stuck spool (both chambers, opposite ways) or supply lost
+  model_window_ticks: 4         # ... over this many ticks
+  model_delay_max_ticks: 8      # commands this many ticks old may still act (ZOH + spool + sensor lag + 3 ms line)
   supply_fall_bar: 0.4          # mean chamber pressure this far below its value at the path's start -> supply lost
   supply_drop_bar: 0.08         # ... or falling this much ...
   supply_drop_ticks: 5          # ... within this many ticks

@@ -209,9 +209,16 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "keys_dir": Field(str),
         "frozen_ref_travel_mm": _pos(),
         "frozen_open_v": _pos(),
+        "frozen_moving_mm_s": _pos(),       # issue 8 item 1 rework: measured in bench/false_trips.py
+        "frozen_moving_ticks": _int(2),
         "frozen_open_ticks": _int(2),
         "pressure_open_bar": _num(0.0),
         "pressure_stuck_ticks": _int(2),
+        "pressure_stuck_short_ticks": _int(2),
+        "pressure_stuck_gap_bar": _pos(),
+        "model_residual_bar": _pos(),       # chamber-model envelope (pneu.daemon.plausibility)
+        "model_window_ticks": _int(1, 8),
+        "model_delay_max_ticks": _int(0, 8),
         "supply_fall_bar": _pos(),
         "supply_drop_bar": _pos(),
         "supply_drop_ticks": _int(1),
