@@ -132,6 +132,9 @@ class Daemon:
                                 args=(self.cfg, self.sh, self.hal_name, self.hal_options, self.virtual, os.getpid(),
                                       self.scheme))
         self.proc.start()
+        if self.cfg.daemon.rt_cpu >= 0 and not self.virtual:
+            ok, msg = rt.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity
+            log(msg if ok else "WARNING: " + msg)
         t_end = time.monotonic() + 60.0
         while self.sh.ctl[S.CTL_RT_RUNNING] != 1:
             if not self.proc.is_alive():
@@ -717,7 +720,8 @@ class Daemon:
                      "max_gap_us": round(s["max_gap_us"], 1),
                      "faults": int(s["fault_count"]), "estops": int(s["estop_count"])},
             "rt": {"sched_fifo": s["rt_fifo"] == 1.0, "mlockall": s["rt_mlock"] == 1.0, "warnings": warnings,
-                   "loop_pid": int(sh.ctl[S.CTL_RT_PID]), "api_pid": os.getpid()},
+                   "loop_pid": int(sh.ctl[S.CTL_RT_PID]), "api_pid": os.getpid(),
+                   "spin_us": round(self.cfg.daemon.spin_s * 1e6, 1), "cpu": self.cfg.daemon.rt_cpu},
             "telemetry": {"drops": self.tel_drops, "stream": self.stream},
             "endpoints": {"command": self.command_ep, "telemetry": self.telemetry_ep},
             "protocol": P.VERSION,

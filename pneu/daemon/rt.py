@@ -104,6 +104,19 @@ def set_affinity(cpu: int) -> tuple[bool, str]:
         return False, f"cannot pin to CPU {cpu}: {exc.strerror}"
 
 
+def avoid_cpu(cpu: int) -> tuple[bool, str]:
+    """Keep this process (and what it forks later) off ``cpu``, the loop's: its Python work then never
+    shares that core's time or caches with the loop (a light form of isolcpus)."""
+    try:
+        others = os.sched_getaffinity(0) - {cpu}
+        if not others:
+            return False, f"only CPU {cpu} is available: the API process shares it with the loop"
+        os.sched_setaffinity(0, others)
+        return True, f"API process kept off CPU {cpu} (on {sorted(others)})"
+    except (AttributeError, OSError) as exc:
+        return False, f"could not keep the API process off CPU {cpu}: {exc}"
+
+
 def set_parent_death_signal(sig: int) -> bool:
     prctl = getattr(_libc, "prctl", None)
     if prctl is None:
