@@ -4,196 +4,453 @@ the thresholds below were measured in. Homing, easing off the end stops and the 
 pressure transients and are covered by the checks of :mod:`pneu.daemon.safety` alone.
 
 The checks of :mod:`pneu.daemon.safety` catch gross faults (a reading outside any physical window, a
-jump no piston can make, a following error over FERROR). Measured on the simulated rig, several faults
-pass those for tens of ticks while the controller, trusting a bad reading, drives a piston hard (a
-frozen encoder took 82 ticks to trip FERROR and let the piston reach 800 mm/s). Each check here looks
-for the signature the fault leaves in the signals the loop already has, within a few ticks:
+jump no piston can make, a following error over FERROR). Several faults pass those for tens of ticks
+while the controller, trusting a bad reading, drives a piston hard. Each check here looks for the
+signature the fault leaves in the signals the loop already has. Measured numbers: docs/security.md;
+the fault-free margins of every check: ``bench/false_trips.py``.
 
-- Frozen encoder: a counter that has not changed for ``>= 2`` ticks while the reference moved more than
-  ``daemon.frozen_ref_travel_mm`` over those ticks, or on ``daemon.frozen_open_ticks`` ticks with the
-  valve more than ``daemon.frozen_open_v`` off centre. A tracking piston moves with its reference and
-  an open valve moves it (the counter resolves 1 um); fault-free prints on the simulated rig showed at
-  most 0.29 mm of reference travel, and at most 6 ticks with the valve > 2 V open, inside a run of
-  unchanged counts (hard profile; reversals, where the seals stick, PLANT.md 2). The second rule catches the frozen
-  counter when the controller, seeing no motion, opens the valve while the reference creeps.
-- Open-circuit pressure sensor: a reading at or below ``daemon.pressure_open_bar``. The SDE1 reads
-  0 V = 0 bar gauge with its wire off (PLANT.md 4); a chamber of a pressurized, closed-loop rig sits far
-  above ambient (3.5-4.9 bar gauge measured in prints), so ~0 bar is a broken sensor, not a pressure.
-- Stuck pressure sensor: the same reading (the same ADC code) on ``daemon.pressure_stuck_ticks`` ticks
-  in a row in which that axis's valve command or its other chamber's reading changed. Sensor noise
-  (0.05-0.1 % FS, PLANT.md 4) moves a live 12-bit reading by several codes per tick, and a changing
-  valve opening moves the chamber pressure; fault-free prints never showed more than 5 identical
-  samples in a row. Ticks with an
-  unchanged command and sibling do not count (a noise-free reading of a still chamber may repeat).
-- Supply lost: the mean of the six chamber pressures more than ``daemon.supply_fall_bar`` below its
-  value when the checks started (the start of the job's path), or falling by more than
-  ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks. With the supply present that
-  mean is held by the valves' flow balance (4.17-4.39 bar gauge over whole prints of the nominal
-  profile, never falling more than 0.033 bar in 5 ticks); without it, every chamber empties towards
-  ambient through the valves together (PLANT.md 5, the shared supply line).
-- Valve not responding (stuck spool): a command saturated the same way (``|u - centre| >
+**Chamber model envelope** (the evidence for a stuck spool, a lost supply and a stuck pressure sensor).
+For each of the six chambers, each tick, the polytropic chamber equation of PLANT.md 1.4,
+
+    p' = n R T / V (mdot_in - mdot_out) - n p A q' / V       (chamber A: V = V0A + A y; B: V0B + A (L - y))
+
+with the ISO 6358 valve flow of PLANT.md 1.1 (fill from the supply, vent to ambient, fully open edge
+times the spool opening), gives an *interval* for the pressure change since the last tick rather than a
+value: the controller's model is not the plant (PLANT.md 3.3, the mismatched and hard profiles), so
+every uncertain term is bounded instead of guessed:
+
+- the spool opening: anywhere between the smallest and the largest command of the last
+  ``daemon.model_delay_max_ticks`` ticks (the DAC's one-sample ZOH, the spool's 80-125 Hz second-order
+  lag, the sensor's 1 ms lag, PLANT.md 1.3 and 5, and the hard profile's 3 ms line delay), widened by
+  the dead band and the null offset (``_OPENING_MARGIN``);
+- the flow gain (C and b +-20 %, gas temperature off 293 K after fast fills and vents) and the
+  supply pressure (regulator +-0.15 bar, droop of the shared line, PLANT.md 5): ``_GAIN_LO/HI``,
+  ``_SUPPLY_LO/HI_BAR``; the laminar leak of every edge (1-3 % of C, PLANT.md 1.3) both ways;
+- the volume-change term p A q' / V with the polytropic exponent anywhere in 1.0-1.4 and the piston
+  speed anywhere between the last three encoder steps (the sensor lags the encoder by ~1 ms).
+
+The residual of a chamber is how far its measured change over the last ``daemon.model_window_ticks``
+ticks lies outside the sum of those intervals (0 inside). On the fault-free prints of the nominal,
+mismatched and hard profiles it stays below 0.043 bar (sensor noise 0.005-0.01 bar per reading).
+A residual over ``daemon.model_residual_bar`` means the pneumatics did not do what the command does:
+
+- Valve not responding (stuck spool): both chambers of one axis outside their envelopes in *opposite*
+  directions (the spool connects A and B to supply and exhaust the other way round from the command).
+  Before this, a stuck spool was seen only through the following error, 20-40 ticks later. The older
+  rule stays as a backstop: a command saturated the same way (``|u - centre| >
   daemon.valve_saturated_v``) for ``daemon.valve_check_ticks`` ticks while the following error grew by
-  more than ``daemon.valve_against_mm`` in the direction that command should reduce (u > centre fills
-  chamber A and pushes the piston to +y, so q_ref - y must fall). Fault-free prints grew at most 0.52 mm
-  (nominal) and 1.25 mm (hard profile) that way over 5 saturated ticks (pneumatic lag after a
-  reversal). safe() cannot close a stuck spool: detection names the cause and stops the other axes
-  and the extruder; only removing the supply stops
-  that axis.
+  more than ``daemon.valve_against_mm`` the way that command should reduce. safe() cannot close a
+  stuck spool: detection names the cause and stops the other axes and the extruder.
+- Supply lost: a chamber below its envelope while its sibling is not above its own (a chamber being
+  filled falls or lags: the shared supply line empties through the valves, PLANT.md 5). Backstops: the
+  mean of the six pressures ``daemon.supply_fall_bar`` below its value at the path's start, or falling
+  more than ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks.
+- Stuck pressure sensor: the same ADC code on ``daemon.pressure_stuck_short_ticks`` ticks in a row
+  while the envelope of that chamber over those ticks excludes "no change" by more than
+  ``daemon.pressure_stuck_gap_bar`` (a live reading repeats only when the chamber barely changes), or
+  the same code on ``daemon.pressure_stuck_ticks`` ticks in a row in which the axis's command or its
+  other chamber changed (the noise-limited rule: a live 12-bit reading with 0.05-0.1 % FS noise,
+  PLANT.md 5, repeated at most 6 times in the fault-free prints).
 
-No allocation per tick: fixed arrays and Python floats only. Each check returns a
-:class:`pneu.daemon.states.Fault` code (0 = fine) and leaves ``axis``/``value``/``limit`` for the status,
-like :class:`~pneu.daemon.safety.SafetyMonitor`.
+**Open-circuit pressure sensor**: a reading at or below ``daemon.pressure_open_bar``. The SDE1 reads 0 V
+= 0 bar gauge with its wire off (PLANT.md 5); a chamber of a pressurized rig sits far above ambient.
+
+**Frozen encoder**. There is no second position sensor: while the reference creeps, a frozen counter
+looks like a piston held by its seals (PLANT.md 2; the volume-change signature of 0.1-0.5 mm of real
+travel is 0.003-0.015 bar, below the sensor noise). Three rules:
+
+- a counter unchanged for ``>= 2`` ticks while the reference moved more than
+  ``daemon.frozen_ref_travel_mm`` (a sticking seal at the start of a move lets the reference run up
+  to 0.49 mm ahead without a count, hard profile);
+- a counter that stopped dead on a piston that was moving at ``daemon.frozen_moving_mm_s`` or more
+  and stays unchanged for ``daemon.frozen_moving_ticks`` ticks (a moving piston that sticks, sticks
+  for at most 1 tick above 10 mm/s in the fault-free prints);
+- a counter unchanged on ``daemon.frozen_open_ticks`` ticks with the valve more than
+  ``daemon.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
+
+Cost: all arithmetic is one compiled kernel (:func:`_tick`) over preallocated state arrays; ``check``
+is one call and the unpacking of its result. ``margins`` holds, after every tick, each check's
+statistic divided by its threshold (``MARGIN_NAMES``; >= 1 trips), for the false-trip bench.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from pneu.daemon.states import Fault
+
+RHO0_KG_M3 = 1.185   # ISO 6358 reference density (PLANT.md 1.1)
+T0_K = 293.15
+
+# envelope constants (see the module doc); the residual threshold and the windows are config keys
+_GAIN_LO, _GAIN_HI = 0.6, 1.5           # flow gain: C, b +-20 % (hard profile), gas temperature
+_POLY_LO, _POLY_HI = 1.0, 1.4           # polytropic exponent of the volume-change term (PLANT.md 1.4)
+_LEAK = 0.04                            # laminar edge leak, a fraction of the full-open flow (PLANT.md 1.3: 1-3 %)
+_OPENING_MARGIN = 0.08                  # dead band 0-5 % + null offset +-2 % + spool overshoot (PLANT.md 1.3)
+_SUPPLY_LO_BAR, _SUPPLY_HI_BAR = -0.6, 0.3  # supply abs pressure around pneumatics.supply_bar_abs (droop, regulator)
+_MOTION_STEPS = 3                       # encoder steps the piston speed is bounded by
+
+H = 16  # ring length (ticks of history)
+
+# ring columns
+_RP, _RU, _RY, _RLO, _RHI, _RM, _RE = 0, 6, 9, 12, 18, 24, 25
+_RCOLS = 28
+# int state
+_IC, _IST, _IOP, _ISAME, _ISAT, _IK = 0, 3, 6, 9, 15, 18
+_INT_N = 19
+# float state
+_FTR, _FSS, _FV0, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 12, 15, 16, 22
+_FLT_N = 28
+# parameters
+(_P_KAPPA, _P_RT, _P_PSLO, _P_PSHI, _P_PATM, _P_C, _P_B, _P_AREA, _P_V0A, _P_V0B, _P_STROKE, _P_CENTRE, _P_HALF,
+ _P_SIGN, _P_DMAX, _P_WIN, _P_RES, _P_OPEN, _P_STK, _P_STKS, _P_STKG, _P_FALL, _P_DROP, _P_DROPN, _P_FTRAV,
+ _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG) = range(32)
+_PAR_N = 32
+
+MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
+                "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model")
+_NM = len(MARGIN_NAMES)
+# Fault codes as plain ints for the kernel (pneu.daemon.states.Fault)
+_OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
+                                           int(Fault.ENCODER_FROZEN), int(Fault.VALVE_STUCK))
+
+
+@njit(cache=True, inline="always")
+def _psi(r, b):
+    """ISO 6358 flow function (PLANT.md 1.1): 1 when choked, the ellipse above b, 0 at r >= 1."""
+    if r >= 1.0:
+        return 0.0
+    if r <= b:
+        return 1.0
+    x = (r - b) / (1.0 - b)
+    return math.sqrt(1.0 - x * x)
+
+
+@njit(cache=True)
+def _envelope(par, ring, k, dt_s, resid):
+    """One-tick pressure-change interval of each chamber into the ring (bar), and the signed residual of
+    the measured change over the window against the summed intervals (bar, 0 inside). PLANT.md 1.1, 1.4."""
+    s = k % H
+    sp = (k - 1) % H
+    dmax = int(par[_P_DMAX])
+    kappa, rt, patm, cmax, b, area = par[_P_KAPPA], par[_P_RT], par[_P_PATM], par[_P_C], par[_P_B], par[_P_AREA]
+    ps_lo, ps_hi, stroke = par[_P_PSLO], par[_P_PSHI], par[_P_STROKE]
+    for i in range(3):
+        # spool opening bounds from the commands that can still be acting (command index k-1 is u_prev of tick k)
+        smin = 1e9
+        smax = -1e9
+        for d in range(dmax + 1):
+            x = par[_P_SIGN] * (ring[(k - 1 - d) % H, _RU + i] - par[_P_CENTRE]) / par[_P_HALF]
+            smin = min(smin, x)
+            smax = max(smax, x)
+        a_lo = max(-1.0, smin - _OPENING_MARGIN)
+        a_hi = min(1.0, smax + _OPENING_MARGIN)
+        y_m = min(max(ring[sp, _RY + i] * 1e-3, 0.0), stroke)
+        dy_lo = 1e9
+        dy_hi = -1e9
+        for d in range(_MOTION_STEPS):
+            dy = (ring[(k - d) % H, _RY + i] - ring[(k - d - 1) % H, _RY + i]) * 1e-3
+            dy_lo = min(dy_lo, dy)
+            dy_hi = max(dy_hi, dy)
+        for j in range(2):
+            p_pa = max(ring[sp, _RP + 2 * i + j] * 1e5 + patm, 0.2 * patm)
+            if j == 0:
+                vol = par[_P_V0A] + area * y_m
+                side = 1.0   # A fills for an opening > 0 and grows with y
+            else:
+                vol = par[_P_V0B] + area * (stroke - y_m)
+                side = -1.0
+            # full-opening pressure rates (Pa per tick): adiabatic fill from the supply, isothermal vent
+            q = cmax * RHO0_KG_M3 / vol * dt_s
+            fill_lo = kappa * rt * q * ps_lo * _psi(p_pa / ps_lo, b)
+            fill_hi = kappa * rt * q * ps_hi * _psi(p_pa / ps_hi, b)
+            vent = rt * q * p_pa * _psi(patm / p_pa, b)
+            o1 = side * a_lo
+            o2 = side * a_hi
+            if o1 > o2:
+                o1, o2 = o2, o1
+            lo = o1 * fill_lo if o1 > 0.0 else o1 * vent
+            hi = o2 * fill_hi if o2 > 0.0 else o2 * vent
+            lo *= _GAIN_LO if lo > 0.0 else _GAIN_HI
+            hi *= _GAIN_HI if hi > 0.0 else _GAIN_LO
+            leak = _LEAK * (fill_hi + vent)
+            lo -= leak
+            hi += leak
+            # volume change dp = -n p dV / V, dV = side * A * dy
+            m1 = -side * p_pa * area * dy_lo / vol
+            m2 = -side * p_pa * area * dy_hi / vol
+            mlo = min(m1, m2)
+            mhi = max(m1, m2)
+            lo += _POLY_HI * mlo if mlo < 0.0 else _POLY_LO * mlo
+            hi += _POLY_HI * mhi if mhi > 0.0 else _POLY_LO * mhi
+            ring[s, _RLO + 2 * i + j] = lo * 1e-5
+            ring[s, _RHI + 2 * i + j] = hi * 1e-5
+    nwin = int(par[_P_WIN])
+    for c in range(6):
+        slo = 0.0
+        shi = 0.0
+        for w in range(nwin):
+            slo += ring[(k - w) % H, _RLO + c]
+            shi += ring[(k - w) % H, _RHI + c]
+        dm = ring[s, _RP + c] - ring[(k - nwin) % H, _RP + c]
+        if dm > shi:
+            resid[c] = dm - shi
+        elif dm < slo:
+            resid[c] = dm - slo
+        else:
+            resid[c] = 0.0
+
+
+@njit(cache=True)
+def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out):
+    """One tick of every check. Returns a Fault code (0 = fine); out[0:3] = axis, value, limit of a trip,
+    out[3:3+_NM] the margins (statistic / threshold) of this tick."""
+    for m in range(_NM):
+        out[3 + m] = 0.0
+    k = iv[_IK]
+    s = k % H
+    c_v = par[_P_CENTRE]
+    mean = 0.0
+    for i in range(3):
+        ring[s, _RU + i] = u_v[i]
+        ring[s, _RY + i] = y_mm[i]
+        ring[s, _RE + i] = q_ref_mm[i] - y_mm[i]
+        for j in range(2):
+            ring[s, _RP + 2 * i + j] = p_bar[i, j]
+            mean += p_bar[i, j]
+    mean /= 6.0
+    ring[s, _RM] = mean
+    if k == 0:  # first tick of a path: history starts here
+        for i in range(3):
+            iv[_IC + i] = counts[i]
+            iv[_IST + i] = 0
+            iv[_IOP + i] = 0
+            iv[_ISAT + i] = 0
+            fv[_FTR + i] = 0.0
+            fv[_FSS + i] = 0.0
+            fv[_FV0 + i] = 0.0
+            fv[_FPU + i] = u_v[i]
+            fv[_FSG + i] = 0.0
+        for c in range(6):
+            iv[_ISAME + c] = 0
+            fv[_FPP + c] = ring[s, _RP + c]
+            ring[s, _RLO + c] = 0.0
+            ring[s, _RHI + c] = 0.0
+        fv[_FM0] = mean
+        iv[_IK] = 1
+        return 0
+    iv[_IK] = k + 1
+    code = 0
+    # ---- open circuit (PLANT.md 5: 0 V = 0 bar gauge)
+    lowest = 1e9
+    for c in range(6):
+        v = ring[s, _RP + c]
+        if v < lowest:
+            lowest = v
+            if v <= par[_P_OPEN] and code == 0:
+                code = _OPEN
+                out[0] = c // 2
+                out[1] = v
+                out[2] = par[_P_OPEN]
+    out[3] = par[_P_OPEN] / max(lowest, 1e-9)
+    if code:
+        return code
+    # ---- chamber model envelope
+    resid = fv[_FRS:_FRS + 6]
+    warm = k >= int(par[_P_DMAX]) + _MOTION_STEPS + 1
+    if warm:
+        _envelope(par, ring, k, dt_s, resid)
+    else:
+        for c in range(6):
+            ring[s, _RLO + c] = 0.0
+            ring[s, _RHI + c] = 0.0
+            resid[c] = 0.0
+    res = par[_P_RES]
+    # ---- stuck pressure sensor: repeated codes, with the envelope's evidence or the long run
+    for i in range(3):
+        moved = u_v[i] != fv[_FPU + i] or ring[s, _RP + 2 * i] != fv[_FPP + 2 * i] \
+            or ring[s, _RP + 2 * i + 1] != fv[_FPP + 2 * i + 1]
+        fv[_FPU + i] = u_v[i]
+        for j in range(2):
+            c = 2 * i + j
+            v = ring[s, _RP + c]
+            if v != fv[_FPP + c]:
+                iv[_ISAME + c] = 0
+            elif moved:
+                iv[_ISAME + c] += 1
+            run = iv[_ISAME + c]
+            out[4] = max(out[4], run / par[_P_STK])
+            if run >= par[_P_STK] and code == 0:
+                code = _STUCK
+                out[0], out[1], out[2] = i, run + 1, j
+            if warm and run >= 1:
+                n = min(run, H - 1)
+                slo = 0.0
+                shi = 0.0
+                for w in range(n):
+                    slo += ring[(k - w) % H, _RLO + c]
+                    shi += ring[(k - w) % H, _RHI + c]
+                gap = max(slo, -shi, 0.0)  # how far "no change" lies outside the envelope of the run
+                if run >= par[_P_STKS]:
+                    out[5] = max(out[5], gap / par[_P_STKG])
+                    if gap > par[_P_STKG] and code == 0:
+                        code = _STUCK
+                        out[0], out[1], out[2] = i, run + 1, j
+    for c in range(6):
+        fv[_FPP + c] = ring[s, _RP + c]
+    if code:
+        return code
+    # ---- supply: the mean's fall and drop, and a chamber short of its envelope
+    fall = fv[_FM0] - mean
+    out[6] = fall / par[_P_FALL]
+    if fall > par[_P_FALL]:
+        out[0], out[1], out[2] = -1, mean, fv[_FM0] - par[_P_FALL]
+        return _SUPPLY
+    nd = int(par[_P_DROPN])
+    if k >= nd:
+        drop = ring[(k - nd) % H, _RM] - mean
+        out[7] = drop / par[_P_DROP]
+        if drop > par[_P_DROP]:
+            out[0], out[1], out[2] = -1, mean, -drop  # a negative limit: the drop
+            return _SUPPLY
+    for c in range(6):
+        sib = c + 1 if c % 2 == 0 else c - 1
+        if resid[c] < 0.0 and resid[sib] <= 0.0:
+            out[8] = max(out[8], -resid[c] / res)
+            if -resid[c] > res and code == 0:
+                code = _SUPPLY
+                out[0], out[1], out[2] = -1, mean, resid[c]
+    if code:
+        return code
+    # ---- encoders: frozen while the reference moves, after the piston moved, or against an open valve
+    for i in range(3):
+        if counts[i] == iv[_IC + i]:
+            if iv[_IST + i] == 0:  # the run starts: the piston's last measured speed
+                fv[_FV0 + i] = abs(ring[(k - 1) % H, _RY + i] - ring[(k - 2) % H, _RY + i]) / dt_s if k >= 2 else 0.0
+            iv[_IST + i] += 1
+            fv[_FSS + i] += dt_s
+            fv[_FTR + i] += abs(qd_ref_mm_s[i]) * dt_s
+            off = abs(u_v[i] - c_v)
+            if off > par[_P_FOPV]:
+                iv[_IOP + i] += 1
+            st = iv[_IST + i]
+            if st >= 2:
+                out[9] = max(out[9], fv[_FTR + i] / par[_P_FTRAV])
+            if fv[_FV0 + i] >= par[_P_FMOV]:
+                out[10] = max(out[10], st / par[_P_FMOVN])
+            out[11] = max(out[11], iv[_IOP + i] / par[_P_FOPN])
+            if code == 0 and ((st >= 2 and fv[_FTR + i] > par[_P_FTRAV])
+                              or (fv[_FV0 + i] >= par[_P_FMOV] and st >= par[_P_FMOVN])
+                              or iv[_IOP + i] >= par[_P_FOPN]):
+                code = _FROZEN
+                out[0], out[1], out[2] = i, fv[_FSS + i], off
+        else:
+            iv[_IST + i] = 0
+            iv[_IOP + i] = 0
+            fv[_FSS + i] = 0.0
+            fv[_FTR + i] = 0.0
+        iv[_IC + i] = counts[i]
+    if code:
+        return code
+    # ---- valves: both chambers off their envelopes the opposite ways; the saturated-command backstop
+    for i in range(3):
+        ra = resid[2 * i]
+        rb = resid[2 * i + 1]
+        if ra * rb < 0.0:
+            r = min(abs(ra), abs(rb))
+            out[13] = max(out[13], r / res)
+            if r > res and code == 0:
+                code = _VALVE
+                out[0], out[1], out[2] = i, r, res
+    if code:
+        return code
+    n = int(par[_P_VN])
+    for i in range(3):
+        off = u_v[i] - c_v
+        if off > par[_P_VSAT] or off < -par[_P_VSAT]:
+            sg = par[_P_SIGN] if off > 0.0 else -par[_P_SIGN]
+            if sg == fv[_FSG + i]:
+                iv[_ISAT + i] += 1
+            else:
+                fv[_FSG + i] = sg
+                iv[_ISAT + i] = 1
+        else:
+            iv[_ISAT + i] = 0
+            fv[_FSG + i] = 0.0
+        if iv[_ISAT + i] >= n and k >= n:
+            # pushing to +y (sign +1) must make e = q_ref - y fall; growth > 0 is the wrong way
+            growth = fv[_FSG + i] * (ring[s, _RE + i] - ring[(k - n) % H, _RE + i])
+            out[12] = max(out[12], growth / par[_P_VAG])
+            if growth > par[_P_VAG] and code == 0:
+                code = _VALVE
+                out[0], out[1], out[2] = i, growth, par[_P_VAG]
+    return code
 
 
 class Plausibility:
     def __init__(self, cfg):
-        d = cfg.daemon
-        self.frozen_travel_mm = float(d.frozen_ref_travel_mm)
-        self.frozen_open_v = float(d.frozen_open_v)
-        self.frozen_open_ticks = int(d.frozen_open_ticks)
-        self.open_bar = float(d.pressure_open_bar)
-        self.stuck_ticks = int(d.pressure_stuck_ticks)
-        self.supply_fall_bar = float(d.supply_fall_bar)
-        self.mean0_bar = 0.0
-        self.drop_bar = float(d.supply_drop_bar)
-        self.drop_ticks = int(d.supply_drop_ticks)
-        self.mean_hist = np.zeros(self.drop_ticks + 1)
-        self.valve_ticks = int(d.valve_check_ticks)
-        self.valve_sat_v = float(d.valve_saturated_v)
-        self.valve_against_mm = float(d.valve_against_mm)
-        self.centre_v = float(cfg.valves.centre_v)
+        d, pn, val, cyl = cfg.daemon, cfg.pneumatics, cfg.valves, cfg.cylinders
+        par = np.zeros(_PAR_N)
+        par[_P_KAPPA] = pn.heat_ratio
+        par[_P_RT] = pn.gas_constant_j_per_kg_k * pn.air_temperature_k
+        par[_P_PSLO] = (pn.supply_bar_abs + _SUPPLY_LO_BAR) * 1e5
+        par[_P_PSHI] = (pn.supply_bar_abs + _SUPPLY_HI_BAR) * 1e5
+        par[_P_PATM] = pn.ambient_bar_abs * 1e5
+        par[_P_C] = val.sonic_conductance_m3_per_s_pa
+        par[_P_B] = val.critical_pressure_ratio
+        par[_P_AREA] = math.pi * (cyl.bore_mm * 1e-3) ** 2 / 4.0
+        par[_P_V0A] = cyl.dead_volume_a_cm3 * 1e-6
+        par[_P_V0B] = cyl.dead_volume_b_cm3 * 1e-6
+        par[_P_STROKE] = cyl.stroke_mm * 1e-3
+        par[_P_CENTRE] = val.centre_v
+        par[_P_HALF] = 0.5 * (val.max_v - val.min_v)
         # which way a command above centre pushes: filling chamber A (upper) drives the piston to +y
-        self.push_sign = 1.0 if cfg.valves.positive_v_fills_chamber == "a" else -1.0
-        self.prev_counts = np.zeros(3, dtype=np.int64)
-        self.still_ticks = np.zeros(3, dtype=np.int64)
-        self.open_ticks = np.zeros(3, dtype=np.int64)
-        self.still_s = np.zeros(3)
-        self.travel_mm = np.zeros(3)
-        self.prev_p = np.zeros((3, 2))
-        self.prev_u = np.zeros(3)
-        self.same_p = np.zeros((3, 2), dtype=np.int64)
-        # valve check: following error and command direction history (a ring of valve_ticks + 1 ticks)
-        self.e_hist = np.zeros((self.valve_ticks + 1, 3))
-        self.sat_run = np.zeros(3, dtype=np.int64)
-        self.sat_sign = np.zeros(3)
-        self.k = 0
+        par[_P_SIGN] = 1.0 if val.positive_v_fills_chamber == "a" else -1.0
+        par[_P_DMAX] = int(d.model_delay_max_ticks)
+        par[_P_WIN] = int(d.model_window_ticks)
+        par[_P_RES] = float(d.model_residual_bar)
+        par[_P_OPEN] = float(d.pressure_open_bar)
+        par[_P_STK] = int(d.pressure_stuck_ticks)
+        par[_P_STKS] = int(d.pressure_stuck_short_ticks)
+        par[_P_STKG] = float(d.pressure_stuck_gap_bar)
+        par[_P_FALL] = float(d.supply_fall_bar)
+        par[_P_DROP] = float(d.supply_drop_bar)
+        par[_P_DROPN] = int(d.supply_drop_ticks)
+        par[_P_FTRAV] = float(d.frozen_ref_travel_mm)
+        par[_P_FMOV] = float(d.frozen_moving_mm_s)
+        par[_P_FMOVN] = int(d.frozen_moving_ticks)
+        par[_P_FOPV] = float(d.frozen_open_v)
+        par[_P_FOPN] = int(d.frozen_open_ticks)
+        par[_P_VN] = int(d.valve_check_ticks)
+        par[_P_VSAT] = float(d.valve_saturated_v)
+        par[_P_VAG] = float(d.valve_against_mm)
+        longest = max(int(par[_P_DMAX]) + _MOTION_STEPS + 1 + int(par[_P_WIN]), int(par[_P_DROPN]) + 1,
+                      int(par[_P_VN]) + 1)
+        if longest > H:
+            raise ValueError(f"daemon plausibility windows need {longest} ticks of history; the ring holds {H}")
+        self.par = par
+        self.iv = np.zeros(_INT_N, dtype=np.int64)
+        self.fv = np.zeros(_FLT_N)
+        self.ring = np.zeros((H, _RCOLS))
+        self.out = np.zeros(3 + _NM)
+        self.margins = self.out[3:]  # a view: each check's statistic / threshold after the last tick
         self.have_prev = False
         self.axis, self.value, self.limit = -1, 0.0, 0.0
 
     def reset(self) -> None:
         """Forget the history (after homing, enable, reset): the next tick starts fresh."""
         self.have_prev = False
-        self.still_ticks[:] = 0
-        self.open_ticks[:] = 0
-        self.still_s[:] = 0.0
-        self.travel_mm[:] = 0.0
-        self.same_p[:] = 0
-        self.sat_run[:] = 0
-        self.k = 0
-
-    def _trip(self, code, axis, value, limit) -> int:
-        self.axis, self.value, self.limit = int(axis), float(value), float(limit)
-        return int(code)
+        self.iv[_IK] = 0
 
     def check(self, fb, u_prev_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s: float) -> int:
         """One tick of every check. ``u_prev_v`` is the command that acted during the last period."""
-        counts = fb.counts
-        p = fb.pressures_bar
-        c = self.centre_v
-        if not self.have_prev:
-            self.prev_counts[:] = counts
-            self.prev_p[:] = p
-            self.have_prev = True
-            for i in range(3):
-                self.e_hist[:, i] = q_ref_mm[i] - y_mm[i]
-            self.mean0_bar = float(p.mean())
-            self.mean_hist[:] = self.mean0_bar
-            self.prev_u[:] = u_prev_v
-            return 0
-        code = 0
-        # ---- pressure sensors: open circuit, stuck; supply
-        total = 0.0
-        for i in range(3):
-            # evidence that this axis's pneumatics are live this tick: its command or either reading changed
-            moved = (u_prev_v[i] != self.prev_u[i] or p[i, 0] != self.prev_p[i, 0]
-                     or p[i, 1] != self.prev_p[i, 1])
-            self.prev_u[i] = u_prev_v[i]
-            for j in range(2):
-                v = p[i, j]
-                total += v
-                if code:
-                    continue
-                if v <= self.open_bar:
-                    code = self._trip(Fault.PRESSURE_OPEN, i, v, self.open_bar)
-                    continue
-                if v != self.prev_p[i, j]:
-                    self.same_p[i, j] = 0
-                elif moved:
-                    self.same_p[i, j] += 1
-                    if self.same_p[i, j] >= self.stuck_ticks:
-                        code = self._trip(Fault.PRESSURE_STUCK, i, self.same_p[i, j], j)
-        self.prev_p[:] = p
+        self.have_prev = True
+        code = _tick(self.par, self.iv, self.fv, self.ring, fb.counts, fb.pressures_bar, u_prev_v, y_mm,
+                     q_ref_mm, qd_ref_mm_s, float(dt_s), self.out)
         if code:
-            return code
-        mean = total / 6.0
-        if mean < self.mean0_bar - self.supply_fall_bar:
-            return self._trip(Fault.SUPPLY_LOST, -1, mean, self.mean0_bar - self.supply_fall_bar)
-        self.k += 1
-        m = self.drop_ticks + 1
-        self.mean_hist[self.k % m] = mean
-        if self.k > self.drop_ticks:
-            drop = self.mean_hist[(self.k - self.drop_ticks) % m] - mean
-            if drop > self.drop_bar:
-                return self._trip(Fault.SUPPLY_LOST, -1, mean, -drop)  # a negative limit: the drop
-        # ---- encoders: frozen while the reference moves
-        for i in range(3):
-            if counts[i] == self.prev_counts[i]:
-                self.still_ticks[i] += 1
-                self.still_s[i] += dt_s
-                self.travel_mm[i] += abs(qd_ref_mm_s[i]) * dt_s
-                off = abs(u_prev_v[i] - c)
-                if off > self.frozen_open_v:
-                    self.open_ticks[i] += 1
-                if (self.still_ticks[i] >= 2 and self.travel_mm[i] > self.frozen_travel_mm) \
-                        or self.open_ticks[i] >= self.frozen_open_ticks:
-                    code = self._trip(Fault.ENCODER_FROZEN, i, self.still_s[i], off)
-                    break
-            else:
-                self.still_ticks[i] = 0
-                self.open_ticks[i] = 0
-                self.still_s[i] = 0.0
-                self.travel_mm[i] = 0.0
-        self.prev_counts[:] = counts
-        if code:
-            return code
-        # ---- valves: saturated command, error growing the wrong way
-        n = self.valve_ticks
-        slot = self.k % (n + 1)
-        old = (self.k - n) % (n + 1)
-        for i in range(3):
-            e = q_ref_mm[i] - y_mm[i]
-            self.e_hist[slot, i] = e
-            off = u_prev_v[i] - c
-            if off > self.valve_sat_v or off < -self.valve_sat_v:
-                s = self.push_sign if off > 0.0 else -self.push_sign
-                if s == self.sat_sign[i]:
-                    self.sat_run[i] += 1
-                else:
-                    self.sat_sign[i] = s
-                    self.sat_run[i] = 1
-            else:
-                self.sat_run[i] = 0
-                self.sat_sign[i] = 0.0
-            if code == 0 and self.sat_run[i] >= n and self.k >= n:
-                # pushing to +y (s = +1) must make e = q_ref - y fall; s * (e - e_old) > 0 is the wrong way
-                growth = self.sat_sign[i] * (e - self.e_hist[old, i])
-                if growth > self.valve_against_mm:
-                    code = self._trip(Fault.VALVE_STUCK, i, growth, self.valve_against_mm)
-        return code
+            o = self.out
+            self.axis, self.value, self.limit = int(o[0]), float(o[1]), float(o[2])
+        return int(code)
