@@ -126,7 +126,8 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   max_message_bytes: 134217728  # zmq MAXMSGSIZE on the command socket (128 MiB: a 2M-point job)
   status_rate_hz: 25.0          # status publications on the telemetry socket
   rt_priority: 80               # SCHED_FIFO priority of the loop process
-  rt_cpu: -1                    # pin the loop process to this CPU (-1 = no pinning)
+  rt_cpu: 1                     # pin the loop to this CPU, keep the API process off it (-1 = no pinning);
+                                # measured here: compute p50 61 -> 44 us, status p99 5.4 -> 2.1 ms (bench_daemon)
   spin_s: 0.0003                # wake this long before each deadline and spin to it (0 = sleep only): the
                                 # wake-up latency of a sleep (timer, scheduler, VM) is what makes ticks late
   late_threshold_s: 0.0005      # a tick waking later than this counts as late
@@ -163,6 +164,8 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   pressure_stuck_ticks: 10      # identical readings on this many ticks with the axis's pneumatics changing -> stuck
   pressure_stuck_short_ticks: 3 # ... or on this many while the chamber model says the pressure changed by more
   pressure_stuck_gap_bar: 0.02  # ... than this (fault-free max 0.0023 bar over runs of >= 3 identical codes)
+  pressure_stuck_sibling_ticks: 4  # ... or on this many while the axis's other chamber moved more than
+  pressure_stuck_sibling_bar: 0.07 # ... this (fault-free max 0.039 bar over runs of >= 4 identical codes)
   model_residual_bar: 0.08      # chamber pressure change this far outside the model envelope (fault-free max
                                 # 0.043 bar) -> stuck spool (both chambers, opposite ways) or supply lost
   model_window_ticks: 4         # ... over this many ticks
