@@ -216,6 +216,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "pressure_stuck_ticks": _int(2),
         "pressure_stuck_short_ticks": _int(2),
         "pressure_stuck_gap_bar": _pos(),
+        "pressure_stuck_sibling_ticks": _int(2),
+        "pressure_stuck_sibling_bar": _pos(),
         "model_residual_bar": _pos(),       # chamber-model envelope (pneu.daemon.plausibility)
         "model_window_ticks": _int(1, 8),
         "model_delay_max_ticks": _int(0, 8),
