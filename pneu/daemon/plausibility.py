@@ -47,10 +47,14 @@ A residual over ``daemon.model_residual_bar`` means the pneumatics did not do wh
   more than ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks.
 - Stuck pressure sensor: the same ADC code on ``daemon.pressure_stuck_short_ticks`` ticks in a row
   while the envelope of that chamber over those ticks excludes "no change" by more than
-  ``daemon.pressure_stuck_gap_bar`` (a live reading repeats only when the chamber barely changes), or
-  the same code on ``daemon.pressure_stuck_ticks`` ticks in a row in which the axis's command or its
-  other chamber changed (the noise-limited rule: a live 12-bit reading with 0.05-0.1 % FS noise,
-  PLANT.md 5, repeated at most 6 times in the fault-free prints).
+  ``daemon.pressure_stuck_gap_bar`` (a live reading repeats only when the chamber barely changes); or
+  on ``daemon.pressure_stuck_sibling_ticks`` ticks while the axis's other chamber moved more than
+  ``daemon.pressure_stuck_sibling_bar`` (one spool and one piston drive both chambers, PLANT.md 1.4:
+  a chamber holds still only while its sibling does; fault-free max 0.039 bar); or the same code on
+  ``daemon.pressure_stuck_ticks`` ticks in a row in which the axis's command or its other chamber
+  changed (the noise-limited rule: a live 12-bit reading with 0.05-0.1 % FS noise, PLANT.md 5,
+  repeated at most 6 times in 16 M fault-free sensor samples; the count of runs falls ~11x per extra
+  repeat, so 10 repeats extrapolate to ~1 false trip in 10^4 hours).
 
 **Open-circuit pressure sensor**: a reading at or below ``daemon.pressure_open_bar``. The SDE1 reads 0 V
 = 0 bar gauge with its wire off (PLANT.md 5); a chamber of a pressurized rig sits far above ambient.
@@ -107,11 +111,12 @@ _FLT_N = 28
 # parameters
 (_P_KAPPA, _P_RT, _P_PSLO, _P_PSHI, _P_PATM, _P_C, _P_B, _P_AREA, _P_V0A, _P_V0B, _P_STROKE, _P_CENTRE, _P_HALF,
  _P_SIGN, _P_DMAX, _P_WIN, _P_RES, _P_OPEN, _P_STK, _P_STKS, _P_STKG, _P_FALL, _P_DROP, _P_DROPN, _P_FTRAV,
- _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG) = range(32)
-_PAR_N = 32
+ _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG, _P_SIBN, _P_SIBB) = range(34)
+_PAR_N = 34
 
 MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
-                "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model")
+                "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model",
+                "pressure_stuck_sibling")
 _NM = len(MARGIN_NAMES)
 # Fault codes as plain ints for the kernel (pneu.daemon.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
@@ -299,6 +304,16 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                     if gap > par[_P_STKG] and code == 0:
                         code = _STUCK
                         out[0], out[1], out[2] = i, run + 1, j
+            if run >= par[_P_SIBN]:
+                # the same spool and piston drive both chambers (PLANT.md 1.4): a steady chamber next to
+                # one that changed this much over the same ticks is a frozen reading
+                n = min(run, H - 1)
+                sib = 2 * i + 1 - j
+                moved_bar = abs(ring[s, _RP + sib] - ring[(k - n) % H, _RP + sib])
+                out[14] = max(out[14], moved_bar / par[_P_SIBB])
+                if moved_bar > par[_P_SIBB] and code == 0:
+                    code = _STUCK
+                    out[0], out[1], out[2] = i, run + 1, j
     for c in range(6):
         fv[_FPP + c] = ring[s, _RP + c]
     if code:
@@ -416,6 +431,8 @@ class Plausibility:
         par[_P_STK] = int(d.pressure_stuck_ticks)
         par[_P_STKS] = int(d.pressure_stuck_short_ticks)
         par[_P_STKG] = float(d.pressure_stuck_gap_bar)
+        par[_P_SIBN] = int(d.pressure_stuck_sibling_ticks)
+        par[_P_SIBB] = float(d.pressure_stuck_sibling_bar)
         par[_P_FALL] = float(d.supply_fall_bar)
         par[_P_DROP] = float(d.supply_drop_bar)
         par[_P_DROPN] = int(d.supply_drop_ticks)
