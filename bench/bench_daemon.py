@@ -112,7 +112,7 @@ def main() -> int:
         big = json.dumps(circles_job("bench-100k", 20, 5000, 60.0, cfg.bed.z_mm, 0.3)).encode()
         rtt, t_rtt = [], []
         t0 = time.monotonic()
-        submitted = prep_start = prep_end = None
+        submitted = prep_start = prep_end = stopped = None
         big_id = None
         next_poll = t0
         while time.monotonic() - t0 < args.duration:
@@ -132,8 +132,9 @@ def main() -> int:
             st = client.call("status")
             rtt.append((time.perf_counter() - a) * 1e3)
             t_rtt.append(now - t0)
-            if st["state"] != "PRINTING":
-                raise SystemExit(f"printing stopped: {st['state']} {st['fault']}")
+            if st["state"] != "PRINTING":  # report what was measured up to here, and why it ended
+                stopped = f"{st['state']} after {now - t0:.1f} s: {st['fault']['message'] if st['fault'] else ''}"
+                break
             if big_id is not None and prep_end is None:
                 rec = {r["id"]: r for r in st and client.call("jobs")["jobs"]}[big_id]
                 if rec["state"] == "queued":
@@ -141,7 +142,8 @@ def main() -> int:
             next_poll += 0.01
             time.sleep(max(0.0, next_poll - time.monotonic()))
         status = client.call("status")
-        client.call("abort")
+        if stopped is None:
+            client.call("abort")
         while {r["id"]: r for r in client.call("jobs")["jobs"]}[long_id]["state"] not in ("aborted", "done", "failed"):
             time.sleep(0.1)
         rec = {r["id"]: r for r in client.call("jobs")["jobs"]}[long_id]
@@ -156,6 +158,8 @@ def main() -> int:
               f"{os.getloadavg()[1]:.2f} {os.getloadavg()[2]:.2f}; SCHED_FIFO {status['rt']['sched_fifo']}, "
               f"mlockall {status['rt']['mlockall']}")
         print(f"printing ticks recorded {printing.sum()} (telemetry drops {tel.drops}), duration {args.duration:g} s")
+        if stopped:
+            print(f"the print ended early: {stopped} (the numbers below cover the run up to there)")
         print(f"tick wake-up lateness us: {pct(late)}  (target p99.9 <= 150, max <= 1000)")
         print(f"tick compute us (read->write, plant incl.): {pct(comp)}  (target p99 <= 150)")
         print(f"tick compute us without hal.read (controller + safety + rings): {pct(own)}")
@@ -167,7 +171,7 @@ def main() -> int:
                   f"status round trip ms in that window: {pct(rtt[in_prep])}")
         print(f"median lateness {np.median(late):.1f} us, median compute {np.median(comp):.1f} us, "
               f"median status {np.median(rtt):.3f} ms")
-        return 0
+        return 0 if stopped is None else 1
     finally:
         try:
             client.call("shutdown", timeout_s=2)
