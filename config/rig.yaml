@@ -167,9 +167,10 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   pressure_stuck_sibling_ticks: 4  # ... or on this many while the axis's other chamber moved more than
   pressure_stuck_sibling_bar: 0.07 # ... this (fault-free max 0.039 bar over runs of >= 4 identical codes)
   model_residual_bar: 0.08      # chamber pressure change this far outside the model envelope (fault-free max
-                                # 0.043 bar) -> stuck spool (both chambers, opposite ways) or supply lost
-  model_window_ticks: 4         # ... over this many ticks
+                                # 0.048 bar) -> stuck spool (both chambers, opposite ways) or supply lost
+  model_window_ticks: 8         # ... over this many ticks (8: a lost supply 0-6 ticks after its onset, 4: 0-10)
   model_delay_max_ticks: 8      # commands this many ticks old may still act (ZOH + spool + sensor lag + 3 ms line)
+  supply_model_ticks: 2        # a chamber short of its envelope (sibling inside) on this many ticks in a row -> supply lost
   supply_fall_bar: 0.4          # mean chamber pressure this far below its value at the path's start -> supply lost
   supply_drop_bar: 0.08         # ... or falling this much ...
   supply_drop_ticks: 5          # ... within this many ticks
