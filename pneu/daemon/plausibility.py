@@ -30,8 +30,9 @@ every uncertain term is bounded instead of guessed:
   speed anywhere between the last three encoder steps (the sensor lags the encoder by ~1 ms).
 
 The residual of a chamber is how far its measured change over the last ``daemon.model_window_ticks``
-ticks lies outside the sum of those intervals (0 inside). On the fault-free prints of the nominal,
-mismatched and hard profiles it stays below 0.043 bar (sensor noise 0.005-0.01 bar per reading).
+ticks lies outside the sum of those intervals (0 inside; a window that still holds ticks from before the
+envelope had its history counts 0). On the fault-free prints of the nominal, mismatched and hard
+profiles it stays below 0.048 bar (sensor noise 0.005-0.01 bar per reading).
 A residual over ``daemon.model_residual_bar`` means the pneumatics did not do what the command does:
 
 - Valve not responding (stuck spool): both chambers of one axis outside their envelopes in *opposite*
@@ -41,8 +42,10 @@ A residual over ``daemon.model_residual_bar`` means the pneumatics did not do wh
   daemon.valve_saturated_v``) for ``daemon.valve_check_ticks`` ticks while the following error grew by
   more than ``daemon.valve_against_mm`` the way that command should reduce. safe() cannot close a
   stuck spool: detection names the cause and stops the other axes and the extruder.
-- Supply lost: a chamber below its envelope while its sibling is not above its own (a chamber being
-  filled falls or lags: the shared supply line empties through the valves, PLANT.md 5). Backstops: the
+- Supply lost: a chamber below its envelope while its sibling is not above its own, on
+  ``daemon.supply_model_ticks`` ticks in a row (a chamber being filled falls or lags: the shared supply
+  line empties through the valves, PLANT.md 5; the confirmation lets a spool stuck the other way show
+  its second chamber first, so it is named a valve). Backstops: the
   mean of the six pressures ``daemon.supply_fall_bar`` below its value at the path's start, or falling
   more than ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks.
 - Stuck pressure sensor: the same ADC code on ``daemon.pressure_stuck_short_ticks`` ticks in a row
@@ -97,22 +100,22 @@ _OPENING_MARGIN = 0.08                  # dead band 0-5 % + null offset +-2 % + 
 _SUPPLY_LO_BAR, _SUPPLY_HI_BAR = -0.6, 0.3  # supply abs pressure around pneumatics.supply_bar_abs (droop, regulator)
 _MOTION_STEPS = 3                       # encoder steps the piston speed is bounded by
 
-H = 16  # ring length (ticks of history)
+H = 24  # ring length (ticks of history)
 
 # ring columns
 _RP, _RU, _RY, _RLO, _RHI, _RM, _RE = 0, 6, 9, 12, 18, 24, 25
 _RCOLS = 28
 # int state
-_IC, _IST, _IOP, _ISAME, _ISAT, _IK = 0, 3, 6, 9, 15, 18
-_INT_N = 19
+_IC, _IST, _IOP, _ISAME, _ISAT, _IK, _ISUP = 0, 3, 6, 9, 15, 18, 19
+_INT_N = 25
 # float state
 _FTR, _FSS, _FV0, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 12, 15, 16, 22
 _FLT_N = 28
 # parameters
 (_P_KAPPA, _P_RT, _P_PSLO, _P_PSHI, _P_PATM, _P_C, _P_B, _P_AREA, _P_V0A, _P_V0B, _P_STROKE, _P_CENTRE, _P_HALF,
  _P_SIGN, _P_DMAX, _P_WIN, _P_RES, _P_OPEN, _P_STK, _P_STKS, _P_STKG, _P_FALL, _P_DROP, _P_DROPN, _P_FTRAV,
- _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG, _P_SIBN, _P_SIBB) = range(34)
-_PAR_N = 34
+ _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG, _P_SIBN, _P_SIBB, _P_SUPN) = range(35)
+_PAR_N = 35
 
 MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
                 "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model",
@@ -241,6 +244,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             fv[_FSG + i] = 0.0
         for c in range(6):
             iv[_ISAME + c] = 0
+            iv[_ISUP + c] = 0
             fv[_FPP + c] = ring[s, _RP + c]
             ring[s, _RLO + c] = 0.0
             ring[s, _RHI + c] = 0.0
@@ -268,6 +272,9 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
     warm = k >= int(par[_P_DMAX]) + _MOTION_STEPS + 1
     if warm:
         _envelope(par, ring, k, dt_s, resid)
+        if k < int(par[_P_DMAX]) + _MOTION_STEPS + int(par[_P_WIN]):  # the window still holds unbounded ticks
+            for c in range(6):
+                resid[c] = 0.0
     else:
         for c in range(6):
             ring[s, _RLO + c] = 0.0
@@ -335,9 +342,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
         sib = c + 1 if c % 2 == 0 else c - 1
         if resid[c] < 0.0 and resid[sib] <= 0.0:
             out[8] = max(out[8], -resid[c] / res)
-            if -resid[c] > res and code == 0:
+            # confirmed on consecutive ticks: a spool stuck the other way shows the same first tick, until
+            # its other chamber leaves its envelope upwards too (the valve rule below)
+            iv[_ISUP + c] = iv[_ISUP + c] + 1 if -resid[c] > res else 0
+            if iv[_ISUP + c] >= par[_P_SUPN] and code == 0:
                 code = _SUPPLY
                 out[0], out[1], out[2] = -1, mean, resid[c]
+        else:
+            iv[_ISUP + c] = 0
     if code:
         return code
     # ---- encoders: frozen while the reference moves, after the piston moved, or against an open valve
@@ -433,6 +445,7 @@ class Plausibility:
         par[_P_STKG] = float(d.pressure_stuck_gap_bar)
         par[_P_SIBN] = int(d.pressure_stuck_sibling_ticks)
         par[_P_SIBB] = float(d.pressure_stuck_sibling_bar)
+        par[_P_SUPN] = int(d.supply_model_ticks)
         par[_P_FALL] = float(d.supply_fall_bar)
         par[_P_DROP] = float(d.supply_drop_bar)
         par[_P_DROPN] = int(d.supply_drop_ticks)
