@@ -79,6 +79,8 @@ class RtLoop:
         self.late_ns = int(d.late_threshold_s * 1e9)
         self.watchdog_run = d.watchdog_late_ticks
         self.max_gap_ns = int(d.watchdog_max_gap_s * 1e9)
+        self.plaus_max_dt_s = 1.5 * self.period_s
+        self.dt_s = self.period_s
         self.ramp_s = d.pause_ramp_s
         self.move_speed = d.move_speed_mm_s
         self.centre_v = cfg.valves.centre_v
@@ -146,7 +148,8 @@ class RtLoop:
             if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
                 self._set_homed(False)  # the zero can no longer be trusted
             from pneu.daemon.states import fault_message
-            log(f"FAULT: {fault_message(code, axis, value, limit)}")
+            log(f"FAULT: {fault_message(code, axis, value, limit)} (tick {self.tick}, "
+                f"{self.dt_s * 1e3:.2f} ms after the previous one)")
 
     def _set_homed(self, homed: bool) -> None:
         self.homed = homed
@@ -349,6 +352,7 @@ class RtLoop:
     # ------------------------------------------------------------------ one tick
     def step(self, dt_s: float, late_ns: int) -> None:
         sh = self.sh
+        self.dt_s = dt_s
         t0 = time.perf_counter_ns()
         try:
             fb = self.hal.read()
@@ -410,7 +414,11 @@ class RtLoop:
                                      self.breakaway_mm if leaving else 0.0)
             if code == 0 and track and self.traj_active:
                 # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
-                # homing, the easing off the stops and the park move have other transients
+                # homing, the easing off the stops and the park move have other transients. After a late
+                # tick (a stall the watchdog tolerates) the windows of nominal periods no longer hold:
+                # the checks start afresh from this sample (FERROR and the sensor checks stay on)
+                if dt_s > self.plaus_max_dt_s and self.plaus.have_prev:
+                    self.plaus.reset()
                 code = self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s)
                 monitor = self.plaus
             elif self.plaus.have_prev:
