@@ -30,25 +30,32 @@ SIM = ["--hal", "faultrig:FaultRig", "--clock", "virtual", "--seed", "3", "--sta
 CENTRE_CODE = 2048
 STROKE_MM = 500.0
 END_STOP_MM_S = 0.0            # no end-stop contact at all after any fault safe() can act on
-VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the stop; measured ~800 mm/s
+VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the stop; measured 165-714 mm/s
 TRACKING_BAND_MM = 0.6         # fault-free tracking bound of the controller (docs/control.md)
 MEAN_BAND_BAR = 4.15           # fault-free minimum of the six-sensor mean pressure in prints (measured 4.17)
 FROZEN_BAND_MM = 0.1          # fault-free prints: <= 0.13 mm of reference travel inside a run of equal counts
 NOISE_BAND_BAR = 0.03          # 4 sigma of the simulated sensor noise (0.0075 bar RMS)
 
 # fault spec (parse_cli syntax, onset relative to arming), expected status code, detection bound (ticks
-# after the effect onset). The issue's target is 5; the bounds above it are where the thresholds had to
-# stay clear of false trips on the fault-free prints of the hard profile (docs/security.md, measured
-# numbers printed with pytest -s; the injection instant varies with the test's polling, so the bound
-# carries a margin over the runs seen).
+# after the effect onset). The issue's target is 5. Measured (pneu.daemon.plausibility's chamber-model
+# envelope; docs/security.md): 9 pneud runs of this test plus headless sweeps of the injection instant over
+# the same print (nominal profile, seed 3, 30-60 instants per fault). The injection instant varies with the
+# test's polling, so each bound carries a margin over the worst seen; the encoder and the stuck pressure
+# sensor stay above 5 where the evidence is physics- or noise-limited (docs/security.md, "Floors").
 CASES = {
-    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 30),  # 0-22 seen: depends on the axis speed at injection
+    # -3..0 in the pneud runs; up to 15 in the sweep, where the freeze meets a reversal of axis A (a
+    # creeping reference: no position evidence until it is 0.6 mm ahead)
+    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 20),
     "encoder_jump": ("encoder_jump:axis=1,counts=-7000", "encoder_jump", 5),
-    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 12),
+    # 1-8 in the pneud runs, 1-9 in the sweep: the sibling-chamber rule (0-4), else the noise-limited
+    # 10-repeat rule (9 after injection, more only if the command and the other chamber stood still)
+    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 11),
     "pressure_open": ("pressure_open:axis=1,chamber=1", "pressure_open", 5),
     "pressure_out_of_range": ("pressure_out_of_range:axis=2,chamber=0", "pressure", 5),
-    "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 25),
-    "supply_lost": ("supply_lost", "supply_lost", 30),
+    # <= 0 in every run and sweep instant (named before the following error leaves its band)
+    "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 5),
+    # 0-2 in the pneud runs, up to 7 in the sweep
+    "supply_lost": ("supply_lost", "supply_lost", 10),
 }
 
 
