@@ -75,6 +75,12 @@ travel is 0.003-0.015 bar, below the sensor noise). Three rules:
 - a counter unchanged on ``daemon.frozen_open_ticks`` ticks with the valve more than
   ``daemon.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
 
+Trip numbers (``axis``/``value``/``limit``, for pneu.daemon.states.fault_message): the envelope's valve
+trip gives the smaller of the two chamber residuals (bar) and ``-daemon.model_residual_bar`` (a negative
+limit marks pressure evidence, as the supply drop does); its supply trip gives the mean pressure and the
+chamber's shortfall (negative, bar); its stuck-sensor trips give the number of identical readings and
+the chamber (0 = P1, 1 = P2).
+
 Cost: all arithmetic is one compiled kernel (:func:`_tick`) over preallocated state arrays; ``check``
 is one call and the unpacking of its result. ``margins`` holds, after every tick, each check's
 statistic divided by its threshold (``MARGIN_NAMES``; >= 1 trips), for the false-trip bench.
@@ -391,7 +397,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             out[13] = max(out[13], r / res)
             if r > res and code == 0:
                 code = _VALVE
-                out[0], out[1], out[2] = i, r, res
+                out[0], out[1], out[2] = i, r, -res  # a negative limit: pressure evidence (bar), not mm
     if code:
         return code
     n = int(par[_P_VN])
