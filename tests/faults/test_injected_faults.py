@@ -33,7 +33,7 @@ END_STOP_MM_S = 0.0            # no end-stop contact at all after any fault safe
 VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the stop; measured 165-714 mm/s
 TRACKING_BAND_MM = 0.6         # fault-free tracking bound of the controller (docs/control.md)
 MEAN_BAND_BAR = 4.15           # fault-free minimum of the six-sensor mean pressure in prints (measured 4.17)
-FROZEN_BAND_MM = 0.1          # fault-free prints: <= 0.13 mm of reference travel inside a run of equal counts
+FROZEN_BAND_MM = 0.1           # 100 counts off the frozen reading: beyond a nominal-profile seal stick (<= 0.13 mm)
 NOISE_BAND_BAR = 0.03          # 4 sigma of the simulated sensor noise (0.0075 bar RMS)
 
 # fault spec (parse_cli syntax, onset relative to arming), expected status code, detection bound (ticks
