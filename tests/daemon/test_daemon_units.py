@@ -39,6 +39,48 @@ def test_absolute_sleep_wakes_after_deadline():
     assert rt.monotonic_ns() - t0 < 2_000_000
 
 
+def test_spin_wait_never_early_and_sleeps_most_of_the_wait():
+    """wait_until_ns: never returns before the deadline; the spin covers only its last spin_ns (the
+    process sleeps the rest: CPU time well below the wall time of the wait)."""
+    import resource
+    lates = []
+    cpu0 = resource.getrusage(resource.RUSAGE_SELF)
+    t0 = rt.monotonic_ns()
+    for _ in range(20):
+        deadline = rt.monotonic_ns() + 5_000_000
+        rt.wait_until_ns(deadline, 300_000)
+        lates.append(rt.monotonic_ns() - deadline)
+    wall_s = (rt.monotonic_ns() - t0) * 1e-9
+    cpu1 = resource.getrusage(resource.RUSAGE_SELF)
+    cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
+    assert min(lates) >= 0
+    assert cpu_s < 0.5 * wall_s  # 0.3 of 5 ms spun: ~6 % of the wall time, far from a busy wait
+    t0 = rt.monotonic_ns()
+    rt.wait_until_ns(t0 - 10_000_000, 300_000)  # a deadline in the past returns at once
+    assert rt.monotonic_ns() - t0 < 2_000_000
+
+
+def test_avoid_cpu_keeps_the_process_off_the_loop_cpu():
+    import multiprocessing as mp
+    import os
+    cpus = sorted(os.sched_getaffinity(0))
+    ctx = mp.get_context("fork")
+    q = ctx.Queue()
+
+    def child():
+        ok, msg = rt.avoid_cpu(cpus[-1])
+        q.put((ok, sorted(os.sched_getaffinity(0)), msg))
+
+    p = ctx.Process(target=child)
+    p.start()
+    ok, mask, msg = q.get(timeout=10)
+    p.join(10)
+    if len(cpus) == 1:
+        assert not ok and mask == cpus  # nowhere else to go: it says so and stays
+    else:
+        assert ok and cpus[-1] not in mask and set(mask) == set(cpus[:-1]), msg
+
+
 def test_sd_notify_datagram(tmp_path, monkeypatch):
     path = str(tmp_path / "notify")
     srv = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
