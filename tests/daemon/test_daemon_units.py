@@ -171,6 +171,30 @@ def test_soft_limits_pressure_and_encoder_plausibility(cfg):
     assert s.axis == 2 and ticks == int(round(cfg.daemon.frozen_time_s / 1e-3))
 
 
+def test_safety_check_order_nan_low_reading_and_late_tick_jump(cfg):
+    """The combined per-tick check (one kernel call): a NaN reading is named before a low one, a low one
+    before a high one; the encoder-jump limit is a speed (a 3-period gap allows three times the step);
+    following error only when ``track``."""
+    s = SafetyMonitor(cfg)
+    centre = np.full(3, 5.0)
+    z = np.zeros(3)
+    fb = _fb([100, 100, 100])
+    fb.pressures_bar[0, 0] = -3.0
+    fb.pressures_bar[1, 1] = np.nan
+    assert s.check(fb, centre, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE and s.axis == 1
+    fb.pressures_bar[1, 1] = 9.0
+    assert s.check(fb, centre, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE
+    assert s.axis == 0 and s.value == -3.0 and s.limit == cfg.daemon.pressure_min_bar
+    s.reset()
+    assert s.check(_fb([100, 100, 100]), centre, 1e-3, z + 100, z, True) == 0
+    step = 2.5 * cfg.daemon.encoder_jump_mm
+    assert s.check(_fb([100, 100 + step, 100]), centre, 3e-3, z + 100, z, False) == 0  # 3 periods: allowed
+    ref_far = np.array([100.0, 100 + step, 100 + cfg.limits.following_error_min_mm + 0.5])
+    fb = _fb([100, 100 + step, 100])
+    assert s.check(fb, centre, 1e-3, ref_far, z, False) == 0  # not tracking: no FERROR
+    assert s.check(fb, centre, 1e-3, ref_far, z, True) == Fault.FOLLOWING_ERROR and s.axis == 2
+
+
 # ---------------------------------------------------------------------- moves
 def test_smooth_move_is_rest_to_rest_at_the_requested_peak_speed():
     m = SmoothMove()
