@@ -125,6 +125,7 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   state_dir: auto               # journal + stored jobs + telemetry; auto = $STATE_DIRECTORY, /var/lib/pneu (root) or ~/.local/state/pneu
   max_message_bytes: 134217728  # zmq MAXMSGSIZE on the command socket (128 MiB: a 2M-point job)
   status_rate_hz: 25.0          # status publications on the telemetry socket
+  rt_fifo: true                 # raise the loop process to SCHED_FIFO (false: pneud --best-effort, a sim)
   rt_priority: 80               # SCHED_FIFO priority of the loop process
   rt_cpu: 1                     # pin the loop to this CPU, keep the API process off it (-1 = no pinning);
                                 # measured here: compute p50 61 -> 44 us, status p99 5.4 -> 2.1 ms (bench_daemon)

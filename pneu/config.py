@@ -183,6 +183,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "state_dir": Field(str),
         "max_message_bytes": _int(1024),
         "status_rate_hz": _num(1.0, 200.0),
+        "rt_fifo": Field(bool),
         "rt_priority": _int(1, 99),
         "rt_cpu": _int(-1, 1023),
         "spin_s": _num(0.0, 0.01),

@@ -196,7 +196,7 @@ class EmbeddedDaemon:
         else:
             self.dir = Path(tempfile.mkdtemp(prefix="pneu-sim-"))
         cmd = [sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", "virtual" if fast else "realtime",
-               "--runtime-dir", str(self.dir), "--state-dir", str(self.dir / "state")]
+               "--best-effort", "--runtime-dir", str(self.dir), "--state-dir", str(self.dir / "state")]
         if getattr(args, "config", None):
             cmd += ["--config", args.config]
         self.log = open(self.dir / "pneud.log", "w")

@@ -685,7 +685,9 @@ class Daemon:
         comp = S.percentiles_us(sh.hist_compute)
         warnings = []
         if not self.virtual:
-            if s["rt_fifo"] != 1.0:
+            if s["rt_fifo"] != 1.0 and not self.cfg.daemon.rt_fifo:
+                warnings.append("note: best effort (daemon.rt_fifo false): the loop does not ask for SCHED_FIFO")
+            elif s["rt_fifo"] != 1.0:
                 warnings.append("WARNING: the loop is NOT running with SCHED_FIFO: ticks may be late "
                                 "(grant LimitRTPRIO / CAP_SYS_NICE)")
             if s["rt_mlock"] != 1.0:

@@ -566,7 +566,10 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
         loop = RtLoop(cfg, kin, shared, hal, controller, virtual)
         if not virtual:
             ok_m, msg_m = rt.lock_memory()
-            ok_f, msg_f = rt.set_fifo(cfg.daemon.rt_priority)
+            if cfg.daemon.rt_fifo:
+                ok_f, msg_f = rt.set_fifo(cfg.daemon.rt_priority)
+            else:
+                ok_f, msg_f = False, "SCHED_FIFO not requested (daemon.rt_fifo false, pneud --best-effort)"
             shared.status[_ST["rt_mlock"]] = 1.0 if ok_m else 0.0
             shared.status[_ST["rt_fifo"]] = 1.0 if ok_f else 0.0
             for ok, msg in ((ok_m, msg_m), (ok_f, msg_f)):

@@ -20,6 +20,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--hal", default="sim", help="HAL backend: sim, pci or module:Class (default sim)")
     p.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
                    help="realtime: absolute 1 ms deadlines; virtual: no sleeping, time advances one period per tick")
+    p.add_argument("--best-effort", action="store_true",
+                   help="no SCHED_FIFO, no CPU pinning, no spinning (daemon.rt_fifo false, rt_cpu -1, spin_s 0): "
+                        "a simulated rig that shares the machine with a rig daemon must never compete with it")
     p.add_argument("--start", choices=("random", "home"), default="random",
                    help="simulated rig only: initial pose and encoder offsets (default random)")
     p.add_argument("--seed", type=int, default=0, help="simulated rig only: random seed")
@@ -91,6 +94,8 @@ def run(args) -> int:
     from pneu.hal import backend_class
 
     cfg = config.load(args.config) if args.config else config.default()
+    if args.best_effort:
+        cfg = cfg.with_overrides({"daemon": {"rt_fifo": False, "rt_cpu": -1, "spin_s": 0.0}})
     cls = backend_class(args.hal)  # an unknown backend is a one-line error before anything forks
     options = hal_options(cls, args)
     keys = args.keys or (cfg.daemon.keys_dir if cfg.daemon.keys_dir != "none" else None)

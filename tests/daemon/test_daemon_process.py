@@ -223,7 +223,27 @@ def test_realtime_loop_statistics(pneud):
     assert abs(loop["ticks"] - 1000 * loop["elapsed_s"]) <= 5 + loop["missed_ticks"]
     assert loop["lateness_us"]["p50"] is not None and loop["lateness_us"]["p50"] < 1000
     assert loop["compute_us"]["p50"] < 1000
-    assert st["rt"]["sched_fifo"] == (not st["rt"]["warnings"] or "SCHED_FIFO" not in " ".join(st["rt"]["warnings"]))
+    rt_ = st["rt"]
+    assert rt_["sched_fifo"] == (not rt_["warnings"] or "SCHED_FIFO" not in " ".join(rt_["warnings"]))
+    loop_pid, api_pid = rt_["loop_pid"], rt_["api_pid"]
+    assert (os.sched_getscheduler(loop_pid) == os.SCHED_FIFO) == rt_["sched_fifo"]
+    cpus = os.sched_getaffinity(api_pid) | os.sched_getaffinity(loop_pid)
+    if rt_["cpu"] >= 0 and rt_["cpu"] in cpus and len(cpus) > 1:
+        # the loop alone on its CPU: the API process keeps off it
+        assert os.sched_getaffinity(loop_pid) == {rt_["cpu"]}
+        assert rt_["cpu"] not in os.sched_getaffinity(api_pid)
+
+
+def test_best_effort_daemon_asks_for_no_priority_pinning_or_spin(pneud):
+    """pneud --best-effort (what `pneuctl print --sim` starts): a simulated rig beside a rig daemon must
+    never compete with it for a real-time CPU."""
+    d = pneud(["--hal", "toyrig:ToyRig", "--clock", "realtime", "--controller", "fallback", "--best-effort"])
+    time.sleep(0.5)
+    rt_ = d.call("status")["rt"]
+    assert rt_["sched_fifo"] is False and rt_["cpu"] == -1 and rt_["spin_us"] == 0.0
+    assert any("best effort" in w for w in rt_["warnings"])
+    assert os.sched_getscheduler(rt_["loop_pid"]) == os.SCHED_OTHER
+    assert os.sched_getaffinity(rt_["loop_pid"]) == os.sched_getaffinity(0)
 
 
 def test_cuboid_on_the_simulated_rig(pneud, capsys):
