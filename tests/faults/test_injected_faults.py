@@ -38,7 +38,7 @@ NOISE_BAND_BAR = 0.03          # 4 sigma of the simulated sensor noise (0.0075 b
 
 # fault spec (parse_cli syntax, onset relative to arming), expected status code, detection bound (ticks
 # after the effect onset). The target is 5. Measured (pneu.daemon.plausibility's chamber-model
-# envelope; docs/security.md): 9 pneud runs of this test plus headless sweeps of the injection instant over
+# envelope; docs/security.md): 10 pneud runs of this test plus headless sweeps of the injection instant over
 # the same print (nominal profile, seed 3, 30-60 instants per fault). The injection instant varies with the
 # test's polling, so each bound carries a margin over the worst seen; the encoder and the stuck pressure
 # sensor stay above 5 where the evidence is physics- or noise-limited (docs/security.md, "Floors").
@@ -54,7 +54,7 @@ CASES = {
     "pressure_out_of_range": ("pressure_out_of_range:axis=2,chamber=0", "pressure", 5),
     # <= 0 in every run and sweep instant (named before the following error leaves its band)
     "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 5),
-    # 0-2 in the pneud runs, up to 7 in the sweep
+    # 0-3 in the pneud runs, up to 7 in the sweep
     "supply_lost": ("supply_lost", "supply_lost", 10),
 }
 
