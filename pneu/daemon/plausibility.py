@@ -353,7 +353,8 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             iv[_ISUP + c] = iv[_ISUP + c] + 1 if -resid[c] > res else 0
             if iv[_ISUP + c] >= par[_P_SUPN] and code == 0:
                 code = _SUPPLY
-                out[0], out[1], out[2] = -1, mean, resid[c]
+                # the chamber named (axis, and P1/P2 as 0/1 in the limit), the shortfall in bar
+                out[0], out[1], out[2] = c // 2, -resid[c], c % 2
         else:
             iv[_ISUP + c] = 0
     if code:

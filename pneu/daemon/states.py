@@ -124,10 +124,17 @@ def fault_message(code: int, axis: int, value: float, limit: float) -> str:
     if f is Fault.PRESSURE_OPEN:
         return f"pressure sensor open circuit on axis {ax}: reads {value:.2f} bar (a pressurized chamber reads above {limit:.2f} bar)"
     if f is Fault.SUPPLY_LOST:
+        if axis >= 0:  # the chamber-model rule (pneu.daemon.plausibility): one chamber, its shortfall
+            return (f"supply pressure lost: chamber {'P1' if limit == 0 else 'P2'} of axis {ax} fell {value:.3f} bar "
+                    f"short of what its valve command can explain, its sibling not above its own")
         if limit < 0:
             return f"supply pressure lost: mean chamber pressure fell {-limit:.3f} bar within a few ticks, to {value:.2f} bar"
         return f"supply pressure lost: mean chamber pressure {value:.2f} bar, below {limit:.2f} bar"
     if f is Fault.VALVE_STUCK:
+        if limit < 0:  # the chamber-model rule: pressure evidence in bar
+            return (f"valve of axis {ax} not responding (stuck spool): both chambers {value:.3f} bar off what the "
+                    f"command can do, opposite ways (limit {-limit:.3f} bar); safe() cannot close a stuck spool: "
+                    f"cut the supply")
         return (f"valve of axis {ax} not responding (stuck spool): following error grew {value:.2f} mm against a "
                 f"saturated command (limit {limit:.2f} mm); safe() cannot close a stuck spool: cut the supply")
     if f is Fault.API_DIED:

@@ -473,3 +473,15 @@ def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
     assert (rig.u == 5.0).all() and rig.extruder is False and rig.state.value == "closed"
     assert sh.status[S.S["state"]] == State.FAULT and sh.status[S.S["fault_code"]] == Fault.INTERNAL
     assert sh.ctl[S.CTL_RT_RUNNING] == 0
+
+
+def test_fault_messages_of_the_chamber_model_rules_say_bar_not_mm():
+    """The envelope rules of pneu.daemon.plausibility report pressure evidence: a stuck spool with a
+    negative limit (bar), a lost supply with the chamber named; the older rules keep their texts."""
+    m = fault_message(Fault.VALVE_STUCK, 1, 0.62, -0.08)
+    assert "axis B" in m and "0.620 bar" in m and "limit 0.080 bar" in m and " mm" not in m
+    assert "2.05 mm" in fault_message(Fault.VALVE_STUCK, 2, 2.05, 2.0)
+    m = fault_message(Fault.SUPPLY_LOST, 2, 0.125, 1.0)
+    assert "chamber P2 of axis C fell 0.125 bar" in m
+    assert "fell 0.090 bar within a few ticks, to 4.10 bar" in fault_message(Fault.SUPPLY_LOST, -1, 4.1, -0.09)
+    assert "below 3.90 bar" in fault_message(Fault.SUPPLY_LOST, -1, 3.8, 3.9)
