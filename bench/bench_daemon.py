@@ -103,7 +103,8 @@ def main() -> int:
         from pneu.kinematics import DeltaKinematics
         two = jobmod.from_dict(circles_job("probe", 2, 629, 50.0, cfg.bed.z_mm, 0.3))
         per_layer_s = trajectory.build(two, cfg, DeltaKinematics.from_config(cfg)).duration_s / 2
-        layers = int(np.ceil((args.duration + 20.0) / per_layer_s)) + 1
+        # 1.5x: the per-layer estimate of a 2-layer job includes its approach; the run is aborted at the end
+        layers = int(np.ceil(1.5 * (args.duration + 20.0) / per_layer_s)) + 1
         long_job = circles_job("bench-long", layers, 629, 50.0, cfg.bed.z_mm, 0.3)
         res = client.call("submit", {"name": "bench-long"}, frames=[json.dumps(long_job).encode()], timeout_s=120)
         long_id = res["job_id"]
