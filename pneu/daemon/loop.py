@@ -518,6 +518,7 @@ class RtLoop:
                 late_ns = wake - deadline
                 gap_ns = wake - prev_wake
                 dt_s = gap_ns * 1e-9  # the controller integrates over the real elapsed time
+                self.dt_s = dt_s  # before the watchdog may trip on it (its log line gives the gap)
                 prev_wake = wake
                 self.t_s = (wake - start_ns) * 1e-9
                 self._account_lateness(late_ns, gap_ns)
