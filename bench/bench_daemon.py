@@ -64,13 +64,17 @@ def main() -> int:
     args = ap.parse_args()
     cfg = config.load()
     tmp = Path(tempfile.mkdtemp(prefix="pneu-bench-"))
-    print("note: daemon.watchdog_max_gap_s relaxed to 5 s for this measurement (gaps are reported below)")
+    print("note: daemon.watchdog_max_gap_s relaxed to 5 s and limits.following_error_min_mm to 30 mm for this "
+          "measurement of timing (gaps are reported below)")
     log = open(tmp / "pneud.log", "w")
     # This benchmark measures timing: a descheduled VM (seen here: SCHED_FIFO woken 40-120 ms late) must
     # show up in the numbers, not end the run through the gap watchdog, so that one limit is relaxed.
     import yaml
     doc = yaml.safe_load(open(config.default_path()))
     doc["daemon"]["watchdog_max_gap_s"] = 5.0
+    # likewise FERROR: a stall of tens of ms with the valves open ends a print by a following-error trip
+    # (two 10-minute runs here ended after 111 and 119 s); the gaps stay in the numbers
+    doc["limits"]["following_error_min_mm"] = 30.0
     if args.spin_us is not None:
         doc["daemon"]["spin_s"] = args.spin_us * 1e-6
     if args.rt_cpu is not None:
