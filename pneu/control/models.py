@@ -178,6 +178,19 @@ RHO0_KG_M3 = 1.185  # ISO 6358 reference density (PLANT.md 1.1)
 T0_K = 293.15
 
 
+@njit(cache=True, inline="always")
+def flow_function(r, b):
+    """ISO 6358 flow function psi of the pressure ratio r = p_dn / p_up (PLANT.md 1.1): 1 when choked
+    (r <= b), the ellipse above b, 0 at r >= 1. The controller's model and the daemon's plausibility
+    envelope (pneu.daemon.plausibility) both use it."""
+    if r >= 1.0:
+        return 0.0
+    if r <= b:
+        return 1.0
+    x = (r - b) / (1.0 - b)
+    return math.sqrt(1.0 - x * x)
+
+
 @njit(cache=True)
 def iso6358_flow(c_m3_s_pa, b, p_up_pa, p_dn_pa, t_up_k, psi_min):
     """Mass flow (kg/s) through a fully open edge, ISO 6358 (PLANT.md 1.1), flow function floored at psi_min.
@@ -187,13 +200,7 @@ def iso6358_flow(c_m3_s_pa, b, p_up_pa, p_dn_pa, t_up_k, psi_min):
     """
     if p_up_pa <= 0.0:
         return 0.0
-    r = p_dn_pa / p_up_pa
-    psi = 1.0
-    if r >= 1.0:
-        psi = 0.0
-    elif r > b:
-        x = (r - b) / (1.0 - b)
-        psi = math.sqrt(1.0 - x * x)
+    psi = flow_function(p_dn_pa / p_up_pa, b)
     if psi < psi_min:
         psi = psi_min
     return c_m3_s_pa * RHO0_KG_M3 * p_up_pa * math.sqrt(T0_K / t_up_k) * psi

@@ -93,10 +93,8 @@ import math
 import numpy as np
 from numba import njit
 
+from pneu.control.models import RHO0_KG_M3, flow_function
 from pneu.daemon.states import Fault
-
-RHO0_KG_M3 = 1.185   # ISO 6358 reference density (PLANT.md 1.1)
-T0_K = 293.15
 
 # envelope constants (see the module doc); the residual threshold and the windows are config keys
 _GAIN_LO, _GAIN_HI = 0.6, 1.5           # flow gain: C, b +-20 % (hard profile), gas temperature
@@ -130,17 +128,6 @@ _NM = len(MARGIN_NAMES)
 # Fault codes as plain ints for the kernel (pneu.daemon.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
                                            int(Fault.ENCODER_FROZEN), int(Fault.VALVE_STUCK))
-
-
-@njit(cache=True, inline="always")
-def _psi(r, b):
-    """ISO 6358 flow function (PLANT.md 1.1): 1 when choked, the ellipse above b, 0 at r >= 1."""
-    if r >= 1.0:
-        return 0.0
-    if r <= b:
-        return 1.0
-    x = (r - b) / (1.0 - b)
-    return math.sqrt(1.0 - x * x)
 
 
 @njit(cache=True)
@@ -179,9 +166,9 @@ def _envelope(par, ring, k, dt_s, resid):
                 side = -1.0
             # full-opening pressure rates (Pa per tick): adiabatic fill from the supply, isothermal vent
             q = cmax * RHO0_KG_M3 / vol * dt_s
-            fill_lo = kappa * rt * q * ps_lo * _psi(p_pa / ps_lo, b)
-            fill_hi = kappa * rt * q * ps_hi * _psi(p_pa / ps_hi, b)
-            vent = rt * q * p_pa * _psi(patm / p_pa, b)
+            fill_lo = kappa * rt * q * ps_lo * flow_function(p_pa / ps_lo, b)
+            fill_hi = kappa * rt * q * ps_hi * flow_function(p_pa / ps_hi, b)
+            vent = rt * q * p_pa * flow_function(patm / p_pa, b)
             o1 = side * a_lo
             o2 = side * a_hi
             if o1 > o2:
