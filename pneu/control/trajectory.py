@@ -401,6 +401,27 @@ def _joint_excess(traj: Trajectory, limits: _Limits) -> float:
     return max(v, a)
 
 
+def _fit_joint_limits(moves_at, accel, kernel, limits: _Limits, kin) -> Trajectory | None:
+    """Sample the moves ``moves_at(scale)`` (``scale``, 1 and then smaller, slows them) at ``accel`` and
+    replan until the joint speeds and accelerations fit: near the edge of the workspace the Jacobian turns
+    task limits into larger joint ones, so each of up to 4 tries divides the scale and the acceleration by
+    the excess (+5 %). ``None`` when ``moves_at`` gives no move."""
+    scale = 1.0
+    traj = None
+    for _ in range(4):
+        moves = moves_at(scale)
+        if not moves:
+            return None
+        p_raw, ext, lay, seg = _sample_profile(moves, accel, kernel, limits)
+        traj = _finish(p_raw, ext, lay, seg, kernel, limits, kin)
+        excess = _joint_excess(traj, limits)
+        if excess <= 1.0:
+            break
+        scale /= excess * 1.05
+        accel /= excess * 1.05
+    return traj
+
+
 def build(job, cfg, kin, speed_scale: float = 1.0, start_q_mm=None) -> Trajectory:
     """The reference for a whole job: [approach from ``start_q_mm``] + [warm-up, :func:`prime`] + job +
     final hold. The approach, warm-up and hold carry layer -1 (not job samples).
@@ -415,25 +436,11 @@ def build(job, cfg, kin, speed_scale: float = 1.0, start_q_mm=None) -> Trajector
     check_against_rig(job, kin, cfg.limits)
     limits = _Limits.from_config(cfg)
     kernel = _Kernel(limits)
-    accel = 0.5 * limits.max_accel_mm_s2
-    joint_scale = 1.0
-    traj = None
-    for _ in range(4):
-        moves = _job_moves(job, limits, kin, speed_scale, joint_scale)
-        if not moves:  # a job of single points: hold at its first point
-            p0 = job.layers[0].segments[0].points[0]
-            traj = hold(kin.inverse_pistons(p0), max(2, int(round(limits.hold_s / limits.period_s))),
-                        cfg, kin)
-            break
-        p_raw, ext, lay, seg = _sample_profile(moves, accel, kernel, limits)
-        traj = _finish(p_raw, ext, lay, seg, kernel, limits, kin)
-        excess = _joint_excess(traj, limits)
-        if excess <= 1.0:
-            break
-        # the Jacobian turns task limits into larger joint ones in places: slow down and replan
-        accel /= excess * 1.05
-        joint_scale /= excess * 1.05
     n_hold = max(2, int(round(limits.hold_s / limits.period_s)))
+    traj = _fit_joint_limits(lambda scale: _job_moves(job, limits, kin, speed_scale, scale),
+                             0.5 * limits.max_accel_mm_s2, kernel, limits, kin)
+    if traj is None:  # a job of single points: hold at its first point
+        traj = hold(kin.inverse_pistons(job.layers[0].segments[0].points[0]), n_hold, cfg, kin)
     tail = hold(traj.q_mm[-1], n_hold, cfg, kin)
     warm = prime(traj.p_mm[0], cfg, kin)
     if warm is not None:
@@ -474,22 +481,14 @@ def prime(p0_mm, cfg, kin) -> Trajectory | None:
     else:
         return None
     speed = min(c.prime_speed_mm_s, limits.travel_speed_mm_s)
-    accel = 0.5 * limits.max_accel_mm_s2
-    for _ in range(4):
-        moves = []
-        for i, (a, b) in enumerate(zip(pts[:-1], pts[1:])):
-            cap = _joint_speed_cap(kin, a, b, speed, limits.max_joint_speed_mm_s)
-            # exact stops after the lift and before the descent; the ring itself is blended
-            moves.append(_Move(a.copy(), b.copy(), cap, False, -1, -1, stop_after=i in (0, len(pts) - 3)))
-        p_raw, ext, lay, seg = _sample_profile(moves, accel, kernel, limits)
-        warm = _finish(p_raw, ext, lay, seg, kernel, limits, kin)
-        excess = _joint_excess(warm, limits)
-        if excess <= 1.0:
-            break
-        # near the edge of the workspace the Jacobian amplifies: slow down as build() does
-        speed /= excess * 1.05
-        accel /= excess * 1.05
-    return warm
+
+    def moves_at(scale):
+        # exact stops after the lift and before the descent; the ring itself is blended
+        return [_Move(a.copy(), b.copy(), _joint_speed_cap(kin, a, b, speed * scale, limits.max_joint_speed_mm_s),
+                      False, -1, -1, stop_after=i in (0, len(pts) - 3))
+                for i, (a, b) in enumerate(zip(pts[:-1], pts[1:]))]
+
+    return _fit_joint_limits(moves_at, 0.5 * limits.max_accel_mm_s2, kernel, limits, kin)
 
 
 def move_to(q_from_mm, q_to_mm, cfg, kin) -> Trajectory:
