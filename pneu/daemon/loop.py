@@ -43,7 +43,6 @@ from pneu.daemon.states import ALLOWED, LATCHED, MOVING, Cmd, Fault, Refusal, St
 from pneu.hal.base import HalFault
 
 _ST = S.S
-_TE = S.T
 IDLE_GC_S = 5.0
 START_TOLERANCE_MM = 2.0
 
@@ -451,10 +450,9 @@ class RtLoop:
     def _record(self, fb, late_ns: int, compute_us: int) -> None:
         sh = self.sh
         head = int(sh.ctl[S.CTL_TEL_HEAD])
-        traj_active = self.traj_active
         tk.record(sh.tel, head, sh.status, sh.hist_compute, self.q_ref, self.qd_ref, fb.pistons_mm,
                     fb.pressures_bar, self.u, self.t_s, float(self.state), 1.0 if self.extrude else 0.0,
-                    self.layer, self.segment, self.index if traj_active else -1.0, late_ns * 1e-3,
+                    self.layer, self.segment, self.index if self.traj_active else -1.0, late_ns * 1e-3,
                     float(compute_us), self.read_ns * 1e-3, float(self.tick), self.index, self.rate,
                     float(self.homing.step) if self.state is State.HOMING else -1.0,
                     1.0 if (self.move.active or self.post_home) else 0.0)
