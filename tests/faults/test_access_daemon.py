@@ -25,15 +25,6 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-@pytest.fixture
-def keys(tmp_path):
-    d = tmp_path / "keys"
-    auth.init_keys(d)
-    auth.add_client(d, "op", "operator")
-    auth.add_client(d, "obs", "observer")
-    return d
-
-
 def _curve(keys, name):
     return auth.client_curve(keys / "clients" / f"{name}.key_secret", keys / "server.key")
 

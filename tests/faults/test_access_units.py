@@ -13,15 +13,6 @@ from pneu.cli.main import main as pneuctl
 from pneu.daemon import auth
 
 
-@pytest.fixture
-def keys(tmp_path):
-    d = tmp_path / "keys"
-    auth.init_keys(d)
-    auth.add_client(d, "alice", "operator")
-    auth.add_client(d, "bob", "observer")
-    return d
-
-
 def _server(ctx, access):
     sock = ctx.socket(zmq.ROUTER)
     sock.setsockopt(zmq.LINGER, 0)
@@ -56,14 +47,14 @@ def test_curve_roles_from_key_directories_and_strangers_get_nothing(keys, tmp_pa
     try:
         srv, ep = _server(ctx, access)
         got = {}
-        for name in ("alice", "bob"):
+        for name in ("op", "obs"):
             c = _client(ctx, ep, auth.client_curve(keys / "clients" / f"{name}.key_secret", keys / "server.key"))
             c.send(b"hello")
-            assert _serve_one(srv, access) == {"alice": "operator", "bob": "observer"}[name]
+            assert _serve_one(srv, access) == {"op": "operator", "obs": "observer"}[name]
             assert c.poll(1500)
             got[name] = c.recv()
             c.close()
-        assert got == {"alice": b"operator", "bob": b"observer"}
+        assert got == {"op": b"operator", "obs": b"observer"}
         # a key pair the server never saw: the ZAP handler refuses the handshake, nothing is delivered
         stranger_dir = tmp_path / "stranger"
         stranger_dir.mkdir()
