@@ -678,6 +678,9 @@ class Daemon:
     # ------------------------------------------------------------------ status
     def status(self) -> dict:
         sh = self.sh
+        # rows first, then the status block: the reply's reference/pistons are then at most the one tick the
+        # loop may be writing behind its state and "moving" flag (not up to a whole poll of the API loop)
+        self._pump_telemetry()
         s = sh.status_dict()
         st = State(int(s["state"]))
         row = self.last_row

@@ -64,7 +64,9 @@ def test_bad_jobs_refused_before_motion_and_named(pneud, tmp_path):
         st = d.call("status")
         assert st["state"] == "READY" and st["job"] is None and st["queue"]["waiting"] == 0, name
         # no motion: the reference is still the park hold, and the pistons hold there (closed loop)
-        assert st["reference_mm"] == st0["reference_mm"], name
+        # (to 1 um: a status reply may pair the block's "not moving" with the row of the tick before, in the
+        # last sub-micrometre of the park move's quintic tail)
+        assert np.abs(np.subtract(st["reference_mm"], st0["reference_mm"])).max() <= 1e-3, name
         assert np.abs(np.array(st["pistons_mm"]) - st0["reference_mm"]).max() < 1.0, name
     recs = d.call("jobs")["jobs"]
     assert [r["state"] for r in recs] == ["failed"] * 6
