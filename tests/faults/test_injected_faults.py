@@ -165,30 +165,58 @@ def test_fault_mid_print_detected_made_safe_and_named(name, pneud, tmp_path):
         assert st3["state"] == "SAFE" and st3["fault"] is None
 
 
-def test_stalled_tick_in_real_time_trips_the_watchdog_next_tick(pneud, tmp_path):
-    """A 30 ms stall inside hal.read() (realtime clock) while homing moves the pistons: the next tick
-    sees the gap and trips WATCHDOG_GAP. daemon.watchdog_max_gap_s is set to 10 ms here (the value for
-    a real RT host is ~5 ms; the shared development VM needs 100 ms, see rig.yaml)."""
+def _stall_attempt(pneud, tmp_path, k):
+    """One real-time daemon with a 30 ms stall armed in hal.read(); returns its status at the trip, the
+    ground truth and the index of the stalled tick (-1: the daemon tripped before the stall happened)."""
     import yaml
     from pneu import config
     data = yaml.safe_load(open(config.default_path()))
     data["daemon"]["watchdog_max_gap_s"] = 0.010
-    cfg_path = tmp_path / "rig.yaml"
+    cfg_path = tmp_path / f"rig{k}.yaml"
     cfg_path.write_text(yaml.safe_dump(data))
-    env = {"PNEU_TRUTH_FILE": str(tmp_path / "truth.f64"), "PNEU_TEST_FAULTS": "tick_stall@0.5:duration_s=0.03",
-           "PNEU_FAULT_ARM": str(tmp_path / "arm")}
+    truth_path = tmp_path / f"truth{k}.f64"
+    env = {"PNEU_TRUTH_FILE": str(truth_path), "PNEU_TEST_FAULTS": "tick_stall@0.5:duration_s=0.03",
+           "PNEU_FAULT_ARM": str(tmp_path / f"arm{k}")}
     d = pneud(["--config", str(cfg_path), "--hal", "faultrig:FaultRig", "--clock", "realtime", "--start", "home"],
               env=env)
     d.call("home")
-    (tmp_path / "arm").touch()
+    (tmp_path / f"arm{k}").touch()
     st = d.wait(lambda s: s["state"] == "FAULT", 20, "FAULT", poll_s=0.005)
-    truth = read_truth(tmp_path / "truth.f64")
-    a = int(np.argmax(truth[:, TF["active"]] > 0))
+    truth = read_truth(truth_path)
+    active = truth[:, TF["active"]] > 0
+    a = int(np.argmax(active)) if active.any() else -1
+    # the plant runs on the wall clock here: a gap over the watchdog's limit between the loop's reads
+    # before the injected stall is the VM's own stall, which tripped the watchdog first. The loop ticks
+    # from the safe() that ends its warm-up (pneu.daemon.loop: 201 reads, then gc.collect, a gap)
+    safe = truth[:, TF["safe_calls"]]
+    w = int(np.argmax(safe > safe[0]))
+    if a >= 0 and np.diff(truth[w:a, TF["t_s"]]).max(initial=0.0) > data["daemon"]["watchdog_max_gap_s"]:
+        a = -1
+    return d, st, truth, a
+
+
+def test_stalled_tick_in_real_time_trips_the_watchdog_next_tick(pneud, tmp_path):
+    """A 30 ms stall inside hal.read() (realtime clock) while homing moves the pistons: the next tick
+    sees the gap and trips WATCHDOG_GAP. daemon.watchdog_max_gap_s is set to 10 ms here (the value for
+    a real RT host is ~5 ms; the shared development VM needs 100 ms, see rig.yaml).
+
+    A shared VM stalls on its own now and then for 10-150 ms (docs/security.md, the soak). When such a
+    stall trips the watchdog *before* the injected one happened (the ground truth, on the wall clock, shows
+    a gap over the limit before the stalled read), that run says nothing about our detection: it is repeated, at most twice. A trip
+    after the injected stall is always judged, strictly."""
+    for k in range(3):
+        d, st, truth, a = _stall_attempt(pneud, tmp_path, k)
+        if a >= 0:
+            break
+        assert st["fault"]["code"] == "watchdog_gap", st["fault"]  # only a VM stall may end a run early
+        print(f"\nattempt {k}: the VM stalled first ({st['fault']['message']}); again")
+        d.stop()
+    assert a >= 0, "the VM stalled before the injected stall in three runs"
     safe = truth[:, TF["safe_calls"]]
     det_row = a + int(np.argmax(safe[a:] > safe[a]))
     trip_tick = det_row - 1
     print(f"\ntick_stall (realtime): stalled tick {a}, trip tick {trip_tick}; status {st['fault']}")
-    assert st["fault"]["code"] == "watchdog_gap", st["fault"]  # a VM hiccup of > 10 ms first would show here
+    assert st["fault"]["code"] == "watchdog_gap", st["fault"]
     assert trip_tick - a <= 1  # the tick after the stalled one
     gap_ms = float(st["fault"]["message"].split("watchdog: ")[1].split(" ms")[0])
     assert 30.0 <= gap_ms < 60.0
