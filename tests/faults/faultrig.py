@@ -8,6 +8,9 @@ spec syntax without the option, from ``$PNEU_TEST_FAULTS`` (words of ``pneu.sim.
 separated by spaces). With ``$PNEU_FAULT_ARM`` (a file path) set, the ``$PNEU_TEST_FAULTS`` onsets count
 from the moment that file appears (plant time, looked at every 10 ticks): the test creates it once the
 job prints, because the plant time at which printing starts (after homing) is not known in advance.
+With ``$PNEU_FAULT_ARM_EXTRUDING`` = N instead, they count from the N-th tick with the extruder on: a
+point of the printed path, the same in every run (a virtual clock and a fixed seed make the path and the
+plant repeat), where the moment a test touches a file depends on its polling.
 
 Row layout (float64), TRUTH_FIELDS below. The ring holds RING_N rows; ``header[0]`` is the number of
 rows written so far (row k lives at k % RING_N).
@@ -65,6 +68,8 @@ class FaultRig(SimHal):
         words = os.environ.get("PNEU_TEST_FAULTS", "").split()
         self._armed_specs = [F.parse_cli(w) for w in words]
         self._arm_file = os.environ.get("PNEU_FAULT_ARM")
+        self._arm_extruding = int(os.environ.get("PNEU_FAULT_ARM_EXTRUDING", "0"))
+        self._extruding = 0
         super().__init__(cfg, profile=profile, seed=seed, clock=clock, start=start, faults=faults)
         path = os.environ.get("PNEU_TRUTH_FILE")
         self._ring = open_ring(path, True) if path else None
@@ -78,6 +83,13 @@ class FaultRig(SimHal):
         self.safe_calls += 1
         super()._do_safe()
 
+    def _arm_now(self):
+        t = self.x[L.X_T]
+        for f in self._armed_specs:
+            f.at_s += t
+            self.faults.append(f)
+        self._armed_specs = []
+
     def _arm(self):
         # the arm file is looked at every 10 ticks (a stat per tick would be wasted work)
         self._check_every += 1
@@ -85,15 +97,16 @@ class FaultRig(SimHal):
             return
         self._check_every = 0
         if Path(self._arm_file).exists():
-            t = self.x[L.X_T]
-            for f in self._armed_specs:
-                f.at_s += t
-                self.faults.append(f)
-            self._armed_specs = []
+            self._arm_now()
 
     def _do_read(self):
-        if self._armed_specs and self._arm_file:
-            self._arm()
+        if self._armed_specs:
+            if self._arm_extruding:
+                self._extruding += 1 if self.extruder_on else 0
+                if self._extruding >= self._arm_extruding:
+                    self._arm_now()
+            elif self._arm_file:
+                self._arm()
         fb = super()._do_read()
         if self._rows is not None:
             x = self.x

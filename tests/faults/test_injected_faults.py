@@ -1,11 +1,12 @@
 """Fault injection end to end (issue 8 item 1): a real pneud on the simulated rig (virtual clock,
-seed 3) prints sample:circle; at 30 % a fault is injected into the plant's channels (pneu.sim.faults);
+seed 3) prints sample:circle; at 30 % of its extrusion (the same point of the path in every run) a fault
+is injected into the plant's channels (pneu.sim.faults);
 the ground-truth recorder (faultrig.FaultRig) tells the tests what really happened, tick by tick.
 
 For each fault the test asserts:
 - detection: FAULT, and the HAL's safe() (valve codes 2048 = 5 V, extruder off) in the tick whose
-  number is counted from the fault's *effect onset* (EFFECT_ONSET below: when the fault first makes a
-  signal wrong or the motion leave its fault-free band), within DETECT_TICKS[fault] ticks;
+  number is counted from the fault's *effect onset* (``_onset`` below, the rules of pneu.sim.sweep: when
+  the fault first makes a signal wrong or the motion leave its fault-free band), within CASES' bound;
 - the job telemetry file agrees: its last sample is the tick before the trip, all with sequence numbers;
 - the platform's true piston speeds never meet an end stop faster than END_STOP_MM_S (0: no contact
   at all), except the stuck valve, which safe() cannot close (see VALVE_STOP_MM_S);
@@ -25,51 +26,44 @@ import pytest
 from faultrig import TF, read_truth
 from pneu.daemon import telemetry
 from pneu.planning import samples
+from pneu.sim.sweep import FROZEN_BAND_MM, MEAN_BAND_BAR, NOISE_BAND_BAR, TRACKING_BAND_MM
 
 SIM = ["--hal", "faultrig:FaultRig", "--clock", "virtual", "--seed", "3", "--start", "home"]
+# the faults are armed at this tick of extrusion (faultrig: $PNEU_FAULT_ARM_EXTRUDING), 30 % of the
+# circle's 4437: the same point of the path in every run, so each run measures the same instant
+ARM_EXTRUDING_TICKS = 1331
 CENTRE_CODE = 2048
 STROKE_MM = 500.0
 END_STOP_MM_S = 0.0            # no end-stop contact at all after any fault safe() can act on
 VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the stop; measured 165-714 mm/s
-TRACKING_BAND_MM = 0.6         # fault-free tracking bound of the controller (docs/control.md)
-MEAN_BAND_BAR = 4.15           # fault-free minimum of the six-sensor mean pressure in prints (measured 4.17)
-FROZEN_BAND_MM = 0.1           # 100 counts off the frozen reading: beyond a nominal-profile seal stick (<= 0.13 mm)
-NOISE_BAND_BAR = 0.03          # 4 sigma of the simulated sensor noise (0.0075 bar RMS)
 
 # fault spec (parse_cli syntax, onset relative to arming), expected status code, detection bound (ticks
-# after the effect onset). The issue's target is 5. Measured (pneu.daemon.plausibility's chamber-model
-# envelope; docs/security.md): 10 pneud runs of this test plus headless sweeps of the injection instant over
-# the same print (nominal profile, seed 3, 30-60 instants per fault). The injection instant varies with the
-# test's polling, so each bound carries a margin over the worst seen; the encoder and the stuck pressure
-# sensor stay above 5 where the evidence is physics- or noise-limited (docs/security.md, "Floors").
+# after the effect onset): the issue's 5 for every fault at this instant (ARM_EXTRUDING_TICKS). Measured in
+# three runs each: frozen encoder 0-1, jump 0, stuck sensor 2, open circuit 0, out of range 0, stuck valve 0,
+# supply lost 3. How the latency depends on the instant is tests/faults/test_fault_sweep.py's subject
+# (pneu.sim.sweep, headless): the frozen encoder and the stuck sensor take longer at some instants, where
+# the evidence is physics- or noise-limited (docs/security.md, "Floors").
 CASES = {
-    # -3..0 in the pneud runs; up to 15 in the sweep, where the freeze meets a reversal of axis A (a
-    # creeping reference: no position evidence until it is 0.6 mm ahead)
-    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 20),
+    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 5),
     "encoder_jump": ("encoder_jump:axis=1,counts=-7000", "encoder_jump", 5),
-    # 1-8 in the pneud runs, 1-9 in the sweep: the sibling-chamber rule (0-4), else the noise-limited
-    # 10-repeat rule (9 after injection, more only if the command and the other chamber stood still)
-    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 11),
+    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 5),
     "pressure_open": ("pressure_open:axis=1,chamber=1", "pressure_open", 5),
     "pressure_out_of_range": ("pressure_out_of_range:axis=2,chamber=0", "pressure", 5),
-    # <= 0 in every run and sweep instant (named before the following error leaves its band)
+    # named before the following error leaves its band
     "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 5),
-    # 0-3 in the pneud runs, up to 7 in the sweep
-    "supply_lost": ("supply_lost", "supply_lost", 10),
+    "supply_lost": ("supply_lost", "supply_lost", 5),
 }
 
 
-def _run(pneud, tmp_path, spec, settle_s=0.0):
+def _run(pneud, tmp_path, spec, settle_s=0.0, arm_extruding=ARM_EXTRUDING_TICKS):
     env = {"PNEU_TRUTH_FILE": str(tmp_path / "truth.f64"), "PNEU_TEST_FAULTS": spec,
-           "PNEU_FAULT_ARM": str(tmp_path / "arm")}
+           "PNEU_FAULT_ARM_EXTRUDING": str(arm_extruding)}
     d = pneud(SIM, env=env)
     d.home()
     from pneu import config
     job = samples.load("circle", config.default())
     res = d.call("submit", {"name": "circle"}, frames=[json.dumps(job.to_dict()).encode()], timeout_s=60)
-    d.wait(lambda s: s["state"] == "PRINTING" and s["job"] and s["job"]["percent"] > 30, 120, "printing 30%")
-    (tmp_path / "arm").touch()
-    st = d.wait(lambda s: s["state"] == "FAULT", 60, "FAULT", poll_s=0.005)
+    st = d.wait(lambda s: s["state"] == "FAULT", 120, "FAULT", poll_s=0.005)
     if settle_s:
         time.sleep(settle_s)
     truth = read_truth(tmp_path / "truth.f64")

@@ -1,0 +1,173 @@
+"""Detection latency of a simulated-rig fault over the instant it strikes: the fault is injected at many
+instants of a printed job and each run reports how many ticks after the fault's *effect onset* the daemon's
+loop tripped. The measure (and the onset rules) of tests/faults/test_injected_faults.py, which runs one
+instant through a real pneud; here the daemon's own RtLoop runs headless (pneu.daemon.headless: in-process,
+virtual time), so a sweep of 40 instants takes about ten seconds and repeats bit for bit.
+
+Onset rules (what makes a signal wrong, or the motion leave its fault-free band):
+
+- ``encoder_frozen``: the true piston has moved more than 0.1 mm (100 counts) from where the counter froze,
+  more than a healthy encoder on a sticking seal shows;
+- ``pressure_stuck``: the sensor's noise-free value has left the frozen reading by 0.03 bar (4 sigma of
+  the simulated noise);
+- ``supply_lost``: a noise-free chamber pressure leaves the fault-free run's, at the same plant time, by
+  0.03 bar (the headless runs repeat bit for bit up to the injection, so the fault-free run is the
+  faulty one's twin). tests/faults/test_injected_faults.py, which has no twin, takes the mean of the six
+  falling below 4.15 bar, the fault-free minimum over prints: at instants where the mean runs near that
+  minimum it calls the onset early;
+- ``valve_stuck_open``: the axis' following error exceeds the controller's fault-free band (0.6 mm);
+- the others (a jump, an open circuit, out of range): the first faulty sample.
+
+``python -m pneu.sim.sweep encoder_frozen:axis=0 --n 40`` prints one line per instant and the spread.
+"""
+
+from __future__ import annotations
+
+import argparse
+from dataclasses import dataclass
+
+import numpy as np
+
+from pneu.sim import faults as F
+from pneu.sim import layout as L
+from pneu.sim.backend import SimHal
+
+FROZEN_BAND_MM = 0.1
+NOISE_BAND_BAR = 0.03
+MEAN_BAND_BAR = 4.15
+TRACKING_BAND_MM = 0.6
+
+
+class TruthHal(SimHal):
+    """SimHal that keeps, per read, the plant time, the true pistons (mm), the noise-free sensor values
+    (bar, each sensor's gain and offset applied) and what the sensors read, in arrays of ``n`` reads."""
+
+    def __init__(self, cfg, n: int, **kw):
+        super().__init__(cfg, **kw)
+        self.t = np.zeros(n)
+        self.y = np.zeros((n, 3))
+        self.p = np.zeros((n, 3, 2))
+        self.p_read = np.zeros((n, 3, 2))
+        self.k = 0
+
+    def _do_read(self):
+        fb = super()._do_read()
+        k = self.k
+        if k < len(self.t):
+            x = self.x
+            self.t[k] = x[L.X_T]
+            self.y[k] = (x[L.X_Q:L.X_Q + 3] - self.params.scalars[L.SC_ORIGIN]) * 1e3
+            gauge = (x[L.X_LAG:L.X_LAG + 6].reshape(3, 2) - self.params.scalars[L.SC_PATM]) * 1e-5
+            self.p[k] = self.params.pressure_gain * gauge + self.params.pressure_offset_bar
+            self.p_read[k] = fb.pressures_bar
+            self.k = k + 1
+        return fb
+
+
+@dataclass
+class Instant:
+    at_s: float
+    onset: int | None      # ticks after the injection
+    trip: int | None       # ticks after the injection (None: never detected)
+    kind: str              # the daemon's fault name
+
+    @property
+    def latency(self) -> int | None:
+        return None if self.trip is None or self.onset is None else self.trip - self.onset
+
+
+def _onset(spec: F.Fault, hal: TruthHal, tel: dict, a: int, n: int, twin: TruthHal | None) -> int:
+    name, par = spec.name, spec.params
+    if name == "encoder_frozen":
+        ax = int(par.get("axis", 0))
+        hit = np.abs(hal.y[a:n, ax] - hal.y[a, ax]) > FROZEN_BAND_MM
+    elif name == "pressure_stuck":
+        ax, ch = int(par.get("axis", 0)), int(par.get("chamber", 0))
+        hit = np.abs(hal.p_read[a:n, ax, ch] - hal.p[a:n, ax, ch]) > NOISE_BAND_BAR
+    elif name == "supply_lost" and twin is not None:
+        m = min(n, twin.k)
+        hit = np.abs(hal.p[a:m] - twin.p[a:m]).reshape(-1, 6).max(axis=1) > NOISE_BAND_BAR
+    elif name == "supply_lost":
+        hit = hal.p[a:n].reshape(-1, 6).mean(axis=1) < MEAN_BAND_BAR
+    elif name == "valve_stuck_open":
+        ax = int(par.get("axis", 0))
+        rows = np.searchsorted(hal.t[:n], tel["t_s"] - 1e-9)  # telemetry tick -> read index
+        err = np.abs(tel["q_ref_mm"][:, ax] - tel["q_mm"][:, ax])
+        late = (rows >= a) & (err > TRACKING_BAND_MM)
+        return int(rows[np.argmax(late)]) - a if late.any() else n - a
+    else:
+        return 0
+    return int(np.argmax(hit)) if hit.any() else n - a
+
+
+def run_instant(cfg, kin, job, spec: F.Fault, at_s: float, seed: int = 3, n_reads: int = 1 << 20,
+                profile: str = "nominal", twin: TruthHal | None = None) -> Instant:
+    """One headless print with ``spec`` injected at plant time ``at_s``; ``twin``: the fault-free run
+    of the same job, seed and profile (:func:`fault_free`)."""
+    from pneu.daemon.headless import run_headless
+    f = F.make_fault(spec.name, at_s, **spec.params)
+    hal = TruthHal(cfg, n_reads, seed=seed, clock="virtual", start="home", faults=[f], profile=profile)
+    try:
+        res = run_headless(job, hal, cfg, kin, record_truth=False)
+    finally:
+        hal.close()
+    n = hal.k
+    a = int(np.searchsorted(hal.t[:n], at_s - 1e-9))
+    if not res.faults:
+        return Instant(at_s, None, None, "none")
+    trip = int(np.searchsorted(hal.t[:n], res.faults[0]["t_s"] - 1e-9))
+    return Instant(at_s, _onset(spec, hal, res.telemetry, a, n, twin), trip - a, res.faults[0]["kind"])
+
+
+def fault_free(cfg, kin, job, seed: int = 3, profile: str = "nominal"):
+    """The fault-free run: its TruthHal (the twin of every faulty run) and the plant times of its first
+    and last extruding tick."""
+    from pneu.daemon.headless import run_headless
+    hal = TruthHal(cfg, 1 << 20, seed=seed, clock="virtual", start="home", profile=profile)
+    try:
+        res = run_headless(job, hal, cfg, kin, record_truth=False)
+    finally:
+        hal.close()
+    ext = np.flatnonzero(res.telemetry["extrude"])
+    return hal, float(res.telemetry["t_s"][ext[0]]), float(res.telemetry["t_s"][ext[-1]])
+
+
+def sweep(cfg, kin, job, spec: F.Fault, n: int = 40, frac=(0.1, 0.9), seed: int = 3) -> list[Instant]:
+    """``n`` instants spread evenly over ``frac`` of the extruding span of the job."""
+    twin, t0, t1 = fault_free(cfg, kin, job, seed)
+    times = np.linspace(t0 + frac[0] * (t1 - t0), t0 + frac[1] * (t1 - t0), n)
+    return [run_instant(cfg, kin, job, spec, float(t), seed, twin.k + 100, twin=twin) for t in times]
+
+
+def main(argv=None) -> int:
+    from pneu import config
+    from pneu.kinematics import DeltaKinematics
+    from pneu.planning import samples
+
+    ap = argparse.ArgumentParser(prog="python -m pneu.sim.sweep", description=__doc__.splitlines()[0])
+    ap.add_argument("fault", help="a pneu.sim.faults.parse_cli word without @time, e.g. encoder_frozen:axis=0")
+    ap.add_argument("--job", default="circle", help="a sample name (pneu.planning.samples)")
+    ap.add_argument("--n", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=3)
+    args = ap.parse_args(argv)
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    job = samples.load(args.job, cfg)
+    spec = F.parse_cli(args.fault)
+    out = sweep(cfg, kin, job, spec, args.n, seed=args.seed)
+    for r in out:
+        if r.trip is None:
+            print(f"at {r.at_s:8.3f} s: not detected")
+        else:
+            print(f"at {r.at_s:8.3f} s: onset +{r.onset:4d}, trip +{r.trip:4d} ticks after injection: "
+                  f"{r.latency:4d} after onset ({r.kind})")
+    lat = [r.latency for r in out if r.latency is not None]
+    if lat:
+        q = np.percentile(lat, [0, 50, 90, 100])
+        print(f"{spec.name}: {len(lat)} of {len(out)} instants detected; ticks after onset min {q[0]:.0f} / "
+              f"median {q[1]:.0f} / p90 {q[2]:.0f} / max {q[3]:.0f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,68 @@
+"""Detection latency over the instant a fault strikes (issue 8 item 1), headless: pneu.sim.sweep injects
+each fault at evenly spread instants of sample:circle's extrusion (10-90 %) and runs the daemon's own loop
+in virtual time; the latency is counted in ticks from the fault's effect onset (pneu.sim.sweep's rules).
+tests/faults/test_injected_faults.py proves the whole chain (pneud, status, log, telemetry, safe
+outputs) at one instant; this is the spread over many.
+
+The bounds are the measured spread (nominal profile, seed 3; docs/security.md) with a margin for a
+different machine's floating point. The issue's 5 ticks hold at every instant for the jump, the open
+circuit, the out-of-range reading and the stuck valve; the frozen encoder, the stuck pressure sensor and
+the lost supply take longer at some instants, where the evidence is physics- or noise-limited
+(docs/security.md, "Floors").
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pneu.sim import faults as F
+from pneu.sim import sweep as W
+
+# fault, instants, expected trip kind(s), bounds on the ticks after onset: (median, p90, max)
+CASES = {
+    # measured (40 instants): median 0 / p90 1 / max 34: the freeze meets a reversal of axis A, where the
+    # reference creeps away from the frozen reading and the valve opens only as the error grows
+    "encoder_frozen:axis=0": (40, ("encoder_frozen",), (1, 3, 45)),
+    "encoder_jump:axis=1,counts=-7000": (12, ("encoder_jump",), (0, 1, 1)),
+    # measured (12): median 2 / max 7 (40 instants: max 9): the sibling-chamber rule, else the repeats
+    "pressure_stuck:axis=2,chamber=0": (12, ("pressure_stuck",), (3, 8, 12)),
+    "pressure_open:axis=1,chamber=1": (12, ("pressure_open",), (0, 1, 1)),
+    "pressure_out_of_range:axis=2,chamber=0": (12, ("pressure",), (0, 1, 1)),
+    # measured: -1 at every instant (the spool's signature comes before the following error leaves its band)
+    "valve_stuck_open:axis=0": (12, ("valve_stuck",), (0, 1, 1)),
+    # measured (40), from the first chamber 0.03 bar off its fault-free twin: median 8 / p90 14 / max 37
+    # (37: valves near centre as the supply goes, a chamber being filled falls short only slowly)
+    "supply_lost": (40, ("supply_lost",), (10, 18, 45)),
+}
+
+
+@pytest.fixture(scope="module")
+def circle():
+    from pneu import config
+    from pneu.kinematics import DeltaKinematics
+    from pneu.planning import samples
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    job = samples.load("circle", cfg)
+    twin, t0, t1 = W.fault_free(cfg, kin, job, seed=3)
+    return cfg, kin, job, twin, t0, t1
+
+
+@pytest.mark.parametrize("word", list(CASES))
+def test_detection_latency_over_the_instant(word, circle):
+    cfg, kin, job, twin, t0, t1 = circle
+    n, kinds, (b_med, b_p90, b_max) = CASES[word]
+    spec = F.parse_cli(word)
+    times = np.linspace(t0 + 0.1 * (t1 - t0), t0 + 0.9 * (t1 - t0), n)
+    out = [W.run_instant(cfg, kin, job, spec, float(t), seed=3, n_reads=twin.k + 100, twin=twin) for t in times]
+    missed = [r.at_s for r in out if r.trip is None]
+    assert not missed, f"{word}: not detected when injected at {missed} s"
+    assert {r.kind for r in out} <= set(kinds), [r.kind for r in out]
+    lat = np.array([r.latency for r in out])
+    med, p90, worst = np.median(lat), np.percentile(lat, 90), lat.max()
+    print(f"\n{word}: {n} instants, ticks after onset median {med:.0f} / p90 {p90:.0f} / max {worst} "
+          f"(at {out[int(lat.argmax())].at_s:.3f} s)")
+    assert med <= b_med and p90 <= b_p90 and worst <= b_max, lat.tolist()
+    # the effect never reaches a signal long before the injection shows in it (a sanity check of the onsets)
+    assert all(r.onset >= 0 for r in out)
