@@ -172,6 +172,9 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   model_window_ticks: 8         # ... over this many ticks (8: a lost supply 0-6 ticks after its onset, 4: 0-10)
   model_delay_max_ticks: 8      # commands this many ticks old may still act (ZOH + spool + sensor lag + 3 ms line)
   supply_model_ticks: 2        # a chamber short of its envelope (sibling inside) on this many ticks in a row -> supply lost
+  supply_common_bar: 0.04       # chambers short of their envelopes on two or more axes at once, summed, over
+                                # this (fault-free max 0.026 bar, hard profile; nominal 0.0) ...
+  supply_common_ticks: 1        # ... on this many ticks in a row -> supply lost (the common-mode rule)
   supply_fall_bar: 0.4          # mean chamber pressure this far below its value at the path's start -> supply lost
   supply_drop_bar: 0.08         # ... or falling this much ...
   supply_drop_ticks: 5          # ... within this many ticks

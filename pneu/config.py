@@ -223,6 +223,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "model_window_ticks": _int(1, 8),
         "model_delay_max_ticks": _int(0, 8),
         "supply_model_ticks": _int(1),
+        "supply_common_bar": _pos(),
+        "supply_common_ticks": _int(1),
         "supply_fall_bar": _pos(),
         "supply_drop_bar": _pos(),
         "supply_drop_ticks": _int(1),

@@ -45,7 +45,12 @@ A residual over ``daemon.model_residual_bar`` means the pneumatics did not do wh
 - Supply lost: a chamber below its envelope while its sibling is not above its own, on
   ``daemon.supply_model_ticks`` ticks in a row (a chamber being filled falls or lags: the shared supply
   line empties through the valves, PLANT.md 5; the confirmation lets a spool stuck the other way show
-  its second chamber first, so it is named a valve). Backstops: the
+  its second chamber first, so it is named a valve). Common mode: one supply feeds the three valves, so
+  a lost supply leaves chambers short on several axes at once, each by less than the per-chamber
+  threshold while the spools swing across centre: the largest shortfall of each axis (its sibling not
+  above), summed over the axes when two or more have one, over ``daemon.supply_common_bar`` on
+  ``daemon.supply_common_ticks`` ticks (fault-free: never two axes at once on the nominal profile, a
+  0.026 bar sum at most on the hard one; a stuck spool or a stuck sensor is one axis). Backstops: the
   mean of the six pressures ``daemon.supply_fall_bar`` below its value at the path's start, or falling
   more than ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks.
 - Stuck pressure sensor: the same ADC code on ``daemon.pressure_stuck_short_ticks`` ticks in a row
@@ -110,20 +115,21 @@ H = 24  # ring length (ticks of history)
 _RP, _RU, _RY, _RLO, _RHI, _RM, _RE = 0, 6, 9, 12, 18, 24, 25
 _RCOLS = 28
 # int state
-_IC, _IST, _IOP, _ISAME, _ISAT, _IK, _ISUP = 0, 3, 6, 9, 15, 18, 19
-_INT_N = 25
+_IC, _IST, _IOP, _ISAME, _ISAT, _IK, _ISUP, _ICOM = 0, 3, 6, 9, 15, 18, 19, 25
+_INT_N = 26
 # float state
 _FTR, _FSS, _FV0, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 12, 15, 16, 22
 _FLT_N = 28
 # parameters
 (_P_KAPPA, _P_RT, _P_PSLO, _P_PSHI, _P_PATM, _P_C, _P_B, _P_AREA, _P_V0A, _P_V0B, _P_STROKE, _P_CENTRE, _P_HALF,
  _P_SIGN, _P_DMAX, _P_WIN, _P_RES, _P_OPEN, _P_STK, _P_STKS, _P_STKG, _P_FALL, _P_DROP, _P_DROPN, _P_FTRAV,
- _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG, _P_SIBN, _P_SIBB, _P_SUPN) = range(35)
-_PAR_N = 35
+ _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG, _P_SIBN, _P_SIBB, _P_SUPN, _P_COMB,
+ _P_COMN) = range(37)
+_PAR_N = 37
 
 MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
                 "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model",
-                "pressure_stuck_sibling")
+                "pressure_stuck_sibling", "supply_common")
 _NM = len(MARGIN_NAMES)
 # Fault codes as plain ints for the kernel (pneu.daemon.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
@@ -235,6 +241,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             fv[_FV0 + i] = 0.0
             fv[_FPU + i] = u_v[i]
             fv[_FSG + i] = 0.0
+        iv[_ICOM] = 0
         for c in range(6):
             iv[_ISAME + c] = 0
             iv[_ISUP + c] = 0
@@ -346,6 +353,28 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             iv[_ISUP + c] = 0
     if code:
         return code
+    # common mode: one supply feeds all three valves, so a lost supply leaves a chamber short on several
+    # axes at once, each too little for the per-chamber threshold while the spools swing across centre;
+    # a stuck spool or a noisy chamber is one axis. Summed over the axes with a short chamber (its sibling
+    # not above its own), counted only with two or more axes
+    total = 0.0
+    n_ax = 0
+    for i in range(3):
+        worst = 0.0
+        for j in range(2):
+            c = 2 * i + j
+            if resid[c] < 0.0 and resid[2 * i + 1 - j] <= 0.0 and -resid[c] > worst:
+                worst = -resid[c]
+        if worst > 0.0:
+            total += worst
+            n_ax += 1
+    if n_ax < 2:
+        total = 0.0
+    out[15] = total / par[_P_COMB]
+    iv[_ICOM] = iv[_ICOM] + 1 if total > par[_P_COMB] else 0
+    if iv[_ICOM] >= par[_P_COMN]:
+        out[0], out[1], out[2] = -2, total, n_ax
+        return _SUPPLY
     # ---- encoders: frozen while the reference moves, after the piston moved, or against an open valve
     for i in range(3):
         if counts[i] == iv[_IC + i]:
@@ -440,6 +469,8 @@ class Plausibility:
         par[_P_SIBN] = int(d.pressure_stuck_sibling_ticks)
         par[_P_SIBB] = float(d.pressure_stuck_sibling_bar)
         par[_P_SUPN] = int(d.supply_model_ticks)
+        par[_P_COMB] = float(d.supply_common_bar)
+        par[_P_COMN] = int(d.supply_common_ticks)
         par[_P_FALL] = float(d.supply_fall_bar)
         par[_P_DROP] = float(d.supply_drop_bar)
         par[_P_DROPN] = int(d.supply_drop_ticks)

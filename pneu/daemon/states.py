@@ -124,6 +124,9 @@ def fault_message(code: int, axis: int, value: float, limit: float) -> str:
     if f is Fault.PRESSURE_OPEN:
         return f"pressure sensor open circuit on axis {ax}: reads {value:.2f} bar (a pressurized chamber reads above {limit:.2f} bar)"
     if f is Fault.SUPPLY_LOST:
+        if axis == -2:  # the common-mode rule: chambers short on several axes at once
+            return (f"supply pressure lost: chambers on {int(limit)} axes fell {value:.3f} bar short (summed) of "
+                    f"what their valve commands can explain")
         if axis >= 0:  # the chamber-model rule (pneu.daemon.plausibility): one chamber, its shortfall
             return (f"supply pressure lost: chamber {'P1' if limit == 0 else 'P2'} of axis {ax} fell {value:.3f} bar "
                     f"short of what its valve command can explain, its sibling not above its own")

@@ -70,6 +70,7 @@ class Instant:
     onset: int | None      # ticks after the injection
     trip: int | None       # ticks after the injection (None: never detected)
     kind: str              # the daemon's fault name
+    message: str = ""      # and its text
 
     @property
     def latency(self) -> int | None:
@@ -114,9 +115,10 @@ def run_instant(cfg, kin, job, spec: F.Fault, at_s: float, seed: int = 3, n_read
     n = hal.k
     a = int(np.searchsorted(hal.t[:n], at_s - 1e-9))
     if not res.faults:
-        return Instant(at_s, None, None, "none")
+        return Instant(at_s, None, None, "none", "")
     trip = int(np.searchsorted(hal.t[:n], res.faults[0]["t_s"] - 1e-9))
-    return Instant(at_s, _onset(spec, hal, res.telemetry, a, n, twin), trip - a, res.faults[0]["kind"])
+    return Instant(at_s, _onset(spec, hal, res.telemetry, a, n, twin), trip - a, res.faults[0]["kind"],
+                   res.faults[0]["message"])
 
 
 def fault_free(cfg, kin, job, seed: int = 3, profile: str = "nominal"):
@@ -132,11 +134,12 @@ def fault_free(cfg, kin, job, seed: int = 3, profile: str = "nominal"):
     return hal, float(res.telemetry["t_s"][ext[0]]), float(res.telemetry["t_s"][ext[-1]])
 
 
-def sweep(cfg, kin, job, spec: F.Fault, n: int = 40, frac=(0.1, 0.9), seed: int = 3) -> list[Instant]:
+def sweep(cfg, kin, job, spec: F.Fault, n: int = 40, frac=(0.1, 0.9), seed: int = 3,
+          profile: str = "nominal") -> list[Instant]:
     """``n`` instants spread evenly over ``frac`` of the extruding span of the job."""
-    twin, t0, t1 = fault_free(cfg, kin, job, seed)
+    twin, t0, t1 = fault_free(cfg, kin, job, seed, profile)
     times = np.linspace(t0 + frac[0] * (t1 - t0), t0 + frac[1] * (t1 - t0), n)
-    return [run_instant(cfg, kin, job, spec, float(t), seed, twin.k + 100, twin=twin) for t in times]
+    return [run_instant(cfg, kin, job, spec, float(t), seed, twin.k + 100, profile, twin) for t in times]
 
 
 def main(argv=None) -> int:
@@ -149,18 +152,19 @@ def main(argv=None) -> int:
     ap.add_argument("--job", default="circle", help="a sample name (pneu.planning.samples)")
     ap.add_argument("--n", type=int, default=40)
     ap.add_argument("--seed", type=int, default=3)
+    ap.add_argument("--profile", default="nominal", help="the simulated rig's profile (nominal, mismatched, hard)")
     args = ap.parse_args(argv)
     cfg = config.default()
     kin = DeltaKinematics.from_config(cfg)
     job = samples.load(args.job, cfg)
     spec = F.parse_cli(args.fault)
-    out = sweep(cfg, kin, job, spec, args.n, seed=args.seed)
+    out = sweep(cfg, kin, job, spec, args.n, seed=args.seed, profile=args.profile)
     for r in out:
         if r.trip is None:
             print(f"at {r.at_s:8.3f} s: not detected")
         else:
             print(f"at {r.at_s:8.3f} s: onset +{r.onset:4d}, trip +{r.trip:4d} ticks after injection: "
-                  f"{r.latency:4d} after onset ({r.kind})")
+                  f"{r.latency:4d} after onset ({r.message})")
     lat = [r.latency for r in out if r.latency is not None]
     if lat:
         q = np.percentile(lat, [0, 50, 90, 100])
