@@ -1,13 +1,13 @@
 #!/usr/bin/env python3
 """False-trip matrix of the plausibility checks (issue 8): every fault-free print of the five samples on
-the nominal, mismatched and hard profiles, seeds 1 and 2, through the daemon's own loop
+the nominal, mismatched and hard profiles, seeds 1 to 8, through the daemon's own loop
 (pneu.daemon.headless.run_headless on a virtual-clock SimHal, scheme "best"). Each must end with no fault.
 
 For every run the table gives the worst margin of each check of pneu.daemon.plausibility: the largest
 fault-free value of its statistic divided by its threshold (>= 1 would trip; MARGIN_NAMES). The margins are
 read from the checker the loop itself runs (its ``margins`` after every tick), so nothing else changes.
 
-    bench/false_trips.py                      the whole matrix (~4 min on 2 cores)
+    bench/false_trips.py                      the whole matrix (120 prints, ~3 min on 2 cores)
     bench/false_trips.py --samples circle --profiles hard --seeds 1
     bench/false_trips.py --jobs 1 --json out.json
 """
@@ -26,7 +26,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 PROFILES = ("nominal", "mismatched", "hard")
-SEEDS = (1, 2)
+SEEDS = tuple(range(1, 9))  # seeds 1-2 alone missed a hard-profile false trip (docs/security.md)
 
 
 def run_one(args):

@@ -155,8 +155,8 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   # (PRINTING/PAUSED only); thresholds 1.6-2x above the worst fault-free print of the simulated rig's
   # nominal, mismatched and hard profiles (pneu/daemon/plausibility.py)
   keys_dir: none                # CURVE keys directory (pneuctl keys init); none = local access only
-  frozen_ref_travel_mm: 0.6     # no count change for >= 2 ticks while the reference moved this far -> frozen
-                                # (fault-free max 0.49 mm: a sticking seal at a move's start, hard profile)
+  frozen_ref_travel_mm: 0.85    # no count change for >= 2 ticks while the reference moved this far -> frozen
+                                # (fault-free max 0.68 mm: a sticking seal at a move's start, hard profile, seeds 1-8)
   frozen_moving_mm_s: 8.0       # ... or a piston measured moving this fast stops counting ...
   frozen_moving_ticks: 3        # ... for this many ticks (fault-free: <= 1 tick above 10 mm/s, <= 3 at 5-10)
   frozen_open_v: 2.0            # ... or on frozen_open_ticks ticks with the valve this far off centre
@@ -172,8 +172,8 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   model_window_ticks: 8         # ... over this many ticks (8: a lost supply 0-6 ticks after its onset, 4: 0-10)
   model_delay_max_ticks: 8      # commands this many ticks old may still act (ZOH + spool + sensor lag + 3 ms line)
   supply_model_ticks: 2        # a chamber short of its envelope (sibling inside) on this many ticks in a row -> supply lost
-  supply_common_bar: 0.04       # chambers short of their envelopes on two or more axes at once, summed, over
-                                # this (fault-free max 0.026 bar, hard profile; nominal 0.0) ...
+  supply_common_bar: 0.09       # chambers short of their envelopes on two or more axes at once, summed, over
+                                # this (fault-free max 0.073 bar: hard profile, seeds 1-8; nominal 0.008) ...
   supply_common_ticks: 1        # ... on this many ticks in a row -> supply lost (the common-mode rule)
   supply_fall_bar: 0.4          # mean chamber pressure this far below its value at the path's start -> supply lost
   supply_drop_bar: 0.08         # ... or falling this much ...

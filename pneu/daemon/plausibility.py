@@ -49,8 +49,8 @@ A residual over ``daemon.model_residual_bar`` means the pneumatics did not do wh
   a lost supply leaves chambers short on several axes at once, each by less than the per-chamber
   threshold while the spools swing across centre: the largest shortfall of each axis (its sibling not
   above), summed over the axes when two or more have one, over ``daemon.supply_common_bar`` on
-  ``daemon.supply_common_ticks`` ticks (fault-free: never two axes at once on the nominal profile, a
-  0.026 bar sum at most on the hard one; a stuck spool or a stuck sensor is one axis). Backstops: the
+  ``daemon.supply_common_ticks`` ticks (fault-free sums over 120 prints: 0.008 bar nominal, 0.073 bar
+  hard; a stuck spool or a stuck sensor is one axis). Backstops: the
   mean of the six pressures ``daemon.supply_fall_bar`` below its value at the path's start, or falling
   more than ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks.
 - Stuck pressure sensor: the same ADC code on ``daemon.pressure_stuck_short_ticks`` ticks in a row
@@ -73,7 +73,7 @@ travel is 0.003-0.015 bar, below the sensor noise). Three rules:
 
 - a counter unchanged for ``>= 2`` ticks while the reference moved more than
   ``daemon.frozen_ref_travel_mm`` (a sticking seal at the start of a move lets the reference run up
-  to 0.49 mm ahead without a count, hard profile);
+  to 0.68 mm ahead without a count, hard profile);
 - a counter that stopped dead on a piston that was moving at ``daemon.frozen_moving_mm_s`` or more
   and stays unchanged for ``daemon.frozen_moving_ticks`` ticks (a moving piston that sticks, sticks
   for at most 1 tick above 10 mm/s in the fault-free prints);

@@ -31,10 +31,10 @@ CASES = {
     "pressure_out_of_range:axis=2,chamber=0": (12, ("pressure",), (0, 1, 1)),
     # measured: -1 at every instant (the spool's signature comes before the following error leaves its band)
     "valve_stuck_open:axis=0": (12, ("valve_stuck",), (0, 1, 1)),
-    # measured (40), from the first chamber 0.03 bar off its fault-free twin: median 7 / p90 11 / max 15
-    # (the common-mode rule; the per-chamber rule alone: 8 / 14 / 37, where the spools swing across centre
-    # as the supply goes and no single chamber falls 0.08 bar short for 15-40 ticks)
-    "supply_lost": (40, ("supply_lost",), (9, 14, 20)),
+    # measured (40), from the first chamber 0.03 bar off its fault-free twin: median 7 / p90 12 / max 26
+    # (with the common-mode rule; the per-chamber rule alone: 8 / 14 / 37, where the spools swing across
+    # centre as the supply goes and no single chamber falls 0.08 bar short for 15-40 ticks)
+    "supply_lost": (40, ("supply_lost",), (9, 15, 32)),
 }
 
 
