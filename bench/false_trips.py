@@ -5,7 +5,8 @@ the nominal, mismatched and hard profiles, seeds 1 to 8, through the daemon's ow
 
 For every run the table gives the worst margin of each check of pneu.daemon.plausibility: the largest
 fault-free value of its statistic divided by its threshold (>= 1 would trip; MARGIN_NAMES). The margins are
-read from the checker the loop itself runs (its ``margins`` after every tick), so nothing else changes.
+read from the checker the loop itself runs (its ``worst``, kept by the checker's kernel over the path: what
+pneud reports in every job's summary), so nothing else changes.
 
     bench/false_trips.py                      the whole matrix (120 prints, ~3 min on 2 cores)
     bench/false_trips.py --samples circle --profiles hard --seeds 1
@@ -40,15 +41,14 @@ def run_one(args):
     from pneu.planning import samples
     from pneu.sim.backend import SimHal
 
-    worst = np.zeros(len(plausibility.MARGIN_NAMES))
+    made = []
 
     class Watched(plausibility.Plausibility):
-        """The loop's checker, keeping the largest margin of every check over the run."""
+        """The loop's checker, made known here: its ``worst`` holds each check's largest margin of the path."""
 
-        def check(self, *a):
-            code = super().check(*a)
-            np.maximum(worst, self.margins, out=worst)
-            return code
+        def __init__(self, cfg):
+            super().__init__(cfg)
+            made.append(self)
 
     loop_mod.Plausibility = Watched
     cfg = config.default()
@@ -60,11 +60,11 @@ def run_one(args):
     wall = time.perf_counter() - t0
     ticks = int(res.telemetry["t_s"].shape[0])
     result = "ok" if not res.faults else f"FAULT {res.faults[0]['kind']}: {res.faults[0]['message']}"
-    return profile, seed, name, ticks, result, worst.tolist(), wall
+    return profile, seed, name, ticks, result, made[-1].worst.tolist(), wall
 
 
 def main() -> int:
-    from pneu.daemon.plausibility import MARGIN_NAMES
+    from pneu.daemon.states import MARGIN_NAMES
     from pneu.planning import samples
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", default=",".join(samples.NAMES))

@@ -181,6 +181,11 @@ def _summary(rec: dict) -> str:
         lines.append("  piston tracking error max A/B/C " + " / ".join(f"{v:.3f}" for v in fe) + " mm, rms "
                      + " / ".join(f"{v:.3f}" for v in rms) + " mm")
         lines.append("  while extruding max " + " / ".join(f"{v:.3f}" for v in pe) + " mm")
+        m = s.get("plausibility_margins")
+        if m:
+            worst = sorted(m, key=m.get, reverse=True)[:2]
+            lines.append("  plausibility: closest to a trip " + ", ".join(f"{k} {m[k]:.2f}" for k in worst)
+                         + " of 1 (docs/security.md)")
         lines.append(f"  telemetry {rec.get('telemetry')} (drops {s.get('telemetry_drops', 0)})")
     return "\n".join(lines)
 

@@ -29,7 +29,7 @@ from pneu.daemon import rt
 from pneu.daemon import shm as S
 from pneu.daemon.endpoints import ipc_path
 from pneu.daemon.jobs import JobQueue
-from pneu.daemon.states import Cmd, Fault, Refusal, State, fault_message
+from pneu.daemon.states import MARGIN_NAMES, Cmd, Fault, Refusal, State, fault_message
 from pneu.daemon.telemetry import TelemetryWriter
 from pneu.errors import UserError
 
@@ -598,6 +598,9 @@ class Daemon:
             "printing_error_max_mm": run.print_err_max.round(4).tolist(),
             "wall_s": round(time.monotonic() - (run.t_start or time.monotonic()), 3),
             "planned_s": round(run.total * self.period_s, 3),
+            # each plausibility check's worst statistic / threshold over the path (>= 1 trips): how close
+            # this print came to a false trip (docs/bring-up.md: check these on a rig's first prints)
+            "plausibility_margins": self._margins(),
         }
         percent = 100.0 if state == "done" else rec.percent
         self.queue.update(rec, state=state, message=message, finished_utc=time.time(), summary=summary,
@@ -675,6 +678,10 @@ class Daemon:
             run.last_layer, run.last_segment = layer, seg
             self.queue.update(rec, layer=layer + 1, segment=seg + 1)  # journal: progress is durable
 
+    def _margins(self) -> dict:
+        s = self.sh.status
+        return {name: round(float(s[S.S["margin_" + name]]), 3) for name in MARGIN_NAMES}
+
     # ------------------------------------------------------------------ status
     def status(self) -> dict:
         sh = self.sh
@@ -702,6 +709,9 @@ class Daemon:
             job = {"id": rec.id, "name": rec.name, "state": rec.state, "layer": rec.layer, "layers": rec.layers,
                    "segment": rec.segment, "percent": rec.percent, "eta_s": round(remaining, 1),
                    "start_layer": rec.start_layer}
+            m = self._margins()
+            worst = max(m, key=m.get)
+            job["plausibility_worst"] = {"check": worst, "margin": m[worst]}
         fault = None
         if s["fault_code"]:
             fault = {"code": Fault(int(s["fault_code"])).name.lower(),

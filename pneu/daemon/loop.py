@@ -39,7 +39,7 @@ from pneu.daemon.homing import DONE, FAILED, Homing
 from pneu.daemon.moves import SmoothMove
 from pneu.daemon.plausibility import Plausibility
 from pneu.daemon.safety import SafetyMonitor
-from pneu.daemon.states import ALLOWED, LATCHED, MOVING, Cmd, Fault, Refusal, State
+from pneu.daemon.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, Cmd, Fault, Refusal, State
 from pneu.hal.base import HalFault
 
 _ST = S.S
@@ -85,6 +85,8 @@ class RtLoop:
         self.centre_v = cfg.valves.centre_v
         self.safety = SafetyMonitor(cfg)
         self.plaus = Plausibility(cfg)  # fast sensor/valve plausibility in the closed-loop states (issue 8)
+        m0 = _ST["margin_" + MARGIN_NAMES[0]]
+        self.plaus.worst = shared.status[m0:m0 + len(MARGIN_NAMES)]  # the path's worst margins, for the summary
         self.homing = Homing(cfg)
         self.move = SmoothMove()
         park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + d.park_height_mm])
@@ -283,6 +285,7 @@ class RtLoop:
             if np.abs(first - self.q_ref).max() > START_TOLERANCE_MM or self.move.active:
                 return Refusal.NOT_AT_START
             self.traj_id = int(args[0])
+            self.plaus.worst[:] = 0.0
             self.traj_active = True
             self.aborting = False
             self.index = 0.0

@@ -88,7 +88,9 @@ the chamber (0 = P1, 1 = P2).
 
 Cost: all arithmetic is one compiled kernel (:func:`_tick`) over preallocated state arrays; ``check``
 is one call and the unpacking of its result. ``margins`` holds, after every tick, each check's
-statistic divided by its threshold (``MARGIN_NAMES``; >= 1 trips), for the false-trip bench.
+statistic divided by its threshold (``MARGIN_NAMES``; >= 1 trips), and ``worst`` the largest of each
+since it was zeroed: the false-trip bench reads it, and the loop keeps it in the status block for the
+job summary.
 """
 
 from __future__ import annotations
@@ -99,7 +101,7 @@ import numpy as np
 from numba import njit
 
 from pneu.control.models import RHO0_KG_M3, flow_function
-from pneu.daemon.states import Fault
+from pneu.daemon.states import MARGIN_NAMES, Fault
 
 # envelope constants (see the module doc); the residual threshold and the windows are config keys
 _GAIN_LO, _GAIN_HI = 0.6, 1.5           # flow gain: C, b +-20 % (hard profile), gas temperature
@@ -127,9 +129,6 @@ _FLT_N = 28
  _P_COMN) = range(37)
 _PAR_N = 37
 
-MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
-                "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model",
-                "pressure_stuck_sibling", "supply_common")
 _NM = len(MARGIN_NAMES)
 # Fault codes as plain ints for the kernel (pneu.daemon.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
@@ -440,6 +439,16 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
     return code
 
 
+@njit(cache=True)
+def _check(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out, worst):
+    """:func:`_tick`, and the running worst of each margin into ``worst``."""
+    code = _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out)
+    for m in range(_NM):
+        if out[3 + m] > worst[m]:
+            worst[m] = out[3 + m]
+    return code
+
+
 class Plausibility:
     def __init__(self, cfg):
         d, pn, val, cyl = cfg.daemon, cfg.pneumatics, cfg.valves, cfg.cylinders
@@ -492,6 +501,9 @@ class Plausibility:
         self.ring = np.zeros((H, _RCOLS))
         self.out = np.zeros(3 + _NM)
         self.margins = self.out[3:]  # a view: each check's statistic / threshold after the last tick
+        # the worst of each since it was last zeroed (the loop points this into the status block and
+        # zeroes it when a path starts)
+        self.worst = np.zeros(_NM)
         self.have_prev = False
         self.axis, self.value, self.limit = -1, 0.0, 0.0
 
@@ -503,8 +515,8 @@ class Plausibility:
     def check(self, fb, u_prev_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s: float) -> int:
         """One tick of every check. ``u_prev_v`` is the command that acted during the last period."""
         self.have_prev = True
-        code = _tick(self.par, self.iv, self.fv, self.ring, fb.counts, fb.pressures_bar, u_prev_v, y_mm,
-                     q_ref_mm, qd_ref_mm_s, float(dt_s), self.out)
+        code = _check(self.par, self.iv, self.fv, self.ring, fb.counts, fb.pressures_bar, u_prev_v, y_mm,
+                      q_ref_mm, qd_ref_mm_s, float(dt_s), self.out, self.worst)
         if code:
             o = self.out
             self.axis, self.value, self.limit = int(o[0]), float(o[1]), float(o[2])

@@ -23,6 +23,8 @@ import mmap
 
 import numpy as np
 
+from pneu.daemon.states import MARGIN_NAMES
+
 CTL_CMD_SEQ, CTL_CMD_ACK, CTL_CMD_CODE, CTL_CMD_RESULT = 0, 1, 2, 3
 CTL_TEL_HEAD = 4          # rows written to tel so far (loop)
 CTL_TRAJ_WRITTEN = 5      # samples of the current path written to traj (API)
@@ -41,7 +43,7 @@ STATUS_FIELDS = (
     "max_gap_us", "traj_id", "traj_index", "rate", "override", "layer", "segment",
     "hold_a", "hold_b", "hold_c", "homing_step", "stroke_a", "stroke_b", "stroke_c",
     "rt_fifo", "rt_mlock", "period_s", "virtual", "estop_count", "fault_count", "elapsed_s", "moving",
-)
+) + tuple(f"margin_{name}" for name in MARGIN_NAMES)  # the plausibility checks' worst over the current path
 S = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 TEL_FIELDS = (

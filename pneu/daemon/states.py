@@ -63,6 +63,14 @@ class Fault(enum.IntEnum):
     VALVE_STUCK = 16
 
 
+# The statistics of pneu.daemon.plausibility's checks, each divided by its threshold (>= 1 trips): its
+# ``margins`` after every tick, and the worst of a job's path in the status block (``margin_<name>``)
+# and the job's summary, so the thresholds can be checked on a rig's first prints.
+MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
+                "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model",
+                "pressure_stuck_sibling", "supply_common")
+
+
 class Refusal(enum.IntEnum):
     """Mailbox result codes (0 = accepted)."""
 

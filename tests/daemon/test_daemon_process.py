@@ -261,6 +261,12 @@ def test_cuboid_on_the_simulated_rig(pneud, capsys):
     assert tel.drops == 0 and set(np.unique(tel["layer"][tel["extrude"] > 0.5]).astype(int)) == {0, 1, 2}
     fe = np.array(rec["summary"]["following_error_max_mm"])
     assert fe.max() < 3.0  # never near the FERROR trip
+    # how near each plausibility check came to a trip over the path, in the summary and its printout
+    from pneu.daemon.states import MARGIN_NAMES
+    m = rec["summary"]["plausibility_margins"]
+    assert list(m) == list(MARGIN_NAMES) and all(0.0 <= v < 1.0 for v in m.values()) and max(m.values()) > 0.1
+    top = max(m, key=m.get)
+    assert f"plausibility: closest to a trip {top} {m[top]:.2f}" in out.out
 
 
 def test_systemd_notify_ready_and_watchdog(tmp_path, monkeypatch, pneud):

@@ -485,3 +485,40 @@ def test_fault_messages_of_the_chamber_model_rules_say_bar_not_mm():
     assert "chamber P2 of axis C fell 0.125 bar" in m
     assert "fell 0.090 bar within a few ticks, to 4.10 bar" in fault_message(Fault.SUPPLY_LOST, -1, 4.1, -0.09)
     assert "below 3.90 bar" in fault_message(Fault.SUPPLY_LOST, -1, 3.8, 3.9)
+
+
+def test_plausibility_worst_margins_are_the_path_maxima_in_the_status_block(cfg, kin):
+    """The loop's checker keeps each check's worst margin of the path in the status block (zeroed when
+    the path starts): exactly the maximum of its per-tick ``margins`` over the path's ticks."""
+    import pneu.daemon.loop as loop_mod
+    from pneu.daemon import plausibility
+    from pneu.daemon.headless import run_headless
+    from pneu.daemon.states import MARGIN_NAMES
+    from pneu.planning import samples
+    from pneu.sim.backend import SimHal
+
+    seen = []
+    made = []
+
+    class Recording(plausibility.Plausibility):
+        def __init__(self, c):
+            super().__init__(c)
+            made.append(self)
+
+        def check(self, *a):
+            code = super().check(*a)
+            seen.append(self.margins.copy())
+            return code
+
+    orig = loop_mod.Plausibility
+    loop_mod.Plausibility = Recording
+    try:
+        hal = SimHal(cfg, profile="hard", seed=2, clock="virtual", start="home")
+        res = run_headless(samples.load("circle", cfg), hal, cfg, kin)
+    finally:
+        loop_mod.Plausibility = orig
+    assert not res.faults
+    worst = made[-1].worst
+    assert worst.shape == (len(MARGIN_NAMES),)
+    assert np.array_equal(worst, np.max(seen, axis=0))  # the checks run on the path's ticks only
+    assert 0.2 < worst.max() < 1.0  # a hard-profile print comes near several thresholds, trips none
