@@ -678,6 +678,14 @@ class Daemon:
             run.last_layer, run.last_segment = layer, seg
             self.queue.update(rec, layer=layer + 1, segment=seg + 1)  # journal: progress is durable
 
+    def _newest_row(self) -> np.ndarray:
+        sh = self.sh
+        head = int(sh.ctl[S.CTL_TEL_HEAD])
+        if head == 0:
+            return self.last_row
+        row = sh.tel[(head - 1) % sh.ring_n].copy()
+        return row if row[0] == head - 1 else self.last_row  # overwritten while copied: the pump's copy
+
     def _margins(self) -> dict:
         s = self.sh.status
         return {name: round(float(s[S.S["margin_" + name]]), 3) for name in MARGIN_NAMES}
@@ -685,12 +693,13 @@ class Daemon:
     # ------------------------------------------------------------------ status
     def status(self) -> dict:
         sh = self.sh
-        # rows first, then the status block: the reply's reference/pistons are then at most the one tick the
-        # loop may be writing behind its state and "moving" flag (not up to a whole poll of the API loop)
-        self._pump_telemetry()
+        # the newest row straight from the ring, then the status block: the reply's reference/pistons are at
+        # most the one tick the loop may be writing behind its state and "moving" flag (last_row, from the
+        # pump, can be a whole poll of this loop older). Not the pump itself: it writes the job's file
+        # (fsync at layer ends), which must not delay a reply
+        row = self._newest_row()
         s = sh.status_dict()
         st = State(int(s["state"]))
-        row = self.last_row
         lat = S.percentiles_us(sh.hist_late)
         comp = S.percentiles_us(sh.hist_compute)
         warnings = []
