@@ -38,15 +38,18 @@ END_STOP_MM_S = 0.0            # no end-stop contact at all after any fault safe
 VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the stop; measured 165-714 mm/s
 
 # fault spec (parse_cli syntax, onset relative to arming), expected status code, detection bound (ticks
-# after the effect onset): the 5 for every fault at this instant (ARM_EXTRUDING_TICKS). Measured in
-# three runs each: frozen encoder 0-1, jump 0, stuck sensor 2, open circuit 0, out of range 0, stuck valve 0,
-# supply lost 3. How the latency depends on the instant is tests/faults/test_fault_sweep.py's subject
+# after the effect onset): the 5 at this instant (ARM_EXTRUDING_TICKS), except the stuck pressure
+# sensor. Measured over 8-9 runs each (the path point is fixed; the sensor noise differs with how long the
+# rig held before the job): frozen encoder 0-1, jump 0, open circuit 0, out of range 0, stuck valve 0,
+# supply lost 0-3, stuck sensor 1-8: 1-3 when the sibling chamber or the envelope has evidence at the
+# freeze, else the noise-limited 10-repeat rule (9-10 ticks after injection, hence 10; docs/security.md,
+# "Floors"). How the latency depends on the instant is tests/faults/test_fault_sweep.py's subject
 # (pneu.sim.sweep, headless): the frozen encoder and the stuck sensor take longer at some instants, where
 # the evidence is physics- or noise-limited (docs/security.md, "Floors").
 CASES = {
     "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 5),
     "encoder_jump": ("encoder_jump:axis=1,counts=-7000", "encoder_jump", 5),
-    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 5),
+    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 10),
     "pressure_open": ("pressure_open:axis=1,chamber=1", "pressure_open", 5),
     "pressure_out_of_range": ("pressure_out_of_range:axis=2,chamber=0", "pressure", 5),
     # named before the following error leaves its band
