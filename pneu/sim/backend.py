@@ -427,6 +427,13 @@ class SimHal(Hal):
         the same product as truth()["platform_mm"], bit for bit, at ~1 us instead of truth()'s ~15 us."""
         np.multiply(self._platform_m, 1e3, out=out)
 
+    def pressures_noise_free_bar_into(self, out) -> None:
+        """What each pressure sensor would read without noise (bar gauge, its gain and offset applied, after
+        its lag), (axis, chamber) into a float (3, 2) array: the fault tests' and sweeps' ground truth."""
+        gauge = (self.x[L.X_LAG:L.X_LAG + 6].reshape(3, 2) - self.params.scalars[L.SC_PATM]) * 1e-5
+        np.multiply(self.params.pressure_gain, gauge, out=out)
+        out += self.params.pressure_offset_bar
+
     def energy_j(self) -> dict:
         """Kinetic, gravitational and gas internal energy (J) of the whole plant, for conservation checks:
         T = 1/2 v^T M v (exact rod inertia, 3.3), V = sum (m_s + m_r/2) g z_slider + (m_p + 3 m_r/2) g z_p,

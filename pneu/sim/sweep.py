@@ -57,8 +57,7 @@ class TruthHal(SimHal):
             x = self.x
             self.t[k] = x[L.X_T]
             self.y[k] = (x[L.X_Q:L.X_Q + 3] - self.params.scalars[L.SC_ORIGIN]) * 1e3
-            gauge = (x[L.X_LAG:L.X_LAG + 6].reshape(3, 2) - self.params.scalars[L.SC_PATM]) * 1e-5
-            self.p[k] = self.params.pressure_gain * gauge + self.params.pressure_offset_bar
+            self.pressures_noise_free_bar_into(self.p[k])
             self.p_read[k] = fb.pressures_bar
             self.k = k + 1
         return fb

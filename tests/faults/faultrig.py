@@ -123,13 +123,8 @@ class FaultRig(SimHal):
             r[17:20] = x[L.X_S:L.X_S + 3]
             r[20] = x[L.X_PS]
             r[21] = np.abs(self.aux[AUX_STOP:AUX_STOP + 3]).max()
-            p_atm = self.params.scalars[L.SC_PATM]
-            gain, offset = self.params.pressure_gain, self.params.pressure_offset_bar
-            for i in range(3):
-                for j in range(2):
-                    gauge = (x[L.X_LAG + 2 * i + j] - p_atm) * 1e-5
-                    r[22 + 2 * i + j] = gain[i, j] * gauge + offset[i, j]
-                    r[28 + 2 * i + j] = fb.pressures_bar[i, j]
+            self.pressures_noise_free_bar_into(r[22:28].reshape(3, 2))
+            r[28:34] = fb.pressures_bar.ravel()
             self._n += 1
             self._ring[0] = self._n
         return fb
