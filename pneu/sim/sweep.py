@@ -24,10 +24,12 @@ Onset rules (what makes a signal wrong, or the motion leave its fault-free band)
 from __future__ import annotations
 
 import argparse
+import sys
 from dataclasses import dataclass
 
 import numpy as np
 
+from pneu.errors import UserError
 from pneu.sim import faults as F
 from pneu.sim import layout as L
 from pneu.sim.backend import SimHal
@@ -155,8 +157,12 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     cfg = config.default()
     kin = DeltaKinematics.from_config(cfg)
-    job = samples.load(args.job, cfg)
-    spec = F.parse_cli(args.fault)
+    try:
+        job = samples.load(args.job, cfg)
+        spec = F.parse_cli(args.fault)
+    except UserError as exc:  # an unknown fault, parameter or sample: one line, nothing run
+        print(f"sweep: error: {exc}", file=sys.stderr)
+        return 2
     out = sweep(cfg, kin, job, spec, args.n, seed=args.seed, profile=args.profile)
     for r in out:
         if r.trip is None:
