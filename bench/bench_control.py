@@ -25,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from pneu import config  # noqa: E402
 from pneu.control.controller import BEST_FEATURES, FEATURES, Controller  # noqa: E402
-from pneu.control.loop import run_virtual  # noqa: E402
+from pneu.rt.headless import run_virtual  # noqa: E402
 from pneu.control.report import build_report  # noqa: E402
 from pneu.hal.base import Feedback  # noqa: E402
 from pneu.kinematics import DeltaKinematics  # noqa: E402
@@ -56,9 +56,9 @@ def step_cost(cfg, kin, scheme: str, n: int = 20000):
 
 def tick_cost(cfg, kin, n: int = 5000):
     """The daemon loop's tick (RtLoop.step_virtual) holding on the SimHal: what every headless run costs."""
-    from pneu.daemon import shm as S
-    from pneu.daemon.headless import bring_up
-    from pneu.daemon.loop import RtLoop
+    from pneu.rt import shm as S
+    from pneu.rt.headless import bring_up
+    from pneu.rt.loop import RtLoop
     from pneu.sim.backend import SimHal
     hal = SimHal(cfg, profile="nominal", seed=0, clock="virtual", start="home")
     bring_up(hal)

@@ -4,7 +4,7 @@
     bench/bench_rt_floor.py [--seconds 20] [--rounds 3] [--spin-us 0,300]
 
 Each round runs one loop per spin setting (alternating, so slow drifts of a shared machine hit both):
-clock_nanosleep(TIMER_ABSTIME) to each 1 ms deadline through pneu.daemon.rt (waking ``spin`` early and
+clock_nanosleep(TIMER_ABSTIME) to each 1 ms deadline through pneu.rt.linux (waking ``spin`` early and
 spinning to it when spin > 0), SCHED_FIFO + mlockall + pinned to the last CPU when permitted, ~300
 Python operations of work per tick. It prints the wake-up lateness percentiles per run and the
 median over rounds. pneud cannot wake better than this loop does on the same machine: bench_daemon.py's
@@ -27,7 +27,7 @@ REPO = Path(__file__).resolve().parents[1]
 
 def one(seconds: float, spin_us: float) -> dict:
     sys.path.insert(0, str(REPO))
-    from pneu.daemon import rt
+    from pneu.rt import linux as rt
     rt.lock_memory()
     fifo, _ = rt.set_fifo(80)
     rt.set_affinity((os.cpu_count() or 1) - 1)

@@ -1,9 +1,9 @@
 #!/usr/bin/env python3
 """False-trip matrix of the plausibility checks (issue 8): every fault-free print of the five samples on
 the nominal, mismatched and hard profiles, seeds 1 to 8, through the daemon's own loop
-(pneu.daemon.headless.run_headless on a virtual-clock SimHal, scheme "best"). Each must end with no fault.
+(pneu.rt.headless.run_headless on a virtual-clock SimHal, scheme "best"). Each must end with no fault.
 
-For every run the table gives the worst margin of each check of pneu.daemon.plausibility: the largest
+For every run the table gives the worst margin of each check of pneu.rt.plausibility: the largest
 fault-free value of its statistic divided by its threshold (>= 1 would trip; MARGIN_NAMES). The margins are
 read from the checker the loop itself runs (its ``worst``, kept by the checker's kernel over the path: what
 pneud reports in every job's summary), so nothing else changes.
@@ -33,10 +33,10 @@ SEEDS = tuple(range(1, 9))  # seeds 1-2 alone missed a hard-profile false trip (
 def run_one(args):
     """One fault-free print; returns (profile, seed, sample, ticks, result, margins)."""
     profile, seed, name = args
-    import pneu.daemon.loop as loop_mod
+    import pneu.rt.loop as loop_mod
     from pneu import config
-    from pneu.daemon import plausibility
-    from pneu.daemon.headless import run_headless
+    from pneu.rt import plausibility
+    from pneu.rt.headless import run_headless
     from pneu.kinematics import DeltaKinematics
     from pneu.planning import samples
     from pneu.sim.backend import SimHal
@@ -64,7 +64,7 @@ def run_one(args):
 
 
 def main() -> int:
-    from pneu.daemon.states import MARGIN_NAMES
+    from pneu.rt.states import MARGIN_NAMES
     from pneu.planning import samples
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", default=",".join(samples.NAMES))

@@ -151,9 +151,9 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   move_speed_mm_s: 60.0         # peak piston speed of internal moves (park, to job start)
   pause_ramp_s: 0.4             # time to ramp the path speed to 0 (pause/abort) or back (resume)
   telemetry_ring_s: 60.0        # shared-memory sample ring between the loop and the writer
-  # issue 8 (docs/security.md): access, and the fast plausibility checks of pneu.daemon.plausibility
+  # issue 8 (docs/security.md): access, and the fast plausibility checks of pneu.rt.plausibility
   # (PRINTING/PAUSED only); thresholds 1.6-2x above the worst fault-free print of the simulated rig's
-  # nominal, mismatched and hard profiles (pneu/daemon/plausibility.py)
+  # nominal, mismatched and hard profiles (pneu/rt/plausibility.py)
   keys_dir: none                # CURVE keys directory (pneuctl keys init); none = local access only
   frozen_ref_travel_mm: 0.85    # no count change for >= 2 ticks while the reference moved this far -> frozen
                                 # (fault-free max 0.68 mm: a sticking seal at a move's start, hard profile, seeds 1-8)

@@ -206,7 +206,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "move_speed_mm_s": _pos(),
         "pause_ramp_s": _pos(),
         "telemetry_ring_s": _num(1.0, 600.0),
-        # issue 8: access and the fast plausibility checks (pneu.daemon.auth, pneu.daemon.plausibility)
+        # issue 8: access and the fast plausibility checks (pneu.daemon.auth, pneu.rt.plausibility)
         "keys_dir": Field(str),
         "frozen_ref_travel_mm": _pos(),
         "frozen_open_v": _pos(),
@@ -219,7 +219,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "pressure_stuck_gap_bar": _pos(),
         "pressure_stuck_sibling_ticks": _int(2),
         "pressure_stuck_sibling_bar": _pos(),
-        "model_residual_bar": _pos(),       # chamber-model envelope (pneu.daemon.plausibility)
+        "model_residual_bar": _pos(),       # chamber-model envelope (pneu.rt.plausibility)
         "model_window_ticks": _int(1, 8),
         "model_delay_max_ticks": _int(0, 8),
         "supply_model_ticks": _int(1),

@@ -1,6 +1,6 @@
 """`pneuctl sim JOB --report report.json [--plots DIR] [--profile P] [--seed N] [--scheme S]`.
 
-Runs a job (a file or sample:NAME) through the daemon's own loop (pneu.daemon.headless: RtLoop stepped
+Runs a job (a file or sample:NAME) through the daemon's own loop (pneu.rt.headless: RtLoop stepped
 in-process), on the simulated rig in virtual time (start at home with a known encoder zero, so no homing),
 and writes the tracking report.
 """
@@ -29,7 +29,7 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
-    from pneu.control.loop import run_virtual
+    from pneu.rt.headless import run_virtual
     from pneu.control.report import build_report
     from pneu.kinematics import DeltaKinematics
     from pneu.sim.backend import SimHal

@@ -182,7 +182,7 @@ T0_K = 293.15
 def flow_function(r, b):
     """ISO 6358 flow function psi of the pressure ratio r = p_dn / p_up (PLANT.md 1.1): 1 when choked
     (r <= b), the ellipse above b, 0 at r >= 1. The controller's model and the daemon's plausibility
-    envelope (pneu.daemon.plausibility) both use it."""
+    envelope (pneu.rt.plausibility) both use it."""
     if r >= 1.0:
         return 0.0
     if r <= b:

@@ -121,11 +121,13 @@ class Trajectory:
         k = min(max(int(index), 0), self.n - 1)
         return bool(self.extrude[k])
 
-    def concat(self, other: "Trajectory") -> "Trajectory":
-        """This trajectory followed by ``other`` (its first sample dropped if it repeats our last)."""
+    def concat(self, other: "Trajectory", keep_repeat: bool = False) -> "Trajectory":
+        """This trajectory followed by ``other``: its first sample dropped if it repeats our last, unless
+        ``keep_repeat`` (the samples exactly as pneu.rt.path.PathStreamer streams the two pieces)."""
         if other.n == 0:
             return self
-        start = 1 if self.n and np.abs(other.q_mm[0] - self.q_mm[-1]).max() < 1e-9 else 0
+        repeats = self.n and np.abs(other.q_mm[0] - self.q_mm[-1]).max() < 1e-9
+        start = 1 if repeats and not keep_repeat else 0
         t0 = self.t_s[-1] + self.period_s if self.n else 0.0
         t_other = t0 + np.arange(other.n - start) * self.period_s
         return Trajectory(

@@ -1,7 +1,7 @@
 """The API process of pneud: ZeroMQ command and telemetry sockets, job queue, preparation, journal.
 
 It owns everything that may be slow (JSON, validation, trajectory building, files, sockets) and talks to
-the loop process only through shared memory (:mod:`pneu.daemon.shm`): commands through the mailbox,
+the loop process only through shared memory (:mod:`pneu.rt.shm`): commands through the mailbox,
 the prepared path streamed into the path ring ahead of the loop's index, and the loop's samples pulled
 from the telemetry ring into the job's telemetry file. Job parsing, validation and trajectory building
 run in a worker thread so the command socket keeps answering meanwhile; the reply to ``submit`` is
@@ -25,11 +25,13 @@ import zmq
 
 from pneu.daemon import auth
 from pneu.daemon import protocol as P
-from pneu.daemon import rt
-from pneu.daemon import shm as S
+from pneu.rt import linux as rt
+from pneu.rt import shm as S
 from pneu.daemon.endpoints import ipc_path
 from pneu.daemon.jobs import JobQueue
-from pneu.daemon.states import MARGIN_NAMES, Cmd, Fault, Refusal, State, fault_message
+from pneu.rt.path import PathStreamer, with_approach
+from pneu.rt.shm import LoopGone
+from pneu.rt.states import MARGIN_NAMES, Cmd, Fault, Refusal, State, fault_message
 from pneu.daemon.telemetry import TelemetryWriter
 from pneu.errors import UserError
 
@@ -39,7 +41,6 @@ REFUSAL_TEXT = {
     Refusal.BAD_ARGS: ("bad_args", "the loop refused the arguments"),
     Refusal.NOT_AT_START: ("wrong_state", "the rig is still moving"),
 }
-CHUNK = 8192  # path samples streamed per top-up
 
 
 def log(msg: str) -> None:
@@ -59,22 +60,16 @@ def _clean(o):
     return o
 
 
-class LoopGone(RuntimeError):
-    pass
-
-
 class Run:
-    """The job being executed: its path pieces, telemetry file and tracking statistics."""
+    """The job being executed: its path streamer, telemetry file and tracking statistics."""
 
-    def __init__(self, rec, pieces, traj_id, layer_offset, writer):
+    def __init__(self, rec, stream: PathStreamer, writer):
         self.rec = rec
-        self.pieces = pieces
-        self.offsets = np.cumsum([0] + [p.n for p in pieces])
-        self.total = int(self.offsets[-1])
-        self.traj_id = traj_id
-        self.layer_offset = layer_offset
+        self.stream = stream
+        self.pieces = stream.pieces
+        self.total = stream.total
+        self.traj_id = stream.traj_id
         self.writer = writer
-        self.written = 0
         self.t_start = None
         self.err_max = np.zeros(3)
         self.err_sq = np.zeros(3)
@@ -122,7 +117,7 @@ class Daemon:
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
         import multiprocessing as mp
-        from pneu.daemon.loop import rt_main
+        from pneu.daemon.loop_process import rt_main
         from pneu.kinematics import DeltaKinematics
 
         self.kin = DeltaKinematics.from_config(self.cfg)
@@ -231,18 +226,8 @@ class Daemon:
 
     # ------------------------------------------------------------------ mailbox
     def send_cmd(self, cmd: Cmd, *args: float, timeout_s: float = 2.0) -> int:
-        sh = self.sh
-        for i, a in enumerate(args):
-            sh.args[i] = a
-        sh.ctl[S.CTL_CMD_CODE] = int(cmd)
-        seq = int(sh.ctl[S.CTL_CMD_SEQ]) + 1
-        sh.ctl[S.CTL_CMD_SEQ] = seq
-        t_end = time.monotonic() + timeout_s
-        while sh.ctl[S.CTL_CMD_ACK] != seq:
-            if time.monotonic() > t_end or not self.proc.is_alive():
-                raise LoopGone("the loop did not take the command")
-            time.sleep(0.0001)
-        return int(sh.ctl[S.CTL_CMD_RESULT])
+        seq = S.post_command(self.sh, cmd, *args)
+        return S.wait_command(self.sh, seq, timeout_s, alive=self.proc.is_alive)
 
     def state(self) -> State:
         return State(int(self.sh.status[S.S["state"]]))
@@ -551,23 +536,15 @@ class Daemon:
             self.queue.update(rec, state="failed", message=f"cannot start: {exc}", finished_utc=time.time())
 
     def _start_run(self, rec) -> None:
-        from pneu.control import trajectory
-
         (traj,) = self.prepared[rec.id]
         q_now = np.clip(self.sh.status[S.S["hold_a"]:S.S["hold_c"] + 1], 0.0, self.cfg.cylinders.stroke_mm)
-        if np.abs(q_now - traj.q_mm[0]).max() > 1e-3:
-            pieces = [trajectory.move_to(q_now, traj.q_mm[0], self.cfg, self.kin), traj]
-        else:
-            pieces = [traj]
+        pieces = with_approach(q_now, traj, self.cfg, self.kin)
         self.traj_seq += 1
         tel_path = self.queue.telemetry_file(rec.id)
         writer = TelemetryWriter(tel_path, self.period_s, {"id": rec.id, "name": rec.name,
                                                           "start_layer": rec.start_layer, "layers": rec.layers})
-        run = Run(rec, pieces, self.traj_seq, 0, writer)  # prepared layers already count from the job's first
-        sh = self.sh
-        sh.ctl[S.CTL_TRAJ_TOTAL] = run.total
-        sh.ctl[S.CTL_TRAJ_WRITTEN] = 0
-        sh.ctl[S.CTL_TRAJ_ID] = run.traj_id
+        # prepared layers already count from the job's first: no layer offset
+        run = Run(rec, PathStreamer(self.sh, pieces, self.traj_seq), writer)
         self.run = run
         self._feed_path(read_index=0)
         res = self.send_cmd(Cmd.START, float(run.traj_id))
@@ -613,25 +590,12 @@ class Daemon:
     # ------------------------------------------------------------------ rings
     def _feed_path(self, read_index: int | None = None) -> None:
         run = self.run
-        if run is None or run.written >= run.total:
+        if run is None or run.stream.done:
             return
-        sh = self.sh
-        n = sh.traj_n
         if read_index is None:
-            read_index = int(sh.status[S.S["traj_index"]]) if self.state() in (State.PRINTING, State.PAUSED) else 0
-        limit = min(run.total, read_index + n - 4)  # never overwrite the two samples the loop interpolates
-        while run.written < limit:
-            w = run.written
-            m = min(limit - w, CHUNK, n - (w % n))  # stop at the ring's wrap
-            k = int(np.searchsorted(run.offsets, w, side="right")) - 1
-            piece = run.pieces[k]
-            local = w - int(run.offsets[k])
-            m = min(m, piece.n - local)
-            dst = sh.traj[w % n: w % n + m]
-            src = slice(local, local + m)
-            S.write_path_rows(dst, piece, src, run.layer_offset)
-            run.written = w + m
-            sh.ctl[S.CTL_TRAJ_WRITTEN] = run.written  # publish after the rows are in place
+            moving = self.state() in (State.PRINTING, State.PAUSED)
+            read_index = int(self.sh.status[S.S["traj_index"]]) if moving else 0
+        run.stream.feed(read_index)
 
     def _pump_telemetry(self) -> None:
         sh = self.sh

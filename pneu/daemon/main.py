@@ -1,4 +1,4 @@
-"""`pneud`: the rig daemon. Two processes: the real-time loop (pneu.daemon.loop) and the API
+"""`pneud`: the rig daemon. Two processes: the real-time loop (pneu.rt.loop) and the API
 (pneu.daemon.api). Logs go to stderr (the journal under systemd). See docs/protocol.md.
 
     pneud --hal sim                      # simulated rig, real-time clock

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pneu.daemon.shm import TRAJ_FIELDS
+from pneu.rt.shm import TRAJ_FIELDS
 
 NF = len(TRAJ_FIELDS)
 
@@ -60,7 +60,7 @@ def worker_main(conn, cfg, api_pid: int) -> None:
     """Entry point of the preparation process (forked by the API process before it opens sockets)."""
     from pneu import job as jobmod
     from pneu.control import trajectory
-    from pneu.daemon import rt
+    from pneu.rt import linux as rt
     from pneu.errors import UserError
     from pneu.kinematics import DeltaKinematics
 

@@ -9,8 +9,8 @@ File format (``.tel``), little-endian::
                                       "period_s": 0.001, "job": {...}, "started_utc": ...}
     rows                             float64 x len(fields) per row, one row per control tick
 
-Fields (pneu.daemon.shm.TEL_FIELDS): ``seq`` (the loop's tick sequence number, +1 per tick), ``t_s``
-(loop time), ``state`` (pneu.daemon.states.State), piston references ``q_ref_*`` (mm) and ``qd_ref_*``
+Fields (pneu.rt.shm.TEL_FIELDS): ``seq`` (the loop's tick sequence number, +1 per tick), ``t_s``
+(loop time), ``state`` (pneu.rt.states.State), piston references ``q_ref_*`` (mm) and ``qd_ref_*``
 (mm/s), measured pistons ``y_*`` (mm), pressures ``p1_*``/``p2_*`` (bar gauge, upper/lower chamber),
 valve outputs ``u_*`` (V), ``extrude`` (0/1), ``layer``/``segment`` (0-based job indices, -1 for inserted
 moves), ``index`` (fractional path index), ``late_us`` (wake-up lateness), ``compute_us`` (read->write),
@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pneu.daemon.shm import TEL_FIELDS
+from pneu.rt.shm import TEL_FIELDS
 
 MAGIC = b"PNEUTEL1"
 

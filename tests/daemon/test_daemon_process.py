@@ -262,7 +262,7 @@ def test_cuboid_on_the_simulated_rig(pneud, capsys):
     fe = np.array(rec["summary"]["following_error_max_mm"])
     assert fe.max() < 3.0  # never near the FERROR trip
     # how near each plausibility check came to a trip over the path, in the summary and its printout
-    from pneu.daemon.states import MARGIN_NAMES
+    from pneu.rt.states import MARGIN_NAMES
     m = rec["summary"]["plausibility_margins"]
     assert list(m) == list(MARGIN_NAMES) and all(0.0 <= v < 1.0 for v in m.values()) and max(m.values()) > 0.1
     top = max(m, key=m.get)
@@ -339,7 +339,7 @@ def test_sigterm_mid_print_stops_cleanly_and_journals(pneud, cfg):
 
 def test_full_rate_samples_on_request(pneud):
     from pneu.daemon.client import subscribe
-    from pneu.daemon.shm import TEL_FIELDS
+    from pneu.rt.shm import TEL_FIELDS
     d = pneud()
     st = d.call("status")
     sub = subscribe(st["endpoints"]["telemetry"], topics=(b"samples",))

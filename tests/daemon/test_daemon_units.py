@@ -12,15 +12,15 @@ import numpy as np
 import pytest
 
 from pneu.daemon import protocol as P
-from pneu.daemon import rt
-from pneu.daemon import shm as S
+from pneu.rt import linux as rt
+from pneu.rt import shm as S
 from pneu.daemon import telemetry
-from pneu.daemon.fallback import FallbackController
+from pneu.control.fallback import FallbackController
 from pneu.daemon.jobs import JobQueue
-from pneu.daemon.loop import RtLoop
-from pneu.daemon.moves import SmoothMove
-from pneu.daemon.safety import SafetyMonitor
-from pneu.daemon.states import Cmd, Fault, State, fault_message
+from pneu.rt.loop import RtLoop
+from pneu.control.moves import SmoothMove
+from pneu.rt.safety import SafetyMonitor
+from pneu.rt.states import Cmd, Fault, State, fault_message
 from pneu.hal.base import Feedback
 from toyrig import ToyRig
 
@@ -452,7 +452,7 @@ def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
     """rt_main in this process on a HAL that throws a bug mid-homing: outputs safe, HAL closed, cause kept."""
     import gc
     import signal as sig
-    from pneu.daemon.loop import rt_main
+    from pneu.daemon.loop_process import rt_main
     from toyrig import CrashingRig
 
     sh = S.Shared(1 << 12, 1 << 12)
@@ -476,7 +476,7 @@ def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
 
 
 def test_fault_messages_of_the_chamber_model_rules_say_bar_not_mm():
-    """The envelope rules of pneu.daemon.plausibility report pressure evidence: a stuck spool with a
+    """The envelope rules of pneu.rt.plausibility report pressure evidence: a stuck spool with a
     negative limit (bar), a lost supply with the chamber named; the older rules keep their texts."""
     m = fault_message(Fault.VALVE_STUCK, 1, 0.62, -0.08)
     assert "axis B" in m and "0.620 bar" in m and "limit 0.080 bar" in m and " mm" not in m
@@ -490,10 +490,10 @@ def test_fault_messages_of_the_chamber_model_rules_say_bar_not_mm():
 def test_plausibility_worst_margins_are_the_path_maxima_in_the_status_block(cfg, kin):
     """The loop's checker keeps each check's worst margin of the path in the status block (zeroed when
     the path starts): exactly the maximum of its per-tick ``margins`` over the path's ticks."""
-    import pneu.daemon.loop as loop_mod
-    from pneu.daemon import plausibility
-    from pneu.daemon.headless import run_headless
-    from pneu.daemon.states import MARGIN_NAMES
+    import pneu.rt.loop as loop_mod
+    from pneu.rt import plausibility
+    from pneu.rt.headless import run_headless
+    from pneu.rt.states import MARGIN_NAMES
     from pneu.planning import samples
     from pneu.sim.backend import SimHal
 

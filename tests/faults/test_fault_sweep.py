@@ -1,6 +1,6 @@
-"""Detection latency over the instant a fault strikes (issue 8 item 1), headless: pneu.sim.sweep injects
+"""Detection latency over the instant a fault strikes (issue 8 item 1), headless: tools.fault_sweep injects
 each fault at evenly spread instants of sample:circle's extrusion (10-90 %) and runs the daemon's own loop
-in virtual time; the latency is counted in ticks from the fault's effect onset (pneu.sim.sweep's rules).
+in virtual time; the latency is counted in ticks from the fault's effect onset (tools.fault_sweep's rules).
 tests/faults/test_injected_faults.py proves the whole chain (pneud, status, log, telemetry, safe
 outputs) at one instant; this is the spread over many.
 
@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from pneu.sim import faults as F
-from pneu.sim import sweep as W
+from tools import fault_sweep
 
 # fault, instants, expected trip kind(s), bounds on the ticks after onset: (median, p90, max)
 CASES = {
@@ -46,7 +46,7 @@ def circle():
     cfg = config.default()
     kin = DeltaKinematics.from_config(cfg)
     job = samples.load("circle", cfg)
-    twin, t0, t1 = W.fault_free(cfg, kin, job, seed=3)
+    twin, t0, t1 = fault_sweep.fault_free(cfg, kin, job, seed=3)
     return cfg, kin, job, twin, t0, t1
 
 
@@ -56,7 +56,7 @@ def test_detection_latency_over_the_instant(word, circle):
     n, kinds, (b_med, b_p90, b_max) = CASES[word]
     spec = F.parse_cli(word)
     times = np.linspace(t0 + 0.1 * (t1 - t0), t0 + 0.9 * (t1 - t0), n)
-    out = [W.run_instant(cfg, kin, job, spec, float(t), seed=3, n_reads=twin.k + 100, twin=twin) for t in times]
+    out = [fault_sweep.run_instant(cfg, kin, job, spec, float(t), seed=3, n_reads=twin.k + 100, twin=twin) for t in times]
     missed = [r.at_s for r in out if r.trip is None]
     assert not missed, f"{word}: not detected when injected at {missed} s"
     assert {r.kind for r in out} <= set(kinds), [r.kind for r in out]

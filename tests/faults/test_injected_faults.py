@@ -5,7 +5,7 @@ the ground-truth recorder (faultrig.FaultRig) tells the tests what really happen
 
 For each fault the test asserts:
 - detection: FAULT, and the HAL's safe() (valve codes 2048 = 5 V, extruder off) in the tick whose
-  number is counted from the fault's *effect onset* (``_onset`` below, the rules of pneu.sim.sweep: when
+  number is counted from the fault's *effect onset* (``_onset`` below, the rules of tools.fault_sweep: when
   the fault first makes a signal wrong or the motion leave its fault-free band), within CASES' bound;
 - the job telemetry file agrees: its last sample is the tick before the trip, all with sequence numbers;
 - the platform's true piston speeds never meet an end stop faster than END_STOP_MM_S (0: no contact
@@ -26,7 +26,7 @@ import pytest
 from faultrig import TF, read_truth
 from pneu.daemon import telemetry
 from pneu.planning import samples
-from pneu.sim.sweep import FROZEN_BAND_MM, MEAN_BAND_BAR, NOISE_BAND_BAR, TRACKING_BAND_MM
+from tools.fault_sweep import FROZEN_BAND_MM, MEAN_BAND_BAR, NOISE_BAND_BAR, TRACKING_BAND_MM
 
 SIM = ["--hal", "faultrig:FaultRig", "--clock", "virtual", "--seed", "3", "--start", "home"]
 # the faults are armed at this tick of extrusion (faultrig: $PNEU_FAULT_ARM_EXTRUDING), 30 % of the
@@ -44,7 +44,7 @@ VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the s
 # supply lost 0-3, stuck sensor 1-8: 1-3 when the sibling chamber or the envelope has evidence at the
 # freeze, else the noise-limited 10-repeat rule (9-10 ticks after injection, hence 10; docs/security.md,
 # "Floors"). How the latency depends on the instant is tests/faults/test_fault_sweep.py's subject
-# (pneu.sim.sweep, headless): the frozen encoder and the stuck sensor take longer at some instants, where
+# (tools.fault_sweep, headless): the frozen encoder and the stuck sensor take longer at some instants, where
 # the evidence is physics- or noise-limited (docs/security.md, "Floors").
 CASES = {
     "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 5),
@@ -184,7 +184,7 @@ def _stall_attempt(pneud, tmp_path, k):
     a = int(np.argmax(active)) if active.any() else -1
     # the plant runs on the wall clock here: a gap over the watchdog's limit between the loop's reads
     # before the injected stall is the VM's own stall, which tripped the watchdog first. The loop ticks
-    # from the safe() that ends its warm-up (pneu.daemon.loop: 201 reads, then gc.collect, a gap)
+    # from the safe() that ends its warm-up (pneu.rt.loop: 201 reads, then gc.collect, a gap)
     safe = truth[:, TF["safe_calls"]]
     w = int(np.argmax(safe > safe[0]))
     if a >= 0 and np.diff(truth[w:a, TF["t_s"]]).max(initial=0.0) > data["daemon"]["watchdog_max_gap_s"]:

@@ -20,10 +20,11 @@ CTL_CMD_ACK = CTL_CMD_SEQ. x86-64 keeps stores in order and 8-byte aligned store
 from __future__ import annotations
 
 import mmap
+import time
 
 import numpy as np
 
-from pneu.daemon.states import MARGIN_NAMES
+from pneu.rt.states import MARGIN_NAMES
 
 CTL_CMD_SEQ, CTL_CMD_ACK, CTL_CMD_CODE, CTL_CMD_RESULT = 0, 1, 2, 3
 CTL_TEL_HEAD = 4          # rows written to tel so far (loop)
@@ -71,6 +72,37 @@ def write_path_rows(dst: np.ndarray, traj, src: slice, layer_offset: int = 0) ->
     dst[:, 10] = np.where(lay >= 0, lay + layer_offset, -1) if layer_offset else lay
     dst[:, 11] = traj.segment[src]
 HIST_BINS = 5001  # 0..4999 us, then overflow
+
+
+class LoopGone(RuntimeError):
+    """The loop did not acknowledge a mailbox command in time (or its process is gone)."""
+
+
+def post_command(sh: "Shared", cmd: int, *args: float) -> int:
+    """Put a command into the loop's mailbox; returns its sequence number. The arguments and the code are
+    stored before the sequence number, so the loop never sees a new number with old arguments."""
+    for i, a in enumerate(args):
+        sh.args[i] = a
+    sh.ctl[CTL_CMD_CODE] = int(cmd)
+    seq = int(sh.ctl[CTL_CMD_SEQ]) + 1
+    sh.ctl[CTL_CMD_SEQ] = seq
+    return seq
+
+
+def command_result(sh: "Shared", seq: int) -> int | None:
+    """The loop's answer (a Refusal code) to command ``seq``, or None while it is not acknowledged."""
+    return int(sh.ctl[CTL_CMD_RESULT]) if sh.ctl[CTL_CMD_ACK] == seq else None
+
+
+def wait_command(sh: "Shared", seq: int, timeout_s: float, alive=lambda: True) -> int:
+    """Wait for the loop (in another process) to acknowledge command ``seq``; its Refusal code. Raises
+    LoopGone after ``timeout_s`` or as soon as ``alive()`` is false."""
+    t_end = time.monotonic() + timeout_s
+    while sh.ctl[CTL_CMD_ACK] != seq:
+        if time.monotonic() > t_end or not alive():
+            raise LoopGone("the loop did not take the command")
+        time.sleep(0.0001)
+    return int(sh.ctl[CTL_CMD_RESULT])
 
 
 class Shared:

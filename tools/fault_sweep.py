@@ -1,7 +1,7 @@
 """Detection latency of a simulated-rig fault over the instant it strikes: the fault is injected at many
 instants of a printed job and each run reports how many ticks after the fault's *effect onset* the daemon's
 loop tripped. The measure (and the onset rules) of tests/faults/test_injected_faults.py, which runs one
-instant through a real pneud; here the daemon's own RtLoop runs headless (pneu.daemon.headless: in-process,
+instant through a real pneud; here the daemon's own RtLoop runs headless (pneu.rt.headless: in-process,
 virtual time), so a sweep of 40 instants takes about ten seconds and repeats bit for bit.
 
 Onset rules (what makes a signal wrong, or the motion leave its fault-free band):
@@ -18,7 +18,7 @@ Onset rules (what makes a signal wrong, or the motion leave its fault-free band)
 - ``valve_stuck_open``: the axis' following error exceeds the controller's fault-free band (0.6 mm);
 - the others (a jump, an open circuit, out of range): the first faulty sample.
 
-``python -m pneu.sim.sweep encoder_frozen:axis=0 --n 40`` prints one line per instant and the spread.
+``python -m tools.fault_sweep encoder_frozen:axis=0 --n 40`` prints one line per instant and the spread.
 """
 
 from __future__ import annotations
@@ -106,7 +106,7 @@ def run_instant(cfg, kin, job, spec: F.Fault, at_s: float, seed: int = 3, n_read
                 profile: str = "nominal", twin: TruthHal | None = None) -> Instant:
     """One headless print with ``spec`` injected at plant time ``at_s``; ``twin``: the fault-free run
     of the same job, seed and profile (:func:`fault_free`)."""
-    from pneu.daemon.headless import run_headless
+    from pneu.rt.headless import run_headless
     f = F.make_fault(spec.name, at_s, **spec.params)
     hal = TruthHal(cfg, n_reads, seed=seed, clock="virtual", start="home", faults=[f], profile=profile)
     try:
@@ -125,7 +125,7 @@ def run_instant(cfg, kin, job, spec: F.Fault, at_s: float, seed: int = 3, n_read
 def fault_free(cfg, kin, job, seed: int = 3, profile: str = "nominal"):
     """The fault-free run: its TruthHal (the twin of every faulty run) and the plant times of its first
     and last extruding tick."""
-    from pneu.daemon.headless import run_headless
+    from pneu.rt.headless import run_headless
     hal = TruthHal(cfg, 1 << 20, seed=seed, clock="virtual", start="home", profile=profile)
     try:
         res = run_headless(job, hal, cfg, kin, record_truth=False)
@@ -148,7 +148,7 @@ def main(argv=None) -> int:
     from pneu.kinematics import DeltaKinematics
     from pneu.planning import samples
 
-    ap = argparse.ArgumentParser(prog="python -m pneu.sim.sweep", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m tools.fault_sweep", description=__doc__.splitlines()[0])
     ap.add_argument("fault", help="a pneu.sim.faults.parse_cli word without @time, e.g. encoder_frozen:axis=0")
     ap.add_argument("--job", default="circle", help="a sample name (pneu.planning.samples)")
     ap.add_argument("--n", type=int, default=40)

@@ -57,13 +57,13 @@ class Fault(enum.IntEnum):
     HOMING = 10
     INTERNAL = 11
     API_DIED = 12
-    PRESSURE_STUCK = 13   # pneu.daemon.plausibility (issue 8)
+    PRESSURE_STUCK = 13   # pneu.rt.plausibility (issue 8)
     PRESSURE_OPEN = 14
     SUPPLY_LOST = 15
     VALVE_STUCK = 16
 
 
-# The statistics of pneu.daemon.plausibility's checks, each divided by its threshold (>= 1 trips): its
+# The statistics of pneu.rt.plausibility's checks, each divided by its threshold (>= 1 trips): its
 # ``margins`` after every tick, and the worst of a job's path in the status block (``margin_<name>``)
 # and the job's summary, so the thresholds can be checked on a rig's first prints.
 MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
@@ -135,7 +135,7 @@ def fault_message(code: int, axis: int, value: float, limit: float) -> str:
         if axis == -2:  # the common-mode rule: chambers short on several axes at once
             return (f"supply pressure lost: chambers on {int(limit)} axes fell {value:.3f} bar short (summed) of "
                     f"what their valve commands can explain")
-        if axis >= 0:  # the chamber-model rule (pneu.daemon.plausibility): one chamber, its shortfall
+        if axis >= 0:  # the chamber-model rule (pneu.rt.plausibility): one chamber, its shortfall
             return (f"supply pressure lost: chamber {'P1' if limit == 0 else 'P2'} of axis {ax} fell {value:.3f} bar "
                     f"short of what its valve command can explain, its sibling not above its own")
         if limit < 0:

@@ -1,4 +1,4 @@
-"""Headless runs (the daemon's loop, pneu.daemon.headless) on the simulated rig in virtual time: tracking
+"""Headless runs (the daemon's loop, pneu.rt.headless) on the simulated rig in virtual time: tracking
 bound, safety, pneuctl sim. A non-finite controller output: tests/daemon/test_headless.py."""
 
 import json
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pneu.cli.main import main
-from pneu.control.loop import run_virtual
+from pneu.rt.headless import run_virtual
 from pneu.control.report import build_report
 from pneu.job import Job, Layer, Segment
 

@@ -1,4 +1,4 @@
-"""Headless runs through the daemon's loop (pneu.daemon.headless) against a bare read -> controller -> write
+"""Headless runs through the daemon's loop (pneu.rt.headless) against a bare read -> controller -> write
 loop on the same simulated rig: the loop's machinery (path ring, mailbox, fractional index at rate 1, extruder
 rule, safety checks) must not change the control result. Then streaming, faults and the FERROR switch."""
 
@@ -10,7 +10,7 @@ import pytest
 from pneu.control.controller import Controller
 from pneu.control.report import build_report
 from pneu.control.trajectory import build
-from pneu.daemon.headless import bring_up, run_headless
+from pneu.rt.headless import bring_up, run_headless
 from pneu.job import Job, Layer, Segment
 from pneu.planning import samples
 
@@ -130,11 +130,9 @@ def test_following_error_switch_only_widens_ferror(cfg, kin):
 
 
 def test_run_virtual_is_the_headless_daemon_loop(cfg, kin):
-    """`pneuctl sim`'s entry point, pneu.control.loop.run_virtual, runs the daemon's loop. Before it became a
-    wrapper, this compared ControlLoop's run with run_headless: on all five samples, both profiles (seed 1),
-    the end-effector error agreed tick for tick (difference 0.0 mm), same ticks and extrude masks. Now:
-    its options reach the headless run (scheme, FERROR switch, truth, speed scale)."""
-    from pneu.control.loop import run_virtual
+    """`pneuctl sim`'s entry point, run_virtual, is run_headless with its options passed through (scheme,
+    FERROR switch, truth, speed scale): the telemetry is the same array for array."""
+    from pneu.rt.headless import run_virtual
     job = _square_job()
     a = run_virtual(job, sim.SimHal(cfg, profile="mismatched", seed=2, start="home"), cfg, kin, scheme="thesis",
                     record_truth=False, following_error=False, speed_scale=0.8)

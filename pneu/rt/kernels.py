@@ -1,6 +1,6 @@
 """The loop's per-tick array work as numba kernels (issue 6: tick compute p99 <= 150 us).
 
-The loop's logic (states, commands, ramps) stays in Python in :mod:`pneu.daemon.loop`; what it did with a
+The loop's logic (states, commands, ramps) stays in Python in :mod:`pneu.rt.loop`; what it did with a
 dozen small numpy calls per tick (each ~0.3-0.5 us of dispatch for three numbers) is done here in one
 compiled call each: sampling the shared path ring at the fractional index, and writing the telemetry
 row, the compute histogram and the status block. Measured on the printing tick of sample:circle
@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pneu.daemon import shm as S
+from pneu.rt import shm as S
 
 _T = S.S
 _ST_T, _ST_STATE, _ST_TICK = _T["t_s"], _T["state"], _T["tick"]

@@ -1,4 +1,4 @@
-"""Per-tick safety checks of the loop. Each returns a :class:`pneu.daemon.states.Fault` code (0 = fine)
+"""Per-tick safety checks of the loop. Each returns a :class:`pneu.rt.states.Fault` code (0 = fine)
 and leaves the axis, the offending value and the limit in ``axis``/``value``/``limit`` for the status.
 
 - Following error (LinuxCNC's FERROR idea): per piston |q_ref - y| > FE_min + FE_per_speed |qd_ref|
@@ -24,7 +24,7 @@ import math
 import numpy as np
 from numba import njit
 
-from pneu.daemon.states import Fault
+from pneu.rt.states import Fault
 
 _PRESSURE = int(Fault.PRESSURE)
 _JUMP = int(Fault.ENCODER_JUMP)

@@ -1,6 +1,7 @@
-"""Headless runs: a job through the daemon's own loop (:class:`pneu.daemon.loop.RtLoop`), in-process, in
-virtual time, on a virtual-clock HAL (normally the simulated rig). `pneuctl sim`, the controller tests and
-bench/bench_control.py use this, so what they measure is the code that drives the rig.
+"""Headless runs: a job through the daemon's own loop (:class:`pneu.rt.loop.RtLoop`), in-process, in
+virtual time, on a virtual-clock HAL (normally the simulated rig), and what they produce. `pneuctl sim`,
+the controller tests and bench/bench_control.py use this, so what they measure is the code that drives
+the rig.
 
 What the daemon's processes do, done here in one process without sockets or forks:
 
@@ -8,22 +9,26 @@ What the daemon's processes do, done here in one process without sockets or fork
    (:meth:`RtLoop.adopt_zero`: the end of homing, without homing), holding where the pistons are;
 2. the trajectory is built from the measured start pose exactly as ``pneu.control.trajectory.build`` does
    for every headless run (approach + warm-up + job + final hold); a ready trajectory that starts
-   elsewhere gets the API process's approach move (``trajectory.move_to``) in front;
-3. the path is streamed into the shared path ring as the API process does (``CTL_TRAJ_TOTAL`` /
-   ``CTL_TRAJ_WRITTEN`` / ``CTL_TRAJ_ID``, written ahead of the loop's index between ticks, never over
-   the two samples it interpolates), and the start command goes through the same mailbox
-   (``CTL_CMD_CODE`` / ``CTL_CMD_SEQ``, answered in ``CTL_CMD_RESULT`` / ``CTL_CMD_ACK``);
+   elsewhere gets the API process's approach move in front (:func:`pneu.rt.path.with_approach`);
+3. the path is streamed into the shared path ring by the API process's streamer
+   (:class:`pneu.rt.path.PathStreamer`, between ticks), and the start command goes through the same
+   mailbox (:func:`pneu.rt.shm.post_command`);
 4. the loop is stepped (``RtLoop.step_virtual``: read -> mailbox -> path reference -> controller ->
    safety -> write -> telemetry) until the path ends (READY again) or the loop trips (FAULT).
 
 Tick 0 is the loop holding at the start pose in READY (sample 0 of the path is that pose: the daemon's
 start tick executes sample 1, the hold before it plays sample 0), ticks 1..n-1 execute samples 1..n-1 at
 rate 1, so row k of the telemetry is sample k of ``RunResult.traj``. The telemetry rows have the keys of
-:meth:`pneu.control.loop.Telemetry.arrays` and are copied from the loop's and the controller's attributes
+:meth:`Telemetry.arrays` and are copied from the loop's and the controller's attributes
 right after each tick (no control logic here). A trip ends the run: its tick is not recorded (the HAL
 was made safe in it), the fault is returned as ``{"kind", "message", "t_s"}`` with the daemon's fault
 name and text. ``following_error=False`` gives the loop's SafetyMonitor an infinite following-error
 allowance (measurement runs of a scheme that cannot hold the limit); every other check stays on.
+
+- :class:`Telemetry`: preallocated per-tick records (``arrays()``: t_s, dt_s, extrude, saturated, q_ref_mm,
+  qd_ref_mm_s, q_mm, v_est_mm_s, valve_v, dp_bar, dp_ref_bar), read by pneu.control.report and plots;
+- :class:`RunResult`: the trajectory (row k of the telemetry is its sample k), the telemetry, the
+  simulated rig's true platform position per tick, and the faults that ended the run.
 """
 
 from __future__ import annotations
@@ -32,13 +37,13 @@ import math
 
 import numpy as np
 
-from pneu.daemon import shm as S
-from pneu.daemon.states import Cmd, Fault, Refusal, State, fault_message
+from pneu.rt import shm
+from pneu.rt.path import PathStreamer, with_approach
+from pneu.rt.states import Cmd, Fault, Refusal, State, fault_message
 
 TRAJ_ID = 1
 TEL_RING_N = 256            # the loop's telemetry ring: rows are read from attributes, the ring just turns
-PATH_RING_SAMPLES = 1 << 16  # as the daemon's default (pneu.daemon.api.Api path_ring_samples)
-_FEED_CHUNK = 4096
+PATH_RING_SAMPLES = 1 << 16  # as the daemon's default (pneu.daemon.api.Daemon path_ring_samples)
 
 
 def bring_up(hal) -> None:
@@ -55,50 +60,11 @@ def bring_up(hal) -> None:
         hal.activate()
 
 
-class PathFeeder:
-    """Streams a trajectory into the shared path ring ahead of the loop, as the API process does."""
-
-    def __init__(self, sh: S.Shared, traj, traj_id: int):
-        self.sh = sh
-        self.traj = traj
-        self.total = traj.n
-        self.written = 0
-        sh.ctl[S.CTL_TRAJ_TOTAL] = self.total
-        sh.ctl[S.CTL_TRAJ_WRITTEN] = 0
-        sh.ctl[S.CTL_TRAJ_ID] = traj_id
-
-    def feed(self, read_index: int) -> None:
-        sh, tr = self.sh, self.traj
-        n = sh.traj_n
-        limit = min(self.total, read_index + n - 4)  # never overwrite the two samples the loop interpolates
-        while self.written < limit:
-            w = self.written
-            m = min(limit - w, _FEED_CHUNK, n - (w % n))  # stop at the ring's wrap
-            dst = sh.traj[w % n: w % n + m]
-            src = slice(w, w + m)
-            S.write_path_rows(dst, tr, src)
-            self.written = w + m
-            sh.ctl[S.CTL_TRAJ_WRITTEN] = self.written  # publish after the rows are in place
-
-    def needs_feed(self, read_index: int) -> bool:
-        return self.written < self.total and self.written - read_index < self.sh.traj_n // 2
-
-
-def post_command(sh: S.Shared, cmd: Cmd, *args: float) -> int:
-    """Put a command into the loop's mailbox (the API process's protocol); returns its sequence number."""
-    for i, a in enumerate(args):
-        sh.args[i] = a
-    sh.ctl[S.CTL_CMD_CODE] = int(cmd)
-    seq = int(sh.ctl[S.CTL_CMD_SEQ]) + 1
-    sh.ctl[S.CTL_CMD_SEQ] = seq
-    return seq
-
-
-def _fault_from_status(sh: S.Shared, t_s: float) -> dict:
+def _fault_from_status(sh: shm.Shared, t_s: float) -> dict:
     st = sh.status
-    code = int(st[S.S["fault_code"]])
-    msg = fault_message(code, int(st[S.S["fault_axis"]]), float(st[S.S["fault_value"]]),
-                        float(st[S.S["fault_limit"]]))
+    code = int(st[shm.S["fault_code"]])
+    msg = fault_message(code, int(st[shm.S["fault_axis"]]), float(st[shm.S["fault_value"]]),
+                        float(st[shm.S["fault_limit"]]))
     return {"kind": Fault(code).name.lower(), "message": msg, "t_s": float(t_s)}
 
 
@@ -106,13 +72,12 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
                  record_truth: bool = True, following_error: bool = True, features=None,
                  path_ring_samples: int = PATH_RING_SAMPLES):
     """Run a job (or a ready :class:`~pneu.control.trajectory.Trajectory`) through ``RtLoop.step`` on a
-    virtual-clock HAL; returns a :class:`pneu.control.loop.RunResult`. The HAL is left safe (valves
+    virtual-clock HAL; returns a :class:`pneu.rt.headless.RunResult`. The HAL is left safe (valves
     centred, extruder off), not closed. ``path_ring_samples`` sizes the shared path ring (the daemon's
     default; smaller rings exercise the streaming)."""
     from pneu.control.controller import Controller
-    from pneu.control.loop import RunResult, Telemetry
-    from pneu.control.trajectory import Trajectory, build, move_to
-    from pneu.daemon.loop import RtLoop
+    from pneu.control.trajectory import Trajectory, build
+    from pneu.rt.loop import RtLoop
 
     if getattr(hal, "clock", "virtual") != "virtual":
         raise ValueError(f"run_headless steps in virtual time: the HAL's clock is {hal.clock!r}")
@@ -121,23 +86,22 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
         fb = hal.read()
         start_q = fb.pistons_mm.copy()
         if isinstance(job_or_traj, Trajectory):
-            traj = job_or_traj
-            if np.abs(traj.q_mm[0] - start_q).max() > 1e-3:  # the API process's approach (api._start_run)
-                traj = move_to(start_q, traj.q_mm[0], cfg, kin).concat(traj)
-        else:
-            traj = build(job_or_traj, cfg, kin, speed_scale=speed_scale, start_q_mm=start_q)
+            pieces = with_approach(start_q, job_or_traj, cfg, kin)
+        else:  # the approach is part of the built path
+            pieces = [build(job_or_traj, cfg, kin, speed_scale=speed_scale, start_q_mm=start_q)]
+        traj = pieces[0] if len(pieces) == 1 else pieces[0].concat(pieces[1], keep_repeat=True)
         approach = np.flatnonzero(traj.layer >= 0)
         approach_end = int(approach[0]) if approach.size else 0
 
         controller = Controller(cfg, kin, scheme, features=features)
         ring_n = max(16, min(int(path_ring_samples), traj.n + 4))
-        sh = S.Shared(TEL_RING_N, ring_n)
-        sh.status[S.S["fault_axis"]] = -1
+        sh = shm.Shared(TEL_RING_N, ring_n)
+        sh.status[shm.S["fault_axis"]] = -1
         loop = RtLoop(cfg, kin, sh, hal, controller, virtual=True)
         if not following_error:
             loop.safety.fe_min_mm = math.inf  # the FERROR allowance; soft limits and sensor checks stay
         loop.adopt_zero(hal.zero_counts.copy())
-        feeder = PathFeeder(sh, traj, TRAJ_ID)
+        feeder = PathStreamer(sh, pieces, TRAJ_ID)
         feeder.feed(0)
 
         n = traj.n
@@ -174,10 +138,11 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
                     truth[k] = hal.platform_mm()
             k += 1
             if start_seq == 0:  # tick 0 held the start pose (sample 0): now start the path
-                start_seq = post_command(sh, Cmd.START, float(TRAJ_ID))
+                start_seq = shm.post_command(sh, Cmd.START, float(TRAJ_ID))
                 continue
-            if k == 2 and sh.ctl[S.CTL_CMD_ACK] == start_seq and sh.ctl[S.CTL_CMD_RESULT] != Refusal.OK:
-                res = Refusal(int(sh.ctl[S.CTL_CMD_RESULT]))
+            answer = shm.command_result(sh, start_seq) if k == 2 else None
+            if answer is not None and answer != Refusal.OK:
+                res = Refusal(answer)
                 faults.append({"kind": "start_refused", "message": f"the loop refused to start the path "
                                f"({res.name})", "t_s": float(fbk.t_s)})
                 break
@@ -192,3 +157,58 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
     if truth is not None:
         truth = truth[:tel["t_s"].shape[0]]
     return RunResult(traj, tel, truth, faults, approach_end, scheme)
+
+
+class Telemetry:
+    """Preallocated per-tick records of one run (``capacity`` ticks). ``arrays()`` returns the filled part."""
+
+    FIELDS3 = ("q_ref_mm", "qd_ref_mm_s", "q_mm", "v_est_mm_s", "valve_v", "dp_bar", "dp_ref_bar")
+
+    def __init__(self, capacity: int):
+        self.capacity = int(capacity)
+        self.count = 0
+        self.t_s = np.zeros(self.capacity)
+        self.dt_s = np.zeros(self.capacity)
+        self.extrude = np.zeros(self.capacity, dtype=bool)
+        self.saturated = np.zeros((self.capacity, 3), dtype=bool)
+        for f in self.FIELDS3:
+            setattr(self, f, np.zeros((self.capacity, 3)))
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        n = self.count
+        out = {"t_s": self.t_s[:n], "dt_s": self.dt_s[:n], "extrude": self.extrude[:n],
+               "saturated": self.saturated[:n]}
+        for f in self.FIELDS3:
+            out[f] = getattr(self, f)[:n]
+        return out
+
+
+class RunResult:
+    """What a headless run produced: the trajectory, the telemetry, ground truth (if any) and faults."""
+
+    def __init__(self, traj, telemetry: dict, truth_platform_mm, faults: list[dict], approach_end: int,
+                 scheme: str):
+        self.traj = traj
+        self.telemetry = telemetry
+        self.truth_platform_mm = truth_platform_mm
+        self.faults = faults
+        self.approach_end = approach_end
+        self.scheme = scheme
+
+    @property
+    def ticks(self) -> int:
+        return int(self.telemetry["t_s"].shape[0])
+
+
+def run_virtual(job_or_traj, hal, cfg, kin, scheme: str = "best", record_truth: bool = True,
+                speed_scale: float = 1.0, following_error: bool = True, features=None) -> RunResult:
+    """Run a job (or a ready trajectory) on a virtual-clock HAL through the daemon's loop.
+
+    See :func:`run_headless`: the HAL comes up with its known encoder zero (no
+    homing), a job gets an approach from the measured start pose (``trajectory.build(start_q_mm=...)``),
+    faults end the run and are returned in ``result.faults`` (the HAL is already safe).
+    ``following_error=False`` lets a measurement run finish past the following-error limit (to compare
+    schemes that cannot hold it); ``features`` selects controller options (``Controller(features=...)``).
+    """
+    return run_headless(job_or_traj, hal, cfg, kin, scheme=scheme, speed_scale=speed_scale,
+                        record_truth=record_truth, following_error=following_error, features=features)

@@ -1,9 +1,9 @@
 """Fast sensor and actuator plausibility checks (issue 8 item 1), called by the loop after
-:meth:`pneu.daemon.safety.SafetyMonitor.tracking` while a job's path runs (PRINTING, PAUSED): the regime
+:meth:`pneu.rt.safety.SafetyMonitor.tracking` while a job's path runs (PRINTING, PAUSED): the regime
 the thresholds below were measured in. Homing, easing off the end stops and the park move have other
-pressure transients and are covered by the checks of :mod:`pneu.daemon.safety` alone.
+pressure transients and are covered by the checks of :mod:`pneu.rt.safety` alone.
 
-The checks of :mod:`pneu.daemon.safety` catch gross faults (a reading outside any physical window, a
+The checks of :mod:`pneu.rt.safety` catch gross faults (a reading outside any physical window, a
 jump no piston can make, a following error over FERROR). Several faults pass those for tens of ticks
 while the controller, trusting a bad reading, drives a piston hard. Each check here looks for the
 signature the fault leaves in the signals the loop already has. Measured numbers: docs/security.md;
@@ -80,7 +80,7 @@ travel is 0.003-0.015 bar, below the sensor noise). Three rules:
 - a counter unchanged on ``daemon.frozen_open_ticks`` ticks with the valve more than
   ``daemon.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
 
-Trip numbers (``axis``/``value``/``limit``, for pneu.daemon.states.fault_message): the envelope's valve
+Trip numbers (``axis``/``value``/``limit``, for pneu.rt.states.fault_message): the envelope's valve
 trip gives the smaller of the two chamber residuals (bar) and ``-daemon.model_residual_bar`` (a negative
 limit marks pressure evidence, as the supply drop does); its supply trip gives the mean pressure and the
 chamber's shortfall (negative, bar); its stuck-sensor trips give the number of identical readings and
@@ -101,7 +101,7 @@ import numpy as np
 from numba import njit
 
 from pneu.control.models import RHO0_KG_M3, flow_function
-from pneu.daemon.states import MARGIN_NAMES, Fault
+from pneu.rt.states import MARGIN_NAMES, Fault
 
 # envelope constants (see the module doc); the residual threshold and the windows are config keys
 _GAIN_LO, _GAIN_HI = 0.6, 1.5           # flow gain: C, b +-20 % (hard profile), gas temperature
@@ -130,7 +130,7 @@ _FLT_N = 28
 _PAR_N = 37
 
 _NM = len(MARGIN_NAMES)
-# Fault codes as plain ints for the kernel (pneu.daemon.states.Fault)
+# Fault codes as plain ints for the kernel (pneu.rt.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
                                            int(Fault.ENCODER_FROZEN), int(Fault.VALVE_STUCK))
 
