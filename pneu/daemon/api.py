@@ -28,12 +28,13 @@ from pneu.daemon import protocol as P
 from pneu.rt import linux as rt
 from pneu.rt import shm as S
 from pneu.daemon.endpoints import ipc_path
-from pneu.daemon.jobs import JobQueue
-from pneu.rt.path import PathStreamer, with_approach
-from pneu.rt.shm import LoopGone
-from pneu.rt.states import MARGIN_NAMES, Cmd, Fault, Refusal, State, fault_message
-from pneu.daemon.telemetry import TelemetryWriter
+from pneu.daemon.jobrun import JobRunner, margins
 from pneu.errors import UserError
+from pneu.rt.shm import LoopGone
+from pneu.rt.states import Cmd, Fault, Refusal, State, fault_message
+
+# requests that are one mailbox command with no arguments, named as the command
+MAILBOX_ONLY = (Cmd.ENABLE, Cmd.DISABLE, Cmd.PAUSE, Cmd.RESUME, Cmd.ABORT, Cmd.ESTOP, Cmd.RESET)
 
 REFUSAL_TEXT = {
     Refusal.WRONG_STATE: ("wrong_state", "not allowed in state {state}"),
@@ -60,26 +61,9 @@ def _clean(o):
     return o
 
 
-class Run:
-    """The job being executed: its path streamer, telemetry file and tracking statistics."""
-
-    def __init__(self, rec, stream: PathStreamer, writer):
-        self.rec = rec
-        self.stream = stream
-        self.pieces = stream.pieces
-        self.total = stream.total
-        self.traj_id = stream.traj_id
-        self.writer = writer
-        self.t_start = None
-        self.err_max = np.zeros(3)
-        self.err_sq = np.zeros(3)
-        self.err_n = 0
-        self.print_err_max = np.zeros(3)
-        self.last_layer = -1
-        self.last_segment = -1
-
-
 class Daemon:
+    log = staticmethod(log)
+
     def __init__(self, cfg, hal_name: str, hal_options: dict, virtual: bool, command_ep: str,
                  telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best",
                  path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None):
@@ -98,18 +82,14 @@ class Daemon:
         self.period_s = cfg.control.period_s
         ring_n = int(round(cfg.daemon.telemetry_ring_s / self.period_s))
         self.sh = S.Shared(ring_n, int(path_ring_samples))
-        self.queue = JobQueue(state_dir)
-        self.prepared: dict[int, tuple] = {}
-        self.run: Run | None = None
-        self.traj_seq = 0
+        self.jobs = JobRunner(self, state_dir)
+        self.handlers = self._handlers()
         self.tel_read = 0
         self.tel_drops = 0
         self.last_row = np.zeros(len(S.TEL_FIELDS))
         self.stream = False
         self.stop = False
         self.proc = None
-        self.pending: dict[int, tuple] = {}
-        self.validating = 0
         self.kin = None
         self.requests = 0
         self.errors = 0
@@ -172,7 +152,7 @@ class Daemon:
             if path is not None:
                 os.chmod(path, 0o660)  # owner and group (e.g. "pneu") only
         rt.sd_notify("READY=1\nSTATUS=listening on " + self.command_ep)
-        log(f"listening on {self.command_ep} (telemetry {self.telemetry_ep}), state dir {self.queue.dir}")
+        log(f"listening on {self.command_ep} (telemetry {self.telemetry_ep}), state dir {self.jobs.queue.dir}")
 
     def _check_not_running(self, path: Path) -> None:
         probe = self.zctx.socket(zmq.REQ)
@@ -189,13 +169,7 @@ class Daemon:
             probe.close()
 
     def close(self) -> None:
-        if self.run is not None:
-            rec = self.run.rec
-            self._finish_run("interrupted", f"interrupted at layer {rec.layer} of {rec.layers} (daemon stopped); "
-                                            f"resume with: pneuctl jobs --resume {rec.id}")
-        for entry in self.prepared.values():
-            entry[0].release()
-        self.prepared.clear()
+        self.jobs.interrupt()
         if getattr(self, "prep", None) is not None:
             try:
                 self.prep_conn.send(None)
@@ -258,10 +232,10 @@ class Daemon:
                             role = auth.OPERATOR
                     self._handle([f.bytes for f in parts], role)
             try:
-                self._drain_worker()
-                self._pump_telemetry()
-                self._feed_path()
-                self._supervise_jobs()
+                self.jobs.drain_worker()
+                self.pump_telemetry()
+                self.jobs.feed()
+                self.jobs.supervise()
             except LoopGone:
                 pass  # handled below by the liveness check
             except Exception as exc:  # keep answering; the loop's own safety does not depend on us
@@ -347,257 +321,58 @@ class Daemon:
             raise P.ProtocolError(code, f"{cmd.name.lower()}: " + text.format(state=self.state().name))
         return {"state": self.state().name}
 
-    def _dispatch(self, ident, rid, cmd: str, args: dict, extra: list[bytes]):
-        if cmd == "ping":
-            return {"pong": True, "pid": os.getpid()}
-        if cmd == "status":
-            return self.status()
-        if cmd == "jobs":
-            return {"jobs": self.queue.listing()}
-        if cmd == "submit":
-            return self._submit(ident, rid, args, extra)
-        if cmd == "resume_job":
-            return self._resume_job(ident, rid, args)
-        if cmd == "cancel":
-            rec = self.queue.get(args["job_id"])
-            if rec is None:
-                raise P.ProtocolError("not_found", f"no job {args['job_id']}")
-            if rec.state not in ("queued", "preparing", "validating"):
-                raise P.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; abort a running job instead")
-            self.queue.update(rec, state="cancelled", finished_utc=time.time())
-            entry = self.prepared.pop(rec.id, None)
-            if entry:
-                entry[0].release()
-            return {"job_id": rec.id, "state": rec.state}
-        if cmd == "home":
-            if self.run is not None:
-                raise P.ProtocolError("wrong_state", "home: a job is running")
-            return self._motion(Cmd.HOME)
-        if cmd == "enable":
-            return self._motion(Cmd.ENABLE)
-        if cmd == "disable":
-            return self._motion(Cmd.DISABLE)
-        if cmd == "pause":
-            return self._motion(Cmd.PAUSE)
-        if cmd == "resume":
-            return self._motion(Cmd.RESUME)
-        if cmd == "abort":
-            return self._motion(Cmd.ABORT)
-        if cmd == "estop":
-            return self._motion(Cmd.ESTOP)
-        if cmd == "reset":
-            return self._motion(Cmd.RESET)
-        if cmd == "override":
-            return self._motion(Cmd.OVERRIDE, float(args["factor"]))
-        if cmd == "move":
-            y = np.asarray(args["y_mm"], dtype=float)
-            lim = self.cfg.limits
-            if (y < lim.soft_min_y_mm).any() or (y > lim.soft_max_y_mm).any():
-                raise P.ProtocolError("bad_args", f"move: y_mm must lie in [{lim.soft_min_y_mm:g}, "
-                                                  f"{lim.soft_max_y_mm:g}] mm")
-            if not self.kin.reachable(self.kin.forward_pistons(y, check=False)):
-                raise P.ProtocolError("bad_args", "move: the target pose is not reachable")
-            return self._motion(Cmd.MOVE, *y)
-        if cmd == "stream":
-            self.stream = bool(args["on"])
-            return {"stream": self.stream, "endpoint": self.telemetry_ep}
-        if cmd == "shutdown":
-            self.stop = True
-            return {"stopping": True}
-        raise P.ProtocolError("unknown_command", cmd)
-
-    # ------------------------------------------------------------------ jobs
-    def _submit(self, ident, rid, args, extra):
-        sources = [k for k in ("path", "job") if k in args] + (["frame"] if extra else [])
-        if len(sources) != 1:
-            raise P.ProtocolError("bad_args", "submit: give exactly one of args.path, args.job or a second frame")
-        if len(self.queue.records) and sum(r.state in ("validating", "preparing", "queued")
-                                           for r in self.queue.records) >= 16:
-            raise P.ProtocolError("queue_full", "submit: 16 jobs are already waiting")
-        name = args.get("name") or (Path(args["path"]).stem if "path" in args else "job")
-        rec = self.queue.new(name)
-        if "start_layer" in args:
-            rec.start_layer = int(args["start_layer"])
-        rec.speed_scale = float(args.get("speed_scale", 1.0))
-        dest = self.queue.job_file(rec.id)
-        if extra:
-            part = dest.with_suffix(".part")
-            part.write_bytes(extra[0])  # one write; parsing happens in the preparation process
-            task = (rec.id, str(part), True)
-        elif "job" in args:
-            task = (rec.id, args["job"], False)
-        else:
-            task = (rec.id, args["path"], False)
-        self._send_task(rec, task, ident, rid)
-        return None
-
-    def _send_task(self, rec, task, ident, rid) -> None:
-        self.validating += 1
-        self.pending[rec.id] = (rec, ident, rid)
-        job_id, source, owned = task
-        self.prep_conn.send((job_id, source, owned, str(self.queue.job_file(rec.id)), rec.speed_scale,
-                             rec.start_layer))
-
-    def _resume_job(self, ident, rid, args):
-        old = self.queue.get(args["job_id"])
-        if old is None:
-            raise P.ProtocolError("not_found", f"no job {args['job_id']}")
-        if old.state not in ("interrupted", "failed", "aborted"):
-            raise P.ProtocolError("wrong_state", f"job {old.id} is {old.state}; only interrupted, failed or "
-                                                 "aborted jobs resume")
-        layer = int(args.get("layer", max(old.layer, 1)))
-        if layer > old.layers:
-            raise P.ProtocolError("bad_args", f"resume_job: job {old.id} has {old.layers} layers")
-        path = self.queue.job_file(old.id)
-        if not path.exists():
-            raise P.ProtocolError("not_found", f"job {old.id}: its stored job file is gone")
-        rec = self.queue.new(old.name)
-        rec.start_layer = layer
-        rec.resumed_from = old.id
-        rec.speed_scale = old.speed_scale
-        self._send_task(rec, (rec.id, str(path), False), ident, rid)
-        return None
-
-    def _drain_worker(self) -> None:
-        from pneu.daemon.prepare import PreparedPath
-
-        while self.prep_conn.poll(0):
-            msg = self.prep_conn.recv()
-            kind, job_id = msg[0], msg[1]
-            rec, ident, rid = self.pending.get(job_id, (self.queue.get(job_id), None, None))
-            if rec is None:
-                continue
-            if kind == "valid":
-                self.validating -= 1
-                self.pending.pop(job_id, None)
-                self.queue.update(rec, state="preparing", points=msg[2], layers=msg[3])
-                self.cmd.send_multipart([ident, b"", P.reply_ok(rid, {"job_id": rec.id, "state": rec.state,
-                                                                      "points": rec.points, "layers": rec.layers,
-                                                                      "start_layer": rec.start_layer})])
-            elif kind == "invalid":
-                self.validating -= 1
-                self.pending.pop(job_id, None)
-                self.queue.update(rec, state="failed", message=msg[2], finished_utc=time.time())
-                self.cmd.send_multipart([ident, b"", P.reply_error(rid, "job_invalid", msg[2])])
-            elif kind == "prepared":
-                path = PreparedPath(msg[2], msg[3], msg[4])
-                if rec.state == "cancelled":
-                    path.release()
-                    continue
-                self.prepared[rec.id] = (path,)
-                self.queue.update(rec, state="queued", duration_s=path.duration_s)
-            elif kind == "failed":
-                self.queue.update(rec, state="failed", message=msg[2], finished_utc=time.time())
-
-    def _supervise_jobs(self) -> None:
-        sh = self.sh
-        st = self.state()
-        run = self.run
-        if run is not None:
-            if int(sh.ctl[S.CTL_DONE_ID]) == run.traj_id:
-                result = int(sh.ctl[S.CTL_DONE_RESULT])
-                if result == 1:
-                    self._finish_run("done", "")
-                elif result == 2:
-                    self._finish_run("aborted", f"aborted at layer {run.rec.layer} of {run.rec.layers}")
-                else:
-                    s = sh.status
-                    why = "emergency stop" if st is State.ESTOP else fault_message(
-                        int(s[S.S["fault_code"]]), int(s[S.S["fault_axis"]]), s[S.S["fault_value"]], s[S.S["fault_limit"]])
-                    self._finish_run("failed", f"{why} at layer {run.rec.layer} of {run.rec.layers}")
-                return
-            want = "paused" if st is State.PAUSED else "running"
-            if run.rec.state != want:
-                self.queue.update(run.rec, state=want)
-            return
-        rec = self.queue.next_queued()
-        if rec is None or rec.id not in self.prepared:
-            return
-        homed = self.sh.status[S.S["homed"]] == 1.0
-        if not homed:
-            if rec.message != "waiting for homing":
-                self.queue.update(rec, message="waiting for homing")
-            return
-        if st is State.SAFE:
-            self.send_cmd(Cmd.ENABLE)
-            return
-        if st is not State.READY or self.sh.status[S.S["moving"]] == 1.0:
-            return  # wait until the park (or any internal) move has ended
-        try:
-            self._start_run(rec)
-        except Exception as exc:  # a bug or an unreachable approach must fail the job, not the daemon
-            log(f"job {rec.id}: cannot start: {type(exc).__name__}: {exc}")
-            if self.run is not None and self.run.rec is rec:
-                self.run.writer.close()
-                self.run = None
-            entry = self.prepared.pop(rec.id, None)
-            if entry:
-                entry[0].release()
-            self.queue.update(rec, state="failed", message=f"cannot start: {exc}", finished_utc=time.time())
-
-    def _start_run(self, rec) -> None:
-        (traj,) = self.prepared[rec.id]
-        q_now = np.clip(self.sh.status[S.S["hold_a"]:S.S["hold_c"] + 1], 0.0, self.cfg.cylinders.stroke_mm)
-        pieces = with_approach(q_now, traj, self.cfg, self.kin)
-        self.traj_seq += 1
-        tel_path = self.queue.telemetry_file(rec.id)
-        writer = TelemetryWriter(tel_path, self.period_s, {"id": rec.id, "name": rec.name,
-                                                          "start_layer": rec.start_layer, "layers": rec.layers})
-        # prepared layers already count from the job's first: no layer offset
-        run = Run(rec, PathStreamer(self.sh, pieces, self.traj_seq), writer)
-        self.run = run
-        self._feed_path(read_index=0)
-        res = self.send_cmd(Cmd.START, float(run.traj_id))
-        if res != Refusal.OK:
-            writer.close()
-            self.run = None
-            if res != Refusal.NOT_AT_START:  # still settling from a move: try again next pass
-                self.queue.update(rec, state="failed", message=f"the loop refused to start ({Refusal(res).name})")
-            return
-        run.t_start = time.monotonic()
-        self.prepared.pop(rec.id, None)  # now owned by the run; released when it ends
-        self.queue.update(rec, state="running", started_utc=time.time(), message="", telemetry=str(tel_path),
-                          layer=rec.start_layer)
-        log(f"job {rec.id} ({rec.name}) started: {run.total} samples, {run.total * self.period_s:.1f} s planned")
-
-    def _finish_run(self, state: str, message: str) -> None:
-        run = self.run
-        self._pump_telemetry()  # the tail of the job into its file (while self.run still names it: issue 8
-        self.run = None         # found the last ticks before a trip missing from the file)
-        run.writer.close()
-        rec = run.rec
-        n = max(run.err_n, 1)
-        summary = {
-            "samples": run.writer.rows,
-            "telemetry_drops": run.writer.drops,
-            "following_error_max_mm": run.err_max.round(4).tolist(),
-            "following_error_rms_mm": np.sqrt(run.err_sq / n).round(4).tolist(),
-            "printing_error_max_mm": run.print_err_max.round(4).tolist(),
-            "wall_s": round(time.monotonic() - (run.t_start or time.monotonic()), 3),
-            "planned_s": round(run.total * self.period_s, 3),
-            # each plausibility check's worst statistic / threshold over the path (>= 1 trips): how close
-            # this print came to a false trip (docs/bring-up.md: check these on a rig's first prints)
-            "plausibility_margins": self._margins(),
+    # ------------------------------------------------------------------ command handlers
+    # every request name -> its handler(ident, rid, args, extra); a handler returning None defers the reply
+    def _handlers(self) -> dict:
+        jobs = self.jobs
+        table = {
+            "ping": lambda i, r, a, x: {"pong": True, "pid": os.getpid()},
+            "status": lambda i, r, a, x: self.status(),
+            "jobs": lambda i, r, a, x: {"jobs": jobs.queue.listing()},
+            "submit": lambda i, r, a, x: jobs.submit(i, r, a, x),
+            "resume_job": lambda i, r, a, x: jobs.resume(i, r, a),
+            "cancel": lambda i, r, a, x: jobs.cancel(a),
+            "home": lambda i, r, a, x: self._home(),
+            "override": lambda i, r, a, x: self._motion(Cmd.OVERRIDE, float(a["factor"])),
+            "move": lambda i, r, a, x: self._move(a),
+            "stream": lambda i, r, a, x: self._stream(a),
+            "shutdown": lambda i, r, a, x: self._shutdown(),
         }
-        percent = 100.0 if state == "done" else rec.percent
-        self.queue.update(rec, state=state, message=message, finished_utc=time.time(), summary=summary,
-                          percent=percent)
-        for piece in run.pieces:
-            if hasattr(piece, "release"):
-                piece.release()
-        log(f"job {rec.id} {state}" + (f": {message}" if message else ""))
+        for cmd in MAILBOX_ONLY:
+            table[cmd.name.lower()] = lambda i, r, a, x, cmd=cmd: self._motion(cmd)
+        return table
+
+    def _dispatch(self, ident, rid, cmd: str, args: dict, extra: list[bytes]):
+        handler = self.handlers.get(cmd)
+        if handler is None:
+            raise P.ProtocolError("unknown_command", cmd)
+        return handler(ident, rid, args, extra)
+
+    def _home(self) -> dict:
+        if self.jobs.run is not None:
+            raise P.ProtocolError("wrong_state", "home: a job is running")
+        return self._motion(Cmd.HOME)
+
+    def _move(self, args) -> dict:
+        y = np.asarray(args["y_mm"], dtype=float)
+        lim = self.cfg.limits
+        if (y < lim.soft_min_y_mm).any() or (y > lim.soft_max_y_mm).any():
+            raise P.ProtocolError("bad_args", f"move: y_mm must lie in [{lim.soft_min_y_mm:g}, "
+                                              f"{lim.soft_max_y_mm:g}] mm")
+        if not self.kin.reachable(self.kin.forward_pistons(y, check=False)):
+            raise P.ProtocolError("bad_args", "move: the target pose is not reachable")
+        return self._motion(Cmd.MOVE, *y)
+
+    def _stream(self, args) -> dict:
+        self.stream = bool(args["on"])
+        return {"stream": self.stream, "endpoint": self.telemetry_ep}
+
+    def _shutdown(self) -> dict:
+        self.stop = True
+        return {"stopping": True}
 
     # ------------------------------------------------------------------ rings
-    def _feed_path(self, read_index: int | None = None) -> None:
-        run = self.run
-        if run is None or run.stream.done:
-            return
-        if read_index is None:
-            moving = self.state() in (State.PRINTING, State.PAUSED)
-            read_index = int(self.sh.status[S.S["traj_index"]]) if moving else 0
-        run.stream.feed(read_index)
-
-    def _pump_telemetry(self) -> None:
+    def pump_telemetry(self) -> None:
         sh = self.sh
         head = int(sh.ctl[S.CTL_TEL_HEAD])
         start = self.tel_read
@@ -620,27 +395,7 @@ class Daemon:
         if self.stream:
             hdr = json.dumps({"first_seq": int(rows[0, 0]), "n": len(rows), "fields": list(S.TEL_FIELDS)}).encode()
             self.pub.send_multipart([b"samples", hdr, rows.astype("<f8").tobytes()])
-        run = self.run
-        if run is None:
-            return
-        active = rows[rows[:, S.T["index"]] >= 0]
-        if len(active) == 0:
-            return
-        run.writer.append(active)
-        err = np.abs(active[:, 3:6] - active[:, 9:12])
-        run.err_max = np.maximum(run.err_max, err.max(axis=0))
-        run.err_sq += (err ** 2).sum(axis=0)
-        run.err_n += len(err)
-        pr = active[:, S.T["extrude"]] > 0.5
-        if pr.any():
-            run.print_err_max = np.maximum(run.print_err_max, err[pr].max(axis=0))
-        last = active[-1]
-        layer, seg = int(last[S.T["layer"]]), int(last[S.T["segment"]])
-        rec = run.rec
-        rec.percent = round(100.0 * last[S.T["index"]] / max(run.total - 1, 1), 2)
-        if layer >= 0 and (layer != run.last_layer or seg != run.last_segment):
-            run.last_layer, run.last_segment = layer, seg
-            self.queue.update(rec, layer=layer + 1, segment=seg + 1)  # journal: progress is durable
+        self.jobs.account(rows)
 
     def _newest_row(self) -> np.ndarray:
         sh = self.sh
@@ -649,10 +404,6 @@ class Daemon:
             return self.last_row
         row = sh.tel[(head - 1) % sh.ring_n].copy()
         return row if row[0] == head - 1 else self.last_row  # overwritten while copied: the pump's copy
-
-    def _margins(self) -> dict:
-        s = self.sh.status
-        return {name: round(float(s[S.S["margin_" + name]]), 3) for name in MARGIN_NAMES}
 
     # ------------------------------------------------------------------ status
     def status(self) -> dict:
@@ -676,13 +427,14 @@ class Daemon:
             if s["rt_mlock"] != 1.0:
                 warnings.append("WARNING: the loop's memory is NOT locked (mlockall failed: raise LimitMEMLOCK)")
         job = None
-        if self.run is not None:
-            rec = self.run.rec
-            remaining = max(0.0, (self.run.total - 1 - s["traj_index"]) * self.period_s / max(s["override"], 0.05))
+        run = self.jobs.run
+        if run is not None:
+            rec = run.rec
+            remaining = max(0.0, (run.total - 1 - s["traj_index"]) * self.period_s / max(s["override"], 0.05))
             job = {"id": rec.id, "name": rec.name, "state": rec.state, "layer": rec.layer, "layers": rec.layers,
                    "segment": rec.segment, "percent": rec.percent, "eta_s": round(remaining, 1),
                    "start_layer": rec.start_layer}
-            m = self._margins()
+            m = margins(sh)
             worst = max(m, key=m.get)
             job["plausibility_worst"] = {"check": worst, "margin": m[worst]}
         fault = None
@@ -697,7 +449,7 @@ class Daemon:
             "pressures_bar": [row[12:15].round(3).tolist(), row[15:18].round(3).tolist()],
             "valves_v": row[18:21].round(3).tolist(), "extrude": bool(row[21] > 0.5),
             "job": job,
-            "queue": {"waiting": sum(r.state in ("validating", "preparing", "queued") for r in self.queue.records)},
+            "queue": {"waiting": self.jobs.waiting},
             "homing": {"step": int(s["homing_step"]), "stroke_mm": [s["stroke_a"], s["stroke_b"], s["stroke_c"]]},
             "loop": {"period_s": s["period_s"], "clock": "virtual" if self.virtual else "realtime",
                      "ticks": int(s["tick"]), "elapsed_s": round(s["elapsed_s"], 3),

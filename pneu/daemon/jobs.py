@@ -15,6 +15,7 @@ were ``running``/``paused``/``preparing`` become ``interrupted`` with the layer 
 
 from __future__ import annotations
 
+import enum
 import json
 import time
 from dataclasses import asdict, dataclass, field
@@ -25,15 +26,34 @@ from pneu.fsutil import atomic_write
 FORMAT = "pneu-journal"
 VERSION = 1
 KEEP_FINISHED = 200
-ACTIVE = ("validating", "preparing", "queued", "running", "paused")
-UNFINISHED = ("validating", "preparing", "running", "paused")
+
+
+class JobState(enum.StrEnum):
+    """A job record's state; the value is what the journal and the protocol carry."""
+
+    VALIDATING = "validating"    # the preparation process is checking it (the submit reply waits)
+    PREPARING = "preparing"      # valid; its path is being built
+    QUEUED = "queued"            # path ready; starts when the rig is homed and idle
+    RUNNING = "running"
+    PAUSED = "paused"
+    DONE = "done"
+    ABORTED = "aborted"
+    FAILED = "failed"
+    INTERRUPTED = "interrupted"  # the daemon stopped while it ran or waited; resume_job continues it
+    CANCELLED = "cancelled"
+
+
+WAITING = frozenset({JobState.VALIDATING, JobState.PREPARING, JobState.QUEUED})
+ACTIVE = WAITING | {JobState.RUNNING, JobState.PAUSED}
+UNFINISHED = ACTIVE - {JobState.QUEUED}
+RESUMABLE = frozenset({JobState.INTERRUPTED, JobState.FAILED, JobState.ABORTED})
 
 
 @dataclass
 class JobRecord:
     id: int
     name: str
-    state: str = "validating"   # validating, preparing, queued, running, paused, done, aborted, failed, interrupted, cancelled
+    state: JobState = JobState.VALIDATING
     submitted_utc: float = 0.0
     started_utc: float | None = None
     finished_utc: float | None = None
@@ -87,15 +107,16 @@ class JobQueue:
         known = JobRecord.__dataclass_fields__
         for r in doc.get("jobs", []):
             rec = JobRecord(**{k: v for k, v in r.items() if k in known})
+            rec.state = JobState(rec.state)
             if rec.state in UNFINISHED:
-                rec.state = "interrupted"
+                rec.state = JobState.INTERRUPTED
                 rec.message = (f"interrupted at layer {rec.layer} of {rec.layers} (daemon stopped); "
                                f"resume with: pneuctl jobs --resume {rec.id}")
             self.records.append(rec)
         self.save()
 
     def save(self) -> None:
-        finished = [r for r in self.records if r.state not in ACTIVE and r.state != "interrupted"]
+        finished = [r for r in self.records if r.state not in ACTIVE and r.state != JobState.INTERRUPTED]
         if len(finished) > KEEP_FINISHED:
             drop = {r.id for r in finished[:len(finished) - KEEP_FINISHED]}
             self.records = [r for r in self.records if r.id not in drop]
@@ -124,7 +145,7 @@ class JobQueue:
 
     def next_queued(self) -> JobRecord | None:
         for r in self.records:
-            if r.state == "queued":
+            if r.state == JobState.QUEUED:
                 return r
         return None
 

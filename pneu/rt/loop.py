@@ -37,7 +37,7 @@ from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
 from pneu.rt.safety import SafetyMonitor
-from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, Cmd, Fault, Refusal, State
+from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
 
 _ST = S.S
@@ -129,7 +129,7 @@ class RtLoop:
             st[_ST["fault_value"]], st[_ST["fault_limit"]] = value, limit
             st[_ST["fault_count"]] += 1
             if self.traj_active:
-                self._end_path(3)
+                self._end_path(PathResult.FAULTED)
             self.state = State.FAULT
             if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
                 self._set_homed(False)  # the zero can no longer be trusted
@@ -141,7 +141,7 @@ class RtLoop:
         self.homed = homed
         self._status("homed", 1.0 if homed else 0.0)
 
-    def _end_path(self, result: int) -> None:
+    def _end_path(self, result: PathResult) -> None:
         self.traj_active = False
         self.aborting = False
         self.sh.ctl[S.CTL_DONE_RESULT] = result
@@ -212,7 +212,7 @@ class RtLoop:
             self.u[:] = self.centre_v
             self.extrude = False
             if self.traj_active:
-                self._end_path(3)
+                self._end_path(PathResult.FAULTED)
             self.state = State.ESTOP
             self.sh.status[_ST["estop_count"]] += 1
             log("ESTOP")
@@ -323,7 +323,7 @@ class RtLoop:
         self.layer, self.segment = float(traj[a, 10]), float(traj[a, 11])
         self.extrude = traj[a, 9] > 0.5 and r > 0.2 * self.override and not self.aborting and self.state is State.PRINTING
         if self.index >= last:
-            self._end_path(1)
+            self._end_path(PathResult.REACHED_END)
             self._hold_here(self.q_ref)
             self.extrude = False
             self.state = State.READY
@@ -331,7 +331,7 @@ class RtLoop:
             self.qd_ref[:] = 0.0
             self.qdd_ref[:] = 0.0
             if self.aborting:
-                self._end_path(2)
+                self._end_path(PathResult.ABORTED)
                 self._hold_here(self.q_ref)
                 self.state = State.READY
         return 0

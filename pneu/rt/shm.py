@@ -35,7 +35,7 @@ CTL_RT_PID = 8
 CTL_RT_RUNNING = 9        # 1 while the loop runs, 0 after it has made the outputs safe and exited
 CTL_STOP = 10             # API asks the loop to exit
 CTL_DONE_ID = 11          # id of the last path that ended (loop)
-CTL_DONE_RESULT = 12      # 1 = reached its end, 2 = aborted, 3 = faulted
+CTL_DONE_RESULT = 12      # how it ended: a pneu.rt.states.PathResult
 CTL_N = 32
 
 STATUS_FIELDS = (

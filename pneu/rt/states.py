@@ -71,6 +71,15 @@ MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "
                 "pressure_stuck_sibling", "supply_common")
 
 
+class PathResult(enum.IntEnum):
+    """How the loop's last path ended (CTL_DONE_RESULT, beside its id in CTL_DONE_ID)."""
+
+    NONE = 0
+    REACHED_END = 1
+    ABORTED = 2
+    FAULTED = 3   # a trip or an emergency stop ended it
+
+
 class Refusal(enum.IntEnum):
     """Mailbox result codes (0 = accepted)."""
 

@@ -1,0 +1,314 @@
+"""The job lifecycle in the API process: submit -> validating -> preparing -> queued -> running/paused ->
+done | aborted | failed (| cancelled, interrupted), pneu.daemon.jobs.JobState.
+
+- ``submit`` / ``resume_job`` hand the job to the preparation process (pneu.daemon.prepare); the reply
+  is deferred until it answers valid or invalid (:meth:`JobRunner.drain_worker`);
+- a queued job whose path is prepared starts once the rig is homed, READY and not moving
+  (:meth:`JobRunner.supervise`): its path, with an approach in front when needed, is streamed into the
+  path ring (pneu.rt.path) and the loop is told to start;
+- the telemetry rows of the path go to the job's telemetry file and its statistics (:meth:`account`);
+- the loop's end-of-path result (CTL_DONE_ID / CTL_DONE_RESULT) finishes the record with a summary.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pneu.daemon import protocol
+from pneu.daemon.jobs import RESUMABLE, WAITING, JobQueue, JobState
+from pneu.daemon.telemetry import TelemetryWriter
+from pneu.rt import shm
+from pneu.rt.path import PathStreamer, with_approach
+from pneu.rt.states import MARGIN_NAMES, Cmd, PathResult, Refusal, State, fault_message
+
+MAX_WAITING = 16  # jobs validating, preparing or queued at once
+
+
+def margins(sh: shm.Shared) -> dict:
+    """Each plausibility check's worst statistic / threshold over the current path (>= 1 trips)."""
+    s = sh.status
+    return {name: round(float(s[shm.S["margin_" + name]]), 3) for name in MARGIN_NAMES}
+
+
+class Run:
+    """The job being executed: its path streamer, telemetry file and tracking statistics."""
+
+    def __init__(self, rec, stream: PathStreamer, writer: TelemetryWriter):
+        self.rec = rec
+        self.stream = stream
+        self.total = stream.total
+        self.traj_id = stream.traj_id
+        self.writer = writer
+        self.t_start = None
+        self.err_max = np.zeros(3)
+        self.err_sq = np.zeros(3)
+        self.err_n = 0
+        self.print_err_max = np.zeros(3)
+        self.last_layer = -1
+        self.last_segment = -1
+
+
+class JobRunner:
+    """The queue of one daemon and the job it runs. ``daemon`` gives the shared memory (``sh``), the
+    mailbox (``send_cmd``, ``state``), the preparation pipe (``prep_conn``), the command socket for
+    deferred replies (``cmd``), ``cfg``, ``kin`` and ``log``."""
+
+    def __init__(self, daemon, state_dir: Path):
+        self.daemon = daemon
+        self.queue = JobQueue(state_dir)
+        self.prepared: dict[int, tuple] = {}
+        self.pending: dict[int, tuple] = {}  # job id -> (record, client identity, request id) of a deferred reply
+        self.run: Run | None = None
+        self.traj_seq = 0
+
+    @property
+    def waiting(self) -> int:
+        return sum(r.state in WAITING for r in self.queue.records)
+
+    # ------------------------------------------------------------------ requests
+    def submit(self, ident, rid, args, extra):
+        sources = [k for k in ("path", "job") if k in args] + (["frame"] if extra else [])
+        if len(sources) != 1:
+            raise protocol.ProtocolError("bad_args", "submit: give exactly one of args.path, args.job or a "
+                                                     "second frame")
+        if self.waiting >= MAX_WAITING:
+            raise protocol.ProtocolError("queue_full", f"submit: {MAX_WAITING} jobs are already waiting")
+        name = args.get("name") or (Path(args["path"]).stem if "path" in args else "job")
+        rec = self.queue.new(name)
+        if "start_layer" in args:
+            rec.start_layer = int(args["start_layer"])
+        rec.speed_scale = float(args.get("speed_scale", 1.0))
+        if extra:
+            part = self.queue.job_file(rec.id).with_suffix(".part")
+            part.write_bytes(extra[0])  # one write; parsing happens in the preparation process
+            self._send_task(rec, str(part), True, ident, rid)
+        else:
+            self._send_task(rec, args["job"] if "job" in args else args["path"], False, ident, rid)
+        return None
+
+    def resume(self, ident, rid, args):
+        old = self.queue.get(args["job_id"])
+        if old is None:
+            raise protocol.ProtocolError("not_found", f"no job {args['job_id']}")
+        if old.state not in RESUMABLE:
+            raise protocol.ProtocolError("wrong_state", f"job {old.id} is {old.state}; only interrupted, failed "
+                                                        "or aborted jobs resume")
+        layer = int(args.get("layer", max(old.layer, 1)))
+        if layer > old.layers:
+            raise protocol.ProtocolError("bad_args", f"resume_job: job {old.id} has {old.layers} layers")
+        path = self.queue.job_file(old.id)
+        if not path.exists():
+            raise protocol.ProtocolError("not_found", f"job {old.id}: its stored job file is gone")
+        rec = self.queue.new(old.name)
+        rec.start_layer = layer
+        rec.resumed_from = old.id
+        rec.speed_scale = old.speed_scale
+        self._send_task(rec, str(path), False, ident, rid)
+        return None
+
+    def cancel(self, args) -> dict:
+        rec = self.queue.get(args["job_id"])
+        if rec is None:
+            raise protocol.ProtocolError("not_found", f"no job {args['job_id']}")
+        if rec.state not in WAITING:
+            raise protocol.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; abort a running job "
+                                                        "instead")
+        self.queue.update(rec, state=JobState.CANCELLED, finished_utc=time.time())
+        self._release_prepared(rec.id)
+        return {"job_id": rec.id, "state": rec.state}
+
+    def _send_task(self, rec, source: str, owned: bool, ident, rid) -> None:
+        self.pending[rec.id] = (rec, ident, rid)
+        self.daemon.prep_conn.send((rec.id, source, owned, str(self.queue.job_file(rec.id)), rec.speed_scale,
+                                    rec.start_layer))
+
+    def _release_prepared(self, job_id: int) -> None:
+        entry = self.prepared.pop(job_id, None)
+        if entry:
+            entry[0].release()
+
+    # ------------------------------------------------------------------ preparation results
+    def drain_worker(self) -> None:
+        from pneu.daemon.prepare import PreparedPath
+
+        reply = self.daemon.cmd.send_multipart
+        while self.daemon.prep_conn.poll(0):
+            msg = self.daemon.prep_conn.recv()
+            kind, job_id = msg[0], msg[1]
+            rec, ident, rid = self.pending.get(job_id, (self.queue.get(job_id), None, None))
+            if rec is None:
+                continue
+            if kind == "valid":
+                self.pending.pop(job_id, None)
+                self.queue.update(rec, state=JobState.PREPARING, points=msg[2], layers=msg[3])
+                reply([ident, b"", protocol.reply_ok(rid, {"job_id": rec.id, "state": rec.state,
+                                                           "points": rec.points, "layers": rec.layers,
+                                                           "start_layer": rec.start_layer})])
+            elif kind == "invalid":
+                self.pending.pop(job_id, None)
+                self.queue.update(rec, state=JobState.FAILED, message=msg[2], finished_utc=time.time())
+                reply([ident, b"", protocol.reply_error(rid, "job_invalid", msg[2])])
+            elif kind == "prepared":
+                path = PreparedPath(msg[2], msg[3], msg[4])
+                if rec.state == JobState.CANCELLED:
+                    path.release()
+                    continue
+                self.prepared[rec.id] = (path,)
+                self.queue.update(rec, state=JobState.QUEUED, duration_s=path.duration_s)
+            elif kind == "failed":
+                self.queue.update(rec, state=JobState.FAILED, message=msg[2], finished_utc=time.time())
+
+    # ------------------------------------------------------------------ running
+    def supervise(self) -> None:
+        """Finish the running job when the loop reports its path's end; start the next queued one when the
+        rig is homed, READY and still."""
+        if self.run is not None:
+            self._follow_run()
+            return
+        rec = self.queue.next_queued()
+        if rec is None or rec.id not in self.prepared:
+            return
+        status = self.daemon.sh.status
+        if status[shm.S["homed"]] != 1.0:
+            if rec.message != "waiting for homing":
+                self.queue.update(rec, message="waiting for homing")
+            return
+        st = self.daemon.state()
+        if st is State.SAFE:
+            self.daemon.send_cmd(Cmd.ENABLE)
+            return
+        if st is not State.READY or status[shm.S["moving"]] == 1.0:
+            return  # wait until the park (or any internal) move has ended
+        try:
+            self._start_run(rec)
+        except Exception as exc:  # a bug or an unreachable approach must fail the job, not the daemon
+            self.daemon.log(f"job {rec.id}: cannot start: {type(exc).__name__}: {exc}")
+            if self.run is not None and self.run.rec is rec:
+                self.run.writer.close()
+                self.run = None
+            self._release_prepared(rec.id)
+            self.queue.update(rec, state=JobState.FAILED, message=f"cannot start: {exc}", finished_utc=time.time())
+
+    def _follow_run(self) -> None:
+        sh, run = self.daemon.sh, self.run
+        st = self.daemon.state()
+        if int(sh.ctl[shm.CTL_DONE_ID]) == run.traj_id:
+            result = PathResult(int(sh.ctl[shm.CTL_DONE_RESULT]))
+            where = f"at layer {run.rec.layer} of {run.rec.layers}"
+            if result is PathResult.REACHED_END:
+                self.finish("done", "")
+            elif result is PathResult.ABORTED:
+                self.finish("aborted", f"aborted {where}")
+            else:
+                s = sh.status
+                why = "emergency stop" if st is State.ESTOP else fault_message(
+                    int(s[shm.S["fault_code"]]), int(s[shm.S["fault_axis"]]), s[shm.S["fault_value"]],
+                    s[shm.S["fault_limit"]])
+                self.finish("failed", f"{why} {where}")
+            return
+        want = JobState.PAUSED if st is State.PAUSED else JobState.RUNNING
+        if run.rec.state != want:
+            self.queue.update(run.rec, state=want)
+
+    def _start_run(self, rec) -> None:
+        d = self.daemon
+        (traj,) = self.prepared[rec.id]
+        q_now = np.clip(d.sh.status[shm.S["hold_a"]:shm.S["hold_c"] + 1], 0.0, d.cfg.cylinders.stroke_mm)
+        pieces = with_approach(q_now, traj, d.cfg, d.kin)
+        self.traj_seq += 1
+        tel_path = self.queue.telemetry_file(rec.id)
+        writer = TelemetryWriter(tel_path, d.period_s, {"id": rec.id, "name": rec.name,
+                                                       "start_layer": rec.start_layer, "layers": rec.layers})
+        # prepared layers already count from the job's first: no layer offset
+        run = Run(rec, PathStreamer(d.sh, pieces, self.traj_seq), writer)
+        self.run = run
+        self.feed(read_index=0)
+        res = d.send_cmd(Cmd.START, float(run.traj_id))
+        if res != Refusal.OK:
+            writer.close()
+            self.run = None
+            if res != Refusal.NOT_AT_START:  # still settling from a move: try again next pass
+                self.queue.update(rec, state=JobState.FAILED,
+                                  message=f"the loop refused to start ({Refusal(res).name})")
+            return
+        run.t_start = time.monotonic()
+        self.prepared.pop(rec.id, None)  # now owned by the run; released when it ends
+        self.queue.update(rec, state=JobState.RUNNING, started_utc=time.time(), message="",
+                          telemetry=str(tel_path), layer=rec.start_layer)
+        d.log(f"job {rec.id} ({rec.name}) started: {run.total} samples, {run.total * d.period_s:.1f} s planned")
+
+    def finish(self, state: str, message: str) -> None:
+        """End the running job's record with ``state`` and its summary; its telemetry file is complete."""
+        run = self.run
+        self.daemon.pump_telemetry()  # the rows up to the end (or the trip) into the file while run is set
+        self.run = None
+        run.writer.close()
+        rec = run.rec
+        n = max(run.err_n, 1)
+        summary = {
+            "samples": run.writer.rows,
+            "telemetry_drops": run.writer.drops,
+            "following_error_max_mm": run.err_max.round(4).tolist(),
+            "following_error_rms_mm": np.sqrt(run.err_sq / n).round(4).tolist(),
+            "printing_error_max_mm": run.print_err_max.round(4).tolist(),
+            "wall_s": round(time.monotonic() - (run.t_start or time.monotonic()), 3),
+            "planned_s": round(run.total * self.daemon.period_s, 3),
+            # each plausibility check's worst statistic / threshold over the path (>= 1 trips): how close
+            # this print came to a false trip (docs/bring-up.md: check these on a rig's first prints)
+            "plausibility_margins": margins(self.daemon.sh),
+        }
+        percent = 100.0 if state == JobState.DONE else rec.percent
+        self.queue.update(rec, state=JobState(state), message=message, finished_utc=time.time(),
+                          summary=summary, percent=percent)
+        for piece in run.stream.pieces:
+            if hasattr(piece, "release"):
+                piece.release()
+        self.daemon.log(f"job {rec.id} {state}" + (f": {message}" if message else ""))
+
+    def interrupt(self) -> None:
+        """The daemon stops: the running job becomes interrupted (resumable), prepared paths are freed."""
+        if self.run is not None:
+            rec = self.run.rec
+            self.finish("interrupted", f"interrupted at layer {rec.layer} of {rec.layers} (daemon stopped); "
+                                       f"resume with: pneuctl jobs --resume {rec.id}")
+        for entry in self.prepared.values():
+            entry[0].release()
+        self.prepared.clear()
+
+    def feed(self, read_index: int | None = None) -> None:
+        """Top up the path ring ahead of the loop's index (the index of the status block while on a path)."""
+        run = self.run
+        if run is None or run.stream.done:
+            return
+        if read_index is None:
+            on_path = self.daemon.state() in (State.PRINTING, State.PAUSED)
+            read_index = int(self.daemon.sh.status[shm.S["traj_index"]]) if on_path else 0
+        run.stream.feed(read_index)
+
+    def account(self, rows: np.ndarray) -> None:
+        """Telemetry rows of the running job's path: into its file, its error statistics and progress."""
+        run = self.run
+        if run is None:
+            return
+        col = shm.T
+        active = rows[rows[:, col["index"]] >= 0]
+        if len(active) == 0:
+            return
+        run.writer.append(active)
+        err = np.abs(active[:, col["q_ref_a"]:col["q_ref_c"] + 1] - active[:, col["y_a"]:col["y_c"] + 1])
+        run.err_max = np.maximum(run.err_max, err.max(axis=0))
+        run.err_sq += (err ** 2).sum(axis=0)
+        run.err_n += len(err)
+        printing = active[:, col["extrude"]] > 0.5
+        if printing.any():
+            run.print_err_max = np.maximum(run.print_err_max, err[printing].max(axis=0))
+        last = active[-1]
+        layer, seg = int(last[col["layer"]]), int(last[col["segment"]])
+        rec = run.rec
+        rec.percent = round(100.0 * last[col["index"]] / max(run.total - 1, 1), 2)
+        if layer >= 0 and (layer != run.last_layer or seg != run.last_segment):
+            run.last_layer, run.last_segment = layer, seg
+            self.queue.update(rec, layer=layer + 1, segment=seg + 1)  # journal: progress is durable
