@@ -1,7 +1,7 @@
 """A real pneud (its process group) for the process-level tests, always stoppable: start, wait for ping,
 call, wait for a status condition, home, read a job record, kill -9, stop.
 
-``import_dir`` goes on the daemon's PYTHONPATH so a test backend (tests/daemon/toyrig.py,
+``import_dir`` goes on the daemon's PYTHONPATH so a test backend (tests/toyrig.py,
 tests/faults/faultrig.py) can be named as ``--hal module:Class``; ``env`` adds variables for it.
 """
 

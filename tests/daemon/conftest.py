@@ -12,10 +12,10 @@ HERE = Path(__file__).resolve().parent
 
 
 class DaemonProc(PneudProcess):
-    """A pneud whose loop can import this directory's toy rig."""
+    """A pneud whose loop can import the toy rig (tests/toyrig.py)."""
 
     def __init__(self, tmp: Path, args: list[str], state_dir: Path | None = None):
-        super().__init__(tmp, args, state_dir=state_dir, import_dir=HERE)
+        super().__init__(tmp, args, state_dir=state_dir, import_dir=HERE.parent)  # tests/toyrig.py
 
 
 @pytest.fixture
