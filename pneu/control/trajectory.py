@@ -20,8 +20,8 @@ Extrusion: every print/travel boundary is an exact stop whose dwell is longer th
 extruder flag switches at the dwell's middle, when the smoothed reference sits exactly on the boundary
 point. The flag is therefore on exactly while the reference moves along print segments.
 
-Time scaling (pause, resume, feed override) is done by the caller advancing a fractional sample index at a
-rate r(t): :meth:`Trajectory.scaled` returns q(s), q'(s) r, q''(s) r^2 + q'(s) r'.
+Time scaling (pause, resume, feed override) is the loop's: it advances a fractional sample index at a rate
+r(t) and samples the streamed path with pneu.rt.kernels.sample_path: q(s), q'(s) r, q''(s) r^2 + q'(s) r'.
 """
 
 from __future__ import annotations
@@ -58,11 +58,6 @@ class Trajectory:
     layer: np.ndarray
     segment: np.ndarray
 
-    def __post_init__(self):
-        self._q = np.zeros(3)
-        self._qd = np.zeros(3)
-        self._qdd = np.zeros(3)
-
     @property
     def n(self) -> int:
         return int(self.t_s.shape[0])
@@ -80,46 +75,6 @@ class Trajectory:
         if print_only:
             step = step[self.extrude[1:] & self.extrude[:-1]]
         return float(step.sum())
-
-    # ------------------------------------------------------------------ sampling
-    def sample_at(self, index: float):
-        """(q, qd, qdd) linearly interpolated at a fractional sample index (clamped to the ends).
-
-        Returns views of three preallocated (3,) arrays, overwritten by the next call.
-        """
-        last = self.n - 1
-        if index <= 0.0:
-            k, f = 0, 0.0
-        elif index >= last:
-            k, f = last, 0.0
-        else:
-            k = int(index)
-            f = index - k
-        if f == 0.0:
-            self._q[:] = self.q_mm[k]
-            self._qd[:] = self.qd_mm_s[k]
-            self._qdd[:] = self.qdd_mm_s2[k]
-        else:
-            g = 1.0 - f
-            np.add(g * self.q_mm[k], f * self.q_mm[k + 1], out=self._q)
-            np.add(g * self.qd_mm_s[k], f * self.qd_mm_s[k + 1], out=self._qd)
-            np.add(g * self.qdd_mm_s2[k], f * self.qdd_mm_s2[k + 1], out=self._qdd)
-        return self._q, self._qd, self._qdd
-
-    def scaled(self, index: float, rate: float, rate_dot_per_s: float = 0.0):
-        """Reference when the index advances at ``rate`` (1 = nominal) changing at ``rate_dot_per_s``.
-
-        With s(t) the trajectory time, s' = r: d/dt q(s) = q'(s) r, d2/dt2 q(s) = q''(s) r^2 + q'(s) r'.
-        """
-        q, qd, qdd = self.sample_at(index)
-        qdd *= rate * rate
-        qdd += qd * rate_dot_per_s
-        qd *= rate
-        return q, qd, qdd
-
-    def extrude_at(self, index: float) -> bool:
-        k = min(max(int(index), 0), self.n - 1)
-        return bool(self.extrude[k])
 
     def concat(self, other: "Trajectory", keep_repeat: bool = False) -> "Trajectory":
         """This trajectory followed by ``other``: its first sample dropped if it repeats our last, unless

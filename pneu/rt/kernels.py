@@ -26,7 +26,7 @@ _HIST_LAST = S.HIST_BINS - 1
 @njit(cache=True, nogil=True)
 def sample_path(traj, k, k1, f, r, rate_dot, q_ref, qd_ref, qdd_ref):
     """Interpolate rows ``k`` and ``k1`` of the path ring (fraction ``f``) and time-scale them by the path
-    rate r = s': q' r, q'' r^2 + q' r' (see pneu.control.trajectory.Trajectory.scaled). Returns the ring
+    rate r = s': q' r, q'' r^2 + q' r' (d/dt q(s(t)) with s' = r, r' = rate_dot). Returns the ring
     slot of row k, whose tags (extruder, layer, segment) apply: tags are not interpolated."""
     n = traj.shape[0]
     a = k % n

@@ -207,21 +207,6 @@ def test_move_to_is_jerk_limited_and_exact(cfg, kin):
     assert np.linalg.norm(pj, axis=1).max() <= cfg.limits.max_jerk_mm_s3
 
 
-def test_sample_at_and_time_scaling(circle_traj):
-    k = 1234
-    q, qd, qdd = circle_traj.sample_at(k + 0.25)
-    assert np.allclose(q, 0.75 * circle_traj.q_mm[k] + 0.25 * circle_traj.q_mm[k + 1])
-    assert np.allclose(qd, 0.75 * circle_traj.qd_mm_s[k] + 0.25 * circle_traj.qd_mm_s[k + 1])
-    q2, qd2, qdd2 = circle_traj.scaled(k, 0.5, 2.0)
-    assert np.allclose(q2, circle_traj.q_mm[k])
-    assert np.allclose(qd2, 0.5 * circle_traj.qd_mm_s[k])
-    assert np.allclose(qdd2, 0.25 * circle_traj.qdd_mm_s2[k] + 2.0 * circle_traj.qd_mm_s[k])
-    q3, _, _ = circle_traj.sample_at(-5.0)
-    assert np.allclose(q3, circle_traj.q_mm[0])
-    q4, _, _ = circle_traj.sample_at(1e9)
-    assert np.allclose(q4, circle_traj.q_mm[-1])
-
-
 def test_hold_is_still(cfg, kin):
     q = kin.inverse_pistons(np.array([0.0, 0.0, -300.0]))
     h = T.hold(q, 7, cfg, kin)

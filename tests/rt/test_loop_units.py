@@ -388,3 +388,75 @@ def test_plausibility_worst_margins_are_the_path_maxima_in_the_status_block(cfg,
     assert worst.shape == (len(MARGIN_NAMES),)
     assert np.array_equal(worst, np.max(seen, axis=0))  # the checks run on the path's ticks only
     assert 0.2 < worst.max() < 1.0  # a hard-profile print comes near several thresholds, trips none
+
+
+def test_pause_and_resume_ramps_scale_the_sampled_path_by_the_smoothstep_rate(cfg, kin):
+    """Through a pause and a resume, every tick's reference is sample_path at the advanced index: q' r
+    and q'' r^2 + q' r' with r the smoothstep from 1 to 0 (and back) over daemon.pause_ramp_s per unit of
+    rate. The path's q'' column is 0 here, so q''_ref is q' r' alone."""
+    rig = ToyRig(cfg, seed=4)
+    st = Stepper(cfg, kin, rig)
+    st.cmd(Cmd.HOME)
+    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    path = _load_path(st, st.loop.q_ref.copy())
+    qd_path = st.sh.traj[:6000, 3].copy()
+    assert st.cmd(Cmd.START, 1) == 0
+    st.step(1999)
+    assert st.loop.index == 2000.0  # rate 1: one sample per tick
+    ramp_s, dt = cfg.daemon.pause_ramp_s, 1e-3
+    ticks = int(round(ramp_s / dt))
+
+    def check(j, r_from, r_to):
+        s = min(j * dt / ramp_s, 1.0)
+        rate = r_from + (r_to - r_from) * s * s * (3 - 2 * s)
+        rate_dot = (r_to - r_from) * 6 * s * (1 - s) / ramp_s if s < 1.0 else 0.0
+        loop = st.loop
+        k = int(loop.index)
+        f = loop.index - k
+        qd = qd_path[k] + (qd_path[k + 1] - qd_path[k]) * f
+        assert loop.rate == pytest.approx(rate, abs=1e-12) and loop.rate_dot == pytest.approx(rate_dot, abs=1e-9)
+        assert loop.q_ref[0] == pytest.approx(path[k] + (path[k + 1] - path[k]) * f, abs=1e-9)
+        assert loop.qd_ref[0] == pytest.approx(qd * rate, abs=1e-9)
+        assert loop.qdd_ref[0] == pytest.approx(qd * rate_dot, abs=1e-9)
+
+    start = st.loop.index
+    st.cmd(Cmd.PAUSE)  # the pausing tick is ramp tick 1
+    check(1, 1.0, 0.0)
+    for j in range(2, ticks + 1):
+        st.step()
+        check(j, 1.0, 0.0)
+    assert st.loop.rate == 0.0 and st.loop.qd_ref[0] == 0.0
+    # the index advanced by the sum of the ramp's rates, j = 1..N: N - sum(3 s^2 - 2 s^3) = N / 2 - 1 / 2
+    assert st.loop.index - start == pytest.approx(ticks / 2 - 0.5, abs=1e-9)
+    held = st.loop.index
+    st.step(50)
+    assert st.loop.index == held
+    st.cmd(Cmd.RESUME)
+    check(1, 0.0, 1.0)
+    for j in range(2, ticks // 2 + 1):
+        st.step()
+        check(j, 0.0, 1.0)
+    assert st.loop.rate == pytest.approx(0.5, abs=1e-12)  # the midpoint of the resume ramp
+    assert st.loop.rate_dot == pytest.approx(1.5 / ramp_s, abs=1e-9)
+
+
+def test_a_path_ring_that_runs_dry_trips_underrun_with_valves_centred(cfg, kin):
+    rig = ToyRig(cfg, seed=8)
+    st = Stepper(cfg, kin, rig)
+    st.cmd(Cmd.HOME)
+    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    _load_path(st, st.loop.q_ref.copy())
+    st.sh.ctl[S.CTL_TRAJ_WRITTEN] = 100  # the streamer fell behind: 100 of 6000 samples in the ring
+    assert st.cmd(Cmd.START, 1) == 0
+    st.step(97)
+    assert st.loop.state is State.PRINTING and st.loop.index == 98.0 and rig.extruder
+    st.step()  # index 99: the sample after it (100) is not written
+    s = st.sh.status_dict()
+    assert st.loop.state is State.FAULT and s["fault_code"] == Fault.UNDERRUN
+    assert (s["fault_value"], s["fault_limit"]) == (99.0, 100.0)
+    assert fault_message(int(s["fault_code"]), int(s["fault_axis"]), s["fault_value"], s["fault_limit"]) == \
+        "trajectory underrun at sample 99 (prepared 100)"
+    assert (rig.u == cfg.valves.centre_v).all() and rig.extruder is False
+    assert (st.loop.u == cfg.valves.centre_v).all()
+    assert st.sh.ctl[S.CTL_DONE_ID] == 1 and st.sh.ctl[S.CTL_DONE_RESULT] == 3  # PathResult.FAULTED
+    assert st.loop.homed  # an underrun is the API's fault, not the encoders': the zero stays trusted
