@@ -415,3 +415,10 @@ def default() -> RigConfig:
     if _DEFAULT is None:
         _DEFAULT = load()
     return _DEFAULT
+
+
+def valve_sign(cfg) -> float:
+    """+1 when a valve command above centre fills chamber A (``valves.positive_v_fills_chamber: a``), -1
+    when it fills B: the one place that maps the wiring to the sign the controller, the fallback loop,
+    homing, the plausibility envelope and the simulated rig use (PLANT.md 1.3)."""
+    return 1.0 if cfg.valves.positive_v_fills_chamber == "a" else -1.0

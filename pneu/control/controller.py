@@ -32,6 +32,7 @@ import math
 import numpy as np
 from numba import njit
 
+from pneu.config import valve_sign
 from pneu.control.models import ManipulatorModel, model_terms, stribeck_force, valve_opening_for_rate
 
 SCHEMES = ("thesis", "best")
@@ -269,7 +270,7 @@ class Controller:
         par[P_ADAPT_MIN], par[P_ADAPT_MAX] = 0.3, 2.0  # projection: the Coulomb level is known within x0.3..x2
         par[P_AREA] = self.model.piston_area_m2
         par[P_VMIN], par[P_VMAX], par[P_VC] = v.min_v, v.max_v, v.centre_v
-        par[P_SIGN] = 1.0 if v.positive_v_fills_chamber == "a" else -1.0
+        par[P_SIGN] = valve_sign(cfg)
         for flag, name in ((P_F_FRICTION, "friction_ff"), (P_F_ESO, "eso"), (P_F_VALVE, "valve_inversion"),
                            (P_F_INTEGRAL, "outer_integral"), (P_F_REFVEL, "reference_velocity_model"),
                            (P_F_OBS, "observer"), (P_F_ADAPT, "friction_adapt"),

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pneu.config import valve_sign
+
 
 class FallbackController:
     name = "fallback-p"
@@ -18,7 +20,7 @@ class FallbackController:
     def __init__(self, cfg, kin=None, kp_v_per_mm: float = 0.25, kff_v_per_mm_s: float = 0.012):
         self.centre_v = cfg.valves.centre_v
         self.min_v, self.max_v = cfg.valves.min_v, cfg.valves.max_v
-        self.sign = 1.0 if cfg.valves.positive_v_fills_chamber == "a" else -1.0
+        self.sign = valve_sign(cfg)
         self.kp, self.kff = kp_v_per_mm, kff_v_per_mm_s
         self.u = np.full(3, self.centre_v)
         self._e = np.zeros(3)

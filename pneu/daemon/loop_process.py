@@ -81,7 +81,7 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
             fb = hal.read()
             controller.reset(fb)
             controller.step(fb, fb.pistons_mm, np.zeros(3), np.zeros(3), cfg.control.period_s)
-            loop.safety.check(fb, centre, cfg.control.period_s, fb.pistons_mm, np.zeros(3), True)
+            loop.safety.check(fb, cfg.control.period_s, fb.pistons_mm, np.zeros(3), True)
             loop.plaus.check(fb, centre, fb.pistons_mm, fb.pistons_mm, np.zeros(3), cfg.control.period_s)
             hal.write(centre, False)
             if not virtual:

@@ -25,6 +25,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from pneu.config import valve_sign
+
 RUNNING, DONE, FAILED = 0, 1, -1
 FAIL_TIMEOUT, FAIL_STROKE = 1, 2
 
@@ -43,7 +45,7 @@ class Homing:
         self.mm_per_count = cfg.sensors.encoder_resolution_um * 1e-3
         self.centre_v = cfg.valves.centre_v
         # u > centre fills chamber A (upper), pushing the piston down (y up) when wired "a"
-        self.fill_sign = 1.0 if cfg.valves.positive_v_fills_chamber == "a" else -1.0
+        self.fill_sign = valve_sign(cfg)
         self.step_timeout_s = (self.stroke_mm + 50.0) / self.speed_mm_s + 3.0 * self.window_s + 2.0
         self.ref = np.zeros(3)
         self.direction = np.zeros(3)

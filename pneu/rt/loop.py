@@ -397,7 +397,7 @@ class RtLoop:
             # easing off the stops homing ended on, no soft limits and FERROR widened for the breakaway)
             track = closed_loop and self.homed
             leaving = self.leaving_stop
-            code = self.safety.check(fb, self.u_prev, dt_s, self.q_ref, self.qd_ref, track, not leaving,
+            code = self.safety.check(fb, dt_s, self.q_ref, self.qd_ref, track, not leaving,
                                      self.breakaway_mm if leaving else 0.0)
             if code == 0 and track and self.traj_active:
                 # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;

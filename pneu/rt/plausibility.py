@@ -100,6 +100,7 @@ import math
 import numpy as np
 from numba import njit
 
+from pneu.config import valve_sign
 from pneu.control.models import RHO0_KG_M3, flow_function
 from pneu.rt.states import MARGIN_NAMES, Fault
 
@@ -467,7 +468,7 @@ class Plausibility:
         par[_P_CENTRE] = val.centre_v
         par[_P_HALF] = 0.5 * (val.max_v - val.min_v)
         # which way a command above centre pushes: filling chamber A (upper) drives the piston to +y
-        par[_P_SIGN] = 1.0 if val.positive_v_fills_chamber == "a" else -1.0
+        par[_P_SIGN] = valve_sign(cfg)
         par[_P_DMAX] = int(d.model_delay_max_ticks)
         par[_P_WIN] = int(d.model_window_ticks)
         par[_P_RES] = float(d.model_residual_bar)

@@ -7,10 +7,12 @@ and leaves the axis, the offending value and the limit in ``axis``/``value``/``l
 - Soft limits: every piston inside [limits.soft_min_y_mm, limits.soft_max_y_mm] once homed.
 - Pressure plausibility: gauge pressures inside [daemon.pressure_min_bar, daemon.pressure_max_bar]; a
   reading outside cannot come from a 6 bar supply and means an open, shorted or failed sensor.
-- Encoder plausibility: a step larger than daemon.encoder_jump_mm per period of elapsed time (2 m/s at
-  1 kHz; the pistons never approach that, PLANT.md 1.5) is a jump; no count change for daemon.frozen_time_s while
-  the valve is driven more than daemon.frozen_valve_offset_v off centre is a frozen encoder (a piston
-  with a fully open valve moves within milliseconds).
+- Encoder jump: a step larger than daemon.encoder_jump_mm per period of elapsed time (2 m/s at 1 kHz;
+  the pistons never approach that, PLANT.md 1.5). A frozen encoder has one rule set, the plausibility
+  checks' (:mod:`pneu.rt.plausibility`, on a job's path); outside a path the following-error check is
+  its backstop (a frozen reading with the reference moving away opens up the error), and homing drives
+  the valves at most ``homing.max_valve_offset_v`` off centre, not enough to tell a stuck seal from a
+  frozen counter.
 The arithmetic is one numba kernel per call (``_check``) over preallocated state arrays: the loop calls
 :meth:`SafetyMonitor.check` once per tick (sensors, then following error and soft limits), which costs
 one dispatch instead of the ~20 small numpy operations of a Python version (13.6 us p50 per printing tick
@@ -28,17 +30,16 @@ from pneu.rt.states import Fault
 
 _PRESSURE = int(Fault.PRESSURE)
 _JUMP = int(Fault.ENCODER_JUMP)
-_FROZEN = int(Fault.ENCODER_FROZEN)
 _SOFT = int(Fault.SOFT_LIMIT)
 _FERROR = int(Fault.FOLLOWING_ERROR)
 
 # prm slots
-P_MIN, P_MAX, JUMP_MM, PERIOD_S, FROZEN_V, FROZEN_S, CENTRE_V, SOFT_MIN, SOFT_MAX, FE_MIN, FE_PER = range(11)
-# fst slots: prev_y 0..2, still_s 3..5, have_prev 6
+P_MIN, P_MAX, JUMP_MM, PERIOD_S, SOFT_MIN, SOFT_MAX, FE_MIN, FE_PER = range(8)
+# fst slots: prev_y 0..2, have_prev 3
 
 
 @njit(cache=True, nogil=True)
-def _sensors(p, y, counts, u_prev, dt_s, prm, fst, cst, res):
+def _sensors(p, y, dt_s, prm, fst, res):
     # pressure window; a NaN reading (failed conversion) counts as out of range before anything else
     k_nan, k_lo, k_hi = -1, 0, 0
     for k in range(6):
@@ -60,7 +61,7 @@ def _sensors(p, y, counts, u_prev, dt_s, prm, fst, cst, res):
     if p.flat[k_hi] > prm[P_MAX]:
         res[0], res[1], res[2] = k_hi // 2, p.flat[k_hi], prm[P_MAX]
         return _PRESSURE
-    if fst[6] != 0.0:
+    if fst[3] != 0.0:
         # the jump limit is a speed (jump_mm per period): a late tick legitimately sees a longer step
         limit = prm[JUMP_MM] * max(1.0, dt_s / prm[PERIOD_S])
         k_max, a_max = 0, -1.0
@@ -71,19 +72,9 @@ def _sensors(p, y, counts, u_prev, dt_s, prm, fst, cst, res):
         if a_max > limit:
             res[0], res[1], res[2] = k_max, a_max, limit
             return _JUMP
-        for i in range(3):
-            off = abs(u_prev[i] - prm[CENTRE_V])
-            if counts[i] == cst[i] and off > prm[FROZEN_V]:
-                fst[3 + i] += dt_s
-                if fst[3 + i] >= prm[FROZEN_S]:
-                    res[0], res[1], res[2] = i, fst[3 + i], off
-                    return _FROZEN
-            else:
-                fst[3 + i] = 0.0
     for i in range(3):
         fst[i] = y[i]
-        cst[i] = counts[i]
-    fst[6] = 1.0
+    fst[3] = 1.0
     return 0
 
 
@@ -115,8 +106,8 @@ def _tracking(y, q_ref, qd_ref, soft, extra_mm, prm, res):
 
 
 @njit(cache=True, nogil=True)
-def _check(p, y, counts, u_prev, dt_s, q_ref, qd_ref, track, soft, extra_mm, prm, fst, cst, res):
-    code = _sensors(p, y, counts, u_prev, dt_s, prm, fst, cst, res)
+def _check(p, y, dt_s, q_ref, qd_ref, track, soft, extra_mm, prm, fst, res):
+    code = _sensors(p, y, dt_s, prm, fst, res)
     if code == 0 and track:
         code = _tracking(y, q_ref, qd_ref, soft, extra_mm, prm, res)
     return code
@@ -125,15 +116,12 @@ def _check(p, y, counts, u_prev, dt_s, q_ref, qd_ref, track, soft, extra_mm, prm
 class SafetyMonitor:
     def __init__(self, cfg):
         lim, dmn = cfg.limits, cfg.daemon
-        self.prm = np.zeros(11)
+        self.prm = np.zeros(8)
         self.prm[P_MIN], self.prm[P_MAX] = dmn.pressure_min_bar, dmn.pressure_max_bar
         self.prm[JUMP_MM], self.prm[PERIOD_S] = dmn.encoder_jump_mm, cfg.control.period_s
-        self.prm[FROZEN_V], self.prm[FROZEN_S] = dmn.frozen_valve_offset_v, dmn.frozen_time_s
-        self.prm[CENTRE_V] = cfg.valves.centre_v
         self.prm[SOFT_MIN], self.prm[SOFT_MAX] = lim.soft_min_y_mm, lim.soft_max_y_mm
         self.prm[FE_MIN], self.prm[FE_PER] = lim.following_error_min_mm, lim.following_error_per_mm_s
-        self._fst = np.zeros(7)
-        self._cst = np.zeros(3, dtype=np.int64)
+        self._fst = np.zeros(4)
         self._res = np.array([-1.0, 0.0, 0.0])
 
     @property
@@ -158,21 +146,20 @@ class SafetyMonitor:
 
     @property
     def have_prev(self) -> bool:
-        return self._fst[6] != 0.0
+        return self._fst[3] != 0.0
 
     def reset(self) -> None:
-        self._fst[3:7] = 0.0
+        self._fst[3] = 0.0
 
-    def check(self, fb, u_prev_v, dt_s: float, q_ref_mm, qd_ref_mm_s, track: bool, soft_limits: bool = True,
+    def check(self, fb, dt_s: float, q_ref_mm, qd_ref_mm_s, track: bool, soft_limits: bool = True,
               extra_mm: float = 0.0) -> int:
         """One tick: :meth:`sensors`, then (``track``: closed loop on a homed rig) :meth:`tracking`."""
-        return _check(fb.pressures_bar, fb.pistons_mm, fb.counts, u_prev_v, dt_s, q_ref_mm, qd_ref_mm_s,
-                      track, soft_limits, extra_mm, self.prm, self._fst, self._cst, self._res)
+        return _check(fb.pressures_bar, fb.pistons_mm, dt_s, q_ref_mm, qd_ref_mm_s, track, soft_limits,
+                      extra_mm, self.prm, self._fst, self._res)
 
-    def sensors(self, fb, u_prev_v, dt_s: float) -> int:
-        """Pressure and encoder plausibility (every state, homed or not)."""
-        return _sensors(fb.pressures_bar, fb.pistons_mm, fb.counts, u_prev_v, dt_s, self.prm, self._fst,
-                        self._cst, self._res)
+    def sensors(self, fb, dt_s: float) -> int:
+        """Pressure window and encoder jump (every state, homed or not)."""
+        return _sensors(fb.pressures_bar, fb.pistons_mm, dt_s, self.prm, self._fst, self._res)
 
     def tracking(self, y_mm, q_ref_mm, qd_ref_mm_s, soft_limits: bool = True, extra_mm: float = 0.0) -> int:
         """Following error and soft limits (closed loop on a homed rig). While the first move eases the

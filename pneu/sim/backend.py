@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from pneu.config import valve_sign
 from pneu.hal.base import Hal, HalFault
 from pneu.hal.calibration import Calibration, COUNTER_MODULUS
 from pneu.kinematics import DeltaKinematics, Unreachable
@@ -103,7 +104,7 @@ class SimHal(Hal):
         self.mass = mass_matrix(ax[L.AX_MS], sc[L.SC_MP], sc[L.SC_MR], self.gu)
         self.minv = kc[L.KC_MINV:L.KC_MINV + 36].reshape(6, 6)
         self.minv[:] = np.linalg.inv(self.mass)
-        self.valve_sign = 1.0 if cfg.valves.positive_v_fills_chamber == "a" else -1.0
+        self.valve_sign = valve_sign(cfg)
         self.count_sign = int(self.cal.count_sign)
         self._rng = np.random.default_rng([self.seed, 0xE7C0])
         # ---- preallocated per-tick buffers

@@ -119,23 +119,18 @@ def test_soft_limits_pressure_and_encoder_plausibility(cfg):
     y = np.array([100.0, 496.0, 100.0])
     assert s.tracking(y, y, np.zeros(3)) == Fault.SOFT_LIMIT and s.axis == 1 and s.limit == 495.0
     assert s.tracking(y, y, np.zeros(3), soft_limits=False) == 0
-    centre = np.full(3, 5.0)
-    assert s.sensors(_fb([100, 100, 100]), centre, 1e-3) == 0
+    assert s.sensors(_fb([100, 100, 100]), 1e-3) == 0
     fb = _fb([100, 100, 100])
     fb.pressures_bar[2, 1] = 9.9  # SDE1 saturating: more than a 6 bar supply can give
-    assert s.sensors(fb, centre, 1e-3) == Fault.PRESSURE and s.axis == 2 and s.value == pytest.approx(9.9)
+    assert s.sensors(fb, 1e-3) == Fault.PRESSURE and s.axis == 2 and s.value == pytest.approx(9.9)
     s.reset()
-    assert s.sensors(_fb([100, 100, 100]), centre, 1e-3) == 0
-    assert s.sensors(_fb([100, 102.5, 100]), centre, 1e-3) == Fault.ENCODER_JUMP and s.axis == 1
+    assert s.sensors(_fb([100, 100, 100]), 1e-3) == 0
+    assert s.sensors(_fb([100, 102.5, 100]), 1e-3) == Fault.ENCODER_JUMP and s.axis == 1
     s.reset()
-    drive = np.array([5.0, 5.0, 9.0])  # C driven 4 V off centre
     fb = _fb([100, 100, 100])
-    ticks = 0
-    while s.sensors(fb, drive, 1e-3) == 0:
-        ticks += 1
-        assert ticks < 1000
-    # no count change on C for frozen_time_s (150 ms) with the valve 4 V open
-    assert s.axis == 2 and ticks == int(round(cfg.daemon.frozen_time_s / 1e-3))
+    # a counter standing still is not this monitor's business: the frozen-encoder rules are the
+    # plausibility checks' alone (one rule set, pneu.rt.plausibility), whatever the valves do
+    assert all(s.sensors(fb, 1e-3) == 0 for _ in range(1000))
 
 
 def test_safety_check_order_nan_low_reading_and_late_tick_jump(cfg):
@@ -143,23 +138,22 @@ def test_safety_check_order_nan_low_reading_and_late_tick_jump(cfg):
     before a high one; the encoder-jump limit is a speed (a 3-period gap allows three times the step);
     following error only when ``track``."""
     s = SafetyMonitor(cfg)
-    centre = np.full(3, 5.0)
     z = np.zeros(3)
     fb = _fb([100, 100, 100])
     fb.pressures_bar[0, 0] = -3.0
     fb.pressures_bar[1, 1] = np.nan
-    assert s.check(fb, centre, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE and s.axis == 1
+    assert s.check(fb, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE and s.axis == 1
     fb.pressures_bar[1, 1] = 9.0
-    assert s.check(fb, centre, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE
+    assert s.check(fb, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE
     assert s.axis == 0 and s.value == -3.0 and s.limit == cfg.daemon.pressure_min_bar
     s.reset()
-    assert s.check(_fb([100, 100, 100]), centre, 1e-3, z + 100, z, True) == 0
+    assert s.check(_fb([100, 100, 100]), 1e-3, z + 100, z, True) == 0
     step = 2.5 * cfg.daemon.encoder_jump_mm
-    assert s.check(_fb([100, 100 + step, 100]), centre, 3e-3, z + 100, z, False) == 0  # 3 periods: allowed
+    assert s.check(_fb([100, 100 + step, 100]), 3e-3, z + 100, z, False) == 0  # 3 periods: allowed
     ref_far = np.array([100.0, 100 + step, 100 + cfg.limits.following_error_min_mm + 0.5])
     fb = _fb([100, 100 + step, 100])
-    assert s.check(fb, centre, 1e-3, ref_far, z, False) == 0  # not tracking: no FERROR
-    assert s.check(fb, centre, 1e-3, ref_far, z, True) == Fault.FOLLOWING_ERROR and s.axis == 2
+    assert s.check(fb, 1e-3, ref_far, z, False) == 0  # not tracking: no FERROR
+    assert s.check(fb, 1e-3, ref_far, z, True) == Fault.FOLLOWING_ERROR and s.axis == 2
 
 
 
