@@ -100,3 +100,19 @@ def test_cli_reports_config_error_in_one_line(tmp_path, raw):
                        capture_output=True, text=True)
     assert r.returncode == 2
     assert r.stderr.count("\n") == 1 and "geometry.rod_length_mm" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_the_suite_tests_the_repository_rig_whatever_the_environment_says(cfg, tmp_path):
+    """`PNEU_CONFIG=/some/other/rig.yaml make test` (or an installed /etc/pneu/rig.yaml) must not swap the rig
+    under the tests: the session fixture, config.default() and a pneud subprocess all see config/rig.yaml."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    repo_cfg = Path(__file__).resolve().parents[1] / "config" / "rig.yaml"
+    assert Path(cfg.path).resolve() == repo_cfg
+    assert config.default_path().resolve() == repo_cfg
+    out = subprocess.run([sys.executable, "-c", "from pneu import config; print(config.default_path())"],
+                         capture_output=True, text=True, check=True, env=dict(os.environ))
+    assert Path(out.stdout.strip()).resolve() == repo_cfg
