@@ -221,8 +221,10 @@ def test_realtime_loop_statistics(pneud):
     loop = st["loop"]
     assert loop["clock"] == "realtime"
     assert abs(loop["ticks"] - 1000 * loop["elapsed_s"]) <= 5 + loop["missed_ticks"]
-    assert loop["lateness_us"]["p50"] is not None and loop["lateness_us"]["p50"] < 1000
-    assert loop["compute_us"]["p50"] < 1000
+    # the statistics exist and are ordered; how small they are is measured in bench/bench_daemon.py, not here
+    for stat in ("lateness_us", "compute_us"):
+        q = loop[stat]
+        assert q["p50"] is not None and 0 <= q["p50"] <= q["p99"] <= q["p99.9"] <= q["max"], (stat, q)
     rt_ = st["rt"]
     assert rt_["sched_fifo"] == (not rt_["warnings"] or "SCHED_FIFO" not in " ".join(rt_["warnings"]))
     loop_pid, api_pid = rt_["loop_pid"], rt_["api_pid"]

@@ -33,10 +33,11 @@ def test_absolute_sleep_wakes_after_deadline():
         rt.sleep_until_ns(deadline)
         lates.append(rt.monotonic_ns() - deadline)
     assert min(lates) >= 0  # never early
-    assert np.median(lates) < 5_000_000  # and not a relative sleep of the whole period again
+    # absolute, not relative: a deadline an hour in the past returns at once, where a relative sleep of the
+    # difference would sleep an hour (the bound is 60 s so that no load on the machine can reach it)
     t0 = rt.monotonic_ns()
-    rt.sleep_until_ns(t0 - 10_000_000)  # a deadline in the past returns at once
-    assert rt.monotonic_ns() - t0 < 2_000_000
+    rt.sleep_until_ns(t0 - 3_600_000_000_000)
+    assert rt.monotonic_ns() - t0 < 60_000_000_000
 
 
 def test_spin_wait_never_early_and_sleeps_most_of_the_wait():
@@ -54,10 +55,12 @@ def test_spin_wait_never_early_and_sleeps_most_of_the_wait():
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
     cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
     assert min(lates) >= 0
-    assert cpu_s < 0.5 * wall_s  # 0.3 of 5 ms spun: ~6 % of the wall time, far from a busy wait
+    # 0.3 of 5 ms spun: ~6 % of the wall time; a busy wait would be ~100 %, and load only lowers the CPU
+    # share of the wall time (time spent descheduled is wall, not CPU), so it cannot make this flake
+    assert cpu_s < 0.5 * wall_s
     t0 = rt.monotonic_ns()
-    rt.wait_until_ns(t0 - 10_000_000, 300_000)  # a deadline in the past returns at once
-    assert rt.monotonic_ns() - t0 < 2_000_000
+    rt.wait_until_ns(t0 - 3_600_000_000_000, 300_000)  # an hour in the past: returns, does not sleep an hour
+    assert rt.monotonic_ns() - t0 < 60_000_000_000
 
 
 def test_avoid_cpu_keeps_the_process_off_the_loop_cpu():

@@ -150,14 +150,23 @@ def test_supply_droops_when_all_valves_draw(cfg):
 def test_realtime_clock_follows_the_wall(cfg):
     hal = SimHal(cfg, clock="realtime", start="home")
     hal.start()
+    hal.read()  # the first read after start: any one-time cost is outside the measured interval
+    w0 = time.monotonic()
     t0 = hal.read().t_s
     plant0 = hal.truth()["t_s"]
+    w1 = time.monotonic()
     time.sleep(0.05)
+    w2 = time.monotonic()
     t1 = hal.read().t_s
-    # bounds wide enough for a loaded 2-core machine; the exact catch-up arithmetic is tested with a fake clock
-    assert 0.045 < t1 - t0 < 0.5
-    assert 0.045 < hal.truth()["t_s"] - plant0 < 0.5
-    assert abs(t1 - time.monotonic()) < 0.2
+    plant1 = hal.truth()["t_s"]
+    w3 = time.monotonic()
+    # the plant advanced by the wall time between the reads, to one period either way (it steps in whole
+    # periods): bounded by wall clock readings taken around the calls, so load cannot make it flake;
+    # the exact catch-up arithmetic is tested with a fake clock
+    period = hal.period_s
+    for dt in (t1 - t0, plant1 - plant0):
+        assert (w2 - w1) - period <= dt <= (w3 - w0) + period, (dt, w2 - w1, w3 - w0)
+    assert w0 - period <= t0 <= w1 + period  # t_s is on the monotonic clock
     hal.close()
 
 

@@ -99,14 +99,17 @@ def test_tick_stall_virtual_skips_the_update(cfg):
 def test_tick_stall_realtime_stalls_the_read(cfg):
     hal = SimHal(cfg, clock="realtime", start="home")
     hal.start()
-    hal.inject("tick_stall", duration_s=0.05)
+    hal.inject("tick_stall", duration_s=0.2)
     t0 = time.monotonic()
     fb = hal.read()
-    assert time.monotonic() - t0 >= 0.05
-    assert fb.t_s - t0 >= 0.049
+    assert time.monotonic() - t0 >= 0.2
+    assert fb.t_s - t0 >= 0.199
+    # one-shot: nothing pending, and the next read does not stall again (a repeat would take >= 0.2 s by
+    # itself; a read costs ~10 us, so only a machine stall of 0.2 s could reach the bound)
+    assert hal._stall_pending_s == 0.0
     t1 = time.monotonic()
     hal.read()
-    assert time.monotonic() - t1 < 0.04                       # one-shot (margin for a loaded machine)
+    assert time.monotonic() - t1 < 0.2
     hal.close()
 
 
