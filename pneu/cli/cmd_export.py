@@ -9,8 +9,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from pneu.cli.cmd_warm import planner_kernels
 from pneu.cli.common import load_config
 from pneu.errors import InputError
+
+
+def KERNELS(args):  # noqa: N802  (pneu.cli.main reads it)
+    return planner_kernels(args.job)
 
 
 def register(sub) -> None:

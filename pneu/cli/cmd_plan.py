@@ -5,8 +5,13 @@ from __future__ import annotations
 import gc
 import time
 
+from pneu.cli.cmd_warm import planner_kernels
 from pneu.cli.common import load_config
 from pneu.errors import UserError
+
+
+def KERNELS(args):  # noqa: N802  (pneu.cli.main reads it)
+    return planner_kernels(args.input)
 
 
 def register(sub) -> None:

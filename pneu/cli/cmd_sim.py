@@ -10,9 +10,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from pneu.cli.cmd_warm import planner_kernels
 from pneu.cli.common import load_config
 from pneu.errors import UserError
 from pneu.fsutil import atomic_write
+
+
+def KERNELS(args):  # noqa: N802  (pneu.cli.main reads it)
+    return planner_kernels(args.job) + ("loop",)
 
 
 def register(sub) -> None:

@@ -29,6 +29,17 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _warm_kernels(args) -> None:
+    """A command module's ``KERNELS`` (a tuple of pneu.kernelcache groups, or a function of the args) names
+    the compiled kernels it runs; a cold group is announced on one line and compiled before the command."""
+    kernels = getattr(sys.modules.get(args.func.__module__), "KERNELS", ())
+    groups = kernels(args) if callable(kernels) else kernels
+    if groups:
+        from pneu.cli.cmd_warm import ensure
+        from pneu.cli.common import load_config
+        ensure(groups, load_config(args))
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -36,6 +47,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
+        _warm_kernels(args)
         return int(args.func(args) or 0)
     except UserError as exc:
         print(f"pneuctl: error: {exc}", file=sys.stderr)

@@ -581,6 +581,10 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
                 log(msg if ok else "WARNING: " + msg)
         # warm every code path the tick uses (HAL read/write, controller, checks; lazily compiled or
         # cache-loaded numba code in a simulated plant), then keep the collector out of the loop
+        from pneu import kernelcache
+        line = kernelcache.announcement(("loop",), "pneud")
+        if line is not None:
+            log(line + "; the loop starts, and READY is reported, after it")
         centre = np.full(3, cfg.valves.centre_v)
         tk.warm_up()
         for _ in range(200):
@@ -596,6 +600,8 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
         loop.safety.reset()
         loop.plaus.reset()
         hal.safe()
+        kernelcache.watch_compiles(lambda name: log(f"WARNING: numba compiled {name} while the loop ran "
+                                                    "(a code path the warm-up missed)"))
         gc.collect()
         gc.disable()
         gc.freeze()

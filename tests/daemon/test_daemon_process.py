@@ -41,6 +41,8 @@ def test_print_end_to_end_with_pneuctl(pneud, capsys):
     assert np.allclose(err, rec["summary"]["following_error_max_mm"], atol=1e-3)
     assert err.max() < 3.0  # inside the standstill FERROR: nothing tripped
     assert tel["extrude"].sum() > 0.5 * len(tel.data)  # the circle is printed, not travelled
+    # every kernel was compiled (or loaded) in the loop process's warm-up, none inside a tick
+    assert "numba compiled" not in d.log_text()
 
 
 def test_status_json_reports_endpoints_and_loop_stats(pneud, capsys):
