@@ -16,8 +16,16 @@ import tempfile
 import time
 from pathlib import Path
 
+from pneu.cli.cmd_warm import planner_kernels
 from pneu.cli.common import load_config
 from pneu.errors import UserError
+
+
+def KERNELS(args):  # noqa: N802  (pneu.cli.main reads it)
+    if args.func is not run_print:
+        return ()
+    # print --sim: the embedded pneud loads the loop's kernels from the cache warmed here
+    return planner_kernels(args.job) + (("loop",) if args.sim else ())
 
 FINISHED = ("done", "aborted", "failed", "interrupted", "cancelled")
 
@@ -128,11 +136,15 @@ def _job_bytes(ref: str, cfg) -> tuple[bytes, str]:
     return json.dumps(job.to_dict(), separators=(",", ":")).encode(), name
 
 
-def _wait_homed(client, quiet: bool) -> dict:
-    st = client.call("status")
+def _refuse_if_faulted(st: dict) -> None:
     if st["state"] in ("FAULT", "ESTOP"):
         msg = (st.get("fault") or {}).get("message") or st["state"]
         raise UserError(f"pneud is in {st['state']} ({msg}): check the rig, then `pneuctl reset`")
+
+
+def _wait_homed(client, quiet: bool) -> dict:
+    st = client.call("status")
+    _refuse_if_faulted(st)
     if st["homed"]:
         return st
     if not quiet:
@@ -254,16 +266,24 @@ def run_print(args) -> int:
 
 def _print(client, data: bytes, name: str, args) -> int:
     quiet = args.quiet
-    _wait_homed(client, quiet)
+    _refuse_if_faulted(client.call("status"))
     sub_args = {"name": name}
     if args.speed_scale is not None:
         sub_args["speed_scale"] = args.speed_scale
     if args.start_layer is not None:
         sub_args["start_layer"] = args.start_layer
+    # submit first: pneud validates the whole job against the rig before it replies, and a job never starts
+    # before the rig is homed, so a refused job leaves the rig where it was (homing is motion too)
     res = client.call("submit", sub_args, frames=[data], timeout_s=300.0)
     job_id = res["job_id"]
     if not quiet:
         print(f"job {job_id} accepted: {res['points']} points, {res['layers']} layers", file=sys.stderr, flush=True)
+    try:
+        _wait_homed(client, quiet)
+    except (UserError, KeyboardInterrupt):
+        # a job left waiting would start by itself at the next successful homing, when nobody expects it
+        client.call("cancel", {"job_id": job_id})
+        raise
     if args.no_wait:
         print(job_id)
         return 0

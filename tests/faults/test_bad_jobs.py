@@ -72,3 +72,31 @@ def test_bad_jobs_refused_before_motion_and_named(pneud, tmp_path):
     assert [r["state"] for r in recs] == ["failed"] * 6
     assert all(r["telemetry"] in (None, "") for r in recs)  # never started: no telemetry file
     assert d.call("ping")["pong"] is True
+
+
+def test_print_refuses_a_bad_job_before_homing(pneud, tmp_path):
+    """`pneuctl print bad.json` on a rig that is not homed: pneud's validation refuses the job (exit 2, the
+    point named) before any motion, and homing is motion: no homing line, homing never started, the
+    pistons where they were."""
+    import subprocess
+    import sys
+
+    d = pneud(["--hal", "sim", "--clock", "virtual", "--start", "random", "--seed", "7"])
+    st0 = d.call("status")
+    assert not st0["homed"] and st0["state"] == "SAFE"
+    bad = _circle()
+    bad["layers"][0]["segments"][1]["points"][11] = [400.0, 0.0, bad["layers"][0]["z"]]
+    path = tmp_path / "bad.json"
+    path.write_text(json.dumps(bad))
+    out = subprocess.run([sys.executable, "-m", "pneu.cli.main", "print", str(path), "--endpoint", d.endpoint],
+                         capture_output=True, text=True, timeout=120)
+    assert out.returncode == 2, out.stderr
+    lines = out.stderr.strip().splitlines()
+    assert len(lines) == 1 and "layer 1 segment 2 point 12" in lines[0], out.stderr
+    assert "homing" not in out.stderr and "Traceback" not in out.stderr
+    st = d.call("status")
+    assert not st["homed"] and st["state"] == "SAFE" and st["homing"]["step"] < 0, st["homing"]
+    # valves centred the whole time: the pistons only settle (sealed chambers), they do not travel
+    assert np.abs(np.subtract(st["pistons_mm"], st0["pistons_mm"])).max() < 0.5
+    recs = d.call("jobs")["jobs"]
+    assert [r["state"] for r in recs] == ["failed"]
