@@ -26,7 +26,9 @@ FORMAT = "pneu-journal"
 VERSION = 1
 KEEP_FINISHED = 200
 ACTIVE = ("validating", "preparing", "queued", "running", "paused")
-UNFINISHED = ("validating", "preparing", "running", "paused")
+# what a restart cannot continue: a queued job's prepared path lived in the old process, so it is
+# interrupted too (left "queued" it would never start and would hold every job behind it)
+UNFINISHED = ("validating", "preparing", "queued", "running", "paused")
 
 
 @dataclass
@@ -80,8 +82,17 @@ class JobQueue:
         except (OSError, json.JSONDecodeError):
             # the atomic rename never leaves a torn file; an unreadable one is kept for inspection
             self.journal_path.rename(self.journal_path.with_suffix(f".corrupt-{int(time.time())}"))
+            ids = [int(f.stem) for f in self.jobs_dir.glob("*.json") if f.stem.isdigit()]
+            self.next_id = max(ids, default=0) + 1
             return
-        if doc.get("format") != FORMAT or doc.get("version") != VERSION:
+        if not isinstance(doc, dict) or doc.get("format") != FORMAT or doc.get("version") != VERSION:
+            # another version's (or another program's) journal: kept beside, never overwritten; new ids
+            # start after every stored job file so none of its jobs' files is reused
+            kind = doc.get("version", "unknown") if isinstance(doc, dict) else "unknown"
+            self.journal_path.rename(self.journal_path.with_suffix(f".v{kind}-{int(time.time())}"))
+            ids = [int(f.stem) for f in self.jobs_dir.glob("*.json") if f.stem.isdigit()]
+            self.next_id = max(ids, default=0) + 1
+            self.save()
             return
         self.next_id = int(doc.get("next_id", 1))
         known = JobRecord.__dataclass_fields__
@@ -89,8 +100,8 @@ class JobQueue:
             rec = JobRecord(**{k: v for k, v in r.items() if k in known})
             if rec.state in UNFINISHED:
                 rec.state = "interrupted"
-                rec.message = (f"interrupted at layer {rec.layer} of {rec.layers} (daemon stopped); "
-                               f"resume with: pneuctl jobs --resume {rec.id}")
+                where = f"at layer {rec.layer} of {rec.layers}" if rec.layer else "before it started"
+                rec.message = (f"interrupted {where} (daemon stopped); resume with: pneuctl jobs --resume {rec.id}")
             self.records.append(rec)
         self.save()
 
