@@ -135,12 +135,14 @@ class Daemon:
         if self.cfg.daemon.rt_cpu >= 0 and not self.virtual:
             ok, msg = rt.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity
             log(msg if ok else "WARNING: " + msg)
-        t_end = time.monotonic() + 60.0
+        # the loop process compiles its kernels before it runs (a cold cache: ~40 s on a 2-core VM, more
+        # under load; pneuctl warm at install makes it a cache load); READY is reported only after it
+        t_end = time.monotonic() + 600.0
         while self.sh.ctl[S.CTL_RT_RUNNING] != 1:
             if not self.proc.is_alive():
                 raise UserError(f"the loop process failed to start (hal {self.hal_name!r}); see the log above")
             if time.monotonic() > t_end:
-                raise UserError("the loop process did not start within 60 s")
+                raise UserError("the loop process did not start within 600 s")
             time.sleep(0.01)
         from pneu.daemon.prepare import shm_dir, worker_main
         for stale in shm_dir().glob("pneu-path-*-*.f64"):  # left by a daemon that was killed

@@ -68,7 +68,7 @@ class TruthHal(SimHal):
 @dataclass
 class Instant:
     at_s: float
-    onset: int | None      # ticks after the injection
+    onset: int | None      # ticks after the injection (None: no effect seen before the run ended)
     trip: int | None       # ticks after the injection (None: never detected)
     kind: str              # the daemon's fault name
     message: str = ""      # and its text
@@ -78,7 +78,9 @@ class Instant:
         return None if self.trip is None or self.onset is None else self.trip - self.onset
 
 
-def _onset(spec: F.Fault, hal: TruthHal, tel: dict, a: int, n: int, twin: TruthHal | None) -> int:
+def _onset(spec: F.Fault, hal: TruthHal, tel: dict, a: int, n: int, twin: TruthHal | None) -> int | None:
+    """Ticks after the injection (read index ``a``) at which the fault's effect appears, or None when it
+    never appears before the run ends (the trip came first: "before its effect", never a latency)."""
     name, par = spec.name, spec.params
     if name == "encoder_frozen":
         ax = int(par.get("axis", 0))
@@ -96,10 +98,10 @@ def _onset(spec: F.Fault, hal: TruthHal, tel: dict, a: int, n: int, twin: TruthH
         rows = np.searchsorted(hal.t[:n], tel["t_s"] - 1e-9)  # telemetry tick -> read index
         err = np.abs(tel["q_ref_mm"][:, ax] - tel["q_mm"][:, ax])
         late = (rows >= a) & (err > TRACKING_BAND_MM)
-        return int(rows[np.argmax(late)]) - a if late.any() else n - a
+        return int(rows[np.argmax(late)]) - a if late.any() else None
     else:
         return 0
-    return int(np.argmax(hit)) if hit.any() else n - a
+    return int(np.argmax(hit)) if hit.any() else None
 
 
 def run_instant(cfg, kin, job, spec: F.Fault, at_s: float, seed: int = 3, n_reads: int = 1 << 20,
@@ -167,10 +169,15 @@ def main(argv=None) -> int:
     for r in out:
         if r.trip is None:
             print(f"at {r.at_s:8.3f} s: not detected")
+        elif r.onset is None:
+            print(f"at {r.at_s:8.3f} s: tripped before any effect, +{r.trip:4d} ticks after injection ({r.message})")
         else:
             print(f"at {r.at_s:8.3f} s: onset +{r.onset:4d}, trip +{r.trip:4d} ticks after injection: "
                   f"{r.latency:4d} after onset ({r.message})")
     lat = [r.latency for r in out if r.latency is not None]
+    early = sum(r.trip is not None and r.onset is None for r in out)
+    if early:
+        print(f"{spec.name}: {early} of {len(out)} instants tripped before the effect appeared")
     if lat:
         q = np.percentile(lat, [0, 50, 90, 100])
         print(f"{spec.name}: {len(lat)} of {len(out)} instants detected; ticks after onset min {q[0]:.0f} / "

@@ -137,8 +137,14 @@ def test_extruder_on_exactly_during_print_segments(grid_traj, cfg):
     moving = np.linalg.norm(grid_traj.qd_mm_s, axis=1) > 1e-6
     off_print = _polyline_distance(grid_traj.p_mm, prints) > cfg.limits.corner_tolerance_mm + 1e-6
     assert not (on & moving & off_print).any()
-    assert _polyline_distance(grid_traj.p_mm[~on & moving & off_print], travels + [
-        np.array([job.layers[0].segments[-1].points[-1], job.layers[1].segments[0].points[0]])]).size > 0
+    # and every moving sample off the print segments is on a travel move (the job's travel segments and the
+    # inserted inter-layer move: up from the end of layer 1, then over to the start of layer 2)
+    end, start = job.layers[0].segments[-1].points[-1], job.layers[1].segments[0].points[0]
+    layer_change = np.array([end, [end[0], end[1], start[2]], start])
+    travelling = ~on & moving & off_print
+    assert travelling.sum() > 100
+    assert _polyline_distance(grid_traj.p_mm[travelling], travels + [layer_change]).max() \
+        <= cfg.limits.corner_tolerance_mm + 1e-9
     # the extruder switches only at rest, exactly at a segment boundary point
     switch = np.flatnonzero(np.diff(on.astype(int)) != 0)
     assert len(switch) == 2 * 2 * 2  # 2 layers x 2 print segments, each switched on and off

@@ -29,12 +29,22 @@ CASES = {
     "pressure_stuck:axis=2,chamber=0": (12, ("pressure_stuck",), (3, 8, 12)),
     "pressure_open:axis=1,chamber=1": (12, ("pressure_open",), (0, 1, 1)),
     "pressure_out_of_range:axis=2,chamber=0": (12, ("pressure",), (0, 1, 1)),
-    # measured: -1 at every instant (the spool's signature comes before the following error leaves its band)
+    # measured: at every instant the trip comes before the effect (the spool's signature in the chamber
+    # pressures comes before the following error leaves its band): see BEFORE_EFFECT
     "valve_stuck_open:axis=0": (12, ("valve_stuck",), (0, 1, 1)),
     # measured (40), from the first chamber 0.03 bar off its fault-free twin: median 7 / p90 12 / max 26
     # (with the common-mode rule; the per-chamber rule alone: 8 / 14 / 37, where the spools swing across
     # centre as the supply goes and no single chamber falls 0.08 bar short for 15-40 ticks)
     "supply_lost": (40, ("supply_lost",), (9, 15, 32)),
+}
+# faults that may trip before their effect is visible at all (no onset in the run), and the bound on the
+# ticks after the injection then; any other fault whose effect never appears fails: the fault or its onset
+# rule is broken (a missing onset is never counted as a latency)
+BEFORE_EFFECT = {
+    "valve_stuck_open:axis=0": 40,   # measured 9-22 ticks after injection (docs/security.md)
+    # the loop trips on an open valve with no count change before the piston strays 0.1 mm from the frozen
+    # reading: measured at 8 of 40 instants, 2-13 ticks after the injection
+    "encoder_frozen:axis=0": 20,
 }
 
 
@@ -60,10 +70,18 @@ def test_detection_latency_over_the_instant(word, circle):
     missed = [r.at_s for r in out if r.trip is None]
     assert not missed, f"{word}: not detected when injected at {missed} s"
     assert {r.kind for r in out} <= set(kinds), [r.kind for r in out]
-    lat = np.array([r.latency for r in out])
+    early = [r for r in out if r.onset is None]
+    if early:
+        assert word in BEFORE_EFFECT, f"{word}: no effect seen at {[r.at_s for r in early]} s"
+        after = [r.trip for r in early]
+        print(f"\n{word}: {len(early)} of {n} instants tripped before the effect, {min(after)}-{max(after)} "
+              f"ticks after the injection")
+        assert max(after) <= BEFORE_EFFECT[word], after
+    timed = [r for r in out if r.onset is not None]
+    if not timed:
+        return
+    lat = np.array([r.latency for r in timed])
     med, p90, worst = np.median(lat), np.percentile(lat, 90), lat.max()
-    print(f"\n{word}: {n} instants, ticks after onset median {med:.0f} / p90 {p90:.0f} / max {worst} "
-          f"(at {out[int(lat.argmax())].at_s:.3f} s)")
+    print(f"\n{word}: {len(timed)} instants, ticks after onset median {med:.0f} / p90 {p90:.0f} / max {worst} "
+          f"(at {timed[int(lat.argmax())].at_s:.3f} s)")
     assert med <= b_med and p90 <= b_p90 and worst <= b_max, lat.tolist()
-    # the effect never reaches a signal long before the injection shows in it (a sanity check of the onsets)
-    assert all(r.onset >= 0 for r in out)

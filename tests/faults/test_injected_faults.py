@@ -56,6 +56,8 @@ CASES = {
     "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 5),
     "supply_lost": ("supply_lost", "supply_lost", 5),
 }
+# may trip before its effect appears (no onset); the bound is then on the ticks after the injection
+BEFORE_EFFECT = {"valve_stuck_open": 40}  # measured 9-22 (docs/security.md)
 
 
 def _run(pneud, tmp_path, spec, settle_s=0.0, arm_extruding=ARM_EXTRUDING_TICKS):
@@ -73,31 +75,29 @@ def _run(pneud, tmp_path, spec, settle_s=0.0, arm_extruding=ARM_EXTRUDING_TICKS)
     return d, res["job_id"], st, truth
 
 
-def trip_tick_of(tel, tel_first_tick):
-    return tel_first_tick + len(tel.data)
-
-
 def _onset(name, spec, truth, a, tel, tel_first_tick):
-    """Row of the truth ring at which the fault's effect starts (see the module doc)."""
+    """Row of the truth ring at which the fault's effect starts (see the module doc), or None when it never
+    appears before the trip."""
     if name == "encoder_frozen":
         # the reading is wrong by more than a healthy encoder on a sticking seal explains (100 counts)
         ax = 0
         moved = np.abs(truth[a:, TF["y_a"] + ax] - truth[a, TF["y_a"] + ax]) > FROZEN_BAND_MM
-        # a piston that never strays 0.1 mm from the frozen reading before the trip: no effect yet
-        return a + int(np.argmax(moved)) if moved.any() else len(truth)
+        # a piston that never strays 0.1 mm from the frozen reading before the trip: no effect (None)
+        return a + int(np.argmax(moved)) if moved.any() else None
     if name == "pressure_stuck":
         k = 2 * 2 + 0
         off = np.abs(truth[a:, TF["read_a1"] + k] - truth[a:, TF["live_a1"] + k]) > NOISE_BAND_BAR
-        return a + int(np.argmax(off)) if off.any() else len(truth)
+        return a + int(np.argmax(off)) if off.any() else None
     if name == "supply_lost":
         mean = truth[a:, TF["read_a1"]:TF["read_a1"] + 6].mean(axis=1)
-        return a + int(np.argmax(mean < MEAN_BAND_BAR))
+        low = mean < MEAN_BAND_BAR
+        return a + int(np.argmax(low)) if low.any() else None
     if name == "valve_stuck_open":
         # the job telemetry row of truth row r is r - tel_first_tick (one row per tick, no gaps)
         err = np.abs(tel["q_ref_a"] - tel["y_a"])
         rows = np.arange(len(err)) + tel_first_tick
         late = (rows >= a) & (err > TRACKING_BAND_MM)
-        return int(rows[np.argmax(late)]) if late.any() else trip_tick_of(tel, tel_first_tick)
+        return int(rows[np.argmax(late)]) if late.any() else None
     return a  # the reading is wrong from the first faulty sample on
 
 
@@ -121,10 +121,18 @@ def test_fault_mid_print_detected_made_safe_and_named(name, pneud, tmp_path):
     # the file's last sample is the tick before the trip: the same measured pistons, bit for bit
     assert np.array_equal(tel.columns("y_a", "y_b", "y_c")[-1], truth[trip_tick - 1, TF["meas_a"]:TF["meas_c"] + 1])
     onset = _onset(name, spec, truth, a, tel, tel_first_tick)
-    latency = trip_tick - onset
-    print(f"\n{name}: injected at tick {a}, effect onset tick {onset}, trip tick {trip_tick}: "
-          f"{latency} ticks after the onset, {trip_tick - a} after injection")
-    assert latency <= bound, f"{name}: detected {latency} ticks after the effect onset (bound {bound})"
+    if onset is None:
+        # tripped before the effect showed at all: allowed only where the check reads the fault's signature
+        # before its effect (the stuck spool in the chamber pressures), and then bounded from the injection
+        print(f"\n{name}: injected at tick {a}, trip tick {trip_tick} before any effect, {trip_tick - a} ticks "
+              f"after injection")
+        assert name in BEFORE_EFFECT, f"{name}: its effect never appeared, yet it tripped: broken rule or fault"
+        assert trip_tick - a <= BEFORE_EFFECT[name]
+    else:
+        latency = trip_tick - onset
+        print(f"\n{name}: injected at tick {a}, effect onset tick {onset}, trip tick {trip_tick}: "
+              f"{latency} ticks after the onset, {trip_tick - a} after injection")
+        assert latency <= bound, f"{name}: detected {latency} ticks after the effect onset (bound {bound})"
     # outputs safe at the trip: every DAC code at the centre, extruder off, from then on
     after = truth[det_row:]
     assert np.all(after[:, TF["code_a"]:TF["code_c"] + 1] == CENTRE_CODE)

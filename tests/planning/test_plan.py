@@ -61,7 +61,10 @@ def test_best_is_shorter_than_thesis_on_the_complex_sample():
     best = sum(planner.plan(obj, "best").stats["in_layer_length_mm"])
     thesis = sum(planner.plan(obj, "thesis").stats["in_layer_length_mm"])
     lower_bound = (obj.point_count - len(obj.layers)) * obj.cell_mm  # every step at least one cell
-    assert lower_bound <= best < thesis
+    # measured (both optimizers deterministic): best 16,207 mm = 1.044 x the bound, thesis 17,041 = 1.097 x;
+    # a default that lost its polish or its run ordering would land near or above the thesis's
+    assert best <= 1.06 * lower_bound
+    assert best <= 0.97 * thesis
 
 
 def test_full_rectangle_is_one_serpentine_print_run():

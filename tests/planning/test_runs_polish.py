@@ -35,7 +35,13 @@ def test_plan_layer_visits_every_point_once_from_the_start(layer):
     assert res.order[0] == start
     assert sorted(res.order.tolist()) == list(range(len(ij)))
     assert sum(n for _, _, n in res.pieces) == len(ij)
-    assert _length(xy, res.order) >= (len(ij) - 1) * 2.0 - 1e-9
+    # the pieces are the maximal print runs: every step inside a piece is one grid step, every step from
+    # one piece to the next is not (a jump, travelled without extruding)
+    steps = grid.is_step(ij[res.order[:-1]], ij[res.order[1:]])
+    last_of_piece = np.cumsum([n for _, _, n in res.pieces])[:-1] - 1
+    expected = np.ones(len(ij) - 1, dtype=bool)
+    expected[last_of_piece] = False
+    assert np.array_equal(steps, expected)
 
 
 @settings(max_examples=60, deadline=None)
