@@ -76,21 +76,30 @@ def main() -> int:
             "pneuctl sim sample:circle": [sys.executable, "-m", "pneu.cli.main", "sim", "sample:circle",
                                           "--report", str(tmp / "r.json")],
         }
+        warm_cmd = [sys.executable, "-m", "pneu.cli.main", "warm", "--quiet"]
         for name, cmd in commands.items():
             env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / f"cache-{len(rows)}"))
             cold, err = _timed(cmd, env)
             announced = "compiling for this CPU" in err
             warm = statistics.median(_timed(cmd, env)[0] for _ in range(args.repeat))
-            rows.append((name, cold, warm, announced))
+            # what a user meets after `make demo` / the installation: `pneuctl warm` ran, then the command
+            env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / f"cache-w{len(rows)}"))
+            install_s = _timed(warm_cmd, env)[0]
+            first = _timed(cmd, env)[0]
+            rows.append((name, cold, install_s, first, warm, announced))
         env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "cache-pneud"))
         cold = _pneud_ready(env, tmp)
         warm = statistics.median(_pneud_ready(env, tmp) for _ in range(args.repeat))
-        rows.append(("pneud --hal sim to READY", cold, warm, None))
-    print("| command | cold s | warm s (median) | cold / warm | announced |")
-    print("|---|---:|---:|---:|---|")
-    for name, cold, warm, announced in rows:
-        said = "-" if announced is None else ("yes" if announced else "NO")
-        print(f"| {name} | {cold:.1f} | {warm:.2f} | {cold / warm:.1f}x | {said} |")
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp / "cache-wpneud"))
+        install_s = _timed(warm_cmd, env)[0]
+        first = _pneud_ready(env, tmp)
+        rows.append(("pneud --hal sim to READY", cold, install_s, first, warm, None))
+    print("| command | cold s (no warm) | `pneuctl warm` s | first run after it s | warm s (median) | "
+          "first / warm | cold run announced |")
+    print("|---|---:|---:|---:|---:|---:|---|")
+    for name, cold, install_s, first, warm, announced in rows:
+        said = "- (logged)" if announced is None else ("yes" if announced else "NO")
+        print(f"| {name} | {cold:.1f} | {install_s:.1f} | {first:.2f} | {warm:.2f} | {first / warm:.2f}x | {said} |")
     print(f"load average at the end: {os.getloadavg()[0]:.1f} ({os.cpu_count()} CPUs)")
     return 0
 
