@@ -56,13 +56,13 @@ def step_cost(cfg, kin, scheme: str, n: int = 20000):
 
 def tick_cost(cfg, kin, n: int = 5000):
     """The daemon loop's tick (RtLoop.step_virtual) holding on the SimHal: what every headless run costs."""
-    from pneu.rt import shm as S
+    from pneu.rt import shm
     from pneu.rt.headless import bring_up
     from pneu.rt.loop import RtLoop
     from pneu.sim.backend import SimHal
     hal = SimHal(cfg, profile="nominal", seed=0, clock="virtual", start="home")
     bring_up(hal)
-    loop = RtLoop(cfg, kin, S.Shared(256, 1024), hal, Controller(cfg, kin, "best"), virtual=True)
+    loop = RtLoop(cfg, kin, shm.Shared(256, 1024), hal, Controller(cfg, kin, "best"), virtual=True)
     loop.adopt_zero(hal.zero_counts.copy())
     times = np.empty(n)
     for k in range(n):

@@ -27,23 +27,23 @@ REPO = Path(__file__).resolve().parents[1]
 
 def one(seconds: float, spin_us: float) -> dict:
     sys.path.insert(0, str(REPO))
-    from pneu.rt import linux as rt
-    rt.lock_memory()
-    fifo, _ = rt.set_fifo(80)
-    rt.set_affinity((os.cpu_count() or 1) - 1)
+    from pneu.rt import linux
+    linux.lock_memory()
+    fifo, _ = linux.set_fifo(80)
+    linux.set_affinity((os.cpu_count() or 1) - 1)
     n = int(seconds * 1000)
     late = np.empty(n, dtype=np.int64)
     period = 1_000_000
     spin_ns = int(spin_us * 1000)
-    d = rt.monotonic_ns() + period
+    d = linux.monotonic_ns() + period
     for k in range(n):
-        rt.wait_until_ns(d, spin_ns)
-        late[k] = rt.monotonic_ns() - d
+        linux.wait_until_ns(d, spin_ns)
+        late[k] = linux.monotonic_ns() - d
         x = 0
         for j in range(300):
             x += j
         d += period
-        behind = rt.monotonic_ns() - d
+        behind = linux.monotonic_ns() - d
         if behind > 0:  # skip missed deadlines as pneud does
             d += (behind // period + 1) * period
     us = late / 1e3

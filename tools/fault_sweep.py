@@ -30,8 +30,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from pneu.errors import UserError
-from pneu.sim import faults as F
-from pneu.sim import layout as L
+from pneu.sim import faults as sim_faults
+from pneu.sim import layout
 from pneu.sim.backend import SimHal
 
 FROZEN_BAND_MM = 0.1
@@ -57,8 +57,8 @@ class TruthHal(SimHal):
         k = self.k
         if k < len(self.t):
             x = self.x
-            self.t[k] = x[L.X_T]
-            self.y[k] = (x[L.X_Q:L.X_Q + 3] - self.params.scalars[L.SC_ORIGIN]) * 1e3
+            self.t[k] = x[layout.X_T]
+            self.y[k] = (x[layout.X_Q:layout.X_Q + 3] - self.params.scalars[layout.SC_ORIGIN]) * 1e3
             self.pressures_noise_free_bar_into(self.p[k])
             self.p_read[k] = fb.pressures_bar
             self.k = k + 1
@@ -78,7 +78,7 @@ class Instant:
         return None if self.trip is None or self.onset is None else self.trip - self.onset
 
 
-def _onset(spec: F.Fault, hal: TruthHal, tel: dict, a: int, n: int, twin: TruthHal | None) -> int | None:
+def _onset(spec: sim_faults.Fault, hal: TruthHal, tel: dict, a: int, n: int, twin: TruthHal | None) -> int | None:
     """Ticks after the injection (read index ``a``) at which the fault's effect appears, or None when it
     never appears before the run ends (the trip came first: "before its effect", never a latency)."""
     name, par = spec.name, spec.params
@@ -104,12 +104,12 @@ def _onset(spec: F.Fault, hal: TruthHal, tel: dict, a: int, n: int, twin: TruthH
     return int(np.argmax(hit)) if hit.any() else None
 
 
-def run_instant(cfg, kin, job, spec: F.Fault, at_s: float, seed: int = 3, n_reads: int = 1 << 20,
+def run_instant(cfg, kin, job, spec: sim_faults.Fault, at_s: float, seed: int = 3, n_reads: int = 1 << 20,
                 profile: str = "nominal", twin: TruthHal | None = None) -> Instant:
     """One headless print with ``spec`` injected at plant time ``at_s``; ``twin``: the fault-free run
     of the same job, seed and profile (:func:`fault_free`)."""
     from pneu.rt.headless import run_headless
-    f = F.make_fault(spec.name, at_s, **spec.params)
+    f = sim_faults.make_fault(spec.name, at_s, **spec.params)
     hal = TruthHal(cfg, n_reads, seed=seed, clock="virtual", start="home", faults=[f], profile=profile)
     try:
         res = run_headless(job, hal, cfg, kin, record_truth=False)
@@ -137,7 +137,7 @@ def fault_free(cfg, kin, job, seed: int = 3, profile: str = "nominal"):
     return hal, float(res.telemetry["t_s"][ext[0]]), float(res.telemetry["t_s"][ext[-1]])
 
 
-def sweep(cfg, kin, job, spec: F.Fault, n: int = 40, frac=(0.1, 0.9), seed: int = 3,
+def sweep(cfg, kin, job, spec: sim_faults.Fault, n: int = 40, frac=(0.1, 0.9), seed: int = 3,
           profile: str = "nominal") -> list[Instant]:
     """``n`` instants spread evenly over ``frac`` of the extruding span of the job."""
     twin, t0, t1 = fault_free(cfg, kin, job, seed, profile)
@@ -161,7 +161,7 @@ def main(argv=None) -> int:
     kin = DeltaKinematics.from_config(cfg)
     try:
         job = samples.load(args.job, cfg)
-        spec = F.parse_cli(args.fault)
+        spec = sim_faults.parse_cli(args.fault)
     except UserError as exc:  # an unknown fault, parameter or sample: one line, nothing run
         print(f"sweep: error: {exc}", file=sys.stderr)
         return 2

@@ -24,9 +24,9 @@ import numpy as np
 import zmq
 
 from pneu.daemon import auth
-from pneu.daemon import protocol as P
-from pneu.rt import linux as rt
-from pneu.rt import shm as S
+from pneu.daemon import protocol
+from pneu.rt import linux
+from pneu.rt import shm
 from pneu.daemon.endpoints import ipc_path
 from pneu.daemon.jobrun import JobRunner, margins
 from pneu.errors import UserError
@@ -81,12 +81,12 @@ class Daemon:
         self.runtime_dir = Path(runtime_dir)
         self.period_s = cfg.control.period_s
         ring_n = int(round(cfg.daemon.telemetry_ring_s / self.period_s))
-        self.sh = S.Shared(ring_n, int(path_ring_samples))
+        self.sh = shm.Shared(ring_n, int(path_ring_samples))
         self.jobs = JobRunner(self, state_dir)
         self.handlers = self._handlers()
         self.tel_read = 0
         self.tel_drops = 0
-        self.last_row = np.zeros(len(S.TEL_FIELDS))
+        self.last_row = np.zeros(len(shm.TEL_FIELDS))
         self.stream = False
         self.stop = False
         self.proc = None
@@ -108,12 +108,12 @@ class Daemon:
                                       self.scheme))
         self.proc.start()
         if self.cfg.daemon.rt_cpu >= 0 and not self.virtual:
-            ok, msg = rt.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity
+            ok, msg = linux.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity
             log(msg if ok else "WARNING: " + msg)
         # the loop process compiles its kernels before it runs (a cold cache: ~40 s on a 2-core VM, more
         # under load; pneuctl warm at install makes it a cache load); READY is reported only after it
         t_end = time.monotonic() + 600.0
-        while self.sh.ctl[S.CTL_RT_RUNNING] != 1:
+        while self.sh.ctl[shm.CTL_RT_RUNNING] != 1:
             if not self.proc.is_alive():
                 raise UserError(f"the loop process failed to start (hal {self.hal_name!r}); see the log above")
             if time.monotonic() > t_end:
@@ -153,7 +153,7 @@ class Daemon:
                 raise UserError(f"cannot listen on {ep}: {exc}") from None
             if path is not None:
                 os.chmod(path, 0o660)  # owner and group (e.g. "pneu") only
-        rt.sd_notify("READY=1\nSTATUS=listening on " + self.command_ep)
+        linux.sd_notify("READY=1\nSTATUS=listening on " + self.command_ep)
         log(f"listening on {self.command_ep} (telemetry {self.telemetry_ep}), state dir {self.jobs.queue.dir}")
 
     def _check_not_running(self, path: Path) -> None:
@@ -162,7 +162,7 @@ class Daemon:
         probe.setsockopt(zmq.RCVTIMEO, 300)
         probe.connect(f"ipc://{path}")
         try:
-            probe.send(P.request("ping"))
+            probe.send(protocol.request("ping"))
             probe.recv()
             raise UserError(f"another pneud already answers on ipc://{path}")
         except zmq.Again:
@@ -181,7 +181,7 @@ class Daemon:
             if self.prep.is_alive():
                 self.prep.terminate()
         if self.proc is not None:
-            self.sh.ctl[S.CTL_STOP] = 1
+            self.sh.ctl[shm.CTL_STOP] = 1
             self.proc.join(5.0)
             if self.proc.is_alive():
                 self.proc.terminate()
@@ -198,15 +198,15 @@ class Daemon:
             path = ipc_path(ep)
             if path is not None and path.exists():
                 path.unlink()
-        rt.sd_notify("STOPPING=1")
+        linux.sd_notify("STOPPING=1")
 
     # ------------------------------------------------------------------ mailbox
     def send_cmd(self, cmd: Cmd, *args: float, timeout_s: float = 2.0) -> int:
-        seq = S.post_command(self.sh, cmd, *args)
-        return S.wait_command(self.sh, seq, timeout_s, alive=self.proc.is_alive)
+        seq = shm.post_command(self.sh, cmd, *args)
+        return shm.wait_command(self.sh, seq, timeout_s, alive=self.proc.is_alive)
 
     def state(self) -> State:
-        return State(int(self.sh.status[S.S["state"]]))
+        return State(int(self.sh.status[shm.STATUS_SLOT["state"]]))
 
     # ------------------------------------------------------------------ serving
     def serve(self) -> int:
@@ -214,7 +214,7 @@ class Daemon:
         poller.register(self.cmd, zmq.POLLIN)
         next_status = time.monotonic()
         status_dt = 1.0 / self.cfg.daemon.status_rate_hz
-        wd = rt.watchdog_interval_s()
+        wd = linux.watchdog_interval_s()
         next_wd = time.monotonic()
         last_tick = -1
         rc = 0
@@ -256,9 +256,9 @@ class Daemon:
                 rc = 1
                 break
             if wd is not None and now >= next_wd:
-                tick = int(self.sh.status[S.S["tick"]])
+                tick = int(self.sh.status[shm.STATUS_SLOT["tick"]])
                 if tick != last_tick:  # ping systemd only while the loop is really ticking
-                    rt.sd_notify("WATCHDOG=1")
+                    linux.sd_notify("WATCHDOG=1")
                     last_tick = tick
                 next_wd = now + wd
         return rc
@@ -286,28 +286,28 @@ class Daemon:
         if len(frames) < 3 or frames[1] != b"":
             # a DEALER without the empty delimiter, or junk: answer on the same route if we can
             if len(frames) >= 2:
-                self.cmd.send_multipart([frames[0], b"", P.reply_error(None, "bad_envelope",
+                self.cmd.send_multipart([frames[0], b"", protocol.reply_error(None, "bad_envelope",
                                                                      "expected [empty delimiter, request]")])
             self.errors += 1
             return
         ident, body, extra = frames[0], frames[2], frames[3:]
         try:
-            rid, cmd, args = P.parse_request(body)
+            rid, cmd, args = protocol.parse_request(body)
             if not auth.allowed(role, cmd):
-                raise P.RequestError(rid, "forbidden", f"{cmd}: observers may not {cmd}: this needs an operator key "
+                raise protocol.RequestError(rid, "forbidden", f"{cmd}: observers may not {cmd}: this needs an operator key "
                                                        "(docs/security.md)")
             result = self._dispatch(ident, rid, cmd, args, extra)
             if result is None:  # reply deferred (submit)
                 return
-            reply = P.reply_ok(rid, _clean(result))
-        except P.ProtocolError as exc:
+            reply = protocol.reply_ok(rid, _clean(result))
+        except protocol.ProtocolError as exc:
             self.errors += 1
-            reply = P.reply_error(getattr(exc, "rid", None), exc.code, exc.message)
+            reply = protocol.reply_error(getattr(exc, "rid", None), exc.code, exc.message)
         except LoopGone as exc:
-            reply = P.reply_error(None, "internal", str(exc))
+            reply = protocol.reply_error(None, "internal", str(exc))
         except Exception as exc:
             self._internal_error(exc)
-            reply = P.reply_error(None, "internal", f"{type(exc).__name__}: {exc}")
+            reply = protocol.reply_error(None, "internal", f"{type(exc).__name__}: {exc}")
         self.cmd.send_multipart([ident, b"", reply])
 
     def _internal_error(self, exc: Exception) -> None:
@@ -320,7 +320,7 @@ class Daemon:
         res = self.send_cmd(cmd, *args)
         if res != Refusal.OK:
             code, text = REFUSAL_TEXT[Refusal(res)]
-            raise P.ProtocolError(code, f"{cmd.name.lower()}: " + text.format(state=self.state().name))
+            raise protocol.ProtocolError(code, f"{cmd.name.lower()}: " + text.format(state=self.state().name))
         return {"state": self.state().name}
 
     # ------------------------------------------------------------------ command handlers
@@ -347,22 +347,22 @@ class Daemon:
     def _dispatch(self, ident, rid, cmd: str, args: dict, extra: list[bytes]):
         handler = self.handlers.get(cmd)
         if handler is None:
-            raise P.ProtocolError("unknown_command", cmd)
+            raise protocol.ProtocolError("unknown_command", cmd)
         return handler(ident, rid, args, extra)
 
     def _home(self) -> dict:
         if self.jobs.run is not None:
-            raise P.ProtocolError("wrong_state", "home: a job is running")
+            raise protocol.ProtocolError("wrong_state", "home: a job is running")
         return self._motion(Cmd.HOME)
 
     def _move(self, args) -> dict:
         y = np.asarray(args["y_mm"], dtype=float)
         lim = self.cfg.limits
         if (y < lim.soft_min_y_mm).any() or (y > lim.soft_max_y_mm).any():
-            raise P.ProtocolError("bad_args", f"move: y_mm must lie in [{lim.soft_min_y_mm:g}, "
+            raise protocol.ProtocolError("bad_args", f"move: y_mm must lie in [{lim.soft_min_y_mm:g}, "
                                               f"{lim.soft_max_y_mm:g}] mm")
         if not self.kin.reachable(self.kin.forward_pistons(y, check=False)):
-            raise P.ProtocolError("bad_args", "move: the target pose is not reachable")
+            raise protocol.ProtocolError("bad_args", "move: the target pose is not reachable")
         return self._motion(Cmd.MOVE, *y)
 
     def _stream(self, args) -> dict:
@@ -376,7 +376,7 @@ class Daemon:
     # ------------------------------------------------------------------ rings
     def pump_telemetry(self) -> None:
         sh = self.sh
-        head = int(sh.ctl[S.CTL_TEL_HEAD])
+        head = int(sh.ctl[shm.CTL_TEL_HEAD])
         start = self.tel_read
         if head <= start:
             return
@@ -395,13 +395,13 @@ class Daemon:
             return
         self.last_row[:] = rows[-1]
         if self.stream:
-            hdr = json.dumps({"first_seq": int(rows[0, 0]), "n": len(rows), "fields": list(S.TEL_FIELDS)}).encode()
+            hdr = json.dumps({"first_seq": int(rows[0, 0]), "n": len(rows), "fields": list(shm.TEL_FIELDS)}).encode()
             self.pub.send_multipart([b"samples", hdr, rows.astype("<f8").tobytes()])
         self.jobs.account(rows)
 
     def _newest_row(self) -> np.ndarray:
         sh = self.sh
-        head = int(sh.ctl[S.CTL_TEL_HEAD])
+        head = int(sh.ctl[shm.CTL_TEL_HEAD])
         if head == 0:
             return self.last_row
         row = sh.tel[(head - 1) % sh.ring_n].copy()
@@ -417,8 +417,8 @@ class Daemon:
         row = self._newest_row()
         s = sh.status_dict()
         st = State(int(s["state"]))
-        lat = S.percentiles_us(sh.hist_late)
-        comp = S.percentiles_us(sh.hist_compute)
+        lat = shm.percentiles_us(sh.hist_late)
+        comp = shm.percentiles_us(sh.hist_compute)
         warnings = []
         if not self.virtual:
             if s["rt_fifo"] != 1.0 and not self.cfg.daemon.rt_fifo:
@@ -462,11 +462,11 @@ class Daemon:
                      "max_gap_us": round(s["max_gap_us"], 1),
                      "faults": int(s["fault_count"]), "estops": int(s["estop_count"])},
             "rt": {"sched_fifo": s["rt_fifo"] == 1.0, "mlockall": s["rt_mlock"] == 1.0, "warnings": warnings,
-                   "loop_pid": int(sh.ctl[S.CTL_RT_PID]), "api_pid": os.getpid(),
+                   "loop_pid": int(sh.ctl[shm.CTL_RT_PID]), "api_pid": os.getpid(),
                    "spin_us": round(self.cfg.daemon.spin_s * 1e6, 1), "cpu": self.cfg.daemon.rt_cpu},
             "telemetry": {"drops": self.tel_drops, "stream": self.stream},
             "endpoints": {"command": self.command_ep, "telemetry": self.telemetry_ep},
-            "protocol": P.VERSION,
+            "protocol": protocol.VERSION,
         }
 
 

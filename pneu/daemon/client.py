@@ -11,7 +11,7 @@ import json
 
 import zmq
 
-from pneu.daemon import protocol as P
+from pneu.daemon import protocol
 from pneu.errors import UserError
 
 
@@ -44,7 +44,7 @@ class Client:
     def call(self, cmd: str, args: dict | None = None, frames: list[bytes] | None = None,
              timeout_s: float | None = None) -> dict:
         rid = next(self._ids)
-        msg = [P.request(cmd, args, rid)] + list(frames or [])
+        msg = [protocol.request(cmd, args, rid)] + list(frames or [])
         self.sock.send_multipart(msg)
         timeout = self.timeout_ms if timeout_s is None else int(timeout_s * 1000)
         if not self.sock.poll(timeout):

@@ -30,7 +30,7 @@ MAX_WAITING = 16  # jobs validating, preparing or queued at once
 def margins(sh: shm.Shared) -> dict:
     """Each plausibility check's worst statistic / threshold over the current path (>= 1 trips)."""
     s = sh.status
-    return {name: round(float(s[shm.S["margin_" + name]]), 3) for name in MARGIN_NAMES}
+    return {name: round(float(s[shm.STATUS_SLOT["margin_" + name]]), 3) for name in MARGIN_NAMES}
 
 
 class Run:
@@ -172,7 +172,7 @@ class JobRunner:
         if rec is None or rec.id not in self.prepared:
             return
         status = self.daemon.sh.status
-        if status[shm.S["homed"]] != 1.0:
+        if status[shm.STATUS_SLOT["homed"]] != 1.0:
             if rec.message != "waiting for homing":
                 self.queue.update(rec, message="waiting for homing")
             return
@@ -180,7 +180,7 @@ class JobRunner:
         if st is State.SAFE:
             self.daemon.send_cmd(Cmd.ENABLE)
             return
-        if st is not State.READY or status[shm.S["moving"]] == 1.0:
+        if st is not State.READY or status[shm.STATUS_SLOT["moving"]] == 1.0:
             return  # wait until the park (or any internal) move has ended
         try:
             self._start_run(rec)
@@ -205,8 +205,8 @@ class JobRunner:
             else:
                 s = sh.status
                 why = "emergency stop" if st is State.ESTOP else fault_message(
-                    int(s[shm.S["fault_code"]]), int(s[shm.S["fault_axis"]]), s[shm.S["fault_value"]],
-                    s[shm.S["fault_limit"]])
+                    int(s[shm.STATUS_SLOT["fault_code"]]), int(s[shm.STATUS_SLOT["fault_axis"]]), s[shm.STATUS_SLOT["fault_value"]],
+                    s[shm.STATUS_SLOT["fault_limit"]])
                 self.finish("failed", f"{why} {where}")
             return
         want = JobState.PAUSED if st is State.PAUSED else JobState.RUNNING
@@ -216,7 +216,7 @@ class JobRunner:
     def _start_run(self, rec) -> None:
         d = self.daemon
         (traj,) = self.prepared[rec.id]
-        q_now = np.clip(d.sh.status[shm.S["hold_a"]:shm.S["hold_c"] + 1], 0.0, d.cfg.cylinders.stroke_mm)
+        q_now = np.clip(d.sh.status[shm.STATUS_SLOT["hold_a"]:shm.STATUS_SLOT["hold_c"] + 1], 0.0, d.cfg.cylinders.stroke_mm)
         pieces = with_approach(q_now, traj, d.cfg, d.kin)
         self.traj_seq += 1
         tel_path = self.queue.telemetry_file(rec.id)
@@ -285,7 +285,7 @@ class JobRunner:
             return
         if read_index is None:
             on_path = self.daemon.state() in (State.PRINTING, State.PAUSED)
-            read_index = int(self.daemon.sh.status[shm.S["traj_index"]]) if on_path else 0
+            read_index = int(self.daemon.sh.status[shm.STATUS_SLOT["traj_index"]]) if on_path else 0
         run.stream.feed(read_index)
 
     def account(self, rows: np.ndarray) -> None:
@@ -293,7 +293,7 @@ class JobRunner:
         run = self.run
         if run is None:
             return
-        col = shm.T
+        col = shm.TEL_COLUMN
         active = rows[rows[:, col["index"]] >= 0]
         if len(active) == 0:
             return

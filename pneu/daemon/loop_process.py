@@ -13,13 +13,13 @@ import time
 
 import numpy as np
 
-from pneu.rt import kernels as tk
-from pneu.rt import linux as rt
-from pneu.rt import shm as S
+from pneu.rt import kernels
+from pneu.rt import linux
+from pneu.rt import shm
 from pneu.rt.loop import RtLoop, log
 from pneu.rt.states import Fault, State
 
-_ST = S.S
+_ST = shm.STATUS_SLOT
 
 
 def make_controller(cfg, kin, scheme: str = "best"):
@@ -35,7 +35,7 @@ def make_controller(cfg, kin, scheme: str = "best"):
     return FallbackController(cfg, kin), "fallback P loop"
 
 
-def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bool, parent_pid: int,
+def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: bool, parent_pid: int,
             scheme: str = "best") -> None:
     """Entry point of the loop process (forked by the API process before it opens any socket)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the API side decides
@@ -43,13 +43,13 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
 
     def on_term(signum, frame):
         stop["flag"] = True
-        shared.ctl[S.CTL_STOP] = 1
+        shared.ctl[shm.CTL_STOP] = 1
 
     signal.signal(signal.SIGTERM, on_term)
-    rt.set_parent_death_signal(signal.SIGTERM)
+    linux.set_parent_death_signal(signal.SIGTERM)
     if os.getppid() != parent_pid:  # the API process died before prctl took effect
         return
-    shared.ctl[S.CTL_RT_PID] = os.getpid()
+    shared.ctl[shm.CTL_RT_PID] = os.getpid()
     hal = None
     try:
         from pneu.hal import make_backend
@@ -61,9 +61,9 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
         controller, ctrl_name = make_controller(cfg, kin, scheme)
         loop = RtLoop(cfg, kin, shared, hal, controller, virtual)
         if not virtual:
-            ok_m, msg_m = rt.lock_memory()
+            ok_m, msg_m = linux.lock_memory()
             if cfg.daemon.rt_fifo:
-                ok_f, msg_f = rt.set_fifo(cfg.daemon.rt_priority)
+                ok_f, msg_f = linux.set_fifo(cfg.daemon.rt_priority)
             else:
                 ok_f, msg_f = False, "SCHED_FIFO not requested (daemon.rt_fifo false, pneud --best-effort)"
             shared.status[_ST["rt_mlock"]] = 1.0 if ok_m else 0.0
@@ -71,7 +71,7 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
             for ok, msg in ((ok_m, msg_m), (ok_f, msg_f)):
                 log(msg if ok else "WARNING: " + msg)
             if cfg.daemon.rt_cpu >= 0:
-                ok, msg = rt.set_affinity(cfg.daemon.rt_cpu)
+                ok, msg = linux.set_affinity(cfg.daemon.rt_cpu)
                 log(msg if ok else "WARNING: " + msg)
         # warm every code path the tick uses (HAL read/write, controller, checks; lazily compiled or
         # cache-loaded numba code in a simulated plant), then keep the collector out of the loop
@@ -80,7 +80,7 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
         if line is not None:
             log(line + "; the loop starts, and READY is reported, after it")
         centre = np.full(3, cfg.valves.centre_v)
-        tk.warm_up()
+        kernels.warm_up()
         for _ in range(200):
             fb = hal.read()
             controller.reset(fb)
@@ -119,6 +119,6 @@ def rt_main(cfg, shared: S.Shared, hal_name: str, hal_options: dict, virtual: bo
                 hal.close()  # centres the valves and switches the extruder off
             except Exception as exc:
                 log(f"close failed: {exc}")
-        shared.ctl[S.CTL_RT_RUNNING] = 0
+        shared.ctl[shm.CTL_RT_RUNNING] = 0
         if os.getppid() != parent_pid:
             shared.status[_ST["fault_code"]] = Fault.API_DIED

@@ -60,7 +60,7 @@ def worker_main(conn, cfg, api_pid: int) -> None:
     """Entry point of the preparation process (forked by the API process before it opens sockets)."""
     from pneu import job as jobmod
     from pneu.control import trajectory
-    from pneu.rt import linux as rt
+    from pneu.rt import linux
     from pneu.errors import UserError
     from pneu.kinematics import DeltaKinematics
 
@@ -69,7 +69,7 @@ def worker_main(conn, cfg, api_pid: int) -> None:
     # parent-death signal really ends this process (its pipe never reports EOF: the fork inherited the
     # API end of it too)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
-    rt.set_parent_death_signal(signal.SIGTERM)
+    linux.set_parent_death_signal(signal.SIGTERM)
     if os.getppid() != api_pid:
         return
     try:

@@ -62,9 +62,9 @@ def bring_up(hal) -> None:
 
 def _fault_from_status(sh: shm.Shared, t_s: float) -> dict:
     st = sh.status
-    code = int(st[shm.S["fault_code"]])
-    msg = fault_message(code, int(st[shm.S["fault_axis"]]), float(st[shm.S["fault_value"]]),
-                        float(st[shm.S["fault_limit"]]))
+    code = int(st[shm.STATUS_SLOT["fault_code"]])
+    msg = fault_message(code, int(st[shm.STATUS_SLOT["fault_axis"]]), float(st[shm.STATUS_SLOT["fault_value"]]),
+                        float(st[shm.STATUS_SLOT["fault_limit"]]))
     return {"kind": Fault(code).name.lower(), "message": msg, "t_s": float(t_s)}
 
 
@@ -96,7 +96,7 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
         controller = Controller(cfg, kin, scheme, features=features)
         ring_n = max(16, min(int(path_ring_samples), traj.n + 4))
         sh = shm.Shared(TEL_RING_N, ring_n)
-        sh.status[shm.S["fault_axis"]] = -1
+        sh.status[shm.STATUS_SLOT["fault_axis"]] = -1
         loop = RtLoop(cfg, kin, sh, hal, controller, virtual=True)
         if not following_error:
             loop.safety.fe_min_mm = math.inf  # the FERROR allowance; soft limits and sensor checks stay

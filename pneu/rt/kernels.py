@@ -13,14 +13,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from pneu.rt import shm as S
+from pneu.rt import shm
 
-_T = S.S
+_T = shm.STATUS_SLOT
 _ST_T, _ST_STATE, _ST_TICK = _T["t_s"], _T["state"], _T["tick"]
 _ST_INDEX, _ST_RATE, _ST_LAYER, _ST_SEGMENT = _T["traj_index"], _T["rate"], _T["layer"], _T["segment"]
 _ST_HOLD = _T["hold_a"]
 _ST_HSTEP, _ST_MOVING, _ST_MAXC = _T["homing_step"], _T["moving"], _T["max_compute_us"]
-_HIST_LAST = S.HIST_BINS - 1
+_HIST_LAST = shm.HIST_BINS - 1
 
 
 @njit(cache=True, nogil=True)
@@ -83,8 +83,8 @@ def record(tel, head, st, hist_compute, q_ref, qd_ref, y, p, u, t_s, state, extr
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) both kernels before the loop starts, on scratch arrays."""
-    traj = np.zeros((4, len(S.TRAJ_FIELDS)))
+    traj = np.zeros((4, len(shm.TRAJ_FIELDS)))
     v = np.zeros(3)
     sample_path(traj, 0, 1, 0.5, 1.0, 0.0, v, v.copy(), v.copy())
-    record(np.zeros((2, len(S.TEL_FIELDS))), 0, np.zeros(len(S.STATUS_FIELDS)), np.zeros(S.HIST_BINS, np.int64),
+    record(np.zeros((2, len(shm.TEL_FIELDS))), 0, np.zeros(len(shm.STATUS_FIELDS)), np.zeros(shm.HIST_BINS, np.int64),
            v, v, v, np.zeros((3, 2)), v, 0.0, 0.0, 0.0, -1.0, -1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0)

@@ -30,9 +30,9 @@ import time
 
 import numpy as np
 
-from pneu.rt import linux as rt
-from pneu.rt import shm as S
-from pneu.rt import kernels as tk
+from pneu.rt import linux
+from pneu.rt import shm
+from pneu.rt import kernels
 from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
@@ -40,7 +40,7 @@ from pneu.rt.safety import SafetyMonitor
 from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
 
-_ST = S.S
+_ST = shm.STATUS_SLOT
 IDLE_GC_S = 5.0
 START_TOLERANCE_MM = 2.0
 
@@ -50,7 +50,7 @@ def log(msg: str) -> None:
 
 
 class RtLoop:
-    def __init__(self, cfg, kin, shared: S.Shared, hal, controller, virtual: bool):
+    def __init__(self, cfg, kin, shared: shm.Shared, hal, controller, virtual: bool):
         self.cfg = cfg
         self.sh = shared
         self.hal = hal
@@ -144,8 +144,8 @@ class RtLoop:
     def _end_path(self, result: PathResult) -> None:
         self.traj_active = False
         self.aborting = False
-        self.sh.ctl[S.CTL_DONE_RESULT] = result
-        self.sh.ctl[S.CTL_DONE_ID] = self.traj_id
+        self.sh.ctl[shm.CTL_DONE_RESULT] = result
+        self.sh.ctl[shm.CTL_DONE_ID] = self.traj_id
 
     def _ramp_to(self, target: float) -> None:
         """Start a smooth change of the path rate r to ``target`` (smoothstep, C1, duration ~ |dr|)."""
@@ -191,16 +191,16 @@ class RtLoop:
     # ------------------------------------------------------------------ commands
     def _command(self, fb) -> None:
         ctl = self.sh.ctl
-        seq = int(ctl[S.CTL_CMD_SEQ])
+        seq = int(ctl[shm.CTL_CMD_SEQ])
         try:
-            cmd = Cmd(int(ctl[S.CTL_CMD_CODE]))
+            cmd = Cmd(int(ctl[shm.CTL_CMD_CODE]))
         except ValueError:
-            ctl[S.CTL_CMD_RESULT] = Refusal.BAD_ARGS
-            ctl[S.CTL_CMD_ACK] = seq
+            ctl[shm.CTL_CMD_RESULT] = Refusal.BAD_ARGS
+            ctl[shm.CTL_CMD_ACK] = seq
             return
-        ctl[S.CTL_CMD_RESULT] = self._apply(cmd, fb)
+        ctl[shm.CTL_CMD_RESULT] = self._apply(cmd, fb)
         self.sh.status[_ST["state"]] = self.state  # the reply reads the state the command produced
-        ctl[S.CTL_CMD_ACK] = seq
+        ctl[shm.CTL_CMD_ACK] = seq
 
     def _apply(self, cmd: Cmd, fb) -> int:
         st = self.state
@@ -264,7 +264,7 @@ class RtLoop:
             return Refusal.OK
         if cmd is Cmd.START:
             ctl = self.sh.ctl
-            if int(args[0]) != int(ctl[S.CTL_TRAJ_ID]) or ctl[S.CTL_TRAJ_TOTAL] < 2 or ctl[S.CTL_TRAJ_WRITTEN] < 2:
+            if int(args[0]) != int(ctl[shm.CTL_TRAJ_ID]) or ctl[shm.CTL_TRAJ_TOTAL] < 2 or ctl[shm.CTL_TRAJ_WRITTEN] < 2:
                 return Refusal.BAD_ARGS
             first = self.sh.traj[0, 0:3]
             if np.abs(first - self.q_ref).max() > START_TOLERANCE_MM or self.move.active:
@@ -304,8 +304,8 @@ class RtLoop:
     def _path_reference(self, dt_s: float) -> int:
         """Sample the shared path ring at the fractional index; returns a fault code (underrun) or 0."""
         ctl = self.sh.ctl
-        total = int(ctl[S.CTL_TRAJ_TOTAL])
-        written = int(ctl[S.CTL_TRAJ_WRITTEN])
+        total = int(ctl[shm.CTL_TRAJ_TOTAL])
+        written = int(ctl[shm.CTL_TRAJ_WRITTEN])
         self._ramp(dt_s)
         self.index += self.rate * dt_s / self.period_s
         last = total - 1
@@ -316,7 +316,7 @@ class RtLoop:
         if k1 >= written:
             return Fault.UNDERRUN
         traj = self.sh.traj
-        a = tk.sample_path(traj, k, k1, self.index - k, self.rate, self.rate_dot, self.q_ref, self.qd_ref,
+        a = kernels.sample_path(traj, k, k1, self.index - k, self.rate, self.rate_dot, self.q_ref, self.qd_ref,
                              self.qdd_ref)
         r = self.rate
         # tags are not interpolated: layer, segment and extruder come from the sample at or before the index
@@ -349,7 +349,7 @@ class RtLoop:
                 self._trip(Fault.HAL)
             return
         self.read_ns = time.perf_counter_ns() - t0
-        if sh.ctl[S.CTL_CMD_SEQ] != sh.ctl[S.CTL_CMD_ACK]:
+        if sh.ctl[shm.CTL_CMD_SEQ] != sh.ctl[shm.CTL_CMD_ACK]:
             self._command(fb)
         if self.post_home:
             self.post_home = False
@@ -414,7 +414,7 @@ class RtLoop:
             if code == Fault.HOMING:
                 self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)
             elif code == Fault.UNDERRUN:
-                self._trip(code, -1, self.index, float(sh.ctl[S.CTL_TRAJ_WRITTEN]))
+                self._trip(code, -1, self.index, float(sh.ctl[shm.CTL_TRAJ_WRITTEN]))
             else:
                 s = monitor
                 self._trip(code, s.axis, s.value, s.limit)
@@ -437,14 +437,14 @@ class RtLoop:
 
     def _record(self, fb, late_ns: int, compute_us: int) -> None:
         sh = self.sh
-        head = int(sh.ctl[S.CTL_TEL_HEAD])
-        tk.record(sh.tel, head, sh.status, sh.hist_compute, self.q_ref, self.qd_ref, fb.pistons_mm,
+        head = int(sh.ctl[shm.CTL_TEL_HEAD])
+        kernels.record(sh.tel, head, sh.status, sh.hist_compute, self.q_ref, self.qd_ref, fb.pistons_mm,
                     fb.pressures_bar, self.u, self.t_s, float(self.state), 1.0 if self.extrude else 0.0,
                     self.layer, self.segment, self.index if self.traj_active else -1.0, late_ns * 1e-3,
                     float(compute_us), self.read_ns * 1e-3, float(self.tick), self.index, self.rate,
                     float(self.homing.step) if self.state is State.HOMING else -1.0,
                     1.0 if (self.move.active or self.post_home) else 0.0)
-        sh.ctl[S.CTL_TEL_HEAD] = head + 1  # published after the row is in place
+        sh.ctl[shm.CTL_TEL_HEAD] = head + 1  # published after the row is in place
         self.last_compute_us = compute_us
 
     # ------------------------------------------------------------------ timing
@@ -452,7 +452,7 @@ class RtLoop:
         sh = self.sh
         st = sh.status
         us = late_ns // 1000
-        sh.hist_late[us if us < S.HIST_BINS else S.HIST_BINS - 1] += 1
+        sh.hist_late[us if us < shm.HIST_BINS else shm.HIST_BINS - 1] += 1
         if late_ns > st[_ST["max_late_us"]] * 1000:
             st[_ST["max_late_us"]] = late_ns * 1e-3
         if gap_ns > st[_ST["max_gap_us"]] * 1000:
@@ -489,18 +489,18 @@ class RtLoop:
         st[_ST["virtual"]] = 1.0 if self.virtual else 0.0
         st[_ST["override"]] = self.override
         st[_ST["fault_axis"]] = -1
-        sh.ctl[S.CTL_RT_RUNNING] = 1
+        sh.ctl[shm.CTL_RT_RUNNING] = 1
         period_ns = self.period_ns
-        start_ns = rt.monotonic_ns()
+        start_ns = linux.monotonic_ns()
         deadline = start_ns + period_ns
         prev_wake = start_ns
-        while not self.stop and not sh.ctl[S.CTL_STOP]:
+        while not self.stop and not sh.ctl[shm.CTL_STOP]:
             if self.virtual:
                 dt_s = self.period_s
                 self.step_virtual()
             else:
-                rt.wait_until_ns(deadline, self.spin_ns)
-                wake = rt.monotonic_ns()
+                linux.wait_until_ns(deadline, self.spin_ns)
+                wake = linux.monotonic_ns()
                 late_ns = wake - deadline
                 gap_ns = wake - prev_wake
                 dt_s = gap_ns * 1e-9  # the controller integrates over the real elapsed time
@@ -510,7 +510,7 @@ class RtLoop:
                 self._account_lateness(late_ns, gap_ns)
                 self.step(dt_s, late_ns)
                 deadline += period_ns
-                behind = rt.monotonic_ns() - deadline
+                behind = linux.monotonic_ns() - deadline
                 if behind > 0:  # whole periods already missed: skip them (counted), never burst-run
                     skipped = behind // period_ns + 1
                     st[_ST["missed_ticks"]] += skipped

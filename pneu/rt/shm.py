@@ -45,7 +45,7 @@ STATUS_FIELDS = (
     "hold_a", "hold_b", "hold_c", "homing_step", "stroke_a", "stroke_b", "stroke_c",
     "rt_fifo", "rt_mlock", "period_s", "virtual", "estop_count", "fault_count", "elapsed_s", "moving",
 ) + tuple(f"margin_{name}" for name in MARGIN_NAMES)  # the plausibility checks' worst over the current path
-S = {name: i for i, name in enumerate(STATUS_FIELDS)}
+STATUS_SLOT = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 TEL_FIELDS = (
     "seq", "t_s", "state",
@@ -55,7 +55,7 @@ TEL_FIELDS = (
     "u_a", "u_b", "u_c",
     "extrude", "layer", "segment", "index", "late_us", "compute_us", "read_us",
 )
-T = {name: i for i, name in enumerate(TEL_FIELDS)}
+TEL_COLUMN = {name: i for i, name in enumerate(TEL_FIELDS)}
 
 TRAJ_FIELDS = ("q_a", "q_b", "q_c", "qd_a", "qd_b", "qd_c", "qdd_a", "qdd_b", "qdd_c",
                "extrude", "layer", "segment")

@@ -35,9 +35,9 @@ from pneu.hal.base import Hal, HalFault
 from pneu.hal.calibration import Calibration, COUNTER_MODULUS
 from pneu.kinematics import DeltaKinematics, Unreachable
 from pneu.errors import ConfigError
-from pneu.sim import layout as L
-from pneu.sim import faults as F
-from pneu.sim import tick as T
+from pneu.sim import layout
+from pneu.sim import faults as sim_faults
+from pneu.sim import tick
 from pneu.sim.multibody import mass_matrix
 from pneu.sim.params import SimParams
 from pneu.sim.plant import AUX_FRIC, AUX_NORMAL, AUX_STOP, N_AUX, chamber_pressures, constraint_residual_m
@@ -50,13 +50,13 @@ _MAX_CATCHUP_S = 1.0                   # realtime: never integrate more than thi
 _DIVERGED = "sim: plant state is no longer finite (diverged)"
 
 # the per-tick kernels and their mode words, bound at module level (no attribute lookups per tick)
-_write_tick = T.write_tick
-_read_tick = T.read_tick
+_write_tick = tick.write_tick
+_read_tick = tick.read_tick
 _isfinite = math.isfinite
-_W_TICK = T.W_CODES | T.W_ADVANCE | T.W_LATCH
-_W_STALLED = T.W_CODES | T.W_ADVANCE    # the stalled update is converted but never reaches the DAC
-_W_LATCH_NEW = T.W_CODES | T.W_LATCH
-_R_BOTH = T.R_SAMPLE | T.R_CONVERT
+_W_TICK = tick.W_CODES | tick.W_ADVANCE | tick.W_LATCH
+_W_STALLED = tick.W_CODES | tick.W_ADVANCE    # the stalled update is converted but never reaches the DAC
+_W_LATCH_NEW = tick.W_CODES | tick.W_LATCH
+_R_BOTH = tick.R_SAMPLE | tick.R_CONVERT
 
 
 class SimHal(Hal):
@@ -90,95 +90,95 @@ class SimHal(Hal):
         # every named array below is a view into one of them
         delay_ticks = int(round(self.params.line_delay_s / self.period_s))
         delay_rows = delay_ticks + 1 if delay_ticks else 0
-        self._fw = fw = np.zeros(L.FW_N)
-        self._kc = kc = np.zeros(L.KC_N)
-        self._iw = iw = np.zeros(L.IW_N + 3 * delay_rows, dtype=np.int64)
+        self._fw = fw = np.zeros(layout.FW_N)
+        self._kc = kc = np.zeros(layout.KC_N)
+        self._iw = iw = np.zeros(layout.IW_N + 3 * delay_rows, dtype=np.int64)
         # geometry in m; the plant recomputes nothing from the controller side
-        self.ga = kc[L.KC_GA:L.KC_GA + 9].reshape(3, 3)
-        self.gb = kc[L.KC_GB:L.KC_GB + 9].reshape(3, 3)
-        self.gu = kc[L.KC_GU:L.KC_GU + 9].reshape(3, 3)
+        self.ga = kc[layout.KC_GA:layout.KC_GA + 9].reshape(3, 3)
+        self.gb = kc[layout.KC_GB:layout.KC_GB + 9].reshape(3, 3)
+        self.gu = kc[layout.KC_GU:layout.KC_GU + 9].reshape(3, 3)
         self.ga[:] = self.kin.a * 1e-3
         self.gb[:] = self.kin.b * 1e-3
         self.gu[:] = self.kin.d0
         ax, sc = self.params.axis, self.params.scalars
-        self.mass = mass_matrix(ax[L.AX_MS], sc[L.SC_MP], sc[L.SC_MR], self.gu)
-        self.minv = kc[L.KC_MINV:L.KC_MINV + 36].reshape(6, 6)
+        self.mass = mass_matrix(ax[layout.AX_MS], sc[layout.SC_MP], sc[layout.SC_MR], self.gu)
+        self.minv = kc[layout.KC_MINV:layout.KC_MINV + 36].reshape(6, 6)
         self.minv[:] = np.linalg.inv(self.mass)
         self.valve_sign = valve_sign(cfg)
         self.count_sign = int(self.cal.count_sign)
         self._rng = np.random.default_rng([self.seed, 0xE7C0])
         # ---- preallocated per-tick buffers
-        self.x = fw[L.FW_X:L.FW_X + L.NX]
-        self.aux = fw[L.FW_AUX:L.FW_AUX + N_AUX]
-        self._forced_s = fw[L.FW_FORCED:L.FW_FORCED + 3]
+        self.x = fw[layout.FW_X:layout.FW_X + layout.NX]
+        self.aux = fw[layout.FW_AUX:layout.FW_AUX + N_AUX]
+        self._forced_s = fw[layout.FW_FORCED:layout.FW_FORCED + 3]
         self._forced_s[:] = np.nan
-        self._flags = fw[L.FW_FLAGS:L.FW_FLAGS + 2]  # [valve_sign, supply_ok], read by the kernel
+        self._flags = fw[layout.FW_FLAGS:layout.FW_FLAGS + 2]  # [valve_sign, supply_ok], read by the kernel
         self._flags[:] = (0.0, 1.0)
-        self._vin = fw[L.FW_VIN:L.FW_VIN + 3]
+        self._vin = fw[layout.FW_VIN:layout.FW_VIN + 3]
         # the PCI-1720U's output registers: the last code written; in virtual time it starts acting at the
         # next tick boundary (one sample of ZOH delay, see the module doc)
-        self.applied_codes = iw[L.IW_APPLIED:L.IW_APPLIED + 3]
+        self.applied_codes = iw[layout.IW_APPLIED:layout.IW_APPLIED + 3]
         self.applied_codes[:] = self.cal.centre_code
-        self._new_codes = iw[L.IW_NEW:L.IW_NEW + 3]
+        self._new_codes = iw[layout.IW_NEW:layout.IW_NEW + 3]
         self._new_codes[:] = self.applied_codes
         self._v_per_code = float(self.cal.dac_to_volts(1))
-        iw[L.IW_DELAY_ROWS] = delay_rows
-        self._delay = iw[L.IW_DELAY:L.IW_DELAY + 3 * delay_rows].reshape(delay_rows, 3) if delay_rows else None
+        iw[layout.IW_DELAY_ROWS] = delay_rows
+        self._delay = iw[layout.IW_DELAY:layout.IW_DELAY + 3 * delay_rows].reshape(delay_rows, 3) if delay_rows else None
         if self._delay is not None:
             self._delay[:] = self.cal.centre_code
-        self._u_v = fw[L.FW_UV:L.FW_UV + 3]
+        self._u_v = fw[layout.FW_UV:layout.FW_UV + 3]
         self._u_v[:] = self.cal.dac_to_volts(self.applied_codes)
         self.extruder_on = False
-        self.adc_codes = iw[L.IW_ADC:L.IW_ADC + 6].reshape(3, 2)
-        self.counter_raw = iw[L.IW_RAW:L.IW_RAW + 3]
-        self._ext = iw[L.IW_EXT:L.IW_EXT + 3]
+        self.adc_codes = iw[layout.IW_ADC:layout.IW_ADC + 6].reshape(3, 2)
+        self.counter_raw = iw[layout.IW_RAW:layout.IW_RAW + 3]
+        self._ext = iw[layout.IW_EXT:layout.IW_EXT + 3]
         self._noise = np.zeros((_NOISE_BLOCK, 3, 2))
         self._noise_i = _NOISE_BLOCK
         self._bar_per_v = float(self.cal.bar_per_v)
         self._codes_per_v = 4096.0 / self.cal.adc_full_scale_v
         self._t0_wall = 0.0
         # encoders: incremental, so the counter starts anywhere (unknown zero until homing)
-        self.enc_offset = iw[L.IW_ENC:L.IW_ENC + 3]
+        self.enc_offset = iw[layout.IW_ENC:layout.IW_ENC + 3]
         self.enc_offset[:] = self._rng.integers(0, COUNTER_MODULUS, size=3, dtype=np.int64)
-        iw[L.IW_SIGN] = self.count_sign
+        iw[layout.IW_SIGN] = self.count_sign
         self._flags[0] = self.valve_sign
         self._init_state()
         # sensor errors and calibration constants for the kernels (fixed from here on)
-        kc[L.KC_OFFSET:L.KC_OFFSET + 6] = self.params.pressure_offset_bar.ravel()
-        kc[L.KC_GAIN:L.KC_GAIN + 6] = self.params.pressure_gain.ravel()
-        kc[L.KC_H] = self.substep_s
-        kc[L.KC_BAR_PER_V] = self._bar_per_v
-        kc[L.KC_ADC_CODES_PER_V] = self._codes_per_v
+        kc[layout.KC_OFFSET:layout.KC_OFFSET + 6] = self.params.pressure_offset_bar.ravel()
+        kc[layout.KC_GAIN:layout.KC_GAIN + 6] = self.params.pressure_gain.ravel()
+        kc[layout.KC_H] = self.substep_s
+        kc[layout.KC_BAR_PER_V] = self._bar_per_v
+        kc[layout.KC_ADC_CODES_PER_V] = self._codes_per_v
         k = self.cal.kernel_constants()
-        kc[L.KC_ADC_V_PER_CODE] = k["adc_v_per_code"]
-        kc[L.KC_CAL_BAR_PER_V] = k["bar_per_v"]
-        kc[L.KC_MM_PER_COUNT] = k["mm_per_count_signed"]
-        kc[L.KC_VALVE_MIN_V] = k["valve_min_v"]
-        kc[L.KC_VALVE_MAX_V] = k["valve_max_v"]
-        kc[L.KC_DAC_CODES] = k["dac_codes"]
-        kc[L.KC_DAC_FULL_SCALE_V] = k["dac_full_scale_v"]
-        kc[L.KC_DAC_V_PER_CODE] = k["dac_v_per_code"]
+        kc[layout.KC_ADC_V_PER_CODE] = k["adc_v_per_code"]
+        kc[layout.KC_CAL_BAR_PER_V] = k["bar_per_v"]
+        kc[layout.KC_MM_PER_COUNT] = k["mm_per_count_signed"]
+        kc[layout.KC_VALVE_MIN_V] = k["valve_min_v"]
+        kc[layout.KC_VALVE_MAX_V] = k["valve_max_v"]
+        kc[layout.KC_DAC_CODES] = k["dac_codes"]
+        kc[layout.KC_DAC_FULL_SCALE_V] = k["dac_full_scale_v"]
+        kc[layout.KC_DAC_V_PER_CODE] = k["dac_v_per_code"]
         # the Feedback arrays and the homing zero live in the blocks too, so read() converts straight into them
         fb = self.feedback
-        fb.counts = iw[L.IW_COUNTS:L.IW_COUNTS + 3]
-        fb.pistons_mm = fw[L.FW_PIST:L.FW_PIST + 3]
-        fb.pressures_bar = fw[L.FW_PRESS:L.FW_PRESS + 6].reshape(3, 2)
-        self.zero_counts = iw[L.IW_ZERO:L.IW_ZERO + 3]
+        fb.counts = iw[layout.IW_COUNTS:layout.IW_COUNTS + 3]
+        fb.pistons_mm = fw[layout.FW_PIST:layout.FW_PIST + 3]
+        fb.pressures_bar = fw[layout.FW_PRESS:layout.FW_PRESS + 6].reshape(3, 2)
+        self.zero_counts = iw[layout.IW_ZERO:layout.IW_ZERO + 3]
         # the kernels' arguments, bound once
         self._wargs = (fw, kc, ax, self.params.scalars, iw)
         self._rargs = (fw, kc, ax, self.params.scalars, iw, self._noise)
         self._realtime = clock == "realtime"
-        self._platform_m = self.x[L.X_P:L.X_P + 3]
-        self.faults: list[F.Fault] = [F.parse(f) for f in (faults or [])]
+        self._platform_m = self.x[layout.X_P:layout.X_P + 3]
+        self.faults: list[sim_faults.Fault] = [sim_faults.parse(f) for f in (faults or [])]
         self._stall_pending_s = 0.0
 
     @property
     def _substeps_done(self) -> int:
-        return int(self._iw[L.IW_SUBSTEPS])
+        return int(self._iw[layout.IW_SUBSTEPS])
 
     @property
     def _delay_i(self) -> int:
-        return int(self._iw[L.IW_DELAY_I])
+        return int(self._iw[layout.IW_DELAY_I])
 
     # ------------------------------------------------------------------ initial state
     def _init_state(self):
@@ -197,26 +197,26 @@ class SimHal(Hal):
                     continue
             else:  # pragma: no cover - the box above is mostly inside the workspace
                 raise RuntimeError("sim: no assembled random start found")
-        x[L.X_Q:L.X_Q + 3] = self.kin.d_from_piston(y_mm) * 1e-3
-        x[L.X_P:L.X_P + 3] = p_mm * 1e-3
+        x[layout.X_Q:layout.X_Q + 3] = self.kin.d_from_piston(y_mm) * 1e-3
+        x[layout.X_P:layout.X_P + 3] = p_mm * 1e-3
         delta_p = self.static_pressure_difference_pa()
-        r, area = sc[L.SC_R], sc[L.SC_AREA]
-        t_w = sc[L.SC_TWALL]
+        r, area = sc[layout.SC_R], sc[layout.SC_AREA]
+        t_w = sc[layout.SC_TWALL]
         y_m = y_mm * 1e-3
         for i in range(3):
             p_a = START_PRESSURE_PA + 0.5 * delta_p[i]
             p_b = START_PRESSURE_PA - 0.5 * delta_p[i]
-            v_a = ax[L.AX_V0A, i] + area * y_m[i]
-            v_b = ax[L.AX_V0B, i] + area * (sc[L.SC_STROKE] - y_m[i])
-            x[L.X_MA + i] = p_a * v_a / (r * t_w)
-            x[L.X_MB + i] = p_b * v_b / (r * t_w)
-            x[L.X_TA + i] = t_w
-            x[L.X_TB + i] = t_w
-            x[L.X_LAG + 2 * i] = p_a
-            x[L.X_LAG + 2 * i + 1] = p_b
-            x[L.X_S + i] = -ax[L.AX_NULL, i]  # spool resting at the centred command
-        x[L.X_PS] = sc[L.SC_PREG]
-        x[L.X_T] = 0.0
+            v_a = ax[layout.AX_V0A, i] + area * y_m[i]
+            v_b = ax[layout.AX_V0B, i] + area * (sc[layout.SC_STROKE] - y_m[i])
+            x[layout.X_MA + i] = p_a * v_a / (r * t_w)
+            x[layout.X_MB + i] = p_b * v_b / (r * t_w)
+            x[layout.X_TA + i] = t_w
+            x[layout.X_TB + i] = t_w
+            x[layout.X_LAG + 2 * i] = p_a
+            x[layout.X_LAG + 2 * i + 1] = p_b
+            x[layout.X_S + i] = -ax[layout.AX_NULL, i]  # spool resting at the centred command
+        x[layout.X_PS] = sc[layout.SC_PREG]
+        x[layout.X_T] = 0.0
 
     def static_pressure_difference_pa(self, pos=None) -> np.ndarray:
         """p_A - p_B per axis that holds the mechanism still against gravity (no friction), from the rod
@@ -225,17 +225,17 @@ class SimHal(Hal):
         sc, ax = self.params.scalars, self.params.axis
         pos = self.x[0:6] if pos is None else np.asarray(pos, dtype=float)
         s = pos[3:6] + self.gb - self.ga - pos[0:3, None] * self.gu
-        g = sc[L.SC_G]
-        two_lam = np.linalg.solve(s.T, np.array([0.0, 0.0, (sc[L.SC_MP] + 1.5 * sc[L.SC_MR]) * g]))
+        g = sc[layout.SC_G]
+        two_lam = np.linalg.solve(s.T, np.array([0.0, 0.0, (sc[layout.SC_MP] + 1.5 * sc[layout.SC_MR]) * g]))
         su = np.einsum("ij,ij->i", s, self.gu)
-        tau = two_lam * su + (ax[L.AX_MS] + 0.5 * sc[L.SC_MR]) * g * self.gu[:, 2]
-        return tau / sc[L.SC_AREA]
+        tau = two_lam * su + (ax[layout.AX_MS] + 0.5 * sc[layout.SC_MR]) * g * self.gu[:, 2]
+        return tau / sc[layout.SC_AREA]
 
     # ------------------------------------------------------------------ lifecycle hooks
     def _do_open(self):
         self._do_safe()  # first thing, as on the real cards
         self._warm_kernels()
-        self._t0_wall = time.monotonic() - self.x[L.X_T]
+        self._t0_wall = time.monotonic() - self.x[layout.X_T]
         self._sample_registers()
         for i in range(3):
             self._ext[i] = Calibration.signed32(int(self.counter_raw[i]))
@@ -244,7 +244,7 @@ class SimHal(Hal):
 
     def _do_configure(self):
         if self.clock == "realtime":
-            self._t0_wall = time.monotonic() - self.x[L.X_T]
+            self._t0_wall = time.monotonic() - self.x[layout.X_T]
 
     def _do_read(self):
         faults = self.faults
@@ -259,13 +259,13 @@ class SimHal(Hal):
             i = self._draw_noise()
         self._noise_i = i + 1
         if faults:  # sensor faults act on the registers, between latching them and converting them
-            _read_tick(*self._rargs, i, T.R_SAMPLE)
+            _read_tick(*self._rargs, i, tick.R_SAMPLE)
             self._apply_sensor_faults()
-            _read_tick(*self._rargs, i, T.R_CONVERT)
+            _read_tick(*self._rargs, i, tick.R_CONVERT)
         else:
             _read_tick(*self._rargs, i, _R_BOTH)
         fb = self.feedback
-        fb.t_s = self._t0_wall + self.x[L.X_T] if self._realtime else self.x[L.X_T]
+        fb.t_s = self._t0_wall + self.x[layout.X_T] if self._realtime else self.x[layout.X_T]
         fb.seq += 1
         fb.digital_in = 0
         return fb
@@ -301,7 +301,7 @@ class SimHal(Hal):
     def _latch(self, codes, extruder_on):
         """The DAC takes ``codes`` (the chambers see them at once, or after the line delay)."""
         self._new_codes[:] = codes
-        _write_tick(*self._wargs, 0, T.W_LATCH)
+        _write_tick(*self._wargs, 0, tick.W_LATCH)
         self.extruder_on = extruder_on
 
     def _do_safe(self):
@@ -320,14 +320,14 @@ class SimHal(Hal):
     # ------------------------------------------------------------------ plant stepping
     def _step(self, n_sub: int) -> int:
         """n_sub plant sub-steps on the latched voltages; nonzero when the state is no longer finite."""
-        return _write_tick(*self._wargs, n_sub, T.W_ADVANCE)
+        return _write_tick(*self._wargs, n_sub, tick.W_ADVANCE)
 
     def _catch_up(self):
         stall = self._stall_pending_s
         if stall > 0.0:
             self._stall_pending_s = 0.0
             time.sleep(stall)
-        behind = time.monotonic() - self._t0_wall - self.x[L.X_T]
+        behind = time.monotonic() - self._t0_wall - self.x[layout.X_T]
         if behind > _MAX_CATCHUP_S:  # the caller slept: do not burn a long catch-up, skip the plant ahead
             self._t0_wall += behind - _MAX_CATCHUP_S
             behind = _MAX_CATCHUP_S
@@ -347,10 +347,10 @@ class SimHal(Hal):
 
     def now_s(self) -> float:
         """Plant time (s) in virtual mode; the monotonic clock's time in realtime mode."""
-        return self.x[L.X_T] if self.clock == "virtual" else time.monotonic()
+        return self.x[layout.X_T] if self.clock == "virtual" else time.monotonic()
 
     def _ideal_counts(self) -> np.ndarray:
-        y_um = (self.x[L.X_Q:L.X_Q + 3] - self.params.scalars[L.SC_ORIGIN]) * 1e6 * self.params.axis[L.AX_ENC]
+        y_um = (self.x[layout.X_Q:layout.X_Q + 3] - self.params.scalars[layout.SC_ORIGIN]) * 1e6 * self.params.axis[layout.AX_ENC]
         return np.floor(y_um + 0.5).astype(np.int64)
 
     def _draw_noise(self) -> int:
@@ -364,20 +364,20 @@ class SimHal(Hal):
         if i >= _NOISE_BLOCK:
             i = self._draw_noise()
         self._noise_i = i + 1
-        _read_tick(*self._rargs, i, T.R_SAMPLE)
+        _read_tick(*self._rargs, i, tick.R_SAMPLE)
         if self.faults:
             self._apply_sensor_faults()
 
     # ------------------------------------------------------------------ faults
-    def inject(self, name: str, at_s: float | None = None, **params) -> F.Fault:
+    def inject(self, name: str, at_s: float | None = None, **params) -> sim_faults.Fault:
         """Schedule a fault at plant time at_s (default: now). See pneu.sim.faults and docs/hal.md."""
-        t = self.x[L.X_T] if at_s is None else float(at_s)
-        fault = F.make_fault(name, t, **params)
+        t = self.x[layout.X_T] if at_s is None else float(at_s)
+        fault = sim_faults.make_fault(name, t, **params)
         self.faults.append(fault)
         return fault
 
     def _update_faults(self):
-        t = self.x[L.X_T]
+        t = self.x[layout.X_T]
         for f in self.faults:
             if f.active or f.done or t + 1e-12 < f.at_s:
                 continue
@@ -421,7 +421,7 @@ class SimHal(Hal):
 
     def platform_mm(self) -> np.ndarray:
         """True platform centre (mm), a cheap per-tick accessor (allocates one (3,) array)."""
-        return self.x[L.X_P:L.X_P + 3] * 1e3
+        return self.x[layout.X_P:layout.X_P + 3] * 1e3
 
     def platform_mm_into(self, out) -> None:
         """platform_mm() into a float (3,) array (e.g. a row of a preallocated log), without allocating:
@@ -431,7 +431,7 @@ class SimHal(Hal):
     def pressures_noise_free_bar_into(self, out) -> None:
         """What each pressure sensor would read without noise (bar gauge, its gain and offset applied, after
         its lag), (axis, chamber) into a float (3, 2) array: the fault tests' and sweeps' ground truth."""
-        gauge = (self.x[L.X_LAG:L.X_LAG + 6].reshape(3, 2) - self.params.scalars[L.SC_PATM]) * 1e-5
+        gauge = (self.x[layout.X_LAG:layout.X_LAG + 6].reshape(3, 2) - self.params.scalars[layout.SC_PATM]) * 1e-5
         np.multiply(self.params.pressure_gain, gauge, out=out)
         out += self.params.pressure_offset_bar
 
@@ -440,13 +440,13 @@ class SimHal(Hal):
         T = 1/2 v^T M v (exact rod inertia, 3.3), V = sum (m_s + m_r/2) g z_slider + (m_p + 3 m_r/2) g z_p,
         U = sum m cv T over the six chambers (1.4)."""
         sc, ax, x = self.params.scalars, self.params.axis, self.x
-        v = x[L.X_V:L.X_V + 6]
+        v = x[layout.X_V:layout.X_V + 6]
         kinetic = 0.5 * float(v @ self.mass @ v)
-        g = sc[L.SC_G]
-        potential = float(np.sum((ax[L.AX_MS] + 0.5 * sc[L.SC_MR]) * g * x[L.X_Q:L.X_Q + 3] * self.gu[:, 2])
-                          + (sc[L.SC_MP] + 1.5 * sc[L.SC_MR]) * g * x[L.X_P + 2])
-        cv = sc[L.SC_R] / (sc[L.SC_KAPPA] - 1.0)
-        internal = float(cv * (x[L.X_MA:L.X_MA + 3] @ x[L.X_TA:L.X_TA + 3] + x[L.X_MB:L.X_MB + 3] @ x[L.X_TB:L.X_TB + 3]))
+        g = sc[layout.SC_G]
+        potential = float(np.sum((ax[layout.AX_MS] + 0.5 * sc[layout.SC_MR]) * g * x[layout.X_Q:layout.X_Q + 3] * self.gu[:, 2])
+                          + (sc[layout.SC_MP] + 1.5 * sc[layout.SC_MR]) * g * x[layout.X_P + 2])
+        cv = sc[layout.SC_R] / (sc[layout.SC_KAPPA] - 1.0)
+        internal = float(cv * (x[layout.X_MA:layout.X_MA + 3] @ x[layout.X_TA:layout.X_TA + 3] + x[layout.X_MB:layout.X_MB + 3] @ x[layout.X_TB:layout.X_TB + 3]))
         return {"kinetic": kinetic, "potential": potential, "internal": internal,
                 "total": kinetic + potential + internal}
 
@@ -455,23 +455,23 @@ class SimHal(Hal):
         x = self.x
         p_pa = np.zeros((3, 2))
         chamber_pressures(x, self.params.axis, self.params.scalars, p_pa)
-        origin = self.params.scalars[L.SC_ORIGIN]
+        origin = self.params.scalars[layout.SC_ORIGIN]
         return {
-            "t_s": float(x[L.X_T]),
-            "pistons_mm": (x[L.X_Q:L.X_Q + 3] - origin) * 1e3,
-            "piston_speed_mm_s": x[L.X_V:L.X_V + 3] * 1e3,
-            "platform_mm": x[L.X_P:L.X_P + 3] * 1e3,
-            "platform_speed_mm_s": x[L.X_V + 3:L.X_V + 6] * 1e3,
+            "t_s": float(x[layout.X_T]),
+            "pistons_mm": (x[layout.X_Q:layout.X_Q + 3] - origin) * 1e3,
+            "piston_speed_mm_s": x[layout.X_V:layout.X_V + 3] * 1e3,
+            "platform_mm": x[layout.X_P:layout.X_P + 3] * 1e3,
+            "platform_speed_mm_s": x[layout.X_V + 3:layout.X_V + 6] * 1e3,
             "chamber_pa": p_pa,
-            "chamber_temperature_k": np.stack([x[L.X_TA:L.X_TA + 3], x[L.X_TB:L.X_TB + 3]], axis=1),
-            "chamber_mass_kg": np.stack([x[L.X_MA:L.X_MA + 3], x[L.X_MB:L.X_MB + 3]], axis=1),
-            "spool": x[L.X_S:L.X_S + 3].copy(),
-            "supply_pa": float(x[L.X_PS]),
+            "chamber_temperature_k": np.stack([x[layout.X_TA:layout.X_TA + 3], x[layout.X_TB:layout.X_TB + 3]], axis=1),
+            "chamber_mass_kg": np.stack([x[layout.X_MA:layout.X_MA + 3], x[layout.X_MB:layout.X_MB + 3]], axis=1),
+            "spool": x[layout.X_S:layout.X_S + 3].copy(),
+            "supply_pa": float(x[layout.X_PS]),
             "valve_codes": self.applied_codes.copy(),
             "extruder_on": bool(self.extruder_on),
             "friction_n": self.aux[AUX_FRIC:AUX_FRIC + 3].copy(),
             "normal_load_n": self.aux[AUX_NORMAL:AUX_NORMAL + 3].copy(),
             "end_stop_n": self.aux[AUX_STOP:AUX_STOP + 3].copy(),
             "constraint_residual_m": float(constraint_residual_m(x, self.ga, self.gb, self.gu,
-                                                                 self.params.scalars[L.SC_ROD])),
+                                                                 self.params.scalars[layout.SC_ROD])),
         }

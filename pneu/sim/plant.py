@@ -20,7 +20,7 @@ import math
 from numba import njit
 
 from pneu.sim import _jitcache
-from pneu.sim import layout as L
+from pneu.sim import layout
 
 _jitcache.refresh()  # before any kernel below loads its cached machine code
 from pneu.sim.chamber import temperature_rate, volume, wall_area
@@ -45,49 +45,49 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
     flags: [valve_sign (+1: u > 5 V fills chamber A; applied in advance), supply_ok (1, or 0 after a
     supply loss)]."""
     supply_ok = flags[1]
-    area = sc[L.SC_AREA]
-    stroke = sc[L.SC_STROKE]
-    origin = sc[L.SC_ORIGIN]
-    r_gas = sc[L.SC_R]
-    kappa = sc[L.SC_KAPPA]
+    area = sc[layout.SC_AREA]
+    stroke = sc[layout.SC_STROKE]
+    origin = sc[layout.SC_ORIGIN]
+    r_gas = sc[layout.SC_R]
+    kappa = sc[layout.SC_KAPPA]
     cv = r_gas / (kappa - 1.0)
     cp = kappa * cv
-    t_sup = sc[L.SC_TSUP]
-    p_atm = sc[L.SC_PATM]
-    r_lam = sc[L.SC_RLAM]
-    p_sup = x[L.X_PS]
+    t_sup = sc[layout.SC_TSUP]
+    p_atm = sc[layout.SC_PATM]
+    r_lam = sc[layout.SC_RLAM]
+    p_sup = x[layout.X_PS]
     f_sup = temperature_factor(t_sup)  # supply and ambient air both at T_sup
-    g = sc[L.SC_G]
-    m_p = sc[L.SC_MP]
-    m_r = sc[L.SC_MR]
-    fric_on = sc[L.SC_FRICTION]
+    g = sc[layout.SC_G]
+    m_p = sc[layout.SC_MP]
+    m_r = sc[layout.SC_MR]
+    fric_on = sc[layout.SC_FRICTION]
     supply_draw = 0.0
     for i in range(3):
-        y = x[L.X_Q + i] - origin
-        v = x[L.X_V + i]
+        y = x[layout.X_Q + i] - origin
+        v = x[layout.X_V + i]
         # --- valve spool (1.3): s_cmd = (u - 5)/5 - s_off, or held where a fault forces it
-        spool = x[L.X_S + i]
-        sd = x[L.X_SD + i]
+        spool = x[layout.X_S + i]
+        sd = x[layout.X_SD + i]
         if math.isnan(forced_s[i]):
-            s_cmd = x[L.X_HYS + i] - ax[L.AX_NULL, i]
+            s_cmd = x[layout.X_HYS + i] - ax[layout.AX_NULL, i]
         else:
             s_cmd = forced_s[i]
-        dx[L.X_S + i] = sd
-        dx[L.X_HYS + i] = 0.0  # updated once per call from the held command (advance)
-        dx[L.X_SD + i] = spool_accel(spool, sd, s_cmd, ax[L.AX_WN, i], ax[L.AX_ZETA, i])
-        db = ax[L.AX_DB, i]
+        dx[layout.X_S + i] = sd
+        dx[layout.X_HYS + i] = 0.0  # updated once per call from the held command (advance)
+        dx[layout.X_SD + i] = spool_accel(spool, sd, s_cmd, ax[layout.AX_WN, i], ax[layout.AX_ZETA, i])
+        db = ax[layout.AX_DB, i]
         a_pa = opening(spool, db)   # P->A and B->R open for s > d
         a_pb = opening(-spool, db)  # P->B and A->R open for s < -d
-        cmax = ax[L.AX_CMAX, i]
-        leak = ax[L.AX_LEAK, i]
-        b = ax[L.AX_B, i]
+        cmax = ax[layout.AX_CMAX, i]
+        leak = ax[layout.AX_LEAK, i]
+        b = ax[layout.AX_B, i]
         # --- chambers (1.4)
-        v_a = volume(ax[L.AX_V0A, i], area, y)
-        v_b = volume(ax[L.AX_V0B, i], area, stroke - y)
-        m_a = x[L.X_MA + i]
-        m_b = x[L.X_MB + i]
-        t_a = x[L.X_TA + i]
-        t_b = x[L.X_TB + i]
+        v_a = volume(ax[layout.AX_V0A, i], area, y)
+        v_b = volume(ax[layout.AX_V0B, i], area, stroke - y)
+        m_a = x[layout.X_MA + i]
+        m_b = x[layout.X_MB + i]
+        t_a = x[layout.X_TA + i]
+        t_b = x[layout.X_TB + i]
         p_a = m_a * r_gas * t_a / v_a
         p_b = m_b * r_gas * t_b / v_b
         f_a = temperature_factor(t_a)
@@ -96,7 +96,7 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
         m_ar, tu_ar = edge_flow(cmax * (a_pb + leak), b, r_lam, p_a, t_a, f_a, p_atm, t_sup, f_sup)
         m_pb, tu_pb = edge_flow(cmax * (a_pb + leak), b, r_lam, p_sup, t_sup, f_sup, p_b, t_b, f_b)
         m_br, tu_br = edge_flow(cmax * (a_pa + leak), b, r_lam, p_b, t_b, f_b, p_atm, t_sup, f_sup)
-        m_ab, tu_ab = edge_flow(ax[L.AX_CAB, i], b, r_lam, p_a, t_a, f_a, p_b, t_b, f_b)
+        m_ab, tu_ab = edge_flow(ax[layout.AX_CAB, i], b, r_lam, p_a, t_a, f_a, p_b, t_b, f_b)
         supply_draw += m_pa + m_pb
         dm_a = m_pa - m_ar - m_ab
         dm_b = m_pb - m_br + m_ab
@@ -104,53 +104,53 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
         h_b = cp * (tu_pb * m_pb - tu_br * m_br + tu_ab * m_ab)
         vdot_a = area * v
         vdot_b = -area * v
-        hw = sc[L.SC_HWALL]
-        tw = sc[L.SC_TWALL]
-        dx[L.X_MA + i] = dm_a
-        dx[L.X_MB + i] = dm_b
-        dx[L.X_TA + i] = temperature_rate(m_a, t_a, v_a, vdot_a, dm_a, h_a, hw,
-                                          wall_area(area, sc[L.SC_BORE], v_a), tw, p_a, cv)
-        dx[L.X_TB + i] = temperature_rate(m_b, t_b, v_b, vdot_b, dm_b, h_b, hw,
-                                          wall_area(area, sc[L.SC_BORE], v_b), tw, p_b, cv)
+        hw = sc[layout.SC_HWALL]
+        tw = sc[layout.SC_TWALL]
+        dx[layout.X_MA + i] = dm_a
+        dx[layout.X_MB + i] = dm_b
+        dx[layout.X_TA + i] = temperature_rate(m_a, t_a, v_a, vdot_a, dm_a, h_a, hw,
+                                          wall_area(area, sc[layout.SC_BORE], v_a), tw, p_a, cv)
+        dx[layout.X_TB + i] = temperature_rate(m_b, t_b, v_b, vdot_b, dm_b, h_b, hw,
+                                          wall_area(area, sc[layout.SC_BORE], v_b), tw, p_b, cv)
         # --- sensor lag (5): first order toward the true absolute pressure
-        tau = sc[L.SC_TAUP]
-        dx[L.X_LAG + 2 * i] = (p_a - x[L.X_LAG + 2 * i]) / tau
-        dx[L.X_LAG + 2 * i + 1] = (p_b - x[L.X_LAG + 2 * i + 1]) / tau
+        tau = sc[layout.SC_TAUP]
+        dx[layout.X_LAG + 2 * i] = (p_a - x[layout.X_LAG + 2 * i]) / tau
+        dx[layout.X_LAG + 2 * i + 1] = (p_b - x[layout.X_LAG + 2 * i + 1]) / tau
         # --- friction (2): LuGre with pressure-dependent levels + mu |N| (normal load from the last eval)
         f_fric = 0.0
         if fric_on > 0.0:
-            fc, fs = levels(ax[L.AX_FC0, i], ax[L.AX_FCP, i], ax[L.AX_KBRK, i], ax[L.AX_RIP, i],
-                            ax[L.AX_RIPPH, i], sc[L.SC_RIPWL], y, p_a, p_b, p_atm, ax[L.AX_MU, i],
+            fc, fs = levels(ax[layout.AX_FC0, i], ax[layout.AX_FCP, i], ax[layout.AX_KBRK, i], ax[layout.AX_RIP, i],
+                            ax[layout.AX_RIPPH, i], sc[layout.SC_RIPWL], y, p_a, p_b, p_atm, ax[layout.AX_MU, i],
                             aux[AUX_NORMAL + i])
             aux[AUX_FC + i] = fc
             aux[AUX_FS + i] = fs
-            f_fric, _ = force(v, x[L.X_Z + i], fc, fs, ax[L.AX_VS, i], ax[L.AX_SIG0, i], ax[L.AX_SIG1, i],
-                              ax[L.AX_SIG2, i])
-        dx[L.X_Z + i] = 0.0  # advanced exactly after the RK step
+            f_fric, _ = force(v, x[layout.X_Z + i], fc, fs, ax[layout.AX_VS, i], ax[layout.AX_SIG0, i], ax[layout.AX_SIG1, i],
+                              ax[layout.AX_SIG2, i])
+        dx[layout.X_Z + i] = 0.0  # advanced exactly after the RK step
         # --- end stops at y = 0 and y = L: spring-damper that only pushes
         f_stop = 0.0
         if y < 0.0:
-            f_stop = -sc[L.SC_KSTOP] * y - sc[L.SC_CSTOP] * v
+            f_stop = -sc[layout.SC_KSTOP] * y - sc[layout.SC_CSTOP] * v
             if f_stop < 0.0:
                 f_stop = 0.0
         elif y > stroke:
-            f_stop = -sc[L.SC_KSTOP] * (y - stroke) - sc[L.SC_CSTOP] * v
+            f_stop = -sc[layout.SC_KSTOP] * (y - stroke) - sc[layout.SC_CSTOP] * v
             if f_stop > 0.0:
                 f_stop = 0.0
         aux[AUX_FRIC + i] = f_fric
         aux[AUX_STOP + i] = f_stop
         # generalised force on q_i: pneumatic A (p_A - p_B) (1.4) - friction + stop - gravity gradient (3.3)
-        gen[i] = area * (p_a - p_b) - f_fric + f_stop - (ax[L.AX_MS, i] + 0.5 * m_r) * g * gu[i, 2]
+        gen[i] = area * (p_a - p_b) - f_fric + f_stop - (ax[layout.AX_MS, i] + 0.5 * m_r) * g * gu[i, 2]
     gen[3] = 0.0
     gen[4] = 0.0
     gen[5] = -(m_p + 1.5 * m_r) * g
     # --- supply node (5): isothermal line volume fed by the regulator through the shared line
-    p_reg = sc[L.SC_PREG] if supply_ok > 0.0 else p_atm
-    m_reg, _ = edge_flow(sc[L.SC_CREG], sc[L.SC_BREG], r_lam, p_reg, t_sup, f_sup, p_sup, t_sup, f_sup)
-    dx[L.X_PS] = r_gas * t_sup / sc[L.SC_VLINE] * (m_reg - supply_draw)
+    p_reg = sc[layout.SC_PREG] if supply_ok > 0.0 else p_atm
+    m_reg, _ = edge_flow(sc[layout.SC_CREG], sc[layout.SC_BREG], r_lam, p_reg, t_sup, f_sup, p_sup, t_sup, f_sup)
+    dx[layout.X_PS] = r_gas * t_sup / sc[layout.SC_VLINE] * (m_reg - supply_draw)
     aux[AUX_SUPPLY_MDOT] = m_reg
     # --- multibody (3.3)
-    accelerations(x, gen, minv, ga, gb, gu, sc[L.SC_ROD], sc[L.SC_BAUM], acc, lam, s, phi_y, w, a3, vec)
+    accelerations(x, gen, minv, ga, gb, gu, sc[layout.SC_ROD], sc[layout.SC_BAUM], acc, lam, s, phi_y, w, a3, vec)
     for r in range(6):
         dx[r] = x[6 + r]
         dx[6 + r] = acc[r]
@@ -163,13 +163,13 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
         sz = x[5] + gb[i, 2] - ga[i, 2] - x[i] * gu[i, 2]
         fx = -2.0 * lam[i] * sx
         fy = -2.0 * lam[i] * sy
-        fz = -2.0 * lam[i] * sz - ax[L.AX_MS, i] * g
+        fz = -2.0 * lam[i] * sz - ax[layout.AX_MS, i] * g
         su = fx * gu[i, 0] + fy * gu[i, 1] + fz * gu[i, 2]
         nx = fx - su * gu[i, 0]
         ny = fy - su * gu[i, 1]
         nz = fz - su * gu[i, 2]
         aux[AUX_NORMAL + i] = math.sqrt(nx * nx + ny * ny + nz * nz)
-    dx[L.X_T] = 1.0
+    dx[layout.X_T] = 1.0
 
 
 @njit(cache=True, error_model="numpy")
@@ -182,50 +182,50 @@ def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
         # hysteresis (PLANT.md 5): the effective command follows the DAC's only beyond a backlash band;
         # the MPYE centre is 5 V with 5 V of half range (thesis Table 2.1)
         cmd = flags_sign * (u_v[i] - 5.0) / 5.0
-        width = ax[L.AX_HYST, i]
-        if cmd > x[L.X_HYS + i] + width:
-            x[L.X_HYS + i] = cmd - width
-        elif cmd < x[L.X_HYS + i] - width:
-            x[L.X_HYS + i] = cmd + width
+        width = ax[layout.AX_HYST, i]
+        if cmd > x[layout.X_HYS + i] + width:
+            x[layout.X_HYS + i] = cmd - width
+        elif cmd < x[layout.X_HYS + i] - width:
+            x[layout.X_HYS + i] = cmd + width
     for _ in range(n_sub):
         derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam,
                     s, phi_y, w, a3, vec, k1, aux)
-        for j in range(L.NX):
+        for j in range(layout.NX):
             xt[j] = x[j] + h * k1[j]
         derivatives(xt, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam,
                     s, phi_y, w, a3, vec, k2, aux)
-        for j in range(L.NX):
+        for j in range(layout.NX):
             x[j] += 0.5 * h * (k1[j] + k2[j])
         for i in range(3):
             # spool travel is mechanically limited to |s| <= 1
-            if x[L.X_S + i] > 1.0:
-                x[L.X_S + i] = 1.0
-                if x[L.X_SD + i] > 0.0:
-                    x[L.X_SD + i] = 0.0
-            elif x[L.X_S + i] < -1.0:
-                x[L.X_S + i] = -1.0
-                if x[L.X_SD + i] < 0.0:
-                    x[L.X_SD + i] = 0.0
-            if sc[L.SC_FRICTION] > 0.0:
+            if x[layout.X_S + i] > 1.0:
+                x[layout.X_S + i] = 1.0
+                if x[layout.X_SD + i] > 0.0:
+                    x[layout.X_SD + i] = 0.0
+            elif x[layout.X_S + i] < -1.0:
+                x[layout.X_S + i] = -1.0
+                if x[layout.X_SD + i] < 0.0:
+                    x[layout.X_SD + i] = 0.0
+            if sc[layout.SC_FRICTION] > 0.0:
                 # levels from the last (end-of-step) evaluation: they vary slowly next to z
                 fc = aux[AUX_FC + i]
                 fs = aux[AUX_FS + i]
-                x[L.X_Z + i] = advance_bristle(x[L.X_Z + i], x[L.X_V + i], fc, fs, ax[L.AX_VS, i],
-                                               ax[L.AX_SIG0, i], h)
+                x[layout.X_Z + i] = advance_bristle(x[layout.X_Z + i], x[layout.X_V + i], fc, fs, ax[layout.AX_VS, i],
+                                               ax[layout.AX_SIG0, i], h)
     # Baumgarte keeps the drift within a tick at ~1e-12 m; one Newton projection per call then puts the
     # sampled state back on the manifold to round-off (PLANT.md 3.3 acceptance: |phi| <= 1e-9 m)
-    project(x, minv, ga, gb, gu, sc[L.SC_ROD], 1, s, phi_y, w, a3, vec)
+    project(x, minv, ga, gb, gu, sc[layout.SC_ROD], 1, s, phi_y, w, a3, vec)
 
 
 @njit(cache=True)
 def chamber_pressures(x, ax, sc, out):
     """True absolute chamber pressures (Pa) into out (3, 2)."""
-    area = sc[L.SC_AREA]
+    area = sc[layout.SC_AREA]
     for i in range(3):
-        y = x[L.X_Q + i] - sc[L.SC_ORIGIN]
-        out[i, 0] = x[L.X_MA + i] * sc[L.SC_R] * x[L.X_TA + i] / volume(ax[L.AX_V0A, i], area, y)
-        out[i, 1] = x[L.X_MB + i] * sc[L.SC_R] * x[L.X_TB + i] / volume(ax[L.AX_V0B, i], area,
-                                                                         sc[L.SC_STROKE] - y)
+        y = x[layout.X_Q + i] - sc[layout.SC_ORIGIN]
+        out[i, 0] = x[layout.X_MA + i] * sc[layout.SC_R] * x[layout.X_TA + i] / volume(ax[layout.AX_V0A, i], area, y)
+        out[i, 1] = x[layout.X_MB + i] * sc[layout.SC_R] * x[layout.X_TB + i] / volume(ax[layout.AX_V0B, i], area,
+                                                                         sc[layout.SC_STROKE] - y)
 
 
 @njit(cache=True)

@@ -13,7 +13,7 @@ import numpy as np
 from numba import njit
 
 from pneu.sim import _jitcache
-from pneu.sim import layout as L
+from pneu.sim import layout
 
 _jitcache.refresh()
 
@@ -26,10 +26,10 @@ def sample_sensors(x, ax, sc, enc_offset, count_sign, noise_bar, offset_bar, gai
     The ADC rule (floor of volts * 4096/10, clipped to 0..4095) is Calibration.volts_to_adc's; a test
     checks the two agree. noise_bar: (3, 2) standard-normal draws already scaled to bar.
     """
-    p_atm = sc[L.SC_PATM]
+    p_atm = sc[layout.SC_PATM]
     for i in range(3):
         for j in range(2):
-            gauge_bar = x[L.X_LAG + 2 * i + j] * 1e-5 - p_atm * 1e-5
+            gauge_bar = x[layout.X_LAG + 2 * i + j] * 1e-5 - p_atm * 1e-5
             volts = (gain[i, j] * gauge_bar + offset_bar[i, j] + noise_bar[i, j]) / bar_per_v
             code = math.floor(volts * adc_codes_per_v)
             if code < 0.0:
@@ -37,6 +37,6 @@ def sample_sensors(x, ax, sc, enc_offset, count_sign, noise_bar, offset_bar, gai
             elif code > 4095.0:
                 code = 4095.0
             adc_codes[i, j] = np.int64(code)
-        y_um = (x[L.X_Q + i] - sc[L.SC_ORIGIN]) * 1e6 * ax[L.AX_ENC, i]
+        y_um = (x[layout.X_Q + i] - sc[layout.SC_ORIGIN]) * 1e6 * ax[layout.AX_ENC, i]
         counts = enc_offset[i] + count_sign * np.int64(math.floor(y_um + 0.5))
         counter_raw[i] = counts & np.int64(0xFFFFFFFF)

@@ -28,13 +28,13 @@ import numpy as np
 from numba import njit
 
 from pneu.sim import _jitcache
-from pneu.sim import layout as L
+from pneu.sim import layout
 
 _jitcache.refresh()
 from pneu.sim.plant import N_AUX, advance
 from pneu.sim.sensors import sample_sensors
 
-assert N_AUX == L.N_AUX_SLOTS
+assert N_AUX == layout.N_AUX_SLOTS
 
 # write_tick mode bits
 W_CODES = 1     # convert fw[FW_VIN] into DAC codes iw[IW_NEW]
@@ -73,23 +73,23 @@ def unwrap(previous, raw):
 @njit(cache=True, error_model="numpy")
 def latch(fw, kc, iw):
     """The DAC takes iw[IW_NEW]; the chambers see it at once, or delay-rows writes later."""
-    rows = iw[L.IW_DELAY_ROWS]
-    v_per_code = kc[L.KC_DAC_V_PER_CODE]
+    rows = iw[layout.IW_DELAY_ROWS]
+    v_per_code = kc[layout.KC_DAC_V_PER_CODE]
     if rows > 0:
-        di = iw[L.IW_DELAY_I]
+        di = iw[layout.IW_DELAY_I]
         for i in range(3):
-            code = iw[L.IW_NEW + i]
-            iw[L.IW_APPLIED + i] = code
-            iw[L.IW_DELAY + 3 * di + i] = code
+            code = iw[layout.IW_NEW + i]
+            iw[layout.IW_APPLIED + i] = code
+            iw[layout.IW_DELAY + 3 * di + i] = code
         di = (di + 1) % rows
-        iw[L.IW_DELAY_I] = di
+        iw[layout.IW_DELAY_I] = di
         for i in range(3):
-            fw[L.FW_UV + i] = iw[L.IW_DELAY + 3 * di + i] * v_per_code
+            fw[layout.FW_UV + i] = iw[layout.IW_DELAY + 3 * di + i] * v_per_code
     else:
         for i in range(3):
-            code = iw[L.IW_NEW + i]
-            iw[L.IW_APPLIED + i] = code
-            fw[L.FW_UV + i] = code * v_per_code
+            code = iw[layout.IW_NEW + i]
+            iw[layout.IW_APPLIED + i] = code
+            fw[layout.FW_UV + i] = code * v_per_code
 
 
 @njit(cache=True, error_model="numpy")
@@ -97,28 +97,28 @@ def write_tick(fw, kc, ax, sc, iw, n_sub, mode):
     """One write(): codes from fw[FW_VIN], n_sub plant sub-steps on the previously latched voltages, latch.
     Returns 0, or 1 when the plant state is no longer finite after the sub-steps."""
     if mode & W_CODES:
-        lo = kc[L.KC_VALVE_MIN_V]
-        hi = kc[L.KC_VALVE_MAX_V]
-        dac_codes = kc[L.KC_DAC_CODES]
-        full_scale = kc[L.KC_DAC_FULL_SCALE_V]
+        lo = kc[layout.KC_VALVE_MIN_V]
+        hi = kc[layout.KC_VALVE_MAX_V]
+        dac_codes = kc[layout.KC_DAC_CODES]
+        full_scale = kc[layout.KC_DAC_FULL_SCALE_V]
         for i in range(3):
-            iw[L.IW_NEW + i] = volts_to_code(fw[L.FW_VIN + i], lo, hi, dac_codes, full_scale)
+            iw[layout.IW_NEW + i] = volts_to_code(fw[layout.FW_VIN + i], lo, hi, dac_codes, full_scale)
     status = 0
     if mode & W_ADVANCE:
-        x = fw[L.FW_X:L.FW_X + L.NX]
-        advance(x, fw[L.FW_UV:L.FW_UV + 3], fw[L.FW_FORCED:L.FW_FORCED + 3], fw[L.FW_FLAGS:L.FW_FLAGS + 2],
-                kc[L.KC_GA:L.KC_GA + 9].reshape((3, 3)), kc[L.KC_GB:L.KC_GB + 9].reshape((3, 3)),
-                kc[L.KC_GU:L.KC_GU + 9].reshape((3, 3)), kc[L.KC_MINV:L.KC_MINV + 36].reshape((6, 6)),
-                ax, sc, n_sub, kc[L.KC_H], fw[L.FW_AUX:L.FW_AUX + N_AUX],
-                fw[L.FW_K1:L.FW_K1 + L.NX], fw[L.FW_K2:L.FW_K2 + L.NX], fw[L.FW_XT:L.FW_XT + L.NX],
-                fw[L.FW_GEN:L.FW_GEN + 6], fw[L.FW_ACC:L.FW_ACC + 6], fw[L.FW_LAM:L.FW_LAM + 3],
-                fw[L.FW_S:L.FW_S + 9].reshape((3, 3)), fw[L.FW_PHIY:L.FW_PHIY + 18].reshape((3, 6)),
-                fw[L.FW_W:L.FW_W + 18].reshape((6, 3)), fw[L.FW_A3:L.FW_A3 + 9].reshape((3, 3)),
-                fw[L.FW_VEC:L.FW_VEC + 16])
+        x = fw[layout.FW_X:layout.FW_X + layout.NX]
+        advance(x, fw[layout.FW_UV:layout.FW_UV + 3], fw[layout.FW_FORCED:layout.FW_FORCED + 3], fw[layout.FW_FLAGS:layout.FW_FLAGS + 2],
+                kc[layout.KC_GA:layout.KC_GA + 9].reshape((3, 3)), kc[layout.KC_GB:layout.KC_GB + 9].reshape((3, 3)),
+                kc[layout.KC_GU:layout.KC_GU + 9].reshape((3, 3)), kc[layout.KC_MINV:layout.KC_MINV + 36].reshape((6, 6)),
+                ax, sc, n_sub, kc[layout.KC_H], fw[layout.FW_AUX:layout.FW_AUX + N_AUX],
+                fw[layout.FW_K1:layout.FW_K1 + layout.NX], fw[layout.FW_K2:layout.FW_K2 + layout.NX], fw[layout.FW_XT:layout.FW_XT + layout.NX],
+                fw[layout.FW_GEN:layout.FW_GEN + 6], fw[layout.FW_ACC:layout.FW_ACC + 6], fw[layout.FW_LAM:layout.FW_LAM + 3],
+                fw[layout.FW_S:layout.FW_S + 9].reshape((3, 3)), fw[layout.FW_PHIY:layout.FW_PHIY + 18].reshape((3, 6)),
+                fw[layout.FW_W:layout.FW_W + 18].reshape((6, 3)), fw[layout.FW_A3:layout.FW_A3 + 9].reshape((3, 3)),
+                fw[layout.FW_VEC:layout.FW_VEC + 16])
         # time from a sub-step count, not from summing h: t_s stays an exact multiple of the step
-        iw[L.IW_SUBSTEPS] += n_sub
-        x[L.X_T] = iw[L.IW_SUBSTEPS] * kc[L.KC_H]
-        for j in range(L.NX):
+        iw[layout.IW_SUBSTEPS] += n_sub
+        x[layout.X_T] = iw[layout.IW_SUBSTEPS] * kc[layout.KC_H]
+        for j in range(layout.NX):
             if not math.isfinite(x[j]):
                 status = 1
     if mode & W_LATCH:
@@ -131,18 +131,18 @@ def read_tick(fw, kc, ax, sc, iw, noise, noise_i, mode):
     """One read(): the card registers from the plant state (noise row noise_i of the drawn block), then the
     Feedback arrays (fw[FW_PIST], fw[FW_PRESS], iw[IW_COUNTS]) from the registers."""
     if mode & R_SAMPLE:
-        sample_sensors(fw[L.FW_X:L.FW_X + L.NX], ax, sc, iw[L.IW_ENC:L.IW_ENC + 3], iw[L.IW_SIGN], noise[noise_i],
-                       kc[L.KC_OFFSET:L.KC_OFFSET + 6].reshape((3, 2)), kc[L.KC_GAIN:L.KC_GAIN + 6].reshape((3, 2)),
-                       kc[L.KC_BAR_PER_V], kc[L.KC_ADC_CODES_PER_V], iw[L.IW_ADC:L.IW_ADC + 6].reshape((3, 2)),
-                       iw[L.IW_RAW:L.IW_RAW + 3])
+        sample_sensors(fw[layout.FW_X:layout.FW_X + layout.NX], ax, sc, iw[layout.IW_ENC:layout.IW_ENC + 3], iw[layout.IW_SIGN], noise[noise_i],
+                       kc[layout.KC_OFFSET:layout.KC_OFFSET + 6].reshape((3, 2)), kc[layout.KC_GAIN:layout.KC_GAIN + 6].reshape((3, 2)),
+                       kc[layout.KC_BAR_PER_V], kc[layout.KC_ADC_CODES_PER_V], iw[layout.IW_ADC:layout.IW_ADC + 6].reshape((3, 2)),
+                       iw[layout.IW_RAW:layout.IW_RAW + 3])
     if mode & R_CONVERT:
-        mm_per_count = kc[L.KC_MM_PER_COUNT]
+        mm_per_count = kc[layout.KC_MM_PER_COUNT]
         for i in range(3):
-            ext = unwrap(iw[L.IW_EXT + i], iw[L.IW_RAW + i])
-            iw[L.IW_EXT + i] = ext
-            iw[L.IW_COUNTS + i] = ext
-            fw[L.FW_PIST + i] = np.float64(ext - iw[L.IW_ZERO + i]) * mm_per_count
-        v_per_code = kc[L.KC_ADC_V_PER_CODE]
-        bar_per_v = kc[L.KC_CAL_BAR_PER_V]
+            ext = unwrap(iw[layout.IW_EXT + i], iw[layout.IW_RAW + i])
+            iw[layout.IW_EXT + i] = ext
+            iw[layout.IW_COUNTS + i] = ext
+            fw[layout.FW_PIST + i] = np.float64(ext - iw[layout.IW_ZERO + i]) * mm_per_count
+        v_per_code = kc[layout.KC_ADC_V_PER_CODE]
+        bar_per_v = kc[layout.KC_CAL_BAR_PER_V]
         for k in range(6):
-            fw[L.FW_PRESS + k] = (iw[L.IW_ADC + k] * v_per_code) * bar_per_v
+            fw[layout.FW_PRESS + k] = (iw[layout.IW_ADC + k] * v_per_code) * bar_per_v

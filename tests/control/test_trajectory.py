@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pneu.control import trajectory as T
+from pneu.control import trajectory
 from pneu.errors import JobError
 from pneu.job import Job, Layer, Segment
 from pneu.planning import lines
@@ -56,19 +56,19 @@ def cfg_job_only(cfg):
 
 @pytest.fixture(scope="module")
 def grid_traj(cfg_job_only, kin):
-    return T.build(_grid_job(), cfg_job_only, kin)
+    return trajectory.build(_grid_job(), cfg_job_only, kin)
 
 
 @pytest.fixture(scope="module")
 def circle_traj(cfg_job_only, kin):
-    return T.build(lines.circle(cfg_job_only.bed.z_mm), cfg_job_only, kin)
+    return trajectory.build(lines.circle(cfg_job_only.bed.z_mm), cfg_job_only, kin)
 
 
 def test_warm_up_circles_before_the_job(cfg, kin):
     c, lim, dt = cfg.control, cfg.limits, cfg.control.period_s
     job = lines.circle(cfg.bed.z_mm)
     p0 = job.layers[0].segments[0].points[0]
-    warm = T.prime(p0, cfg, kin)
+    warm = trajectory.prime(p0, cfg, kin)
     # starts and ends at rest exactly on the job's first point, extruder off, not a job sample
     assert np.abs(warm.p_mm[[0, -1]] - p0).max() < 1e-9
     assert np.abs(warm.qd_mm_s[[0, -1]]).max() < 1e-9
@@ -88,11 +88,11 @@ def test_warm_up_circles_before_the_job(cfg, kin):
     assert (warm.qd_mm_s.max(axis=0) > 20.0).all() and (warm.qd_mm_s.min(axis=0) < -20.0).all()
     assert np.abs(v).max() <= lim.max_joint_speed_mm_s * 1.01 and np.abs(a).max() <= lim.max_joint_accel_mm_s2 * 1.02
     # build() puts it in front of the job: the first job sample follows the warm-up's last
-    traj = T.build(job, cfg, kin)
+    traj = trajectory.build(job, cfg, kin)
     first_job = int(np.flatnonzero(traj.layer >= 0)[0])
     assert first_job >= warm.n - 1 and np.abs(traj.q_mm[:warm.n] - warm.q_mm).max() < 1e-9
     # off: nothing in front of the job
-    assert T.prime(p0, cfg.with_overrides({"control": {"prime_loops": 0}}), kin) is None
+    assert trajectory.prime(p0, cfg.with_overrides({"control": {"prime_loops": 0}}), kin) is None
 
 
 @pytest.mark.parametrize("name", ["grid_traj", "circle_traj"])
@@ -174,11 +174,11 @@ def test_inter_layer_move_is_vertical_first(grid_traj):
 
 def test_collinear_runs_merge_into_one_move():
     run = np.stack([np.arange(10.0), np.zeros(10), np.full(10, -300.0)], axis=1)
-    assert T._merge_collinear(run).tolist() == [[0.0, 0.0, -300.0], [9.0, 0.0, -300.0]]
+    assert trajectory._merge_collinear(run).tolist() == [[0.0, 0.0, -300.0], [9.0, 0.0, -300.0]]
     ell = np.concatenate([run, np.stack([np.full(5, 9.0), np.arange(1.0, 6.0), np.full(5, -300.0)], axis=1)])
-    assert T._merge_collinear(ell).tolist() == [[0.0, 0.0, -300.0], [9.0, 0.0, -300.0], [9.0, 5.0, -300.0]]
+    assert trajectory._merge_collinear(ell).tolist() == [[0.0, 0.0, -300.0], [9.0, 0.0, -300.0], [9.0, 5.0, -300.0]]
     dup = np.array([[0.0, 0, -300], [0.0, 0, -300], [1.0, 0, -300]])
-    assert len(T._merge_collinear(dup)) == 2
+    assert len(trajectory._merge_collinear(dup)) == 2
 
 
 def test_circle_takes_under_five_seconds_and_holds_at_the_end(circle_traj, cfg):
@@ -191,7 +191,7 @@ def test_circle_takes_under_five_seconds_and_holds_at_the_end(circle_traj, cfg):
 
 def test_approach_from_start_pose(cfg, kin):
     start = kin.inverse_pistons(np.array([20.0, -10.0, -260.0]))
-    traj = T.build(lines.circle(cfg.bed.z_mm), cfg, kin, start_q_mm=start)
+    traj = trajectory.build(lines.circle(cfg.bed.z_mm), cfg, kin, start_q_mm=start)
     assert np.abs(traj.q_mm[0] - start).max() < 1e-9
     head = traj.layer < 0
     assert head[0] and not traj.extrude[head].any()
@@ -202,7 +202,7 @@ def test_approach_from_start_pose(cfg, kin):
 def test_move_to_is_jerk_limited_and_exact(cfg, kin):
     a = kin.inverse_pistons(np.array([0.0, 0.0, -260.0]))
     b = kin.inverse_pistons(np.array([40.0, 30.0, -320.0]))
-    traj = T.move_to(a, b, cfg, kin)
+    traj = trajectory.move_to(a, b, cfg, kin)
     assert np.abs(traj.q_mm[0] - a).max() < 1e-9 and np.abs(traj.q_mm[-1] - b).max() < 1e-9
     dt = cfg.control.period_s
     v, acc, _ = _derivatives(traj.q_mm, dt)
@@ -215,25 +215,25 @@ def test_move_to_is_jerk_limited_and_exact(cfg, kin):
 
 def test_hold_is_still(cfg, kin):
     q = kin.inverse_pistons(np.array([0.0, 0.0, -300.0]))
-    h = T.hold(q, 7, cfg, kin)
+    h = trajectory.hold(q, 7, cfg, kin)
     assert h.n == 7 and np.abs(h.q_mm - q).max() == 0.0 and not h.qd_mm_s.any() and not h.extrude.any()
 
 
 def test_unreachable_point_names_layer_segment_point(cfg, kin):
     job = Job("bad", [Layer(-300.0, [Segment("print", np.array([[0.0, 0, -300], [900.0, 0, -300]]))])])
     with pytest.raises(JobError, match="layer 1 segment 1 point 2"):
-        T.build(job, cfg, kin)
+        trajectory.build(job, cfg, kin)
     with pytest.raises(JobError, match="speed scale"):
-        T.build(_grid_job(), cfg, kin, speed_scale=0.0)
+        trajectory.build(_grid_job(), cfg, kin, speed_scale=0.0)
 
 
 def test_feed_override_by_segment_and_scale(cfg_job_only, kin):
     cfg = cfg_job_only
     pts = np.array([[-40.0, 0, -300], [40.0, 0, -300]])
     slow = Job("slow", [Layer(-300.0, [Segment("print", pts, feed_mm_s=20.0)])])
-    traj = T.build(slow, cfg, kin)
+    traj = trajectory.build(slow, cfg, kin)
     speed = np.linalg.norm(np.diff(traj.p_mm, axis=0), axis=1) / cfg.control.period_s
     assert speed.max() == pytest.approx(20.0, rel=1e-3)
-    fast = T.build(slow, cfg, kin, speed_scale=2.0)
+    fast = trajectory.build(slow, cfg, kin, speed_scale=2.0)
     assert (np.linalg.norm(np.diff(fast.p_mm, axis=0), axis=1) / cfg.control.period_s).max() == pytest.approx(
         40.0, rel=1e-3)

@@ -10,10 +10,10 @@ import struct
 import numpy as np
 import pytest
 
-from pneu.daemon import protocol as P
+from pneu.daemon import protocol
 from pneu.daemon import telemetry
 from pneu.daemon.jobs import JobQueue
-from pneu.rt import shm as S
+from pneu.rt import shm
 from pneu.rt.states import Cmd, Fault, State
 
 
@@ -27,18 +27,18 @@ from pneu.rt.states import Cmd, Fault, State
     (b'{"v":1,"cmd":"status","extra":1}', "bad_envelope"),
 ])
 def test_protocol_refusals(body, code):
-    with pytest.raises(P.ProtocolError) as exc:
-        P.parse_request(body)
+    with pytest.raises(protocol.ProtocolError) as exc:
+        protocol.parse_request(body)
     assert exc.value.code == code
 
 
 def test_protocol_roundtrip_and_ids():
-    rid, cmd, args = P.parse_request(P.request("override", {"factor": 0.5}, rid=7))
+    rid, cmd, args = protocol.parse_request(protocol.request("override", {"factor": 0.5}, rid=7))
     assert (rid, cmd, args) == (7, "override", {"factor": 0.5})
-    with pytest.raises(P.ProtocolError) as exc:
-        P.parse_request(b'{"v":1,"id":"abc","cmd":"nope"}')
+    with pytest.raises(protocol.ProtocolError) as exc:
+        protocol.parse_request(b'{"v":1,"id":"abc","cmd":"nope"}')
     assert exc.value.rid == "abc"
-    assert json.loads(P.reply_error("abc", "x", "y")) == {"v": 1, "id": "abc", "ok": False,
+    assert json.loads(protocol.reply_error("abc", "x", "y")) == {"v": 1, "id": "abc", "ok": False,
                                                            "error": {"code": "x", "message": "y"}}
 
 
@@ -60,14 +60,14 @@ def test_journal_marks_unfinished_jobs_interrupted(tmp_path):
 def test_telemetry_roundtrip_counts_drops_and_ignores_torn_tail(tmp_path):
     path = tmp_path / "run.tel"
     w = telemetry.TelemetryWriter(path, 1e-3, {"id": 1})
-    nf = len(S.TEL_FIELDS)
+    nf = len(shm.TEL_FIELDS)
     rows = np.zeros((10, nf))
     rows[:, 0] = np.arange(10)
-    rows[:, S.T["layer"]] = [0] * 5 + [1] * 5
+    rows[:, shm.TEL_COLUMN["layer"]] = [0] * 5 + [1] * 5
     w.append(rows)
     rows2 = np.zeros((5, nf))
     rows2[:, 0] = [13, 14, 15, 16, 17]  # 10, 11, 12 were lost
-    rows2[:, S.T["layer"]] = 1
+    rows2[:, shm.TEL_COLUMN["layer"]] = 1
     w.append(rows2)
     w.close()
     assert w.drops == 3 and w.rows == 15
@@ -86,13 +86,13 @@ def test_plot_run_writes_the_four_thesis_figures(tmp_path, capsys):
     path = tmp_path / "run.tel"
     w = telemetry.TelemetryWriter(path, 1e-3, {"id": 1, "name": "t"})
     n = 500
-    rows = np.zeros((n, len(S.TEL_FIELDS)))
+    rows = np.zeros((n, len(shm.TEL_FIELDS)))
     rows[:, 0] = np.arange(n)
     rows[:, 1] = np.arange(n) * 1e-3
     for k, ax in enumerate("abc"):
-        rows[:, S.T[f"q_ref_{ax}"]] = 243.0 + 10 * np.sin(np.arange(n) * 1e-2 + k)
-        rows[:, S.T[f"y_{ax}"]] = rows[:, S.T[f"q_ref_{ax}"]] - 0.1
-        rows[:, S.T[f"u_{ax}"]] = 5.0
+        rows[:, shm.TEL_COLUMN[f"q_ref_{ax}"]] = 243.0 + 10 * np.sin(np.arange(n) * 1e-2 + k)
+        rows[:, shm.TEL_COLUMN[f"y_{ax}"]] = rows[:, shm.TEL_COLUMN[f"q_ref_{ax}"]] - 0.1
+        rows[:, shm.TEL_COLUMN[f"u_{ax}"]] = 5.0
     w.append(rows)
     w.close()
     assert pneuctl(["plot-run", str(path), "--out", str(tmp_path / "p")]) == 0
@@ -109,10 +109,10 @@ def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
     from pneu.daemon.loop_process import rt_main
     from toyrig import CrashingRig
 
-    sh = S.Shared(1 << 12, 1 << 12)
+    sh = shm.Shared(1 << 12, 1 << 12)
     sh.args[0] = 0
-    sh.ctl[S.CTL_CMD_CODE] = Cmd.HOME
-    sh.ctl[S.CTL_CMD_SEQ] = 1
+    sh.ctl[shm.CTL_CMD_CODE] = Cmd.HOME
+    sh.ctl[shm.CTL_CMD_SEQ] = 1
     CrashingRig.instances.clear()
     old_int, old_term = sig.getsignal(sig.SIGINT), sig.getsignal(sig.SIGTERM)
     try:
@@ -125,5 +125,5 @@ def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
     rig = CrashingRig.instances[-1]
     assert rig.writes > CrashingRig.crash_after  # it really was driving (homing) when it crashed
     assert (rig.u == 5.0).all() and rig.extruder is False and rig.state.value == "closed"
-    assert sh.status[S.S["state"]] == State.FAULT and sh.status[S.S["fault_code"]] == Fault.INTERNAL
-    assert sh.ctl[S.CTL_RT_RUNNING] == 0
+    assert sh.status[shm.STATUS_SLOT["state"]] == State.FAULT and sh.status[shm.STATUS_SLOT["fault_code"]] == Fault.INTERNAL
+    assert sh.ctl[shm.CTL_RT_RUNNING] == 0

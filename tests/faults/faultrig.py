@@ -23,8 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pneu.sim import faults as F
-from pneu.sim import layout as L
+from pneu.sim import faults as sim_faults
+from pneu.sim import layout
 from pneu.sim.backend import SimHal
 from pneu.sim.plant import AUX_STOP
 
@@ -66,7 +66,7 @@ class FaultRig(SimHal):
     def __init__(self, cfg, faults=None, clock: str = "virtual", start: str = "random", seed: int = 0,
                  profile: str = "nominal"):
         words = os.environ.get("PNEU_TEST_FAULTS", "").split()
-        self._armed_specs = [F.parse_cli(w) for w in words]
+        self._armed_specs = [sim_faults.parse_cli(w) for w in words]
         self._arm_file = os.environ.get("PNEU_FAULT_ARM")
         self._arm_extruding = int(os.environ.get("PNEU_FAULT_ARM_EXTRUDING", "0"))
         self._extruding = 0
@@ -76,7 +76,7 @@ class FaultRig(SimHal):
         self._rows = self._ring[HEADER:].reshape(RING_N, len(TRUTH_FIELDS)) if path else None
         self._n = 0
         self.safe_calls = 0
-        self._origin = self.params.scalars[L.SC_ORIGIN]
+        self._origin = self.params.scalars[layout.SC_ORIGIN]
         self._check_every = 0
 
     def _do_safe(self):
@@ -84,7 +84,7 @@ class FaultRig(SimHal):
         super()._do_safe()
 
     def _arm_now(self):
-        t = self.x[L.X_T]
+        t = self.x[layout.X_T]
         for f in self._armed_specs:
             f.at_s += t
             self.faults.append(f)
@@ -112,16 +112,16 @@ class FaultRig(SimHal):
             x = self.x
             r = self._rows[self._n % RING_N]
             r[0] = self._n
-            r[1] = x[L.X_T]
+            r[1] = x[layout.X_T]
             r[2] = 1.0 if any(f.active for f in self.faults) else 0.0
-            r[3:6] = (x[L.X_Q:L.X_Q + 3] - self._origin) * 1e3
-            r[6:9] = x[L.X_V:L.X_V + 3] * 1e3
+            r[3:6] = (x[layout.X_Q:layout.X_Q + 3] - self._origin) * 1e3
+            r[6:9] = x[layout.X_V:layout.X_V + 3] * 1e3
             r[9:12] = fb.pistons_mm
             r[12:15] = self.applied_codes
             r[15] = 1.0 if self.extruder_on else 0.0
             r[16] = self.safe_calls
-            r[17:20] = x[L.X_S:L.X_S + 3]
-            r[20] = x[L.X_PS]
+            r[17:20] = x[layout.X_S:layout.X_S + 3]
+            r[20] = x[layout.X_PS]
             r[21] = np.abs(self.aux[AUX_STOP:AUX_STOP + 3]).max()
             self.pressures_noise_free_bar_into(r[22:28].reshape(3, 2))
             r[28:34] = fb.pressures_bar.ravel()

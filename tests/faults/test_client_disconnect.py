@@ -13,7 +13,7 @@ import sys
 import zmq
 
 from pneu import config
-from pneu.daemon import protocol as P
+from pneu.daemon import protocol
 from pneu.planning import samples
 
 SIM = ["--hal", "sim", "--clock", "virtual", "--seed", "6", "--start", "home"]
@@ -45,7 +45,7 @@ def test_jobs_outlive_their_clients(pneud, tmp_path):
     s = ctx.socket(zmq.DEALER)
     s.setsockopt(zmq.LINGER, 1000)
     s.connect(d.endpoint)
-    s.send_multipart([b"", P.request("submit", {"name": "orphan"}, 1), job])
+    s.send_multipart([b"", protocol.request("submit", {"name": "orphan"}, 1), job])
     s.close()
     ctx.term()
     d.wait(lambda s: any(r["name"] == "orphan" and r["state"] == "done" for r in d.call("jobs")["jobs"]), 120,

@@ -16,7 +16,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from pneu.sim import faults as F
+from pneu.sim import faults
 from tools import fault_sweep
 
 # fault, instants, expected trip kind(s), bounds on the ticks after onset: (median, p90, max)
@@ -64,7 +64,7 @@ def circle():
 def test_detection_latency_over_the_instant(word, circle):
     cfg, kin, job, twin, t0, t1 = circle
     n, kinds, (b_med, b_p90, b_max) = CASES[word]
-    spec = F.parse_cli(word)
+    spec = faults.parse_cli(word)
     times = np.linspace(t0 + 0.1 * (t1 - t0), t0 + 0.9 * (t1 - t0), n)
     out = [fault_sweep.run_instant(cfg, kin, job, spec, float(t), seed=3, n_reads=twin.k + 100, twin=twin) for t in times]
     missed = [r.at_s for r in out if r.trip is None]

@@ -12,8 +12,8 @@ import pytest
 
 from pneu.control.fallback import FallbackController
 from pneu.hal.base import Feedback
-from pneu.rt import linux as rt
-from pneu.rt import shm as S
+from pneu.rt import linux
+from pneu.rt import shm
 from pneu.rt.loop import RtLoop
 from pneu.rt.safety import SafetyMonitor
 from pneu.rt.states import Cmd, Fault, State, fault_message
@@ -23,15 +23,15 @@ from toyrig import ToyRig
 def test_absolute_sleep_wakes_after_deadline():
     lates = []
     for _ in range(20):
-        deadline = rt.monotonic_ns() + 2_000_000
-        rt.sleep_until_ns(deadline)
-        lates.append(rt.monotonic_ns() - deadline)
+        deadline = linux.monotonic_ns() + 2_000_000
+        linux.sleep_until_ns(deadline)
+        lates.append(linux.monotonic_ns() - deadline)
     assert min(lates) >= 0  # never early
     # absolute, not relative: a deadline an hour in the past returns at once, where a relative sleep of the
     # difference would sleep an hour (the bound is 60 s so that no load on the machine can reach it)
-    t0 = rt.monotonic_ns()
-    rt.sleep_until_ns(t0 - 3_600_000_000_000)
-    assert rt.monotonic_ns() - t0 < 60_000_000_000
+    t0 = linux.monotonic_ns()
+    linux.sleep_until_ns(t0 - 3_600_000_000_000)
+    assert linux.monotonic_ns() - t0 < 60_000_000_000
 
 
 def test_spin_wait_never_early_and_sleeps_most_of_the_wait():
@@ -40,21 +40,21 @@ def test_spin_wait_never_early_and_sleeps_most_of_the_wait():
     import resource
     lates = []
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
-    t0 = rt.monotonic_ns()
+    t0 = linux.monotonic_ns()
     for _ in range(20):
-        deadline = rt.monotonic_ns() + 5_000_000
-        rt.wait_until_ns(deadline, 300_000)
-        lates.append(rt.monotonic_ns() - deadline)
-    wall_s = (rt.monotonic_ns() - t0) * 1e-9
+        deadline = linux.monotonic_ns() + 5_000_000
+        linux.wait_until_ns(deadline, 300_000)
+        lates.append(linux.monotonic_ns() - deadline)
+    wall_s = (linux.monotonic_ns() - t0) * 1e-9
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
     cpu_s = (cpu1.ru_utime + cpu1.ru_stime) - (cpu0.ru_utime + cpu0.ru_stime)
     assert min(lates) >= 0
     # 0.3 of 5 ms spun: ~6 % of the wall time; a busy wait would be ~100 %, and load only lowers the CPU
     # share of the wall time (time spent descheduled is wall, not CPU), so it cannot make this flake
     assert cpu_s < 0.5 * wall_s
-    t0 = rt.monotonic_ns()
-    rt.wait_until_ns(t0 - 3_600_000_000_000, 300_000)  # an hour in the past: returns, does not sleep an hour
-    assert rt.monotonic_ns() - t0 < 60_000_000_000
+    t0 = linux.monotonic_ns()
+    linux.wait_until_ns(t0 - 3_600_000_000_000, 300_000)  # an hour in the past: returns, does not sleep an hour
+    assert linux.monotonic_ns() - t0 < 60_000_000_000
 
 
 def test_avoid_cpu_keeps_the_process_off_the_loop_cpu():
@@ -65,7 +65,7 @@ def test_avoid_cpu_keeps_the_process_off_the_loop_cpu():
     q = ctx.Queue()
 
     def child():
-        ok, msg = rt.avoid_cpu(cpus[-1])
+        ok, msg = linux.avoid_cpu(cpus[-1])
         q.put((ok, sorted(os.sched_getaffinity(0)), msg))
 
     p = ctx.Process(target=child)
@@ -83,16 +83,16 @@ def test_sd_notify_datagram(tmp_path, monkeypatch):
     srv = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     srv.bind(path)
     monkeypatch.setenv("NOTIFY_SOCKET", path)
-    assert rt.sd_notify("READY=1\nSTATUS=x")
+    assert linux.sd_notify("READY=1\nSTATUS=x")
     assert srv.recv(100) == b"READY=1\nSTATUS=x"
     srv.close()
     monkeypatch.delenv("NOTIFY_SOCKET")
-    assert rt.sd_notify("WATCHDOG=1") is False
+    assert linux.sd_notify("WATCHDOG=1") is False
     monkeypatch.setenv("WATCHDOG_USEC", "4000000")
     monkeypatch.setenv("WATCHDOG_PID", str(os.getpid()))
-    assert rt.watchdog_interval_s() == 2.0
+    assert linux.watchdog_interval_s() == 2.0
     monkeypatch.setenv("WATCHDOG_PID", "1")
-    assert rt.watchdog_interval_s() is None
+    assert linux.watchdog_interval_s() is None
 
 
 def _fb(y, p=3.0, counts=None):
@@ -162,17 +162,17 @@ def test_safety_check_order_nan_low_reading_and_late_tick_jump(cfg):
 
 class Stepper:
     def __init__(self, cfg, kin, rig):
-        self.sh = S.Shared(1 << 15, 1 << 15)
+        self.sh = shm.Shared(1 << 15, 1 << 15)
         self.rig = rig
         rig.start()
         self.loop = RtLoop(cfg, kin, self.sh, rig, FallbackController(cfg), True)
 
     def cmd(self, c, *args):
         self.sh.args[:len(args)] = args
-        self.sh.ctl[S.CTL_CMD_CODE] = c
-        self.sh.ctl[S.CTL_CMD_SEQ] += 1
+        self.sh.ctl[shm.CTL_CMD_CODE] = c
+        self.sh.ctl[shm.CTL_CMD_SEQ] += 1
         self.step()
-        return int(self.sh.ctl[S.CTL_CMD_RESULT])
+        return int(self.sh.ctl[shm.CTL_CMD_RESULT])
 
     def step(self, n=1):
         for _ in range(n):
@@ -241,9 +241,9 @@ def _load_path(st, q0, n=6000, speed=30.0):
     sh.traj[:n, 3] = dist * vel
     sh.traj[:n, 9] = 1.0
     sh.traj[:n, 10] = 0.0
-    sh.ctl[S.CTL_TRAJ_TOTAL] = n
-    sh.ctl[S.CTL_TRAJ_WRITTEN] = n
-    sh.ctl[S.CTL_TRAJ_ID] = 1
+    sh.ctl[shm.CTL_TRAJ_TOTAL] = n
+    sh.ctl[shm.CTL_TRAJ_WRITTEN] = n
+    sh.ctl[shm.CTL_TRAJ_ID] = 1
     return sh.traj[:n, 0].copy()
 
 
@@ -280,7 +280,7 @@ def test_pause_decelerates_along_the_path_and_resume_continues(cfg, kin):
         st.step()
         layers.append(st.loop.layer)
     assert set(layers) == {0.0, 1.0} and np.all(np.diff(layers) >= 0)
-    assert st.sh.ctl[S.CTL_DONE_RESULT] == 1 and st.sh.ctl[S.CTL_DONE_ID] == 1
+    assert st.sh.ctl[shm.CTL_DONE_RESULT] == 1 and st.sh.ctl[shm.CTL_DONE_ID] == 1
     assert st.loop.q_ref[0] == pytest.approx(path[-1])
 
 
@@ -296,7 +296,7 @@ def test_abort_stops_extrusion_at_once_and_holds(cfg, kin):
     st.cmd(Cmd.ABORT)
     assert rig.extruder is False  # the aborting tick already switched it off
     st.until(lambda: st.loop.state is State.READY, 2000)
-    assert st.sh.ctl[S.CTL_DONE_RESULT] == 2
+    assert st.sh.ctl[shm.CTL_DONE_RESULT] == 2
     held = st.loop.q_ref.copy()
     st.step(300)
     assert np.array_equal(st.loop.q_ref, held)
@@ -329,13 +329,13 @@ def test_injected_faults_trip_within_ticks_and_centre_valves(cfg, kin):
 
 
 def test_percentiles_from_histogram():
-    h = np.zeros(S.HIST_BINS, dtype=np.int64)
+    h = np.zeros(shm.HIST_BINS, dtype=np.int64)
     h[10] = 990
     h[200] = 9
-    h[S.HIST_BINS - 1] = 1
-    p = S.percentiles_us(h)
+    h[shm.HIST_BINS - 1] = 1
+    p = shm.percentiles_us(h)
     assert p == {"p50": 11.0, "p99": 11.0, "p99.9": 201.0}  # 999 of 1000 samples are <= 200 us
-    assert S.percentiles_us(np.zeros(S.HIST_BINS, dtype=np.int64))["p50"] is None
+    assert shm.percentiles_us(np.zeros(shm.HIST_BINS, dtype=np.int64))["p50"] is None
 
 
 def test_fault_messages_of_the_chamber_model_rules_say_bar_not_mm():
@@ -443,7 +443,7 @@ def test_a_path_ring_that_runs_dry_trips_underrun_with_valves_centred(cfg, kin):
     st.cmd(Cmd.HOME)
     st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
     _load_path(st, st.loop.q_ref.copy())
-    st.sh.ctl[S.CTL_TRAJ_WRITTEN] = 100  # the streamer fell behind: 100 of 6000 samples in the ring
+    st.sh.ctl[shm.CTL_TRAJ_WRITTEN] = 100  # the streamer fell behind: 100 of 6000 samples in the ring
     assert st.cmd(Cmd.START, 1) == 0
     st.step(97)
     assert st.loop.state is State.PRINTING and st.loop.index == 98.0 and rig.extruder
@@ -455,5 +455,5 @@ def test_a_path_ring_that_runs_dry_trips_underrun_with_valves_centred(cfg, kin):
         "trajectory underrun at sample 99 (prepared 100)"
     assert (rig.u == cfg.valves.centre_v).all() and rig.extruder is False
     assert (st.loop.u == cfg.valves.centre_v).all()
-    assert st.sh.ctl[S.CTL_DONE_ID] == 1 and st.sh.ctl[S.CTL_DONE_RESULT] == 3  # PathResult.FAULTED
+    assert st.sh.ctl[shm.CTL_DONE_ID] == 1 and st.sh.ctl[shm.CTL_DONE_RESULT] == 3  # PathResult.FAULTED
     assert st.loop.homed  # an underrun is the API's fault, not the encoders': the zero stays trusted

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pneu.sim import layout as L
+from pneu.sim import layout
 from pneu.sim.backend import SimHal
 
 DATA = Path(__file__).resolve().parent / "data" / "fixed_seed_runs.npz"
@@ -107,8 +107,8 @@ def record(cfg, tweak=None) -> dict:
 STATE_RTOL = 1e-9
 MAX_FLIPS = 3
 # the plant state's slots by quantity (pneu.sim.layout), each compared against its own magnitude
-STATE_GROUPS = ((L.X_Q, 3), (L.X_P, 3), (L.X_V, 6), (L.X_S, 3), (L.X_SD, 3), (L.X_MA, 6), (L.X_TA, 6),
-                (L.X_Z, 3), (L.X_PS, 1), (L.X_LAG, 6), (L.X_T, 1), (L.X_HYS, 3))
+STATE_GROUPS = ((layout.X_Q, 3), (layout.X_P, 3), (layout.X_V, 6), (layout.X_S, 3), (layout.X_SD, 3), (layout.X_MA, 6), (layout.X_TA, 6),
+                (layout.X_Z, 3), (layout.X_PS, 1), (layout.X_LAG, 6), (layout.X_T, 1), (layout.X_HYS, 3))
 EXACT = ("t_s", "seq", "digital_in", "applied_codes")
 QUANTIZED = {"counts": 1.0, "counter_raw": 1.0, "adc_codes": 1.0, "pistons_mm": 1e-3}  # one code / 1 um
 
@@ -126,7 +126,7 @@ def _differences(ref, got, lsb_bar: float) -> list[str]:
             continue
         if field == "final_x":
             covered = sum(n for _, n in STATE_GROUPS)
-            assert covered == L.X_HYS + 3 == want.size, "a state slot is not in STATE_GROUPS"
+            assert covered == layout.X_HYS + 3 == want.size, "a state slot is not in STATE_GROUPS"
             for start, n in STATE_GROUPS:
                 w, h = want[start:start + n], have[start:start + n]
                 tol = STATE_RTOL * max(float(np.abs(w).max()), np.finfo(float).tiny)
@@ -172,7 +172,7 @@ def test_fixed_seed_runs_agree_with_the_reference_on_any_cpu(cfg):
 def test_a_one_ppm_physics_change_breaks_the_agreement(cfg):
     """The tolerance is no blanket: axis A's Coulomb friction 1e-6 higher (relative) fails it."""
     def tweak(hal):
-        hal.params.axis[L.AX_FC0, 0] *= 1.0 + 1e-6
+        hal.params.axis[layout.AX_FC0, 0] *= 1.0 + 1e-6
 
     ref = np.load(DATA)
     bad = _differences({k: ref[k] for k in ref.files}, record(cfg, tweak), _lsb_bar(cfg))

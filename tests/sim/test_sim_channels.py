@@ -8,7 +8,7 @@ import pytest
 from pneu.errors import UserError
 from pneu.hal import make_backend
 from pneu.hal.calibration import Calibration
-from pneu.sim import layout as L
+from pneu.sim import layout
 from pneu.sim.backend import HOME_PLATFORM_MM, SimHal
 from pneu.sim.sensors import sample_sensors
 
@@ -56,8 +56,8 @@ def test_adc_rule_matches_calibration_including_clipping(cfg):
     cal = Calibration(cfg)
     gauge_bar = np.array([[-0.5, 0.0], [0.00123, 3.3333], [9.999, 12.0]])
     x = hal.x.copy()
-    p_atm = hal.params.scalars[L.SC_PATM]
-    x[L.X_LAG:L.X_LAG + 6] = (gauge_bar.ravel() * 1e5 + p_atm)
+    p_atm = hal.params.scalars[layout.SC_PATM]
+    x[layout.X_LAG:layout.X_LAG + 6] = (gauge_bar.ravel() * 1e5 + p_atm)
     codes = np.zeros((3, 2), dtype=np.int64)
     raw = np.zeros(3, dtype=np.int64)
     sample_sensors(x, hal.params.axis, hal.params.scalars, hal.enc_offset, 1, np.zeros((3, 2)),
@@ -78,7 +78,7 @@ def test_encoder_counts_wrap_at_32_bits_and_unwrap(cfg):
         hal.write([10.0, 10.0, 10.0], False)
         fb = hal.read()
         raws.append(int(hal.counter_raw[0]))
-        scale = hal.params.axis[L.AX_ENC]
+        scale = hal.params.axis[layout.AX_ENC]
         np.testing.assert_allclose(fb.pistons_mm, hal.truth()["pistons_mm"] * scale, atol=0.00051 + 1e-9)
     assert max(raws) > (1 << 32) - 50_000 and min(raws) < 50_000   # the raw register really wrapped
     assert all(0 <= r < (1 << 32) for r in raws)
@@ -112,7 +112,7 @@ def test_sensor_offsets_gain_and_noise_per_seed(cfg):
     for _ in range(400):
         hal.advance(1)
         reading = hal.read().pressures_bar.copy()
-        gauge = (hal.truth()["chamber_pa"] - hal.params.scalars[L.SC_PATM]) / 1e5
+        gauge = (hal.truth()["chamber_pa"] - hal.params.scalars[layout.SC_PATM]) / 1e5
         error.append(reading - (hal.params.pressure_gain * gauge + hal.params.pressure_offset_bar))
     error = np.array(error)[100:]
     # what is left is noise, the ADC's floor (-1/2 LSB on average) and the 1 ms lag of slow drifts
@@ -211,7 +211,7 @@ def test_valve_hysteresis_is_a_backlash_band(cfg):
                             (5.5, cmd(5.5) + 0.01)):       # well back: follows from above
         hal.write([volts, 5.0, 5.0], False)
         hal.write([volts, 5.0, 5.0], False)                # (acts one tick late)
-        assert hal.x[L.X_HYS] == pytest.approx(expected, abs=1e-12)
+        assert hal.x[layout.X_HYS] == pytest.approx(expected, abs=1e-12)
 
 
 def test_mismatched_draws_stay_finite_and_assembled(cfg):

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pneu.sim import layout as L
+from pneu.sim import layout
 from conftest import LOSSLESS
 
 
@@ -13,8 +13,8 @@ def test_energy_conserved_with_valves_closed_and_no_friction(make_sim):
     while ~0.1 J moves between the forms."""
     hal = make_sim(start="random", seed=5, overrides=LOSSLESS)
     hal.start()
-    hal.x[L.X_MA] *= 1.3       # out of balance: the pneumatic springs set the mechanism oscillating
-    hal.x[L.X_MB + 1] *= 1.2
+    hal.x[layout.X_MA] *= 1.3       # out of balance: the pneumatic springs set the mechanism oscillating
+    hal.x[layout.X_MB + 1] *= 1.2
     e0 = hal.energy_j()
     drift, kinetic = [], []
     for _ in range(2000):
@@ -50,21 +50,21 @@ def _balance_pressure_difference_pa(hal, kin):
     rods = kin.rod_vectors(p_mm, d_mm)       # s_i = B_i - C_i (mm)
     rods = np.asarray(rods).reshape(3, 3)
     s_hat = rods / np.linalg.norm(rods, axis=1, keepdims=True)
-    g = sc[L.SC_G]
-    w_p = (sc[L.SC_MP] + 1.5 * sc[L.SC_MR]) * g
-    w_s = (ax[L.AX_MS] + 0.5 * sc[L.SC_MR]) * g
+    g = sc[layout.SC_G]
+    w_p = (sc[layout.SC_MP] + 1.5 * sc[layout.SC_MR]) * g
+    w_s = (ax[layout.AX_MS] + 0.5 * sc[layout.SC_MR]) * g
     tension = np.linalg.solve(s_hat.T, np.array([0.0, 0.0, -w_p]))
     u = kin.d0
-    return (w_s * u[:, 2] - tension * np.einsum("ij,ij->i", s_hat, u)) / sc[L.SC_AREA]
+    return (w_s * u[:, 2] - tension * np.einsum("ij,ij->i", s_hat, u)) / sc[layout.SC_AREA]
 
 
 def _set_pressures(hal, p_a, p_b):
     sc, ax, x = hal.params.scalars, hal.params.axis, hal.x
-    y = x[L.X_Q:L.X_Q + 3] - sc[L.SC_ORIGIN]
-    v_a = ax[L.AX_V0A] + sc[L.SC_AREA] * y
-    v_b = ax[L.AX_V0B] + sc[L.SC_AREA] * (sc[L.SC_STROKE] - y)
-    x[L.X_MA:L.X_MA + 3] = p_a * v_a / (sc[L.SC_R] * x[L.X_TA:L.X_TA + 3])
-    x[L.X_MB:L.X_MB + 3] = p_b * v_b / (sc[L.SC_R] * x[L.X_TB:L.X_TB + 3])
+    y = x[layout.X_Q:layout.X_Q + 3] - sc[layout.SC_ORIGIN]
+    v_a = ax[layout.AX_V0A] + sc[layout.SC_AREA] * y
+    v_b = ax[layout.AX_V0B] + sc[layout.SC_AREA] * (sc[layout.SC_STROKE] - y)
+    x[layout.X_MA:layout.X_MA + 3] = p_a * v_a / (sc[layout.SC_R] * x[layout.X_TA:layout.X_TA + 3])
+    x[layout.X_MB:layout.X_MB + 3] = p_b * v_b / (sc[layout.SC_R] * x[layout.X_TB:layout.X_TB + 3])
 
 
 def test_static_equilibrium_against_gravity(make_sim, kin):
@@ -116,17 +116,17 @@ def test_full_valve_step_speed_and_pressure_rise_in_physical_range(make_sim):
     # filling  dp_B/dt = kappa R T_s mdot / V_B,  discharging  dp_A/dt = -kappa R T_A mdot / V_A,
     # mdot from ISO 6358 (1.1): B subsonic at r = p_B/p_s, A choked (r = 1/7 < b)
     sc, ax = hal.params.scalars, hal.params.axis
-    k, rgas, c, b = sc[L.SC_KAPPA], sc[L.SC_R], ax[L.AX_CMAX, 0], ax[L.AX_B, 0]
+    k, rgas, c, b = sc[layout.SC_KAPPA], sc[layout.SC_R], ax[layout.AX_CMAX, 0], ax[layout.AX_B, 0]
     y = hal.truth()["pistons_mm"][0] * 1e-3
-    v_a = ax[L.AX_V0A, 0] + sc[L.SC_AREA] * y
-    v_b = ax[L.AX_V0B, 0] + sc[L.SC_AREA] * max(0.0, sc[L.SC_STROKE] - y)
+    v_a = ax[layout.AX_V0A, 0] + sc[layout.SC_AREA] * y
+    v_b = ax[layout.AX_V0B, 0] + sc[layout.SC_AREA] * max(0.0, sc[layout.SC_STROKE] - y)
     assert min(spool[5:9]) == -1.0
     p_s = hal.truth()["supply_pa"]
     r = trace[6, 1] / p_s
-    mdot_in = c * (1 + ax[L.AX_LEAK, 0]) * 1.185 * p_s * np.sqrt(293.15 / sc[L.SC_TSUP]) * np.sqrt(1 - ((r - b) / (1 - b)) ** 2)
+    mdot_in = c * (1 + ax[layout.AX_LEAK, 0]) * 1.185 * p_s * np.sqrt(293.15 / sc[layout.SC_TSUP]) * np.sqrt(1 - ((r - b) / (1 - b)) ** 2)
     slope_b = (trace[7, 1] - trace[5, 1]) / 2e-3
-    assert abs(slope_b / (k * rgas * sc[L.SC_TSUP] * mdot_in / v_b) - 1.0) < 0.1
-    mdot_out = c * (1 + ax[L.AX_LEAK, 0]) * 1.185 * trace[6, 0] * np.sqrt(293.15 / temps[6, 0])
+    assert abs(slope_b / (k * rgas * sc[layout.SC_TSUP] * mdot_in / v_b) - 1.0) < 0.1
+    mdot_out = c * (1 + ax[layout.AX_LEAK, 0]) * 1.185 * trace[6, 0] * np.sqrt(293.15 / temps[6, 0])
     slope_a = (trace[8, 0] - trace[4, 0]) / 4e-3
     assert abs(slope_a / (-k * rgas * temps[6, 0] * mdot_out / v_a) - 1.0) < 0.1
 
@@ -153,7 +153,7 @@ def test_end_stops_hold_at_full_speed(make_sim):
 
 
 def _drive_and_record(hal, ticks):
-    area = hal.params.scalars[L.SC_AREA]
+    area = hal.params.scalars[layout.SC_AREA]
     ys, vs, taus = [], [], []
     for k in range(ticks):
         u = 5.0 + 1.5 * np.sin(2 * np.pi * np.array([1.0, 1.7, 2.3]) * k * 1e-3)
@@ -195,18 +195,18 @@ def test_chamber_gas_relaxes_to_wall_temperature_with_the_thermal_time_constant(
                                                 null_offset=0.0))
     hal.start()
     sc, ax, x = hal.params.scalars, hal.params.axis, hal.x
-    t_w = sc[L.SC_TWALL]
-    x[L.X_TA] = x[L.X_TB] = t_w + 30.0                  # axis A's gas, both chambers; the friction holds it
-    y = x[L.X_Q] - sc[L.SC_ORIGIN]
-    v_a = ax[L.AX_V0A, 0] + sc[L.SC_AREA] * y
-    a_wall = 2 * sc[L.SC_AREA] + np.pi * sc[L.SC_BORE] * v_a / sc[L.SC_AREA]
-    cv = sc[L.SC_R] / (sc[L.SC_KAPPA] - 1)
-    tau = x[L.X_MA] * cv / (sc[L.SC_HWALL] * a_wall)
+    t_w = sc[layout.SC_TWALL]
+    x[layout.X_TA] = x[layout.X_TB] = t_w + 30.0                  # axis A's gas, both chambers; the friction holds it
+    y = x[layout.X_Q] - sc[layout.SC_ORIGIN]
+    v_a = ax[layout.AX_V0A, 0] + sc[layout.SC_AREA] * y
+    a_wall = 2 * sc[layout.SC_AREA] + np.pi * sc[layout.SC_BORE] * v_a / sc[layout.SC_AREA]
+    cv = sc[layout.SC_R] / (sc[layout.SC_KAPPA] - 1)
+    tau = x[layout.X_MA] * cv / (sc[layout.SC_HWALL] * a_wall)
     assert 0.3 < tau < 3.0                              # ~1 s, as PLANT.md's estimate
     n = int(round(tau / 1e-3))
     hal.advance(n)
     excess = hal.truth()["chamber_temperature_k"][0, 0] - t_w
     assert excess == pytest.approx(30.0 * np.exp(-1.0), rel=0.05)
     p = hal.truth()["chamber_pa"][0, 0]
-    v_now = ax[L.AX_V0A, 0] + sc[L.SC_AREA] * (x[L.X_Q] - sc[L.SC_ORIGIN])
-    assert p == pytest.approx(x[L.X_MA] * sc[L.SC_R] * (t_w + excess) / v_now, rel=1e-12)
+    v_now = ax[layout.AX_V0A, 0] + sc[layout.SC_AREA] * (x[layout.X_Q] - sc[layout.SC_ORIGIN])
+    assert p == pytest.approx(x[layout.X_MA] * sc[layout.SC_R] * (t_w + excess) / v_now, rel=1e-12)

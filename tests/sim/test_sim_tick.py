@@ -5,8 +5,8 @@ import pytest
 
 from pneu.hal.base import HalFault, HalState
 from pneu.hal.calibration import Calibration
-from pneu.sim import layout as L
-from pneu.sim import tick as T
+from pneu.sim import layout
+from pneu.sim import tick
 from pneu.sim.backend import SimHal
 
 
@@ -26,14 +26,14 @@ def test_dac_codes_and_output_volts_equal_calibration(cfg):
     seen_v = np.empty(len(volts))
     for k in range(0, len(volts), 3):
         hal._vin[:] = volts[k:k + 3]
-        assert T.write_tick(*hal._wargs, 0, T.W_CODES | T.W_LATCH) == 0
+        assert tick.write_tick(*hal._wargs, 0, tick.W_CODES | tick.W_LATCH) == 0
         codes[k:k + 3] = hal.applied_codes
         seen_v[k:k + 3] = hal._u_v
     np.testing.assert_array_equal(codes, cal.volts_to_dac(volts))
     assert codes.min() == 0 and codes.max() == 4095
     # the chambers see the DAC output of exactly those codes: Calibration.dac_to_volts, bit for bit
     assert seen_v.tobytes() == cal.dac_to_volts(codes).tobytes()
-    assert hal.x[L.X_T] == 0.0   # no W_ADVANCE: the plant did not move
+    assert hal.x[layout.X_T] == 0.0   # no W_ADVANCE: the plant did not move
 
 
 def test_pressures_for_every_adc_code_equal_calibration(cfg):
@@ -44,7 +44,7 @@ def test_pressures_for_every_adc_code_equal_calibration(cfg):
     for k in range(0, 4096, 6):
         block = all_codes[k:k + 6]
         hal.adc_codes.ravel()[:len(block)] = block
-        T.read_tick(*hal._rargs, 0, T.R_CONVERT)
+        tick.read_tick(*hal._rargs, 0, tick.R_CONVERT)
         got[k:k + len(block)] = hal.feedback.pressures_bar.ravel()[:len(block)]
     assert got.tobytes() == cal.adc_to_bar(all_codes).tobytes()
     assert got[0] == 0.0 and got[-1] == pytest.approx(4095 * 10.0 / 4096 * cal.bar_per_v)
@@ -55,7 +55,7 @@ def test_counter_unwrap_and_mm_equal_calibration(cfg, sign):
     hal = SimHal(cfg, start="home")
     cal = Calibration(cfg)
     cal.count_sign = sign   # both encoder directions: the kernel takes the signed step from the block
-    hal._kc[L.KC_MM_PER_COUNT] = cal.kernel_constants()["mm_per_count_signed"]
+    hal._kc[layout.KC_MM_PER_COUNT] = cal.kernel_constants()["mm_per_count_signed"]
     rng = np.random.default_rng(5)
     zero = rng.integers(-(1 << 33), 1 << 33, size=3)
     hal.zero_counts[:] = zero
@@ -71,7 +71,7 @@ def test_counter_unwrap_and_mm_equal_calibration(cfg, sign):
         wraps += int(np.sum(np.abs(new - raw) > (1 << 31)))
         raw = new
         hal.counter_raw[:] = raw
-        T.read_tick(*hal._rargs, 0, T.R_CONVERT)
+        tick.read_tick(*hal._rargs, 0, tick.R_CONVERT)
         ext_ref = [cal.unwrap_counts(e, int(r)) for e, r in zip(ext_ref, raw)]
         assert list(hal.feedback.counts) == ext_ref
         assert hal.feedback.pistons_mm.tobytes() == cal.counts_to_mm(np.array(ext_ref), zero).tobytes()
@@ -109,7 +109,7 @@ def test_a_diverged_plant_is_a_hal_fault_with_valves_centred(cfg):
     hal = SimHal(cfg, start="home")
     hal.start()
     hal.write([8.0, 5.0, 5.0], True)
-    hal.x[L.X_MA] = np.nan          # as if the integration had blown up
+    hal.x[layout.X_MA] = np.nan          # as if the integration had blown up
     with pytest.raises(HalFault, match="no longer finite"):
         hal.write([8.0, 5.0, 5.0], True)
     assert hal.state is HalState.ERROR
