@@ -37,7 +37,7 @@ from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
 from pneu.rt.safety import SafetyMonitor
-from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, Cmd, Fault, PathResult, Refusal, State
+from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, TRANSITIONS, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
 
 _ST = shm.STATUS_SLOT
@@ -89,7 +89,8 @@ class RtLoop:
         self.qdd_ref = np.zeros(3)
         self.hold = np.zeros(3)
         self.last_compute_us = 0
-        self.state = State.SAFE
+        self.state = State.SAFE  # the one assignment outside _enter: where every machine starts
+        self._commands = self._command_table()
         self.homed = False
         self.post_home = False
         self.leaving_stop = False
@@ -130,12 +131,22 @@ class RtLoop:
             st[_ST["fault_count"]] += 1
             if self.traj_active:
                 self._end_path(PathResult.FAULTED)
-            self.state = State.FAULT
+            self._enter(State.FAULT)
             if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
                 self._set_homed(False)  # the zero can no longer be trusted
             from pneu.rt.states import fault_message
             log(f"FAULT: {fault_message(code, axis, value, limit)} (tick {self.tick}, "
                 f"{self.dt_s * 1e3:.2f} ms after the previous one)")
+
+    def _enter(self, state: State) -> bool:
+        """Every change of the machine state goes through here and the TRANSITIONS table; a change the
+        table does not list is refused (False) and logged: a command's effect that arrives in a state it
+        no longer fits (an emergency stop between the end of homing and the park move) never moves on."""
+        if state not in TRANSITIONS[self.state]:
+            log(f"refused state change {self.state.name} -> {state.name}")
+            return False
+        self.state = state
+        return True
 
     def _set_homed(self, homed: bool) -> None:
         self.homed = homed
@@ -185,7 +196,7 @@ class RtLoop:
         self._hold_here(fb.pistons_mm)
         self.ctrl.reset(fb)
         self.u[:] = self.centre_v
-        self.state = State.READY
+        self._enter(State.READY)
         self._status("state", self.state)
 
     # ------------------------------------------------------------------ commands
@@ -203,102 +214,122 @@ class RtLoop:
         ctl[shm.CTL_CMD_ACK] = seq
 
     def _apply(self, cmd: Cmd, fb) -> int:
-        st = self.state
+        """Execute one mailbox command (its Refusal code). SHUTDOWN and ESTOP are taken in every state;
+        any other command only where ALLOWED lists it for the present state."""
         if cmd is Cmd.SHUTDOWN:
             self.stop = True
             return Refusal.OK
         if cmd is Cmd.ESTOP:
-            self.hal.safe()
-            self.u[:] = self.centre_v
-            self.extrude = False
-            if self.traj_active:
-                self._end_path(PathResult.FAULTED)
-            self.state = State.ESTOP
-            self.sh.status[_ST["estop_count"]] += 1
-            log("ESTOP")
-            return Refusal.OK
-        if cmd not in ALLOWED[st]:
+            return self._cmd_estop()
+        if cmd not in ALLOWED[self.state]:
             return Refusal.WRONG_STATE
-        args = self.sh.args
-        if cmd is Cmd.RESET:
-            for k in ("fault_code", "fault_axis", "fault_value", "fault_limit"):
-                self._status(k, 0.0 if k != "fault_axis" else -1.0)
-            self.state = State.SAFE
-            self.safety.reset()  # the trip tick's sample was never accepted: start the checks afresh
-            self.plaus.reset()
-            return Refusal.OK
-        if cmd is Cmd.OVERRIDE:
-            r = float(args[0])
-            if not (0.05 <= r <= 1.0):
-                return Refusal.BAD_ARGS
-            self.override = r
-            self._status("override", r)
-            if st is State.PRINTING and not self.aborting:
-                self._ramp_to(r)
-            return Refusal.OK
-        if cmd is Cmd.HOME:
-            self._set_homed(False)
-            self.safety.reset()
-            self.homing.start(fb)
-            self.state = State.HOMING
-            log("homing started")
-            return Refusal.OK
-        if cmd is Cmd.ENABLE:
-            if not self.homed:
-                return Refusal.NOT_HOMED
-            if st is State.SAFE:
-                self._hold_here(fb.pistons_mm)
-                self.ctrl.reset(fb)  # bumpless: integrators and filters start from the present state
-                self.state = State.READY
-            return Refusal.OK
-        if cmd is Cmd.DISABLE:
+        return self._commands[cmd](fb, self.sh.args)
+
+    def _command_table(self) -> dict:
+        return {Cmd.RESET: self._cmd_reset, Cmd.OVERRIDE: self._cmd_override, Cmd.HOME: self._cmd_home,
+                Cmd.ENABLE: self._cmd_enable, Cmd.DISABLE: self._cmd_disable, Cmd.MOVE: self._cmd_move,
+                Cmd.START: self._cmd_start, Cmd.PAUSE: self._cmd_pause, Cmd.RESUME: self._cmd_resume,
+                Cmd.ABORT: self._cmd_abort}
+
+    def _cmd_estop(self) -> int:
+        self.hal.safe()
+        self.u[:] = self.centre_v
+        self.extrude = False
+        if self.traj_active:
+            self._end_path(PathResult.FAULTED)
+        self._enter(State.ESTOP)
+        self.sh.status[_ST["estop_count"]] += 1
+        log("ESTOP")
+        return Refusal.OK
+
+    def _cmd_reset(self, fb, args) -> int:
+        for k in ("fault_code", "fault_axis", "fault_value", "fault_limit"):
+            self._status(k, 0.0 if k != "fault_axis" else -1.0)
+        self._enter(State.SAFE)
+        self.safety.reset()  # the trip tick's sample was never accepted: start the checks afresh
+        self.plaus.reset()
+        return Refusal.OK
+
+    def _cmd_override(self, fb, args) -> int:
+        r = float(args[0])
+        if not (0.05 <= r <= 1.0):
+            return Refusal.BAD_ARGS
+        self.override = r
+        self._status("override", r)
+        if self.state is State.PRINTING and not self.aborting:
+            self._ramp_to(r)
+        return Refusal.OK
+
+    def _cmd_home(self, fb, args) -> int:
+        self._set_homed(False)
+        self.safety.reset()
+        self.homing.start(fb)
+        self._enter(State.HOMING)
+        log("homing started")
+        return Refusal.OK
+
+    def _cmd_enable(self, fb, args) -> int:
+        if not self.homed:
+            return Refusal.NOT_HOMED
+        if self.state is State.SAFE:
+            self._hold_here(fb.pistons_mm)
+            self.ctrl.reset(fb)  # bumpless: integrators and filters start from the present state
+            self._enter(State.READY)
+        return Refusal.OK
+
+    def _cmd_disable(self, fb, args) -> int:
+        self.hal.safe()
+        self.extrude = False
+        self._enter(State.SAFE)
+        return Refusal.OK
+
+    def _cmd_move(self, fb, args) -> int:
+        target = args[0:3]
+        if not np.isfinite(target).all():
+            return Refusal.BAD_ARGS
+        self.move.start(self.q_ref, target, self.move_speed)
+        return Refusal.OK
+
+    def _cmd_start(self, fb, args) -> int:
+        ctl = self.sh.ctl
+        if int(args[0]) != int(ctl[shm.CTL_TRAJ_ID]) or ctl[shm.CTL_TRAJ_TOTAL] < 2 or ctl[shm.CTL_TRAJ_WRITTEN] < 2:
+            return Refusal.BAD_ARGS
+        first = self.sh.traj[0, 0:3]
+        if np.abs(first - self.q_ref).max() > START_TOLERANCE_MM or self.move.active:
+            return Refusal.NOT_AT_START
+        self.traj_id = int(args[0])
+        self.plaus.worst[:] = 0.0
+        self.traj_active = True
+        self.aborting = False
+        self.index = 0.0
+        self.rate, self.r_T, self.rate_dot = self.override, 0.0, 0.0
+        self._enter(State.PRINTING)
+        self._status("traj_id", self.traj_id)
+        return Refusal.OK
+
+    def _cmd_pause(self, fb, args) -> int:
+        if self.state is State.PRINTING:
+            self._ramp_to(0.0)
+            self._enter(State.PAUSED)
+        return Refusal.OK
+
+    def _cmd_resume(self, fb, args) -> int:
+        self._ramp_to(self.override)
+        self._enter(State.PRINTING)
+        return Refusal.OK
+
+    def _cmd_abort(self, fb, args) -> int:
+        st = self.state
+        if st is State.HOMING:
             self.hal.safe()
+            self._enter(State.SAFE)
+        elif st is State.READY:
+            self._hold_here(self.q_ref)
+        else:
+            self.aborting = True
             self.extrude = False
-            self.state = State.SAFE
-            return Refusal.OK
-        if cmd is Cmd.MOVE:
-            target = args[0:3]
-            if not np.isfinite(target).all():
-                return Refusal.BAD_ARGS
-            self.move.start(self.q_ref, target, self.move_speed)
-            return Refusal.OK
-        if cmd is Cmd.START:
-            ctl = self.sh.ctl
-            if int(args[0]) != int(ctl[shm.CTL_TRAJ_ID]) or ctl[shm.CTL_TRAJ_TOTAL] < 2 or ctl[shm.CTL_TRAJ_WRITTEN] < 2:
-                return Refusal.BAD_ARGS
-            first = self.sh.traj[0, 0:3]
-            if np.abs(first - self.q_ref).max() > START_TOLERANCE_MM or self.move.active:
-                return Refusal.NOT_AT_START
-            self.traj_id = int(args[0])
-            self.plaus.worst[:] = 0.0
-            self.traj_active = True
-            self.aborting = False
-            self.index = 0.0
-            self.rate, self.r_T, self.rate_dot = self.override, 0.0, 0.0
-            self.state = State.PRINTING
-            self._status("traj_id", self.traj_id)
-            return Refusal.OK
-        if cmd is Cmd.PAUSE:
-            if st is State.PRINTING:
-                self._ramp_to(0.0)
-                self.state = State.PAUSED
-            return Refusal.OK
-        if cmd is Cmd.RESUME:
-            self._ramp_to(self.override)
-            self.state = State.PRINTING
-            return Refusal.OK
-        if cmd is Cmd.ABORT:
-            if st is State.HOMING:
-                self.hal.safe()
-                self.state = State.SAFE
-            elif st is State.READY:
-                self._hold_here(self.q_ref)
-            else:
-                self.aborting = True
-                self.extrude = False
-                self._ramp_to(0.0)
-            return Refusal.OK
-        return Refusal.WRONG_STATE
+            self._ramp_to(0.0)
+        return Refusal.OK
 
     # ------------------------------------------------------------------ references
     def _path_reference(self, dt_s: float) -> int:
@@ -326,18 +357,19 @@ class RtLoop:
             self._end_path(PathResult.REACHED_END)
             self._hold_here(self.q_ref)
             self.extrude = False
-            self.state = State.READY
+            self._enter(State.READY)
         elif self.rate == 0.0 and self.r_T == 0.0:
             self.qd_ref[:] = 0.0
             self.qdd_ref[:] = 0.0
             if self.aborting:
                 self._end_path(PathResult.ABORTED)
                 self._hold_here(self.q_ref)
-                self.state = State.READY
+                self._enter(State.READY)
         return 0
 
     # ------------------------------------------------------------------ one tick
     def step(self, dt_s: float, late_ns: int) -> None:
+        """One tick: read, command, reference, controller, checks, write, telemetry (the module's order)."""
         sh = self.sh
         self.dt_s = dt_s
         t0 = time.perf_counter_ns()
@@ -352,19 +384,37 @@ class RtLoop:
         if sh.ctl[shm.CTL_CMD_SEQ] != sh.ctl[shm.CTL_CMD_ACK]:
             self._command(fb)
         if self.post_home:
-            self.post_home = False
-            self._hold_here(fb.pistons_mm)
-            self.ctrl.reset(fb)
-            self.state = State.READY
-            # first ease off the end stops slowly (the seals stick there: LuGre breakaway, PLANT.md 2),
-            # then move to the park pose at the normal speed
-            np.clip(self.q_ref, self.backoff_lo_mm, self.backoff_hi_mm, out=self.backoff_q)
-            self.move.start(self.q_ref, self.backoff_q, self.backoff_speed)
-            self.leaving_stop = True
+            self._after_homing(fb)
         st = self.state
-        code = 0
-        closed_loop = False
+        code, closed_loop = self._reference(st, fb, dt_s)
+        if code == 0 and closed_loop:
+            self.u[:] = self.ctrl.step(fb, self.q_ref, self.qd_ref, self.qdd_ref, dt_s)
+        elif st not in MOVING:
+            self.u[:] = self.centre_v
+            self.extrude = False
         monitor = self.safety  # which checker tripped (its axis/value/limit go to the status)
+        if code == 0 and not self.post_home and self.state not in LATCHED:  # a latched trip is not re-tripped
+            code, monitor = self._checks(fb, dt_s, closed_loop)
+        self._output(code, monitor)
+        self.u_prev[:] = self.u
+        t1 = time.perf_counter_ns()
+        compute_us = (t1 - t0) // 1000
+        self._record(fb, late_ns, compute_us)
+
+    def _after_homing(self, fb) -> None:
+        """The tick after homing found the zero: hold, READY, then ease off the end stops slowly (the seals
+        stick there: LuGre breakaway, PLANT.md 2) before the park move at the normal speed."""
+        self.post_home = False
+        if not self._enter(State.READY):
+            return
+        self._hold_here(fb.pistons_mm)
+        self.ctrl.reset(fb)
+        np.clip(self.q_ref, self.backoff_lo_mm, self.backoff_hi_mm, out=self.backoff_q)
+        self.move.start(self.q_ref, self.backoff_q, self.backoff_speed)
+        self.leaving_stop = True
+
+    def _reference(self, st: State, fb, dt_s: float) -> tuple[int, bool]:
+        """This tick's reference for state ``st``: (fault code, whether the controller closes the loop)."""
         if st is State.HOMING:
             res = self.homing.update(fb, dt_s, self.u)
             if res == DONE:
@@ -377,47 +427,49 @@ class RtLoop:
                 self.u[:] = self.centre_v
                 log("homed: zero counts " + ", ".join(str(int(c)) for c in self.homing.upper_counts))
             elif res == FAILED:
-                code = Fault.HOMING
-        elif st is State.READY:
+                return Fault.HOMING, False
+            return 0, False
+        if st is State.READY:
             if self.move.active:
                 if not self.move.sample(dt_s, self.q_ref, self.qd_ref, self.qdd_ref) and self.leaving_stop:
                     self.leaving_stop = False
                     self.move.start(self.q_ref, self.park_q, self.move_speed)
-            closed_loop = True
-        elif st is State.PRINTING or st is State.PAUSED:
+            return 0, True
+        if st is State.PRINTING or st is State.PAUSED:
             code = self._path_reference(dt_s)
-            closed_loop = code == 0
-        if code == 0 and closed_loop:
-            self.u[:] = self.ctrl.step(fb, self.q_ref, self.qd_ref, self.qdd_ref, dt_s)
-        elif st not in MOVING:
-            self.u[:] = self.centre_v
-            self.extrude = False
-        if code == 0 and not self.post_home and self.state not in LATCHED:  # a latched trip is not re-tripped
-            # sensors in every state; following error and soft limits in closed loop on a homed rig (while
-            # easing off the stops homing ended on, no soft limits and FERROR widened for the breakaway)
-            track = closed_loop and self.homed
-            leaving = self.leaving_stop
-            code = self.safety.check(fb, dt_s, self.q_ref, self.qd_ref, track, not leaving,
-                                     self.breakaway_mm if leaving else 0.0)
-            if code == 0 and track and self.traj_active:
-                # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
-                # homing, the easing off the stops and the park move have other transients. After a late
-                # tick (a stall the watchdog tolerates) the windows of nominal periods no longer hold:
-                # the checks start afresh from this sample (FERROR and the sensor checks stay on)
-                if dt_s > self.plaus_max_dt_s and self.plaus.have_prev:
-                    self.plaus.reset()
-                code = self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s)
-                monitor = self.plaus
-            elif self.plaus.have_prev:
-                self.plaus.reset()  # each path starts the checks afresh
+            return code, code == 0
+        return 0, False
+
+    def _checks(self, fb, dt_s: float, closed_loop: bool):
+        """Sensors in every state; following error and soft limits in closed loop on a homed rig (while
+        easing off the stops homing ended on, no soft limits and FERROR widened for the breakaway); the
+        plausibility checks on a job's path. Returns (fault code, the monitor that found it)."""
+        track = closed_loop and self.homed
+        leaving = self.leaving_stop
+        code = self.safety.check(fb, dt_s, self.q_ref, self.qd_ref, track, not leaving,
+                                 self.breakaway_mm if leaving else 0.0)
+        if code == 0 and track and self.traj_active:
+            # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
+            # homing, the easing off the stops and the park move have other transients. After a late
+            # tick (a stall the watchdog tolerates) the windows of nominal periods no longer hold:
+            # the checks start afresh from this sample (FERROR and the sensor checks stay on)
+            if dt_s > self.plaus_max_dt_s and self.plaus.have_prev:
+                self.plaus.reset()
+            return self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s), self.plaus
+        if self.plaus.have_prev:
+            self.plaus.reset()  # each path starts the checks afresh
+        return code, self.safety
+
+    def _output(self, code: int, monitor) -> None:
+        """Trip on ``code`` (outputs safe in this tick), else write the command while the machine may move,
+        and centred outputs otherwise (so a virtual-clock plant keeps advancing while nothing moves)."""
         if code:
             if code == Fault.HOMING:
                 self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)
             elif code == Fault.UNDERRUN:
-                self._trip(code, -1, self.index, float(sh.ctl[shm.CTL_TRAJ_WRITTEN]))
+                self._trip(code, -1, self.index, float(self.sh.ctl[shm.CTL_TRAJ_WRITTEN]))
             else:
-                s = monitor
-                self._trip(code, s.axis, s.value, s.limit)
+                self._trip(code, monitor.axis, monitor.value, monitor.limit)
         elif self.state in MOVING:
             try:
                 self.hal.write(self.u, self.extrude)
@@ -425,15 +477,10 @@ class RtLoop:
                 log(f"HAL fault on write: {exc}")
                 self._trip(Fault.HAL)
         else:
-            # centred outputs, written so a virtual-clock plant keeps advancing while nothing moves
             try:
                 self.hal.write(self.centre, False)
             except Exception:
                 self.hal.safe()
-        self.u_prev[:] = self.u
-        t1 = time.perf_counter_ns()
-        compute_us = (t1 - t0) // 1000
-        self._record(fb, late_ns, compute_us)
 
     def _record(self, fb, late_ns: int, compute_us: int) -> None:
         sh = self.sh

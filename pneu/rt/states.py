@@ -102,6 +102,19 @@ ALLOWED: dict[State, frozenset[Cmd]] = {
     State.ESTOP: frozenset({Cmd.RESET, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
 }
 
+# Every change of the machine state the loop may make (pneu.rt.loop.RtLoop._enter refuses any other):
+# the diagram above, plus a trip into FAULT from anywhere and an emergency stop from anywhere.
+_ANY_TRIP = {State.FAULT, State.ESTOP}
+TRANSITIONS: dict[State, frozenset[State]] = {
+    State.SAFE: frozenset({State.SAFE, State.HOMING, State.READY} | _ANY_TRIP),
+    State.HOMING: frozenset({State.READY, State.SAFE} | _ANY_TRIP),
+    State.READY: frozenset({State.READY, State.HOMING, State.PRINTING, State.SAFE} | _ANY_TRIP),
+    State.PRINTING: frozenset({State.PRINTING, State.PAUSED, State.READY} | _ANY_TRIP),
+    State.PAUSED: frozenset({State.PRINTING, State.READY} | _ANY_TRIP),
+    State.FAULT: frozenset({State.SAFE} | _ANY_TRIP),
+    State.ESTOP: frozenset({State.SAFE} | _ANY_TRIP),
+}
+
 MOVING = frozenset({State.HOMING, State.READY, State.PRINTING, State.PAUSED})
 LATCHED = frozenset({State.FAULT, State.ESTOP})
 

@@ -457,3 +457,18 @@ def test_a_path_ring_that_runs_dry_trips_underrun_with_valves_centred(cfg, kin):
     assert (st.loop.u == cfg.valves.centre_v).all()
     assert st.sh.ctl[shm.CTL_DONE_ID] == 1 and st.sh.ctl[shm.CTL_DONE_RESULT] == 3  # PathResult.FAULTED
     assert st.loop.homed  # an underrun is the API's fault, not the encoders': the zero stays trusted
+
+
+def test_an_emergency_stop_right_after_homing_is_not_undone_by_the_park_move(cfg, kin):
+    """Homing finds the zero in one tick and starts the park move in the next; an ESTOP taken in that
+    next tick comes first. The transitions table (ESTOP -> READY is not in it) keeps the stop latched."""
+    from pneu.rt.states import TRANSITIONS
+    assert State.READY not in TRANSITIONS[State.ESTOP] and State.FAULT in TRANSITIONS[State.PAUSED]
+    rig = ToyRig(cfg, seed=12)
+    st = Stepper(cfg, kin, rig)
+    st.cmd(Cmd.HOME)
+    st.until(lambda: st.loop.post_home)
+    assert st.cmd(Cmd.ESTOP) == 0
+    assert st.loop.state is State.ESTOP and not st.loop.move.active and not st.loop.post_home
+    st.step(50)
+    assert st.loop.state is State.ESTOP and (rig.u == cfg.valves.centre_v).all()
