@@ -124,13 +124,57 @@ _INT_N = 26
 _FTR, _FSS, _FV0, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 12, 15, 16, 22
 _FLT_N = 28
 # parameters
-(_P_KAPPA, _P_RT, _P_PSLO, _P_PSHI, _P_PATM, _P_C, _P_B, _P_AREA, _P_V0A, _P_V0B, _P_STROKE, _P_CENTRE, _P_HALF,
- _P_SIGN, _P_DMAX, _P_WIN, _P_RES, _P_OPEN, _P_STK, _P_STKS, _P_STKG, _P_FALL, _P_DROP, _P_DROPN, _P_FTRAV,
- _P_FMOV, _P_FMOVN, _P_FOPV, _P_FOPN, _P_VN, _P_VSAT, _P_VAG, _P_SIBN, _P_SIBB, _P_SUPN, _P_COMB,
- _P_COMN) = range(37)
-_PAR_N = 37
+# The kernel's parameter vector, slot by slot: the name its index constant _P_<NAME> is generated
+# from, and the daemon key that sets it (None: derived from the rig's geometry and pneumatics below).
+PARAMETERS: tuple[tuple[str, str | None], ...] = (
+    ("HEAT_RATIO", None),
+    ("GAS_RT", None),
+    ("SUPPLY_LO_PA", None),
+    ("SUPPLY_HI_PA", None),
+    ("AMBIENT_PA", None),
+    ("SONIC_CONDUCTANCE", None),
+    ("CRITICAL_RATIO", None),
+    ("PISTON_AREA_M2", None),
+    ("DEAD_VOLUME_A_M3", None),
+    ("DEAD_VOLUME_B_M3", None),
+    ("STROKE_M", None),
+    ("CENTRE_V", None),
+    ("HALF_SPAN_V", None),
+    ("VALVE_SIGN", None),
+    ("DELAY_MAX_TICKS", 'model_delay_max_ticks'),
+    ("WINDOW_TICKS", 'model_window_ticks'),
+    ("RESIDUAL_BAR", 'model_residual_bar'),
+    ("OPEN_BAR", 'pressure_open_bar'),
+    ("STUCK_TICKS", 'pressure_stuck_ticks'),
+    ("STUCK_SHORT_TICKS", 'pressure_stuck_short_ticks'),
+    ("STUCK_GAP_BAR", 'pressure_stuck_gap_bar'),
+    ("SUPPLY_FALL_BAR", 'supply_fall_bar'),
+    ("SUPPLY_DROP_BAR", 'supply_drop_bar'),
+    ("SUPPLY_DROP_TICKS", 'supply_drop_ticks'),
+    ("FROZEN_TRAVEL_MM", 'frozen_ref_travel_mm'),
+    ("FROZEN_MOVING_MM_S", 'frozen_moving_mm_s'),
+    ("FROZEN_MOVING_TICKS", 'frozen_moving_ticks'),
+    ("FROZEN_OPEN_V", 'frozen_open_v'),
+    ("FROZEN_OPEN_TICKS", 'frozen_open_ticks'),
+    ("VALVE_CHECK_TICKS", 'valve_check_ticks'),
+    ("VALVE_SATURATED_V", 'valve_saturated_v'),
+    ("VALVE_AGAINST_MM", 'valve_against_mm'),
+    ("STUCK_SIBLING_TICKS", 'pressure_stuck_sibling_ticks'),
+    ("STUCK_SIBLING_BAR", 'pressure_stuck_sibling_bar'),
+    ("SUPPLY_MODEL_TICKS", 'supply_model_ticks'),
+    ("SUPPLY_COMMON_BAR", 'supply_common_bar'),
+    ("SUPPLY_COMMON_TICKS", 'supply_common_ticks'),
+)
+for _slot, (_name, _key) in enumerate(PARAMETERS):
+    globals()["_P_" + _name] = _slot  # numba reads module ints as constants
+_PAR_N = len(PARAMETERS)
 
 _NM = len(MARGIN_NAMES)
+# ``out``: the trip's evidence (axis, value, limit for pneu.rt.states.fault_message), then one margin per
+# MARGIN_NAMES entry; the index constants _M_<NAME> are generated from MARGIN_NAMES
+_E_AXIS, _E_VALUE, _E_LIMIT = 0, 1, 2
+for _slot, _name in enumerate(MARGIN_NAMES):
+    globals()["_M_" + _name.upper()] = 3 + _slot
 # Fault codes as plain ints for the kernel (pneu.rt.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
                                            int(Fault.ENCODER_FROZEN), int(Fault.VALVE_STUCK))
@@ -142,15 +186,15 @@ def _envelope(par, ring, k, dt_s, resid):
     the measured change over the window against the summed intervals (bar, 0 inside). PLANT.md 1.1, 1.4."""
     s = k % H
     sp = (k - 1) % H
-    dmax = int(par[_P_DMAX])
-    kappa, rt, patm, cmax, b, area = par[_P_KAPPA], par[_P_RT], par[_P_PATM], par[_P_C], par[_P_B], par[_P_AREA]
-    ps_lo, ps_hi, stroke = par[_P_PSLO], par[_P_PSHI], par[_P_STROKE]
+    dmax = int(par[_P_DELAY_MAX_TICKS])
+    kappa, rt, patm, cmax, b, area = par[_P_HEAT_RATIO], par[_P_GAS_RT], par[_P_AMBIENT_PA], par[_P_SONIC_CONDUCTANCE], par[_P_CRITICAL_RATIO], par[_P_PISTON_AREA_M2]
+    ps_lo, ps_hi, stroke = par[_P_SUPPLY_LO_PA], par[_P_SUPPLY_HI_PA], par[_P_STROKE_M]
     for i in range(3):
         # spool opening bounds from the commands that can still be acting (command index k-1 is u_prev of tick k)
         smin = 1e9
         smax = -1e9
         for d in range(dmax + 1):
-            x = par[_P_SIGN] * (ring[(k - 1 - d) % H, _RU + i] - par[_P_CENTRE]) / par[_P_HALF]
+            x = par[_P_VALVE_SIGN] * (ring[(k - 1 - d) % H, _RU + i] - par[_P_CENTRE_V]) / par[_P_HALF_SPAN_V]
             smin = min(smin, x)
             smax = max(smax, x)
         a_lo = max(-1.0, smin - _OPENING_MARGIN)
@@ -165,10 +209,10 @@ def _envelope(par, ring, k, dt_s, resid):
         for j in range(2):
             p_pa = max(ring[sp, _RP + 2 * i + j] * 1e5 + patm, 0.2 * patm)
             if j == 0:
-                vol = par[_P_V0A] + area * y_m
+                vol = par[_P_DEAD_VOLUME_A_M3] + area * y_m
                 side = 1.0   # A fills for an opening > 0 and grows with y
             else:
-                vol = par[_P_V0B] + area * (stroke - y_m)
+                vol = par[_P_DEAD_VOLUME_B_M3] + area * (stroke - y_m)
                 side = -1.0
             # full-opening pressure rates (Pa per tick): adiabatic fill from the supply, isothermal vent
             q = cmax * RHO0_KG_M3 / vol * dt_s
@@ -195,7 +239,7 @@ def _envelope(par, ring, k, dt_s, resid):
             hi += _POLY_HI * mhi if mhi > 0.0 else _POLY_LO * mhi
             ring[s, _RLO + 2 * i + j] = lo * 1e-5
             ring[s, _RHI + 2 * i + j] = hi * 1e-5
-    nwin = int(par[_P_WIN])
+    nwin = int(par[_P_WINDOW_TICKS])
     for c in range(6):
         slo = 0.0
         shi = 0.0
@@ -219,7 +263,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
         out[3 + m] = 0.0
     k = iv[_IK]
     s = k % H
-    c_v = par[_P_CENTRE]
+    c_v = par[_P_CENTRE_V]
     mean = 0.0
     for i in range(3):
         ring[s, _RU + i] = u_v[i]
@@ -259,20 +303,20 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
         v = ring[s, _RP + c]
         if v < lowest:
             lowest = v
-            if v <= par[_P_OPEN] and code == 0:
+            if v <= par[_P_OPEN_BAR] and code == 0:
                 code = _OPEN
-                out[0] = c // 2
-                out[1] = v
-                out[2] = par[_P_OPEN]
-    out[3] = par[_P_OPEN] / max(lowest, 1e-9)
+                out[_E_AXIS] = c // 2
+                out[_E_VALUE] = v
+                out[_E_LIMIT] = par[_P_OPEN_BAR]
+    out[_M_PRESSURE_OPEN] = par[_P_OPEN_BAR] / max(lowest, 1e-9)
     if code:
         return code
     # ---- chamber model envelope
     resid = fv[_FRS:_FRS + 6]
-    warm = k >= int(par[_P_DMAX]) + _MOTION_STEPS + 1
+    warm = k >= int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1
     if warm:
         _envelope(par, ring, k, dt_s, resid)
-        if k < int(par[_P_DMAX]) + _MOTION_STEPS + int(par[_P_WIN]):  # the window still holds unbounded ticks
+        if k < int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + int(par[_P_WINDOW_TICKS]):  # the window still holds unbounded ticks
             for c in range(6):
                 resid[c] = 0.0
     else:
@@ -280,7 +324,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             ring[s, _RLO + c] = 0.0
             ring[s, _RHI + c] = 0.0
             resid[c] = 0.0
-    res = par[_P_RES]
+    res = par[_P_RESIDUAL_BAR]
     # ---- stuck pressure sensor: repeated codes, with the envelope's evidence or the long run
     for i in range(3):
         moved = u_v[i] != fv[_FPU + i] or ring[s, _RP + 2 * i] != fv[_FPP + 2 * i] \
@@ -294,10 +338,10 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             elif moved:
                 iv[_ISAME + c] += 1
             run = iv[_ISAME + c]
-            out[4] = max(out[4], run / par[_P_STK])
-            if run >= par[_P_STK] and code == 0:
+            out[_M_PRESSURE_STUCK_RUN] = max(out[_M_PRESSURE_STUCK_RUN], run / par[_P_STUCK_TICKS])
+            if run >= par[_P_STUCK_TICKS] and code == 0:
                 code = _STUCK
-                out[0], out[1], out[2] = i, run + 1, j
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, j
             if warm and run >= 1:
                 n = min(run, H - 1)
                 slo = 0.0
@@ -306,49 +350,49 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                     slo += ring[(k - w) % H, _RLO + c]
                     shi += ring[(k - w) % H, _RHI + c]
                 gap = max(slo, -shi, 0.0)  # how far "no change" lies outside the envelope of the run
-                if run >= par[_P_STKS]:
-                    out[5] = max(out[5], gap / par[_P_STKG])
-                    if gap > par[_P_STKG] and code == 0:
+                if run >= par[_P_STUCK_SHORT_TICKS]:
+                    out[_M_PRESSURE_STUCK_MODEL] = max(out[_M_PRESSURE_STUCK_MODEL], gap / par[_P_STUCK_GAP_BAR])
+                    if gap > par[_P_STUCK_GAP_BAR] and code == 0:
                         code = _STUCK
-                        out[0], out[1], out[2] = i, run + 1, j
-            if run >= par[_P_SIBN]:
+                        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, j
+            if run >= par[_P_STUCK_SIBLING_TICKS]:
                 # the same spool and piston drive both chambers (PLANT.md 1.4): a steady chamber next to
                 # one that changed this much over the same ticks is a frozen reading
                 n = min(run, H - 1)
                 sib = 2 * i + 1 - j
                 moved_bar = abs(ring[s, _RP + sib] - ring[(k - n) % H, _RP + sib])
-                out[14] = max(out[14], moved_bar / par[_P_SIBB])
-                if moved_bar > par[_P_SIBB] and code == 0:
+                out[_M_PRESSURE_STUCK_SIBLING] = max(out[_M_PRESSURE_STUCK_SIBLING], moved_bar / par[_P_STUCK_SIBLING_BAR])
+                if moved_bar > par[_P_STUCK_SIBLING_BAR] and code == 0:
                     code = _STUCK
-                    out[0], out[1], out[2] = i, run + 1, j
+                    out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, j
     for c in range(6):
         fv[_FPP + c] = ring[s, _RP + c]
     if code:
         return code
     # ---- supply: the mean's fall and drop, and a chamber short of its envelope
     fall = fv[_FM0] - mean
-    out[6] = fall / par[_P_FALL]
-    if fall > par[_P_FALL]:
-        out[0], out[1], out[2] = -1, mean, fv[_FM0] - par[_P_FALL]
+    out[_M_SUPPLY_FALL] = fall / par[_P_SUPPLY_FALL_BAR]
+    if fall > par[_P_SUPPLY_FALL_BAR]:
+        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = -1, mean, fv[_FM0] - par[_P_SUPPLY_FALL_BAR]
         return _SUPPLY
-    nd = int(par[_P_DROPN])
+    nd = int(par[_P_SUPPLY_DROP_TICKS])
     if k >= nd:
         drop = ring[(k - nd) % H, _RM] - mean
-        out[7] = drop / par[_P_DROP]
-        if drop > par[_P_DROP]:
-            out[0], out[1], out[2] = -1, mean, -drop  # a negative limit: the drop
+        out[_M_SUPPLY_DROP] = drop / par[_P_SUPPLY_DROP_BAR]
+        if drop > par[_P_SUPPLY_DROP_BAR]:
+            out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = -1, mean, -drop  # a negative limit: the drop
             return _SUPPLY
     for c in range(6):
         sib = c + 1 if c % 2 == 0 else c - 1
         if resid[c] < 0.0 and resid[sib] <= 0.0:
-            out[8] = max(out[8], -resid[c] / res)
+            out[_M_SUPPLY_MODEL] = max(out[_M_SUPPLY_MODEL], -resid[c] / res)
             # confirmed on consecutive ticks: a spool stuck the other way shows the same first tick, until
             # its other chamber leaves its envelope upwards too (the valve rule below)
             iv[_ISUP + c] = iv[_ISUP + c] + 1 if -resid[c] > res else 0
-            if iv[_ISUP + c] >= par[_P_SUPN] and code == 0:
+            if iv[_ISUP + c] >= par[_P_SUPPLY_MODEL_TICKS] and code == 0:
                 code = _SUPPLY
                 # the chamber named (axis, and P1/P2 as 0/1 in the limit), the shortfall in bar
-                out[0], out[1], out[2] = c // 2, -resid[c], c % 2
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = c // 2, -resid[c], c % 2
         else:
             iv[_ISUP + c] = 0
     if code:
@@ -370,10 +414,10 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             n_ax += 1
     if n_ax < 2:
         total = 0.0
-    out[15] = total / par[_P_COMB]
-    iv[_ICOM] = iv[_ICOM] + 1 if total > par[_P_COMB] else 0
-    if iv[_ICOM] >= par[_P_COMN]:
-        out[0], out[1], out[2] = -2, total, n_ax
+    out[_M_SUPPLY_COMMON] = total / par[_P_SUPPLY_COMMON_BAR]
+    iv[_ICOM] = iv[_ICOM] + 1 if total > par[_P_SUPPLY_COMMON_BAR] else 0
+    if iv[_ICOM] >= par[_P_SUPPLY_COMMON_TICKS]:
+        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = -2, total, n_ax
         return _SUPPLY
     # ---- encoders: frozen while the reference moves, after the piston moved, or against an open valve
     for i in range(3):
@@ -384,19 +428,19 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             fv[_FSS + i] += dt_s
             fv[_FTR + i] += abs(qd_ref_mm_s[i]) * dt_s
             off = abs(u_v[i] - c_v)
-            if off > par[_P_FOPV]:
+            if off > par[_P_FROZEN_OPEN_V]:
                 iv[_IOP + i] += 1
             st = iv[_IST + i]
             if st >= 2:
-                out[9] = max(out[9], fv[_FTR + i] / par[_P_FTRAV])
-            if fv[_FV0 + i] >= par[_P_FMOV]:
-                out[10] = max(out[10], st / par[_P_FMOVN])
-            out[11] = max(out[11], iv[_IOP + i] / par[_P_FOPN])
-            if code == 0 and ((st >= 2 and fv[_FTR + i] > par[_P_FTRAV])
-                              or (fv[_FV0 + i] >= par[_P_FMOV] and st >= par[_P_FMOVN])
-                              or iv[_IOP + i] >= par[_P_FOPN]):
+                out[_M_FROZEN_TRAVEL] = max(out[_M_FROZEN_TRAVEL], fv[_FTR + i] / par[_P_FROZEN_TRAVEL_MM])
+            if fv[_FV0 + i] >= par[_P_FROZEN_MOVING_MM_S]:
+                out[_M_FROZEN_MOVING] = max(out[_M_FROZEN_MOVING], st / par[_P_FROZEN_MOVING_TICKS])
+            out[_M_FROZEN_OPEN] = max(out[_M_FROZEN_OPEN], iv[_IOP + i] / par[_P_FROZEN_OPEN_TICKS])
+            if code == 0 and ((st >= 2 and fv[_FTR + i] > par[_P_FROZEN_TRAVEL_MM])
+                              or (fv[_FV0 + i] >= par[_P_FROZEN_MOVING_MM_S] and st >= par[_P_FROZEN_MOVING_TICKS])
+                              or iv[_IOP + i] >= par[_P_FROZEN_OPEN_TICKS]):
                 code = _FROZEN
-                out[0], out[1], out[2] = i, fv[_FSS + i], off
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, fv[_FSS + i], off
         else:
             iv[_IST + i] = 0
             iv[_IOP + i] = 0
@@ -411,17 +455,17 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
         rb = resid[2 * i + 1]
         if ra * rb < 0.0:
             r = min(abs(ra), abs(rb))
-            out[13] = max(out[13], r / res)
+            out[_M_VALVE_MODEL] = max(out[_M_VALVE_MODEL], r / res)
             if r > res and code == 0:
                 code = _VALVE
-                out[0], out[1], out[2] = i, r, -res  # a negative limit: pressure evidence (bar), not mm
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, r, -res  # a negative limit: pressure evidence (bar), not mm
     if code:
         return code
-    n = int(par[_P_VN])
+    n = int(par[_P_VALVE_CHECK_TICKS])
     for i in range(3):
         off = u_v[i] - c_v
-        if off > par[_P_VSAT] or off < -par[_P_VSAT]:
-            sg = par[_P_SIGN] if off > 0.0 else -par[_P_SIGN]
+        if off > par[_P_VALVE_SATURATED_V] or off < -par[_P_VALVE_SATURATED_V]:
+            sg = par[_P_VALVE_SIGN] if off > 0.0 else -par[_P_VALVE_SIGN]
             if sg == fv[_FSG + i]:
                 iv[_ISAT + i] += 1
             else:
@@ -433,10 +477,10 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
         if iv[_ISAT + i] >= n and k >= n:
             # pushing to +y (sign +1) must make e = q_ref - y fall; growth > 0 is the wrong way
             growth = fv[_FSG + i] * (ring[s, _RE + i] - ring[(k - n) % H, _RE + i])
-            out[12] = max(out[12], growth / par[_P_VAG])
-            if growth > par[_P_VAG] and code == 0:
+            out[_M_VALVE_GROWTH] = max(out[_M_VALVE_GROWTH], growth / par[_P_VALVE_AGAINST_MM])
+            if growth > par[_P_VALVE_AGAINST_MM] and code == 0:
                 code = _VALVE
-                out[0], out[1], out[2] = i, growth, par[_P_VAG]
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, growth, par[_P_VALVE_AGAINST_MM]
     return code
 
 
@@ -454,46 +498,26 @@ class Plausibility:
     def __init__(self, cfg):
         d, pn, val, cyl = cfg.daemon, cfg.pneumatics, cfg.valves, cfg.cylinders
         par = np.zeros(_PAR_N)
-        par[_P_KAPPA] = pn.heat_ratio
-        par[_P_RT] = pn.gas_constant_j_per_kg_k * pn.air_temperature_k
-        par[_P_PSLO] = (pn.supply_bar_abs + _SUPPLY_LO_BAR) * 1e5
-        par[_P_PSHI] = (pn.supply_bar_abs + _SUPPLY_HI_BAR) * 1e5
-        par[_P_PATM] = pn.ambient_bar_abs * 1e5
-        par[_P_C] = val.sonic_conductance_m3_per_s_pa
-        par[_P_B] = val.critical_pressure_ratio
-        par[_P_AREA] = math.pi * (cyl.bore_mm * 1e-3) ** 2 / 4.0
-        par[_P_V0A] = cyl.dead_volume_a_cm3 * 1e-6
-        par[_P_V0B] = cyl.dead_volume_b_cm3 * 1e-6
-        par[_P_STROKE] = cyl.stroke_mm * 1e-3
-        par[_P_CENTRE] = val.centre_v
-        par[_P_HALF] = 0.5 * (val.max_v - val.min_v)
+        par[_P_HEAT_RATIO] = pn.heat_ratio
+        par[_P_GAS_RT] = pn.gas_constant_j_per_kg_k * pn.air_temperature_k
+        par[_P_SUPPLY_LO_PA] = (pn.supply_bar_abs + _SUPPLY_LO_BAR) * 1e5
+        par[_P_SUPPLY_HI_PA] = (pn.supply_bar_abs + _SUPPLY_HI_BAR) * 1e5
+        par[_P_AMBIENT_PA] = pn.ambient_bar_abs * 1e5
+        par[_P_SONIC_CONDUCTANCE] = val.sonic_conductance_m3_per_s_pa
+        par[_P_CRITICAL_RATIO] = val.critical_pressure_ratio
+        par[_P_PISTON_AREA_M2] = math.pi * (cyl.bore_mm * 1e-3) ** 2 / 4.0
+        par[_P_DEAD_VOLUME_A_M3] = cyl.dead_volume_a_cm3 * 1e-6
+        par[_P_DEAD_VOLUME_B_M3] = cyl.dead_volume_b_cm3 * 1e-6
+        par[_P_STROKE_M] = cyl.stroke_mm * 1e-3
+        par[_P_CENTRE_V] = val.centre_v
+        par[_P_HALF_SPAN_V] = 0.5 * (val.max_v - val.min_v)
         # which way a command above centre pushes: filling chamber A (upper) drives the piston to +y
-        par[_P_SIGN] = valve_sign(cfg)
-        par[_P_DMAX] = int(d.model_delay_max_ticks)
-        par[_P_WIN] = int(d.model_window_ticks)
-        par[_P_RES] = float(d.model_residual_bar)
-        par[_P_OPEN] = float(d.pressure_open_bar)
-        par[_P_STK] = int(d.pressure_stuck_ticks)
-        par[_P_STKS] = int(d.pressure_stuck_short_ticks)
-        par[_P_STKG] = float(d.pressure_stuck_gap_bar)
-        par[_P_SIBN] = int(d.pressure_stuck_sibling_ticks)
-        par[_P_SIBB] = float(d.pressure_stuck_sibling_bar)
-        par[_P_SUPN] = int(d.supply_model_ticks)
-        par[_P_COMB] = float(d.supply_common_bar)
-        par[_P_COMN] = int(d.supply_common_ticks)
-        par[_P_FALL] = float(d.supply_fall_bar)
-        par[_P_DROP] = float(d.supply_drop_bar)
-        par[_P_DROPN] = int(d.supply_drop_ticks)
-        par[_P_FTRAV] = float(d.frozen_ref_travel_mm)
-        par[_P_FMOV] = float(d.frozen_moving_mm_s)
-        par[_P_FMOVN] = int(d.frozen_moving_ticks)
-        par[_P_FOPV] = float(d.frozen_open_v)
-        par[_P_FOPN] = int(d.frozen_open_ticks)
-        par[_P_VN] = int(d.valve_check_ticks)
-        par[_P_VSAT] = float(d.valve_saturated_v)
-        par[_P_VAG] = float(d.valve_against_mm)
-        longest = max(int(par[_P_DMAX]) + _MOTION_STEPS + 1 + int(par[_P_WIN]), int(par[_P_DROPN]) + 1,
-                      int(par[_P_VN]) + 1)
+        par[_P_VALVE_SIGN] = valve_sign(cfg)
+        for name, key in PARAMETERS:
+            if key is not None:
+                par[globals()["_P_" + name]] = getattr(d, key)
+        longest = max(int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1 + int(par[_P_WINDOW_TICKS]), int(par[_P_SUPPLY_DROP_TICKS]) + 1,
+                      int(par[_P_VALVE_CHECK_TICKS]) + 1)
         if longest > H:
             raise ValueError(f"daemon plausibility windows need {longest} ticks of history; the ring holds {H}")
         self.par = par
