@@ -123,8 +123,10 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   telemetry_endpoint: auto      # auto = ipc://<runtime_dir>/telemetry.sock
   runtime_dir: auto             # auto = $XDG_RUNTIME_DIR/pneu, else /run/pneu (root), else /tmp/pneu-<uid>
   state_dir: auto               # journal + stored jobs + telemetry; auto = $STATE_DIRECTORY, /var/lib/pneu (root) or ~/.local/state/pneu
+  keys_dir: none                # CURVE keys directory (pneuctl keys init); none = local access only
   max_message_bytes: 134217728  # zmq MAXMSGSIZE on the command socket (128 MiB: a 2M-point job)
   status_rate_hz: 25.0          # status publications on the telemetry socket
+  telemetry_ring_s: 60.0        # shared-memory sample ring between the loop and the writer
   rt_fifo: true                 # raise the loop process to SCHED_FIFO (false: pneud --best-effort, a sim)
   rt_priority: 80               # SCHED_FIFO priority of the loop process
   rt_cpu: 1                     # pin the loop to this CPU, keep the API process off it (-1 = no pinning);
@@ -135,38 +137,40 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   watchdog_late_ticks: 50       # this many late ticks in a row -> FAULT
   watchdog_max_gap_s: 0.100     # one tick-to-tick gap longer than this -> FAULT (stalled loop). 100 ms: the shared VM
                                 # this was developed on deschedules even SCHED_FIFO for 40-120 ms; use ~0.005 on a real RT host
-  encoder_jump_mm: 2.0          # a piston step per tick larger than this is implausible (2 m/s)
-  pressure_min_bar: -0.5        # plausible gauge pressure window; outside = broken sensor / wiring
-  pressure_max_bar: 7.5
-  frozen_valve_offset_v: 3.0    # valve driven this far off centre ...
-  frozen_time_s: 0.15           # ... this long with no encoder count change -> encoder frozen
-  homing_speed_mm_s: 40.0       # slider speed while seeking the end stops
-  homing_max_valve_offset_v: 1.5  # valve authority while homing (gentle push on the stop)
-  homing_kp_v_per_mm: 0.5       # relative position loop gain while homing
-  homing_lead_mm: 3.0           # the homing reference never runs further than this ahead of the piston
-  homing_stall_window_s: 0.3    # no more than homing_stall_mm of motion in this window = stalled
-  homing_stall_mm: 0.1
-  homing_stroke_tolerance_mm: 3.0  # upper-stop vs lower-stop measurements must agree with the stroke
+
+homing:                         # pneu.rt.homing: seek the end stops, then park above the bed
+  speed_mm_s: 40.0              # slider speed while seeking the end stops
+  max_valve_offset_v: 1.5       # valve authority while homing (gentle push on the stop)
+  kp_v_per_mm: 0.5              # relative position loop gain while homing
+  lead_mm: 3.0                  # the homing reference never runs further than this ahead of the piston
+  stall_window_s: 0.3           # no more than stall_mm of motion in this window = stalled
+  stall_mm: 0.1
+  stroke_tolerance_mm: 3.0      # upper-stop vs lower-stop measurements must agree with the stroke
   park_height_mm: 50.0          # park pose above the bed centre after homing
+
+motion:                         # the loop's own moves and its path-rate ramps
   move_speed_mm_s: 60.0         # peak piston speed of internal moves (park, to job start)
   pause_ramp_s: 0.4             # time to ramp the path speed to 0 (pause/abort) or back (resume)
-  telemetry_ring_s: 60.0        # shared-memory sample ring between the loop and the writer
-  # issue 8 (docs/security.md): access, and the fast plausibility checks of pneu.rt.plausibility
-  # (PRINTING/PAUSED only); thresholds 1.6-2x above the worst fault-free print of the simulated rig's
-  # nominal, mismatched and hard profiles (pneu/rt/plausibility.py)
-  keys_dir: none                # CURVE keys directory (pneuctl keys init); none = local access only
-  frozen_ref_travel_mm: 0.85    # no count change for >= 2 ticks while the reference moved this far -> frozen
-                                # (fault-free max 0.68 mm: a sticking seal at a move's start, hard profile, seeds 1-8)
-  frozen_moving_mm_s: 8.0       # ... or a piston measured moving this fast stops counting ...
-  frozen_moving_ticks: 3        # ... for this many ticks (fault-free: <= 1 tick above 10 mm/s, <= 3 at 5-10)
-  frozen_open_v: 2.0            # ... or on frozen_open_ticks ticks with the valve this far off centre
-  frozen_open_ticks: 14         # (fault-free max 11, hard profile)
+
+safety:                         # per-tick checks (docs/security.md). pneu.rt.safety in every state: the
+                                # physical windows; pneu.rt.plausibility on a job's path: thresholds 1.6-2x
+                                # above the worst fault-free print of the simulated rig's nominal, mismatched
+                                # and hard profiles (bench/false_trips.py, seeds 1-8)
+  encoder_jump_mm: 2.0          # a piston step per tick larger than this is implausible (2 m/s)
+  pressure_min_bar: -0.5        # plausible gauge pressure window: a chamber cannot fall below vacuum (-1 bar
+  pressure_max_bar: 7.5         # gauge) nor rise above the 6 bar supply + regulator; outside = sensor or wiring
   pressure_open_bar: 0.05       # a chamber reading at/below this while printing = sensor open circuit (0 V)
   pressure_stuck_ticks: 10      # identical readings on this many ticks with the axis's pneumatics changing -> stuck
   pressure_stuck_short_ticks: 3 # ... or on this many while the chamber model says the pressure changed by more
   pressure_stuck_gap_bar: 0.02  # ... than this (fault-free max 0.0023 bar over runs of >= 3 identical codes)
   pressure_stuck_sibling_ticks: 4  # ... or on this many while the axis's other chamber moved more than
   pressure_stuck_sibling_bar: 0.07 # ... this (fault-free max 0.039 bar over runs of >= 4 identical codes)
+  frozen_ref_travel_mm: 0.85    # no count change for >= 2 ticks while the reference moved this far -> frozen
+                                # (fault-free max 0.68 mm: a sticking seal at a move's start, hard profile, seeds 1-8)
+  frozen_moving_mm_s: 8.0       # ... or a piston measured moving this fast stops counting ...
+  frozen_moving_ticks: 3        # ... for this many ticks (fault-free: <= 1 tick above 10 mm/s, <= 3 at 5-10)
+  frozen_open_v: 2.0            # ... or on frozen_open_ticks ticks with the valve this far off centre
+  frozen_open_ticks: 14         # (fault-free max 11, hard profile)
   model_residual_bar: 0.08      # chamber pressure change this far outside the model envelope (fault-free max
                                 # 0.048 bar) -> stuck spool (both chambers, opposite ways) or supply lost
   model_window_ticks: 8         # ... over this many ticks (8: a lost supply 0-6 ticks after its onset, 4: 0-10)

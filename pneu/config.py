@@ -176,13 +176,15 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "following_error_per_mm_s": _num(0.0),
         "max_job_points": _int(1),
     },
-    "daemon": {
+    "daemon": {  # the pneud process: transport, access, scheduling and its watchdog
         "command_endpoint": Field(str, check=_endpoint),
         "telemetry_endpoint": Field(str, check=_endpoint),
         "runtime_dir": Field(str),
         "state_dir": Field(str),
+        "keys_dir": Field(str),
         "max_message_bytes": _int(1024),
         "status_rate_hz": _num(1.0, 200.0),
+        "telemetry_ring_s": _num(1.0, 600.0),
         "rt_fifo": Field(bool),
         "rt_priority": _int(1, 99),
         "rt_cpu": _int(-1, 1023),
@@ -190,36 +192,37 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "late_threshold_s": _pos(),
         "watchdog_late_ticks": _int(1),
         "watchdog_max_gap_s": _pos(),
+    },
+    "homing": {  # pneu.rt.homing, and the park pose after it
+        "speed_mm_s": _pos(),
+        "max_valve_offset_v": _pos(),
+        "kp_v_per_mm": _pos(),
+        "lead_mm": _pos(),
+        "stall_window_s": _pos(),
+        "stall_mm": _pos(),
+        "stroke_tolerance_mm": _pos(),
+        "park_height_mm": _num(0.0),
+    },
+    "motion": {  # the loop's own moves and its path-rate ramps (pneu.rt.loop)
+        "move_speed_mm_s": _pos(),
+        "pause_ramp_s": _pos(),
+    },
+    "safety": {  # the per-tick checks: pneu.rt.safety (every state) and pneu.rt.plausibility (a job's path)
         "encoder_jump_mm": _pos(),
         "pressure_min_bar": _num(),
         "pressure_max_bar": _pos(),
-        "frozen_valve_offset_v": _pos(),
-        "frozen_time_s": _pos(),
-        "homing_speed_mm_s": _pos(),
-        "homing_max_valve_offset_v": _pos(),
-        "homing_kp_v_per_mm": _pos(),
-        "homing_lead_mm": _pos(),
-        "homing_stall_window_s": _pos(),
-        "homing_stall_mm": _pos(),
-        "homing_stroke_tolerance_mm": _pos(),
-        "park_height_mm": _num(0.0),
-        "move_speed_mm_s": _pos(),
-        "pause_ramp_s": _pos(),
-        "telemetry_ring_s": _num(1.0, 600.0),
-        # issue 8: access and the fast plausibility checks (pneu.daemon.auth, pneu.rt.plausibility)
-        "keys_dir": Field(str),
-        "frozen_ref_travel_mm": _pos(),
-        "frozen_open_v": _pos(),
-        "frozen_moving_mm_s": _pos(),       # issue 8 item 1 rework: measured in bench/false_trips.py
-        "frozen_moving_ticks": _int(2),
-        "frozen_open_ticks": _int(2),
         "pressure_open_bar": _num(0.0),
         "pressure_stuck_ticks": _int(2),
         "pressure_stuck_short_ticks": _int(2),
         "pressure_stuck_gap_bar": _pos(),
         "pressure_stuck_sibling_ticks": _int(2),
         "pressure_stuck_sibling_bar": _pos(),
-        "model_residual_bar": _pos(),       # chamber-model envelope (pneu.rt.plausibility)
+        "frozen_ref_travel_mm": _pos(),
+        "frozen_moving_mm_s": _pos(),
+        "frozen_moving_ticks": _int(2),
+        "frozen_open_v": _pos(),
+        "frozen_open_ticks": _int(2),
+        "model_residual_bar": _pos(),
         "model_window_ticks": _int(1, 8),
         "model_delay_max_ticks": _int(0, 8),
         "supply_model_ticks": _int(1),
@@ -232,6 +235,51 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "valve_saturated_v": _pos(),
         "valve_against_mm": _pos(),
     },
+}
+
+
+# Keys of the ``daemon`` section that live elsewhere now: one line naming the new place, not "unknown key"
+MOVED_FROM_DAEMON = {
+    "homing_speed_mm_s": "homing.speed_mm_s",
+    "homing_max_valve_offset_v": "homing.max_valve_offset_v",
+    "homing_kp_v_per_mm": "homing.kp_v_per_mm",
+    "homing_lead_mm": "homing.lead_mm",
+    "homing_stall_window_s": "homing.stall_window_s",
+    "homing_stall_mm": "homing.stall_mm",
+    "homing_stroke_tolerance_mm": "homing.stroke_tolerance_mm",
+    "park_height_mm": "homing.park_height_mm",
+    "move_speed_mm_s": "motion.move_speed_mm_s",
+    "pause_ramp_s": "motion.pause_ramp_s",
+    "encoder_jump_mm": "safety.encoder_jump_mm",
+    "pressure_min_bar": "safety.pressure_min_bar",
+    "pressure_max_bar": "safety.pressure_max_bar",
+    "pressure_open_bar": "safety.pressure_open_bar",
+    "pressure_stuck_ticks": "safety.pressure_stuck_ticks",
+    "pressure_stuck_short_ticks": "safety.pressure_stuck_short_ticks",
+    "pressure_stuck_gap_bar": "safety.pressure_stuck_gap_bar",
+    "pressure_stuck_sibling_ticks": "safety.pressure_stuck_sibling_ticks",
+    "pressure_stuck_sibling_bar": "safety.pressure_stuck_sibling_bar",
+    "frozen_ref_travel_mm": "safety.frozen_ref_travel_mm",
+    "frozen_moving_mm_s": "safety.frozen_moving_mm_s",
+    "frozen_moving_ticks": "safety.frozen_moving_ticks",
+    "frozen_open_v": "safety.frozen_open_v",
+    "frozen_open_ticks": "safety.frozen_open_ticks",
+    "model_residual_bar": "safety.model_residual_bar",
+    "model_window_ticks": "safety.model_window_ticks",
+    "model_delay_max_ticks": "safety.model_delay_max_ticks",
+    "supply_model_ticks": "safety.supply_model_ticks",
+    "supply_common_bar": "safety.supply_common_bar",
+    "supply_common_ticks": "safety.supply_common_ticks",
+    "supply_fall_bar": "safety.supply_fall_bar",
+    "supply_drop_bar": "safety.supply_drop_bar",
+    "supply_drop_ticks": "safety.supply_drop_ticks",
+    "valve_check_ticks": "safety.valve_check_ticks",
+    "valve_saturated_v": "safety.valve_saturated_v",
+    "valve_against_mm": "safety.valve_against_mm",
+}
+REMOVED_FROM_DAEMON = {
+    "frozen_valve_offset_v": "the frozen-encoder rule against an open valve is safety.frozen_open_v",
+    "frozen_time_s": "the frozen-encoder rule against an open valve counts safety.frozen_open_ticks",
 }
 
 
@@ -354,6 +402,12 @@ def validate(data: Any, path: str) -> RigConfig:
     """Validate a parsed YAML document against :data:`SCHEMA`."""
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping of sections at the top level")
+    old = data.get("daemon")
+    for key in old if isinstance(old, dict) else ():
+        if key in MOVED_FROM_DAEMON:
+            raise ConfigError(f"{path}: daemon.{key}: moved to {MOVED_FROM_DAEMON[key]}")
+        if key in REMOVED_FROM_DAEMON:
+            raise ConfigError(f"{path}: daemon.{key}: removed ({REMOVED_FROM_DAEMON[key]})")
     for section in data:
         if section not in SCHEMA:
             raise ConfigError(f"{path}: {section}: unknown section{_suggest(str(section), SCHEMA)}")

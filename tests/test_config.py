@@ -116,3 +116,33 @@ def test_the_suite_tests_the_repository_rig_whatever_the_environment_says(cfg, t
     out = subprocess.run([sys.executable, "-c", "from pneu import config; print(config.default_path())"],
                          capture_output=True, text=True, check=True, env=dict(os.environ))
     assert Path(out.stdout.strip()).resolve() == repo_cfg
+
+
+@pytest.mark.parametrize("old, new", [
+    ("homing_speed_mm_s", "homing.speed_mm_s"), ("park_height_mm", "homing.park_height_mm"),
+    ("pause_ramp_s", "motion.pause_ramp_s"), ("frozen_open_ticks", "safety.frozen_open_ticks"),
+    ("encoder_jump_mm", "safety.encoder_jump_mm"),
+])
+def test_a_key_in_its_old_place_names_the_new_one(tmp_path, raw, old, new):
+    """A configuration written for the one-section layout (every key under ``daemon``) stops with one line
+    naming where the key lives now, before any complaint about the sections it lacks."""
+    section, key = new.split(".")
+    raw["daemon"][old] = raw[section].pop(key)
+    del raw[section]
+    with pytest.raises(ConfigError) as e:
+        config.load(_write(tmp_path, raw))
+    assert str(e.value) == f"{tmp_path / 'rig.yaml'}: daemon.{old}: moved to {new}"
+
+
+def test_a_removed_key_says_what_replaced_it(tmp_path, raw):
+    raw["daemon"]["frozen_time_s"] = 0.15
+    with pytest.raises(ConfigError, match=r"daemon\.frozen_time_s: removed \(.*safety\.frozen_open_ticks\)"):
+        config.load(_write(tmp_path, raw))
+
+
+def test_the_sections_by_concern_are_strict_too(tmp_path, raw):
+    raw["safety"]["supply_drop_tick"] = 5
+    with pytest.raises(ConfigError, match=r"safety\.supply_drop_tick: unknown key \(did you mean 'supply_drop_ticks'\?\)"):
+        config.load(_write(tmp_path, raw))
+    assert set(config.SCHEMA["daemon"]).isdisjoint(config.MOVED_FROM_DAEMON)
+    assert len(config.SCHEMA["daemon"]) == 15  # transport, access, scheduling, watchdog

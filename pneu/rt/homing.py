@@ -11,13 +11,13 @@ So homing runs three steps; in step k
 Every path of this kind from a reachable pose stays assembled (checked on 300 random reachable
 starts: axis k up, others down, each clipped at its stop) and ends well away from singularities
 (at y = (0, 500, 500): |s.d0|/l >= 0.85, det >= 0.83). Each axis is moved by a gentle relative
-position loop on encoder increments: its reference runs at daemon.homing_speed_mm_s but never more than
-daemon.homing_lead_mm ahead of the piston, and the valve authority is clipped to
-daemon.homing_max_valve_offset_v, so against a stop the cylinder only leans on it. An axis is stalled
-when it moves less than homing_stall_mm in a homing_stall_window_s window; a step ends when all three
+position loop on encoder increments: its reference runs at homing.speed_mm_s but never more than
+homing.lead_mm ahead of the piston, and the valve authority is clipped to
+homing.max_valve_offset_v, so against a stop the cylinder only leans on it. An axis is stalled
+when it moves less than homing.stall_mm in a homing.stall_window_s window; a step ends when all three
 are stalled. The upper stall of axis k gives its zero; the lower stalls (each axis hits its lower stop
 in the two other steps) give a check: lower - upper must equal the stroke within
-homing_stroke_tolerance_mm, which catches a stall that was not an end stop (a jammed slider, a rod
+homing.stroke_tolerance_mm, which catches a stall that was not an end stop (a jammed slider, a rod
 lock). All arithmetic is on preallocated arrays; ``update`` runs inside the 1 kHz tick.
 """
 
@@ -33,14 +33,14 @@ FAIL_TIMEOUT, FAIL_STROKE = 1, 2
 
 class Homing:
     def __init__(self, cfg):
-        d = cfg.daemon
-        self.speed_mm_s = d.homing_speed_mm_s
-        self.max_offset_v = d.homing_max_valve_offset_v
-        self.kp_v_per_mm = d.homing_kp_v_per_mm
-        self.lead_mm = d.homing_lead_mm
-        self.window_s = d.homing_stall_window_s
-        self.stall_mm = d.homing_stall_mm
-        self.tolerance_mm = d.homing_stroke_tolerance_mm
+        d = cfg.homing
+        self.speed_mm_s = d.speed_mm_s
+        self.max_offset_v = d.max_valve_offset_v
+        self.kp_v_per_mm = d.kp_v_per_mm
+        self.lead_mm = d.lead_mm
+        self.window_s = d.stall_window_s
+        self.stall_mm = d.stall_mm
+        self.tolerance_mm = d.stroke_tolerance_mm
         self.stroke_mm = cfg.cylinders.stroke_mm
         self.mm_per_count = cfg.sensors.encoder_resolution_um * 1e-3
         self.centre_v = cfg.valves.centre_v

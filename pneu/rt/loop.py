@@ -65,8 +65,8 @@ class RtLoop:
         self.max_gap_ns = int(d.watchdog_max_gap_s * 1e9)
         self.plaus_max_dt_s = 1.5 * self.period_s
         self.dt_s = self.period_s
-        self.ramp_s = d.pause_ramp_s
-        self.move_speed = d.move_speed_mm_s
+        self.ramp_s = cfg.motion.pause_ramp_s
+        self.move_speed = cfg.motion.move_speed_mm_s
         self.centre_v = cfg.valves.centre_v
         self.safety = SafetyMonitor(cfg)
         self.plaus = Plausibility(cfg)  # fast sensor/valve plausibility in the closed-loop states (issue 8)
@@ -74,13 +74,13 @@ class RtLoop:
         self.plaus.worst = shared.status[m0:m0 + len(MARGIN_NAMES)]  # the path's worst margins, for the summary
         self.homing = Homing(cfg)
         self.move = SmoothMove()
-        park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + d.park_height_mm])
+        park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + cfg.homing.park_height_mm])
         self.park_q = np.asarray(kin.inverse_pistons(park_p), dtype=float)
         self.backoff_q = np.zeros(3)
         self.backoff_lo_mm = cfg.limits.soft_min_y_mm + 5.0
         self.backoff_hi_mm = cfg.limits.soft_max_y_mm - 5.0
-        self.backoff_speed = 0.25 * d.homing_speed_mm_s
-        self.breakaway_mm = d.homing_lead_mm + 2.0  # FERROR allowance while easing off the stops
+        self.backoff_speed = 0.25 * cfg.homing.speed_mm_s
+        self.breakaway_mm = cfg.homing.lead_mm + 2.0  # FERROR allowance while easing off the stops
         self.centre = np.full(3, self.centre_v)
         self.u = np.full(3, self.centre_v)
         self.u_prev = np.full(3, self.centre_v)

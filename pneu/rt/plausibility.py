@@ -20,7 +20,7 @@ value: the controller's model is not the plant (PLANT.md 3.3, the mismatched and
 every uncertain term is bounded instead of guessed:
 
 - the spool opening: anywhere between the smallest and the largest command of the last
-  ``daemon.model_delay_max_ticks`` ticks (the DAC's one-sample ZOH, the spool's 80-125 Hz second-order
+  ``safety.model_delay_max_ticks`` ticks (the DAC's one-sample ZOH, the spool's 80-125 Hz second-order
   lag, the sensor's 1 ms lag, PLANT.md 1.3 and 5, and the hard profile's 3 ms line delay), widened by
   the dead band and the null offset (``_OPENING_MARGIN``);
 - the flow gain (C and b +-20 %, gas temperature off 293 K after fast fills and vents) and the
@@ -29,42 +29,42 @@ every uncertain term is bounded instead of guessed:
 - the volume-change term p A q' / V with the polytropic exponent anywhere in 1.0-1.4 and the piston
   speed anywhere between the last three encoder steps (the sensor lags the encoder by ~1 ms).
 
-The residual of a chamber is how far its measured change over the last ``daemon.model_window_ticks``
+The residual of a chamber is how far its measured change over the last ``safety.model_window_ticks``
 ticks lies outside the sum of those intervals (0 inside; a window that still holds ticks from before the
 envelope had its history counts 0). On the fault-free prints of the nominal, mismatched and hard
 profiles it stays below 0.048 bar (sensor noise 0.005-0.01 bar per reading).
-A residual over ``daemon.model_residual_bar`` means the pneumatics did not do what the command does:
+A residual over ``safety.model_residual_bar`` means the pneumatics did not do what the command does:
 
 - Valve not responding (stuck spool): both chambers of one axis outside their envelopes in *opposite*
   directions (the spool connects A and B to supply and exhaust the other way round from the command).
   Before this, a stuck spool was seen only through the following error, 20-40 ticks later. The older
   rule stays as a backstop: a command saturated the same way (``|u - centre| >
-  daemon.valve_saturated_v``) for ``daemon.valve_check_ticks`` ticks while the following error grew by
-  more than ``daemon.valve_against_mm`` the way that command should reduce. safe() cannot close a
+  safety.valve_saturated_v``) for ``safety.valve_check_ticks`` ticks while the following error grew by
+  more than ``safety.valve_against_mm`` the way that command should reduce. safe() cannot close a
   stuck spool: detection names the cause and stops the other axes and the extruder.
 - Supply lost: a chamber below its envelope while its sibling is not above its own, on
-  ``daemon.supply_model_ticks`` ticks in a row (a chamber being filled falls or lags: the shared supply
+  ``safety.supply_model_ticks`` ticks in a row (a chamber being filled falls or lags: the shared supply
   line empties through the valves, PLANT.md 5; the confirmation lets a spool stuck the other way show
   its second chamber first, so it is named a valve). Common mode: one supply feeds the three valves, so
   a lost supply leaves chambers short on several axes at once, each by less than the per-chamber
   threshold while the spools swing across centre: the largest shortfall of each axis (its sibling not
-  above), summed over the axes when two or more have one, over ``daemon.supply_common_bar`` on
-  ``daemon.supply_common_ticks`` ticks (fault-free sums over 120 prints: 0.008 bar nominal, 0.073 bar
+  above), summed over the axes when two or more have one, over ``safety.supply_common_bar`` on
+  ``safety.supply_common_ticks`` ticks (fault-free sums over 120 prints: 0.008 bar nominal, 0.073 bar
   hard; a stuck spool or a stuck sensor is one axis). Backstops: the
-  mean of the six pressures ``daemon.supply_fall_bar`` below its value at the path's start, or falling
-  more than ``daemon.supply_drop_bar`` within ``daemon.supply_drop_ticks`` ticks.
-- Stuck pressure sensor: the same ADC code on ``daemon.pressure_stuck_short_ticks`` ticks in a row
+  mean of the six pressures ``safety.supply_fall_bar`` below its value at the path's start, or falling
+  more than ``safety.supply_drop_bar`` within ``safety.supply_drop_ticks`` ticks.
+- Stuck pressure sensor: the same ADC code on ``safety.pressure_stuck_short_ticks`` ticks in a row
   while the envelope of that chamber over those ticks excludes "no change" by more than
-  ``daemon.pressure_stuck_gap_bar`` (a live reading repeats only when the chamber barely changes); or
-  on ``daemon.pressure_stuck_sibling_ticks`` ticks while the axis's other chamber moved more than
-  ``daemon.pressure_stuck_sibling_bar`` (one spool and one piston drive both chambers, PLANT.md 1.4:
+  ``safety.pressure_stuck_gap_bar`` (a live reading repeats only when the chamber barely changes); or
+  on ``safety.pressure_stuck_sibling_ticks`` ticks while the axis's other chamber moved more than
+  ``safety.pressure_stuck_sibling_bar`` (one spool and one piston drive both chambers, PLANT.md 1.4:
   a chamber holds still only while its sibling does; fault-free max 0.039 bar); or the same code on
-  ``daemon.pressure_stuck_ticks`` ticks in a row in which the axis's command or its other chamber
+  ``safety.pressure_stuck_ticks`` ticks in a row in which the axis's command or its other chamber
   changed (the noise-limited rule: a live 12-bit reading with 0.05-0.1 % FS noise, PLANT.md 5,
   repeated at most 6 times in 16 M fault-free sensor samples; the count of runs falls ~11x per extra
   repeat, so 10 repeats extrapolate to ~1 false trip in 10^4 hours).
 
-**Open-circuit pressure sensor**: a reading at or below ``daemon.pressure_open_bar``. The SDE1 reads 0 V
+**Open-circuit pressure sensor**: a reading at or below ``safety.pressure_open_bar``. The SDE1 reads 0 V
 = 0 bar gauge with its wire off (PLANT.md 5); a chamber of a pressurized rig sits far above ambient.
 
 **Frozen encoder**. There is no second position sensor: while the reference creeps, a frozen counter
@@ -72,16 +72,16 @@ looks like a piston held by its seals (PLANT.md 2; the volume-change signature o
 travel is 0.003-0.015 bar, below the sensor noise). Three rules:
 
 - a counter unchanged for ``>= 2`` ticks while the reference moved more than
-  ``daemon.frozen_ref_travel_mm`` (a sticking seal at the start of a move lets the reference run up
+  ``safety.frozen_ref_travel_mm`` (a sticking seal at the start of a move lets the reference run up
   to 0.68 mm ahead without a count, hard profile);
-- a counter that stopped dead on a piston that was moving at ``daemon.frozen_moving_mm_s`` or more
-  and stays unchanged for ``daemon.frozen_moving_ticks`` ticks (a moving piston that sticks, sticks
+- a counter that stopped dead on a piston that was moving at ``safety.frozen_moving_mm_s`` or more
+  and stays unchanged for ``safety.frozen_moving_ticks`` ticks (a moving piston that sticks, sticks
   for at most 1 tick above 10 mm/s in the fault-free prints);
-- a counter unchanged on ``daemon.frozen_open_ticks`` ticks with the valve more than
-  ``daemon.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
+- a counter unchanged on ``safety.frozen_open_ticks`` ticks with the valve more than
+  ``safety.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
 
 Trip numbers (``axis``/``value``/``limit``, for pneu.rt.states.fault_message): the envelope's valve
-trip gives the smaller of the two chamber residuals (bar) and ``-daemon.model_residual_bar`` (a negative
+trip gives the smaller of the two chamber residuals (bar) and ``-safety.model_residual_bar`` (a negative
 limit marks pressure evidence, as the supply drop does); its supply trip gives the mean pressure and the
 chamber's shortfall (negative, bar); its stuck-sensor trips give the number of identical readings and
 the chamber (0 = P1, 1 = P2).
@@ -496,7 +496,7 @@ def _check(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, d
 
 class Plausibility:
     def __init__(self, cfg):
-        d, pn, val, cyl = cfg.daemon, cfg.pneumatics, cfg.valves, cfg.cylinders
+        d, pn, val, cyl = cfg.safety, cfg.pneumatics, cfg.valves, cfg.cylinders
         par = np.zeros(_PAR_N)
         par[_P_HEAT_RATIO] = pn.heat_ratio
         par[_P_GAS_RT] = pn.gas_constant_j_per_kg_k * pn.air_temperature_k

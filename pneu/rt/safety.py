@@ -5,9 +5,9 @@ and leaves the axis, the offending value and the limit in ``axis``/``value``/``l
   (limits.following_error_min_mm, limits.following_error_per_mm_s): a fast reference tolerates more lag,
   a standing one almost none.
 - Soft limits: every piston inside [limits.soft_min_y_mm, limits.soft_max_y_mm] once homed.
-- Pressure plausibility: gauge pressures inside [daemon.pressure_min_bar, daemon.pressure_max_bar]; a
+- Pressure plausibility: gauge pressures inside [safety.pressure_min_bar, safety.pressure_max_bar]; a
   reading outside cannot come from a 6 bar supply and means an open, shorted or failed sensor.
-- Encoder jump: a step larger than daemon.encoder_jump_mm per period of elapsed time (2 m/s at 1 kHz;
+- Encoder jump: a step larger than safety.encoder_jump_mm per period of elapsed time (2 m/s at 1 kHz;
   the pistons never approach that, PLANT.md 1.5). A frozen encoder has one rule set, the plausibility
   checks' (:mod:`pneu.rt.plausibility`, on a job's path); outside a path the following-error check is
   its backstop (a frozen reading with the reference moving away opens up the error), and homing drives
@@ -115,7 +115,7 @@ def _check(p, y, dt_s, q_ref, qd_ref, track, soft, extra_mm, prm, fst, res):
 
 class SafetyMonitor:
     def __init__(self, cfg):
-        lim, dmn = cfg.limits, cfg.daemon
+        lim, dmn = cfg.limits, cfg.safety
         self.prm = np.zeros(8)
         self.prm[P_MIN], self.prm[P_MAX] = dmn.pressure_min_bar, dmn.pressure_max_bar
         self.prm[JUMP_MM], self.prm[PERIOD_S] = dmn.encoder_jump_mm, cfg.control.period_s

@@ -148,10 +148,10 @@ def test_safety_check_order_nan_low_reading_and_late_tick_jump(cfg):
     assert s.check(fb, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE and s.axis == 1
     fb.pressures_bar[1, 1] = 9.0
     assert s.check(fb, 1e-3, fb.pistons_mm, z, True) == Fault.PRESSURE
-    assert s.axis == 0 and s.value == -3.0 and s.limit == cfg.daemon.pressure_min_bar
+    assert s.axis == 0 and s.value == -3.0 and s.limit == cfg.safety.pressure_min_bar
     s.reset()
     assert s.check(_fb([100, 100, 100]), 1e-3, z + 100, z, True) == 0
-    step = 2.5 * cfg.daemon.encoder_jump_mm
+    step = 2.5 * cfg.safety.encoder_jump_mm
     assert s.check(_fb([100, 100 + step, 100]), 3e-3, z + 100, z, False) == 0  # 3 periods: allowed
     ref_far = np.array([100.0, 100 + step, 100 + cfg.limits.following_error_min_mm + 0.5])
     fb = _fb([100, 100 + step, 100])
@@ -267,7 +267,7 @@ def test_pause_decelerates_along_the_path_and_resume_continues(cfg, kin):
     # the rate ramps 1 -> 0 smoothly in pause_ramp_s, monotonically; the index stops, never reverses
     assert rates[-1] == 0.0 and np.all(np.diff(rates) <= 1e-12)
     ramp_ticks = int(np.argmax(rates == 0.0))
-    assert abs(ramp_ticks - cfg.daemon.pause_ramp_s * 1000) <= 2
+    assert abs(ramp_ticks - cfg.motion.pause_ramp_s * 1000) <= 2
     assert np.all(np.diff(idx) >= 0) and idx[-1] == idx[-100]
     # the held reference is a point of the path, at the (fractional) index reached
     k = int(idx[-1])
@@ -389,7 +389,7 @@ def test_plausibility_worst_margins_are_the_path_maxima_in_the_status_block(cfg,
 
 def test_pause_and_resume_ramps_scale_the_sampled_path_by_the_smoothstep_rate(cfg, kin):
     """Through a pause and a resume, every tick's reference is sample_path at the advanced index: q' r
-    and q'' r^2 + q' r' with r the smoothstep from 1 to 0 (and back) over daemon.pause_ramp_s per unit of
+    and q'' r^2 + q' r' with r the smoothstep from 1 to 0 (and back) over motion.pause_ramp_s per unit of
     rate. The path's q'' column is 0 here, so q''_ref is q' r' alone."""
     rig = ToyRig(cfg, seed=4)
     st = Stepper(cfg, kin, rig)
@@ -400,7 +400,7 @@ def test_pause_and_resume_ramps_scale_the_sampled_path_by_the_smoothstep_rate(cf
     assert st.cmd(Cmd.START, 1) == 0
     st.step(1999)
     assert st.loop.index == 2000.0  # rate 1: one sample per tick
-    ramp_s, dt = cfg.daemon.pause_ramp_s, 1e-3
+    ramp_s, dt = cfg.motion.pause_ramp_s, 1e-3
     ticks = int(round(ramp_s / dt))
 
     def check(j, r_from, r_to):
