@@ -81,7 +81,6 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   outer_integral_limit_mm_s2: 10000.0  # clamp of that integral's contribution to u_q
   derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference
   best_derivative_filter_hz: 350.0  # best scheme: the same filter, and the one on dDeltaP_ref/dt
-  observer_hz: 20.0             # options observer/eso (measured, not in best): observer bandwidth
   pressure_loop_hz: 20.0        # best scheme: bandwidth of the pressure-difference loop (model-inverted valve)
   pressure_loop_ki_per_s2: 0.0  # best scheme: integral gain of that loop, (bar/s) per (bar s)
   valve_dead_band: 0.02         # best scheme: nominal spool overlap skipped by the command (fraction of half range)
@@ -93,9 +92,6 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   friction_lead_s: 0.013        #   friction direction from q_d'(t + lead), 2nd-order Taylor (the pressure difference needs ~this long to swing)
   friction_adapt_gain_per_mm_s: 4.0  # best scheme: adaptation rate of the Coulomb scale (1/(mm s))
   friction_adapt_lambda_per_s: 20.0  # sliding variable s = e + e'/lambda used by that adaptation
-  sliding_force_n: 10.0         # option sliding_mode (measured, not in best): force bound (N per axis)
-  sliding_lambda_per_s: 30.0    #   s = e + e'/lambda
-  sliding_layer_mm: 0.1         #   boundary layer: force = bound * tanh(s / layer)
   hold_s: 0.5                   # stand still this long at the end of every job trajectory
   settle_window_s: 0.0          # reports exclude this long after the approach (0: nothing excluded)
   prime_loops: 2                # warm-up before every job (trajectory.prime): circles, extruder off (0 = none)

@@ -139,7 +139,6 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "outer_integral_limit_mm_s2": _num(0.0),
         "derivative_filter_hz": _pos(),
         "best_derivative_filter_hz": _pos(),
-        "observer_hz": _pos(),
         "pressure_loop_hz": _pos(),
         "pressure_loop_ki_per_s2": _num(0.0),
         "valve_dead_band": _num(0.0, 0.5),
@@ -151,9 +150,6 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "friction_lead_s": _num(0.0, 0.2),
         "friction_adapt_gain_per_mm_s": _num(0.0),
         "friction_adapt_lambda_per_s": _pos(),
-        "sliding_force_n": _num(0.0),
-        "sliding_lambda_per_s": _pos(),
-        "sliding_layer_mm": _pos(),
         "hold_s": _num(0.0),
         "settle_window_s": _num(0.0),
         "prime_loops": _int(0, 10),
@@ -277,9 +273,14 @@ MOVED_FROM_DAEMON = {
     "valve_saturated_v": "safety.valve_saturated_v",
     "valve_against_mm": "safety.valve_against_mm",
 }
-REMOVED_FROM_DAEMON = {
-    "frozen_valve_offset_v": "the frozen-encoder rule against an open valve is safety.frozen_open_v",
-    "frozen_time_s": "the frozen-encoder rule against an open valve counts safety.frozen_open_ticks",
+_UNUSED_OPTION = "the controller options observer, eso and sliding_mode were measured and not kept (docs/control.md)"
+REMOVED_KEYS = {
+    ("daemon", "frozen_valve_offset_v"): "the frozen-encoder rule against an open valve is safety.frozen_open_v",
+    ("daemon", "frozen_time_s"): "the frozen-encoder rule against an open valve counts safety.frozen_open_ticks",
+    ("control", "observer_hz"): _UNUSED_OPTION,
+    ("control", "sliding_force_n"): _UNUSED_OPTION,
+    ("control", "sliding_lambda_per_s"): _UNUSED_OPTION,
+    ("control", "sliding_layer_mm"): _UNUSED_OPTION,
 }
 
 
@@ -406,8 +407,9 @@ def validate(data: Any, path: str) -> RigConfig:
     for key in old if isinstance(old, dict) else ():
         if key in MOVED_FROM_DAEMON:
             raise ConfigError(f"{path}: daemon.{key}: moved to {MOVED_FROM_DAEMON[key]}")
-        if key in REMOVED_FROM_DAEMON:
-            raise ConfigError(f"{path}: daemon.{key}: removed ({REMOVED_FROM_DAEMON[key]})")
+    for section, key in REMOVED_KEYS:
+        if isinstance(data.get(section), dict) and key in data[section]:
+            raise ConfigError(f"{path}: {section}.{key}: removed ({REMOVED_KEYS[section, key]})")
     for section in data:
         if section not in SCHEMA:
             raise ConfigError(f"{path}: {section}: unknown section{_suggest(str(section), SCHEMA)}")

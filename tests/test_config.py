@@ -138,6 +138,10 @@ def test_a_removed_key_says_what_replaced_it(tmp_path, raw):
     raw["daemon"]["frozen_time_s"] = 0.15
     with pytest.raises(ConfigError, match=r"daemon\.frozen_time_s: removed \(.*safety\.frozen_open_ticks\)"):
         config.load(_write(tmp_path, raw))
+    del raw["daemon"]["frozen_time_s"]
+    raw["control"]["observer_hz"] = 20.0
+    with pytest.raises(ConfigError, match=r"control\.observer_hz: removed \(the controller options observer, eso"):
+        config.load(_write(tmp_path, raw))
 
 
 def test_the_sections_by_concern_are_strict_too(tmp_path, raw):

@@ -8,7 +8,7 @@ tells which outputs hit 0 V or 10 V this tick.
 Per tick, in execution order (units: SI inside, mm and bar at the edges; docs/control.md 2.1-2.2):
 
 1. speed v: backward difference of the encoder, first-order low-pass (``derivative_filter_hz`` for the
-   thesis scheme, ``best_derivative_filter_hz`` for best). Options: kinematic ``observer``, ``eso``.
+   thesis scheme, ``best_derivative_filter_hz`` for best).
 2. outer loop, Eq. 5.6: e = q_d - q, u_q = q_d'' + K_D (q_d' - v) + K_P e [+ K_I int e: outer_integral].
 3. inverse dynamics, Eq. 5.4 with 5.5: tau = M(q) u_q + C(q, v_c) v_c + G(q) [+ friction]; v_c = v
    (thesis) or q_d' (reference_velocity_model). Friction (friction_ff): the Stribeck curve of
@@ -38,14 +38,14 @@ from pneu.control.models import ManipulatorModel, model_terms, stribeck_force, v
 SCHEMES = ("thesis", "best")
 
 # indices into the parameter vector of the compiled step
-(P_KP_IN, P_KI_IN, P_KB_IN, P_KP_OUT, P_KD_OUT, P_KI_OUT, P_I_LIM, P_DFILT_HZ, P_OBS_HZ, P_PL_HZ, P_PL_KI,
+(P_KP_IN, P_KI_IN, P_KB_IN, P_KP_OUT, P_KD_OUT, P_KI_OUT, P_I_LIM, P_DFILT_HZ, P_PL_HZ, P_PL_KI,
  P_DEADBAND, P_FC, P_FCP, P_FRATIO, P_VS, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_PAMB,
- P_F_FRICTION, P_F_ESO, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, P_F_OBS, P_F_ADAPT, P_ADAPT_GAIN, P_ADAPT_LAMBDA,
- P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_F_SMC, P_SMC_N, P_SMC_LAMBDA, P_SMC_LAYER, P_FLEAD, N_PARAMS) = range(41)
+ P_F_FRICTION, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, P_F_ADAPT, P_ADAPT_GAIN, P_ADAPT_LAMBDA,
+ P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_FLEAD, N_PARAMS) = range(34)
 
 # the improvements over the thesis scheme, each switchable for the ablation in bench/bench_control.py
-FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "sliding_mode", "observer", "eso",
-            "valve_inversion", "outer_integral", "reference_velocity_model")
+FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "valve_inversion", "outer_integral",
+            "reference_velocity_model")
 # kept because they measurably helped on the simulated rig (docs/control.md, bench/bench_control.py)
 BEST_FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "valve_inversion",
                  "outer_integral", "reference_velocity_model")
@@ -53,23 +53,19 @@ BEST_FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "v
 
 @njit(cache=True)
 def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
-          st_y, st_v, st_d, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, first, out_v,
+          st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, first, out_v,
           out_sat, out_dpref_bar, out_dp_bar):
     mm = 1e-3
     use_fric = par[P_F_FRICTION] > 0.5
-    use_eso = par[P_F_ESO] > 0.5
     use_valve = par[P_F_VALVE] > 0.5
     use_int = par[P_F_INTEGRAL] > 0.5 and par[P_KI_OUT] > 0.0
     use_refvel = par[P_F_REFVEL] > 0.5
-    use_obs = par[P_F_OBS] > 0.5
     use_adapt = par[P_F_ADAPT] > 0.5
     use_fest = par[P_F_FEST] > 0.5
-    use_smc = par[P_F_SMC] > 0.5
     if first:
         for i in range(3):
             st_y[i] = y_mm[i]
             st_v[i] = 0.0
-            st_d[i] = 0.0
             st_yprev[i] = y_mm[i]
             st_oint[i] = 0.0
             st_yddref[i] = ydd_ref_mm_s2[i]
@@ -114,41 +110,11 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
                 fric[i] = stribeck_force(v_lead, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
             if use_adapt:
                 fric[i] *= st_theta[i]
-    # 1. velocity (and disturbance) estimate
-    if use_eso:
-        # extended state observer per axis: y' = v, v' = (f - d)/m_ii, d' = 0, poles at -w (triple);
-        # f = A dP - N - coupling of the other axes' reference accelerations - nominal friction
-        w = 2.0 * math.pi * par[P_OBS_HZ]
-        for i in range(3):
-            f = par[P_AREA] * (pr_bar[i, 0] - pr_bar[i, 1]) * 1e5 - n[i] - fric[i]
-            for k in range(3):
-                if k != i:
-                    f -= m[i, k] * ydd_ref_mm_s2[k] * mm
-            mi = m[i, i]
-            r = (y_mm[i] - st_y[i]) * mm
-            yv = st_y[i] * mm
-            vv = st_v[i] * mm
-            yv += dt * (vv + 3.0 * w * r)
-            vv += dt * ((f - st_d[i]) / mi + 3.0 * w * w * r)
-            st_d[i] -= dt * mi * w * w * w * r
-            st_y[i] = yv / mm
-            st_v[i] = vv / mm
-    elif use_obs:
-        # kinematic observer: y^ += v^ dt + a dt^2/2, v^ += a dt with a = q_d'' (the expected acceleration),
-        # corrected by r = y - y^ with poles at -w (double): y^ += 2 w dt r, v^ += w^2 dt r
-        w = 2.0 * math.pi * par[P_OBS_HZ]
-        for i in range(3):
-            a_in = ydd_ref_mm_s2[i]
-            st_y[i] += st_v[i] * dt + 0.5 * a_in * dt * dt
-            st_v[i] += a_in * dt
-            r = y_mm[i] - st_y[i]
-            st_y[i] += 2.0 * w * dt * r
-            st_v[i] += w * w * dt * r
-    else:
-        alpha = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
-        for i in range(3):
-            raw = (y_mm[i] - st_yprev[i]) / dt if not first else 0.0
-            st_v[i] += alpha * (raw - st_v[i])
+    # 1. velocity estimate: the encoder's backward difference through a first-order low-pass
+    alpha = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
+    for i in range(3):
+        raw = (y_mm[i] - st_yprev[i]) / dt if not first else 0.0
+        st_v[i] += alpha * (raw - st_v[i])
     for i in range(3):
         st_yprev[i] = y_mm[i]
         st_yddref[i] = ydd_ref_mm_s2[i]
@@ -176,19 +142,12 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
                 st_theta[i] = par[P_ADAPT_MIN]
             elif st_theta[i] > par[P_ADAPT_MAX]:
                 st_theta[i] = par[P_ADAPT_MAX]
-    # 3. inverse dynamics, Eq. 5.4: tau = M u_q + C v + G (+ friction + disturbance estimate)
+    # 3. inverse dynamics, Eq. 5.4: tau = M u_q + C v + G (+ friction)
     alpha_d = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
     for i in range(3):
         tau = n[i] + fric[i]
         for k in range(3):
             tau += m[i, k] * uq[k]
-        if use_eso:
-            tau += st_d[i]
-        if use_smc:
-            # sliding-mode term with a boundary layer (thesis refs [28], [31]): a bounded, high-gain push
-            # toward s = e + e'/lambda = 0 that overcomes the friction's stick (F_S - F(v)) the model misses
-            sv = (y_ref_mm[i] - y_mm[i]) + (yd_ref_mm_s[i] - st_v[i]) / par[P_SMC_LAMBDA]  # mm
-            tau += par[P_SMC_N] * math.tanh(sv / par[P_SMC_LAYER])
         dp_ref = tau / par[P_AREA] * 1e-5  # Fig. 5.4 force -> pressure difference, bar
         out_dpref_bar[i] = dp_ref
         dp = pr_bar[i, 0] - pr_bar[i, 1]
@@ -254,7 +213,6 @@ class Controller:
         # the best scheme's raw speed and pressure-rate filters are much faster (measured: section 5 of
         # docs/control.md); the thesis scheme keeps its derivative filter
         par[P_DFILT_HZ] = c.derivative_filter_hz if scheme == "thesis" else c.best_derivative_filter_hz
-        par[P_OBS_HZ] = c.observer_hz
         par[P_PL_HZ] = c.pressure_loop_hz
         par[P_PL_KI] = c.pressure_loop_ki_per_s2
         par[P_DEADBAND] = c.valve_dead_band
@@ -264,24 +222,20 @@ class Controller:
         par[P_ADAPT_GAIN] = c.friction_adapt_gain_per_mm_s
         par[P_ADAPT_LAMBDA] = c.friction_adapt_lambda_per_s
         par[P_FLEAD] = c.friction_lead_s
-        par[P_SMC_N] = c.sliding_force_n
-        par[P_SMC_LAMBDA] = c.sliding_lambda_per_s
-        par[P_SMC_LAYER] = c.sliding_layer_mm
         par[P_ADAPT_MIN], par[P_ADAPT_MAX] = 0.3, 2.0  # projection: the Coulomb level is known within x0.3..x2
         par[P_AREA] = self.model.piston_area_m2
         par[P_VMIN], par[P_VMAX], par[P_VC] = v.min_v, v.max_v, v.centre_v
         par[P_SIGN] = valve_sign(cfg)
-        for flag, name in ((P_F_FRICTION, "friction_ff"), (P_F_ESO, "eso"), (P_F_VALVE, "valve_inversion"),
+        for flag, name in ((P_F_FRICTION, "friction_ff"), (P_F_VALVE, "valve_inversion"),
                            (P_F_INTEGRAL, "outer_integral"), (P_F_REFVEL, "reference_velocity_model"),
-                           (P_F_OBS, "observer"), (P_F_ADAPT, "friction_adapt"),
-                           (P_F_FEST, "friction_estimated_speed"), (P_F_SMC, "sliding_mode")):
+                           (P_F_ADAPT, "friction_adapt"),
+                           (P_F_FEST, "friction_estimated_speed")):
             par[flag] = 1.0 if name in self.features else 0.0
         self.params = par
         self.period_s = c.period_s
         self.centre_v = v.centre_v
         self._y_est = np.zeros(3)
         self._v_est = np.zeros(3)
-        self._d_est = np.zeros(3)
         self._theta = np.ones(3)
         self._qdd_ref_prev = np.zeros(3)
         self._y_prev = np.zeros(3)
@@ -311,7 +265,6 @@ class Controller:
         self._y_est[:] = y
         self._y_prev[:] = y
         self._v_est[:] = 0.0
-        self._d_est[:] = 0.0
         self._outer_int[:] = 0.0
         self._inner_int[:] = 0.0
         self._first = True
@@ -325,7 +278,7 @@ class Controller:
             dt_s = self.period_s
         _step(self.params, self.model.geom, self.model.masses, self.model.pneumatics, fb.pistons_mm,
               fb.pressures_bar, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
-              self._y_est, self._v_est, self._d_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
+              self._y_est, self._v_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
               self._dp_rate, self._theta, self._qdd_ref_prev, self._first, self.valve_v, self.saturated,
               self.dp_ref_bar, self._dp_bar)
         self._first = False
