@@ -1,6 +1,6 @@
-"""The loop's per-tick array work as numba kernels (issue 6: tick compute p99 <= 150 us).
+"""The loop's per-tick array work as numba kernels (target: tick compute p99 <= 150 us, bench/bench_daemon.py).
 
-The loop's logic (states, commands, ramps) stays in Python in :mod:`pneu.rt.loop`; what it did with a
+The loop's logic (states, commands, ramps) stays in Python in :mod:`pneu.rt.loop`; what would take a
 dozen small numpy calls per tick (each ~0.3-0.5 us of dispatch for three numbers) is done here in one
 compiled call each: sampling the shared path ring at the fractional index, and writing the telemetry
 row, the compute histogram and the status block. Measured on the printing tick of sample:circle

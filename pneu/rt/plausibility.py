@@ -1,4 +1,4 @@
-"""Fast sensor and actuator plausibility checks (issue 8 item 1), called by the loop after
+"""Fast sensor and actuator plausibility checks (docs/security.md), called by the loop after
 :meth:`pneu.rt.safety.SafetyMonitor.tracking` while a job's path runs (PRINTING, PAUSED): the regime
 the thresholds below were measured in. Homing, easing off the end stops and the park move have other
 pressure transients and are covered by the checks of :mod:`pneu.rt.safety` alone.
@@ -36,9 +36,9 @@ profiles it stays below 0.048 bar (sensor noise 0.005-0.01 bar per reading).
 A residual over ``safety.model_residual_bar`` means the pneumatics did not do what the command does:
 
 - Valve not responding (stuck spool): both chambers of one axis outside their envelopes in *opposite*
-  directions (the spool connects A and B to supply and exhaust the other way round from the command).
-  Before this, a stuck spool was seen only through the following error, 20-40 ticks later. The older
-  rule stays as a backstop: a command saturated the same way (``|u - centre| >
+  directions (the spool connects A and B to supply and exhaust the other way round from the command):
+  20-40 ticks before the following error would show it. Backstop, for a spool stuck where the chambers
+  still look plausible: a command saturated the same way (``|u - centre| >
   safety.valve_saturated_v``) for ``safety.valve_check_ticks`` ticks while the following error grew by
   more than ``safety.valve_against_mm`` the way that command should reduce. safe() cannot close a
   stuck spool: detection names the cause and stops the other axes and the extruder.

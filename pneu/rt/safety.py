@@ -15,8 +15,8 @@ and leaves the axis, the offending value and the limit in ``axis``/``value``/``l
   frozen counter.
 The arithmetic is one numba kernel per call (``_check``) over preallocated state arrays: the loop calls
 :meth:`SafetyMonitor.check` once per tick (sensors, then following error and soft limits), which costs
-one dispatch instead of the ~20 small numpy operations of a Python version (13.6 us p50 per printing tick
-measured before, see bench/bench_daemon.py). Nothing is allocated per tick.
+one dispatch instead of the ~20 small numpy operations the same checks take in Python (13.6 us p50 per
+printing tick, bench/bench_daemon.py). Nothing is allocated per tick.
 """
 
 from __future__ import annotations

@@ -57,7 +57,7 @@ class Fault(enum.IntEnum):
     HOMING = 10
     INTERNAL = 11
     API_DIED = 12
-    PRESSURE_STUCK = 13   # pneu.rt.plausibility (issue 8)
+    PRESSURE_STUCK = 13   # 13-16: pneu.rt.plausibility
     PRESSURE_OPEN = 14
     SUPPLY_LOST = 15
     VALVE_STUCK = 16

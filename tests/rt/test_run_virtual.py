@@ -80,8 +80,8 @@ def test_report_numbers_are_consistent(runs, cfg):
 
 
 def test_supply_loss_stops_with_valves_centred_and_extruder_off(cfg, kin):
-    # the daemon loop's plausibility check names it within a few ticks (before ControlLoop went, this run
-    # ended at 0.425 s as a following error); FERROR trips themselves: tests/daemon/test_headless.py
+    # the loop's plausibility check names it within a few ticks, long before the following error would
+    # (0.425 s); FERROR trips themselves: tests/rt/test_headless.py
     hal = sim.SimHal(cfg, profile="nominal", seed=3, clock="virtual", start="home")
     hal.inject("supply_lost", at_s=0.3)
     result = run_virtual(_short_job(), hal, cfg, kin, scheme="best")
