@@ -7,7 +7,8 @@ device (permission, lockdown, a card that went away) is a :class:`pneu.hal.HalFa
 
 - :class:`IoPortRegion`  an I/O-port BAR through the device's sysfs ``resourceN`` file: one pread/pwrite
   of exactly 1, 2 or 4 bytes per access (REGISTERS.md 2; mmap is not supported for I/O BARs on x86).
-- :class:`MmioRegion`    a memory BAR mmap'ed from its sysfs ``resourceN`` file.
+- :class:`MmioRegion`    a memory BAR mmap'ed from its sysfs ``resourceN`` file; every access one load or
+  store of its width through :mod:`pneu.drivers.shims` (as are the two below).
 - :class:`FileRegion`    registers in a regular file, mmap'ed shared, so two processes see the same bytes
   (the emulators keep their state there for the kill -9 test).
 - :class:`MemoryRegion`  plain process memory (emulator state, tests).
@@ -16,16 +17,14 @@ device (permission, lockdown, a card that went away) is a :class:`pneu.hal.HalFa
 
 from __future__ import annotations
 
+import ctypes
 import errno
 import mmap
 import os
-import struct
 from dataclasses import dataclass, field
 
+from pneu.drivers.shims import mapped_access, pread_reg, pwrite_reg
 from pneu.hal.base import HalFault
-
-_U16 = struct.Struct("<H")
-_U32 = struct.Struct("<I")
 
 
 def _check(offset: int, nbytes: int, size: int, name: str) -> None:
@@ -42,52 +41,55 @@ def _permission_hint(exc: OSError) -> str:
 
 
 class IoPortRegion:
-    """An I/O-port BAR through sysfs: every access is one pread/pwrite of exactly its width."""
+    """An I/O-port BAR through sysfs: every access is one pread/pwrite of exactly its width (:mod:`shims`).
 
-    def __init__(self, path: str, size: int | None = None):
-        self.path = str(path)
+    ``trace``: a list that receives ``(op, width_bits, offset)`` for every pread/pwrite actually made, with
+    the width taken from the byte count handed to the system call (tests).
+    """
+
+    def __init__(self, path: str, size: int | None = None, trace: list | None = None):
+        self.path = self.name = str(path)
         try:
             self._fd = os.open(self.path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
         except OSError as exc:
             raise HalFault(f"cannot open {self.path}: {exc.strerror}{_permission_hint(exc)}") from None
         self.size = int(size) if size is not None else os.fstat(self._fd).st_size
+        self._pread, self._pwrite = os.pread, os.pwrite
+        if trace is not None:
+            def pread(fd, n, offset):
+                trace.append(("r", 8 * n, offset))
+                return os.pread(fd, n, offset)
 
-    def _read(self, offset: int, nbytes: int) -> bytes:
+            def pwrite(fd, data, offset):
+                trace.append(("w", 8 * len(data), offset))
+                return os.pwrite(fd, data, offset)
+            self._pread, self._pwrite = pread, pwrite
+
+    def _read(self, offset: int, nbytes: int) -> int:
         _check(offset, nbytes, self.size, self.path)
-        try:
-            data = os.pread(self._fd, nbytes, offset)
-        except OSError as exc:
-            raise HalFault(f"{self.path}: {8 * nbytes}-bit read at 0x{offset:x} failed: {exc.strerror}") from None
-        if len(data) != nbytes:
-            raise HalFault(f"{self.path}: {8 * nbytes}-bit read at 0x{offset:x} returned {len(data)} bytes")
-        return data
+        return pread_reg(self._fd, nbytes, offset, self.path, self._pread)
 
-    def _write(self, offset: int, data: bytes) -> None:
-        _check(offset, len(data), self.size, self.path)
-        try:
-            n = os.pwrite(self._fd, data, offset)
-        except OSError as exc:
-            raise HalFault(f"{self.path}: {8 * len(data)}-bit write at 0x{offset:x} failed: {exc.strerror}") from None
-        if n != len(data):
-            raise HalFault(f"{self.path}: {8 * len(data)}-bit write at 0x{offset:x} wrote {n} bytes")
+    def _write(self, offset: int, nbytes: int, value: int) -> None:
+        _check(offset, nbytes, self.size, self.path)
+        pwrite_reg(self._fd, nbytes, offset, value, self.path, self._pwrite)
 
     def read8(self, offset: int) -> int:
-        return self._read(offset, 1)[0]
+        return self._read(offset, 1)
 
     def read16(self, offset: int) -> int:
-        return _U16.unpack(self._read(offset, 2))[0]
+        return self._read(offset, 2)
 
     def read32(self, offset: int) -> int:
-        return _U32.unpack(self._read(offset, 4))[0]
+        return self._read(offset, 4)
 
     def write8(self, offset: int, value: int) -> None:
-        self._write(offset, bytes((value & 0xFF,)))
+        self._write(offset, 1, value)
 
     def write16(self, offset: int, value: int) -> None:
-        self._write(offset, _U16.pack(value & 0xFFFF))
+        self._write(offset, 2, value)
 
     def write32(self, offset: int, value: int) -> None:
-        self._write(offset, _U32.pack(value & 0xFFFFFFFF))
+        self._write(offset, 4, value)
 
     def close(self) -> None:
         if self._fd >= 0:
@@ -95,87 +97,97 @@ class IoPortRegion:
             self._fd = -1
 
 
-class _BufferRegion:
-    """Exact-width access to a byte buffer through typed memoryviews.
+class _MappedRegion:
+    """Exact-width access to a mapping through the load/store functions of :mod:`pneu.drivers.shims`.
 
-    Indexing a ``memoryview`` cast to 'H' or 'I' moves one aligned 2- or 4-byte item, which is the
-    single bus access an MMIO register needs (no read-modify-write of neighbouring bytes).
+    The mapping (an ``mmap`` of a BAR, of a register file, or of anonymous memory) is pinned by a ctypes
+    export while the region is open; each access is a bounds and alignment check, then one shim call on
+    ``base + offset``. ``trace``: a list that receives ``(op, width_bits, offset)`` per shim call (tests).
     """
 
-    def __init__(self, buffer, name: str):
-        self.name = name
-        self._mv = memoryview(buffer)
-        self.size = len(self._mv)
-        self._b = self._mv.cast("B")
-        self._h = self._mv[: self.size - self.size % 2].cast("H")
-        self._i = self._mv[: self.size - self.size % 4].cast("I")
-        if self._h.itemsize != 2 or self._i.itemsize != 4:  # pragma: no cover - exotic platforms
-            raise RuntimeError("memoryview 'H'/'I' are not 16/32 bits on this platform")
+    def __init__(self, mapping: mmap.mmap, size: int, name: str, trace: list | None = None):
+        self.name, self.size = name, size
+        self._map = mapping
+        self._anchor = ctypes.c_char.from_buffer(mapping)
+        self._base = ctypes.addressof(self._anchor)
+        acc = mapped_access()
+        fns = {(op, w): getattr(acc, f"{'load' if op == 'r' else 'store'}{w}") for op in "rw" for w in (8, 16, 32)}
+        if trace is not None:
+            base = self._base
+
+            def traced(op, w, fn):
+                if op == "r":
+                    return lambda address: (trace.append(("r", w, address - base)), fn(address))[1]
+                return lambda address, value: (trace.append(("w", w, address - base)), fn(address, value))[1]
+            fns = {key: traced(*key, fn) for key, fn in fns.items()}
+        self._ld8, self._ld16, self._ld32 = fns["r", 8], fns["r", 16], fns["r", 32]
+        self._st8, self._st16, self._st32 = fns["w", 8], fns["w", 16], fns["w", 32]
 
     def read8(self, offset: int) -> int:
         _check(offset, 1, self.size, self.name)
-        return self._b[offset]
+        return self._ld8(self._base + offset)
 
     def read16(self, offset: int) -> int:
         _check(offset, 2, self.size, self.name)
-        return self._h[offset >> 1]
+        return self._ld16(self._base + offset)
 
     def read32(self, offset: int) -> int:
         _check(offset, 4, self.size, self.name)
-        return self._i[offset >> 2]
+        return self._ld32(self._base + offset)
 
     def write8(self, offset: int, value: int) -> None:
         _check(offset, 1, self.size, self.name)
-        self._b[offset] = value & 0xFF
+        self._st8(self._base + offset, value & 0xFF)
 
     def write16(self, offset: int, value: int) -> None:
         _check(offset, 2, self.size, self.name)
-        self._h[offset >> 1] = value & 0xFFFF
+        self._st16(self._base + offset, value & 0xFFFF)
 
     def write32(self, offset: int, value: int) -> None:
         _check(offset, 4, self.size, self.name)
-        self._i[offset >> 2] = value & 0xFFFFFFFF
-
-    def _release(self) -> None:
-        for view in (self._b, self._h, self._i, self._mv):
-            view.release()
-
-
-class MemoryRegion(_BufferRegion):
-    """Registers in this process's memory, zero-initialised."""
-
-    def __init__(self, size: int, name: str = "memory"):
-        super().__init__(bytearray(size), name)
+        self._st32(self._base + offset, value & 0xFFFFFFFF)
 
     def close(self) -> None:
-        pass
-
-
-class _MappedRegion(_BufferRegion):
-    def __init__(self, path: str, size: int, name: str):
-        self.path = str(path)
-        try:
-            self._fd = os.open(self.path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
-            self._map = mmap.mmap(self._fd, size, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
-        except OSError as exc:
-            raise HalFault(f"cannot map {self.path}: {exc.strerror}{_permission_hint(exc)}") from None
-        except ValueError as exc:  # mmap of a file shorter than size
-            raise HalFault(f"cannot map {self.path}: {exc}") from None
-        super().__init__(self._map, name)
-
-    def close(self) -> None:
-        if getattr(self, "_map", None) is not None:
-            self._release()
+        if self._map is not None:
+            self._anchor = None  # release the export, or the mmap cannot close
+            self._base = 0
             self._map.close()
             self._map = None
-            os.close(self._fd)
+            fd = getattr(self, "_fd", -1)
+            if fd >= 0:
+                os.close(fd)
+                self._fd = -1
+
+
+class MemoryRegion(_MappedRegion):
+    """Registers in this process's memory (anonymous mapping), zero-initialised."""
+
+    def __init__(self, size: int, name: str = "memory", trace: list | None = None):
+        super().__init__(mmap.mmap(-1, max(int(size), 1)), int(size), name, trace)
+
+
+def _map_file(path: str, size: int):
+    try:
+        fd = os.open(path, os.O_RDWR | getattr(os, "O_CLOEXEC", 0))
+    except OSError as exc:
+        raise HalFault(f"cannot map {path}: {exc.strerror}{_permission_hint(exc)}") from None
+    try:
+        return fd, mmap.mmap(fd, size, mmap.MAP_SHARED, mmap.PROT_READ | mmap.PROT_WRITE)
+    except OSError as exc:
+        os.close(fd)
+        raise HalFault(f"cannot map {path}: {exc.strerror}{_permission_hint(exc)}") from None
+    except ValueError as exc:  # mmap of a file shorter than size
+        os.close(fd)
+        raise HalFault(f"cannot map {path}: {exc}") from None
 
 
 class MmioRegion(_MappedRegion):
     """A memory BAR mmap'ed from the device's sysfs ``resourceN`` file (REGISTERS.md 2)."""
 
-    def __init__(self, path: str, size: int):
-        super().__init__(path, size, str(path))
+    def __init__(self, path: str, size: int, trace: list | None = None):
+        self.path = str(path)
+        self._fd, mapping = _map_file(self.path, size)
+        super().__init__(mapping, size, self.path, trace)
 
 
 class FileRegion(_MappedRegion):
@@ -184,7 +196,7 @@ class FileRegion(_MappedRegion):
     ``create=True`` makes (or extends) the file to ``size`` zero bytes; otherwise it must exist.
     """
 
-    def __init__(self, path: str, size: int, create: bool = False):
+    def __init__(self, path: str, size: int, create: bool = False, trace: list | None = None):
         if create:
             try:
                 with open(path, "ab") as fh:
@@ -194,7 +206,9 @@ class FileRegion(_MappedRegion):
                 raise HalFault(f"cannot create register file {path}: {exc.strerror}") from None
         elif not os.path.exists(path):
             raise HalFault(f"{path}: no such register file")
-        super().__init__(path, size, str(path))
+        self.path = str(path)
+        self._fd, mapping = _map_file(self.path, size)
+        super().__init__(mapping, size, self.path, trace)
 
 
 class SubRegion:
