@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from pneu import config
-from pneu.hal.pci import EmulatedPciHal
+from pneu.drivers.pcihal import EmulatedPciHal
 
 
 def cycle_times(log: bool, n: int = 20000, warmup: int = 500) -> tuple[np.ndarray, int]:

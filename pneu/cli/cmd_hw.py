@@ -230,7 +230,7 @@ def _ask_operator() -> bool:
 
 
 def run_check_cmd(args) -> int:
-    from pneu.hal.pci import PciHal
+    from pneu.drivers.pcihal import PciHal
     cfg = load_config(args)
     hal = PciHal(cfg, emulator_file=args.emulator, sysfs_root=args.sysfs)
     if args.yes:

@@ -306,7 +306,7 @@ class Daemon:
         """The loop died: on the PCI cards (or their emulators) run the independent safe-state helper as
         well, on the same configuration (channel map, calibration) as this daemon."""
         from pneu.hal import backend_class
-        from pneu.hal.pci import PciHal
+        from pneu.drivers.pcihal import PciHal
         try:
             pci = issubclass(backend_class(self.hal_name), PciHal)
         except Exception:

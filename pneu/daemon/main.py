@@ -40,7 +40,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--fault", action="append", default=[], metavar="SPEC",
                    help="simulated rig only: inject a fault, name[@at_s][:key=value,...] (pneu.sim.faults), repeatable")
     p.add_argument("--hal-opt", action="append", default=[], metavar="KEY=VALUE",
-                   help="a keyword argument of the HAL backend, e.g. state_file=cards.bin for pneu.hal.pci:EmulatedPciHal")
+                   help="a keyword argument of the HAL backend, e.g. state_file=cards.bin for pneu.drivers.pcihal:EmulatedPciHal")
     return p
 
 

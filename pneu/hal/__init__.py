@@ -1,7 +1,9 @@
 """Hardware abstraction: the contract (:mod:`pneu.hal.base`), calibration, and backend selection.
 
 Backends are chosen by name (``sim``, ``pci``) or by an import path ``package.module:Class`` so a third
-party can plug in its own backend without editing this project.
+party can plug in its own backend without editing this project. The names resolve to such paths too and are
+imported only when chosen: the backends depend on this package, never the other way round (the PCI
+backend lives with its drivers in :mod:`pneu.drivers.pcihal`).
 """
 
 from __future__ import annotations
@@ -14,7 +16,7 @@ from pneu.hal.calibration import Calibration
 
 BACKENDS = {
     "sim": "pneu.sim.backend:SimHal",
-    "pci": "pneu.hal.pci:PciHal",
+    "pci": "pneu.drivers.pcihal:PciHal",
 }
 
 

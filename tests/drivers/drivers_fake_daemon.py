@@ -9,7 +9,7 @@ import sys
 import time
 
 from pneu import config
-from pneu.hal.pci import PciHal
+from pneu.drivers.pcihal import PciHal
 
 hal = PciHal(config.default(), emulator_file=sys.argv[1])
 hal.start()

@@ -10,7 +10,7 @@ import pytest
 from drivers_fakesysfs import rig_sysfs
 from pneu.cli import cmd_hw
 from pneu.cli.main import main
-from pneu.hal.pci import EmulatedPciHal
+from pneu.drivers.pcihal import EmulatedPciHal
 
 
 def test_probe_lists_cards_bars_and_permissions(tmp_path, capsys):

@@ -10,7 +10,7 @@ import pytest
 
 from hal_contract.contract import *  # noqa: F401,F403
 from hal_contract.contract import Probe
-from pneu.hal.pci import EmulatedPciHal
+from pneu.drivers.pcihal import EmulatedPciHal
 
 
 @pytest.fixture(params=["memory", "file"])

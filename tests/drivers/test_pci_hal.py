@@ -7,7 +7,7 @@ from pneu.drivers import pci1710 as ai_regs
 from pneu.drivers.emulators import EmulatedCards
 from pneu.drivers.regions import CardRegions
 from pneu.hal.base import HalFault, HalState
-from pneu.hal.pci import EmulatedPciHal, PciHal
+from pneu.drivers.pcihal import EmulatedPciHal, PciHal
 
 
 class Recorder:

@@ -9,14 +9,14 @@ from pathlib import Path
 
 from drivers_fakesysfs import rig_sysfs
 from pneu.drivers.emulators import EmulatedCards
-from pneu.hal.safe_helper import make_safe
+from pneu.drivers.safe_helper import make_safe
 
 HERE = Path(__file__).resolve().parent
 
 
 def safe_command():
     exe = shutil.which("pneu-safe", path=str(Path(sys.executable).parent))
-    return [exe] if exe else [sys.executable, "-m", "pneu.hal.safe_helper"]
+    return [exe] if exe else [sys.executable, "-m", "pneu.drivers.safe_helper"]
 
 
 def outputs(path):

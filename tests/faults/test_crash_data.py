@@ -4,7 +4,7 @@
   job's telemetry file, read with its documented reader (pneu.daemon.telemetry.read), still holds every
   sample of layers 1 and 2, one per tick, with contiguous sequence numbers and path indices; the journal
   has the job at layer 3; after a restart on the same state directory `jobs` lists it as interrupted.
-- kill -9 of pneud running on the PCI register emulators (``--hal pneu.hal.pci:EmulatedPciHal``, the
+- kill -9 of pneud running on the PCI register emulators (``--hal pneu.drivers.pcihal:EmulatedPciHal``, the
   cards' registers in a file shared between processes) while it drives the valves: the codes stay
   where the dead daemon left them until `pneu-safe --emulator FILE --config ...` centres them.
 """
@@ -68,14 +68,14 @@ def _outputs(path):
 
 def _safe_command():
     exe = shutil.which("pneu-safe", path=str(Path(sys.executable).parent))
-    return [exe] if exe else [sys.executable, "-m", "pneu.hal.safe_helper"]
+    return [exe] if exe else [sys.executable, "-m", "pneu.drivers.safe_helper"]
 
 
 def test_kill9_real_pneud_on_emulated_cards_then_pneu_safe(pneud, tmp_path):
     from pneu import config
     state = tmp_path / "cards.bin"
     cfg_path = config.default_path()
-    d = pneud(["--hal", "pneu.hal.pci:EmulatedPciHal", "--hal-opt", f"state_file={state}", "--clock", "realtime",
+    d = pneud(["--hal", "pneu.drivers.pcihal:EmulatedPciHal", "--hal-opt", f"state_file={state}", "--clock", "realtime",
                "--config", str(cfg_path)])
     assert d.call("status")["state"] == "SAFE"
     codes, ranges, do = _outputs(state)
@@ -107,7 +107,7 @@ def test_loop_killed_pneud_runs_pneu_safe_itself(pneud, tmp_path):
     from pneu import config
     state = tmp_path / "cards.bin"
     cfg_path = config.default_path()
-    d = pneud(["--hal", "pneu.hal.pci:EmulatedPciHal", "--hal-opt", f"state_file={state}", "--clock", "realtime",
+    d = pneud(["--hal", "pneu.drivers.pcihal:EmulatedPciHal", "--hal-opt", f"state_file={state}", "--clock", "realtime",
                "--config", str(cfg_path)])
     loop_pid = d.call("status")["rt"]["loop_pid"]
     d.call("home")

@@ -235,7 +235,7 @@ def test_fault_option_of_pneud_reaches_the_simulated_rig(pneud):
 def test_fault_option_refused_for_a_backend_without_faults(tmp_path):
     import subprocess
     import sys
-    r = subprocess.run([sys.executable, "-m", "pneu.daemon.main", "--hal", "pneu.hal.pci:EmulatedPciHal",
+    r = subprocess.run([sys.executable, "-m", "pneu.daemon.main", "--hal", "pneu.drivers.pcihal:EmulatedPciHal",
                         "--fault", "supply_lost", "--runtime-dir", str(tmp_path), "--state-dir", str(tmp_path)],
                        capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "--fault" in r.stderr, r.stderr

@@ -1,4 +1,4 @@
-"""The PCI backend: the rig's three cards through the comedi-free drivers in :mod:`pneu.drivers`.
+"""The PCI backend (HAL name ``pci``): the rig's three cards through the comedi-free drivers of this package.
 
 Per tick (the contract in :mod:`pneu.hal.base`):
 
@@ -215,7 +215,7 @@ class PciHal(Hal):
 
 
 class EmulatedPciHal(PciHal):
-    """PciHal on the register emulators (``pneu.hal.pci:EmulatedPciHal`` as a backend name).
+    """PciHal on the register emulators (``pneu.drivers.pcihal:EmulatedPciHal`` as a backend name).
 
     ``analog_in(channel) -> volts`` feeds the PCI-1710UL inputs (default: the emulator's ``input_v`` array,
     0 V = 0 bar gauge); ``state_file`` keeps the outputs in a shared file. ``self.cards`` is the
