@@ -225,10 +225,14 @@ def open_bar(dev: PciDevice, index: int):
 
 
 def enable_device(dev: PciDevice) -> None:
-    """Memory decoding must be on before the 6601's BARs respond (REGISTERS.md 2)."""
+    """Turn the device's decoding on (sysfs ``enable``: I/O and memory space, pci_enable_device).
+
+    Needed for every card: with decoding off an Advantech card loses every write and reads all-ones, so
+    the valve card would silently stay at its power-up 0 V (fully open); the 6601's BARs would not respond
+    (REGISTERS.md 2). The drivers then read something back to confirm the card answers."""
     enable = dev.path / "enable"
     try:
-        if enable.read_text().strip() != "1":
+        if enable.read_text().strip() == "0":
             enable.write_text("1")
     except OSError as exc:
         raise HalFault(f"{dev.address}: cannot enable the device ({enable}): {exc.strerror}") from None
@@ -241,10 +245,13 @@ class CardOpener:
         self.addresses = {key: getattr(daq_cfg, CARDS[key].config_key) for key in CARDS}
         self.sysfs_root = sysfs_root
         self.owned: list = []
+        self.found: dict = {}  # card key -> PCI address of the card opened
 
     def _card(self, key):
         dev = find_card(key, self.addresses[key], self.sysfs_root)
         check_bars(dev, CARDS[key])
+        enable_device(dev)
+        self.found[key] = dev.address
         return dev
 
     def open_ao(self):
@@ -261,7 +268,6 @@ class CardOpener:
 
     def open_counter(self):
         dev = self._card("pci6601")
-        enable_device(dev)
         mite, tio = open_bar(dev, 0), open_bar(dev, 1)
         self.owned += [mite, tio]
         bar1 = dev.bars[1]
@@ -269,7 +275,8 @@ class CardOpener:
 
     def regions(self, ao, ai, counter) -> CardRegions:
         mite, tio, phys, length = counter
-        return CardRegions(ao=ao, ai=ai, mite=mite, tio=tio, tio_phys=phys, tio_len=length, owned=list(self.owned))
+        return CardRegions(ao=ao, ai=ai, mite=mite, tio=tio, tio_phys=phys, tio_len=length, owned=list(self.owned),
+                           addresses=dict(self.found))
 
     def close(self) -> None:
         for region in self.owned:

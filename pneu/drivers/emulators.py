@@ -17,7 +17,8 @@ Accesses a card does not decode the way they were made (a width or address with 
 write-only register) raise :class:`EmulatorAccessError`, so a driver bug cannot hide behind a lenient
 emulator. Every access is appended to ``log`` as ``(op, width_bits, offset, value)`` with op "r" or "w".
 
-Fault knobs: ``Emulator1710.fifo_stuck`` (no sample ever arrives: timeout), ``Emulator1710.mistag``
+Fault knobs: ``decoding = False`` on any card (writes lost, reads all-ones: I/O or memory decoding off,
+:meth:`EmulatedCards.decoding_off`), ``Emulator1710.fifo_stuck`` (no sample ever arrives: timeout), ``Emulator1710.mistag``
 (channel -> wrong tag), ``Emulator1710.conversion_polls`` (status reads before a sample appears),
 ``Emulator6601.move`` across 2^32 (wrap), ``Emulator6601.glitch_next_latch`` (a count edge lands between
 the latch and the first read).
@@ -52,6 +53,7 @@ class _Emulated:
     def __init__(self, name: str, size: int, log: bool = True):
         self.name, self.size = name, size
         self.log: list | None = [] if log else None
+        self.decoding = True  # False: the card ignores its addresses (writes lost, reads all-ones)
         self._r = {8: {}, 16: {}, 32: {}}
         self._w = {8: {}, 16: {}, 32: {}}
 
@@ -62,6 +64,11 @@ class _Emulated:
         self._w[width][offset] = fn
 
     def _read(self, width: int, offset: int) -> int:
+        if not self.decoding:
+            value = (1 << width) - 1  # nothing decodes the address: the bus returns all ones
+            if self.log is not None:
+                self.log.append(("r", width, offset, value))
+            return value
         fn = self._r[width].get(offset)
         if fn is None:
             raise EmulatorAccessError(f"{self.name}: no {width}-bit readable register at 0x{offset:03x}")
@@ -71,6 +78,10 @@ class _Emulated:
         return value
 
     def _write(self, width: int, offset: int, value: int) -> None:
+        if not self.decoding:
+            if self.log is not None:
+                self.log.append(("w", width, offset, value))
+            return  # lost on the bus
         fn = self._w[width].get(offset)
         if fn is None:
             raise EmulatorAccessError(f"{self.name}: no {width}-bit writable register at 0x{offset:03x}")
@@ -341,7 +352,9 @@ class _Counter:
 class Emulator6601:
     """PCI-6601: ``mite`` (BAR0) and ``tio`` (BAR1) regions sharing one card state."""
 
-    CHIP_SIGNATURE = 0x0000_0E00  # arbitrary for the emulator: the real CSIGR value was not retrieved
+    # the real CSIGR value was not retrieved: arbitrary apart from the interface-mode field (bits 13..12 = 3,
+    # PCI, KMITE) that Pci6601.verify checks
+    CHIP_SIGNATURE = 0x0000_3E00
 
     def __init__(self, tio_phys: int = 0xFEBF_F000, tio_len: int = 0x1000, log: bool = True):
         self.tio_phys, self.tio_len = tio_phys, tio_len
@@ -353,6 +366,14 @@ class Emulator6601:
             self.mite._on_write(32, off, lambda v, off=off: self.mite_regs.__setitem__(off, v))
         self.mite._on_read(32, _ctr.MITE_CSIGR, lambda: self.CHIP_SIGNATURE)
         self.tio = _TioRegion(self, log)
+
+    @property
+    def decoding(self) -> bool:
+        return self.mite.decoding
+
+    @decoding.setter
+    def decoding(self, on: bool) -> None:
+        self.mite.decoding = self.tio.decoding = bool(on)
 
     @property
     def window_open(self) -> bool:
@@ -464,7 +485,7 @@ class _TioRegion(_Emulated):
         self._on_read(32, 0x754, lambda: 0)  # global interrupt status
 
     def _read(self, width, offset):
-        if not self.card.window_open:
+        if not self.card.window_open and self.decoding:
             value = (1 << width) - 1  # nothing decodes the address: the bus returns all ones
             if self.log is not None:
                 self.log.append(("r", width, offset, value))
@@ -472,7 +493,7 @@ class _TioRegion(_Emulated):
         return super()._read(width, offset)
 
     def _write(self, width, offset, value):
-        if not self.card.window_open:
+        if not self.card.window_open and self.decoding:
             if self.log is not None:
                 self.log.append(("w", width, offset, value))
             return  # lost on the bus
@@ -499,7 +520,16 @@ class EmulatedCards:
 
     def regions(self) -> CardRegions:
         return CardRegions(ao=self.ao, ai=self.ai, mite=self.counter.mite, tio=self.counter.tio,
-                           tio_phys=self.counter.tio_phys, tio_len=self.counter.tio_len)
+                           tio_phys=self.counter.tio_phys, tio_len=self.counter.tio_len,
+                           addresses={key: "emulator" for key in ("pci1720", "pci1710", "pci6601")})
+
+    def decoding_off(self, *keys: str) -> None:
+        """The named cards ("pci1720", "pci1710", "pci6601") stop decoding: writes lost, reads all-ones."""
+        cards = {"pci1720": self.ao, "pci1710": self.ai, "pci6601": self.counter}
+        for key in keys:
+            if key not in cards:
+                raise ValueError(f"decoding_off: unknown card {key!r}; use pci1720, pci1710 or pci6601")
+            cards[key].decoding = False
 
     def clear_logs(self) -> None:
         for region in (self.ao, self.ai, self.counter.mite, self.counter.tio):

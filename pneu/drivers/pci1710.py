@@ -36,8 +36,9 @@ DEFAULT_TIMEOUT_S = 1e-3  # a conversion takes <= 10 us at 100 kS/s; 1 ms is gen
 class Pci1710:
     """Driver for one PCI-1710UL."""
 
-    def __init__(self, region, timeout_s: float = DEFAULT_TIMEOUT_S, clock=time.perf_counter):
+    def __init__(self, region, timeout_s: float = DEFAULT_TIMEOUT_S, clock=time.perf_counter, address: str = "?"):
         self.region = region
+        self.address = address  # PCI address (or "emulator") for messages
         self.timeout_s = float(timeout_s)
         self._clock = clock
         self.do_shadow = 0
@@ -100,8 +101,15 @@ class Pci1710:
             if deadline is None:
                 deadline = now + self.timeout_s
             elif now > deadline:
-                raise HalFault(f"PCI-1710UL: no sample from channel {channel} within "
-                               f"{self.timeout_s * 1e3:g} ms (A/D FIFO stayed empty)")
+                # the process may have been preempted between the status read and the clock read, with
+                # the sample arriving meanwhile: look once more before calling it a timeout
+                status = r.read16(STATUS)
+                if status & STATUS_FF:
+                    raise HalFault(f"PCI-1710UL: A/D FIFO overrun while reading channel {channel} (samples lost)")
+                if status & STATUS_FE:
+                    raise HalFault(f"PCI-1710UL: no sample from channel {channel} within "
+                                   f"{self.timeout_s * 1e3:g} ms (A/D FIFO stayed empty)")
+                break
         value = r.read16(FIFO)
         tag = value >> 12
         if tag != channel:
@@ -152,7 +160,33 @@ class Pci1710:
     def read_di(self) -> int:
         return self.region.read16(DIO)
 
+    def check_answers(self) -> int:
+        """Read-only: the status register is not all-ones (what a card with I/O decoding off, or no card,
+        returns; a real status has bits 12..15 unused). Returns the status. Used by ``pneu-safe``, which
+        changes nothing on this card but the DO word."""
+        status = self.region.read16(STATUS)
+        if status == 0xFFFF:
+            raise HalFault(f"PCI-1710UL at {self.address} does not answer: status reads 0xffff "
+                           f"(all ones: I/O decoding off or no card)")
+        return status
+
+    def verify(self, channel: int) -> int:
+        """The card answers: after :meth:`reset` the status shows an empty FIFO without overrun (not all-ones),
+        and one software-triggered conversion of ``channel`` comes back tagged with that channel. Returns its
+        code. Leaves the scan stopped."""
+        status = self.check_answers()
+        if status & (STATUS_FE | STATUS_FF) != STATUS_FE:
+            raise HalFault(f"PCI-1710UL at {self.address} does not answer: status reads 0x{status:04x} after "
+                           f"the FIFO clear (expected FIFO empty, no overrun)")
+        try:
+            return self.read_channel(channel)
+        except HalFault as exc:
+            raise HalFault(f"PCI-1710UL at {self.address} does not answer a conversion: {exc}") from None
+
     def board_id(self) -> int:
+        if self.region.size <= BOARD_ID:
+            raise HalFault(f"PCI-1710UL at {self.address}: BAR2 is {self.region.size} bytes, so this card has no "
+                           f"board-ID register at 0x{BOARD_ID:02x}")
         return self.region.read8(BOARD_ID) & 0x0F
 
 

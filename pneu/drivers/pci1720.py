@@ -11,6 +11,8 @@ so the output goes from 0 V straight to 5 V whatever mode (immediate or synchron
 
 from __future__ import annotations
 
+from pneu.hal.base import HalFault
+
 DATA = 0x00          # + 2c: channel c code, W16 (or W8 low then W8 high)
 RANGE = 0x08         # R/W8, 2 bits per channel
 SYNC_STROBE = 0x09   # W8: update all channels at once (sync mode)
@@ -39,8 +41,9 @@ def code_to_volts(code: int, range_code: int) -> float:
 class Pci1720:
     """Driver for one PCI-1720U. ``channels`` are the AO channels of valves A, B, C (cfg.daq.valve_channels)."""
 
-    def __init__(self, region, channels=(0, 1, 2)):
+    def __init__(self, region, channels=(0, 1, 2), address: str = "?"):
         self.region = region
+        self.address = address  # PCI address (or "emulator") for messages
         self.channels = tuple(int(c) for c in channels)
         for c in self.channels:
             if not 0 <= c < N_CHANNELS:
@@ -69,7 +72,24 @@ class Pci1720:
         return bool(self.region.read8(SYNC_CONTROL) & 1)
 
     def board_id(self) -> int:
+        """DIP switch, bits 3..0. K20 reads 0x14, but KOLD reserved only 16 bytes of BAR2 (REGISTERS.md 2)."""
+        if self.region.size <= BOARD_ID:
+            raise HalFault(f"PCI-1720U at {self.address}: BAR2 is {self.region.size} bytes, so this card has no "
+                           f"board-ID register at 0x{BOARD_ID:02x}")
         return self.region.read8(BOARD_ID) & 0x0F
+
+    def verify(self, written: int) -> None:
+        """The card answers: the range register reads back ``written`` (the value just stored), not all-ones.
+
+        With I/O decoding off, or no card behind the address, writes are lost and reads return all-ones, so
+        the centring writes would have vanished and the valves still be at their power-up 0 V (fully open).
+        A range value of 0xff (every channel +-10 V) is never written: the valve channels get code 1.
+        """
+        got = self.region.read8(RANGE)
+        if got != written & 0xFF:
+            why = "all ones: I/O decoding off or no card" if got == 0xFF else "a different value"
+            raise HalFault(f"PCI-1720U at {self.address} does not answer: range register reads 0x{got:02x} after "
+                           f"writing 0x{written & 0xFF:02x} ({why}); valves NOT centred")
 
     # ------------------------------------------------------------- outputs
     def write_code(self, channel: int, code: int) -> None:
@@ -83,7 +103,10 @@ class Pci1720:
             region.write16(offset, int(code) & CODE_MASK)
         region.write8(SYNC_STROBE, 0)
 
-    def centre(self, centre_code: int) -> None:
-        """Valves to centre from any card state: range 0-10 V first, then the codes, then the strobe."""
-        self.set_ranges(RANGE_0_10V)
+    def centre(self, centre_code: int) -> int:
+        """Valves to centre from any card state: range 0-10 V first, then the codes, then the strobe.
+
+        Returns the range value written, for :meth:`verify`."""
+        written = self.set_ranges(RANGE_0_10V)
         self.write_codes([centre_code] * len(self.channels))
+        return written

@@ -16,6 +16,7 @@ MITE_IODWBSR_1 = 0x0C4
 MITE_IODWCR_1 = 0x0F4
 MITE_CSIGR = 0x460
 MITE_WENAB = 0x80
+CSIGR_IMODE_PCI = 0x3     # CSIGR bits 13..12, the MITE's CPU-port interface mode: 3 = PCI (KMITE mite.h)
 
 # TIO chip-wide (BAR1), 5.2
 STC_DIO_CONTROL = 0x016
@@ -77,8 +78,9 @@ def mite_window_size_code(length: int) -> int:
 class Pci6601:
     """Driver for one PCI-6601. ``counters`` are the counters of encoders A, B, C (cfg.daq.encoder_counters)."""
 
-    def __init__(self, mite, tio, tio_phys: int, tio_len: int, counters=(0, 1, 2)):
+    def __init__(self, mite, tio, tio_phys: int, tio_len: int, counters=(0, 1, 2), address: str = "?"):
         self.mite, self.tio = mite, tio
+        self.address = address  # PCI address (or "emulator") for messages
         self.tio_phys, self.tio_len = int(tio_phys), int(tio_len)
         self.counters = tuple(int(c) for c in counters)
         for c in self.counters:
@@ -99,6 +101,16 @@ class Pci6601:
 
     def chip_signature(self) -> int:
         return self.mite.read32(MITE_CSIGR)
+
+    def verify(self) -> int:
+        """The MITE answers: its chip signature is not all-ones (memory decoding off, or no card) and reports
+        the PCI interface mode (CSIGR bits 13..12 = 3, KMITE). Returns the signature."""
+        sig = self.chip_signature()
+        if sig == 0xFFFFFFFF or (sig >> 12) & 3 != CSIGR_IMODE_PCI:
+            why = ("all ones: memory decoding off or no card" if sig == 0xFFFFFFFF
+                   else f"interface-mode field {(sig >> 12) & 3}, expected {CSIGR_IMODE_PCI} (PCI)")
+            raise HalFault(f"PCI-6601 at {self.address} does not answer: MITE chip signature reads 0x{sig:08x} ({why})")
+        return sig
 
     def init_board(self) -> None:
         """Chip-wide init (5.6 step 0): STC DIO off, no counter swap, all PFIs unfiltered inputs, no DMA, no IRQ."""

@@ -11,8 +11,13 @@ Per tick (the contract in :mod:`pneu.hal.base`):
 - ``safe()``: the centring sequence of :meth:`Pci1720.centre` and the extruder bit off.
 
 Opening puts every valve at 5 V before anything else touches the rig: the PCI-1720U powers up on its 0-5 V
-range at 0 V, a fully open MPYE-5 (REGISTERS.md 3.2). Only then are the PCI-1710UL (DO off first) and the
-PCI-6601 opened and set up, so that ``read()`` works from INACTIVE on. ``configure()`` switches the valve
+range at 0 V, a fully open MPYE-5 (REGISTERS.md 3.2). Each card is enabled (sysfs ``enable``) and must then
+answer before it is trusted: the PCI-1720U's range register reads back what the centring wrote, the
+PCI-1710UL shows an empty FIFO and answers one conversion with the right tag, the PCI-6601's MITE chip
+signature reads right. A card that does not answer (decoding off: writes lost, reads all-ones) is a
+one-line HalFault naming the card and its address, and the open fails. Only after the valve card answered
+are the PCI-1710UL (DO off first) and the PCI-6601 opened and set up, so that ``read()`` works from
+INACTIVE on. ``configure()`` switches the valve
 card to synchronized mode and checks the counters are armed.
 
 ``regions`` injects the register regions (the emulators in tests); ``emulator_file`` builds file-backed
@@ -87,27 +92,32 @@ class PciHal(Hal):
             regions = self.emulated.regions()
         if regions is not None:
             ao_region = regions.ao
+            where = dict(regions.addresses)
         else:
             from pneu.drivers.discovery import CardOpener
             self._opener = CardOpener(self._daq_cfg, self._sysfs_root)
-            ao_region = self._opener.open_ao()
-        # 1. valves to centre before anything else (REGISTERS.md 3.2: power-up is 0 V = fully open)
-        self.ao = Pci1720(ao_region, self.valve_channels)
-        self.ao.centre(self._centre_code)
-        # 2. extruder off, pressure channels 0-10 V unipolar, scan armed
+            ao_region = self._opener.open_ao()  # decoding enabled (sysfs `enable`) by the opener
+            where = self._opener.found
+        # 1. valves to centre before anything else (REGISTERS.md 3.2: power-up is 0 V = fully open), then
+        #    confirm the card took it: with decoding off the writes are lost and reads are all-ones
+        self.ao = Pci1720(ao_region, self.valve_channels, address=where.get("pci1720", "?"))
+        self.ao.verify(self.ao.centre(self._centre_code))
+        # 2. extruder off, the card answers a conversion, pressure channels 0-10 V unipolar, scan armed
         ai_region = regions.ai if regions is not None else self._opener.open_ai()
-        self.ai = Pci1710(ai_region, timeout_s=self._adc_timeout_s)
+        self.ai = Pci1710(ai_region, timeout_s=self._adc_timeout_s, address=where.get("pci1710", "?"))
         self.ai.reset()
         self._extruder_on = False
         for channel in range(self.scan_first, self.scan_last + 1):
             self.ai.set_range(channel, RANGE_0_10V)
+        self.ai.verify(self.scan_first)
         self.ai.start_scan(self.scan_first, self.scan_last)
-        # 3. encoders: MITE window, board init, three X4 decoders from 0
+        # 3. encoders: the MITE answers, its window onto BAR1, board init, three X4 decoders from 0
         if regions is not None:
             mite, tio, phys, length = regions.mite, regions.tio, regions.tio_phys, regions.tio_len
         else:
             mite, tio, phys, length = self._opener.open_counter()
-        self.counter = Pci6601(mite, tio, phys, length, self.encoder_counters)
+        self.counter = Pci6601(mite, tio, phys, length, self.encoder_counters, address=where.get("pci6601", "?"))
+        self.counter.verify()
         self.counter.setup_mite()
         self.counter.init_board()
         self.counter.setup_encoders(0)
@@ -218,14 +228,18 @@ class EmulatedPciHal(PciHal):
     """PciHal on the register emulators (``pneu.drivers.pcihal:EmulatedPciHal`` as a backend name).
 
     ``analog_in(channel) -> volts`` feeds the PCI-1710UL inputs (default: the emulator's ``input_v`` array,
-    0 V = 0 bar gauge); ``state_file`` keeps the outputs in a shared file. ``self.cards`` is the
+    0 V = 0 bar gauge); ``state_file`` keeps the outputs in a shared file; ``decoding_off`` names cards
+    that do not decode their addresses (the refused-on-open tests). ``self.cards`` is the
     :class:`pneu.drivers.emulators.EmulatedCards` (move encoders, set inputs, inspect outputs and logs).
     """
 
     name = "pci-emu"
 
-    def __init__(self, cfg, analog_in=None, state_file=None, log: bool = True, **options):
+    def __init__(self, cfg, analog_in=None, state_file=None, log: bool = True, decoding_off=(), **options):
         from pneu.drivers.emulators import EmulatedCards
         self.cards = EmulatedCards(state_file, create=True, analog_in=analog_in, log=log)
+        if isinstance(decoding_off, str):  # pneud --hal-opt decoding_off=pci1720,pci6601
+            decoding_off = [k for k in decoding_off.split(",") if k]
+        self.cards.decoding_off(*decoding_off)
         super().__init__(cfg, regions=self.cards.regions(), **options)
 

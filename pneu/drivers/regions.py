@@ -264,6 +264,7 @@ class CardRegions:
     tio_phys: int
     tio_len: int
     owned: list = field(default_factory=list)  # regions to close with close()
+    addresses: dict = field(default_factory=dict)  # card key -> PCI address (or "emulator"), for messages
 
     def close(self) -> None:
         for region in self.owned:

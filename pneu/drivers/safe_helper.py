@@ -2,10 +2,13 @@
 
 systemd runs it as pneud's ExecStopPost, so it also runs after pneud was killed with SIGKILL mid-print:
 the PCI-1720U keeps driving whatever codes the dead process last strobed, and only a fresh write centres
-the valves. It opens the PCI-1720U and writes the centre code to every valve channel with the 0-10 V range
-(:meth:`pneu.drivers.pci1720.Pci1720.centre`: range, codes, strobe, correct in immediate and synchronized
-mode), reads the range register back, then writes DO = 0 on the PCI-1710UL (extruder off; the DO register
-is write-only, so all outputs go off). No homing, no ADC or counter set-up. Running it twice is harmless.
+the valves. It enables the PCI-1720U (sysfs ``enable``), writes the centre code to every valve channel with
+the 0-10 V range (:meth:`pneu.drivers.pci1720.Pci1720.centre`: range, codes, strobe, correct in immediate and
+synchronized mode) and reads the range register back (:meth:`~pneu.drivers.pci1720.Pci1720.verify`: a card
+with decoding off loses the writes and reads all-ones, and is reported, never called centred). Then it
+writes DO = 0 on the PCI-1710UL (extruder off; the DO register is write-only, so all outputs go off) and
+confirms that card answers too (:meth:`~pneu.drivers.pci1710.Pci1710.check_answers`: its status register
+is not all-ones; read-only, so nothing else on the card changes). No homing, no counter set-up. Running it twice is harmless.
 
     pneu-safe [--config PATH] [--emulator FILE] [--sysfs ROOT]
 
@@ -24,24 +27,30 @@ from pneu.errors import UserError
 from pneu.hal.calibration import Calibration
 
 
-def make_safe(cfg, emulator=None, sysfs_root="/sys") -> list[str]:
-    """Centre the valves, extruder off. Returns the problems (empty = safe)."""
+def make_safe(cfg, emulator=None, sysfs_root="/sys", cards=None) -> list[str]:
+    """Centre the valves, extruder off. Returns the problems (empty = safe).
+
+    ``cards``: an open :class:`pneu.drivers.emulators.EmulatedCards` to act on (tests), left open."""
     problems: list[str] = []
     cal = Calibration(cfg)
     channels = tuple(cfg.daq.valve_channels)
-    cards = opener = None
+    opener = owned = None
     try:
-        if emulator is not None:
-            from pneu.drivers.emulators import EmulatedCards
-            cards = EmulatedCards(emulator, create=False, log=False)
+        if emulator is not None or cards is not None:
+            if cards is None:
+                from pneu.drivers.emulators import EmulatedCards
+                cards = owned = EmulatedCards(emulator, create=False, log=False)
             ao_open, ai_open = (lambda: cards.ao), (lambda: cards.ai)
+            where = {"pci1720": "emulator", "pci1710": "emulator"}
         else:
             from pneu.drivers.discovery import CardOpener
             opener = CardOpener(cfg.daq, sysfs_root)
             ao_open, ai_open = opener.open_ao, opener.open_ai
+            where = opener.found  # filled as each card is opened
         try:
-            ao = Pci1720(ao_open(), channels)
-            ao.centre(cal.centre_code)
+            region = ao_open()
+            ao = Pci1720(region, channels, address=where.get("pci1720", "?"))
+            ao.verify(ao.centre(cal.centre_code))
             ranges = ao.ranges()
             wrong = [c for c in channels if ranges[c] != RANGE_0_10V]
             if wrong:
@@ -49,7 +58,10 @@ def make_safe(cfg, emulator=None, sysfs_root="/sys") -> list[str]:
         except Exception as exc:
             problems.append(f"valves not centred: {exc}")
         try:
-            Pci1710(ai_open()).write_do(0)
+            region = ai_open()
+            ai = Pci1710(region, address=where.get("pci1710", "?"))
+            ai.write_do(0)
+            ai.check_answers()
         except Exception as exc:
             problems.append(f"extruder not switched off: {exc}")
     except Exception as exc:  # the emulator file or sysfs could not be opened at all
@@ -57,8 +69,8 @@ def make_safe(cfg, emulator=None, sysfs_root="/sys") -> list[str]:
     finally:
         if opener is not None:
             opener.close()
-        if cards is not None:
-            cards.close()
+        if owned is not None:
+            owned.close()
     return problems
 
 

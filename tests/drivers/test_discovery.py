@@ -62,11 +62,15 @@ def test_bound_driver_and_wrong_bar_type_are_refused(tmp_path):
         dsc.check_bars(ctr, dsc.CARDS["pci6601"])
 
 
-def test_card_opener_opens_io_and_memory_bars_and_enables_the_6601(tmp_path, cfg):
+def test_card_opener_opens_io_and_memory_bars_and_enables_every_card(tmp_path, cfg):
     rig_sysfs(tmp_path)
     opener = dsc.CardOpener(cfg.daq, tmp_path)
     ao = opener.open_ao()
+    assert (tmp_path / "bus/pci/devices/0000:05:01.0/enable").read_text() == "1"   # before any access
+    opener.open_ai()
+    assert (tmp_path / "bus/pci/devices/0000:05:02.0/enable").read_text() == "1"
     mite, tio, phys, length = opener.open_counter()
+    assert opener.found == {"pci1720": "0000:05:01.0", "pci1710": "0000:05:02.0", "pci6601": "0000:05:03.0"}
     assert isinstance(ao, IoPortRegion) and ao.size == 0x20
     assert isinstance(mite, MmioRegion) and isinstance(tio, MmioRegion) and (phys, length) == (0xFEBFF000, 0x1000)
     assert (tmp_path / "bus/pci/devices/0000:05:03.0/enable").read_text() == "1"

@@ -154,3 +154,41 @@ def test_do_is_write_only_and_kept_in_a_shadow():
                                                (2.5, 0x0000, 3072), (9.0, 0x0004, 3891), (1.0, 0x0011, 819)])
 def test_emulated_adc_ranges(volts, word, code):
     assert ai_code(volts, word) == code
+
+
+def test_sample_arriving_while_preempted_past_the_deadline_is_not_a_timeout():
+    # status empty, deadline set; status still empty; then the process was preempted past the deadline and
+    # the sample arrived meanwhile: the status is read once more and the sample taken
+    emu = Emulator1710()
+    emu.input_v[2] = 4.0
+    emu.conversion_polls = 3
+    clock = iter([0.0, 5.0, 5.0, 5.0])
+    ai = Pci1710(emu, timeout_s=1e-3, clock=lambda: next(clock))
+    ai.set_range(2)
+    assert ai.read_channel(2) == ai_code(4.0, 0x0010)
+    status_reads = [e for e in emu.log if e[:3] == ("r", 16, 0x06)]
+    assert len(status_reads) == 3
+    # a sample that still has not arrived on the second look is a timeout
+    emu.fifo_stuck = True
+    clock = iter([0.0, 5.0])
+    ai._clock = lambda: next(clock)
+    with pytest.raises(HalFault, match="no sample from channel 2 within 1 ms"):
+        ai.read_channel(2)
+
+
+def test_verify_needs_an_empty_fifo_and_a_tagged_conversion():
+    emu = Emulator1710()
+    emu.input_v[3] = 2.5
+    ai = Pci1710(emu, address="0000:05:02.0")
+    ai.reset()
+    ai.set_range(3)
+    assert ai.verify(3) == ai_code(2.5, 0x0010) == 1024
+    emu.mistag[3] = 7
+    with pytest.raises(HalFault, match=r"^PCI-1710UL at 0000:05:02.0 does not answer a conversion: "
+                                       r"PCI-1710UL: sample tagged channel 7, expected 3"):
+        ai.verify(3)
+    emu.decoding = False
+    with pytest.raises(HalFault, match=r"status reads 0xffff \(all ones"):
+        ai.verify(3)
+    with pytest.raises(HalFault, match=r"status reads 0xffff"):
+        ai.check_answers()

@@ -83,3 +83,27 @@ def test_range_change_scales_the_held_code():
     drv.set_ranges(RANGE_PM10V)
     assert emu.output_volts(0) == 0.0
     assert Pci1720(emu).board_id() == 0
+
+
+def test_board_id_beyond_a_16_byte_bar_is_a_hal_fault_not_a_value_error():
+    from pneu.drivers.regions import MemoryRegion
+    from pneu.hal.base import HalFault
+    assert Pci1720(Emulator1720(board_id=0xB)).board_id() == 0xB          # 32-byte BAR2: read at 0x14
+    short = Pci1720(MemoryRegion(16), address="0000:05:01.0")
+    with pytest.raises(HalFault, match=r"^PCI-1720U at 0000:05:01.0: BAR2 is 16 bytes, so this card has no "
+                                       r"board-ID register at 0x14$"):
+        short.board_id()
+
+
+def test_verify_accepts_the_read_back_and_refuses_all_ones():
+    from pneu.hal.base import HalFault
+    emu = Emulator1720()
+    ao = Pci1720(emu)
+    ao.verify(ao.centre(2048))                                              # 0x15 written, 0x15 read
+    emu.decoding = False
+    with pytest.raises(HalFault, match=r"reads 0xff after writing 0xd5 \(all ones"):
+        ao.verify(ao.centre(2048))
+    emu.decoding = True
+    emu.state.write16(Emulator1720._RANGE, 0x3F)                            # another writer changed it meanwhile
+    with pytest.raises(HalFault, match=r"reads 0x3f after writing 0x15 \(a different value\)"):
+        ao.verify(0x15)

@@ -44,11 +44,12 @@ def test_open_centres_valves_before_touching_any_other_card(cfg):
     assert [cards.ao.output_volts(c) for c in range(4)] == [0.0] * 4   # power-on: 0 V on 0-5 V
     assert cards.ao.range_register == 0x00
     hal.open()
-    # the first six accesses are the PCI-1720U centring sequence, nothing else before it
-    assert timeline[:6] == [("ao", "r", 8, 0x08, 0x00), ("ao", "w", 8, 0x08, 0x15),
+    # the first six accesses are the PCI-1720U centring sequence, nothing else before it, then the
+    # read-back that confirms the card took it (issue 19)
+    assert timeline[:7] == [("ao", "r", 8, 0x08, 0x00), ("ao", "w", 8, 0x08, 0x15),
                             ("ao", "w", 16, 0x00, 2048), ("ao", "w", 16, 0x02, 2048),
-                            ("ao", "w", 16, 0x04, 2048), ("ao", "w", 8, 0x09, 0)]
-    assert {t[0] for t in timeline[6:]} == {"ai", "mite", "tio"}
+                            ("ao", "w", 16, 0x04, 2048), ("ao", "w", 8, 0x09, 0), ("ao", "r", 8, 0x08, 0x15)]
+    assert {t[0] for t in timeline[7:]} == {"ai", "mite", "tio"}
     # the next card touched is the PCI-1710UL, whose init switches every DO (the extruder) off
     ai_first = [t for t in timeline if t[0] == "ai"][:4]
     assert ai_first == [("ai", "w", 16, 0x06, 0), ("ai", "w", 8, 0x09, 0), ("ai", "w", 8, 0x08, 0),
@@ -232,22 +233,24 @@ def test_valve_codes_match_calibration_bit_for_bit(cfg):
             hal._do_write(bad, False)
 
 
-def test_open_through_sysfs_regions_centres_valves_then_fails_on_a_dead_counter_chip(cfg, tmp_path):
-    # the real-region path end to end: plain files stand in for the BARs, so the counter chip never arms
+def test_open_through_sysfs_regions_centres_valves_then_refuses_a_card_that_does_not_convert(cfg, tmp_path):
+    # the real-region path end to end: plain files stand in for the BARs. The valve "card" reads back what
+    # was written, so it passes; the PCI-1710UL "card" shows no empty FIFO after the clear, so it is refused
+    # before the scan is armed and before the counter card is touched
     from drivers_fakesysfs import rig_sysfs
     rig_sysfs(tmp_path)
     dev = tmp_path / "bus/pci/devices"
     hal = PciHal(cfg, sysfs_root=tmp_path)
-    with pytest.raises(HalFault, match="PCI-6601: counter 0 did not arm"):
+    with pytest.raises(HalFault, match=r"^PCI-1710UL at 0000:05:02.0 does not answer: status reads 0x0000 after "
+                                       r"the FIFO clear \(expected FIFO empty, no overrun\)$"):
         hal.open()
     ao = (dev / "0000:05:01.0/resource2").read_bytes()
     assert ao[0:6] == b"\x00\x08" * 3 and ao[8] == 0x15 and ao[9] == 0    # centred, 0-10 V, strobed
     ai = (dev / "0000:05:02.0/resource2").read_bytes()
-    assert ai[0x10:0x12] == b"\x00\x00" and ai[0x04:0x06] == b"\x00\x05"   # DO off; scan 0..5 was set up
-    mite = (dev / "0000:05:03.0/resource0").read_bytes()
-    assert mite[0xC4:0xC8] == (0xFEBFF000 | 0x80 | 0x0B).to_bytes(4, "little")
-    assert (dev / "0000:05:03.0/enable").read_text() == "1"
-    assert hal.state.value == "error" and "did not arm" in hal.error and hal.ao is None   # everything released
+    assert ai[0x10:0x12] == b"\x00\x00" and ai[0x04:0x06] == b"\x05\x05"   # DO off; ranges set up to AI5
+    assert (dev / "0000:05:03.0/resource0").read_bytes() == bytes(0x1000)  # the counter card never touched
+    assert [(dev / f"0000:05:0{i}.0/enable").read_text() for i in (1, 2)] == ["1", "1"]   # decoding enabled
+    assert hal.state.value == "error" and "does not answer" in hal.error and hal.ao is None  # all released
     hal.close()
     assert hal.state.value == "closed"
 
