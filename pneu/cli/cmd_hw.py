@@ -2,14 +2,19 @@
 
 probe  lists the rig's cards found in sysfs (IDs, variant, BARs, resource-file permissions, bound kernel
        driver) or says why none was found; it only reads sysfs and always exits 0.
-check  opens the PCI backend (valves centred first), reads every channel with the air off and judges the
-       readings; then, only after the operator types PULSE (or with --yes), drives each valve briefly off
-       centre and checks that the matching encoder and chamber pressures respond. Whatever happens, the
-       backend is closed on the way out, which centres the valves and switches the extruder off.
+check  opens the PCI backend (each card enabled and verified, valves centred first), reads every channel
+       with the air off and judges the readings; then measures, step by step and with the operator's
+       confirmation where a step needs a wire or a hand on an axis, each register fact no source confirms
+       (:mod:`pneu.drivers.bringup`; docs/bring-up.md "Facts to confirm"), and writes the results to the
+       bring-up report (JSON); then, only after the operator types PULSE (or with --yes), drives each valve
+       briefly off centre and checks that the matching encoder and chamber pressures respond. Whatever
+       happens, the backend is closed on the way out, which centres the valves and switches the extruder off.
+       ``--answers FILE`` answers the confirmations from a JSON object instead of the keyboard (tests).
 """
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -35,6 +40,13 @@ def register(sub) -> None:
     ck.add_argument("--pulse-s", type=float, default=0.1, help="pulse length (default 0.1 s)")
     ck.add_argument("--samples", type=int, default=100, help="samples read with the air off (default 100)")
     ck.add_argument("--emulator", metavar="FILE", help="run on the file-backed card emulators")
+    ck.add_argument("--loopback-ao", type=int, default=3, help="spare AO wired to --loopback-ai (default 3)")
+    ck.add_argument("--loopback-ai", type=int, default=15, help="spare AI the loopback wire goes to (default 15)")
+    ck.add_argument("--move-mm", type=float, default=10.0,
+                    help="distance each axis is moved by hand for the encoder steps (default 10 mm)")
+    ck.add_argument("--answers", metavar="FILE", help="answer the confirmations from a JSON object (non-interactive)")
+    ck.add_argument("--report", metavar="FILE", default="bring-up-report.json",
+                    help="bring-up report written here (default bring-up-report.json)")
     ck.add_argument("--sysfs", default="/sys", help="sysfs root (default /sys)")
     ck.set_defaults(func=run_check_cmd)
     p.set_defaults(func=lambda args: (p.print_help(), 2)[1])
@@ -191,17 +203,149 @@ def pulse_valves(hal, cfg, pulse_v: float, pulse_s: float, out) -> bool:
     return ok
 
 
-def run_check(hal, cfg, confirm, pulse_v=5.5, pulse_s=0.1, samples=100, out=sys.stdout) -> int:
-    """The check on an unopened backend; ``confirm()`` -> bool asks the operator. Returns the exit code."""
+# ============================================================================ facts
+class Operator:
+    """Asks the person at the rig. ``confirm(key, prompt)`` -> True when they did what the prompt says."""
+
+    def confirm(self, key: str, prompt: str) -> bool:
+        if not sys.stdin.isatty():
+            return False
+        print("\n" + prompt)
+        try:
+            return input("Type yes when done, anything else to skip: ").strip().lower() == "yes"
+        except EOFError:
+            return False
+
+
+class ScriptedOperator(Operator):
+    """Answers from a mapping key -> bool, or key -> callable run in place of the person (tests: it moves an
+    emulated axis) and then counted as yes. Keys not given are answered no. ``asked`` lists the prompts."""
+
+    def __init__(self, answers: dict):
+        self.answers = dict(answers)
+        self.asked: list[tuple[str, str]] = []
+
+    def confirm(self, key: str, prompt: str) -> bool:
+        self.asked.append((key, prompt))
+        answer = self.answers.get(key, False)
+        if callable(answer):
+            answer()
+            return True
+        return bool(answer)
+
+
+def load_answers(path: str) -> ScriptedOperator:
+    from pneu.errors import UserError
+    try:
+        with open(path) as fh:
+            answers = json.load(fh)
+    except OSError as exc:
+        raise UserError(f"--answers {path}: {exc.strerror}") from None
+    except json.JSONDecodeError as exc:
+        raise UserError(f"--answers {path}: line {exc.lineno}: {exc.msg}") from None
+    if not isinstance(answers, dict) or not all(isinstance(v, bool) for v in answers.values()):
+        raise UserError(f"--answers {path}: expected a JSON object of step -> true/false")
+    return ScriptedOperator(answers)
+
+
+def check_facts(hal, cfg, operator: Operator, out, loopback_ao=3, loopback_ai=15, move_mm=10.0,
+                sysfs_root="/sys", emulated=False) -> list:
+    """Every unconfirmed fact, measured on the open backend (air off). Returns the FactResults."""
+    from pneu.drivers import bringup as bu
+    results = [bu.subsystem_id(sysfs_root, emulated)]
+    print(results[-1].line(), file=out)
+    lb = bu.Loopback(hal, loopback_ao, loopback_ai)
+    wired = operator.confirm("loopback_wired", (
+        f"Air off. Wire PCI-1720U AO{loopback_ao} (spare, no valve on it) to PCI-1710UL AI{loopback_ai} "
+        f"(spare; single-ended, AIGND to AGND). Nothing moves in this step."))
+    loop_keys = [("sync_holds", "REGISTERS.md 3.3, 6.1"), ("range_at_once", "REGISTERS.md 3.3"),
+                 ("strobe_immediate", "REGISTERS.md 3.3"), ("mux_advance", "REGISTERS.md 4.3")]
+    if wired:
+        lb.setup()
+        try:
+            problem = bu.check_loopback_seen(lb)
+            loop = [problem] if problem else bu.sync_strobe(lb) + [bu.mux_advance(lb)]
+        finally:
+            lb.restore()
+    else:
+        loop = [bu.FactResult(k, "needs the loopback wire", ref, bu.NOT_RUN, "the loopback wire was not confirmed",
+                              "wire it and run the check again") for k, ref in loop_keys]
+    for r in loop:
+        print(r.line(), file=out)
+    results += loop
+    def count(counter):  # straight from the counter: read() also scans the AI, which may be the fault
+        return hal.counter.read_count(counter)
+
+    def delta(a, b):  # signed difference of two raw 32-bit counts
+        return ((b - a + 2**31) % 2**32) - 2**31
+
+    for axis, name in enumerate("ABC"):
+        counter = cfg.daq.encoder_counters[axis]
+        start = count(counter)
+        if not operator.confirm(f"encoder_{name}_down", (
+                f"MOTION: air off, valves centred. Move piston {name} (counter {counter}) DOWN by hand by "
+                f"exactly {move_mm:g} mm (gauge block or dial indicator) and hold it there.")):
+            results.append(bu.FactResult(f"encoder_{name}", f"encoder {name}", "REGISTERS.md 5.5, 5.6, 6.4",
+                                         bu.NOT_RUN, "the move was not confirmed", "run the check again"))
+            print(results[-1].line(), file=out)
+            continue
+        mid = count(counter)
+        print(f"encoder {name}: {delta(start, mid):+d} counts", file=out)
+        if not operator.confirm(f"encoder_{name}_up", f"MOTION: move piston {name} back UP by the same {move_mm:g} mm."):
+            results.append(bu.FactResult(f"encoder_{name}", f"encoder {name}", "REGISTERS.md 5.5, 5.6, 6.4",
+                                         bu.NOT_RUN, "the return move was not confirmed", "run the check again",
+                                         {"down_counts": delta(start, mid)}))
+            print(results[-1].line(), file=out)
+            continue
+        end = count(counter)
+        results.append(bu.encoder_motion(axis, delta(start, mid), delta(mid, end), move_mm, hal.cal))
+        print(results[-1].line(), file=out)
+    return results
+
+
+def write_report(path: str, hal, results: list, out) -> None:
+    report = {"created_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()), "backend": hal.name,
+              "facts": [r.as_dict() for r in results]}
+    try:
+        with open(path, "w") as fh:
+            json.dump(report, fh, indent=2)
+            fh.write("\n")
+    except OSError as exc:
+        print(f"bring-up report NOT written to {path}: {exc.strerror}", file=out)
+        return
+    print(f"bring-up report: {path}", file=out)
+
+
+def run_check(hal, cfg, confirm, pulse_v=5.5, pulse_s=0.1, samples=100, out=sys.stdout, operator=None,
+              report_path=None, loopback_ao=3, loopback_ai=15, move_mm=10.0, sysfs_root="/sys",
+              emulated=False) -> int:
+    """The check on an unopened backend; ``confirm()`` -> bool asks for the pulse test, ``operator`` for the
+    fact steps (None: they are skipped). Returns the exit code."""
     if not cfg.valves.min_v <= pulse_v <= cfg.valves.max_v or not 0 < pulse_s <= 1.0:
         from pneu.errors import UserError
         raise UserError(f"--pulse-v must be within {cfg.valves.min_v:g}..{cfg.valves.max_v:g} V and "
                         f"--pulse-s within 0..1 s, got {pulse_v:g} V, {pulse_s:g} s")
+    if not 0 < move_mm <= 50:
+        from pneu.errors import UserError
+        raise UserError(f"--move-mm must be within 0..50 mm, got {move_mm:g}")
     try:
         hal.open()
         print(f"opened {hal.name}: valves at {cfg.valves.centre_v:g} V, extruder off", file=out)
         hal.configure()
-        ok = check_air_off(hal, cfg, samples, out)
+        ok = True
+        # the facts first: the scan every read() makes relies on one of them (mux_advance)
+        if operator is not None:
+            try:
+                results = check_facts(hal, cfg, operator, out, loopback_ao, loopback_ai, move_mm, sysfs_root,
+                                      emulated)
+            except ValueError as exc:  # a loopback channel that is a valve or pressure channel
+                from pneu.errors import UserError
+                raise UserError(str(exc)) from None
+            if report_path:
+                write_report(report_path, hal, results, out)
+            from pneu.drivers.bringup import AS_ASSUMED, NOT_RUN
+            ok &= all(r.verdict in (AS_ASSUMED, NOT_RUN) for r in results)
+        ok &= check_air_off(hal, cfg, samples, out)
         if not confirm():
             print("pulse test skipped (needs the operator's confirmation)", file=out)
         else:
@@ -232,6 +376,7 @@ def _ask_operator() -> bool:
 def run_check_cmd(args) -> int:
     from pneu.drivers.pcihal import PciHal
     cfg = load_config(args)
+    operator = load_answers(args.answers) if args.answers else Operator()
     hal = PciHal(cfg, emulator_file=args.emulator, sysfs_root=args.sysfs)
     if args.yes:
         confirm = lambda: True  # noqa: E731
@@ -241,4 +386,6 @@ def run_check_cmd(args) -> int:
         def confirm():
             print("not interactive: pulse test needs --yes", file=sys.stdout)
             return False
-    return run_check(hal, cfg, confirm, args.pulse_v, args.pulse_s, args.samples)
+    return run_check(hal, cfg, confirm, args.pulse_v, args.pulse_s, args.samples, operator=operator,
+                     report_path=args.report, loopback_ao=args.loopback_ao, loopback_ai=args.loopback_ai,
+                     move_mm=args.move_mm, sysfs_root=args.sysfs, emulated=args.emulator is not None)

@@ -123,10 +123,15 @@ class Emulator1720(_Emulated):
     """PCI-1720U BAR2. State words in ``state``: magic, latch[4], output[4], range, sync, board id."""
 
     MAGIC = 0x1720
-    _LATCH, _OUT, _RANGE, _SYNC, _ID = 2, 10, 18, 20, 22  # byte offsets in the state block
+    _LATCH, _OUT, _RANGE, _SYNC, _ID, _EFFECTIVE_RANGE = 2, 10, 18, 20, 22, 24  # byte offsets in the state block
 
     def __init__(self, state=None, board_id: int = 0, log: bool = True, on_update=None):
         super().__init__("PCI-1720U", 0x20, log)
+        # the unconfirmed facts (REGISTERS.md 3.3, 6.1), modelled as assumed; the bring-up check's tests
+        # flip each one to show the check tells the two apart
+        self.sync_holds = True                 # sync mode holds written data until the 0x09 strobe
+        self.range_waits_for_strobe = False    # a range change in sync mode takes effect at once
+        self.strobe_in_immediate_zeroes = False  # the strobe in immediate mode changes nothing
         self.state = state if state is not None else MemoryRegion(STATE_BLOCK, "PCI-1720U state")
         self.on_update = on_update  # called with the emulator after any output change
         if self.state.read16(0) != self.MAGIC:
@@ -136,7 +141,7 @@ class Emulator1720(_Emulated):
             self._on_write(8, 2 * c, lambda v, c=c: self._w8_low(c, v))
             self._on_write(8, 2 * c + 1, lambda v, c=c: self._w8_high(c, v))
         self._on_read(8, _ao.RANGE, lambda: self.state.read16(self._RANGE))
-        self._on_write(8, _ao.RANGE, lambda v: self.state.write16(self._RANGE, v))
+        self._on_write(8, _ao.RANGE, self._w_range)
         self._on_write(8, _ao.SYNC_STROBE, self._strobe)
         self._on_read(8, _ao.SYNC_CONTROL, lambda: self.state.read16(self._SYNC))
         self._on_write(8, _ao.SYNC_CONTROL, lambda v: self.state.write16(self._SYNC, v & 1))
@@ -149,6 +154,7 @@ class Emulator1720(_Emulated):
             s.write16(self._LATCH + 2 * c, 0)
             s.write16(self._OUT + 2 * c, 0)
         s.write16(self._RANGE, 0x00)
+        s.write16(self._EFFECTIVE_RANGE, 0x00)
         s.write16(self._SYNC, 0)
         s.write16(self._ID, board_id & 0x0F)
         s.write16(0, self.MAGIC)
@@ -164,9 +170,14 @@ class Emulator1720(_Emulated):
         if self.on_update is not None:
             self.on_update(self)
 
+    def _w_range(self, value):
+        self.state.write16(self._RANGE, value)
+        if not (self.sync_mode and self.range_waits_for_strobe):
+            self.state.write16(self._EFFECTIVE_RANGE, value)
+
     def _w16_data(self, c, value):
         self._set_latch(c, value)
-        if not self.sync_mode:
+        if not self.sync_mode or not self.sync_holds:
             self._commit((c,))
 
     def _w8_low(self, c, value):
@@ -175,12 +186,18 @@ class Emulator1720(_Emulated):
     def _w8_high(self, c, value):
         # the output follows when the high byte arrives (K20 writes low byte first, high byte last)
         self._set_latch(c, (self.latch_code(c) & 0x0FF) | ((value & 0x0F) << 8))
-        if not self.sync_mode:
+        if not self.sync_mode or not self.sync_holds:
             self._commit((c,))
 
     def _strobe(self, _value):
         if self.sync_mode:
+            self.state.write16(self._EFFECTIVE_RANGE, self.state.read16(self._RANGE))
             self._commit(range(4))
+        elif self.strobe_in_immediate_zeroes:
+            for c in range(4):
+                self.state.write16(self._OUT + 2 * c, 0)
+            if self.on_update is not None:
+                self.on_update(self)
 
     # inspection
     @property
@@ -200,8 +217,12 @@ class Emulator1720(_Emulated):
     def output_code(self, c: int) -> int:
         return self.state.read16(self._OUT + 2 * c)
 
+    def effective_range_code(self, c: int) -> int:
+        """The range the DAC output is on (differs from the register only while a change waits for a strobe)."""
+        return (self.state.read16(self._EFFECTIVE_RANGE) >> (2 * c)) & 3
+
     def output_volts(self, c: int) -> float:
-        return _ao.code_to_volts(self.output_code(c), self.range_code(c))
+        return _ao.code_to_volts(self.output_code(c), self.effective_range_code(c))
 
 
 # ============================================================================ PCI-1710UL
@@ -235,6 +256,8 @@ class Emulator1710(_Emulated):
             self.state.write16(self._DO, 0)
             self.state.write16(0, self.MAGIC)
         self.analog_in = analog_in
+        self.loopback: dict = {}  # AI channel -> callable giving its volts (an AO wired to it)
+        self.sw_trigger_advances = True  # unconfirmed (REGISTERS.md 4.3): a SW-triggered scan walks the MUX
         self.input_v = np.zeros(16)
         self.di = 0
         self.board_id = board_id & 0x0F
@@ -273,13 +296,16 @@ class Emulator1710(_Emulated):
         return self.state.read16(self._DO)
 
     def _volts(self, ch):
+        if ch in self.loopback:
+            return float(self.loopback[ch]())
         return float(self.analog_in(ch)) if self.analog_in is not None else float(self.input_v[ch])
 
     def _trigger(self, _value):
         if not self.control & _ai.CONTROL_SW_TRIGGER:
             return  # software trigger not enabled: the write starts nothing
         ch = self.scan_pos
-        self.scan_pos = self.mux_start if ch == self.mux_stop else (ch + 1) & 0x0F
+        if self.sw_trigger_advances:
+            self.scan_pos = self.mux_start if ch == self.mux_stop else (ch + 1) & 0x0F
         if self.fifo_stuck:
             return
         sample = (self.mistag.get(ch, ch) << 12) | ai_code(self._volts(ch), self.ranges[ch])
@@ -359,6 +385,11 @@ class Emulator6601:
     def __init__(self, tio_phys: int = 0xFEBF_F000, tio_len: int = 0x1000, log: bool = True):
         self.tio_phys, self.tio_len = tio_phys, tio_len
         self.counters = [_Counter() for _ in range(4)]
+        # the unconfirmed facts (REGISTERS.md 5.6, 6.4), modelled as the driver assumes; the bring-up check's
+        # tests change each to show the check tells them apart
+        self.b_routing_second_gate = _ctr.SECOND_GATE_UP_DOWN  # the second-gate value that routes B to up/down
+        self.a_source_select = None  # None: A counts whatever the source select; k: only with source code k
+        self.x4_honoured = True      # False: X4 counts like X1 (the NIF poster's symptom)
         self.mite_regs = {_ctr.MITE_IODWBSR: 0, _ctr.MITE_IODWBSR_1: 0, _ctr.MITE_IODWCR_1: 0}
         self.chip_regs: dict[int, int] = {}  # last value written to each chip-wide write-only register
         self.mite = _Emulated("PCI-6601 MITE", 0x1000, log)
@@ -392,9 +423,15 @@ class Emulator6601:
         c = self.counters[counter]
         if not c.armed or (c.command >> 5) & 3 != 2:
             return
+        if self.a_source_select is not None and (c.input_select >> 2) & 0x1F != self.a_source_select:
+            return  # A does not reach the counter with this source select
         quad = c.counting_mode & 7
         if quad not in (1, 2, 3) or (quad in (2, 3) and not c.counting_mode & _ctr.COUNTING_ALT_SYNC):
             return
+        if quad == 3 and not self.x4_honoured:
+            quad = 1
+        if c.second_gate != self.b_routing_second_gate:
+            edges = abs(edges)  # B never reaches the up/down input: the counter counts one way only
         step = int(edges / {1: 4, 2: 2, 3: 1}[quad])
         c.count = (c.count + step) & 0xFFFFFFFF
 
@@ -522,6 +559,10 @@ class EmulatedCards:
         return CardRegions(ao=self.ao, ai=self.ai, mite=self.counter.mite, tio=self.counter.tio,
                            tio_phys=self.counter.tio_phys, tio_len=self.counter.tio_len,
                            addresses={key: "emulator" for key in ("pci1720", "pci1710", "pci6601")})
+
+    def wire_loopback(self, ao_channel: int, ai_channel: int) -> None:
+        """A wire from PCI-1720U AO ``ao_channel`` to PCI-1710UL AI ``ai_channel`` (the bring-up check)."""
+        self.ai.loopback[ai_channel] = lambda: self.ao.output_volts(ao_channel)
 
     def decoding_off(self, *keys: str) -> None:
         """The named cards ("pci1720", "pci1710", "pci6601") stop decoding: writes lost, reads all-ones."""

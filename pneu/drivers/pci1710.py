@@ -44,6 +44,9 @@ class Pci1710:
         self.do_shadow = 0
         self._mux = None
         self._scan = ()
+        # False: one MUX write per channel (start = stop) before each trigger, for a card whose software
+        # trigger does not advance the scan (unconfirmed, REGISTERS.md 4.3; `pneuctl hw check` measures it)
+        self.mux_advances = True
 
     # ------------------------------------------------------------- set-up
     def reset(self) -> None:
@@ -128,9 +131,27 @@ class Pci1710:
         r.write8(CLEAR_FIFO, 0)
         r.write16(MUX, self._mux)
         wait = self._wait_sample
+        if not self.mux_advances:
+            for i, channel in enumerate(self._scan):
+                r.write16(MUX, (channel << 8) | channel)
+                r.write16(FIFO, 0)
+                out[i] = wait(channel)
+            return
         for i, channel in enumerate(self._scan):
             r.write16(FIFO, 0)  # software trigger: converts the channel at the scan position
             out[i] = wait(channel)
+
+    def read_raw(self) -> tuple[int, int]:
+        """One software trigger in the running scan and the FIFO word as it is: (tag, code), no tag check.
+        For the bring-up check, which asks which channel the card converted."""
+        r = self.region
+        r.write16(FIFO, 0)
+        deadline = self._clock() + self.timeout_s
+        while r.read16(STATUS) & STATUS_FE:
+            if self._clock() > deadline and r.read16(STATUS) & STATUS_FE:
+                raise HalFault(f"PCI-1710UL at {self.address}: no sample within {self.timeout_s * 1e3:g} ms")
+        value = r.read16(FIFO)
+        return value >> 12, value & 0x0FFF
 
     def read_channel(self, channel: int) -> int:
         """One software-triggered sample of one channel (REGISTERS.md 4.3, K10's single read). Leaves the scan stopped."""

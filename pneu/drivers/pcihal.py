@@ -41,8 +41,10 @@ class PciHal(Hal):
     name = "pci"
 
     def __init__(self, cfg, regions=None, emulator_file=None, sysfs_root="/sys",
-                 adc_timeout_s: float = DEFAULT_TIMEOUT_S):
+                 adc_timeout_s: float = DEFAULT_TIMEOUT_S, ai_mux_per_channel=False):
         super().__init__(cfg)
+        # a card whose software trigger does not advance the MUX (docs/bring-up.md, "mux_advance")
+        self._ai_mux_per_channel = str(ai_mux_per_channel).lower() in ("1", "true", "yes")
         daq = cfg.daq
         self.cal = Calibration(cfg)
         self.valve_channels = tuple(daq.valve_channels)
@@ -110,6 +112,7 @@ class PciHal(Hal):
         for channel in range(self.scan_first, self.scan_last + 1):
             self.ai.set_range(channel, RANGE_0_10V)
         self.ai.verify(self.scan_first)
+        self.ai.mux_advances = not self._ai_mux_per_channel
         self.ai.start_scan(self.scan_first, self.scan_last)
         # 3. encoders: the MITE answers, its window onto BAR1, board init, three X4 decoders from 0
         if regions is not None:

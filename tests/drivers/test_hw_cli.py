@@ -58,8 +58,11 @@ def test_check_without_cards_is_one_line_and_nonzero():
 def test_check_non_interactive_never_pulses(tmp_path):
     state = tmp_path / "cards.bin"
     r = subprocess.run([sys.executable, "-m", "pneu.cli.main", "hw", "check", "--emulator", str(state), "--samples", "3"],
-                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL, cwd=tmp_path)
     assert r.returncode == 0, r.stdout + r.stderr
+    # no operator: every step that needs a wire or a hand is reported as not run, in the default report
+    assert "loopback_wired" not in r.stdout and "sync_holds: NOT RUN: the loopback wire was not confirmed" in r.stdout
+    assert f"bring-up report: bring-up-report.json" in r.stdout and (tmp_path / "bring-up-report.json").exists()
     assert "pulse test skipped" in r.stdout and "pulse valve" not in r.stdout
     assert "pressure C P2 lower (AI5): mean +0.000 bar" in r.stdout
 
