@@ -66,11 +66,13 @@ class IoPortRegion:
             self._pread, self._pwrite = pread, pwrite
 
     def _read(self, offset: int, nbytes: int) -> int:
-        _check(offset, nbytes, self.size, self.path)
+        if offset % nbytes or not 0 <= offset <= self.size - nbytes:
+            _check(offset, nbytes, self.size, self.path)
         return pread_reg(self._fd, nbytes, offset, self.path, self._pread)
 
     def _write(self, offset: int, nbytes: int, value: int) -> None:
-        _check(offset, nbytes, self.size, self.path)
+        if offset % nbytes or not 0 <= offset <= self.size - nbytes:
+            _check(offset, nbytes, self.size, self.path)
         pwrite_reg(self._fd, nbytes, offset, value, self.path, self._pwrite)
 
     def read8(self, offset: int) -> int:
@@ -107,6 +109,7 @@ class _MappedRegion:
 
     def __init__(self, mapping: mmap.mmap, size: int, name: str, trace: list | None = None):
         self.name, self.size = name, size
+        self._end16, self._end32 = size - 1, size - 3  # an aligned access at offset o fits when o < these
         self._map = mapping
         self._anchor = ctypes.c_char.from_buffer(mapping)
         self._base = ctypes.addressof(self._anchor)
@@ -123,28 +126,35 @@ class _MappedRegion:
         self._ld8, self._ld16, self._ld32 = fns["r", 8], fns["r", 16], fns["r", 32]
         self._st8, self._st16, self._st32 = fns["w", 8], fns["w", 16], fns["w", 32]
 
+    # the bounds/alignment test is inlined (a tick makes a dozen of these); _check raises with the reason
     def read8(self, offset: int) -> int:
-        _check(offset, 1, self.size, self.name)
+        if not 0 <= offset < self.size:
+            _check(offset, 1, self.size, self.name)
         return self._ld8(self._base + offset)
 
     def read16(self, offset: int) -> int:
-        _check(offset, 2, self.size, self.name)
+        if offset & 1 or not 0 <= offset < self._end16:
+            _check(offset, 2, self.size, self.name)
         return self._ld16(self._base + offset)
 
     def read32(self, offset: int) -> int:
-        _check(offset, 4, self.size, self.name)
+        if offset & 3 or not 0 <= offset < self._end32:
+            _check(offset, 4, self.size, self.name)
         return self._ld32(self._base + offset)
 
     def write8(self, offset: int, value: int) -> None:
-        _check(offset, 1, self.size, self.name)
+        if not 0 <= offset < self.size:
+            _check(offset, 1, self.size, self.name)
         self._st8(self._base + offset, value & 0xFF)
 
     def write16(self, offset: int, value: int) -> None:
-        _check(offset, 2, self.size, self.name)
+        if offset & 1 or not 0 <= offset < self._end16:
+            _check(offset, 2, self.size, self.name)
         self._st16(self._base + offset, value & 0xFFFF)
 
     def write32(self, offset: int, value: int) -> None:
-        _check(offset, 4, self.size, self.name)
+        if offset & 3 or not 0 <= offset < self._end32:
+            _check(offset, 4, self.size, self.name)
         self._st32(self._base + offset, value & 0xFFFFFFFF)
 
     def close(self) -> None:
