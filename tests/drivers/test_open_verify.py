@@ -76,3 +76,16 @@ def test_pneu_safe_reports_a_card_that_does_not_answer(cfg, card, problem):
     other = EmulatedCards(log=False)
     assert make_safe(cfg, cards=other) == []
     assert [other.ao.output_volts(c) for c in range(3)] == [5.0] * 3
+
+
+def test_pneud_does_not_start_on_a_valve_card_that_does_not_answer(tmp_path):
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-m", "pneu.daemon.main", "--hal", "pneu.drivers.pcihal:EmulatedPciHal",
+                        "--hal-opt", "decoding_off=pci1720", "--clock", "realtime",
+                        "--runtime-dir", str(tmp_path), "--state-dir", str(tmp_path)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert f"loop crashed: HalFault: {REFUSAL['pci1720']}\n" in r.stderr
+    assert r.stderr.rstrip().endswith("pneud: error: the loop process failed to start "
+                                      "(hal 'pneu.drivers.pcihal:EmulatedPciHal'); see the log above")
