@@ -23,6 +23,12 @@ Fault knobs: ``decoding = False`` on any card (writes lost, reads all-ones: I/O 
 ``Emulator6601.move`` across 2^32 (wrap), ``Emulator6601.glitch_next_latch`` (a count edge lands between
 the latch and the first read).
 
+The facts no public source confirms are modelled as the drivers assume, each with a knob for the other
+behaviour, so the bring-up check (:mod:`pneu.drivers.bringup`) is tested against both:
+``Emulator1720.sync_holds``, ``.range_waits_for_strobe``, ``.strobe_in_immediate_zeroes``;
+``Emulator1710.sw_trigger_advances``; ``Emulator6601.b_routing_second_gate``, ``.a_source_select``,
+``.x4_honoured``. :meth:`EmulatedCards.wire_loopback` wires an AO to an AI as the check's loopback step asks.
+
 The state the kill -9 test must see from another process (the PCI-1720U's range, latches and outputs,
 the PCI-1710UL's DO word) lives in a ``state`` region, which can be a :class:`FileRegion`;
 :class:`EmulatedCards` lays the cards out in one shared file.
