@@ -8,7 +8,7 @@ device (permission, lockdown, a card that went away) is a :class:`pneu.hal.HalFa
 - :class:`IoPortRegion`  an I/O-port BAR through the device's sysfs ``resourceN`` file: one pread/pwrite
   of exactly 1, 2 or 4 bytes per access (REGISTERS.md 2; mmap is not supported for I/O BARs on x86).
 - :class:`MmioRegion`    a memory BAR mmap'ed from its sysfs ``resourceN`` file; every access one load or
-  store of its width through :mod:`pneu.drivers.shims` (as are the two below).
+  store of its width through :mod:`pneu.drivers.shims` (as is :class:`FileRegion`).
 - :class:`FileRegion`    registers in a regular file, mmap'ed shared, so two processes see the same bytes
   (the emulators keep their state there for the kill -9 test).
 - :class:`MemoryRegion`  plain process memory (emulator state, tests).
@@ -65,33 +65,36 @@ class IoPortRegion:
                 return os.pwrite(fd, data, offset)
             self._pread, self._pwrite = pread, pwrite
 
-    def _read(self, offset: int, nbytes: int) -> int:
-        if offset % nbytes or not 0 <= offset <= self.size - nbytes:
-            _check(offset, nbytes, self.size, self.path)
-        return pread_reg(self._fd, nbytes, offset, self.path, self._pread)
-
-    def _write(self, offset: int, nbytes: int, value: int) -> None:
-        if offset % nbytes or not 0 <= offset <= self.size - nbytes:
-            _check(offset, nbytes, self.size, self.path)
-        pwrite_reg(self._fd, nbytes, offset, value, self.path, self._pwrite)
-
+    # inlined bounds/alignment test (a tick makes ~25 of these); _check raises with the reason
     def read8(self, offset: int) -> int:
-        return self._read(offset, 1)
+        if not 0 <= offset < self.size:
+            _check(offset, 1, self.size, self.path)
+        return pread_reg(self._fd, 1, offset, self.path, self._pread)
 
     def read16(self, offset: int) -> int:
-        return self._read(offset, 2)
+        if offset & 1 or not 0 <= offset < self.size - 1:
+            _check(offset, 2, self.size, self.path)
+        return pread_reg(self._fd, 2, offset, self.path, self._pread)
 
     def read32(self, offset: int) -> int:
-        return self._read(offset, 4)
+        if offset & 3 or not 0 <= offset < self.size - 3:
+            _check(offset, 4, self.size, self.path)
+        return pread_reg(self._fd, 4, offset, self.path, self._pread)
 
     def write8(self, offset: int, value: int) -> None:
-        self._write(offset, 1, value)
+        if not 0 <= offset < self.size:
+            _check(offset, 1, self.size, self.path)
+        pwrite_reg(self._fd, 1, offset, value, self.path, self._pwrite)
 
     def write16(self, offset: int, value: int) -> None:
-        self._write(offset, 2, value)
+        if offset & 1 or not 0 <= offset < self.size - 1:
+            _check(offset, 2, self.size, self.path)
+        pwrite_reg(self._fd, 2, offset, value, self.path, self._pwrite)
 
     def write32(self, offset: int, value: int) -> None:
-        self._write(offset, 4, value)
+        if offset & 3 or not 0 <= offset < self.size - 3:
+            _check(offset, 4, self.size, self.path)
+        pwrite_reg(self._fd, 4, offset, value, self.path, self._pwrite)
 
     def close(self) -> None:
         if self._fd >= 0:
@@ -169,11 +172,45 @@ class _MappedRegion:
                 self._fd = -1
 
 
-class MemoryRegion(_MappedRegion):
-    """Registers in this process's memory (anonymous mapping), zero-initialised."""
+class MemoryRegion:
+    """Registers in this process's memory, zero-initialised: emulator state and tests, never a card.
 
-    def __init__(self, size: int, name: str = "memory", trace: list | None = None):
-        super().__init__(mmap.mmap(-1, max(int(size), 1)), int(size), name, trace)
+    Plain typed-memoryview item access: nothing but this process sees these bytes, so the width of the
+    machine access does not matter here, and a tick of the emulated rig makes a dozen of these."""
+
+    def __init__(self, size: int, name: str = "memory"):
+        self.name, self.size = name, int(size)
+        mv = memoryview(bytearray(self.size))
+        self._b = mv
+        self._h = mv[: self.size - self.size % 2].cast("H")
+        self._i = mv[: self.size - self.size % 4].cast("I")
+
+    def read8(self, offset: int) -> int:
+        _check(offset, 1, self.size, self.name)
+        return self._b[offset]
+
+    def read16(self, offset: int) -> int:
+        _check(offset, 2, self.size, self.name)
+        return self._h[offset >> 1]
+
+    def read32(self, offset: int) -> int:
+        _check(offset, 4, self.size, self.name)
+        return self._i[offset >> 2]
+
+    def write8(self, offset: int, value: int) -> None:
+        _check(offset, 1, self.size, self.name)
+        self._b[offset] = value & 0xFF
+
+    def write16(self, offset: int, value: int) -> None:
+        _check(offset, 2, self.size, self.name)
+        self._h[offset >> 1] = value & 0xFFFF
+
+    def write32(self, offset: int, value: int) -> None:
+        _check(offset, 4, self.size, self.name)
+        self._i[offset >> 2] = value & 0xFFFFFFFF
+
+    def close(self) -> None:
+        pass
 
 
 def _map_file(path: str, size: int):

@@ -6,7 +6,7 @@ Every register access of the drivers ends in one of these, chosen by the BAR's s
   2 or 4 bytes at offset = register offset on the device's sysfs ``resourceN`` file. The kernel turns an
   aligned 1/2/4-byte access into one inb/inw/inl or outb/outw/outl (KSYS, pci-sysfs.c); any other size or a
   misaligned offset never reaches it (the regions check first).
-- **Memory BARs** (and the regular files and memory the emulators and tests map the same way):
+- **Memory BARs** (and regular files mapped the same way: the emulators' shared state, tests):
   :data:`load8`, :data:`load16`, :data:`load32`, :data:`store8`, :data:`store16`, :data:`store32`, ctypes
   function pointers to six two-instruction x86-64 functions, each exactly one load or one store of its
   width at the address it is given (the machine code is in :data:`_X86_64_CODE`, with its assembly).
@@ -44,8 +44,9 @@ _X86_64_CODE = {
 }
 _SLOT = 16  # bytes per function in the code page (aligned entry points)
 
-_LOAD = ctypes.CFUNCTYPE(ctypes.c_uint32, ctypes.c_void_p)
-_STORE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_uint32)
+# PYFUNCTYPE: called with the GIL held (releasing it around one instruction costs more than the instruction)
+_LOAD = ctypes.PYFUNCTYPE(ctypes.c_uint32, ctypes.c_void_p)
+_STORE = ctypes.PYFUNCTYPE(None, ctypes.c_void_p, ctypes.c_uint32)
 
 
 class MappedAccess:
