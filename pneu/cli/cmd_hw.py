@@ -325,9 +325,14 @@ def run_check(hal, cfg, confirm, pulse_v=5.5, pulse_s=0.1, samples=100, out=sys.
         from pneu.errors import UserError
         raise UserError(f"--pulse-v must be within {cfg.valves.min_v:g}..{cfg.valves.max_v:g} V and "
                         f"--pulse-s within 0..1 s, got {pulse_v:g} V, {pulse_s:g} s")
+    from pneu.errors import UserError
     if not 0 < move_mm <= 50:
-        from pneu.errors import UserError
         raise UserError(f"--move-mm must be within 0..50 mm, got {move_mm:g}")
+    from pneu.drivers.bringup import check_loopback_channels
+    try:
+        check_loopback_channels(cfg.daq.valve_channels, cfg.daq.pressure_channels, loopback_ao, loopback_ai)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     try:
         hal.open()
         print(f"opened {hal.name}: valves at {cfg.valves.centre_v:g} V, extruder off", file=out)
@@ -335,12 +340,7 @@ def run_check(hal, cfg, confirm, pulse_v=5.5, pulse_s=0.1, samples=100, out=sys.
         ok = True
         # the facts first: the scan every read() makes relies on one of them (mux_advance)
         if operator is not None:
-            try:
-                results = check_facts(hal, cfg, operator, out, loopback_ao, loopback_ai, move_mm, sysfs_root,
-                                      emulated)
-            except ValueError as exc:  # a loopback channel that is a valve or pressure channel
-                from pneu.errors import UserError
-                raise UserError(str(exc)) from None
+            results = check_facts(hal, cfg, operator, out, loopback_ao, loopback_ai, move_mm, sysfs_root, emulated)
             if report_path:
                 write_report(report_path, hal, results, out)
             from pneu.drivers.bringup import AS_ASSUMED, NOT_RUN

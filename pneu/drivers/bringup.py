@@ -51,15 +51,22 @@ def _settle() -> None:
     time.sleep(1e-3)  # DAC settling is ~2 us (K20); 1 ms leaves room for the isolation and the AI input
 
 
+def check_loopback_channels(valve_channels, pressure_channels, ao_channel: int, ai_channel: int) -> None:
+    """ValueError unless the loopback uses a spare AO and a spare AI (1..15: the MUX step scans AI n-1..n)."""
+    if ao_channel in valve_channels or not 0 <= ao_channel < ao_regs.N_CHANNELS:
+        raise ValueError(f"--loopback-ao {ao_channel}: must be the spare AO channel (0..3, not a valve's "
+                         f"{list(valve_channels)})")
+    used = {c for pair in pressure_channels for c in pair}
+    if ai_channel in used or not 1 <= ai_channel < ai_regs.N_CHANNELS:
+        raise ValueError(f"--loopback-ai {ai_channel}: must be a spare AI channel 1..15, not a pressure "
+                         f"channel {sorted(used)}")
+
+
 class Loopback:
     """The spare AO channel wired to a spare AI channel, read back through the PCI-1710UL."""
 
     def __init__(self, hal, ao_channel: int, ai_channel: int):
-        if ao_channel in hal.valve_channels:
-            raise ValueError(f"loopback AO{ao_channel} drives a valve; use the spare channel")
-        used = {c for pair in hal.pressure_channels for c in pair}
-        if ai_channel in used or not 1 <= ai_channel < ai_regs.N_CHANNELS:
-            raise ValueError(f"loopback AI{ai_channel} must be a spare channel 1..15, not a pressure channel")
+        check_loopback_channels(hal.valve_channels, hal.pressure_channels, ao_channel, ai_channel)
         self.hal, self.ao_channel, self.ai_channel = hal, ao_channel, ai_channel
         self.ao, self.ai = hal.ao, hal.ai
 

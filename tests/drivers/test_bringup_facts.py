@@ -141,3 +141,16 @@ def test_non_interactive_cli_with_scripted_answers_writes_the_report(tmp_path):
     r = subprocess.run([sys.executable, "-m", "pneu.cli.main", "hw", "check", "--emulator", str(tmp_path / "c.bin"),
                         "--answers", str(answers)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "expected a JSON object of step -> true/false" in r.stderr
+
+
+@pytest.mark.parametrize("flag, value, message", [
+    ("--loopback-ai", "0", "--loopback-ai 0: must be a spare AI channel 1..15, not a pressure channel [0, 1, 2, 3, 4, 5]"),
+    ("--loopback-ao", "1", "--loopback-ao 1: must be the spare AO channel (0..3, not a valve's [0, 1, 2])"),
+    ("--move-mm", "80", "--move-mm must be within 0..50 mm, got 80"),
+])
+def test_a_bad_check_option_is_one_line_before_any_card_is_touched(tmp_path, flag, value, message):
+    state = tmp_path / "c.bin"
+    r = subprocess.run([sys.executable, "-m", "pneu.cli.main", "hw", "check", "--emulator", str(state), flag, value],
+                       capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert r.returncode == 2 and r.stderr == f"pneuctl: error: {message}\n" and r.stdout == ""
+    assert not state.exists()
