@@ -1,6 +1,5 @@
 """PCI-1710UL driver on the emulator: init, ranges, scan, tag check, timeout, FIFO, DO shadow (REGISTERS.md 4.3)."""
 
-import time
 
 import pytest
 
@@ -87,10 +86,20 @@ def test_fifo_timeout_raises_within_bounded_time():
     out = [0] * 6
     drv.read_scan(out)
     emu.fifo_stuck = True
-    t0 = time.perf_counter()
+    # the deadline on a clock the test drives (0.1 ms per look), so a loaded machine cannot stretch it:
+    # the driver gives up after the 0.5 ms of its timeout, i.e. within 5 looks plus the first and the re-read
+    ticks = []
+
+    def clock():
+        if len(ticks) > 1000:
+            raise AssertionError("the driver never gave up on the empty FIFO")
+        ticks.append(len(ticks) * 1e-4)
+        return ticks[-1]
+
+    drv._clock = clock
     with pytest.raises(HalFault, match="no sample from channel 0 within 0.5 ms"):
         drv.read_scan(out)
-    assert time.perf_counter() - t0 < 0.05
+    assert len(ticks) <= 7
     # without the FE poll the read would have returned the stale word of the last pass:
     assert emu.read16(0x00) == (5 << 12) | 409
 
