@@ -1,6 +1,5 @@
 """PCI-1710UL driver on the emulator: init, ranges, scan, tag check, timeout, FIFO, DO shadow (REGISTERS.md 4.3)."""
 
-import time
 
 import pytest
 
@@ -87,10 +86,20 @@ def test_fifo_timeout_raises_within_bounded_time():
     out = [0] * 6
     drv.read_scan(out)
     emu.fifo_stuck = True
-    t0 = time.perf_counter()
+    # the deadline on a clock the test drives (0.1 ms per look), so a loaded machine cannot stretch it:
+    # the driver gives up after the 0.5 ms of its timeout, i.e. within 5 looks plus the first and the re-read
+    ticks = []
+
+    def clock():
+        if len(ticks) > 1000:
+            raise AssertionError("the driver never gave up on the empty FIFO")
+        ticks.append(len(ticks) * 1e-4)
+        return ticks[-1]
+
+    drv._clock = clock
     with pytest.raises(HalFault, match="no sample from channel 0 within 0.5 ms"):
         drv.read_scan(out)
-    assert time.perf_counter() - t0 < 0.05
+    assert len(ticks) <= 7
     # without the FE poll the read would have returned the stale word of the last pass:
     assert emu.read16(0x00) == (5 << 12) | 409
 
@@ -154,3 +163,41 @@ def test_do_is_write_only_and_kept_in_a_shadow():
                                                (2.5, 0x0000, 3072), (9.0, 0x0004, 3891), (1.0, 0x0011, 819)])
 def test_emulated_adc_ranges(volts, word, code):
     assert ai_code(volts, word) == code
+
+
+def test_sample_arriving_while_preempted_past_the_deadline_is_not_a_timeout():
+    # status empty, deadline set; status still empty; then the process was preempted past the deadline and
+    # the sample arrived meanwhile: the status is read once more and the sample taken
+    emu = Emulator1710()
+    emu.input_v[2] = 4.0
+    emu.conversion_polls = 3
+    clock = iter([0.0, 5.0, 5.0, 5.0])
+    ai = Pci1710(emu, timeout_s=1e-3, clock=lambda: next(clock))
+    ai.set_range(2)
+    assert ai.read_channel(2) == ai_code(4.0, 0x0010)
+    status_reads = [e for e in emu.log if e[:3] == ("r", 16, 0x06)]
+    assert len(status_reads) == 3
+    # a sample that still has not arrived on the second look is a timeout
+    emu.fifo_stuck = True
+    clock = iter([0.0, 5.0])
+    ai._clock = lambda: next(clock)
+    with pytest.raises(HalFault, match="no sample from channel 2 within 1 ms"):
+        ai.read_channel(2)
+
+
+def test_verify_needs_an_empty_fifo_and_a_tagged_conversion():
+    emu = Emulator1710()
+    emu.input_v[3] = 2.5
+    ai = Pci1710(emu, address="0000:05:02.0")
+    ai.reset()
+    ai.set_range(3)
+    assert ai.verify(3) == ai_code(2.5, 0x0010) == 1024
+    emu.mistag[3] = 7
+    with pytest.raises(HalFault, match=r"^PCI-1710UL at 0000:05:02.0 does not answer a conversion: "
+                                       r"PCI-1710UL: sample tagged channel 7, expected 3"):
+        ai.verify(3)
+    emu.decoding = False
+    with pytest.raises(HalFault, match=r"status reads 0xffff \(all ones"):
+        ai.verify(3)
+    with pytest.raises(HalFault, match=r"status reads 0xffff"):
+        ai.check_answers()
