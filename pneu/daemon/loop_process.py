@@ -35,6 +35,49 @@ def make_controller(cfg, kin, scheme: str = "best"):
     return FallbackController(cfg, kin), "fallback P loop"
 
 
+def _realtime_setup(cfg, shared: shm.Shared) -> None:
+    """Locked memory, SCHED_FIFO and the CPU pin; each failure is a warning in the log and the status,
+    never a stop (the daemon runs without real-time rights, and says so)."""
+    ok_m, msg_m = linux.lock_memory()
+    if cfg.daemon.rt_fifo:
+        ok_f, msg_f = linux.set_fifo(cfg.daemon.rt_priority)
+    else:
+        ok_f, msg_f = False, "SCHED_FIFO not requested (daemon.rt_fifo false, pneud --best-effort)"
+    shared.status[_ST["rt_mlock"]] = 1.0 if ok_m else 0.0
+    shared.status[_ST["rt_fifo"]] = 1.0 if ok_f else 0.0
+    for ok, msg in ((ok_m, msg_m), (ok_f, msg_f)):
+        log(msg if ok else "WARNING: " + msg)
+    if cfg.daemon.rt_cpu >= 0:
+        ok, msg = linux.set_affinity(cfg.daemon.rt_cpu)
+        log(msg if ok else "WARNING: " + msg)
+
+
+def _warm_up(cfg, hal, controller, loop: RtLoop, virtual: bool) -> None:
+    """Run every code path the tick uses (HAL read/write, controller, checks; numba code compiled or
+    loaded from its cache) 200 times on centred valves, then start the checks afresh with outputs safe."""
+    from pneu import kernelcache
+    line = kernelcache.announcement(("loop",), "pneud")
+    if line is not None:
+        log(line + "; the loop starts, and READY is reported, after it")
+    centre = np.full(3, cfg.valves.centre_v)
+    kernels.warm_up()
+    for _ in range(200):
+        fb = hal.read()
+        controller.reset(fb)
+        controller.step(fb, fb.pistons_mm, np.zeros(3), np.zeros(3), cfg.control.period_s)
+        loop.safety.check(fb, cfg.control.period_s, fb.pistons_mm, np.zeros(3), True)
+        loop.plaus.check(fb, centre, fb.pistons_mm, fb.pistons_mm, np.zeros(3), cfg.control.period_s)
+        hal.write(centre, False)
+        if not virtual:
+            time.sleep(cfg.control.period_s)
+    controller.reset(hal.read())
+    loop.safety.reset()
+    loop.plaus.reset()
+    hal.safe()
+    kernelcache.watch_compiles(lambda name: log(f"WARNING: numba compiled {name} while the loop ran "
+                                                "(a code path the warm-up missed)"))
+
+
 def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: bool, parent_pid: int,
             scheme: str = "best") -> None:
     """Entry point of the loop process (forked by the API process before it opens any socket)."""
@@ -61,41 +104,9 @@ def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: 
         controller, ctrl_name = make_controller(cfg, kin, scheme)
         loop = RtLoop(cfg, kin, shared, hal, controller, virtual)
         if not virtual:
-            ok_m, msg_m = linux.lock_memory()
-            if cfg.daemon.rt_fifo:
-                ok_f, msg_f = linux.set_fifo(cfg.daemon.rt_priority)
-            else:
-                ok_f, msg_f = False, "SCHED_FIFO not requested (daemon.rt_fifo false, pneud --best-effort)"
-            shared.status[_ST["rt_mlock"]] = 1.0 if ok_m else 0.0
-            shared.status[_ST["rt_fifo"]] = 1.0 if ok_f else 0.0
-            for ok, msg in ((ok_m, msg_m), (ok_f, msg_f)):
-                log(msg if ok else "WARNING: " + msg)
-            if cfg.daemon.rt_cpu >= 0:
-                ok, msg = linux.set_affinity(cfg.daemon.rt_cpu)
-                log(msg if ok else "WARNING: " + msg)
-        # warm every code path the tick uses (HAL read/write, controller, checks; lazily compiled or
-        # cache-loaded numba code in a simulated plant), then keep the collector out of the loop
-        from pneu import kernelcache
-        line = kernelcache.announcement(("loop",), "pneud")
-        if line is not None:
-            log(line + "; the loop starts, and READY is reported, after it")
-        centre = np.full(3, cfg.valves.centre_v)
-        kernels.warm_up()
-        for _ in range(200):
-            fb = hal.read()
-            controller.reset(fb)
-            controller.step(fb, fb.pistons_mm, np.zeros(3), np.zeros(3), cfg.control.period_s)
-            loop.safety.check(fb, cfg.control.period_s, fb.pistons_mm, np.zeros(3), True)
-            loop.plaus.check(fb, centre, fb.pistons_mm, fb.pistons_mm, np.zeros(3), cfg.control.period_s)
-            hal.write(centre, False)
-            if not virtual:
-                time.sleep(cfg.control.period_s)
-        controller.reset(hal.read())
-        loop.safety.reset()
-        loop.plaus.reset()
-        hal.safe()
-        kernelcache.watch_compiles(lambda name: log(f"WARNING: numba compiled {name} while the loop ran "
-                                                    "(a code path the warm-up missed)"))
+            _realtime_setup(cfg, shared)
+        _warm_up(cfg, hal, controller, loop, virtual)
+        # keep the collector out of the loop: collected only while nothing moves (RtLoop.run)
         gc.collect()
         gc.disable()
         gc.freeze()

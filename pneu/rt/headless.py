@@ -68,6 +68,20 @@ def _fault_from_status(sh: shm.Shared, t_s: float) -> dict:
     return {"kind": Fault(code).name.lower(), "message": msg, "t_s": float(t_s)}
 
 
+def _path_from(job_or_traj, start_q, cfg, kin, speed_scale: float):
+    """The pieces to stream from the measured start pose, the whole path they make, and the index where the
+    job's first layer starts (the end of the approach)."""
+    from pneu.control.trajectory import Trajectory, build
+
+    if isinstance(job_or_traj, Trajectory):
+        pieces = with_approach(start_q, job_or_traj, cfg, kin)
+    else:  # the approach is part of the built path
+        pieces = [build(job_or_traj, cfg, kin, speed_scale=speed_scale, start_q_mm=start_q)]
+    traj = pieces[0] if len(pieces) == 1 else pieces[0].concat(pieces[1], keep_repeat=True)
+    job = np.flatnonzero(traj.layer >= 0)
+    return pieces, traj, int(job[0]) if job.size else 0
+
+
 def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: float = 1.0,
                  record_truth: bool = True, following_error: bool = True, features=None,
                  path_ring_samples: int = PATH_RING_SAMPLES):
@@ -76,22 +90,13 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
     centred, extruder off), not closed. ``path_ring_samples`` sizes the shared path ring (the daemon's
     default; smaller rings exercise the streaming)."""
     from pneu.control.controller import Controller
-    from pneu.control.trajectory import Trajectory, build
     from pneu.rt.loop import RtLoop
 
     if getattr(hal, "clock", "virtual") != "virtual":
         raise ValueError(f"run_headless steps in virtual time: the HAL's clock is {hal.clock!r}")
     bring_up(hal)
     try:
-        fb = hal.read()
-        start_q = fb.pistons_mm.copy()
-        if isinstance(job_or_traj, Trajectory):
-            pieces = with_approach(start_q, job_or_traj, cfg, kin)
-        else:  # the approach is part of the built path
-            pieces = [build(job_or_traj, cfg, kin, speed_scale=speed_scale, start_q_mm=start_q)]
-        traj = pieces[0] if len(pieces) == 1 else pieces[0].concat(pieces[1], keep_repeat=True)
-        approach = np.flatnonzero(traj.layer >= 0)
-        approach_end = int(approach[0]) if approach.size else 0
+        pieces, traj, approach_end = _path_from(job_or_traj, hal.read().pistons_mm.copy(), cfg, kin, speed_scale)
 
         controller = Controller(cfg, kin, scheme, features=features)
         ring_n = max(16, min(int(path_ring_samples), traj.n + 4))
@@ -118,19 +123,7 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
             if loop.state is State.FAULT or loop.state is State.ESTOP:
                 faults.append(_fault_from_status(sh, fbk.t_s))
                 break
-            # one row of RunResult telemetry from what this tick computed and wrote
-            tm.t_s[k] = fbk.t_s
-            tm.dt_s[k] = loop.period_s
-            tm.extrude[k] = loop.extrude
-            tm.q_ref_mm[k] = loop.q_ref
-            tm.qd_ref_mm_s[k] = loop.qd_ref
-            tm.q_mm[k] = fbk.pistons_mm
-            tm.v_est_mm_s[k] = ctrl.velocity_mm_s
-            tm.valve_v[k] = loop.u
-            tm.saturated[k] = ctrl.saturated
-            tm.dp_bar[k] = ctrl.dp_bar
-            tm.dp_ref_bar[k] = ctrl.dp_ref_bar
-            tm.count = k + 1
+            tm.record(k, loop, fbk, ctrl)
             if truth is not None:
                 if truth_into is not None:
                     truth_into(truth[k])
@@ -173,6 +166,21 @@ class Telemetry:
         self.saturated = np.zeros((self.capacity, 3), dtype=bool)
         for f in self.FIELDS3:
             setattr(self, f, np.zeros((self.capacity, 3)))
+
+    def record(self, k: int, loop, fb, ctrl) -> None:
+        """Row ``k``: what the loop's tick just computed and wrote, and the controller's estimates."""
+        self.t_s[k] = fb.t_s
+        self.dt_s[k] = loop.period_s
+        self.extrude[k] = loop.extrude
+        self.q_ref_mm[k] = loop.q_ref
+        self.qd_ref_mm_s[k] = loop.qd_ref
+        self.q_mm[k] = fb.pistons_mm
+        self.v_est_mm_s[k] = ctrl.velocity_mm_s
+        self.valve_v[k] = loop.u
+        self.saturated[k] = ctrl.saturated
+        self.dp_bar[k] = ctrl.dp_bar
+        self.dp_ref_bar[k] = ctrl.dp_ref_bar
+        self.count = k + 1
 
     def arrays(self) -> dict[str, np.ndarray]:
         n = self.count
