@@ -54,9 +54,16 @@ def _warm_loop(cfg, kin) -> None:
 WORKLOADS = {"planner": _warm_planner, "loop": _warm_loop}
 
 
-def warm(groups, cfg, kin=None, out=sys.stderr, force: bool = False) -> dict[str, float]:
-    """Run each group's workload (all of them with ``force``, else the cold ones); returns seconds per group."""
+_STDERR = object()  # the stream sys.stderr is when warm() runs (a default of sys.stderr is bound at import)
+
+
+def warm(groups, cfg, kin=None, out=_STDERR, force: bool = False) -> dict[str, float]:
+    """Run each group's workload (all of them with ``force``, else the cold ones); returns seconds per group.
+    Progress lines go to ``out`` (sys.stderr as it is at the call; None: silent)."""
     from pneu.kinematics import DeltaKinematics
+
+    if out is _STDERR:
+        out = sys.stderr
 
     kin = kin or DeltaKinematics.from_config(cfg)
     took = {}
