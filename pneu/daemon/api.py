@@ -31,7 +31,7 @@ from pneu.daemon.endpoints import ipc_path
 from pneu.daemon.jobrun import JobRunner, margins
 from pneu.errors import UserError
 from pneu.rt.shm import LoopGone
-from pneu.rt.states import Cmd, Fault, Refusal, State, fault_message
+from pneu.rt.states import Cmd, Fault, Refusal, State, fault_text
 
 # requests that are one mailbox command with no arguments, named as the command
 MAILBOX_ONLY = (Cmd.ENABLE, Cmd.DISABLE, Cmd.PAUSE, Cmd.RESUME, Cmd.ABORT, Cmd.ESTOP, Cmd.RESET)
@@ -442,8 +442,7 @@ class Daemon:
         fault = None
         if s["fault_code"]:
             fault = {"code": Fault(int(s["fault_code"])).name.lower(),
-                     "message": fault_message(int(s["fault_code"]), int(s["fault_axis"]), s["fault_value"],
-                                              s["fault_limit"])}
+                     "message": fault_text(s)}
         return {
             "state": st.name, "homed": s["homed"] == 1.0, "moving": s["moving"] == 1.0, "fault": fault,
             "override": s["override"], "rate": round(s["rate"], 4),

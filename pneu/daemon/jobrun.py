@@ -22,7 +22,7 @@ from pneu.daemon.jobs import RESUMABLE, WAITING, JobQueue, JobState
 from pneu.daemon.telemetry import TelemetryWriter
 from pneu.rt import shm
 from pneu.rt.path import PathStreamer, with_approach
-from pneu.rt.states import MARGIN_NAMES, Cmd, PathResult, Refusal, State, fault_message
+from pneu.rt.states import MARGIN_NAMES, Cmd, PathResult, Refusal, State, fault_text
 
 MAX_WAITING = 16  # jobs validating, preparing or queued at once
 
@@ -203,10 +203,7 @@ class JobRunner:
             elif result is PathResult.ABORTED:
                 self.finish("aborted", f"aborted {where}")
             else:
-                s = sh.status
-                why = "emergency stop" if st is State.ESTOP else fault_message(
-                    int(s[shm.STATUS_SLOT["fault_code"]]), int(s[shm.STATUS_SLOT["fault_axis"]]), s[shm.STATUS_SLOT["fault_value"]],
-                    s[shm.STATUS_SLOT["fault_limit"]])
+                why = "emergency stop" if st is State.ESTOP else fault_text(sh.status_dict())
                 self.finish("failed", f"{why} {where}")
             return
         want = JobState.PAUSED if st is State.PAUSED else JobState.RUNNING

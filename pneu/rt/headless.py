@@ -39,7 +39,7 @@ import numpy as np
 
 from pneu.rt import shm
 from pneu.rt.path import PathStreamer, with_approach
-from pneu.rt.states import Cmd, Fault, Refusal, State, fault_message
+from pneu.rt.states import Cmd, Fault, Refusal, State, fault_text
 
 TRAJ_ID = 1
 TEL_RING_N = 256            # the loop's telemetry ring: rows are read from attributes, the ring just turns
@@ -61,11 +61,9 @@ def bring_up(hal) -> None:
 
 
 def _fault_from_status(sh: shm.Shared, t_s: float) -> dict:
-    st = sh.status
-    code = int(st[shm.STATUS_SLOT["fault_code"]])
-    msg = fault_message(code, int(st[shm.STATUS_SLOT["fault_axis"]]), float(st[shm.STATUS_SLOT["fault_value"]]),
-                        float(st[shm.STATUS_SLOT["fault_limit"]]))
-    return {"kind": Fault(code).name.lower(), "message": msg, "t_s": float(t_s)}
+    status = sh.status_dict()
+    code = int(status["fault_code"])
+    return {"kind": Fault(code).name.lower(), "message": fault_text(status), "t_s": float(t_s)}
 
 
 def _path_from(job_or_traj, start_q, cfg, kin, speed_scale: float):

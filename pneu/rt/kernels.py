@@ -15,12 +15,20 @@ from numba import njit
 
 from pneu.rt import shm
 
-_T = shm.STATUS_SLOT
-_ST_T, _ST_STATE, _ST_TICK = _T["t_s"], _T["state"], _T["tick"]
-_ST_INDEX, _ST_RATE, _ST_LAYER, _ST_SEGMENT = _T["traj_index"], _T["rate"], _T["layer"], _T["segment"]
-_ST_HOLD = _T["hold_a"]
-_ST_HSTEP, _ST_MOVING, _ST_MAXC = _T["homing_step"], _T["moving"], _T["max_compute_us"]
-_HIST_LAST = shm.HIST_BINS - 1
+# Status-block slots as literals: numba bakes module constants into the machine code it caches, and its
+# cache is keyed on this file alone, so slots read from shm.STATUS_SLOT would go stale in the cache when
+# shm.STATUS_FIELDS changes. The check below makes such a change fail at import until these are updated
+# (and this file's change refreshes the cache).
+_ST_T, _ST_STATE, _ST_TICK = 0, 1, 9
+_ST_INDEX, _ST_RATE, _ST_LAYER, _ST_SEGMENT = 18, 19, 21, 22
+_ST_HOLD = 23
+_ST_HSTEP, _ST_MOVING, _ST_MAXC = 26, 37, 15
+_HIST_LAST = 5000
+_SLOTS = {"t_s": _ST_T, "state": _ST_STATE, "tick": _ST_TICK, "traj_index": _ST_INDEX, "rate": _ST_RATE,
+          "layer": _ST_LAYER, "segment": _ST_SEGMENT, "hold_a": _ST_HOLD, "homing_step": _ST_HSTEP,
+          "moving": _ST_MOVING, "max_compute_us": _ST_MAXC}
+if any(shm.STATUS_SLOT[name] != slot for name, slot in _SLOTS.items()) or _HIST_LAST != shm.HIST_BINS - 1:
+    raise ImportError("pneu.rt.kernels: the status-block slots differ from pneu.rt.shm.STATUS_FIELDS; update them")
 
 
 @njit(cache=True, nogil=True)

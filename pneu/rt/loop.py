@@ -118,7 +118,8 @@ class RtLoop:
     def _status(self, name, value):
         self.sh.status[_ST[name]] = value
 
-    def _trip(self, code: int, axis: int = -1, value: float = 0.0, limit: float = 0.0) -> None:
+    def _trip(self, code: int, axis: int = -1, value: float = 0.0, limit: float = 0.0, rule: int = 0,
+              chamber: int = -1) -> None:
         """FAULT: outputs safe in this very tick, cause kept in status, path (if any) ended as faulted."""
         try:
             self.hal.safe()
@@ -128,6 +129,7 @@ class RtLoop:
             st = self.sh.status
             st[_ST["fault_code"]], st[_ST["fault_axis"]] = code, axis
             st[_ST["fault_value"]], st[_ST["fault_limit"]] = value, limit
+            st[_ST["fault_rule"]], st[_ST["fault_chamber"]] = rule, chamber
             st[_ST["fault_count"]] += 1
             if self.traj_active:
                 self._end_path(PathResult.FAULTED)
@@ -135,7 +137,7 @@ class RtLoop:
             if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
                 self._set_homed(False)  # the zero can no longer be trusted
             from pneu.rt.states import fault_message
-            log(f"FAULT: {fault_message(code, axis, value, limit)} (tick {self.tick}, "
+            log(f"FAULT: {fault_message(code, axis, value, limit, rule, chamber)} (tick {self.tick}, "
                 f"{self.dt_s * 1e3:.2f} ms after the previous one)")
 
     def _enter(self, state: State) -> bool:
@@ -243,8 +245,8 @@ class RtLoop:
         return Refusal.OK
 
     def _cmd_reset(self, fb, args) -> int:
-        for k in ("fault_code", "fault_axis", "fault_value", "fault_limit"):
-            self._status(k, 0.0 if k != "fault_axis" else -1.0)
+        for k in ("fault_code", "fault_axis", "fault_value", "fault_limit", "fault_rule", "fault_chamber"):
+            self._status(k, -1.0 if k in ("fault_axis", "fault_chamber") else 0.0)
         self._enter(State.SAFE)
         self.safety.reset()  # the trip tick's sample was never accepted: start the checks afresh
         self.plaus.reset()
@@ -469,7 +471,7 @@ class RtLoop:
             elif code == Fault.UNDERRUN:
                 self._trip(code, -1, self.index, float(self.sh.ctl[shm.CTL_TRAJ_WRITTEN]))
             else:
-                self._trip(code, monitor.axis, monitor.value, monitor.limit)
+                self._trip(code, monitor.axis, monitor.value, monitor.limit, monitor.rule, monitor.chamber)
         elif self.state in MOVING:
             try:
                 self.hal.write(self.u, self.extrude)

@@ -80,11 +80,13 @@ travel is 0.003-0.015 bar, below the sensor noise). Three rules:
 - a counter unchanged on ``safety.frozen_open_ticks`` ticks with the valve more than
   ``safety.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
 
-Trip numbers (``axis``/``value``/``limit``, for pneu.rt.states.fault_message): the envelope's valve
-trip gives the smaller of the two chamber residuals (bar) and ``-safety.model_residual_bar`` (a negative
-limit marks pressure evidence, as the supply drop does); its supply trip gives the mean pressure and the
-chamber's shortfall (negative, bar); its stuck-sensor trips give the number of identical readings and
-the chamber (0 = P1, 1 = P2).
+Trip evidence (``axis``, ``value``, ``limit``, ``rule``, ``chamber``: the fields of
+pneu.rt.states.fault_message): ``rule`` (a FaultRule) names which rule of a fault code tripped, where one
+code has several: the envelope's valve trip gives the smaller of the two chamber residuals against
+``safety.model_residual_bar`` (bar), the saturated-command backstop the error growth (mm); the supply
+trips give the chamber's shortfall (chamber model), the summed shortfall (common mode), or the mean
+pressure (its fall, its drop); the stuck-sensor trips give the number of identical readings and the
+chamber (0 = P1, 1 = P2).
 
 Cost: all arithmetic is one compiled kernel (:func:`_tick`) over preallocated state arrays; ``check``
 is one call and the unpacking of its result. ``margins`` holds, after every tick, each check's
@@ -102,7 +104,7 @@ from numba import njit
 
 from pneu.config import valve_sign
 from pneu.control.models import RHO0_KG_M3, flow_function
-from pneu.rt.states import MARGIN_NAMES, Fault
+from pneu.rt.states import MARGIN_NAMES, Fault, FaultRule
 
 # envelope constants (see the module doc); the residual threshold and the windows are config keys
 _GAIN_LO, _GAIN_HI = 0.6, 1.5           # flow gain: C, b +-20 % (hard profile), gas temperature
@@ -170,11 +172,15 @@ for _slot, (_name, _key) in enumerate(PARAMETERS):
 _PAR_N = len(PARAMETERS)
 
 _NM = len(MARGIN_NAMES)
-# ``out``: the trip's evidence (axis, value, limit for pneu.rt.states.fault_message), then one margin per
+# ``out``: the trip's evidence (the fields of pneu.rt.states.fault_message), then one margin per
 # MARGIN_NAMES entry; the index constants _M_<NAME> are generated from MARGIN_NAMES
-_E_AXIS, _E_VALUE, _E_LIMIT = 0, 1, 2
+_E_AXIS, _E_VALUE, _E_LIMIT, _E_RULE, _E_CHAMBER = 0, 1, 2, 3, 4
+_E_N = 5
 for _slot, _name in enumerate(MARGIN_NAMES):
-    globals()["_M_" + _name.upper()] = 3 + _slot
+    globals()["_M_" + _name.upper()] = _E_N + _slot
+_MEAN_FALL, _MEAN_DROP, _CHAMBER_MODEL, _COMMON_MODE, _SATURATED = (
+    int(FaultRule.MEAN_FALL), int(FaultRule.MEAN_DROP), int(FaultRule.CHAMBER_MODEL), int(FaultRule.COMMON_MODE),
+    int(FaultRule.SATURATED_COMMAND))
 # Fault codes as plain ints for the kernel (pneu.rt.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
                                            int(Fault.ENCODER_FROZEN), int(Fault.VALVE_STUCK))
@@ -257,10 +263,12 @@ def _envelope(par, ring, k, dt_s, resid):
 
 @njit(cache=True)
 def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out):
-    """One tick of every check. Returns a Fault code (0 = fine); out[0:3] = axis, value, limit of a trip,
-    out[3:3+_NM] the margins (statistic / threshold) of this tick."""
+    """One tick of every check. Returns a Fault code (0 = fine); out[:_E_N] the evidence of a trip,
+    out[_E_N:] the margins (statistic / threshold) of this tick."""
     for m in range(_NM):
-        out[3 + m] = 0.0
+        out[_E_N + m] = 0.0
+    out[_E_RULE] = 0.0
+    out[_E_CHAMBER] = -1.0
     k = iv[_IK]
     s = k % H
     c_v = par[_P_CENTRE_V]
@@ -308,6 +316,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 out[_E_AXIS] = c // 2
                 out[_E_VALUE] = v
                 out[_E_LIMIT] = par[_P_OPEN_BAR]
+                out[_E_CHAMBER] = c % 2
     out[_M_PRESSURE_OPEN] = par[_P_OPEN_BAR] / max(lowest, 1e-9)
     if code:
         return code
@@ -341,7 +350,8 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             out[_M_PRESSURE_STUCK_RUN] = max(out[_M_PRESSURE_STUCK_RUN], run / par[_P_STUCK_TICKS])
             if run >= par[_P_STUCK_TICKS] and code == 0:
                 code = _STUCK
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, j
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, par[_P_STUCK_TICKS]
+                out[_E_CHAMBER] = j
             if warm and run >= 1:
                 n = min(run, H - 1)
                 slo = 0.0
@@ -354,7 +364,8 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                     out[_M_PRESSURE_STUCK_MODEL] = max(out[_M_PRESSURE_STUCK_MODEL], gap / par[_P_STUCK_GAP_BAR])
                     if gap > par[_P_STUCK_GAP_BAR] and code == 0:
                         code = _STUCK
-                        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, j
+                        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, par[_P_STUCK_SHORT_TICKS]
+                        out[_E_CHAMBER] = j
             if run >= par[_P_STUCK_SIBLING_TICKS]:
                 # the same spool and piston drive both chambers (PLANT.md 1.4): a steady chamber next to
                 # one that changed this much over the same ticks is a frozen reading
@@ -364,7 +375,8 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 out[_M_PRESSURE_STUCK_SIBLING] = max(out[_M_PRESSURE_STUCK_SIBLING], moved_bar / par[_P_STUCK_SIBLING_BAR])
                 if moved_bar > par[_P_STUCK_SIBLING_BAR] and code == 0:
                     code = _STUCK
-                    out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, j
+                    out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, par[_P_STUCK_SIBLING_TICKS]
+                    out[_E_CHAMBER] = j
     for c in range(6):
         fv[_FPP + c] = ring[s, _RP + c]
     if code:
@@ -373,14 +385,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
     fall = fv[_FM0] - mean
     out[_M_SUPPLY_FALL] = fall / par[_P_SUPPLY_FALL_BAR]
     if fall > par[_P_SUPPLY_FALL_BAR]:
-        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = -1, mean, fv[_FM0] - par[_P_SUPPLY_FALL_BAR]
+        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = -1, mean, fv[_FM0] - par[_P_SUPPLY_FALL_BAR], _MEAN_FALL
         return _SUPPLY
     nd = int(par[_P_SUPPLY_DROP_TICKS])
     if k >= nd:
         drop = ring[(k - nd) % H, _RM] - mean
         out[_M_SUPPLY_DROP] = drop / par[_P_SUPPLY_DROP_BAR]
         if drop > par[_P_SUPPLY_DROP_BAR]:
-            out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = -1, mean, -drop  # a negative limit: the drop
+            out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = -1, mean, drop, _MEAN_DROP
             return _SUPPLY
     for c in range(6):
         sib = c + 1 if c % 2 == 0 else c - 1
@@ -392,7 +404,8 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             if iv[_ISUP + c] >= par[_P_SUPPLY_MODEL_TICKS] and code == 0:
                 code = _SUPPLY
                 # the chamber named (axis, and P1/P2 as 0/1 in the limit), the shortfall in bar
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = c // 2, -resid[c], c % 2
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = c // 2, -resid[c], res, _CHAMBER_MODEL
+                out[_E_CHAMBER] = c % 2
         else:
             iv[_ISUP + c] = 0
     if code:
@@ -417,7 +430,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
     out[_M_SUPPLY_COMMON] = total / par[_P_SUPPLY_COMMON_BAR]
     iv[_ICOM] = iv[_ICOM] + 1 if total > par[_P_SUPPLY_COMMON_BAR] else 0
     if iv[_ICOM] >= par[_P_SUPPLY_COMMON_TICKS]:
-        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = -2, total, n_ax
+        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = -1, total, par[_P_SUPPLY_COMMON_BAR], _COMMON_MODE
         return _SUPPLY
     # ---- encoders: frozen while the reference moves, after the piston moved, or against an open valve
     for i in range(3):
@@ -458,7 +471,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             out[_M_VALVE_MODEL] = max(out[_M_VALVE_MODEL], r / res)
             if r > res and code == 0:
                 code = _VALVE
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, r, -res  # a negative limit: pressure evidence (bar), not mm
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, r, res, _CHAMBER_MODEL
     if code:
         return code
     n = int(par[_P_VALVE_CHECK_TICKS])
@@ -480,7 +493,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             out[_M_VALVE_GROWTH] = max(out[_M_VALVE_GROWTH], growth / par[_P_VALVE_AGAINST_MM])
             if growth > par[_P_VALVE_AGAINST_MM] and code == 0:
                 code = _VALVE
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, growth, par[_P_VALVE_AGAINST_MM]
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, growth, par[_P_VALVE_AGAINST_MM], _SATURATED
     return code
 
 
@@ -489,8 +502,8 @@ def _check(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, d
     """:func:`_tick`, and the running worst of each margin into ``worst``."""
     code = _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out)
     for m in range(_NM):
-        if out[3 + m] > worst[m]:
-            worst[m] = out[3 + m]
+        if out[_E_N + m] > worst[m]:
+            worst[m] = out[_E_N + m]
     return code
 
 
@@ -524,13 +537,13 @@ class Plausibility:
         self.iv = np.zeros(_INT_N, dtype=np.int64)
         self.fv = np.zeros(_FLT_N)
         self.ring = np.zeros((H, _RCOLS))
-        self.out = np.zeros(3 + _NM)
-        self.margins = self.out[3:]  # a view: each check's statistic / threshold after the last tick
+        self.out = np.zeros(_E_N + _NM)
+        self.margins = self.out[_E_N:]  # a view: each check's statistic / threshold after the last tick
         # the worst of each since it was last zeroed (the loop points this into the status block and
         # zeroes it when a path starts)
         self.worst = np.zeros(_NM)
         self.have_prev = False
-        self.axis, self.value, self.limit = -1, 0.0, 0.0
+        self.axis, self.value, self.limit, self.rule, self.chamber = -1, 0.0, 0.0, 0, -1
 
     def reset(self) -> None:
         """Forget the history (after homing, enable, reset): the next tick starts fresh."""
@@ -544,5 +557,6 @@ class Plausibility:
                       q_ref_mm, qd_ref_mm_s, float(dt_s), self.out, self.worst)
         if code:
             o = self.out
-            self.axis, self.value, self.limit = int(o[0]), float(o[1]), float(o[2])
+            self.axis, self.value, self.limit = int(o[_E_AXIS]), float(o[_E_VALUE]), float(o[_E_LIMIT])
+            self.rule, self.chamber = int(o[_E_RULE]), int(o[_E_CHAMBER])
         return int(code)

@@ -145,6 +145,14 @@ class SafetyMonitor:
         return float(self._res[2])
 
     @property
+    def rule(self) -> int:
+        return 0  # one rule per fault code here (pneu.rt.states.FaultRule.NONE)
+
+    @property
+    def chamber(self) -> int:
+        return -1
+
+    @property
     def have_prev(self) -> bool:
         return self._fst[3] != 0.0
 

@@ -39,7 +39,8 @@ CTL_DONE_RESULT = 12      # how it ended: a pneu.rt.states.PathResult
 CTL_N = 32
 
 STATUS_FIELDS = (
-    "t_s", "state", "fault_code", "fault_axis", "fault_value", "fault_limit", "homed", "tick",
+    "t_s", "state", "fault_code", "fault_axis", "fault_value", "fault_limit", "fault_rule", "fault_chamber",
+    "homed", "tick",
     "late_ticks", "late_run", "late_run_max", "missed_ticks", "max_late_us", "max_compute_us",
     "max_gap_us", "traj_id", "traj_index", "rate", "override", "layer", "segment",
     "hold_a", "hold_b", "hold_c", "homing_step", "stroke_a", "stroke_b", "stroke_c",

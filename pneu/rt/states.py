@@ -80,6 +80,17 @@ class PathResult(enum.IntEnum):
     FAULTED = 3   # a trip or an emergency stop ended it
 
 
+class FaultRule(enum.IntEnum):
+    """Which rule of a fault code tripped, where one code has several (the status block's fault_rule)."""
+
+    NONE = 0
+    MEAN_FALL = 1           # supply: the mean of the six pressures fell below its value at the path's start
+    MEAN_DROP = 2           # supply: the mean fell fast (within a few ticks)
+    CHAMBER_MODEL = 3       # supply / valve: a chamber outside the model envelope (pneu.rt.plausibility)
+    COMMON_MODE = 4         # supply: chambers short on two or more axes at once, summed
+    SATURATED_COMMAND = 5   # valve: the following error grew against a saturated command
+
+
 class Refusal(enum.IntEnum):
     """Mailbox result codes (0 = accepted)."""
 
@@ -121,8 +132,12 @@ LATCHED = frozenset({State.FAULT, State.ESTOP})
 AXES = "ABC"
 
 
-def fault_message(code: int, axis: int, value: float, limit: float) -> str:
-    """Human text for a fault code and its numbers (the loop stores only numbers)."""
+def fault_message(code: int, axis: int, value: float, limit: float, rule: int = 0, chamber: int = -1) -> str:
+    """Human text for a fault code and its evidence (the loop stores only numbers): the axis, the offending
+    value and the limit it crossed, which rule tripped (FaultRule) and the chamber (0 = P1, 1 = P2, -1:
+    none)."""
+    rule = FaultRule(int(rule))
+    port = "P1" if chamber == 0 else "P2"
     ax = AXES[axis] if 0 <= axis < 3 else "?"
     f = Fault(code)
     if f is Fault.NONE:
@@ -149,30 +164,36 @@ def fault_message(code: int, axis: int, value: float, limit: float) -> str:
     if f is Fault.HOMING:
         return HOMING_REASONS.get(int(limit), "homing failed") .format(ax=ax, value=value)
     if f is Fault.PRESSURE_STUCK:
-        return (f"pressure sensor stuck on axis {ax} ({'P1' if limit == 0 else 'P2'}): the same reading on "
+        return (f"pressure sensor stuck on axis {ax} ({port}): the same reading on "
                 f"{value:.0f} ticks in a row while the valve command changed")
     if f is Fault.PRESSURE_OPEN:
         return f"pressure sensor open circuit on axis {ax}: reads {value:.2f} bar (a pressurized chamber reads above {limit:.2f} bar)"
     if f is Fault.SUPPLY_LOST:
-        if axis == -2:  # the common-mode rule: chambers short on several axes at once
-            return (f"supply pressure lost: chambers on {int(limit)} axes fell {value:.3f} bar short (summed) of "
-                    f"what their valve commands can explain")
-        if axis >= 0:  # the chamber-model rule (pneu.rt.plausibility): one chamber, its shortfall
-            return (f"supply pressure lost: chamber {'P1' if limit == 0 else 'P2'} of axis {ax} fell {value:.3f} bar "
+        if rule is FaultRule.COMMON_MODE:
+            return (f"supply pressure lost: chambers on two or more axes fell {value:.3f} bar short (summed, limit "
+                    f"{limit:.3f} bar) of what their valve commands can explain")
+        if rule is FaultRule.CHAMBER_MODEL:
+            return (f"supply pressure lost: chamber {port} of axis {ax} fell {value:.3f} bar "
                     f"short of what its valve command can explain, its sibling not above its own")
-        if limit < 0:
-            return f"supply pressure lost: mean chamber pressure fell {-limit:.3f} bar within a few ticks, to {value:.2f} bar"
+        if rule is FaultRule.MEAN_DROP:
+            return f"supply pressure lost: mean chamber pressure fell {limit:.3f} bar within a few ticks, to {value:.2f} bar"
         return f"supply pressure lost: mean chamber pressure {value:.2f} bar, below {limit:.2f} bar"
     if f is Fault.VALVE_STUCK:
-        if limit < 0:  # the chamber-model rule: pressure evidence in bar
+        if rule is FaultRule.CHAMBER_MODEL:  # pressure evidence in bar
             return (f"valve of axis {ax} not responding (stuck spool): both chambers {value:.3f} bar off what the "
-                    f"command can do, opposite ways (limit {-limit:.3f} bar); safe() cannot close a stuck spool: "
+                    f"command can do, opposite ways (limit {limit:.3f} bar); safe() cannot close a stuck spool: "
                     f"cut the supply")
         return (f"valve of axis {ax} not responding (stuck spool): following error grew {value:.2f} mm against a "
                 f"saturated command (limit {limit:.2f} mm); safe() cannot close a stuck spool: cut the supply")
     if f is Fault.API_DIED:
         return "the daemon's API process died; valves centred"
     return "internal error in the loop"
+
+
+def fault_text(status: dict) -> str:
+    """fault_message of the fault held in a status block (``Shared.status_dict()``)."""
+    return fault_message(int(status["fault_code"]), int(status["fault_axis"]), status["fault_value"],
+                         status["fault_limit"], int(status["fault_rule"]), int(status["fault_chamber"]))
 
 
 HOMING_REASONS = {

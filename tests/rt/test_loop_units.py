@@ -338,16 +338,21 @@ def test_percentiles_from_histogram():
     assert shm.percentiles_us(np.zeros(shm.HIST_BINS, dtype=np.int64))["p50"] is None
 
 
-def test_fault_messages_of_the_chamber_model_rules_say_bar_not_mm():
-    """The envelope rules of pneu.rt.plausibility report pressure evidence: a stuck spool with a
-    negative limit (bar), a lost supply with the chamber named; the older rules keep their texts."""
-    m = fault_message(Fault.VALVE_STUCK, 1, 0.62, -0.08)
+def test_fault_messages_name_the_rule_that_tripped():
+    """Where one fault code has several rules, the evidence names the rule (FaultRule) and the chamber:
+    the envelope rules of pneu.rt.plausibility report pressure evidence in bar, the backstop in mm."""
+    from pneu.rt.states import FaultRule
+    m = fault_message(Fault.VALVE_STUCK, 1, 0.62, 0.08, FaultRule.CHAMBER_MODEL)
     assert "axis B" in m and "0.620 bar" in m and "limit 0.080 bar" in m and " mm" not in m
-    assert "2.05 mm" in fault_message(Fault.VALVE_STUCK, 2, 2.05, 2.0)
-    m = fault_message(Fault.SUPPLY_LOST, 2, 0.125, 1.0)
+    assert "2.05 mm" in fault_message(Fault.VALVE_STUCK, 2, 2.05, 2.0, FaultRule.SATURATED_COMMAND)
+    m = fault_message(Fault.SUPPLY_LOST, 2, 0.125, 0.08, FaultRule.CHAMBER_MODEL, chamber=1)
     assert "chamber P2 of axis C fell 0.125 bar" in m
-    assert "fell 0.090 bar within a few ticks, to 4.10 bar" in fault_message(Fault.SUPPLY_LOST, -1, 4.1, -0.09)
-    assert "below 3.90 bar" in fault_message(Fault.SUPPLY_LOST, -1, 3.8, 3.9)
+    assert "fell 0.090 bar within a few ticks, to 4.10 bar" in fault_message(Fault.SUPPLY_LOST, -1, 4.1, 0.09,
+                                                                             FaultRule.MEAN_DROP)
+    assert "below 3.90 bar" in fault_message(Fault.SUPPLY_LOST, -1, 3.8, 3.9, FaultRule.MEAN_FALL)
+    m = fault_message(Fault.SUPPLY_LOST, -1, 0.11, 0.09, FaultRule.COMMON_MODE)
+    assert "two or more axes fell 0.110 bar short (summed, limit 0.090 bar)" in m
+    assert "(P1)" in fault_message(Fault.PRESSURE_STUCK, 0, 10, 10, chamber=0)
 
 
 def test_plausibility_worst_margins_are_the_path_maxima_in_the_status_block(cfg, kin):
