@@ -90,9 +90,7 @@ class JobRunner:
         return None
 
     def resume(self, ident, rid, args):
-        old = self.queue.get(args["job_id"])
-        if old is None:
-            raise protocol.ProtocolError("not_found", f"no job {args['job_id']}")
+        old = self._record(args["job_id"])
         if old.state not in RESUMABLE:
             raise protocol.ProtocolError("wrong_state", f"job {old.id} is {old.state}; only interrupted, failed "
                                                         "or aborted jobs resume")
@@ -110,15 +108,19 @@ class JobRunner:
         return None
 
     def cancel(self, args) -> dict:
-        rec = self.queue.get(args["job_id"])
-        if rec is None:
-            raise protocol.ProtocolError("not_found", f"no job {args['job_id']}")
+        rec = self._record(args["job_id"])
         if rec.state not in WAITING:
             raise protocol.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; abort a running job "
                                                         "instead")
         self.queue.update(rec, state=JobState.CANCELLED, finished_utc=time.time())
         self._release_prepared(rec.id)
         return {"job_id": rec.id, "state": rec.state}
+
+    def _record(self, job_id):
+        rec = self.queue.get(job_id)
+        if rec is None:
+            raise protocol.ProtocolError("not_found", f"no job {job_id}")
+        return rec
 
     def _send_task(self, rec, source: str, owned: bool, ident, rid) -> None:
         self.pending[rec.id] = (rec, ident, rid)

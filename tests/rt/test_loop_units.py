@@ -226,6 +226,15 @@ def test_homing_refuses_a_stall_that_is_not_an_end_stop(cfg, kin):
     assert st.cmd(Cmd.RESET) == 0 and st.loop.state is State.SAFE
 
 
+def _homed(cfg, kin, seed: int):
+    """A toy rig and its stepped loop, homed and parked (READY, no move left)."""
+    rig = ToyRig(cfg, seed=seed)
+    st = Stepper(cfg, kin, rig)
+    st.cmd(Cmd.HOME)
+    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    return rig, st
+
+
 def _load_path(st, q0, n=6000, speed=30.0):
     """A straight piston-space path of n samples from q0 (axis A moving), written into the shared ring."""
     t = np.arange(n) * 1e-3
@@ -248,10 +257,7 @@ def _load_path(st, q0, n=6000, speed=30.0):
 
 
 def test_pause_decelerates_along_the_path_and_resume_continues(cfg, kin):
-    rig = ToyRig(cfg, seed=4)
-    st = Stepper(cfg, kin, rig)
-    st.cmd(Cmd.HOME)
-    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    rig, st = _homed(cfg, kin, seed=4)
     q0 = st.loop.q_ref.copy()
     path = _load_path(st, q0)
     assert st.cmd(Cmd.START, 1) == 0 and st.loop.state is State.PRINTING
@@ -285,10 +291,7 @@ def test_pause_decelerates_along_the_path_and_resume_continues(cfg, kin):
 
 
 def test_abort_stops_extrusion_at_once_and_holds(cfg, kin):
-    rig = ToyRig(cfg, seed=5)
-    st = Stepper(cfg, kin, rig)
-    st.cmd(Cmd.HOME)
-    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    rig, st = _homed(cfg, kin, seed=5)
     _load_path(st, st.loop.q_ref.copy())
     st.cmd(Cmd.START, 1)
     st.step(1500)
@@ -303,20 +306,14 @@ def test_abort_stops_extrusion_at_once_and_holds(cfg, kin):
 
 
 def test_start_refused_away_from_the_path_start(cfg, kin):
-    rig = ToyRig(cfg, seed=6)
-    st = Stepper(cfg, kin, rig)
-    st.cmd(Cmd.HOME)
-    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    rig, st = _homed(cfg, kin, seed=6)
     _load_path(st, st.loop.q_ref + np.array([0.0, 5.0, 0.0]))
     assert st.cmd(Cmd.START, 1) == 4  # NOT_AT_START: the API must prepend an approach move
     assert st.loop.state is State.READY
 
 
 def test_injected_faults_trip_within_ticks_and_centre_valves(cfg, kin):
-    rig = ToyRig(cfg, seed=7)
-    st = Stepper(cfg, kin, rig)
-    st.cmd(Cmd.HOME)
-    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    rig, st = _homed(cfg, kin, seed=7)
     rig.jump_mm = 3.0
     st.step()
     assert st.loop.state is State.FAULT and st.sh.status_dict()["fault_code"] == Fault.ENCODER_JUMP
@@ -396,10 +393,7 @@ def test_pause_and_resume_ramps_scale_the_sampled_path_by_the_smoothstep_rate(cf
     """Through a pause and a resume, every tick's reference is sample_path at the advanced index: q' r
     and q'' r^2 + q' r' with r the smoothstep from 1 to 0 (and back) over motion.pause_ramp_s per unit of
     rate. The path's q'' column is 0 here, so q''_ref is q' r' alone."""
-    rig = ToyRig(cfg, seed=4)
-    st = Stepper(cfg, kin, rig)
-    st.cmd(Cmd.HOME)
-    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    rig, st = _homed(cfg, kin, seed=4)
     path = _load_path(st, st.loop.q_ref.copy())
     qd_path = st.sh.traj[:6000, 3].copy()
     assert st.cmd(Cmd.START, 1) == 0
@@ -443,10 +437,7 @@ def test_pause_and_resume_ramps_scale_the_sampled_path_by_the_smoothstep_rate(cf
 
 
 def test_a_path_ring_that_runs_dry_trips_underrun_with_valves_centred(cfg, kin):
-    rig = ToyRig(cfg, seed=8)
-    st = Stepper(cfg, kin, rig)
-    st.cmd(Cmd.HOME)
-    st.until(lambda: st.loop.state is State.READY and not st.loop.move.active)
+    rig, st = _homed(cfg, kin, seed=8)
     _load_path(st, st.loop.q_ref.copy())
     st.sh.ctl[shm.CTL_TRAJ_WRITTEN] = 100  # the streamer fell behind: 100 of 6000 samples in the ring
     assert st.cmd(Cmd.START, 1) == 0
