@@ -11,7 +11,8 @@ import hashlib
 from pathlib import Path
 
 _HERE = Path(__file__).resolve().parent
-_KERNEL_SOURCES = ("layout.py", "valve.py", "chamber.py", "friction.py", "multibody.py", "plant.py", "sensors.py", "tick.py")
+_KERNEL_SOURCES = ("layout.py", "valve.py", "chamber.py", "friction.py", "multibody.py", "plant.py", "sensors.py", "tick.py",
+                  "stiction.py")
 
 
 def refresh() -> None:

@@ -36,6 +36,7 @@ from pneu.kinematics import DeltaKinematics, Unreachable
 from pneu.errors import ConfigError
 from pneu.sim import layout as L
 from pneu.sim import faults as F
+from pneu.sim import stiction as ST
 from pneu.sim import tick as T
 from pneu.sim.multibody import mass_matrix
 from pneu.sim.params import SimParams
@@ -61,7 +62,9 @@ _R_BOTH = T.R_SAMPLE | T.R_CONVERT
 class SimHal(Hal):
     """The simulated rig as a HAL backend (``make_backend("sim", cfg, **options)``).
 
-    profile    "nominal" | "mismatched" | "hard": parameter draws (pneu.sim.params)
+    profile    "nominal" | "mismatched" | "hard" (LuGre / ISO 6358 plant, pneu.sim.plant) or
+               "stiction" | "stiction-mismatched" (stick-slip / orifice plant, pneu.sim.stiction): parameter
+               draws (pneu.sim.params)
     seed       reproducible draws of parameters, start pose, encoder offsets and sensor noise
     clock      "virtual" (write() advances one period) | "realtime" (read() follows time.monotonic())
     start      "home" (platform at HOME_PLATFORM_MM) | "random" (each piston random, mechanism assembled)
@@ -84,6 +87,9 @@ class SimHal(Hal):
         self.params = SimParams(cfg, profile, seed, overrides)
         self.period_s = float(cfg.control.period_s)
         self.n_sub = max(1, int(math.ceil(self.period_s / MAX_SUBSTEP_S - 1e-9)))
+        # the plant family's write kernel (both share the read kernel, the sensors and the blocks)
+        self.family = int(self.params.scalars[L.SC_FAMILY])
+        self._wtick = ST.write_tick if self.family else _write_tick
         self.substep_s = self.period_s / self.n_sub
         # ---- the three packed blocks the per-tick kernels work on (pneu.sim.layout FW_/KC_/IW_, pneu.sim.tick);
         # every named array below is a view into one of them
@@ -282,17 +288,17 @@ class SimHal(Hal):
         vin[1] = u1
         vin[2] = u2
         if self._realtime:  # the code acts from now until the next write; read() integrates
-            _write_tick(*self._wargs, 0, _W_LATCH_NEW)
+            self._wtick(*self._wargs, 0, _W_LATCH_NEW)
             self.extruder_on = extruder_on
             return
         if self.faults:
             self._update_faults()
         if self._stall_pending_s > 0.0:  # a stalled tick: this update never reaches the DAC
             stall, self._stall_pending_s = self._stall_pending_s, 0.0
-            status = _write_tick(*self._wargs, self.n_sub * max(1, int(round(stall / self.period_s))), _W_STALLED)
+            status = self._wtick(*self._wargs, self.n_sub * max(1, int(round(stall / self.period_s))), _W_STALLED)
         else:
             # this period runs on the previously latched code (ZOH, one sample late), then the new one latches
-            status = _write_tick(*self._wargs, self.n_sub, _W_TICK)
+            status = self._wtick(*self._wargs, self.n_sub, _W_TICK)
             self.extruder_on = extruder_on
         if status:
             raise HalFault(_DIVERGED)
@@ -300,7 +306,7 @@ class SimHal(Hal):
     def _latch(self, codes, extruder_on):
         """The DAC takes ``codes`` (the chambers see them at once, or after the line delay)."""
         self._new_codes[:] = codes
-        _write_tick(*self._wargs, 0, T.W_LATCH)
+        self._wtick(*self._wargs, 0, T.W_LATCH)
         self.extruder_on = extruder_on
 
     def _do_safe(self):
@@ -313,13 +319,13 @@ class SimHal(Hal):
         first control tick is not late by the ~0.5 s cache load (or a compile)."""
         fw, iw = self._fw.copy(), self._iw.copy()
         args = (fw, self._kc, self.params.axis, self.params.scalars, iw)
-        _write_tick(*args, 0, _W_TICK)
+        self._wtick(*args, 0, _W_TICK)
         _read_tick(*args, self._noise.copy(), 0, _R_BOTH)
 
     # ------------------------------------------------------------------ plant stepping
     def _step(self, n_sub: int) -> int:
         """n_sub plant sub-steps on the latched voltages; nonzero when the state is no longer finite."""
-        return _write_tick(*self._wargs, n_sub, T.W_ADVANCE)
+        return self._wtick(*self._wargs, n_sub, T.W_ADVANCE)
 
     def _catch_up(self):
         stall = self._stall_pending_s
@@ -473,4 +479,6 @@ class SimHal(Hal):
             "end_stop_n": self.aux[AUX_STOP:AUX_STOP + 3].copy(),
             "constraint_residual_m": float(constraint_residual_m(x, self.ga, self.gb, self.gu,
                                                                  self.params.scalars[L.SC_ROD])),
+            # stiction family: which pistons are stuck (held by static friction) after the last sub-step
+            "stuck": (self._fw[L.FW_STICK:L.FW_STICK + 3] > 0.5) if self.family else np.zeros(3, dtype=bool),
         }

@@ -45,7 +45,22 @@ AX_RIP = 19      # relative position ripple of the Coulomb level
 AX_RIPPH = 20    # ripple phase (rad)
 AX_ENC = 21      # encoder scale factor (1 + error)
 AX_HYST = 22     # valve hysteresis half-width (fraction of half range)
-NAX = 23
+# the stiction family only (pneu.sim.stiction; profiles "stiction", "stiction-mismatched"); the first family
+# never reads these slots
+AX_KF_POS = 23   # Coulomb friction while the piston slides toward +y (N)
+AX_KF_NEG = 24   # Coulomb friction while it slides toward -y (N)
+AX_KF_BRK = 25   # breakaway / Coulomb ratio (static friction = ratio x the Coulomb level of that direction)
+AX_KF_VS = 26    # Stribeck velocity (m/s)
+AX_KF_VISC = 27  # viscous friction (N s/m)
+AX_OR_CDA = 28   # orifice discharge area Cd Av at full opening (m^2), PLANT.md 1.2
+AX_OR_PA = 29    # per-edge area gains of the asymmetric flow map: P->A, A->R, P->B, B->R
+AX_OR_AR = 30
+AX_OR_PB = 31
+AX_OR_BR = 32
+AX_OR_EXP = 33   # flow-map exponent: area = Cd Av gain a(s)^exp (a progressive spool edge for exp > 1)
+AX_OR_TAU = 34   # spool first-order lag (s), PLANT.md 1.3's alternative form
+AX_OR_LEAK = 35  # laminar leak of every edge as a fraction of the full-open choked flow per Pa of drop
+NAX = 36
 
 # ---------------------------------------------------------------- scalars sc (NSC,)
 SC_MP = 0        # platform mass (kg)
@@ -73,7 +88,12 @@ SC_TAUP = 21     # pressure-sensor lag time constant (s)
 SC_RIPWL = 22    # friction ripple wavelength (m)
 SC_BAUM = 23     # Baumgarte natural frequency (rad/s) of the constraint stabilisation
 SC_FRICTION = 24 # 1 = friction on, 0 = off (physics tests)
-NSC = 25
+SC_FAMILY = 25   # plant family: 0 = LuGre / ISO 6358 (pneu.sim.plant), 1 = stick-slip / orifice (pneu.sim.stiction)
+SC_OR_C1 = 26    # orifice constants (PLANT.md 1.2) from kappa and R: C1 = sqrt(k/R (2/(k+1))^((k+1)/(k-1)))
+SC_OR_C2 = 27    # C2 = sqrt(2k/(R(k-1)))
+SC_OR_PCR = 28   # critical pressure ratio (2/(k+1))^(k/(k-1))
+SC_OR_LAM = 29   # laminar-branch slope: r^(1/k) sqrt(1 - r^((k-1)/k)) / (1 - r) at r = laminar_ratio
+NSC = 30
 
 # ---------------------------------------------------------------- SimHal's packed per-tick buffers
 # numba charges ~65 ns per array argument of a call from Python, so SimHal keeps everything one tick touches
@@ -100,7 +120,10 @@ FW_A3 = FW_W + 18           # (3, 3) Schur complement
 FW_VEC = FW_A3 + 9          # (16,) multibody vectors
 FW_PIST = FW_VEC + 16       # (3,) Feedback.pistons_mm
 FW_PRESS = FW_PIST + 3      # (3, 2) Feedback.pressures_bar
-FW_N = FW_PRESS + 6
+FW_STICK = FW_PRESS + 6    # (3, 3) stiction family: rows mode (1 stuck, 0 sliding), anchor q (m), sliding direction
+FW_MOB = FW_STICK + 9       # (6, 3) stiction family: constrained mobility d(y'')/d(force on q_j) (scratch)
+FW_SCR = FW_MOB + 18        # (6, 3) stiction family: scratch of the stuck-set solves
+FW_N = FW_SCR + 18
 # constant block kc (KC_N,): geometry, sensor errors and the calibration constants, fixed after construction
 KC_GA = 0                   # (3, 3) guide top points A_i (m)
 KC_GB = 9                   # (3, 3) platform joint offsets b_i (m)

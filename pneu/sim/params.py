@@ -24,7 +24,14 @@ import numpy as np
 from pneu.errors import ConfigError
 from pneu.sim import layout as L
 
-PROFILES = ("nominal", "mismatched", "hard")
+PROFILES = ("nominal", "mismatched", "hard", "stiction", "stiction-mismatched")
+
+# The second plant family (pneu.sim.stiction, issue 15): its own friction and valve parameters below
+# (STICTION_SPECS), the first family's others as "nominal" / "mismatched" draw them (the same draws for a
+# seed, so a difference between "mismatched" and "stiction-mismatched" is the family's), and in
+# "stiction-mismatched" pressure noise up to 3x the nominal and 0-5 ms of line delay.
+STICTION_BASE = {"stiction": "nominal", "stiction-mismatched": "mismatched"}
+STICTION_WIDE = {"pressure_noise_bar": (0.005, 0.0225), "line_delay_s": (0.0, 0.005)}
 
 # The "hard" profile (PLANT.md 4, target 4): the mismatched draws, with friction levels 1.5x their nominal,
 # C and b drawn over +-20 %, and a 3 ms valve-to-chamber line delay (a 1 m tube, PLANT.md 1.3).
@@ -133,7 +140,42 @@ SPECS: tuple[Spec, ...] = (
     Spec("friction_on", "scalar", L.SC_FRICTION, 1.0, 0.0, 0.0, True, "-", "1 = LuGre + guide friction on"),
 )
 
-SPEC_BY_NAME = {s.name: s for s in SPECS}
+
+def _cda(cfg):
+    """Cd Av at full opening from the config's sonic conductance at choke (PLANT.md 1.2):
+    Cd Av = C rho0 sqrt(T0) / C1 (~1.97 mm^2 for C = 3.9e-9)."""
+    from pneu.sim.stiction import orifice_constants
+    c1 = orifice_constants(cfg.pneumatics.heat_ratio, cfg.pneumatics.gas_constant_j_per_kg_k, 0.995)[0]
+    return cfg.valves.sonic_conductance_m3_per_s_pa * 1.185 * math.sqrt(293.15) / c1
+
+
+# Stiction family (pneu.sim.stiction): nominal in "stiction", drawn (absolute ranges unless rel) in
+# "stiction-mismatched" from numpy.random.default_rng([seed, 0x57C7]).
+STICTION_SPECS: tuple[Spec, ...] = (
+    Spec("coulomb_pos_n", "axis", L.AX_KF_POS, 18.0, 8.0, 40.0, False, "[U] 2.2; issue 15: 8-40 N",
+         "Coulomb friction sliding toward +y (down)"),
+    Spec("coulomb_neg_n", "axis", L.AX_KF_NEG, 18.0, 8.0, 40.0, False, "[U] 2.2; issue 15: 8-40 N",
+         "Coulomb friction sliding toward -y (up), drawn independently of +y"),
+    Spec("breakaway_ratio_stick", "axis", L.AX_KF_BRK, 1.4, 1.2, 2.0, False, "[U] 2.2 (1.3-1.6); issue 15: 1.2-2",
+         "static (breakaway) / Coulomb"),
+    Spec("stribeck_stick_m_s", "axis", L.AX_KF_VS, 0.01, 0.005, 0.03, False, "[U] 2.2", "Stribeck velocity"),
+    Spec("viscous_stick_n_s_m", "axis", L.AX_KF_VISC, 60.0, 30.0, 100.0, False, "[U] 2.2", "viscous friction"),
+    Spec("orifice_cd_area_m2", "axis", L.AX_OR_CDA, _cda, -0.2, 0.2, True, "[D] 1.2-1.3",
+         "Cd Av at full opening, from C at choke; +-20 % as the hard profile's C"),
+    Spec("edge_gain_pa", "axis", L.AX_OR_PA, 1.0, 0.8, 1.2, False, "[U] 1.3", "P->A area gain"),
+    Spec("edge_gain_ar", "axis", L.AX_OR_AR, 1.15, 0.85, 1.35, False, "[U] 1.3",
+         "A->R area gain (exhaust edges larger than supply edges in the nominal draw)"),
+    Spec("edge_gain_pb", "axis", L.AX_OR_PB, 0.9, 0.8, 1.2, False, "[U] 1.3", "P->B area gain"),
+    Spec("edge_gain_br", "axis", L.AX_OR_BR, 1.15, 0.85, 1.35, False, "[U] 1.3", "B->R area gain"),
+    Spec("flow_map_exponent", "axis", L.AX_OR_EXP, 1.2, 1.0, 1.5, False, "[U] 1.3",
+         "area ~ a(s)^n: a progressive metering edge"),
+    Spec("spool_lag_s", "axis", L.AX_OR_TAU, 1.6e-3, 1.3e-3, 2.0e-3, False, "[U] 1.3 (tau 1.3-2 ms)",
+         "first-order spool lag"),
+    Spec("edge_leak", "axis", L.AX_OR_LEAK, 0.01, 0.005, 0.02, False, "[U] 1.3",
+         "laminar leak per edge: this fraction of the choked flow at a drop equal to the upstream pressure"),
+)
+
+SPEC_BY_NAME = {s.name: s for s in SPECS + STICTION_SPECS}
 
 
 class SimParams:
@@ -152,6 +194,8 @@ class SimParams:
         self.line_delay_s = 0.0
         self.values: dict[str, np.ndarray | float] = {}
         hard = profile == "hard"
+        stiction = profile in STICTION_BASE
+        base = STICTION_BASE.get(profile, profile)
         for spec in SPECS:
             nominal = spec.nominal(cfg) if callable(spec.nominal) else float(spec.nominal)
             if hard:
@@ -160,13 +204,27 @@ class SimParams:
             shape = {"axis": (3,), "scalar": (), "sensor": (3, 2)}[spec.kind]
             if hard and spec.name in HARD_VALUE:
                 value = HARD_VALUE[spec.name]
-            elif profile != "nominal" and lo != hi:
+            elif base != "nominal" and lo != hi:
                 draw = rng.uniform(lo, hi, size=shape)
                 value = nominal * (1.0 + draw) if spec.rel else (
                     draw if spec.name in _ABSOLUTE_DRAWS else nominal + draw)
             else:
                 value = np.full(shape, nominal) if shape else nominal
             self._set(spec, value)
+        if stiction:
+            rng2 = np.random.default_rng([int(seed), 0x57C7])
+            drawn = profile == "stiction-mismatched"
+            for spec in STICTION_SPECS:
+                nominal = spec.nominal(cfg) if callable(spec.nominal) else float(spec.nominal)
+                if drawn:
+                    draw = rng2.uniform(spec.lo, spec.hi, size=(3,))
+                    value = nominal * (1.0 + draw) if spec.rel else draw
+                else:
+                    value = nominal
+                self._set(spec, value)
+            if drawn:
+                for name, (lo, hi) in STICTION_WIDE.items():
+                    self._set(SPEC_BY_NAME[name], rng2.uniform(lo, hi))
         for name, value in (overrides or {}).items():
             spec = SPEC_BY_NAME.get(name)
             if spec is None:
@@ -185,6 +243,10 @@ class SimParams:
         sc[L.SC_KAPPA] = pn.heat_ratio
         sc[L.SC_TSUP] = pn.air_temperature_k
         sc[L.SC_BREG] = 0.3
+        sc[L.SC_FAMILY] = 1.0 if stiction else 0.0
+        from pneu.sim.stiction import orifice_constants
+        sc[L.SC_OR_C1], sc[L.SC_OR_C2], sc[L.SC_OR_PCR], sc[L.SC_OR_LAM] = orifice_constants(
+            sc[L.SC_KAPPA], sc[L.SC_R], sc[L.SC_RLAM])
         ax = self.axis
         ax[L.AX_WN] = 2 * math.pi * ax[L.AX_WN]  # stored in rad/s
         need = ax[L.AX_SIG1] <= 0.0
