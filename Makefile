@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     := out
 
-.PHONY: demo test bench soak clean venv
+.PHONY: demo test bench soak robustness clean venv
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -27,6 +27,10 @@ bench: $(STAMP)
 
 soak: $(STAMP)
 	$(BIN)/python bench/soak.py
+
+# issue 15: five samples x five profiles (both plant families) x seeds 1-8, fault-free; not in CI
+robustness: $(STAMP)
+	mkdir -p $(OUT) && $(BIN)/python bench/robustness.py --jobs 2 --json $(OUT)/robustness.json
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

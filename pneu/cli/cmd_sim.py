@@ -1,7 +1,8 @@
-"""`pneuctl sim JOB --report report.json [--plots DIR] [--profile P] [--seed N] [--scheme S]`.
+"""`pneuctl sim JOB --report report.json [--plots DIR] [--profile P] [--seed N] [--scheme S] [--hal module:Class]`.
 
 Runs a job (a file or sample:NAME) through the daemon's own loop (pneu.daemon.headless: RtLoop stepped
-in-process), on the simulated rig in virtual time (start at home with a known encoder zero, so no homing),
+in-process), in virtual time, on the simulated rig (start at home with a known encoder zero, so no homing)
+or on a third-party virtual-clock HAL backend (``--hal module:Class``, docs/hal.md "Third-party plants"),
 and writes the tracking report.
 """
 
@@ -20,8 +21,13 @@ def register(sub) -> None:
     p.add_argument("job", help="job.json, or anything `pneuctl plan` takes (sample:NAME, STL, CSV, G-code)")
     p.add_argument("--report", required=True, help="write the JSON report here")
     p.add_argument("--plots", help="draw thesis-style figures (PNG) into this directory")
-    p.add_argument("--profile", default="nominal", choices=("nominal", "mismatched", "hard"),
-                   help="simulated rig profile (hard: friction +50 %%, 3 ms line delay)")
+    p.add_argument("--profile", default="nominal",
+                   choices=("nominal", "mismatched", "hard", "stiction", "stiction-mismatched"),
+                   help="simulated rig profile (hard: friction +50 %%, 3 ms line delay; stiction*: the second "
+                        "plant family, stick-slip friction and orifice valves); passed to a --hal backend as is")
+    p.add_argument("--hal", default="sim", metavar="module:Class",
+                   help="HAL backend to run on: sim (the simulated rig) or any virtual-clock backend as "
+                        "module:Class, constructed as Class(cfg, profile=P, seed=N, clock='virtual', start='home')")
     p.add_argument("--seed", type=int, default=0, help="seed of the simulated rig's random draws")
     p.add_argument("--scheme", default="best", choices=("best", "thesis"), help="control scheme")
     p.add_argument("--speed", type=float, default=1.0, help="feed scale (still capped by the limits)")
@@ -32,7 +38,7 @@ def run(args) -> int:
     from pneu.control.loop import run_virtual
     from pneu.control.report import build_report
     from pneu.kinematics import DeltaKinematics
-    from pneu.sim.backend import SimHal
+    from pneu.daemon.headless import virtual_hal
 
     cfg = load_config(args)
     if not args.speed > 0:
@@ -43,7 +49,7 @@ def run(args) -> int:
     kin = DeltaKinematics.from_config(cfg)
     from pneu.planning.inputs import load_job
     job = load_job(args.job, cfg, kin)
-    hal = SimHal(cfg, profile=args.profile, seed=args.seed, clock="virtual", start="home")
+    hal = virtual_hal(cfg, args.hal, profile=args.profile, seed=args.seed)
     try:
         result = run_virtual(job, hal, cfg, kin, scheme=args.scheme, speed_scale=args.speed)
     finally:
@@ -59,6 +65,7 @@ def run(args) -> int:
     ee = report["end_effector_error"]
     print(f"{args.job}: {report['duration_s']:.2f} s, {report['path_length_mm']:.1f} mm at "
           f"{report['average_path_speed_mm_s']:.1f} mm/s; end-effector error max {ee['max_mm']:.3f} mm, "
-          f"RMS {ee['rms_mm']:.3f} mm ({args.scheme}, {args.profile}, seed {args.seed})"
+          f"RMS {ee['rms_mm']:.3f} mm ({args.scheme}, {args.profile}, seed {args.seed}"
+          + (f", {args.hal}" if args.hal != "sim" else "") + ")"
           + (f"; FAULT: {report['faults'][0]['message']}" if report["faults"] else ""))
     return 1 if report["faults"] else 0

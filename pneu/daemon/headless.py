@@ -41,6 +41,33 @@ PATH_RING_SAMPLES = 1 << 16  # as the daemon's default (pneu.daemon.api.Api path
 _FEED_CHUNK = 4096
 
 
+def virtual_hal(cfg, hal: str = "sim", profile: str = "nominal", seed: int = 0):
+    """The HAL a headless run drives: the simulated rig (``hal="sim"``) or any third-party virtual-clock
+    backend named ``module:Class`` (a plant model of its own, a recorded-data replay), constructed as
+    SimHal is, ``Class(cfg, profile=..., seed=..., clock="virtual", start="home")``; keywords the class
+    does not take are left out (a replay may take neither profile nor seed). Bad names are one-line
+    UserErrors (pneu.hal.backend_class); a backend whose clock is not virtual is refused."""
+    import inspect
+
+    from pneu.errors import UserError
+    from pneu.hal import backend_class
+    cls = backend_class(hal)
+    kwargs = {"profile": profile, "seed": int(seed), "clock": "virtual", "start": "home"}
+    try:
+        params = inspect.signature(cls).parameters
+    except (TypeError, ValueError):
+        params = {}
+    if params and not any(p.kind is p.VAR_KEYWORD for p in params.values()):
+        kwargs = {k: v for k, v in kwargs.items() if k in params}
+    try:
+        made = cls(cfg, **kwargs)
+    except (TypeError, ValueError) as exc:
+        raise UserError(f"HAL backend {hal!r}: cannot construct it with {kwargs}: {exc}") from None
+    if getattr(made, "clock", "virtual") != "virtual":
+        raise UserError(f"HAL backend {hal!r}: a headless run needs a virtual clock, it has {made.clock!r}")
+    return made
+
+
 def bring_up(hal) -> None:
     """Open, configure and activate a HAL as far as needed, with its known encoder zero if it has one
     (``known_zero_counts()``, SimHal): no homing in a headless run."""
