@@ -5,8 +5,9 @@ stiction-mismatched} x seeds 1-8, fault-free, through the daemon's own loop head
 families or on a third-party plant (``--hal module:Class``). No fault is injected, so every trip is a false
 trip.
 
-Per run: completed or the trip (fault kind, message, time), end-effector max / RMS error (true platform
-vs the path, pneu.control.report; of the part run before a trip), and the closest plausibility margin (the
+Per run: completed or the trip (fault kind, message, time), end-effector max / RMS error (pneu.control.report's
+end_effector_error: the platform from the encoders vs the path, after the approach and settle window; the
+true platform's max error alongside in the JSON), and the closest plausibility margin (the
 largest statistic / threshold of any check of pneu.daemon.plausibility over the path, >= 1 trips; read
 from the checker the loop itself runs, as bench/false_trips.py does). Per cell (profile x sample, over the
 seeds): runs completed, false trips by cause, the worst max and RMS error of the completed runs, the
@@ -16,6 +17,8 @@ closest margin and its check.
     bench/robustness.py --profiles stiction --seeds 1,2 --samples circle
     bench/robustness.py --hal thirdparty.simple_plant:SimplePlant --profiles nominal   (with tests/ on PYTHONPATH)
     bench/robustness.py --jobs 2 --json out.json
+    bench/robustness.py --set daemon.frozen_open_ticks=1000000 ...   what-if: which check trips next (a
+                                                                       diagnostic, never a fix)
 
 Not in CI (minutes of CPU); tests/sim/test_robustness_slice.py runs a small slice of it.
 """
@@ -47,9 +50,25 @@ def _loop_module():
     return loop_mod
 
 
+def _with(cfg, settings):
+    """cfg with ``section.key=value`` what-if settings (bench only: the Section's values replaced by a copy)."""
+    for item in settings:
+        path, _, value = item.partition("=")
+        sec_name, _, key = path.partition(".")
+        sec = getattr(cfg, sec_name)
+        values = sec.as_dict()
+        if key not in values:
+            raise SystemExit(f"--set {item}: config section {sec_name!r} has no key {key!r}")
+        values[key] = type(values[key])(float(value)) if not isinstance(values[key], str) else value
+        object.__setattr__(sec, "_values", values)
+    return cfg
+
+
 def run_one(case) -> dict:
-    """One fault-free print on (hal, profile, seed, sample); a plain dict for JSON and for the table."""
-    hal_name, profile, seed, name = case
+    """One fault-free print on (hal, profile, seed, sample[, what-if settings]); a plain dict for JSON and for
+    the table."""
+    hal_name, profile, seed, name = case[:4]
+    settings = case[4] if len(case) > 4 else ()
     from pneu import config
     from pneu.control.report import build_report
     from pneu.daemon.headless import run_headless, virtual_hal
@@ -70,7 +89,7 @@ def run_one(case) -> dict:
 
     loop_mod.Plausibility = Watched
     try:
-        cfg = config.default()
+        cfg = _with(config.default(), settings)
         kin = DeltaKinematics.from_config(cfg)
         job = samples.load(name, cfg)
         hal = virtual_hal(cfg, hal_name, profile=profile, seed=seed)
@@ -92,6 +111,7 @@ def run_one(case) -> dict:
                                                 "t_s": fault["t_s"]},
             "ee_max_mm": float(rep["end_effector_error"]["max_mm"]),
             "ee_rms_mm": float(rep["end_effector_error"]["rms_mm"]),
+            "true_max_mm": float(rep.get("true_platform_error", {}).get("max_mm", float("nan"))),
             "closest_margin": float(worst[k]), "closest_check": MARGIN_NAMES[k],
             "margins": dict(zip(MARGIN_NAMES, map(float, worst))), "wall_s": wall}
 
@@ -143,9 +163,12 @@ def main(argv=None) -> int:
     ap.add_argument("--hal", default="sim", help="sim, or a third-party virtual-clock backend module:Class")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes")
     ap.add_argument("--json", help="write every run's row here")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="what-if config setting (diagnostic: which check trips next)")
     a = ap.parse_args(argv)
-    cases = list(itertools.product([a.hal], a.profiles.split(","), [int(s) for s in a.seeds.split(",")],
-                                   a.samples.split(",")))
+    cases = [c + (tuple(a.set),) for c in itertools.product([a.hal], a.profiles.split(","),
+                                                            [int(s) for s in a.seeds.split(",")],
+                                                            a.samples.split(","))]
     t0 = time.perf_counter()
     if a.jobs > 1:
         import multiprocessing as mp
