@@ -49,6 +49,10 @@ def _warm_loop(cfg, kin) -> None:
             run_virtual(job, hal, cfg, kin, scheme=scheme)
         finally:
             hal.close()
+    # the second plant family (profiles stiction*) has its own write kernel: open() compiles it
+    hal = SimHal(cfg, profile="stiction", seed=0, clock="virtual", start="home")
+    hal.open()
+    hal.close()
 
 
 WORKLOADS = {"planner": _warm_planner, "loop": _warm_loop}
