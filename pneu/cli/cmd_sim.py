@@ -18,6 +18,9 @@ from pneu.fsutil import atomic_write
 
 
 def KERNELS(args):  # noqa: N802  (pneu.cli.main reads it)
+    if args.hal != "sim":  # a bad --hal is one line and exit 2 before any kernel is compiled for it
+        from pneu.hal import backend_class
+        backend_class(args.hal)
     return planner_kernels(args.job) + ("loop",)
 
 
