@@ -384,6 +384,13 @@ class Daemon:
             if entry:
                 entry[0].release()
             return {"job_id": rec.id, "state": rec.state}
+        if cmd == "reorder":
+            rec = self.queue.get(args["job_id"])
+            if rec is None:
+                raise P.ProtocolError("not_found", f"no job {args['job_id']}")
+            if rec.state not in ("queued", "preparing", "validating"):
+                raise P.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; only waiting jobs move")
+            return {"job_id": rec.id, "position": self.queue.move_waiting(rec, args["position"])}
         if cmd == "home":
             if self.run is not None:
                 raise P.ProtocolError("wrong_state", "home: a job is running")

@@ -26,6 +26,7 @@ FORMAT = "pneu-journal"
 VERSION = 1
 KEEP_FINISHED = 200
 ACTIVE = ("validating", "preparing", "queued", "running", "paused")
+WAITING = ("validating", "preparing", "queued")
 UNFINISHED = ("validating", "preparing", "running", "paused")
 
 
@@ -127,6 +128,19 @@ class JobQueue:
             if r.state == "queued":
                 return r
         return None
+
+    def move_waiting(self, rec: JobRecord, position: int) -> int:
+        """Make ``rec`` (a waiting job) the ``position``-th (1-based, clamped) of the waiting jobs: jobs start
+        in record order (:meth:`next_queued`). Returns the position it got."""
+        waiting = [r for r in self.records if r.state in WAITING and r is not rec]
+        position = max(1, min(position, len(waiting) + 1))
+        self.records.remove(rec)
+        if position <= len(waiting):
+            self.records.insert(self.records.index(waiting[position - 1]), rec)
+        else:
+            self.records.insert(self.records.index(waiting[-1]) + 1 if waiting else len(self.records), rec)
+        self.save()
+        return position
 
     def job_file(self, job_id: int) -> Path:
         return self.jobs_dir / f"{job_id}.json"

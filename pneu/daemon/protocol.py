@@ -86,6 +86,7 @@ COMMANDS: dict[str, dict[str, tuple[Any, bool]]] = {
                "speed_scale": (_number(0.05, 1.0), False), "start_layer": (_integer(1), False)},
     "cancel": {"job_id": (_integer(1), True)},
     "resume_job": {"job_id": (_integer(1), True), "layer": (_integer(1), False)},
+    "reorder": {"job_id": (_integer(1), True), "position": (_integer(1), True)},
     "home": {},
     "enable": {},
     "disable": {},
