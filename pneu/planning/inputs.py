@@ -87,7 +87,9 @@ def plan_input(ref: str, cfg, kin, layer_mm: float | None = None, cell_mm: float
         check_reach(obj, kin)
         start = samples.start_ij(ref[len("sample:"):]) if ref.startswith("sample:") else None
         bar = None
-        if progress:
+        if callable(progress):  # a caller's own reporter (pneu-web's progress bar), same signature as Progress
+            bar = progress
+        elif progress:
             from pneu.planning.progress import Progress
             bar = Progress(obj.point_count)
         job = planner.plan(obj, optimizer, seed, start_ij=start, progress=bar)
