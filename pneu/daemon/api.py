@@ -330,6 +330,7 @@ class Daemon:
             self.errors += 1
             return
         ident, body, extra = frames[0], frames[2], frames[3:]
+        rid = None
         try:
             rid, cmd, args = P.parse_request(body)
             if not auth.allowed(role, cmd):
@@ -341,12 +342,14 @@ class Daemon:
             reply = P.reply_ok(rid, _clean(result))
         except P.ProtocolError as exc:
             self.errors += 1
-            reply = P.reply_error(getattr(exc, "rid", None), exc.code, exc.message)
+            # the request's id is echoed on every reply (docs/protocol.md): a client with many requests in
+            # flight (pneu-web's DEALER) matches replies by it
+            reply = P.reply_error(getattr(exc, "rid", rid), exc.code, exc.message)
         except LoopGone as exc:
-            reply = P.reply_error(None, "internal", str(exc))
+            reply = P.reply_error(rid, "internal", str(exc))
         except Exception as exc:
             self._internal_error(exc)
-            reply = P.reply_error(None, "internal", f"{type(exc).__name__}: {exc}")
+            reply = P.reply_error(rid, "internal", f"{type(exc).__name__}: {exc}")
         self.cmd.send_multipart([ident, b"", reply])
 
     def _internal_error(self, exc: Exception) -> None:

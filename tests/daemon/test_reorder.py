@@ -42,3 +42,22 @@ def test_reorder_changes_which_job_starts_first(pneud, cfg):
     with pytest.raises(DaemonError) as err:
         d.call("reorder", {"job_id": ids[2], "position": 1})
     assert err.value.code == "wrong_state" and "only waiting jobs move" in str(err.value)
+
+
+def test_error_replies_echo_the_request_id(pneud):
+    """A refusal raised while dispatching (not while parsing) still carries the request's id, so a client
+    with several requests in flight on one DEALER socket can match it."""
+    import zmq
+    d = pneud()
+    s = zmq.Context.instance().socket(zmq.DEALER)
+    s.setsockopt(zmq.LINGER, 0)
+    s.connect(d.endpoint)
+    try:
+        s.send_multipart([b"", json.dumps({"v": 1, "id": 7, "cmd": "cancel", "args": {"job_id": 99}}).encode()])
+        s.send_multipart([b"", json.dumps({"v": 1, "id": "x8", "cmd": "pause"}).encode()])
+        assert s.poll(10_000) and s.poll(10_000)
+        replies = [json.loads(s.recv_multipart()[-1]) for _ in range(2)]
+        assert [(r["id"], r["ok"], r["error"]["code"]) for r in replies] == [(7, False, "not_found"),
+                                                                          ("x8", False, "wrong_state")]
+    finally:
+        s.close()
