@@ -133,6 +133,7 @@ class Decimator:
         last = rows[ends]
         pts = np.column_stack([last[:, TEL["t_s"]], last[:, _REF], last[:, _Y], err_max, last[:, _P], last[:, _U],
                                ee[ends], last[:, TEL["extrude"]], last[:, TEL["layer"]]])
+        self.count += len(pts) - min(len(pts), self.n)  # points older than the window are never stored
         for p in pts[-self.n:]:
             self.ring[self.count % self.n] = p
             self.count += 1

@@ -37,6 +37,8 @@ STATIC = Path(__file__).resolve().parent / "static"
 COOKIE = "pneu_web_token"
 COMMANDS = ("home", "enable", "disable", "pause", "resume", "abort", "estop", "reset", "override")
 SLOW_S = 300.0  # submit and resume_job reply after validation, which can take minutes on huge jobs
+HUB = web.AppKey("hub", object)
+ROLE = web.RequestKey("role", str)
 FINISHED = ("done", "aborted", "failed", "interrupted", "cancelled")
 
 # HTTP status for pneud's error codes (docs/protocol.md)
@@ -207,7 +209,7 @@ class Hub:
 
 # ---------------------------------------------------------------------- request helpers
 def _hub(request) -> Hub:
-    return request.app["hub"]
+    return request.app[HUB]
 
 
 def _role(request) -> str | None:
@@ -241,7 +243,7 @@ async def guard(request, handler):
         role = _role(request)
         if role is None:
             return error(401, "log in with a role's token (docs/web.md)", "unauthorized")
-        request["role"] = role
+        request[ROLE] = role
     return await handler(request)
 
 
@@ -261,7 +263,7 @@ async def _json_body(request) -> dict:
 
 async def _pneud(request, cmd: str, args: dict | None = None, frames=None, timeout_s: float = 5.0):
     """Call pneud as the requesting role; pneud's refusal becomes the HTTP error."""
-    client = _hub(request).clients[request["role"]]
+    client = _hub(request).clients[request[ROLE]]
     try:
         return web.json_response({"ok": True, "result": await client.call(cmd, args, frames, timeout_s)})
     except DaemonError as exc:
@@ -282,7 +284,7 @@ async def index(request):
 
 async def session(request):
     hub = _hub(request)
-    return web.json_response({"role": request["role"], "auth": bool(hub.opts.roles), "rate_hz": hub.decimator.rate_hz,
+    return web.json_response({"role": request[ROLE], "auth": bool(hub.opts.roles), "rate_hz": hub.decimator.rate_hz,
                               "window_s": hub.opts.window_s, "max_upload_bytes": hub.opts.max_upload_bytes,
                               "fields": bridge.POINT_FIELDS, "optimizers": plans.OPTIMIZERS,
                               "suffixes": plans.SUFFIXES, "samples": _sample_names()})
@@ -344,7 +346,7 @@ def _float_opt(fields: dict, key: str, lo: float, hi: float):
 async def create_plan(request):
     """Multipart: ``file`` (an upload) or ``sample`` (a name), and the planner's options. 202 + the plan;
     the page follows its progress on the WebSocket (or GET /api/plans/{id})."""
-    if request["role"] != A.OPERATOR:
+    if request[ROLE] != A.OPERATOR:
         return error(403, "plan: observers may not upload or plan jobs (an operator token is needed)", "forbidden")
     hub = _hub(request)
     limit = hub.opts.max_upload_bytes
@@ -492,7 +494,7 @@ async def job_path(request):
 
 
 async def _record(request, job_id: int) -> dict | None:
-    res = await _hub(request).clients[request["role"]].call("jobs")
+    res = await _hub(request).clients[request[ROLE]].call("jobs")
     return {r["id"]: r for r in res["jobs"]}.get(job_id)
 
 
@@ -593,7 +595,7 @@ async def websocket(request):
     await ws.prepare(request)
     # a new browser gets the whole window first, then only what is new
     hub.sockets[ws] = {"cursor": max(0, hub.decimator.count - hub.decimator.n), "sending": None, "t0": time.time()}
-    await ws.send_str(json.dumps({"type": "hello", "role": request["role"], "rate_hz": hub.decimator.rate_hz,
+    await ws.send_str(json.dumps({"type": "hello", "role": request[ROLE], "rate_hz": hub.decimator.rate_hz,
                                   "fields": bridge.POINT_FIELDS}))
     await ws.send_str(json.dumps({"type": "jobs", "jobs": hub.jobs}))
     if hub.telemetry is not None and hub.telemetry.status is not None:
@@ -610,7 +612,7 @@ async def websocket(request):
 def make_app(opts: Options) -> web.Application:
     app = web.Application(middlewares=[guard], client_max_size=opts.max_upload_bytes + (1 << 16))
     hub = Hub(opts)
-    app["hub"] = hub
+    app[HUB] = hub
 
     async def on_startup(app):
         await hub.start()
