@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from pneu.daemon.shm import T, TEL_FIELDS
 from pneu.web.bridge import POINT_FIELDS, Decimator, columns
@@ -49,7 +50,7 @@ def test_window_ring_and_json_columns(kin):
     d.feed(_rows(kin, 30_000))  # 30 s: the ring keeps the last 10 s
     pts, cursor = d.since(0)
     assert cursor == 599 and len(pts) == 200
-    assert pts[-1, F["t_s"]] == (599 * 50 + 49) * 1e-3
+    assert pts[-1, F["t_s"]] == pytest.approx((598 * 50 + 49) * 1e-3)  # bucket 598 ends the 599
     assert len(d.since(cursor - 3)[0]) == 3
     d.feed(_rows(kin, 100, first_seq=40_000))
     assert d.gaps == 1  # a jump in the sequence numbers (dropped samples) is counted
