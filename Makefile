@@ -16,8 +16,9 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # The main job: plan a sample object and print it on the simulated rig, with a report and plots.
+# `make demo DEMO_ARGS=--web` then opens the web dashboard on a simulated pneud and prints its URL.
 demo: $(STAMP)
-	$(BIN)/python tools/demo.py --out $(OUT)/demo
+	$(BIN)/python tools/demo.py --out $(OUT)/demo $(DEMO_ARGS)
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests

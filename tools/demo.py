@@ -8,6 +8,9 @@
 4. report `pneuctl sim` headless: tracking errors against the thesis, with figures 6.44-6.47
 
 Everything lands in --out (default out/demo). Any stage failing stops the demo with its exit code.
+With --web (`make demo DEMO_ARGS=--web`), a pneud on the simulated rig in real time and the dashboard
+(pneu-web, docs/web.md) are started afterwards, its URL printed, and the job printed there to watch;
+Ctrl-C stops both.
 """
 
 from __future__ import annotations
@@ -32,6 +35,9 @@ def main() -> int:
     ap.add_argument("--out", default="out/demo")
     ap.add_argument("--sample", default="cuboid")
     ap.add_argument("--realtime", action="store_true", help="print in real time instead of the virtual clock")
+    ap.add_argument("--web", action="store_true", help="then start pneud + the web dashboard, print its URL, print the "
+                    "job there in real time (Ctrl-C stops)")
+    ap.add_argument("--web-port", type=int, default=8780)
     args = ap.parse_args()
     out = Path(args.out).resolve()
     if out.exists():
@@ -49,6 +55,48 @@ def main() -> int:
         pneuctl("plot-run", str(tel[-1]), "--out", str(out / "run-plots"))
     pneuctl("sim", str(job), "--report", str(out / "report.json"), "--plots", str(out / "sim-plots"))
     print(f"\ndemo: done. Job, plan figures, telemetry, run figures and the report are in {out}")
+    if args.web:
+        return web_demo(out, job, args.web_port)
+    return 0
+
+
+def web_demo(out: Path, job: Path, port: int) -> int:
+    import time
+    run = out / "web-rig"
+    run.mkdir()
+    procs = [subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--best-effort",
+                               "--runtime-dir", str(run), "--state-dir", str(run / "state")],
+                              stdout=open(run / "pneud.log", "w"), stderr=subprocess.STDOUT)]
+    procs.append(subprocess.Popen([sys.executable, "-m", "pneu.web.main", "--runtime-dir", str(run), "--port", str(port)],
+                                  stdout=open(run / "pneu-web.log", "w"), stderr=subprocess.STDOUT))
+    try:
+        from pneu.daemon.client import Client, DaemonError
+        client = Client(f"ipc://{run}/cmd.sock", 1.0)
+        for _ in range(120):
+            try:
+                client.call("ping", timeout_s=1.0)
+                break
+            except DaemonError:
+                if procs[0].poll() is not None:
+                    print(f"demo: pneud exited; see {run / 'pneud.log'}", file=sys.stderr)
+                    return 1
+        client.close()
+        print(f"\ndemo: dashboard at http://127.0.0.1:{port}/ (pneud log {run / 'pneud.log'}); printing "
+              f"{job.name} there in real time; Ctrl-C stops", flush=True)
+        subprocess.call([sys.executable, "-m", "pneu.cli.main", "print", "--endpoint", f"ipc://{run}/cmd.sock", str(job)])
+        print("demo: the job has ended; the dashboard stays up until Ctrl-C", flush=True)
+        while all(p.poll() is None for p in procs):
+            time.sleep(0.5)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        for p in reversed(procs):
+            if p.poll() is None:
+                p.send_signal(2)  # SIGINT: pneud centres the valves and stops; pneu-web closes its sockets
+                try:
+                    p.wait(15)
+                except subprocess.TimeoutExpired:
+                    p.kill()
     return 0
 
 
