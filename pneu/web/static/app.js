@@ -88,7 +88,10 @@ function onTick(m) {
   else if (S.ws && S.ws.readyState === 1) { $("conn").textContent = "live"; $("conn").className = "ok"; }
   if (m.status) {
     // homing sets the encoder zeros: values from before it are in another frame, drop them from the plots
-    if (S.status && !S.status.homed && m.status.homed && S.pts) for (const f in S.pts) S.pts[f].length = 0;
+    if (S.status && !S.status.homed && m.status.homed && S.pts) {
+      for (const f in S.pts) S.pts[f].length = 0;
+      S.tCut = m.status.loop.elapsed_s;  // loop time, as the points' t_s: later pushes may still hold older ones
+    }
     S.status = m.status; renderStatus();
   }
   if (m.points) addPoints(m.points);
@@ -153,8 +156,9 @@ function makeCharts() {
   requestAnimationFrame(redraw);
 }
 function addPoints(cols) {
-  const P = S.pts;
-  for (const f in cols) if (P[f]) for (const v of cols[f]) P[f].push(v);
+  const P = S.pts, keep = cols.t_s.map((t) => !(S.tCut > t));
+  for (const f in cols) if (P[f]) cols[f].forEach((v, k) => { if (keep[k]) P[f].push(v); });
+  if (!P.t_s.length) return;
   const t = P.t_s, tEnd = t[t.length - 1];
   let cut = 0;
   while (cut < t.length && t[cut] < tEnd - S.window_s) cut++;
