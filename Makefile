@@ -11,6 +11,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
 	$(BIN)/pip install -q -e '.[test,bench]'
+	$(BIN)/pneuctl warm
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -18,9 +19,11 @@ venv: $(STAMP)
 # The main job: plan a sample object and print it on the simulated rig, with a report and plots.
 # `make demo DEMO_ARGS=--web` then opens the web dashboard on a simulated pneud and prints its URL.
 demo: $(STAMP)
+	$(BIN)/pneuctl warm --quiet
 	$(BIN)/python tools/demo.py --out $(OUT)/demo $(DEMO_ARGS)
 
 test: $(STAMP)
+	$(BIN)/pneuctl warm --quiet
 	$(BIN)/python -m pytest -q -p no:cacheprovider tests
 
 bench: $(STAMP)
