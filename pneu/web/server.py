@@ -183,16 +183,21 @@ class Hub:
             if text != plans_json:
                 plans_json = text
                 await self._send_all({"type": "plans", "plans": active})
+            encoded = {}  # browsers at the same cursor (all but a slow one) share one encoded message
             for ws, info in list(self.sockets.items()):
                 if info.get("sending") is not None and not info["sending"].done():
                     continue  # a slow browser skips a push; its cursor keeps the points for the next one
-                pts, info["cursor"] = self.decimator.since(info["cursor"])
-                msg = {"type": "tick", "pneud": self.pneud_ok, "error": self.last_error}
-                if status is not None:
-                    msg["status"] = status
-                if len(pts):
-                    msg["points"] = bridge.columns(pts)
-                info["sending"] = asyncio.ensure_future(self._send(ws, json.dumps(msg)))
+                cursor = info["cursor"]
+                if cursor not in encoded:
+                    pts, new_cursor = self.decimator.since(cursor)
+                    msg = {"type": "tick", "pneud": self.pneud_ok, "error": self.last_error}
+                    if status is not None:
+                        msg["status"] = status
+                    if len(pts):
+                        msg["points"] = bridge.columns(pts)
+                    encoded[cursor] = (json.dumps(msg), new_cursor)
+                text, info["cursor"] = encoded[cursor]
+                info["sending"] = asyncio.ensure_future(self._send(ws, text))
             self.push_count += 1
 
     async def _send(self, ws, text: str) -> None:
