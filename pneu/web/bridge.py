@@ -22,6 +22,9 @@ import zmq.asyncio
 from pneu.daemon import protocol as P
 from pneu.daemon.client import DaemonError
 from pneu.daemon.shm import T as TEL
+from pneu.daemon.states import State
+
+TRACKING_STATES = (float(State.READY), float(State.PRINTING), float(State.PAUSED))
 
 
 class AsyncClient:
@@ -128,8 +131,12 @@ class Decimator:
         ee = self.kin.forward_pistons(rows[:, _Y], check=False)
         ee_ref = self.kin.forward_pistons(rows[:, _REF], check=False)
         err = np.linalg.norm(ee - ee_ref, axis=1)
-        err = np.where(np.isfinite(err), err, 0.0)
-        err_max = np.maximum.reduceat(err, starts[:done])
+        # the tracking error exists only while the loop tracks a reference (READY, PRINTING, PAUSED); while
+        # homing the encoders are not zeroed yet and in SAFE/FAULT/ESTOP nothing tracks: no value (a gap)
+        tracking = np.isin(rows[:, TEL["state"]], TRACKING_STATES) & np.isfinite(err)
+        err = np.where(tracking, err, np.nan)
+        with np.errstate(invalid="ignore"):
+            err_max = np.fmax.reduceat(err, starts[:done])  # NaN only where the whole bucket has none
         last = rows[ends]
         pts = np.column_stack([last[:, TEL["t_s"]], last[:, _REF], last[:, _Y], err_max, last[:, _P], last[:, _U],
                                ee[ends], last[:, TEL["extrude"]], last[:, TEL["layer"]]])

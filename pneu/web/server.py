@@ -239,7 +239,7 @@ async def guard(request, handler):
     host = request.host.rsplit(":", 1)[0] if not request.host.startswith("[") else request.host.split("]")[0] + "]"
     if hub.opts.loopback and host not in LOOPBACK_HOSTS:
         return error(403, f"host {request.host!r} refused: this dashboard is bound to loopback", "forbidden")
-    if request.method not in ("GET", "HEAD", "OPTIONS"):
+    if request.method not in ("GET", "HEAD", "OPTIONS") or request.path == "/ws":  # a WebSocket is never CORS-checked
         origin = request.headers.get("Origin")
         if origin is not None and origin.split("://", 1)[-1] != request.host:
             return error(403, f"cross-origin request from {origin} refused", "forbidden")

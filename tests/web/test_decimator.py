@@ -16,6 +16,7 @@ def _rows(kin, n, first_seq=0, spike_at=None):
     seq = np.arange(first_seq, first_seq + n)
     rows[:, T["seq"]] = seq
     rows[:, T["t_s"]] = seq * 1e-3
+    rows[:, T["state"]] = 3.0  # PRINTING
     q = kin.inverse_pistons(np.array([[0.0, 0.0, -300.0]]))[0]
     for i, ax in enumerate("abc"):
         rows[:, T[f"q_ref_{ax}"]] = q[i]
@@ -58,3 +59,16 @@ def test_window_ring_and_json_columns(kin):
     nan[0, F["x_mm"]] = np.nan
     cols = columns(nan)
     assert cols["x_mm"][0] is None and isinstance(cols["x_mm"][1], float) and list(cols) == list(POINT_FIELDS)
+
+
+def test_no_tracking_error_while_nothing_tracks(kin):
+    """Homing (encoders not zeroed yet), SAFE, FAULT, ESTOP: no error value, not a huge one; a bucket with
+    some tracking rows takes its maximum over those only."""
+    d = Decimator(kin, 1e-3, 50.0, 10.0)
+    rows = _rows(kin, 101)
+    rows[:30, T["state"]] = 1.0  # HOMING, in a frame where the pistons read 400,000 mm
+    rows[:30, T["y_a"]] = 4e5
+    d.feed(rows)
+    err = d.since(0)[0][:, F["ee_err_mm"]]
+    assert np.isnan(err[0]) and err[1] < 1e-9 and np.all(err[2:] < 1e-9)  # bucket 1 straddles: tracking rows only
+    assert columns(d.since(0)[0])["ee_err_mm"][0] is None

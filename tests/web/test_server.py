@@ -351,6 +351,8 @@ def test_roles_are_enforced_by_pneud(tmp_path):
                 # a page elsewhere cannot drive the rig through the browser
                 r = await c.post("/api/cmd/reset", headers={"Origin": "http://evil.example", **op})
                 assert r.status == 403 and "cross-origin" in (await r.json())["error"]["message"]
+                r = await c.get("/ws", headers={"Origin": "http://evil.example", **op})
+                assert r.status == 403  # no cross-site WebSocket either (it would read the telemetry)
                 r = await c.get("/api/status", headers={"Host": "evil.example:8780", **op})
                 assert r.status == 403 and "bound to loopback" in (await r.json())["error"]["message"]
 
@@ -400,3 +402,11 @@ def test_bad_access_files(tmp_path, doc, text, capsys):
     assert main(["--access", str(f), "--bind", "0.0.0.0"]) == 2
     err = capsys.readouterr().err.strip()
     assert text in err and len(err.splitlines()) == 1 and str(f) in err, err
+
+
+def test_pneuctl_web_is_the_same_command(capsys):
+    from pneu.cli.main import main as pneuctl
+    assert pneuctl(["web", "--bind", "192.0.2.1"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == ("pneuctl: error: refusing to listen on 192.0.2.1 without --access: a dashboard reachable from "
+                   "other machines needs a token per role (docs/web.md), or bind 127.0.0.1")

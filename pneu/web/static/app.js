@@ -276,10 +276,12 @@ function build3d() {
   const V = S.view3d; if (!V || !S.path) return;
   const { THREE } = V;
   if (V.lines) { V.scene.remove(V.lines); V.lines.geometry.dispose(); }
-  const pos = [], segOf = [], kinds = [];
+  const pos = [], segOf = [], kinds = [], range = {};
   let lo = [1e9, 1e9, 1e9], hi = [-1e9, -1e9, -1e9];
   for (const l of S.path.layers) for (const s of l.segments) for (let k = 1; k < s.points.length; k++) {
     const a = s.points[k - 1], b = s.points[k];
+    if (!(s.g in range)) range[s.g] = [segOf.length, segOf.length];
+    range[s.g][1] = segOf.length + 2;
     pos.push(...a, ...b); segOf.push(s.g, s.g); kinds.push(s.kind, s.kind);
     for (let i = 0; i < 3; i++) { lo[i] = Math.min(lo[i], a[i], b[i]); hi[i] = Math.max(hi[i], a[i], b[i]); }
   }
@@ -287,22 +289,35 @@ function build3d() {
   geo.setAttribute("position", new THREE.Float32BufferAttribute(pos, 3));
   geo.setAttribute("color", new THREE.Float32BufferAttribute(new Float32Array(pos.length), 3));
   V.lines = new THREE.LineSegments(geo, new THREE.LineBasicMaterial({ vertexColors: true }));
-  V.segOf = segOf; V.kinds = kinds;
+  V.segOf = segOf; V.kinds = kinds; V.range = range; V.pos = pos;
   V.scene.add(V.lines); colour3d();
   const c = lo.map((v, i) => (v + hi[i]) / 2), r = Math.max(hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2], 20);
   V.grid.position.z = lo[2];
   V.controls.target.set(c[0], c[1], c[2]); V.camera.position.set(c[0] + 1.2 * r, c[1] - 1.6 * r, c[2] + 1.0 * r); V.controls.update();
 }
+const RGB_TRAVEL = [0.28, 0.33, 0.41], RGB_DONE = [0.98, 0.45, 0.09], RGB_TODO = [0.23, 0.51, 0.96];
 function colour3d() {
   const V = S.view3d; if (!V || !V.lines) return;
   const col = V.lines.geometry.getAttribute("color");
   for (let i = 0; i < V.segOf.length; i++) {
-    let rgb;
-    if (V.kinds[i] === "travel") rgb = [0.28, 0.33, 0.41];
-    else if (V.segOf[i] < S.doneSeg) rgb = [0.92, 0.35, 0.05];
-    else rgb = [0.58, 0.77, 0.99];
+    const rgb = V.kinds[i] === "travel" ? RGB_TRAVEL : V.segOf[i] < S.doneSeg ? RGB_DONE : RGB_TODO;
     col.setXYZ(i, rgb[0], rgb[1], rgb[2]);
   }
+  col.needsUpdate = true;
+  V.partialAt = 0;
+}
+function colourCurrent3d() {
+  // the segment being printed: printed up to the path vertex nearest the nozzle (as in the layer view)
+  const V = S.view3d, P = S.pts; if (!V || !V.lines || !P || !P.x_mm.length) return;
+  const r = V.range[S.doneSeg]; if (!r || V.kinds[r[0]] !== "print") return;
+  const n = P.x_mm.length - 1, x = P.x_mm[n], y = P.y_mm[n], z = P.z_mm[n];
+  let best = r[0], dBest = 1e18;
+  for (let i = r[0]; i < r[1]; i++) {
+    const d = (V.pos[3 * i] - x) ** 2 + (V.pos[3 * i + 1] - y) ** 2 + (V.pos[3 * i + 2] - z) ** 2;
+    if (d < dBest) { dBest = d; best = i; }
+  }
+  const col = V.lines.geometry.getAttribute("color");
+  for (let i = r[0]; i < r[1]; i++) { const rgb = i <= best ? RGB_DONE : RGB_TODO; col.setXYZ(i, rgb[0], rgb[1], rgb[2]); }
   col.needsUpdate = true;
 }
 const TRACE_MAX = 100000;
@@ -326,6 +341,8 @@ function drawPosition() {
     a.setXYZ(V.traceN++, P.x_mm[k], P.y_mm[k], P.z_mm[k]);
   }
   V.traceT = P.t_s[n];
+  const now = performance.now();
+  if (S.pathJob !== null && now - (V.partialAt || 0) > 250) { V.partialAt = now; colourCurrent3d(); }
   a.needsUpdate = true; V.trace.geometry.setDrawRange(0, V.traceN);
 }
 
