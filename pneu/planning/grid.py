@@ -4,6 +4,10 @@ An object is sliced into equal layers and each layer meshed into equal square ce
 for each filled cell, at the cell's x-y centre and the layer's bottom z (Fig. 3.4). Points are kept as
 integer grid indices ``(i, j)``: column ``i`` along +x ("Right"), row ``j`` along +y ("Front"), so that
 4-adjacency (Fig. 3.9) is exact integer arithmetic. ``point_mm = origin_mm + (i, j) * cell_mm``.
+
+All layers share the pitch; a layer may have its own origin (``GridLayer.origin_mm``), as in a points
+CSV whose layers are staggered by a fraction of a cell for better bonding between layers. Grid indices
+are then meaningful within a layer only; between layers the planner works in mm.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import numpy as np
 class GridLayer:
     z_mm: float
     ij: np.ndarray  # (n, 2) int64 grid indices, unique
+    origin_mm: tuple[float, float] | None = None  # x-y of this layer's index (0, 0); None: the object's
 
     def __len__(self) -> int:
         return len(self.ij)
@@ -24,23 +29,29 @@ class GridLayer:
 
 @dataclass
 class GridObject:
-    """An object as layers of points on one square grid shared by all layers."""
+    """An object as layers of points on square grids of one pitch (by default also one origin)."""
 
     name: str
     cell_mm: float
-    origin_mm: tuple[float, float]  # x-y of grid index (0, 0)
+    origin_mm: tuple[float, float]  # x-y of grid index (0, 0) of every layer without its own origin
     layers: list[GridLayer] = field(default_factory=list)
 
     @property
     def point_count(self) -> int:
         return sum(len(layer) for layer in self.layers)
 
-    def xy_mm(self, ij: np.ndarray) -> np.ndarray:
-        return np.asarray(self.origin_mm, float) + np.asarray(ij, float) * self.cell_mm
+    def layer_origin_mm(self, k: int) -> np.ndarray:
+        own = self.layers[k].origin_mm
+        return np.asarray(self.origin_mm if own is None else own, float)
+
+    def xy_mm(self, ij: np.ndarray, k: int | None = None) -> np.ndarray:
+        """x-y of grid indices of layer ``k`` (None: on the object's grid)."""
+        origin = np.asarray(self.origin_mm, float) if k is None else self.layer_origin_mm(k)
+        return origin + np.asarray(ij, float) * self.cell_mm
 
     def layer_points_mm(self, k: int) -> np.ndarray:
         layer = self.layers[k]
-        xy = self.xy_mm(layer.ij)
+        xy = self.xy_mm(layer.ij, k)
         return np.column_stack([xy, np.full(len(xy), layer.z_mm)])
 
     def all_points_mm(self) -> np.ndarray:

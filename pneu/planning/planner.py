@@ -4,7 +4,8 @@ Each layer is planned from a fixed start point (3.2): the first layer from the t
 thesis' examples, Figs. 3.10-3.13) or a given one; every later layer from the point above the previous
 layer's end (Fig. 3.23). When that point is not in the layer, the nearest one becomes the start and the
 two are joined by the pre-path (Figs. 3.24-3.25), a travel move: printing at a point that is not in the
-object would put material outside it.
+object would put material outside it. A layer on its own grid origin (staggered layers) is handled the
+same way: "nearest" is measured in mm, and the point above is then usually between its grid points.
 
 A layer's segments: a travel move straight up from the previous layer's end (the layer change), the
 pre-path if any, then the visiting order of the layer's points cut into print runs wherever two
@@ -60,7 +61,7 @@ def plan(obj: GridObject, optimizer: str = "best", seed: int = 0, start_ij=None,
     done = 0
     for k, layer in enumerate(obj.layers):
         ij = np.asarray(layer.ij, dtype=np.int64)
-        xy = obj.xy_mm(ij)
+        xy = obj.xy_mm(ij, k)
         xyz = np.column_stack([xy, np.full(len(xy), layer.z_mm)])
         segs: list[Segment] = []
         if prev_end is None:
@@ -68,7 +69,7 @@ def plan(obj: GridObject, optimizer: str = "best", seed: int = 0, start_ij=None,
         else:
             above = np.array([prev_end[0], prev_end[1], layer.z_mm])
             segs.append(Segment("travel", np.stack([prev_end, above])))  # the layer change
-            target_ij = (above[:2] - np.asarray(obj.origin_mm)) / obj.cell_mm
+            target_ij = (above[:2] - obj.layer_origin_mm(k)) / obj.cell_mm  # same pitch: nearest in mm
             start = grid.nearest(ij, np.arange(len(ij)), target_ij)
             if np.abs(xy[start] - above[:2]).max() > 1e-9:
                 segs.append(Segment("travel", np.stack([above, xyz[start]])))  # pre-path (Fig. 3.25)

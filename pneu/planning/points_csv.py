@@ -1,5 +1,7 @@
 """A points file: CSV with header ``x,y,z`` in mm, one point per row; the rows of one layer share z and
-lie on a square grid of pitch ``cell`` (thesis 3.1), one grid for all layers.
+lie on a square grid of pitch ``cell`` (thesis 3.1). The pitch is shared by all layers; each layer has
+its own grid origin (its smallest x and y), so layers may be staggered by any fraction of a cell, an
+ordinary way to improve bonding between layers.
 
 The pitch is inferred when not given: the smallest non-zero spacing between the distinct x or y values
 of any layer. Errors name the file and the line (the header is line 1).
@@ -70,22 +72,21 @@ def load(path: str | Path, cell_mm: float | None = None, name: str | None = None
             raise InputError(f"{path}: cannot infer the grid pitch from single points; pass --cell")
     if not cell_mm > 0:
         raise InputError(f"--cell must be positive, got {cell_mm:g}")
-    origin = pts[:, :2].min(axis=0)
-    f = (pts[:, :2] - origin) / cell_mm
-    ij = np.round(f).astype(np.int64)
-    off = np.abs(f - ij).max(axis=1) > GRID_TOL * max(1.0, float(np.abs(f).max()) * 1e-3)
-    if off.any():
-        k = int(np.argmax(off))
-        raise InputError(f"{path} line {line_no[k]}: point ({pts[k, 0]:g}, {pts[k, 1]:g}, {pts[k, 2]:g}) is off "
-                         f"the {cell_mm:g} mm grid through ({origin[0]:g}, {origin[1]:g})")
     layers = []
     for z in np.unique(pts[:, 2]):
         sel = np.flatnonzero(pts[:, 2] == z)
-        lij = ij[sel]
+        origin = pts[sel, :2].min(axis=0)
+        f = (pts[sel, :2] - origin) / cell_mm
+        lij = np.round(f).astype(np.int64)
+        off = np.abs(f - lij).max(axis=1) > GRID_TOL * max(1.0, float(np.abs(f).max()) * 1e-3)
+        if off.any():
+            k = sel[int(np.argmax(off))]
+            raise InputError(f"{path} line {line_no[k]}: point ({pts[k, 0]:g}, {pts[k, 1]:g}, {pts[k, 2]:g}) is off "
+                             f"the {cell_mm:g} mm grid of layer z {z:g} through ({origin[0]:g}, {origin[1]:g})")
         _, first, counts = np.unique(lij, axis=0, return_index=True, return_counts=True)
         if (counts > 1).any():
             dup = np.sort(sel[np.flatnonzero(~np.isin(np.arange(len(sel)), first))])[0]
             raise InputError(f"{path} line {line_no[dup]}: duplicate point ({pts[dup, 0]:g}, {pts[dup, 1]:g}, "
                              f"{pts[dup, 2]:g})")
-        layers.append(GridLayer(float(z), lij))
-    return GridObject(name or Path(path).stem, float(cell_mm), (float(origin[0]), float(origin[1])), layers)
+        layers.append(GridLayer(float(z), lij, (float(origin[0]), float(origin[1]))))
+    return GridObject(name or Path(path).stem, float(cell_mm), layers[0].origin_mm, layers)
