@@ -437,6 +437,21 @@ class _Parser:
             self.print_by_type[self.type_now] += disp
         self.moves.add(tgt, kind, self.feed_mm_s, line_no)
 
+    def _check_arc_size(self, start, centre, line_no: int, cmd: str) -> None:
+        """Refuse before linearizing an arc whose full circle alone would need more points than the job may
+        have left (arcs.linearize keeps each chord within the tolerance: 2 acos(1 - tol / r) per chord); a
+        corrupt radius (I/J/R of thousands of km) would otherwise allocate the points first."""
+        r_mm = math.hypot(start[0] - centre[0], start[1] - centre[1])
+        if not math.isfinite(r_mm):
+            self.fail(line_no, f"{cmd}: the arc's radius is not finite")
+        left = self.moves.max_moves - len(self.moves.kind)
+        if r_mm > self.arc_tolerance_mm:
+            step = 2.0 * math.acos(1.0 - self.arc_tolerance_mm / r_mm)
+            if step <= 0.0 or 2.0 * math.pi / step > left:
+                self.fail(line_no, f"{cmd}: an arc of radius {r_mm:.6g} mm: at {self.arc_tolerance_mm:g} mm chord "
+                                   f"tolerance its circle needs more points than limits.max_job_points "
+                                   f"leaves ({left})")
+
     def arc(self, words, line_no: int, ccw: bool) -> None:
         cmd = "G3" if ccw else "G2"
         vals = self._values(words, "XYZEFIJR", line_no, cmd)
@@ -454,6 +469,7 @@ class _Parser:
                 centre = arcs.centre_from_radius(start[:2], tgt[:2], vals["R"], ccw)
             else:
                 centre = (start[0] + vals.get("I", 0.0), start[1] + vals.get("J", 0.0))
+            self._check_arc_size(start, centre, line_no, cmd)
             pts = arcs.linearize(start, tgt, centre, ccw, self.arc_tolerance_mm)
         except arcs.ArcError as exc:
             self.fail(line_no, f"{cmd}: {exc}")
@@ -678,11 +694,21 @@ def read(path, cfg, arc_tolerance_mm: float = ARC_TOLERANCE_MM) -> Job:
     """Read a G-code file into a checked job in the rig frame (see the module doc)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8", errors="strict")
+        data = p.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{p}: no such file") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{p}: not a text G-code file (byte {exc.start} is not UTF-8)") from None
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror}") from None
+    if not data.strip():
+        raise InputError(f"{p}: empty file: no G-code in it")
+    try:
+        text = data.decode("utf-8", errors="strict")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise InputError(f"{p}:{line}: not a text G-code file (byte {exc.start}, 0x{data[exc.start]:02x}, is not "
+                         f"UTF-8)") from None
+    nul = data.find(b"\0")
+    if nul >= 0:  # valid UTF-8 but binary: say so instead of a parse error about the bytes around it
+        line = data.count(b"\n", 0, nul) + 1
+        raise InputError(f"{p}:{line}: not a text G-code file (byte {nul} is a NUL byte)")
     return parse_text(text, cfg, str(p), arc_tolerance_mm)

@@ -31,12 +31,29 @@ def load(ref: str, cfg, layer_mm: float | None = None, cell_mm: float | None = N
     if suffix == ".stl":
         from pneu.planning import slicer
         mesh = slicer.load_mesh(ref)
+        check_mesh_size(ref, mesh, cfg)
         return slicer.slice_mesh(mesh, layer_mm if layer_mm is not None else cfg_default_layer(cell_mm),
                                  cell_mm if cell_mm is not None else 1.0, cfg.bed.z_mm,
                                  (cfg.bed.centre_x_mm, cfg.bed.centre_y_mm), Path(ref).stem)
     if not Path(ref).exists():
         raise InputError(f"{ref}: no such file")
     raise InputError(f"{ref}: unknown input type {suffix or '(none)'!r}: use .stl, .csv, .gcode or sample:NAME")
+
+
+def check_mesh_size(ref: str, mesh, cfg) -> None:
+    """Refuse, before slicing, a mesh larger than anything the rig can reach (often a model in other
+    units): slicing it would cost time and memory in proportion to its volume in cells. Every reachable
+    point has its platform joints within a rod length of their carriages, and the carriages lie on a
+    circle of the base radius and on the stroke: so the reach spans at most 2 (base radius + rod length)
+    across and stroke + rod length in height."""
+    from pneu.kinematics import DeltaKinematics
+    kin = DeltaKinematics.from_config(cfg)
+    across = 2.0 * (kin.base_radius_mm + kin.rod_length_mm)
+    height = kin.stroke_mm + kin.rod_length_mm
+    size = np.ptp(np.asarray(mesh.vertices, float), axis=0)
+    if size[0] > across or size[1] > across or size[2] > height:
+        raise InputError(f"{ref}: the mesh is {size[0]:.4g} x {size[1]:.4g} x {size[2]:.4g} mm, larger than the "
+                         f"rig can reach ({across:.4g} x {across:.4g} x {height:.4g} mm at most): wrong units?")
 
 
 def cfg_default_layer(cell_mm: float | None) -> float:

@@ -18,6 +18,7 @@ from pneu.errors import InputError
 from pneu.planning.grid import GridLayer, GridObject
 
 GRID_TOL = 1e-6  # of a cell: how far off the grid a coordinate may be
+MAX_INDEX = 2 ** 30  # grid indices are packed two to an int64 (pneu.planning.grid.keys)
 
 
 def read_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
@@ -26,9 +27,17 @@ def read_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     if not p.is_file():
         raise InputError(f"{p}: no such file")
     try:
-        lines = p.read_text().splitlines()
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"{p}: cannot read: {exc}") from None
+        data = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    if not data.strip():
+        raise InputError(f"{p}: empty file: expected the header 'x,y,z' and one point per line")
+    try:
+        lines = data.decode("utf-8-sig").splitlines()  # a spreadsheet's byte-order mark is harmless
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise InputError(f"{p} line {line}: not a text CSV file (byte {exc.start}, 0x{data[exc.start]:02x}, is "
+                         f"not UTF-8)") from None
     if not lines or [h.strip().lower() for h in lines[0].split(",")] != ["x", "y", "z"]:
         raise InputError(f"{p} line 1: expected the header 'x,y,z'")
     rows, line_no = [], []
@@ -57,7 +66,8 @@ def infer_cell(pts: np.ndarray) -> float | None:
     for z in np.unique(pts[:, 2]):
         layer = pts[pts[:, 2] == z]
         for c in (0, 1):
-            d = np.diff(np.unique(layer[:, c]))
+            with np.errstate(over="ignore", invalid="ignore"):
+                d = np.diff(np.unique(layer[:, c]))
             d = d[d > 1e-9]
             if len(d):
                 best = min(best, float(d.min()))
@@ -76,7 +86,13 @@ def load(path: str | Path, cell_mm: float | None = None, name: str | None = None
     for z in np.unique(pts[:, 2]):
         sel = np.flatnonzero(pts[:, 2] == z)
         origin = pts[sel, :2].min(axis=0)
-        f = (pts[sel, :2] - origin) / cell_mm
+        with np.errstate(over="ignore", invalid="ignore"):
+            f = (pts[sel, :2] - origin) / cell_mm
+        far = ~(np.abs(f) <= MAX_INDEX).all(axis=1)
+        if far.any():
+            k = sel[int(np.argmax(far))]
+            raise InputError(f"{path} line {line_no[k]}: point ({pts[k, 0]:g}, {pts[k, 1]:g}, {pts[k, 2]:g}) is "
+                             f"more than 2^30 cells of {cell_mm:g} mm from its layer's other points")
         lij = np.round(f).astype(np.int64)
         off = np.abs(f - lij).max(axis=1) > GRID_TOL * max(1.0, float(np.abs(f).max()) * 1e-3)
         if off.any():

@@ -1,6 +1,7 @@
 """STL -> layers of grid points (thesis 3.1, Figs. 3.1-3.4).
 
-The mesh is loaded with trimesh (binary or ASCII STL), must be watertight and non-empty, and is placed
+The STL file is read and checked by pneu.planning.stl (binary or ASCII), then made a trimesh mesh; it
+must be watertight and non-empty, and is placed
 with its x-y bounding-box centre on the bed centre and its bottom on the bed height (config ``bed``).
 Layer k spans [bed + k h, bed + (k + 1) h); its points sit at the layer's bottom z (Fig. 3.4).
 
@@ -24,16 +25,19 @@ from pneu.planning.grid import GridLayer, GridObject
 
 
 def load_mesh(path: str | Path):
+    """The checked STL file as a trimesh mesh (vertices merged), watertight and non-empty."""
     import trimesh
+
+    from pneu.planning import stl
     p = Path(path)
-    if not p.is_file():
-        raise InputError(f"{p}: no such file")
+    tri = stl.read_triangles(p)  # names a bad file as a bad file, before the mesh library sees it
     try:
-        mesh = trimesh.load(str(p), file_type="stl", force="mesh", process=True)
-    except Exception as exc:  # trimesh raises many kinds on garbage input
-        raise InputError(f"{p}: not a readable STL mesh: {exc}") from None
-    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
-        raise InputError(f"{p}: the mesh is empty (no triangles)")
+        mesh = trimesh.Trimesh(vertices=tri.reshape(-1, 3), faces=np.arange(3 * len(tri)).reshape(-1, 3),
+                               process=True)
+    except Exception:  # the triangles were read and checked: this is the library's failure, said plainly
+        raise InputError(f"{p}: the {len(tri)} triangles do not form a usable mesh") from None
+    if len(mesh.faces) == 0:
+        raise InputError(f"{p}: the mesh is empty (all {len(tri)} triangles are degenerate)")
     if not mesh.is_watertight:
         raise InputError(f"{p}: the mesh is not watertight ({_open_edges(mesh)} open or non-manifold edges); "
                          f"repair it first")
