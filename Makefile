@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     := out
 
-.PHONY: demo test bench soak clean venv
+.PHONY: demo test bench soak clean venv install-rig uninstall-rig
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -27,6 +27,18 @@ bench: $(STAMP)
 
 soak: $(STAMP)
 	$(BIN)/python bench/soak.py
+
+# The rig PC: `sudo make install-rig` (pneu in its own venv at PREFIX, the pneu user, /etc/pneu/rig.yaml,
+# the systemd unit, the udev rule, the comedi blacklist; docs/bring-up.md "Installation").
+# DESTDIR=/tmp/root stages it without touching the system; INSTALL_RIG_FLAGS=--dry-run prints the steps.
+# Uses the system python3, not .venv: the rig PC needs no development checkout environment.
+PREFIX  ?= /opt/pneu
+RIG_CONFIG ?= /etc/pneu/rig.yaml
+install-rig:
+	$(PY) tools/install_rig.py --prefix "$(PREFIX)" --config "$(RIG_CONFIG)" --destdir "$(DESTDIR)" $(INSTALL_RIG_FLAGS)
+
+uninstall-rig:
+	$(PY) tools/install_rig.py --uninstall --prefix "$(PREFIX)" --config "$(RIG_CONFIG)" --destdir "$(DESTDIR)" $(INSTALL_RIG_FLAGS)
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache
