@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""A bigger fuzz of `pneuctl plan`'s inputs than CI runs (tests/planning/test_fuzz_inputs.py: 2000 cases).
+"""A bigger fuzz of `pneuctl plan`'s inputs than CI runs (tests/planning/test_fuzz_inputs.py: 3000 cases).
 
 Mutated STL (binary, ASCII), points CSV and G-code files through the planning entry in-process; each must
 exit 0 or 2 with one error line, within the time bound. Failing files are kept in --out for replay

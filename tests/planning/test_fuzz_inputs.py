@@ -20,7 +20,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fuzzing  # noqa: E402
 
 ROOT = fuzzing.ROOT
-CASES = 2000  # ~25 s on 2 shared cores at load 7 (measured: 2400 in 31 s, 3000 in 34 s at load 6)
+CASES = 3000  # measured on 2 shared cores: 3000 in 34 s at load 6, 2000 in 5 s at load 5
 TIME_BOUND_S = 30.0  # per file; the slowest of 3000 mutated files took 0.6 s at load 6
 
 
