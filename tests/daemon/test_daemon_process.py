@@ -41,6 +41,8 @@ def test_print_end_to_end_with_pneuctl(pneud, capsys):
     assert np.allclose(err, rec["summary"]["following_error_max_mm"], atol=1e-3)
     assert err.max() < 3.0  # inside the standstill FERROR: nothing tripped
     assert tel["extrude"].sum() > 0.5 * len(tel.data)  # the circle is printed, not travelled
+    # every kernel was compiled (or loaded) in the loop process's warm-up, none inside a tick
+    assert "numba compiled" not in d.log_text()
 
 
 def test_status_json_reports_endpoints_and_loop_stats(pneud, capsys):
@@ -221,8 +223,10 @@ def test_realtime_loop_statistics(pneud):
     loop = st["loop"]
     assert loop["clock"] == "realtime"
     assert abs(loop["ticks"] - 1000 * loop["elapsed_s"]) <= 5 + loop["missed_ticks"]
-    assert loop["lateness_us"]["p50"] is not None and loop["lateness_us"]["p50"] < 1000
-    assert loop["compute_us"]["p50"] < 1000
+    # the statistics exist and are ordered; how small they are is measured in bench/bench_daemon.py, not here
+    for stat in ("lateness_us", "compute_us"):
+        q = loop[stat]
+        assert q["p50"] is not None and 0 <= q["p50"] <= q["p99"] <= q["p99.9"] <= q["max"], (stat, q)
     rt_ = st["rt"]
     assert rt_["sched_fifo"] == (not rt_["warnings"] or "SCHED_FIFO" not in " ".join(rt_["warnings"]))
     loop_pid, api_pid = rt_["loop_pid"], rt_["api_pid"]
