@@ -8,22 +8,25 @@ Install, in this order (every step is printed; --dry-run prints them and does no
 2. the `pneu` system group and user (no login, home /var/lib/pneu, pneud's StateDirectory);
 3. the rig configuration CONFIG (default /etc/pneu/rig.yaml) from config/rig.yaml, root:pneu 0640, kept
    when it already exists;
-4. the systemd unit /etc/systemd/system/pneud.service from config/pneud.service with PREFIX and CONFIG
+4. /var/cache/pneu/numba for user pneu, and `pneuctl warm` run there as user pneu: numba's kernels
+   compiled for this CPU before pneud first starts (the unit sets NUMBA_CACHE_DIR to it);
+5. the systemd unit /etc/systemd/system/pneud.service from config/pneud.service with PREFIX and CONFIG
    written in (ExecStart=PREFIX/bin/pneud --hal pci --config CONFIG, ExecStopPost=PREFIX/bin/pneu-safe
    --config CONFIG);
-5. the udev rule /etc/udev/rules.d/60-pneu-daq.rules (group pneu on the three cards' BAR files, cards
+6. the udev rule /etc/udev/rules.d/60-pneu-daq.rules (group pneu on the three cards' BAR files, cards
    enabled) and the modprobe file /etc/modprobe.d/pneu-comedi-blacklist.conf (no comedi on the cards);
-6. systemctl daemon-reload, udev rules reloaded and the PCI devices re-triggered, so the rule applies
+7. systemctl daemon-reload, udev rules reloaded and the PCI devices re-triggered, so the rule applies
    to the cards already present.
 
 With --destdir DIR (make's DESTDIR) every file goes under DIR instead of /, nothing outside DIR is
-written, and the steps that change the running system (the user and group, ownership, systemctl,
-udevadm) are printed and recorded in DIR/PREFIX/share/pneu/install-record.txt instead of run. The venv
-is built at DIR/PREFIX (a venv is not relocatable: a staged venv is for inspection); --no-venv skips it.
+written, and the steps that change the running system (the user and group, ownership, the kernel
+cache, systemctl, udevadm) are printed and recorded in DIR/PREFIX/share/pneu/install-record.txt
+instead of run. The venv is built at DIR/PREFIX (a venv is not relocatable: a staged venv is for
+inspection); --no-venv skips it.
 
-Uninstall reverses it: stop and disable pneud (its ExecStopPost centres the valves), remove the unit, the
-udev rule, the modprobe file, the venv and the user and group. The configuration and /var/lib/pneu (the
-job journal and telemetry) are kept unless --purge.
+Uninstall reverses it: stop and disable pneud (its ExecStopPost centres the valves), remove the unit,
+the udev rule, the modprobe file, the venv, the kernel cache and the user and group. The configuration
+and /var/lib/pneu (the job journal and telemetry) are kept unless --purge.
 
 Only the standard library: it runs with the system python3, before any venv exists.
 """
@@ -44,6 +47,7 @@ from typing import Callable
 ROOT = Path(__file__).resolve().parents[1]
 USER = GROUP = "pneu"
 STATE_DIR = "/var/lib/pneu"
+NUMBA_CACHE = "/var/cache/pneu/numba"  # the unit's Environment=NUMBA_CACHE_DIR (CacheDirectory=pneu)
 UNIT_TEMPLATE_PREFIX = "/opt/pneu"  # as written in config/pneud.service
 UNIT_TEMPLATE_CONFIG = "/etc/pneu/rig.yaml"
 UNIT_PATH = "/etc/systemd/system/pneud.service"
@@ -114,6 +118,16 @@ class Installer:
                               lambda: self._write(conf, (self.source / "config" / "rig.yaml").read_text(), 0o640)))
         steps.append(self._live(f"chown root:{GROUP} {self.config} and its directory (pneud reads it as {USER})",
                                 lambda: self._chown_config()))
+        steps.append(self._live(f"create {NUMBA_CACHE} for user {USER} (the unit's NUMBA_CACHE_DIR)",
+                                self._make_cache_dir))
+        warm = [str(Path(self.prefix) / "bin" / "pneuctl"), "--config", self.config, "warm"]
+        if self.venv:
+            steps.append(self._live(f"compile the kernels for this CPU as user {USER} (runuser -u {USER} -- env "
+                                    f"NUMBA_CACHE_DIR={NUMBA_CACHE} {' '.join(warm)}; ~1 min, once)",
+                                    lambda: self._sh(["runuser", "-u", USER, "--", "env",
+                                                      f"NUMBA_CACHE_DIR={NUMBA_CACHE}", *warm])))
+        else:
+            steps.append(Step(f"skip compiling the kernels (--no-venv; {' '.join(warm)} would)", lambda: None))
         steps.append(Step(f"install the systemd unit {self.target(UNIT_PATH)} (ExecStart={self.prefix}/bin/pneud, "
                           f"ExecStopPost={self.prefix}/bin/pneu-safe --config {self.config})",
                           lambda: self._write(self.target(UNIT_PATH), self.unit_text(), 0o644)))
@@ -143,6 +157,8 @@ class Installer:
                                          self._sh(["udevadm", "control", "--reload-rules"]))))
         prefix = self.target(self.prefix)
         steps.append(Step(f"remove the virtual environment and docs {prefix}", lambda: self._remove_prefix(prefix)))
+        steps.append(self._live(f"remove the kernel cache {Path(NUMBA_CACHE).parent}",
+                                lambda: shutil.rmtree(Path(NUMBA_CACHE).parent, ignore_errors=True)))
         steps.append(self._live(f"userdel {USER} && groupdel {GROUP}", self._remove_account))
         if self.purge:
             steps.append(Step(f"remove the configuration {self.target(self.config)} (--purge)",
@@ -179,7 +195,7 @@ class Installer:
         return text.replace(UNIT_TEMPLATE_CONFIG, self.config).replace(UNIT_TEMPLATE_PREFIX, self.prefix)
 
     def _sh(self, argv: list[str], check: bool = True) -> None:
-        r = subprocess.run(argv)
+        r = subprocess.run(argv, cwd="/")  # user pneu may not enter the checkout this runs from
         if check and r.returncode != 0:
             raise InstallError(f"{' '.join(argv)}: exit code {r.returncode}")
 
@@ -234,6 +250,12 @@ class Installer:
         except KeyError:
             pass
 
+    def _make_cache_dir(self) -> None:
+        pw = pwd.getpwnam(USER)
+        for d in (Path(NUMBA_CACHE).parent, Path(NUMBA_CACHE)):
+            d.mkdir(mode=0o750, exist_ok=True)
+            os.chown(d, pw.pw_uid, pw.pw_gid)
+
     def _chown_config(self) -> None:
         gid = grp.getgrnam(GROUP).gr_gid
         conf = Path(self.config)
@@ -270,6 +292,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--source", default=str(ROOT), help=argparse.SUPPRESS)
     ap.add_argument("--no-venv", action="store_true", help="skip creating the venv (tests)")
     args = ap.parse_args(argv)
+    os.umask(0o022)  # the venv and the docs must be readable by user pneu whatever root's umask is
     try:
         inst = Installer(args)
         if inst.live and not args.dry_run and os.geteuid() != 0:

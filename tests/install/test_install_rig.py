@@ -71,11 +71,15 @@ def test_the_files_land_where_the_unit_and_the_rules_say(tmp_path):
     assert oct(conf.stat().st_mode & 0o777) == "0o640"
     config.load(conf)
     # documentation the unit points at
+    record = (dest / "opt/pneu/share/pneu/install-record.txt").read_text().splitlines()
     for url in unit["Documentation"][0].split():
         assert (dest / url[len("file:///"):]).is_file(), url
     assert unit["User"] == ["pneu"] and unit["Group"] == ["pneu"]
     assert unit["AmbientCapabilities"] == ["CAP_SYS_NICE CAP_IPC_LOCK"]
     assert unit["CapabilityBoundingSet"] == ["CAP_SYS_NICE CAP_IPC_LOCK"]  # nothing for the cards: see the rule
+    # the kernel cache `pneuctl warm` fills at installation is the one pneud loads: inside its CacheDirectory
+    assert unit["CacheDirectory"] == ["pneu"] and unit["Environment"] == ["NUMBA_CACHE_DIR=/var/cache/pneu/numba"]
+    assert any("create /var/cache/pneu/numba for user pneu" in ln for ln in record)
     for rel, src in (("etc/udev/rules.d/60-pneu-daq.rules", "config/60-pneu-daq.rules"),
                      ("etc/modprobe.d/pneu-comedi-blacklist.conf", "config/pneu-comedi-blacklist.conf")):
         assert (dest / rel).read_text() == (ROOT / src).read_text()
@@ -113,8 +117,8 @@ def test_dry_run_prints_every_step_and_writes_nothing(tmp_path):
     assert not dest.exists()
     real = _install(tmp_path / "real")
     steps = [ln for ln in dry.stdout.splitlines() if re.match(r"\[\d+/\d+\] ", ln)]
-    assert len(steps) == len(real.stdout.splitlines()) == int(steps[0].split("/")[1].split("]")[0]) == 12
-    assert sum(" would " in ln for ln in steps) == 7  # the rest are staged-only (account, chown, reloads)
+    assert len(steps) == len(real.stdout.splitlines()) == int(steps[0].split("/")[1].split("]")[0]) == 14
+    assert sum(" would " in ln for ln in steps) == 8  # the rest are staged-only (account, chown, cache, reloads)
     r = subprocess.run([sys.executable, str(SCRIPT), "--dry-run", "--no-venv"], capture_output=True, text=True,
                        timeout=60, env={k: v for k, v in os.environ.items() if k != "DESTDIR"})
     assert r.returncode == 0 and "would create the system user pneu (useradd --system" in r.stdout
