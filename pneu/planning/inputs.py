@@ -11,6 +11,8 @@ from pneu.errors import InputError
 from pneu.planning.grid import GridObject
 
 GCODE_SUFFIXES = (".gcode", ".gco", ".g")
+OTHER_MESH_SUFFIXES = (".obj", ".ply", ".off", ".3mf", ".amf", ".glb", ".gltf", ".step", ".stp", ".igs", ".iges",
+                       ".fbx", ".dae", ".x3d", ".wrl")
 
 
 def load(ref: str, cfg, layer_mm: float | None = None, cell_mm: float | None = None):
@@ -37,6 +39,8 @@ def load(ref: str, cfg, layer_mm: float | None = None, cell_mm: float | None = N
                                  (cfg.bed.centre_x_mm, cfg.bed.centre_y_mm), Path(ref).stem)
     if not Path(ref).exists():
         raise InputError(f"{ref}: no such file")
+    if suffix in OTHER_MESH_SUFFIXES:
+        raise InputError(f"{ref}: a {suffix} model: pneu reads meshes as STL; export it as STL (binary or ASCII)")
     raise InputError(f"{ref}: unknown input type {suffix or '(none)'!r}: use .stl, .csv, .gcode or sample:NAME")
 
 

@@ -24,6 +24,8 @@ MAX_INDEX = 2 ** 30  # grid indices are packed two to an int64 (pneu.planning.gr
 def read_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(points (n, 3) mm, their line numbers)."""
     p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{p}: a directory, not a CSV file")
     if not p.is_file():
         raise InputError(f"{p}: no such file")
     try:

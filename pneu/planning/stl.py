@@ -37,6 +37,8 @@ MAX_COORD_MM = 1e10
 def read_triangles(path: str | Path) -> np.ndarray:
     """The triangles of an STL file, (n, 3, 3) float64 mm (n >= 1), or an InputError naming what is wrong."""
     p = Path(path)
+    if p.is_dir():
+        raise InputError(f"{p}: a directory, not an STL file")
     if not p.is_file():
         raise InputError(f"{p}: no such file")
     try:

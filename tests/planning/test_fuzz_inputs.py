@@ -86,6 +86,15 @@ def test_bad_stl_files_say_what_is_wrong(tmp_path, planner):
         assert msg.startswith(str(p)) and want in msg, (name, msg)
 
 
+def test_other_mesh_formats_and_directories_are_named(tmp_path, planner):
+    obj = tmp_path / "part.obj"
+    obj.write_text(trimesh.creation.box((20.0,) * 3).export(file_type="obj"))
+    assert _refusal(planner, obj) == f"{obj}: a .obj model: pneu reads meshes as STL; export it as STL (binary or ASCII)"
+    for name, what in (("d.stl", "an STL file"), ("d.csv", "a CSV file")):
+        (tmp_path / name).mkdir()
+        assert _refusal(planner, tmp_path / name) == f"{tmp_path / name}: a directory, not {what}"
+
+
 def test_a_mesh_beyond_the_rigs_reach_is_refused_before_slicing(tmp_path, planner, kin):
     """A 20 mm cube exported in micrometres is 20000 mm wide: refused by size, not sliced into 8e12 cells."""
     p = tmp_path / "um.stl"
