@@ -69,7 +69,8 @@ def check_reach(obj: GridObject, kin) -> None:
     """Refuse an object the rig cannot reach, naming the first layer and point outside the workspace."""
     for k in range(len(obj.layers)):
         pts = obj.layer_points_mm(k)
-        ok = kin.reachable(pts)
+        with np.errstate(over="ignore", invalid="ignore"):  # a CSV point at 1e300 mm overflows Eq. 4.5: unreachable
+            ok = kin.reachable(pts)
         if not ok.all():
             p = pts[int(np.argmin(ok))]
             raise InputError(f"layer {k + 1} (z {obj.layers[k].z_mm:g} mm): point ({p[0]:g}, {p[1]:g}, {p[2]:g}) mm "

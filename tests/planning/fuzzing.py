@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import re
 import signal
 import time
 from argparse import Namespace
@@ -223,6 +224,9 @@ class Planner:
         return Outcome(int(rc), buf.getvalue(), time.perf_counter() - t0)
 
 
+_ANNOUNCEMENT = re.compile(r"pneuctl: (compiling for this CPU, first run only: |\w+ kernels ready \()")
+
+
 def problem(out: Outcome) -> str | None:
     """What is wrong with an outcome, or None when it keeps the contract."""
     text = out.message
@@ -231,7 +235,8 @@ def problem(out: Outcome) -> str | None:
     if "Traceback" in text or "No module named" in text:
         return "a traceback or a module name in the output"
     if out.rc == 2:
-        lines = [ln for ln in text.splitlines() if ln.strip()]
+        # a cold kernel cache is announced before the command runs (pneu.kernelcache): not part of the error
+        lines = [ln for ln in text.splitlines() if ln.strip() and not _ANNOUNCEMENT.match(ln)]
         if len(lines) != 1 or not lines[0].startswith("pneuctl: error: ") or len(lines[0]) < 24:
             return f"not one error line: {text!r}"
     return None
