@@ -618,12 +618,18 @@ def _place(b: _Builder, cfg) -> np.ndarray:
     return offset
 
 
+def _mm(v: float) -> str:
+    """A coordinate for a message: 3 decimals, or 6 significant digits when it is absurdly large."""
+    return f"{v:.3f}" if abs(v) < 1e9 else f"{v:.6g}"
+
+
 def _check_rig(job: Job, b: _Builder, cfg, source: str, offset: np.ndarray, kin=None) -> None:
     from pneu.kinematics import DeltaKinematics
     kin = kin or DeltaKinematics.from_config(cfg)
     segs = [(li, si, seg) for li, layer in enumerate(job.layers) for si, seg in enumerate(layer.segments)]
     pts = np.concatenate([seg.points for _, _, seg in segs])
-    ok = kin.reachable(pts)  # one vectorized call; the per-segment check below then only confirms
+    with np.errstate(over="ignore", invalid="ignore"):  # X of 200 digits overflows Eq. 4.5: simply unreachable
+        ok = kin.reachable(pts)  # one vectorized call; the per-segment check below then only confirms
     if not ok.all():
         bad = int(np.argmin(ok))
         ends = np.cumsum([len(seg.points) for _, _, seg in segs])
@@ -633,12 +639,13 @@ def _check_rig(job: Job, b: _Builder, cfg, source: str, offset: np.ndarray, kin=
         p = seg.points[k]
         reason = "out of reach"
         try:
-            kin.check_reachable(p)
+            with np.errstate(over="ignore", invalid="ignore"):
+                kin.check_reachable(p)
         except ValueError as exc:
             reason = str(exc).split(": ", 1)[-1]
         g = p - offset
-        raise InputError(f"{source}:{b.lines[li][si][k]}: the move to X{g[0]:.3f} Y{g[1]:.3f} Z{g[2]:.3f} "
-                         f"(rig ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) mm) is out of the rig's reach: {reason}")
+        raise InputError(f"{source}:{b.lines[li][si][k]}: the move to X{_mm(g[0])} Y{_mm(g[1])} Z{_mm(g[2])} "
+                         f"(rig ({_mm(p[0])}, {_mm(p[1])}, {_mm(p[2])}) mm) is out of the rig's reach: {reason}")
     try:
         check_against_rig(job, kin, cfg.limits)
     except JobError as exc:

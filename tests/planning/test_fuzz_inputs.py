@@ -124,6 +124,9 @@ def test_bad_csv_files_say_what_is_wrong(tmp_path, planner):
         p.write_bytes(data)
         msg = _refusal(planner, p)
         assert msg.startswith(str(p)) and want in msg, (name, msg)
+    far = tmp_path / "far_z.csv"
+    far.write_bytes(b"x,y,z\n0,0,-300\n10,0,-300\n10,0,1" + b"0" * 200 + b"\n")
+    assert _refusal(planner, far) == "layer 2 (z 1e+200 mm): point (10, 0, 1e+200) mm is outside the reachable workspace"
     bom = tmp_path / "bom.csv"  # a spreadsheet's UTF-8 byte-order mark is not an error
     bom.write_bytes(b"\xef\xbb\xbfx,y,z\n0,0,-300\n10,0,-300\n")
     assert planner.run(bom, {}, TIME_BOUND_S).rc == 0
@@ -135,6 +138,9 @@ def test_bad_gcode_files_say_what_is_wrong(tmp_path, planner):
         "binary.gcode": (b"G21\nG90\n\x00\x01\x02garbage", ":3: not a text G-code file (byte 8 is a NUL byte)"),
         "latin1.gcode": (b"G21\n; caf\xe9\n", ":2: not a text G-code file (byte 9, 0xe9, is not UTF-8)"),
         "trunc.gcode": (b"G21\nG90\nM83\nG1 X10 Y0 Z0.3 F3000\nG1 X20 Y", ":5: G1: Y without a number"),
+        # a 200-digit X: out of reach, said in one line (no numpy overflow warnings from Eq. 4.5)
+        "huge.gcode": (b"G21\nG90\nM83\nG1 X10 Y0 Z0.3 F3000\nG1 X1" + b"0" * 200 + b" Y0 E1\nG1 X10 Y10 E1\n",
+                       ":4: the move to X0.000 Y0.000 Z0.300 (rig (-5e+199, -5.000, -299.700) mm) is out of"),
         # a corrupt centre offset: refused before 2e7 points are made for its circle
         "arc.gcode": (b"G21\nG90\nM83\nG1 X10 Y0 Z0.3 F3000\nG2 X10 Y0 I-99999999999999 J0 E1\n",
                       ":5: G2: an arc of radius 1e+14 mm: at 0.01 mm chord tolerance its circle needs more points"),
