@@ -28,7 +28,8 @@ GCODE_DATA = ROOT / "tests" / "gcode" / "data"
 STL_OPTIONS = {"cell": 5.0, "layer": 5.0}
 
 SPECIAL_NUMBERS = [b"nan", b"NaN", b"inf", b"-inf", b"1e309", b"-1e308", b"0", b"-0", b"99999999999999",
-                   b"-99999999999999", b"1e-300", b"", b"--1", b"1.2.3", b"0x10", b"1,5", b"+", b"."]
+                   b"-99999999999999", b"1e-300", b"", b"--1", b"1.2.3", b"0x10", b"1,5", b"+", b".",
+                   b"1" + b"0" * 200, b"-" + b"9" * 400, b"0." + b"0" * 300 + b"1"]
 
 
 @dataclass

@@ -20,8 +20,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import fuzzing  # noqa: E402
 
 ROOT = fuzzing.ROOT
-CASES = 3000  # measured on 2 shared cores: 3000 in 34 s at load 6, 2000 in 5 s at load 5
-TIME_BOUND_S = 30.0  # per file; the slowest of 3000 mutated files took 0.6 s at load 6
+CASES = 3000  # 2 shared cores: 5-26 s wall (load 5-10), ~10 s of CPU; the module ~51 s wall at load 9.6
+TIME_BOUND_S = 30.0  # per file: a hang bound; the slowest of 46,000 mutated files took 2.5 s (load 6-10)
 
 
 @pytest.fixture(scope="module")
