@@ -21,7 +21,7 @@ import fuzzing  # noqa: E402
 
 ROOT = fuzzing.ROOT
 CASES = 3000  # 2 shared cores: 5-26 s wall (load 5-10), ~10 s of CPU; the module ~51 s wall at load 9.6
-TIME_BOUND_S = 30.0  # per file: a hang bound; the slowest of 46,000 mutated files took 2.5 s (load 6-10)
+TIME_BOUND_S = 30.0  # per file: a hang bound; the slowest of 34,000 mutated files took 2.5 s (load 6-10)
 
 
 @pytest.fixture(scope="module")
