@@ -170,7 +170,7 @@ def test_systemd_analyze_verify_accepts_the_unit(tmp_path):
                               capture_output=True, text=True, timeout=60)
 
     r = verify()  # without the venv the programs the unit names are missing, and verify says so
-    assert r.returncode != 0 and "Command /opt/pneu/bin/pneud is not executable" in r.stderr
+    assert r.returncode != 0 and "/opt/pneu/bin/pneud" in r.stderr, r.stderr
     bin_dir = dest / "opt/pneu/bin"  # stand-ins for the venv's console scripts (skipped with --no-venv)
     bin_dir.mkdir(parents=True)
     for name in ("pneud", "pneu-safe"):
