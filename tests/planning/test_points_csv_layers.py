@@ -9,6 +9,7 @@ the next layer, measured in mm.
 import numpy as np
 import pytest
 
+from pneu import job as jobmod
 from pneu.errors import InputError
 from pneu.planning import inputs, points_csv, validate
 
@@ -66,6 +67,8 @@ def test_staggered_layers_plan_every_point_and_change_layer_to_the_nearest_point
                 step = np.abs(np.diff(s.points[:, :2], axis=0)).sum(axis=1)
                 assert np.allclose(step, 10.0)
     validate.check_plan(job, [_layer_pts(-300, LOW_XS), _layer_pts(-290, HIGH_XS)])
+    back = jobmod.from_dict(job.to_dict())  # what `pneuctl print job.json` reads: the job format's own rules
+    assert [len(l.segments) for l in back.layers] == [len(l.segments) for l in job.layers]
     end = low.segments[-1].points[-1]
     up, pre = high.segments[0], high.segments[1]
     assert up.kind == pre.kind == "travel"
