@@ -21,7 +21,8 @@ def register(sub) -> None:
     p.add_argument("-o", "--output", required=True, help="job file to write")
     p.add_argument("--layer", type=float, default=None, metavar="MM", help="layer height for STL (default: --cell)")
     p.add_argument("--cell", type=float, default=None, metavar="MM",
-                   help="grid pitch (STL default 1 mm; CSV default: inferred)")
+                   help="grid pitch (STL default 1 mm; CSV default: inferred; CSV layers share the pitch, each "
+                        "on its own origin)")
     p.add_argument("--optimizer", choices=("best", "thesis"), default="best",
                    help="best: straight runs + TSP ordering (default); thesis: modified-DFS + modified-GA")
     p.add_argument("--seed", type=int, default=0, help="random seed of the thesis GA (default 0)")
