@@ -437,6 +437,21 @@ class _Parser:
             self.print_by_type[self.type_now] += disp
         self.moves.add(tgt, kind, self.feed_mm_s, line_no)
 
+    def _check_arc_size(self, start, centre, line_no: int, cmd: str) -> None:
+        """Refuse before linearizing an arc whose full circle alone would need more points than the job may
+        have left (arcs.linearize keeps each chord within the tolerance: 2 acos(1 - tol / r) per chord); a
+        corrupt radius (I/J/R of thousands of km) would otherwise allocate the points first."""
+        r_mm = math.hypot(start[0] - centre[0], start[1] - centre[1])
+        if not math.isfinite(r_mm):
+            self.fail(line_no, f"{cmd}: the arc's radius is not finite")
+        left = self.moves.max_moves - len(self.moves.kind)
+        if r_mm > self.arc_tolerance_mm:
+            step = 2.0 * math.acos(1.0 - self.arc_tolerance_mm / r_mm)
+            if step <= 0.0 or 2.0 * math.pi / step > left:
+                self.fail(line_no, f"{cmd}: an arc of radius {r_mm:.6g} mm: at {self.arc_tolerance_mm:g} mm chord "
+                                   f"tolerance its circle needs more points than limits.max_job_points "
+                                   f"leaves ({left})")
+
     def arc(self, words, line_no: int, ccw: bool) -> None:
         cmd = "G3" if ccw else "G2"
         vals = self._values(words, "XYZEFIJR", line_no, cmd)
@@ -454,6 +469,7 @@ class _Parser:
                 centre = arcs.centre_from_radius(start[:2], tgt[:2], vals["R"], ccw)
             else:
                 centre = (start[0] + vals.get("I", 0.0), start[1] + vals.get("J", 0.0))
+            self._check_arc_size(start, centre, line_no, cmd)
             pts = arcs.linearize(start, tgt, centre, ccw, self.arc_tolerance_mm)
         except arcs.ArcError as exc:
             self.fail(line_no, f"{cmd}: {exc}")
@@ -602,12 +618,18 @@ def _place(b: _Builder, cfg) -> np.ndarray:
     return offset
 
 
+def _mm(v: float) -> str:
+    """A coordinate for a message: 3 decimals, or 6 significant digits when it is absurdly large."""
+    return f"{v:.3f}" if abs(v) < 1e9 else f"{v:.6g}"
+
+
 def _check_rig(job: Job, b: _Builder, cfg, source: str, offset: np.ndarray, kin=None) -> None:
     from pneu.kinematics import DeltaKinematics
     kin = kin or DeltaKinematics.from_config(cfg)
     segs = [(li, si, seg) for li, layer in enumerate(job.layers) for si, seg in enumerate(layer.segments)]
     pts = np.concatenate([seg.points for _, _, seg in segs])
-    ok = kin.reachable(pts)  # one vectorized call; the per-segment check below then only confirms
+    with np.errstate(over="ignore", invalid="ignore"):  # X of 200 digits overflows Eq. 4.5: simply unreachable
+        ok = kin.reachable(pts)  # one vectorized call; the per-segment check below then only confirms
     if not ok.all():
         bad = int(np.argmin(ok))
         ends = np.cumsum([len(seg.points) for _, _, seg in segs])
@@ -617,12 +639,13 @@ def _check_rig(job: Job, b: _Builder, cfg, source: str, offset: np.ndarray, kin=
         p = seg.points[k]
         reason = "out of reach"
         try:
-            kin.check_reachable(p)
+            with np.errstate(over="ignore", invalid="ignore"):
+                kin.check_reachable(p)
         except ValueError as exc:
             reason = str(exc).split(": ", 1)[-1]
         g = p - offset
-        raise InputError(f"{source}:{b.lines[li][si][k]}: the move to X{g[0]:.3f} Y{g[1]:.3f} Z{g[2]:.3f} "
-                         f"(rig ({p[0]:.3f}, {p[1]:.3f}, {p[2]:.3f}) mm) is out of the rig's reach: {reason}")
+        raise InputError(f"{source}:{b.lines[li][si][k]}: the move to X{_mm(g[0])} Y{_mm(g[1])} Z{_mm(g[2])} "
+                         f"(rig ({_mm(p[0])}, {_mm(p[1])}, {_mm(p[2])}) mm) is out of the rig's reach: {reason}")
     try:
         check_against_rig(job, kin, cfg.limits)
     except JobError as exc:
@@ -678,11 +701,21 @@ def read(path, cfg, arc_tolerance_mm: float = ARC_TOLERANCE_MM) -> Job:
     """Read a G-code file into a checked job in the rig frame (see the module doc)."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8", errors="strict")
+        data = p.read_bytes()
     except FileNotFoundError:
         raise InputError(f"{p}: no such file") from None
-    except UnicodeDecodeError as exc:
-        raise InputError(f"{p}: not a text G-code file (byte {exc.start} is not UTF-8)") from None
     except OSError as exc:
         raise InputError(f"{p}: cannot read: {exc.strerror}") from None
+    if not data.strip():
+        raise InputError(f"{p}: empty file: no G-code in it")
+    try:
+        text = data.decode("utf-8", errors="strict")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise InputError(f"{p}:{line}: not a text G-code file (byte {exc.start}, 0x{data[exc.start]:02x}, is not "
+                         f"UTF-8)") from None
+    nul = data.find(b"\0")
+    if nul >= 0:  # valid UTF-8 but binary: say so instead of a parse error about the bytes around it
+        line = data.count(b"\n", 0, nul) + 1
+        raise InputError(f"{p}:{line}: not a text G-code file (byte {nul} is a NUL byte)")
     return parse_text(text, cfg, str(p), arc_tolerance_mm)
