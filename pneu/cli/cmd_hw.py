@@ -53,17 +53,6 @@ def register(sub) -> None:
 
 
 # ============================================================================ probe
-def _has_rawio() -> bool:
-    """CAP_SYS_RAWIO (bit 17) in the effective set: needed for sysfs I/O-port access (REGISTERS.md 6.6)."""
-    try:
-        for line in open("/proc/self/status"):
-            if line.startswith("CapEff:"):
-                return bool(int(line.split()[1], 16) & (1 << 17))
-    except OSError:
-        pass
-    return os.geteuid() == 0
-
-
 def _access(path) -> str:
     if not os.path.exists(path):
         return "missing"
@@ -82,8 +71,8 @@ def probe_lines(sysfs_root="/sys") -> list[str]:
     lines.append(f"kernel lockdown: {lock or 'not reported'}"
                  + ("  -> sysfs BAR access will be refused; boot without lockdown (Secure Boot)" if lock
                     in ("integrity", "confidentiality") else ""))
-    rawio = _has_rawio()
-    lines.append(f"CAP_SYS_RAWIO: {'yes' if rawio else 'no  -> run as root (or grant CAP_SYS_RAWIO) for I/O-port BARs'}")
+    # no capability is checked on a resourceN file's read, write or mmap (drivers/pci/pci-sysfs.c): its mode
+    # (0600 root) decides, and the installed udev rule gives group pneu read-write (docs/bring-up.md 0)
     found = 0
     for key, kind in dsc.CARDS.items():
         matches = [d for d in devices if d.matches(kind)]
@@ -131,7 +120,9 @@ def _read_for(hal, seconds: float, period_s: float, on_sample=None):
         pressures.append(fb.pressures_bar.copy())
         if on_sample is not None:
             on_sample()
-        if time.monotonic() >= t_end:
+        # at least two samples: the last command written must be read back once, even when a busy machine
+        # let the whole window pass during the first sleep
+        if time.monotonic() >= t_end and len(counts) >= 2:
             break
         time.sleep(period_s)
     return np.array(counts), np.array(pressures)

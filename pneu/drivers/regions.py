@@ -36,7 +36,8 @@ def _check(offset: int, nbytes: int, size: int, name: str) -> None:
 
 def _permission_hint(exc: OSError) -> str:
     if exc.errno in (errno.EPERM, errno.EACCES):
-        return " (BAR access needs root or CAP_SYS_RAWIO and a kernel without lockdown; see `pneuctl hw probe`)"
+        return (" (the BAR files are root's, mode 0600: `sudo make install-rig` gives group pneu access by udev "
+                "rule; a kernel in lockdown refuses it whatever the mode; see `pneuctl hw probe`)")
     return ""
 
 

@@ -87,7 +87,8 @@ def test_sub_region_offsets_and_bounds():
 def test_permission_errors_point_at_the_probe(tmp_path):
     import errno as _errno
     from pneu.drivers.regions import _permission_hint
-    assert "CAP_SYS_RAWIO" in _permission_hint(PermissionError(_errno.EPERM, "Operation not permitted"))
+    hint = _permission_hint(PermissionError(_errno.EPERM, "Operation not permitted"))
+    assert "mode 0600" in hint and "make install-rig" in hint and "lockdown" in hint
     assert _permission_hint(FileNotFoundError(_errno.ENOENT, "No such file")) == ""
 
 
