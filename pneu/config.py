@@ -397,6 +397,8 @@ def load(path: str | os.PathLike | None = None) -> RigConfig:
         raise ConfigError(f"{p}: configuration file not found") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(f"{p}: not a text file (byte {exc.start} is not UTF-8): expected the rig's YAML") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
