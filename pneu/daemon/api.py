@@ -308,7 +308,7 @@ class Daemon:
         """The loop died: on the PCI cards (or their emulators) run the independent safe-state helper as
         well, on the same configuration (channel map, calibration) as this daemon."""
         from pneu.hal import backend_class
-        from pneu.hal.pci import PciHal
+        from pneu.drivers.pcihal import PciHal
         try:
             pci = issubclass(backend_class(self.hal_name), PciHal)
         except Exception:
@@ -332,6 +332,7 @@ class Daemon:
             self.errors += 1
             return
         ident, body, extra = frames[0], frames[2], frames[3:]
+        rid = None
         try:
             rid, cmd, args = P.parse_request(body)
             if not auth.allowed(role, cmd):
@@ -343,12 +344,14 @@ class Daemon:
             reply = P.reply_ok(rid, _clean(result))
         except P.ProtocolError as exc:
             self.errors += 1
-            reply = P.reply_error(getattr(exc, "rid", None), exc.code, exc.message)
+            # the request's id is echoed on every reply (docs/protocol.md): a client with many requests in
+            # flight (pneu-web's DEALER) matches replies by it
+            reply = P.reply_error(getattr(exc, "rid", rid), exc.code, exc.message)
         except LoopGone as exc:
-            reply = P.reply_error(None, "internal", str(exc))
+            reply = P.reply_error(rid, "internal", str(exc))
         except Exception as exc:
             self._internal_error(exc)
-            reply = P.reply_error(None, "internal", f"{type(exc).__name__}: {exc}")
+            reply = P.reply_error(rid, "internal", f"{type(exc).__name__}: {exc}")
         self.cmd.send_multipart([ident, b"", reply])
 
     def _internal_error(self, exc: Exception) -> None:
@@ -386,6 +389,13 @@ class Daemon:
             if entry:
                 entry[0].release()
             return {"job_id": rec.id, "state": rec.state}
+        if cmd == "reorder":
+            rec = self.queue.get(args["job_id"])
+            if rec is None:
+                raise P.ProtocolError("not_found", f"no job {args['job_id']}")
+            if rec.state not in ("queued", "preparing", "validating"):
+                raise P.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; only waiting jobs move")
+            return {"job_id": rec.id, "position": self.queue.move_waiting(rec, args["position"])}
         if cmd == "home":
             if self.run is not None:
                 raise P.ProtocolError("wrong_state", "home: a job is running")
