@@ -398,7 +398,7 @@ def load(path: str | os.PathLike | None = None) -> RigConfig:
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
-        raise ConfigError(f"{p}: not a text file (byte {exc.start} is not UTF-8): expected the rig's YAML") from None
+        raise ConfigError(f"{p}: not a text YAML file (byte {exc.start} is not UTF-8)") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

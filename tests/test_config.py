@@ -121,5 +121,5 @@ def test_the_suite_tests_the_repository_rig_whatever_the_environment_says(cfg, t
 def test_binary_config_is_one_line_not_a_traceback(tmp_path):
     path = tmp_path / "rig.yaml"
     path.write_bytes(b"daemon:\n  \x89PNG\r\n\x1a\n\xff\xfe")
-    with pytest.raises(ConfigError, match=r"rig.yaml: not a text file \(byte 10 is not UTF-8\)"):
+    with pytest.raises(ConfigError, match=r"rig.yaml: not a text YAML file \(byte 10 is not UTF-8\)"):
         config.load(path)

@@ -10,7 +10,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from pneu.errors import ConfigError
 
 
 def register(sub) -> None:
@@ -48,10 +47,7 @@ def _which(args) -> tuple[Path, str]:
 def run_check(args) -> int:
     from pneu import config
     path, why = _which(args)
-    try:
-        config.load(path)
-    except UnicodeDecodeError as exc:  # a binary file where YAML was expected
-        raise ConfigError(f"{path}: not a text YAML file (byte {exc.start} is not UTF-8)") from None
+    config.load(path)  # a mistake is a ConfigError naming the file: one line, exit 2
     keys = sum(len(fields) for fields in config.SCHEMA.values())
     print(f"{path}: valid rig configuration ({why}): {len(config.SCHEMA)} sections, {keys} keys checked")
     return 0
