@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from pneu.errors import InputError
+from pneu.planning.filein import read_bytes
 from pneu.planning.grid import GridLayer, GridObject
 
 GRID_TOL = 1e-6  # of a cell: how far off the grid a coordinate may be
@@ -24,14 +25,7 @@ MAX_INDEX = 2 ** 30  # grid indices are packed two to an int64 (pneu.planning.gr
 def read_points(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     """(points (n, 3) mm, their line numbers)."""
     p = Path(path)
-    if p.is_dir():
-        raise InputError(f"{p}: a directory, not a CSV file")
-    if not p.is_file():
-        raise InputError(f"{p}: no such file")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    data = read_bytes(p, "a CSV")
     if not data.strip():
         raise InputError(f"{p}: empty file: expected the header 'x,y,z' and one point per line")
     try:

@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from pneu.errors import InputError
+from pneu.planning.filein import read_bytes
 
 HEADER_BYTES = 84
 TRIANGLE_BYTES = 50
@@ -37,14 +38,7 @@ MAX_COORD_MM = 1e10
 def read_triangles(path: str | Path) -> np.ndarray:
     """The triangles of an STL file, (n, 3, 3) float64 mm (n >= 1), or an InputError naming what is wrong."""
     p = Path(path)
-    if p.is_dir():
-        raise InputError(f"{p}: a directory, not an STL file")
-    if not p.is_file():
-        raise InputError(f"{p}: no such file")
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    data = read_bytes(p, "an STL")
     if not data:
         raise InputError(f"{p}: empty file (0 bytes), not an STL mesh")
     if len(data) >= HEADER_BYTES:
