@@ -28,6 +28,7 @@ from pneu.sim.friction import advance_bristle, force, levels
 from pneu.sim.multibody import accelerations, project, residual_m
 from pneu.sim.valve import edge_flow, opening, spool_accel, temperature_factor
 
+
 N_AUX = 20
 AUX_LAM = 0      # 0..2 Lagrange multipliers (N/m^2 scale: rod force = 2 lambda s)
 AUX_NORMAL = 3   # 3..5 guide normal load on each slider (N)
@@ -36,6 +37,22 @@ AUX_STOP = 9     # 9..11 end-stop force along each guide (N)
 AUX_SUPPLY_MDOT = 12  # mass flow drawn from the regulator (kg/s)
 AUX_FC = 13      # 13..15 Coulomb level of the last evaluation (N)
 AUX_FS = 16      # 16..18 breakaway level of the last evaluation (N)
+
+
+@njit(cache=True, inline="always")
+def end_stop_force(y, v, stroke, k_stop, c_stop):
+    """The end stops at y = 0 and y = stroke, for both plant families: a spring-damper that only pushes
+    (stiffness and damping from pneu.sim.params, SC_KSTOP / SC_CSTOP)."""
+    f = 0.0
+    if y < 0.0:
+        f = -k_stop * y - c_stop * v
+        if f < 0.0:
+            f = 0.0
+    elif y > stroke:
+        f = -k_stop * (y - stroke) - c_stop * v
+        if f > 0.0:
+            f = 0.0
+    return f
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -128,15 +145,7 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
                               ax[L.AX_SIG2, i])
         dx[L.X_Z + i] = 0.0  # advanced exactly after the RK step
         # --- end stops at y = 0 and y = L: spring-damper that only pushes
-        f_stop = 0.0
-        if y < 0.0:
-            f_stop = -sc[L.SC_KSTOP] * y - sc[L.SC_CSTOP] * v
-            if f_stop < 0.0:
-                f_stop = 0.0
-        elif y > stroke:
-            f_stop = -sc[L.SC_KSTOP] * (y - stroke) - sc[L.SC_CSTOP] * v
-            if f_stop > 0.0:
-                f_stop = 0.0
+        f_stop = end_stop_force(y, v, stroke, sc[L.SC_KSTOP], sc[L.SC_CSTOP])
         aux[AUX_FRIC + i] = f_fric
         aux[AUX_STOP + i] = f_stop
         # generalised force on q_i: pneumatic A (p_A - p_B) (1.4) - friction + stop - gravity gradient (3.3)

@@ -39,8 +39,8 @@ from pneu.sim import layout as L
 _jitcache.refresh()
 from pneu.sim.chamber import temperature_rate, volume, wall_area
 from pneu.sim.multibody import accelerations, jacobian_rows, project, schur, solve3
-from pneu.sim.plant import AUX_FC, AUX_FRIC, AUX_FS, AUX_NORMAL, AUX_STOP, AUX_SUPPLY_MDOT, N_AUX
-from pneu.sim.tick import W_ADVANCE, W_CODES, W_LATCH, latch, volts_to_code
+from pneu.sim.plant import AUX_FC, AUX_FRIC, AUX_FS, AUX_NORMAL, AUX_STOP, AUX_SUPPLY_MDOT, N_AUX, end_stop_force
+from pneu.sim.tick import W_ADVANCE, W_CODES, W_LATCH, latch, new_codes
 from pneu.sim.valve import edge_flow, opening, temperature_factor
 
 STICK_SPEED_M_S = 1e-4   # a sliding piston slower than this is a stick candidate (Karnopp's dead zone)
@@ -221,15 +221,7 @@ def derivatives(x, forced_s, flags, ga, gb, gu, minv, ax, sc, h, stick, mob, gen
             else:
                 f_gen = sliding_force(v, stick[ST_DIR, i], ax[L.AX_KF_POS, i], ax[L.AX_KF_NEG, i],
                                       ax[L.AX_KF_BRK, i], ax[L.AX_KF_VS, i], ax[L.AX_KF_VISC, i])
-        f_stop = 0.0
-        if y < 0.0:
-            f_stop = -sc[L.SC_KSTOP] * y - sc[L.SC_CSTOP] * v
-            if f_stop < 0.0:
-                f_stop = 0.0
-        elif y > stroke:
-            f_stop = -sc[L.SC_KSTOP] * (y - stroke) - sc[L.SC_CSTOP] * v
-            if f_stop > 0.0:
-                f_stop = 0.0
+        f_stop = end_stop_force(y, v, stroke, sc[L.SC_KSTOP], sc[L.SC_CSTOP])
         aux[AUX_FRIC + i] = -f_gen
         aux[AUX_STOP + i] = f_stop
         aux[AUX_NORMAL + i] = 0.0
@@ -370,12 +362,7 @@ def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux, st
 def write_tick(fw, kc, ax, sc, iw, n_sub, mode):
     """pneu.sim.tick.write_tick with this family's plant."""
     if mode & W_CODES:
-        lo = kc[L.KC_VALVE_MIN_V]
-        hi = kc[L.KC_VALVE_MAX_V]
-        dac_codes = kc[L.KC_DAC_CODES]
-        full_scale = kc[L.KC_DAC_FULL_SCALE_V]
-        for i in range(3):
-            iw[L.IW_NEW + i] = volts_to_code(fw[L.FW_VIN + i], lo, hi, dac_codes, full_scale)
+        new_codes(fw, kc, iw)
     status = 0
     if mode & W_ADVANCE:
         x = fw[L.FW_X:L.FW_X + L.NX]

@@ -92,17 +92,23 @@ def latch(fw, kc, iw):
             fw[L.FW_UV + i] = code * v_per_code
 
 
+@njit(cache=True, inline="always")
+def new_codes(fw, kc, iw):
+    """The DAC codes of the volts in fw[FW_VIN] (clipped to the valve range), into iw[IW_NEW]: both families."""
+    lo = kc[L.KC_VALVE_MIN_V]
+    hi = kc[L.KC_VALVE_MAX_V]
+    dac_codes = kc[L.KC_DAC_CODES]
+    full_scale = kc[L.KC_DAC_FULL_SCALE_V]
+    for i in range(3):
+        iw[L.IW_NEW + i] = volts_to_code(fw[L.FW_VIN + i], lo, hi, dac_codes, full_scale)
+
+
 @njit(cache=True, error_model="numpy")
 def write_tick(fw, kc, ax, sc, iw, n_sub, mode):
     """One write(): codes from fw[FW_VIN], n_sub plant sub-steps on the previously latched voltages, latch.
     Returns 0, or 1 when the plant state is no longer finite after the sub-steps."""
     if mode & W_CODES:
-        lo = kc[L.KC_VALVE_MIN_V]
-        hi = kc[L.KC_VALVE_MAX_V]
-        dac_codes = kc[L.KC_DAC_CODES]
-        full_scale = kc[L.KC_DAC_FULL_SCALE_V]
-        for i in range(3):
-            iw[L.IW_NEW + i] = volts_to_code(fw[L.FW_VIN + i], lo, hi, dac_codes, full_scale)
+        new_codes(fw, kc, iw)
     status = 0
     if mode & W_ADVANCE:
         x = fw[L.FW_X:L.FW_X + L.NX]
