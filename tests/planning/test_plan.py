@@ -62,8 +62,8 @@ def test_best_is_shorter_than_thesis_on_the_complex_sample():
     thesis = sum(planner.plan(obj, "thesis").stats["in_layer_length_mm"])
     lower_bound = (obj.point_count - len(obj.layers)) * obj.cell_mm  # every step at least one cell
     # measured (both optimizers deterministic): best 16,207 mm = 1.044 x the bound, thesis 17,041 = 1.097 x;
-    # a default that lost its polish or its run ordering would land near or above the thesis's
-    assert best <= 1.06 * lower_bound
+    # the default without its polish step: 16,348 = 1.053 x (so the bound sits between the two)
+    assert best <= 1.048 * lower_bound
     assert best <= 0.97 * thesis
 
 
