@@ -5,7 +5,7 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 OUT     := out
 
-.PHONY: demo test bench soak clean venv
+.PHONY: demo test bench soak robustness clean venv install-rig uninstall-rig
 
 $(STAMP): pyproject.toml
 	$(PY) -m venv $(VENV)
@@ -17,9 +17,10 @@ $(STAMP): pyproject.toml
 venv: $(STAMP)
 
 # The main job: plan a sample object and print it on the simulated rig, with a report and plots.
+# `make demo DEMO_ARGS=--web` then opens the web dashboard on a simulated pneud and prints its URL.
 demo: $(STAMP)
 	$(BIN)/pneuctl warm --quiet
-	$(BIN)/python tools/demo.py --out $(OUT)/demo
+	$(BIN)/python tools/demo.py --out $(OUT)/demo $(DEMO_ARGS)
 
 test: $(STAMP)
 	$(BIN)/pneuctl warm --quiet
@@ -30,6 +31,22 @@ bench: $(STAMP)
 
 soak: $(STAMP)
 	$(BIN)/python bench/soak.py
+
+# issue 15: five samples x five profiles (both plant families) x seeds 1-8, fault-free; not in CI
+robustness: $(STAMP)
+	mkdir -p $(OUT) && $(BIN)/python bench/robustness.py --jobs 2 --json $(OUT)/robustness.json
+
+# The rig PC: `sudo make install-rig` (pneu in its own venv at PREFIX, the pneu user, /etc/pneu/rig.yaml,
+# the systemd unit, the udev rule, the comedi blacklist; docs/bring-up.md "Installation").
+# DESTDIR=/tmp/root stages it without touching the system; INSTALL_RIG_FLAGS=--dry-run prints the steps.
+# Uses the system python3, not .venv: the rig PC needs no development checkout environment.
+PREFIX  ?= /opt/pneu
+RIG_CONFIG ?= /etc/pneu/rig.yaml
+install-rig:
+	$(PY) tools/install_rig.py --prefix "$(PREFIX)" --config "$(RIG_CONFIG)" --destdir "$(DESTDIR)" $(INSTALL_RIG_FLAGS)
+
+uninstall-rig:
+	$(PY) tools/install_rig.py --uninstall --prefix "$(PREFIX)" --config "$(RIG_CONFIG)" --destdir "$(DESTDIR)" $(INSTALL_RIG_FLAGS)
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

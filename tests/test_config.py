@@ -150,3 +150,10 @@ def test_the_sections_by_concern_are_strict_too(tmp_path, raw):
         config.load(_write(tmp_path, raw))
     assert set(config.SCHEMA["daemon"]).isdisjoint(config.MOVED_FROM_DAEMON)
     assert len(config.SCHEMA["daemon"]) == 15  # transport, access, scheduling, watchdog
+
+
+def test_binary_config_is_one_line_not_a_traceback(tmp_path):
+    path = tmp_path / "rig.yaml"
+    path.write_bytes(b"daemon:\n  \x89PNG\r\n\x1a\n\xff\xfe")
+    with pytest.raises(ConfigError, match=r"rig.yaml: not a text YAML file \(byte 10 is not UTF-8\)"):
+        config.load(path)

@@ -8,7 +8,7 @@ import each other.
     rank 3  pneu.control, pneu.planning, pneu.gcode                            (control; jobs from inputs)
     rank 4  pneu.rt                                                            (what runs every tick)
     rank 5  pneu.daemon                                                        (the pneud process shell)
-    rank 6  pneu.cli
+    rank 6  pneu.cli, pneu.web                                                 (clients of pneud)
     rank 7  bench, tools
 
 A backend named by a "module:Class" string and loaded with importlib is not an import: the layer that
@@ -30,7 +30,7 @@ RANKS = {
     "pneu.control": 3, "pneu.planning": 3, "pneu.gcode": 3,
     "pneu.rt": 4,
     "pneu.daemon": 5,
-    "pneu.cli": 6,
+    "pneu.cli": 6, "pneu.web": 6,
     "bench": 7, "tools": 7,
 }
 

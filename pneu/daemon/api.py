@@ -291,6 +291,7 @@ class Daemon:
             self.errors += 1
             return
         ident, body, extra = frames[0], frames[2], frames[3:]
+        rid = None
         try:
             rid, cmd, args = protocol.parse_request(body)
             if not auth.allowed(role, cmd):
@@ -302,12 +303,14 @@ class Daemon:
             reply = protocol.reply_ok(rid, _clean(result))
         except protocol.ProtocolError as exc:
             self.errors += 1
-            reply = protocol.reply_error(getattr(exc, "rid", None), exc.code, exc.message)
+            # the request's id is echoed on every reply (docs/protocol.md): a client with many requests in
+            # flight (pneu-web's DEALER) matches replies by it
+            reply = protocol.reply_error(getattr(exc, "rid", rid), exc.code, exc.message)
         except LoopGone as exc:
-            reply = protocol.reply_error(None, "internal", str(exc))
+            reply = protocol.reply_error(rid, "internal", str(exc))
         except Exception as exc:
             self._internal_error(exc)
-            reply = protocol.reply_error(None, "internal", f"{type(exc).__name__}: {exc}")
+            reply = protocol.reply_error(rid, "internal", f"{type(exc).__name__}: {exc}")
         self.cmd.send_multipart([ident, b"", reply])
 
     def _internal_error(self, exc: Exception) -> None:
@@ -334,6 +337,7 @@ class Daemon:
             "submit": lambda i, r, a, x: jobs.submit(i, r, a, x),
             "resume_job": lambda i, r, a, x: jobs.resume(i, r, a),
             "cancel": lambda i, r, a, x: jobs.cancel(a),
+            "reorder": lambda i, r, a, x: jobs.reorder(a),
             "home": lambda i, r, a, x: self._home(),
             "override": lambda i, r, a, x: self._motion(Cmd.OVERRIDE, float(a["factor"])),
             "move": lambda i, r, a, x: self._move(a),

@@ -116,6 +116,13 @@ class JobRunner:
         self._release_prepared(rec.id)
         return {"job_id": rec.id, "state": rec.state}
 
+    def reorder(self, args) -> dict:
+        """Move a waiting job to ``position`` among the waiting jobs (they start in that order)."""
+        rec = self._record(args["job_id"])
+        if rec.state not in WAITING:
+            raise protocol.ProtocolError("wrong_state", f"job {rec.id} is {rec.state}; only waiting jobs move")
+        return {"job_id": rec.id, "position": self.queue.move_waiting(rec, args["position"])}
+
     def _record(self, job_id):
         rec = self.queue.get(job_id)
         if rec is None:
