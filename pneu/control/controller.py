@@ -293,6 +293,10 @@ class Controller:
         self.valve_v = np.full(3, v.centre_v)
         self.saturated = np.zeros(3, dtype=bool)
         self.dp_ref_bar = np.zeros(3)
+        # per-valve null offset (V, pneu.identified.null_offset_v): the spool's centre is at centre_v + this,
+        # so the whole command, dead-band skip included, is shifted by it (PLANT.md 1.3: s_cmd - s_off)
+        self.null_offset_v = np.zeros(3)
+        self._v_lim = (v.min_v, v.max_v)
 
     @property
     def velocity_mm_s(self) -> np.ndarray:
@@ -328,4 +332,7 @@ class Controller:
               self._dp_rate, self._theta, self._qdd_ref_prev, self._first, self.valve_v, self.saturated,
               self.dp_ref_bar, self._dp_bar)
         self._first = False
+        if self.null_offset_v.any():
+            self.valve_v += self.null_offset_v
+            np.clip(self.valve_v, self._v_lim[0], self._v_lim[1], out=self.valve_v)
         return self.valve_v

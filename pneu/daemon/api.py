@@ -83,6 +83,7 @@ class Daemon:
         ring_n = int(round(cfg.daemon.telemetry_ring_s / self.period_s))
         self.sh = S.Shared(ring_n, int(path_ring_samples))
         self.jobs = JobRunner(self, state_dir)
+        self._load_identified(Path(state_dir))
         self.handlers = self._handlers()
         self.tel_read = 0
         self.tel_drops = 0
@@ -93,6 +94,21 @@ class Daemon:
         self.kin = None
         self.requests = 0
         self.errors = 0
+
+    def _load_identified(self, state_dir: Path) -> None:
+        """identified.yaml (pneuctl identify, docs/identify.md): its values replace the config's nominal
+        ones for the controller and the fault checks; a file that does not validate stops the start."""
+        from pneu import identified
+        self.identified_path = state_dir / identified.FILE_NAME
+        self.identified = identified.load(self.identified_path) if self.identified_path.exists() else None
+        self.null_offset_v = identified.null_offset_v(self.identified, self.cfg)
+        if self.identified is None:
+            log(f"no identification at {self.identified_path}: nominal rig values (run pneuctl identify)")
+            return
+        self.cfg = identified.apply(self.cfg, self.identified)
+        meta = self.identified["meta"]
+        log(f"identified values from {self.identified_path} (measured {meta['date']}, steps "
+            f"{', '.join(meta['steps'])}) replace the nominal ones")
 
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
@@ -105,7 +121,7 @@ class Daemon:
         ctx = mp.get_context("fork")
         self.proc = ctx.Process(target=rt_main, name="pneud-loop",
                                 args=(self.cfg, self.sh, self.hal_name, self.hal_options, self.virtual, os.getpid(),
-                                      self.scheme))
+                                      self.scheme, self.null_offset_v))
         self.proc.start()
         if self.cfg.daemon.rt_cpu >= 0 and not self.virtual:
             ok, msg = rt.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity
@@ -465,6 +481,8 @@ class Daemon:
             "telemetry": {"drops": self.tel_drops, "stream": self.stream},
             "endpoints": {"command": self.command_ep, "telemetry": self.telemetry_ep},
             "protocol": P.VERSION,
+            "identified": {"path": str(self.identified_path), "loaded": self.identified is not None,
+                           "date": self.identified["meta"]["date"] if self.identified else None},
         }
 
 

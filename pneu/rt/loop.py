@@ -36,6 +36,7 @@ from pneu.rt import kernels as tk
 from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
+from pneu.rt.program import ABORTED, FAULTED, ProgramPlayer
 from pneu.rt.safety import SafetyMonitor
 from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
@@ -74,6 +75,7 @@ class RtLoop:
         self.plaus.worst = shared.status[m0:m0 + len(MARGIN_NAMES)]  # the path's worst margins, for the summary
         self.homing = Homing(cfg)
         self.move = SmoothMove()
+        self.program = ProgramPlayer(cfg)  # identification programs (pneu.rt.program), READY only
         park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + d.park_height_mm])
         self.park_q = np.asarray(kin.inverse_pistons(park_p), dtype=float)
         self.backoff_q = np.zeros(3)
@@ -130,6 +132,7 @@ class RtLoop:
             st[_ST["fault_count"]] += 1
             if self.traj_active:
                 self._end_path(PathResult.FAULTED)
+            self.program.stop(FAULTED)
             self.state = State.FAULT
             if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
                 self._set_homed(False)  # the zero can no longer be trusted
@@ -188,6 +191,19 @@ class RtLoop:
         self.state = State.READY
         self._status("state", self.state)
 
+    def start_program(self, program):
+        """Start an identification program (pneu.rt.program) from READY, between ticks; returns its
+        recording. The controller restarts bumplessly from the held pose."""
+        self.move.active = False
+        return self.program.start(program, self.hal.feedback)
+
+    def _program_reference(self, fb) -> int:
+        code = self.program.reference(fb, self.q_ref, self.qd_ref, self.qdd_ref)
+        if not self.program.active:  # ended on its stop travel: hold here, bumplessly
+            self._hold_here(fb.pistons_mm)
+            self.ctrl.reset(fb)
+        return code
+
     # ------------------------------------------------------------------ commands
     def _command(self, fb) -> None:
         ctl = self.sh.ctl
@@ -213,6 +229,7 @@ class RtLoop:
             self.extrude = False
             if self.traj_active:
                 self._end_path(PathResult.FAULTED)
+            self.program.stop(FAULTED)
             self.state = State.ESTOP
             self.sh.status[_ST["estop_count"]] += 1
             log("ESTOP")
@@ -292,6 +309,7 @@ class RtLoop:
                 self.hal.safe()
                 self.state = State.SAFE
             elif st is State.READY:
+                self.program.stop(ABORTED)
                 self._hold_here(self.q_ref)
             else:
                 self.aborting = True
@@ -379,7 +397,11 @@ class RtLoop:
             elif res == FAILED:
                 code = Fault.HOMING
         elif st is State.READY:
-            if self.move.active:
+            if self.program.active:
+                code = self._program_reference(fb)
+                if code:
+                    monitor = self.program
+            elif self.move.active:
                 if not self.move.sample(dt_s, self.q_ref, self.qd_ref, self.qdd_ref) and self.leaving_stop:
                     self.leaving_stop = False
                     self.move.start(self.q_ref, self.park_q, self.move_speed)
@@ -389,6 +411,11 @@ class RtLoop:
             closed_loop = code == 0
         if code == 0 and closed_loop:
             self.u[:] = self.ctrl.step(fb, self.q_ref, self.qd_ref, self.qdd_ref, dt_s)
+            if self.program.active:
+                self.program.drive(fb, self.u, self.t_s)
+                if not self.program.active:  # its last tick: hold here from the next one, bumplessly
+                    self._hold_here(fb.pistons_mm)
+                    self.ctrl.reset(fb)
         elif st not in MOVING:
             self.u[:] = self.centre_v
             self.extrude = False

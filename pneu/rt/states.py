@@ -61,6 +61,7 @@ class Fault(enum.IntEnum):
     PRESSURE_OPEN = 14
     SUPPLY_LOST = 15
     VALVE_STUCK = 16
+    PROGRAM_BOUND = 17    # pneu.rt.program: a measurement program left its window or speed bound
 
 
 # The statistics of pneu.rt.plausibility's checks, each divided by its threshold (>= 1 trips): its
@@ -157,6 +158,8 @@ def fault_message(code: int, axis: int, value: float, limit: float) -> str:
                     f"cut the supply")
         return (f"valve of axis {ax} not responding (stuck spool): following error grew {value:.2f} mm against a "
                 f"saturated command (limit {limit:.2f} mm); safe() cannot close a stuck spool: cut the supply")
+    if f is Fault.PROGRAM_BOUND:
+        return f"identification program bound on axis {ax}: {value:.2f} (bound {limit:.2f}, window mm or speed mm/s)"
     if f is Fault.API_DIED:
         return "the daemon's API process died; valves centred"
     return "internal error in the loop"

@@ -1,0 +1,105 @@
+"""`pneuctl identify`: measure the rig's sensors, valves, chambers and friction (docs/identify.md).
+
+    pneuctl identify --sim [--profile P --seed N] [--only STEP,...] [--plots DIR] [--supply-on]
+    pneuctl identify --hal module:Class [...]
+    pneuctl identify --dry-run [--only ...]        the steps, their bounds and rig time; nothing moves
+    pneuctl identify --show                        the file and what changed since the previous one
+
+The result goes to identified.yaml in pneud's state directory (``--state-dir``; the path is in
+``pneuctl status``); the previous one is kept in its history/. With --sim the truth-vs-identified table
+of the simulated rig is printed as well.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+from pneu.cli.common import load_config
+from pneu.errors import UserError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("identify", help="measure valves, chambers, friction and sensors (docs/identify.md)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--sim", action="store_true", help="headless on the simulated rig, in virtual time")
+    where.add_argument("--hal", help="headless on a virtual-clock backend given as module:Class")
+    p.add_argument("--profile", default="mismatched", choices=("nominal", "mismatched", "hard"),
+                   help="simulated rig's parameter profile (--sim)")
+    p.add_argument("--seed", type=int, default=1, help="simulated rig's seed (--sim)")
+    p.add_argument("--only", help="comma-separated steps: sensors, valves, chambers, breakaway, friction")
+    p.add_argument("--dry-run", action="store_true", help="print the plan and bounds; nothing moves")
+    p.add_argument("--show", action="store_true", help="print identified.yaml and the change from the previous one")
+    p.add_argument("--plots", help="draw the figures (PNG) into this directory")
+    p.add_argument("--state-dir", help="pneud's state directory (default: daemon.state_dir of the config)")
+    p.add_argument("--supply-on", action="store_true",
+                   help="confirm the air supply is on (the valve, chamber and friction steps open the valves)")
+    p.set_defaults(func=run)
+
+
+def _state_dir(cfg, args) -> Path:
+    from pneu.daemon.endpoints import state_dir
+    return Path(state_dir(cfg, args.state_dir))
+
+
+def run(args) -> int:
+    from pneu import identified
+    from pneu.identify.run import identify, plan_text, select
+
+    cfg = load_config(args)
+    names = select(args.only)
+    sdir = _state_dir(cfg, args)
+    if args.show:
+        from pneu.identify.report import show
+        print(show(sdir))
+        return 0
+    if args.dry_run:
+        print(plan_text(names))
+        print(f"bounds: soft limits {cfg.limits.soft_min_y_mm}..{cfg.limits.soft_max_y_mm} mm, joint speed <= "
+              f"{cfg.limits.max_joint_speed_mm_s} mm/s, open-loop axes within +-3 mm, every program <= 60 s")
+        print(f"result: {sdir / identified.FILE_NAME}")
+        return 0
+    if not (args.sim or args.hal):
+        raise UserError("identification through pneud needs the daemon's program command, which this build does "
+                        "not have yet: run it headless with --sim or --hal module:Class (docs/identify.md)")
+    from pneu.hal import make_backend
+    from pneu.identify.rig import ExperimentFault, HeadlessRig
+    from pneu.kinematics import DeltaKinematics
+
+    kin = DeltaKinematics.from_config(cfg)
+    if args.sim:
+        hal = make_backend("sim", cfg, profile=args.profile, seed=args.seed, clock="virtual", start="home")
+        hal_name = f"sim profile={args.profile} seed={args.seed}"
+    else:
+        from pneu.hal import backend_class
+        hal = backend_class(args.hal)(cfg)
+        hal_name = args.hal
+    known = None
+    target = sdir / identified.FILE_NAME
+    if target.exists():
+        known = identified.load(target)
+    rig = HeadlessRig(cfg, kin, hal)
+    try:
+        data, raws = identify(rig, cfg, names, known=known, supply_confirmed=args.supply_on or args.sim,
+                              hal_name=hal_name)
+    except ExperimentFault as exc:
+        print(f"pneuctl: identification stopped, valves centred: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        rig.close()
+        print("pneuctl: identification aborted, valves centred; nothing written", file=sys.stderr)
+        return 130
+    finally:
+        rig.close()
+    path = identified.save(data, sdir)
+    print(f"wrote {path} ({data['meta']['rig_time_s']:.1f} s of rig time)")
+    if args.plots:
+        from pneu.identify.plots import draw
+        for f in draw(data, raws, args.plots):
+            print(f"figure {f}")
+    if args.sim:
+        from pneu.identify.truth import rows, table
+        rs = rows(data, hal.params)
+        print(table(rs))
+        print(f"{sum(r['ok'] for r in rs)} of {len(rs)} values within tolerance")
+    return 0

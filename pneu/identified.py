@@ -1,0 +1,215 @@
+"""identified.yaml: what `pneuctl identify` measured on the rig, validated strictly on load (like rig.yaml),
+and how the measured values replace the config's nominal ones (docs/identify.md).
+
+The file is written by pneu.identify, kept beside its predecessors (``history/identified-<date>.yaml``),
+loaded by pneud at start (the path is in ``status``) and by ``pneuctl sim --identified``. A section that
+was not measured is absent; :func:`apply` only replaces what was measured:
+
+| file key | replaces (config) | used by |
+|---|---|---|
+| valves.dead_band (mean of 3) | control.valve_dead_band | the best scheme's dead-band skip |
+| valves.null_offset | (new) Controller.null_offset | the command's null-offset compensation |
+| valves.sonic_conductance_* (mean) | valves.sonic_conductance_m3_per_s_pa | the pressure loop's valve model, the plausibility envelope |
+| chambers.dead_volume_* (mean) | cylinders.dead_volume_a/b_cm3 | the pressure loop's chamber model |
+| friction.coulomb_n, pressure_sum_bar | control.friction_coulomb_n (F_C0 = F_C - k sum) | friction feed-forward |
+| friction.viscous_n_s_per_m, stribeck_speed_mm_s | control.friction_viscous_n_s_per_m, friction_stribeck_speed_mm_s | friction feed-forward |
+| breakaway.breakaway_n / friction.coulomb_n | control.friction_breakaway_ratio | friction feed-forward |
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from pneu.errors import ConfigError
+
+FORMAT = 1
+FILE_NAME = "identified.yaml"
+
+
+def _num(lo=-math.inf, hi=math.inf):
+    return ("num", lo, hi)
+
+
+def _vec(n, lo=-math.inf, hi=math.inf):
+    return ("vec", n, lo, hi)
+
+
+SCHEMA = {
+    "meta": {"format": ("int",), "date": ("str",), "config": ("str",), "config_sha256": ("str",),
+             "hal": ("str",), "supply_bar_abs": _num(1.0, 12.0), "steps": ("list",), "rig_time_s": _num(0.0)},
+    "sensors": {"pressure_noise_bar": ("mat", 3, 2, 0.0, 1.0), "pressure_noise_rel_sigma": _num(0.0, 1.0),
+                "encoder_noise_um": _vec(3, 0.0, 1000.0), "rest_pressure_bar": ("mat", 3, 2, -2.0, 12.0)},
+    "valves": {"null_offset": _vec(3, -0.2, 0.2), "null_offset_sigma": _vec(3, 0.0, 1.0),
+               "dead_band": _vec(3, 0.0, 0.3), "dead_band_sigma": _vec(3, 0.0, 1.0),
+               "sonic_conductance_pos_m3_per_s_pa": _vec(3, 1e-11, 1e-7),
+               "sonic_conductance_neg_m3_per_s_pa": _vec(3, 1e-11, 1e-7),
+               "flow_fit_rms": _vec(3, 0.0, 1.0), "critical_pressure_ratio_assumed": _num(0.0, 1.0)},
+    "chambers": {"dead_volume_a_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_cm3": _vec(3, 0.0, 500.0),
+                 "dead_volume_a_sigma_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_sigma_cm3": _vec(3, 0.0, 500.0),
+                 "delay_s": _vec(3, 0.0, 0.1)},
+    "breakaway": {"breakaway_n": _vec(3, 0.0, 1000.0), "gravity_n": _vec(3), "pressure_sum_bar": _vec(3, -2.0, 24.0)},
+    "friction": {"coulomb_n": _vec(3, 0.0, 1000.0), "coulomb_sigma_n": _vec(3, 0.0, 1000.0),
+                 "viscous_n_s_per_m": _vec(3, -1000.0, 10000.0), "viscous_sigma_n_s_per_m": _vec(3, 0.0, 10000.0),
+                 "stribeck_speed_mm_s": _vec(3, 0.0, 1000.0), "friction_fit_rms_n": _vec(3, 0.0, 1000.0),
+                 "pressure_sum_bar": _vec(3, -2.0, 24.0), "levels_n": ("list",), "speeds_mm_s": ("list",)},
+}
+
+
+def _check(value, spec, where):
+    kind = spec[0]
+    if kind == "int":
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {value!r}")
+    elif kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {value!r}")
+    elif kind == "list":
+        if not isinstance(value, list):
+            raise ConfigError(f"{where}: expected a list, got {value!r}")
+    elif kind == "num":
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        if not spec[1] <= value <= spec[2]:
+            raise ConfigError(f"{where}: {value} outside {spec[1]}..{spec[2]}")
+    elif kind == "vec":
+        if not isinstance(value, list) or len(value) != spec[1]:
+            raise ConfigError(f"{where}: expected a list of {spec[1]} numbers, got {value!r}")
+        for i, v in enumerate(value):
+            _check(v, ("num", spec[2], spec[3]), f"{where}[{i}]")
+    elif kind == "mat":
+        if not isinstance(value, list) or len(value) != spec[1]:
+            raise ConfigError(f"{where}: expected {spec[1]} rows of {spec[2]}, got {value!r}")
+        for i, row in enumerate(value):
+            _check(row, ("vec", spec[2], spec[3], spec[4]), f"{where}[{i}]")
+
+
+def validate(data, path: str) -> dict:
+    """The parsed mapping, checked: known sections and keys only, every key of a present section there,
+    values of the right shape and range. One ConfigError line naming the file and the key otherwise."""
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping of sections at the top level")
+    if "meta" not in data:
+        raise ConfigError(f"{path}: meta: missing section")
+    for section, values in data.items():
+        keys = SCHEMA.get(section)
+        if keys is None:
+            raise ConfigError(f"{path}: {section}: unknown section (known: {', '.join(SCHEMA)})")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{path}: {section}: expected a mapping")
+        for key, value in values.items():
+            if key not in keys:
+                raise ConfigError(f"{path}: {section}.{key}: unknown key")
+            _check(value, keys[key], f"{path}: {section}.{key}")
+        for key in keys:
+            if key not in values:
+                raise ConfigError(f"{path}: {section}.{key}: missing key")
+    if data["meta"]["format"] != FORMAT:
+        raise ConfigError(f"{path}: meta.format: {data['meta']['format']} (this pneu reads format {FORMAT})")
+    return data
+
+
+def load(path) -> dict:
+    p = Path(path)
+    try:
+        text = p.read_text()
+    except FileNotFoundError:
+        raise ConfigError(f"{p}: identification file not found") from None
+    except OSError as exc:
+        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{p}:{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
+    return validate(data, str(p))
+
+
+def save(data: dict, state_dir) -> Path:
+    """Write ``identified.yaml`` into ``state_dir`` (atomically), the previous one moved to history/."""
+    validate(data, FILE_NAME)
+    d = Path(state_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    target = d / FILE_NAME
+    if target.exists():
+        hist = d / "history"
+        hist.mkdir(exist_ok=True)
+        try:
+            old_date = load(target)["meta"]["date"].replace(":", "").replace("-", "")
+        except ConfigError:
+            old_date = "unreadable"
+        dest = hist / f"identified-{old_date}.yaml"
+        n = 1
+        while dest.exists():
+            dest = hist / f"identified-{old_date}-{n}.yaml"
+            n += 1
+        os.replace(target, dest)
+    tmp = target.with_suffix(".yaml.tmp")
+    tmp.write_text("# written by pneuctl identify (docs/identify.md); do not edit by hand\n"
+                   + yaml.safe_dump(data, sort_keys=False, default_flow_style=None, width=110))
+    os.replace(tmp, target)
+    return target
+
+
+def previous(state_dir) -> dict | None:
+    """The newest identification in ``state_dir``/history, or None."""
+    hist = Path(state_dir) / "history"
+    files = sorted(hist.glob("identified-*.yaml"), key=lambda p: p.stat().st_mtime) if hist.is_dir() else []
+    for p in reversed(files):
+        try:
+            return load(p)
+        except ConfigError:
+            continue
+    return None
+
+
+def overrides(ident: dict, cfg) -> dict:
+    """Config overrides (section -> key -> value) from an identification: the means of measured per-axis
+    values where the config holds one number (see the module's table)."""
+    out: dict[str, dict] = {}
+    v = ident.get("valves")
+    if v:
+        out.setdefault("control", {})["valve_dead_band"] = float(np.mean(v["dead_band"]))
+        c = 0.5 * (np.mean(v["sonic_conductance_pos_m3_per_s_pa"]) + np.mean(v["sonic_conductance_neg_m3_per_s_pa"]))
+        out.setdefault("valves", {})["sonic_conductance_m3_per_s_pa"] = float(c)
+    ch = ident.get("chambers")
+    if ch:
+        out.setdefault("cylinders", {}).update(
+            dead_volume_a_cm3=float(max(0.5, np.mean(ch["dead_volume_a_cm3"]))),
+            dead_volume_b_cm3=float(max(0.5, np.mean(ch["dead_volume_b_cm3"]))))
+    f = ident.get("friction")
+    if f:
+        k = cfg.control.friction_coulomb_per_bar_n
+        fc = np.array(f["coulomb_n"])
+        fc0 = fc - k * np.array(f["pressure_sum_bar"])  # F_C = F_C0 + k (P1 + P2), PLANT.md 2.1
+        ctl = out.setdefault("control", {})
+        ctl["friction_coulomb_n"] = float(max(0.0, np.mean(fc0)))
+        ctl["friction_viscous_n_s_per_m"] = float(max(0.0, np.mean(f["viscous_n_s_per_m"])))
+        ctl["friction_stribeck_speed_mm_s"] = float(min(100.0, max(1.0, np.mean(f["stribeck_speed_mm_s"]))))
+        b = ident.get("breakaway")
+        if b:
+            ratio = float(np.mean(np.array(b["breakaway_n"]) / np.maximum(fc, 1e-6)))
+            # the feed-forward's ratio stays below the measured one: a full breakaway pulse that arrives a
+            # few ms early kicks the piston (docs/control.md: 1.2 measured best against the plant's 1.45)
+            ctl["friction_breakaway_ratio"] = float(max(1.0, min(ratio, cfg.control.friction_breakaway_ratio)))
+    return out
+
+
+def apply(cfg, ident: dict | None):
+    """The configuration with the identified values in place (``cfg`` itself when ``ident`` is None)."""
+    if not ident:
+        return cfg
+    return cfg.with_overrides(overrides(ident, cfg))
+
+
+def null_offset_v(ident: dict | None, cfg) -> np.ndarray:
+    """Per-valve null offset in volts (the command that centres the spool is centre + this)."""
+    if not ident or "valves" not in ident:
+        return np.zeros(3)
+    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
+    return np.asarray(ident["valves"]["null_offset"], dtype=float) * half

@@ -1,0 +1,156 @@
+"""Program builders for the experiments (pneu.rt.program.Program tables): smooth closed-loop moves,
+constant-speed passes, holds, and open-loop valve ramps and steps on one axis while the others hold.
+
+Every builder derives its window from the references it produces (plus the following-error allowance)
+and clips it to the soft limits, so a program can only be built if it stays inside them
+(pneu.rt.program checks again). Speeds are bounded by ``limits.max_joint_speed_mm_s`` there.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pneu.rt.program import Program
+
+WINDOW_MARGIN_MM = 4.0     # around the references: the following-error allowance at standstill plus 1 mm
+OPEN_WINDOW_MM = 3.0       # how far an open-loop axis may go from its start before the program trips
+
+
+def _window(cfg, q_ref):
+    lim = cfg.limits
+    lo = np.maximum(q_ref.min(axis=0) - WINDOW_MARGIN_MM, lim.soft_min_y_mm)
+    hi = np.minimum(q_ref.max(axis=0) + WINDOW_MARGIN_MM, lim.soft_max_y_mm)
+    return lo, hi
+
+
+def _program(cfg, name, q_ref, open_loop=None, valve_v=None, max_speed_mm_s=None, **kw):
+    n = q_ref.shape[0]
+    if open_loop is None:
+        open_loop = np.zeros((n, 3), dtype=bool)
+    if valve_v is None:
+        valve_v = np.full((n, 3), cfg.valves.centre_v)
+    lo, hi = _window(cfg, q_ref)
+    if max_speed_mm_s is None:
+        max_speed_mm_s = cfg.limits.max_joint_speed_mm_s
+    return Program(cfg, name, q_ref, open_loop, valve_v, lo, hi, max_speed_mm_s, **kw)
+
+
+def smooth_profile(n: int) -> np.ndarray:
+    """Quintic smoothstep 0 -> 1 over n samples (zero speed and acceleration at both ends)."""
+    s = np.linspace(0.0, 1.0, n)
+    return s * s * s * (10.0 - 15.0 * s + 6.0 * s * s)
+
+
+def move(cfg, name, q_from, q_to, speed_mm_s: float, hold_s: float = 0.3) -> Program:
+    """A smooth move of all three pistons to ``q_to`` at a peak speed of at most ``speed_mm_s`` (quintic:
+    peak = 1.875 x distance / duration), then a hold."""
+    dt = cfg.control.period_s
+    q_from, q_to = np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)
+    dist = float(np.abs(q_to - q_from).max())
+    t_move = max(0.05, 1.875 * dist / speed_mm_s)
+    n_move = int(np.ceil(t_move / dt)) + 1
+    s = smooth_profile(n_move)[:, None]
+    q = np.vstack([q_from + s * (q_to - q_from), np.repeat(q_to[None], max(2, int(hold_s / dt)), axis=0)])
+    return _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * speed_mm_s + 50.0))
+
+
+def constant_speed_pass(cfg, name, q_start, stroke_mm, speed_mm_s: float, accel_mm_s2: float,
+                        hold_s: float = 0.2):
+    """All pistons from ``q_start`` by ``stroke_mm`` (signed) with a smooth speed ramp, a cruise at
+    ``speed_mm_s`` and a smooth stop; returns (program, cruise mask per tick)."""
+    dt = cfg.control.period_s
+    t_ramp = max(0.05, 1.5 * speed_mm_s / accel_mm_s2)  # smoothstep speed ramp: peak accel 1.5 v / t_ramp
+    n_ramp = int(np.ceil(t_ramp / dt))
+    ramp = smooth_profile(n_ramp)
+    ramp_dist = float(np.sum(ramp) * dt * speed_mm_s)
+    cruise_dist = abs(stroke_mm) - 2.0 * ramp_dist
+    if cruise_dist <= 0.0:
+        raise ValueError(f"{name}: stroke {stroke_mm} mm too short for {speed_mm_s} mm/s")
+    n_cruise = int(cruise_dist / (speed_mm_s * dt))
+    v = np.concatenate([ramp, np.ones(n_cruise), ramp[::-1], np.zeros(max(2, int(hold_s / dt)))]) * speed_mm_s
+    sign = 1.0 if stroke_mm > 0 else -1.0
+    travel = sign * np.concatenate([[0.0], np.cumsum(v[:-1]) * dt])
+    q = np.asarray(q_start, dtype=float)[None, :] + travel[:, None]
+    cruise = np.zeros(v.shape[0], dtype=bool)
+    cruise[n_ramp:n_ramp + n_cruise] = True
+    prg = _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * speed_mm_s + 50.0))
+    return prg, cruise
+
+
+def open_loop_axis(cfg, name, q_hold, axis: int, spool_cmd, needs_supply: bool = False,
+                   stop_travel_mm: float = np.inf, max_speed_mm_s: float = 50.0) -> Program:
+    """Axis ``axis`` open loop on the command fraction ``spool_cmd`` (per tick, (u - centre)/half range),
+    the other two holding ``q_hold`` in closed loop. The open axis may not leave +-OPEN_WINDOW_MM."""
+    val = cfg.valves
+    half = 0.5 * (val.max_v - val.min_v)
+    n = len(spool_cmd)
+    q = np.repeat(np.asarray(q_hold, dtype=float)[None], n, axis=0)
+    open_loop = np.zeros((n, 3), dtype=bool)
+    open_loop[:, axis] = True
+    valve_v = np.full((n, 3), val.centre_v)
+    valve_v[:, axis] = val.centre_v + half * np.asarray(spool_cmd, dtype=float)
+    lim = cfg.limits
+    lo = np.maximum(q.min(axis=0) - WINDOW_MARGIN_MM, lim.soft_min_y_mm)
+    hi = np.minimum(q.max(axis=0) + WINDOW_MARGIN_MM, lim.soft_max_y_mm)
+    lo[axis] = max(q_hold[axis] - OPEN_WINDOW_MM, lim.soft_min_y_mm)
+    hi[axis] = min(q_hold[axis] + OPEN_WINDOW_MM, lim.soft_max_y_mm)
+    return Program(cfg, name, q, open_loop, valve_v, lo, hi, max_speed_mm_s, stop_axis=axis,
+                   stop_travel_mm=stop_travel_mm, needs_supply=needs_supply)
+
+
+def all_open(cfg, name, q_hold, seconds: float) -> Program:
+    """Every valve centred (open loop), for the sensors at rest; each piston within +-OPEN_WINDOW_MM."""
+    n = int(round(seconds / cfg.control.period_s))
+    q = np.repeat(np.asarray(q_hold, dtype=float)[None], n, axis=0)
+    lim = cfg.limits
+    lo = np.maximum(q[0] - OPEN_WINDOW_MM, lim.soft_min_y_mm)
+    hi = np.minimum(q[0] + OPEN_WINDOW_MM, lim.soft_max_y_mm)
+    return Program(cfg, name, q, np.ones((n, 3), dtype=bool), np.full((n, 3), cfg.valves.centre_v), lo, hi, 20.0)
+
+
+def pose_with_piston(kin, axis: int, target_mm: float, others_mm: float = 300.0):
+    """A platform position (mm) whose inverse kinematics puts piston ``axis`` at ``target_mm`` and keeps
+    the other two near ``others_mm`` (a pose near one end of one stroke is only reachable with the other
+    pistons far from it: the rods would otherwise pass the toggle position). Returns (platform, pistons)."""
+    from scipy.optimize import minimize
+
+    def pistons(p):
+        try:
+            return np.asarray(kin.inverse_pistons(np.asarray(p, dtype=float)), dtype=float)
+        except Exception:
+            return None
+
+    def cost(p):
+        q = pistons(p)
+        if q is None:
+            return 1e12
+        rest = [q[j] - others_mm for j in range(3) if j != axis]
+        return (q[axis] - target_mm) ** 2 + 1e-3 * float(np.dot(rest, rest))
+
+    best = None
+    for x in np.arange(-400.0, 401.0, 50.0):
+        for y in np.arange(-400.0, 401.0, 50.0):
+            for z in np.arange(-150.0, -751.0, -50.0):
+                c = cost((x, y, z))
+                if best is None or c < best[0]:
+                    best = (c, (x, y, z))
+    res = minimize(cost, best[1], method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-6, "maxiter": 4000})
+    q = pistons(res.x)
+    if q is None or abs(q[axis] - target_mm) > 0.5:
+        raise ValueError(f"no reachable pose with piston {'ABC'[axis]} at {target_mm} mm")
+    return np.asarray(res.x, dtype=float), q
+
+
+def task_move(cfg, kin, name, p_from_mm, p_to_mm, speed_mm_s: float, hold_s: float = 0.4) -> Program:
+    """A smooth straight platform move (quintic in task space, peak speed at most ``speed_mm_s`` along the
+    line) with the piston references from the inverse kinematics: every sample is an assembled pose."""
+    dt = cfg.control.period_s
+    p0, p1 = np.asarray(p_from_mm, dtype=float), np.asarray(p_to_mm, dtype=float)
+    dist = float(np.linalg.norm(p1 - p0))
+    n = int(np.ceil(max(0.05, 1.875 * dist / speed_mm_s) / dt)) + 1
+    s = smooth_profile(n)[:, None]
+    path = p0 + s * (p1 - p0)
+    q = np.array([kin.inverse_pistons(p) for p in path], dtype=float)
+    q = np.vstack([q, np.repeat(q[-1:], max(2, int(hold_s / dt)), axis=0)])
+    vmax = float(np.abs(np.gradient(q, dt, axis=0)).max())
+    return _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * vmax + 50.0))

@@ -1,0 +1,366 @@
+"""The identification steps: each plans bounded programs (pneu.identify.programs), plays them on a rig
+(pneu.identify.rig: the daemon's loop, in-process or through pneud) and inverts the plant equations on what
+they recorded (pneu.identify.estimators). Methods, bounds and equations: docs/identify.md.
+
+Every step returns (section dict for identified.yaml, raw dict for the figures). Steps that need an
+earlier step's values (the valve edges) take them from ``known`` (this run's results, else the previous
+identification, else the config's nominal values).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pneu.identify import estimators as E
+from pneu.identify import programs as P
+from pneu.rt.program import Program
+
+MID_MM = 250.0           # mid-stroke pose for the valve and friction experiments (all pistons equal)
+TOP_MM = 15.0            # near the upper end: chamber A small (dead volume + 7.4 cm3)
+BOTTOM_MM = 485.0        # near the lower end: chamber B small
+POSE_SPEED_MM_S = 120.0   # moves between poses
+PULSE_S = 0.060          # open-loop valve pulse ...
+PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
+RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
+FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
+COARSE_LEVELS = (0.15, 0.22)
+FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0, 160.0)
+FRICTION_STROKE_MM = 80.0
+LEAK_PRIOR = 0.01        # scale of the closed-centre leak flow, fraction of full-open C (PLANT.md 1.3: 1-3 % per edge)
+BREAKAWAY_EXTRA = 0.015  # command this far past the identified edge: the pressure difference ramps ~0.5 bar/s
+BREAKAWAY_S = 4.0
+BREAKAWAY_TRAVEL_MM = 0.5
+BREAKAWAY_SPEED_MM_S = 150.0  # after breakaway the piston slips: (F_S - F_C)/m ~ 5 m/s^2 reaches ~70 mm/s in 0.5 mm
+
+
+class Context:
+    """Rig constants the estimators need, from the config (SI)."""
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        pn, cyl, val = cfg.pneumatics, cfg.cylinders, cfg.valves
+        self.area_m2 = math.pi * (cyl.bore_mm * 1e-3) ** 2 / 4.0
+        self.stroke_m = cyl.stroke_mm * 1e-3
+        self.rt = pn.gas_constant_j_per_kg_k * pn.air_temperature_k
+        self.kappa = pn.heat_ratio
+        self.t_k = pn.air_temperature_k
+        self.p_s = pn.supply_bar_abs * 1e5
+        self.p_amb = pn.ambient_bar_abs * 1e5
+        self.b = val.critical_pressure_ratio
+        self.half_v = 0.5 * (val.max_v - val.min_v)
+        self.centre_v = val.centre_v
+        self.v0a = cyl.dead_volume_a_cm3 * 1e-6
+        self.v0b = cyl.dead_volume_b_cm3 * 1e-6
+        self.period_s = cfg.control.period_s
+        self.lsb_bar = cfg.sensors.pressure_full_scale_bar / 4096.0
+
+
+def goto(rig, q_mm, name="pose"):
+    """Move to piston positions (all equal for a scalar) along a straight platform line."""
+    q0 = rig.pistons_mm()
+    target = np.full(3, float(q_mm)) if np.ndim(q_mm) == 0 else np.asarray(q_mm, dtype=float)
+    if np.abs(target - q0).max() > 0.05:
+        kin = rig.kin
+        rig.run(P.task_move(rig.cfg, kin, name, kin.forward_pistons(q0), kin.forward_pistons(target),
+                            POSE_SPEED_MM_S))
+    return rig.pistons_mm()
+
+
+# ---------------------------------------------------------------------------------------------- sensors
+def sensors(rig, known):
+    """Sensors at rest: every valve centred for 1.5 s at mid-stroke; noise sigma per pressure sensor and
+    per encoder from first differences (estimators.noise_sigma)."""
+    cx = Context(rig.cfg)
+    hold = goto(rig, MID_MM)
+    rec = rig.run(P.all_open(rig.cfg, "sensors at rest", hold, 1.5)).arrays()
+    p = rec["p_bar"][100:]  # skip the hand-over from closed loop (the valves' last commands settle)
+    q = rec["q_mm"][100:]
+    sig = np.zeros((3, 2))
+    for i in range(3):
+        for j in range(2):
+            sig[i, j], rel = E.noise_sigma(p[:, i, j], cx.lsb_bar)
+    enc = np.array([E.noise_sigma(q[:, i] * 1e3)[0] for i in range(3)])
+    section = {"pressure_noise_bar": sig.round(6).tolist(), "pressure_noise_rel_sigma": round(rel, 4),
+               "encoder_noise_um": enc.round(4).tolist(),
+               "rest_pressure_bar": p.mean(axis=0).round(4).tolist()}
+    return section, {"p_bar": p, "q_mm": q}
+
+
+# ---------------------------------------------------------------------------------------------- pulses
+def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S, axes=(0, 1, 2)):
+    """Open-loop pulses of the given command fractions (rows: pulse, columns: axis; NaN = that axis stays
+    closed loop), each followed by a closed-loop hold at ``hold``. Returns (program, pulse start ticks)."""
+    dt = cfg.control.period_s
+    n_p, n_r = int(round(pulse_s / dt)), int(round(restore_s / dt))
+    levels = np.asarray(levels, dtype=float)
+    n = levels.shape[0] * (n_p + n_r) + n_r
+    q = np.repeat(np.asarray(hold, dtype=float)[None], n, axis=0)
+    open_loop = np.zeros((n, 3), dtype=bool)
+    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
+    valve_v = np.full((n, 3), cfg.valves.centre_v)
+    starts = []
+    for j, row in enumerate(levels):
+        k0 = n_r + j * (n_p + n_r)
+        starts.append(k0)
+        for i in axes:
+            if np.isfinite(row[i]):
+                open_loop[k0:k0 + n_p, i] = True
+                valve_v[k0:k0 + n_p, i] = cfg.valves.centre_v + half * row[i]
+    lim = cfg.limits
+    lo = np.maximum(np.asarray(hold) - P.OPEN_WINDOW_MM, lim.soft_min_y_mm)
+    hi = np.minimum(np.asarray(hold) + P.OPEN_WINDOW_MM, lim.soft_max_y_mm)
+    return Program(cfg, name, q, open_loop, valve_v, lo, hi, 80.0, needs_supply=True), np.array(starts)
+
+
+def pulse_rates(cx, rec, starts, n_pulse, skip):
+    """Per pulse and axis: mean pressures (Pa abs), position (m) and the slopes of p_A, p_B (Pa/s) and y
+    (m/s) over the pulse after ``skip`` ticks."""
+    t = rec["t_s"]
+    out = {k: np.full((len(starts), 3), np.nan) for k in ("pa", "pb", "y", "dpa", "dpb", "dy", "u")}
+    for j, k0 in enumerate(starts):
+        a, b = k0 + skip, k0 + n_pulse + 1  # row k0 + 1 is the first tick the pulse acts on (ZOH)
+        if b > t.shape[0]:
+            break
+        tt = t[a:b]
+        for i in range(3):
+            pa = rec["p_bar"][a:b, i, 0] * 1e5 + cx.p_amb
+            pb = rec["p_bar"][a:b, i, 1] * 1e5 + cx.p_amb
+            y = rec["q_mm"][a:b, i] * 1e-3
+            out["pa"][j, i], out["pb"][j, i], out["y"][j, i] = pa.mean(), pb.mean(), y.mean()
+            out["dpa"][j, i] = E.slope(tt, pa)[0]
+            out["dpb"][j, i] = E.slope(tt, pb)[0]
+            out["dy"][j, i] = E.slope(tt, y)[0]
+            out["u"][j, i] = (rec["u_v"][k0 + 1, i] - cx.centre_v) / cx.half_v
+    return out
+
+
+def mass_flows(cx, r, v0a, v0b):
+    """Chamber mass flows (kg/s, into A and into B) from the chamber equation (PLANT.md 1.4), adiabatic
+    over a short pulse: m' = (V p' + kappa p V') / (kappa R T), V_A' = A y', V_B' = -A y'."""
+    va = v0a + cx.area_m2 * r["y"]
+    vb = v0b + cx.area_m2 * (cx.stroke_m - r["y"])
+    k = cx.kappa
+    ma = (va * r["dpa"] + k * r["pa"] * cx.area_m2 * r["dy"]) / (k * cx.rt)
+    mb = (vb * r["dpb"] - k * r["pb"] * cx.area_m2 * r["dy"]) / (k * cx.rt)
+    return ma, mb
+
+
+def opening_flow(cx, r, ma, mb):
+    """C a(s) per pulse (m^3/(s Pa)): the net flow through the two open edges divided by what one unit of
+    conductance passes at these pressures (PLANT.md 1.1): positive side P->A and B->R, negative A->R and P->B."""
+    net = ma - mb
+    pos = E.fill_normaliser(cx.p_s, r["pa"], cx.b, cx.t_k) + E.fill_normaliser(r["pb"], cx.p_amb, cx.b, cx.t_k)
+    neg = E.fill_normaliser(r["pa"], cx.p_amb, cx.b, cx.t_k) + E.fill_normaliser(cx.p_s, r["pb"], cx.b, cx.t_k)
+    return np.where(net >= 0.0, net / pos, net / neg)
+
+
+def _levels_column():
+    fine = []
+    for s in FINE_LEVELS:
+        fine += [s, -s]
+    return np.array([0.0] + fine + [x for c in COARSE_LEVELS for x in (c, -c)])
+
+
+def valves(rig, known):
+    """Null offset, dead band and sonic conductance per valve and direction from open-loop pulses at
+    mid-stroke (the flow against the command, estimators.dead_zone_fit on C a(s))."""
+    cfg = rig.cfg
+    cx = Context(cfg)
+    hold = goto(rig, MID_MM)
+    col = _levels_column()
+    # the three valves pulse together; axis i's sequence is rotated so the axes do not push the same way at once
+    levels = np.column_stack([np.roll(col, 7 * i) for i in range(3)])
+    prg, starts = pulse_program(cfg, "valve pulses", hold, levels)
+    rec = rig.run(prg).arrays()
+    n_p, skip = int(round(PULSE_S / cx.period_s)), int(round(PULSE_SKIP_S / cx.period_s))
+    r = pulse_rates(cx, rec, starts, n_p, skip)
+    ma, mb = mass_flows(cx, r, cx.v0a, cx.v0b)
+    g = opening_flow(cx, r, ma, mb)
+    out = {"null_offset": [], "null_offset_sigma": [], "dead_band": [], "dead_band_sigma": [],
+           "sonic_conductance_pos_m3_per_s_pa": [], "sonic_conductance_neg_m3_per_s_pa": [], "flow_fit_rms": []}
+    raw = {"s": r["u"], "g": g}
+    for i in range(3):
+        ok = np.isfinite(g[:, i])
+        fit = E.dead_zone_fit(r["u"][ok, i], g[ok, i], LEAK_PRIOR * cfg.valves.sonic_conductance_m3_per_s_pa)
+        null = 0.5 * (fit["e_hi"] + fit["e_lo"])
+        band = max(0.0, 0.5 * (fit["e_hi"] - fit["e_lo"]))
+        sig = 0.5 * math.hypot(fit["e_hi_sigma"], fit["e_lo_sigma"])
+        out["null_offset"].append(round(null, 5))
+        out["dead_band"].append(round(band, 5))
+        out["null_offset_sigma"].append(round(sig, 5))
+        out["dead_band_sigma"].append(round(sig, 5))
+        # a(s) = (s - edge)/(1 - d) (PLANT.md 1.3): the slope of C a(s) is C / (1 - d)
+        out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{fit['k_hi'] * (1 - band):.4g}"))
+        out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{fit['k_lo'] * (1 - band):.4g}"))
+        out["flow_fit_rms"].append(float(f"{fit['rms']:.3g}"))
+        raw.setdefault("fits", []).append(fit)
+    out["critical_pressure_ratio_assumed"] = cx.b
+    return out, raw
+
+
+def _valve_values(cfg, known):
+    v = known.get("valves")
+    if v:
+        c = 0.5 * (np.array(v["sonic_conductance_pos_m3_per_s_pa"]) + np.array(v["sonic_conductance_neg_m3_per_s_pa"]))
+        return np.array(v["null_offset"]), np.array(v["dead_band"]), c
+    return np.zeros(3), np.full(3, cfg.control.valve_dead_band), np.full(3, cfg.valves.sonic_conductance_m3_per_s_pa)
+
+
+# ---------------------------------------------------------------------------------------------- chambers
+def chambers(rig, known):
+    """Dead volumes from short fill pulses into the small chamber near each end (chamber A near the top,
+    B near the bottom): V = (kappa R T C a N - kappa p A y') / p' (PLANT.md 1.1, 1.4) with the identified
+    C and edges; the dead volume is V less the swept part A y (A (L - y) for B). The command-to-pressure
+    dead time from the same pulses' onset."""
+    cfg = rig.cfg
+    cx = Context(cfg)
+    null, band, cond = _valve_values(cfg, known)
+    out = {"dead_volume_a_cm3": [0.0] * 3, "dead_volume_b_cm3": [0.0] * 3,
+           "dead_volume_a_sigma_cm3": [0.0] * 3, "dead_volume_b_sigma_cm3": [0.0] * 3, "delay_s": [0.0] * 3}
+    raw = {}
+    extra = np.array([0.008, 0.014, 0.020, 0.026, 0.032])
+    delays = []
+    skip = int(round(PULSE_SKIP_S / cx.period_s))
+    k = cx.kappa
+    for side, pose, sign in (("a", TOP_MM, 1.0), ("b", BOTTOM_MM, -1.0)):
+        for i in range(3):
+            _, q_pose = P.pose_with_piston(rig.kin, i, pose)
+            hold = goto(rig, q_pose, f"pose {'ABC'[i]} at {pose:.0f} mm")
+            edge = null[i] + sign * band[i]  # the edge that fills the small chamber
+            levels = np.full((extra.size, 3), np.nan)
+            levels[:, i] = edge + sign * extra
+            prg, starts = pulse_program(cfg, f"fill pulses {side.upper()}{'ABC'[i]}", hold, levels, pulse_s=0.040)
+            rec = rig.run(prg).arrays()
+            r = pulse_rates(cx, rec, starts, int(round(0.040 / cx.period_s)), skip)
+            a = np.abs(r["u"][:, i] - edge) / (1.0 - band[i])
+            if side == "a":
+                n = E.fill_normaliser(cx.p_s, r["pa"][:, i], cx.b, cx.t_k)
+                dp, p, motion = r["dpa"][:, i], r["pa"][:, i], cx.area_m2 * r["dy"][:, i]
+            else:
+                n = E.fill_normaliser(cx.p_s, r["pb"][:, i], cx.b, cx.t_k)
+                dp, p, motion = r["dpb"][:, i], r["pb"][:, i], -cx.area_m2 * r["dy"][:, i]
+            # V p' = kappa R T m' - kappa p V' with m' = C a N (PLANT.md 1.1, 1.4): least squares for V
+            rhs = k * cx.rt * cond[i] * a * n - k * p * motion
+            vol = float(dp @ rhs / (dp @ dp))
+            res = rhs - vol * dp
+            vol_sigma = math.sqrt(float(res @ res) / max(1, dp.size - 1) / float(dp @ dp))
+            swept = cx.area_m2 * (r["y"][:, i].mean() if side == "a" else cx.stroke_m - r["y"][:, i].mean())
+            out[f"dead_volume_{side}_cm3"][i] = round((vol - swept) * 1e6, 3)
+            out[f"dead_volume_{side}_sigma_cm3"][i] = round(vol_sigma * 1e6, 3)
+            chamber = 0 if side == "a" else 1
+            delays.append([_onset(rec, k0, i, chamber, cx.period_s) for k0 in starts])
+            raw[(side, i)] = {"rec": rec, "starts": starts}
+    d = np.array(delays).reshape(2, 3, -1)
+    out["delay_s"] = np.round(np.nanmedian(d, axis=(0, 2)), 4).tolist()
+    goto(rig, MID_MM)
+    return out, raw
+
+
+def _onset(rec, k0, axis, chamber, dt):
+    """Command-to-pressure dead time of one pulse: where a line fitted to the rise (ticks 6..25 after the
+    command changed) crosses the pre-pulse level."""
+    p = rec["p_bar"][:, axis, chamber]
+    base = p[k0 - 20:k0 + 1].mean()
+    t = np.arange(6, 26)
+    b, _ = E.slope(t * dt, p[k0 + t])
+    if abs(b) < 1e-9:
+        return float("nan")
+    a0 = p[k0 + t].mean() - b * (t * dt).mean()
+    return float((base - a0) / b)
+
+
+# ---------------------------------------------------------------------------------------------- friction
+def friction(rig, known):
+    """Friction per axis: constant-speed passes of all three pistons down and up over the same 80 mm at
+    four speeds; at each position the pressure force is A dP = G + F going down and G - F going up (the
+    same pose, so gravity and the q'-quadratic Coriolis term cancel; no inertia at constant speed), so
+    F(v) = A (dP_down - dP_up) / 2. Stribeck curve fit with the breakaway from known (estimators.stribeck_fit)."""
+    cfg = rig.cfg
+    cx = Context(cfg)
+    lo_mm = MID_MM - 0.5 * FRICTION_STROKE_MM
+    goto(rig, lo_mm)
+    accel = 0.5 * cfg.limits.max_joint_accel_mm_s2
+    levels, speeds, psums = [], [], []
+    raw = {"v": [], "f": []}
+    for v in FRICTION_SPEEDS_MM_S:
+        forces = []
+        for direction in (1.0, -1.0):
+            q0 = rig.pistons_mm()
+            prg, cruise = P.constant_speed_pass(cfg, f"friction {v:.0f} mm/s {'down' if direction > 0 else 'up'}",
+                                                q0, direction * FRICTION_STROKE_MM, v, accel)
+            rec = rig.run(prg).arrays()
+            m = cruise[:rec["t_s"].shape[0]]
+            dp = (rec["p_bar"][m, :, 0] - rec["p_bar"][m, :, 1]) * 1e5
+            ps = (rec["p_bar"][m, :, 0] + rec["p_bar"][m, :, 1])
+            forces.append((rec["q_mm"][m], dp * cx.area_m2, ps))
+        (q_d, f_d, ps_d), (q_u, f_u, ps_u) = forces
+        lvl, psum = np.zeros(3), np.zeros(3)
+        for i in range(3):
+            grid = np.linspace(max(q_d[:, i].min(), q_u[:, i].min()) + 2, min(q_d[:, i].max(), q_u[:, i].max()) - 2, 50)
+            od, ou = np.argsort(q_d[:, i]), np.argsort(q_u[:, i])
+            fd = np.interp(grid, q_d[od, i], f_d[od, i])
+            fu = np.interp(grid, q_u[ou, i], f_u[ou, i])
+            lvl[i] = float(np.mean(0.5 * (fd - fu)))
+            psum[i] = 0.5 * (ps_d[:, i].mean() + ps_u[:, i].mean())
+        levels.append(lvl)
+        speeds.append(v)
+        psums.append(psum)
+    levels, psums = np.array(levels), np.array(psums)
+    brk = known.get("breakaway", {}).get("breakaway_n")
+    out = {"coulomb_n": [], "coulomb_sigma_n": [], "viscous_n_s_per_m": [], "viscous_sigma_n_s_per_m": [],
+           "stribeck_speed_mm_s": [], "friction_fit_rms_n": [], "pressure_sum_bar": [],
+           "levels_n": levels.round(3).T.tolist(), "speeds_mm_s": list(speeds)}
+    for i in range(3):
+        f_s = float(brk[i]) if brk else float(levels[0, i])
+        fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds) * 1e-3, levels[:, i], f_s)
+        out["coulomb_n"].append(round(fc, 3))
+        out["coulomb_sigma_n"].append(round(fc_sig, 3))
+        out["viscous_n_s_per_m"].append(round(visc, 2))
+        out["viscous_sigma_n_s_per_m"].append(round(visc_sig, 2))
+        out["stribeck_speed_mm_s"].append(round(vs * 1e3, 2))
+        out["friction_fit_rms_n"].append(round(rms, 3))
+        out["pressure_sum_bar"].append(round(float(psums[:, i].mean()), 3))
+    raw["v"], raw["f"] = np.array(speeds), levels
+    return out, raw
+
+
+# ---------------------------------------------------------------------------------------------- breakaway
+def breakaway(rig, known):
+    """Breakaway per axis and direction: from a closed-loop hold at mid-stroke, the valve held just past
+    its identified edge, so the pressure difference ramps slowly; the largest pressure force before the
+    piston has moved 1 mm is G + F_S going down and G - F_S going up: F_S = A (max_down - min_up) / 2."""
+    cfg = rig.cfg
+    cx = Context(cfg)
+    null, band, _ = _valve_values(cfg, known)
+    hold = goto(rig, MID_MM)
+    n = int(round(BREAKAWAY_S / cx.period_s))
+    peaks = np.zeros((2, 3))
+    psum = np.zeros((2, 3))
+    raw = {}
+    for d, sign in enumerate((1.0, -1.0)):
+        for i in range(3):
+            hold = goto(rig, MID_MM)
+            cmd = np.full(n, null[i] + sign * (band[i] + BREAKAWAY_EXTRA))
+            cmd[:50] = 0.0  # centred first: the valve closes, the pressures settle from the hold
+            prg = P.open_loop_axis(cfg, f"breakaway {'ABC'[i]} {'down' if sign > 0 else 'up'}", hold, i, cmd,
+                                   needs_supply=True, stop_travel_mm=BREAKAWAY_TRAVEL_MM,
+                                   max_speed_mm_s=BREAKAWAY_SPEED_MM_S)
+            rec = rig.run(prg).arrays()
+            f = (rec["p_bar"][:, i, 0] - rec["p_bar"][:, i, 1]) * 1e5 * cx.area_m2
+            peaks[d, i] = f.max() if sign > 0 else f.min()
+            k = int(np.argmax(f) if sign > 0 else np.argmin(f))
+            psum[d, i] = rec["p_bar"][k, i, 0] + rec["p_bar"][k, i, 1]
+            raw[(d, i)] = {"t_s": rec["t_s"], "f_n": f, "q_mm": rec["q_mm"][:, i]}
+    fs = 0.5 * (peaks[0] - peaks[1])
+    out = {"breakaway_n": fs.round(3).tolist(), "gravity_n": (0.5 * (peaks[0] + peaks[1])).round(3).tolist(),
+           "pressure_sum_bar": psum.mean(axis=0).round(3).tolist()}
+    goto(rig, MID_MM)
+    return out, raw
+
+
+STEPS = {"sensors": (sensors, 3.0, False), "valves": (valves, 10.0, True), "chambers": (chambers, 12.0, True),
+         "breakaway": (breakaway, 30.0, True), "friction": (friction, 30.0, True)}
+"""name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
+breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve."""

@@ -1,0 +1,70 @@
+"""Identified values against the simulated rig's true parameters (SimHal.params), with issue 16's
+tolerances. What "true" means where the plant has more structure than the identified model:
+
+- Coulomb: the plant's level F_C0 + f_cp (p_A + p_B - 2 p_atm) at the pressure sum the friction passes ran
+  at (pneu.sim.friction.levels, without its small guide term mu |N| and the zero-mean ripple);
+- breakaway: K_brk times that level at the breakaway's pressure sum;
+- null offset: the spool fraction s_off (PLANT.md 1.3), absolute tolerance 0.01.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+TOLERANCES = {"null_offset": ("abs", 0.01), "dead_band": ("rel", 0.20), "sonic_conductance": ("rel", 0.10),
+              "dead_volume": ("rel", 0.20), "coulomb": ("rel", 0.15), "breakaway": ("rel", 0.20),
+              "viscous": ("rel", 0.30), "pressure_noise": ("rel", 0.20)}
+
+
+def rows(ident: dict, params) -> list[dict]:
+    """One row per value and axis: name, axis, truth, identified, error (abs or relative), tolerance, ok."""
+    pv = params.values
+    out = []
+
+    def add(name, axis, truth, value):
+        kind, tol = TOLERANCES[name]
+        err = value - truth if kind == "abs" else (value - truth) / truth if truth else float("inf")
+        out.append({"name": name, "axis": axis, "truth": float(truth), "identified": float(value),
+                    "error": float(err), "kind": kind, "tolerance": tol, "ok": bool(abs(err) <= tol)})
+
+    v = ident.get("valves")
+    if v:
+        for i in range(3):
+            add("null_offset", "ABC"[i], pv["null_offset"][i], v["null_offset"][i])
+            add("dead_band", "ABC"[i], pv["dead_band"][i], v["dead_band"][i])
+            for d in ("pos", "neg"):
+                add("sonic_conductance", f"{'ABC'[i]}{'+' if d == 'pos' else '-'}",
+                    pv["sonic_conductance_m3_per_s_pa"][i], v[f"sonic_conductance_{d}_m3_per_s_pa"][i])
+    c = ident.get("chambers")
+    if c:
+        for i in range(3):
+            add("dead_volume", f"{'ABC'[i]}1", pv["dead_volume_a_m3"][i] * 1e6, c["dead_volume_a_cm3"][i])
+            add("dead_volume", f"{'ABC'[i]}2", pv["dead_volume_b_m3"][i] * 1e6, c["dead_volume_b_cm3"][i])
+    f = ident.get("friction")
+    if f:
+        for i in range(3):
+            level = pv["coulomb_n"][i] + pv["coulomb_per_pa"][i] * f["pressure_sum_bar"][i] * 1e5
+            add("coulomb", "ABC"[i], level, f["coulomb_n"][i])
+            add("viscous", "ABC"[i], pv["viscous_n_s_m"][i], f["viscous_n_s_per_m"][i])
+    b = ident.get("breakaway")
+    if b:
+        for i in range(3):
+            level = pv["coulomb_n"][i] + pv["coulomb_per_pa"][i] * b["pressure_sum_bar"][i] * 1e5
+            add("breakaway", "ABC"[i], pv["breakaway_ratio"][i] * level, b["breakaway_n"][i])
+    s = ident.get("sensors")
+    if s:
+        sig = np.asarray(s["pressure_noise_bar"])
+        for i in range(3):
+            for j in range(2):
+                add("pressure_noise", f"{'ABC'[i]}{j + 1}", pv["pressure_noise_bar"], sig[i, j])
+    return out
+
+
+def table(rs: list[dict]) -> str:
+    lines = ["| value | axis | truth | identified | error | tolerance | ok |", "|---|---|---|---|---|---|---|"]
+    for r in rs:
+        err = f"{r['error']:+.4f}" if r["kind"] == "abs" else f"{100 * r['error']:+.1f} %"
+        tol = f"{r['tolerance']}" if r["kind"] == "abs" else f"{100 * r['tolerance']:.0f} %"
+        lines.append(f"| {r['name']} | {r['axis']} | {r['truth']:.4g} | {r['identified']:.4g} | {err} | {tol} | "
+                     f"{'yes' if r['ok'] else 'NO'} |")
+    return "\n".join(lines)

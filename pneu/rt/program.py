@@ -1,0 +1,214 @@
+"""Bounded measurement programs played by the loop (identification, pneu.identify; docs/identify.md).
+
+A :class:`Program` is a fixed table of ticks. Per tick and per axis it holds either a piston reference
+(closed loop: the controller follows it under the usual following-error watch) or a valve command in volts
+(open loop: the controller's output on that axis is replaced). Everything a program may do is checked once
+when it is built, before anything moves:
+
+- at most ``MAX_PROGRAM_S`` of ticks (a step of the identification is bounded in time);
+- every closed-loop reference inside the program's window, the window inside the soft limits;
+- closed-loop reference speeds within ``limits.max_joint_speed_mm_s``;
+- valve commands within the valve's range.
+
+While it plays (:class:`ProgramPlayer`, owned by :class:`pneu.rt.loop.RtLoop`, READY state only), every
+tick also checks what open loop cannot promise: each piston inside the window and no piston faster than
+the program's speed bound (a 10-tick difference of the encoder). Either trips the loop with
+``Fault.PROGRAM_BOUND`` (valves centred in that tick, as every trip). An open-loop program may end itself
+early when its driven piston has travelled ``stop_travel_mm`` from where it started (a breakaway or a
+valve-edge experiment is over once the piston moves); the loop then holds where the pistons are. The
+loop's own checks stay on throughout: sensors in every tick, following error and soft limits on every
+closed-loop axis (an open-loop axis's reference is its measured position, so its following error is
+zero and the window and speed bound above watch it instead).
+
+The player records one row per tick (time, pistons, six pressures, valve volts written) into arrays
+allocated when the program starts, never per tick. :func:`run_virtual` plays one program on an
+in-process loop in virtual time (headless identification); pneud plays the same programs in its loop.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pneu.errors import ConfigError
+from pneu.rt.states import Fault
+
+MAX_PROGRAM_S = 60.0          # one identification step alone within 1 minute (issue 16)
+SPEED_WINDOW_TICKS = 10       # the speed bound's encoder difference spans this many ticks (1 um / 10 ms)
+
+# how a program ended (ProgramPlayer.result)
+RUNNING, DONE, TRAVEL, ABORTED, FAULTED = 0, 1, 2, 3, 4
+RESULT_NAMES = {RUNNING: "running", DONE: "done", TRAVEL: "stopped on travel", ABORTED: "aborted",
+                FAULTED: "faulted"}
+
+
+class Program:
+    """One bounded program (see the module doc). Arrays are (n, 3); ``open_loop[k, i]`` selects the valve
+    command ``valve_v[k, i]`` instead of the reference ``q_ref_mm[k, i]``. Raises ConfigError, naming the
+    tick and axis, for a program that would break a bound."""
+
+    def __init__(self, cfg, name: str, q_ref_mm, open_loop, valve_v, window_lo_mm, window_hi_mm,
+                 max_speed_mm_s: float, stop_axis: int = -1, stop_travel_mm: float = math.inf,
+                 needs_supply: bool = False):
+        self.name = name
+        self.period_s = float(cfg.control.period_s)
+        self.q_ref_mm = np.ascontiguousarray(q_ref_mm, dtype=float)
+        self.open_loop = np.ascontiguousarray(open_loop, dtype=bool)
+        self.valve_v = np.ascontiguousarray(valve_v, dtype=float)
+        n = self.q_ref_mm.shape[0]
+        self.n = n
+        for arr, what in ((self.open_loop, "open_loop"), (self.valve_v, "valve_v")):
+            if arr.shape != (n, 3):
+                raise ConfigError(f"program {name}: {what} has shape {arr.shape}, not ({n}, 3)")
+        lim, val = cfg.limits, cfg.valves
+        self.window_lo_mm = np.broadcast_to(np.asarray(window_lo_mm, dtype=float), (3,)).copy()
+        self.window_hi_mm = np.broadcast_to(np.asarray(window_hi_mm, dtype=float), (3,)).copy()
+        self.max_speed_mm_s = float(max_speed_mm_s)
+        self.stop_axis = int(stop_axis)
+        self.stop_travel_mm = float(stop_travel_mm)
+        self.needs_supply = bool(needs_supply)
+        if n < 2 or n * self.period_s > MAX_PROGRAM_S:
+            raise ConfigError(f"program {name}: {n} ticks ({n * self.period_s:.1f} s); allowed 2 ticks to "
+                              f"{MAX_PROGRAM_S:.0f} s")
+        if (self.window_lo_mm < lim.soft_min_y_mm).any() or (self.window_hi_mm > lim.soft_max_y_mm).any():
+            raise ConfigError(f"program {name}: window {self.window_lo_mm.tolist()}..{self.window_hi_mm.tolist()} mm "
+                              f"leaves the soft limits {lim.soft_min_y_mm}..{lim.soft_max_y_mm} mm")
+        if not 0.0 < self.max_speed_mm_s <= lim.max_joint_speed_mm_s:
+            raise ConfigError(f"program {name}: speed bound {self.max_speed_mm_s} mm/s outside 0..limits."
+                              f"max_joint_speed_mm_s = {lim.max_joint_speed_mm_s}")
+        closed = ~self.open_loop
+        outside = closed & ((self.q_ref_mm < self.window_lo_mm) | (self.q_ref_mm > self.window_hi_mm)
+                            | ~np.isfinite(self.q_ref_mm))
+        if outside.any():
+            k, i = np.argwhere(outside)[0]
+            raise ConfigError(f"program {name}: reference {self.q_ref_mm[k, i]:.3f} mm at tick {k} axis {'ABC'[i]} "
+                              f"is outside its window")
+        # reference velocity and acceleration by central differences (closed-loop axes only use them)
+        self.qd_ref_mm_s = np.gradient(self.q_ref_mm, self.period_s, axis=0)
+        self.qdd_ref_mm_s2 = np.gradient(self.qd_ref_mm_s, self.period_s, axis=0)
+        fast = closed & (np.abs(self.qd_ref_mm_s) > self.max_speed_mm_s * (1.0 + 1e-9))
+        if fast.any():
+            k, i = np.argwhere(fast)[0]
+            raise ConfigError(f"program {name}: reference speed {self.qd_ref_mm_s[k, i]:.1f} mm/s at tick {k} "
+                              f"axis {'ABC'[i]} exceeds the bound {self.max_speed_mm_s:.1f} mm/s")
+        bad = self.open_loop & ((self.valve_v < val.min_v) | (self.valve_v > val.max_v) | ~np.isfinite(self.valve_v))
+        if bad.any():
+            k, i = np.argwhere(bad)[0]
+            raise ConfigError(f"program {name}: valve command {self.valve_v[k, i]} V at tick {k} axis {'ABC'[i]} "
+                              f"outside {val.min_v}..{val.max_v} V")
+        if self.stop_axis >= 3:
+            raise ConfigError(f"program {name}: stop axis {self.stop_axis} (use 0..2 or -1)")
+
+    @property
+    def duration_s(self) -> float:
+        return self.n * self.period_s
+
+
+class Recording:
+    """What one program recorded: ``count`` rows of t_s (n,), q_mm (n, 3), p_bar (n, 3, 2), u_v (n, 3)."""
+
+    def __init__(self, n: int):
+        self.count = 0
+        self.t_s = np.zeros(n)
+        self.q_mm = np.zeros((n, 3))
+        self.p_bar = np.zeros((n, 3, 2))
+        self.u_v = np.zeros((n, 3))
+        self.result = RUNNING
+        self.fault = ""
+
+    def arrays(self) -> dict:
+        n = self.count
+        return {"t_s": self.t_s[:n], "q_mm": self.q_mm[:n], "p_bar": self.p_bar[:n], "u_v": self.u_v[:n]}
+
+
+class ProgramPlayer:
+    """Plays one :class:`Program` inside the loop's READY state (the loop's hooks: :meth:`reference`
+    before the controller, :meth:`drive` after it, :meth:`stop` from a trip or an abort)."""
+
+    def __init__(self, cfg):
+        self.period_s = float(cfg.control.period_s)
+        self.program: Program | None = None
+        self.rec: Recording | None = None
+        self.active = False
+        self.k = 0
+        self.start_q = np.zeros(3)
+        self._hist = np.zeros((SPEED_WINDOW_TICKS, 3))
+        self.axis, self.value, self.limit = -1, 0.0, 0.0
+
+    def start(self, program: Program, fb) -> Recording:
+        self.program = program
+        self.rec = Recording(program.n)
+        self.k = 0
+        self.start_q[:] = fb.pistons_mm
+        self._hist[:] = fb.pistons_mm
+        self.active = True
+        return self.rec
+
+    def stop(self, result: int) -> None:
+        if self.active:
+            self.active = False
+            self.rec.result = result
+
+    def reference(self, fb, q_ref, qd_ref, qdd_ref) -> int:
+        """This tick's references (closed-loop axes) and the program's bounds; a Fault code or 0. Ends the
+        program (``active`` False) after its last tick or on its stop travel."""
+        prg, k = self.program, self.k
+        y = fb.pistons_mm
+        for i in range(3):
+            if y[i] < prg.window_lo_mm[i] or y[i] > prg.window_hi_mm[i]:
+                self.axis, self.value = i, float(y[i])
+                self.limit = float(prg.window_lo_mm[i] if y[i] < prg.window_lo_mm[i] else prg.window_hi_mm[i])
+                return Fault.PROGRAM_BOUND
+        j = k % SPEED_WINDOW_TICKS
+        if k >= SPEED_WINDOW_TICKS:
+            span_s = SPEED_WINDOW_TICKS * self.period_s
+            for i in range(3):
+                v = abs(y[i] - self._hist[j, i]) / span_s
+                if v > prg.max_speed_mm_s:
+                    self.axis, self.value, self.limit = i, v, prg.max_speed_mm_s
+                    return Fault.PROGRAM_BOUND
+        self._hist[j] = y
+        if prg.stop_axis >= 0 and abs(y[prg.stop_axis] - self.start_q[prg.stop_axis]) > prg.stop_travel_mm:
+            self.stop(TRAVEL)
+            return 0
+        for i in range(3):
+            if prg.open_loop[k, i]:
+                q_ref[i], qd_ref[i], qdd_ref[i] = y[i], 0.0, 0.0
+            else:
+                q_ref[i], qd_ref[i], qdd_ref[i] = prg.q_ref_mm[k, i], prg.qd_ref_mm_s[k, i], prg.qdd_ref_mm_s2[k, i]
+        return 0
+
+    def drive(self, fb, u, t_s: float) -> None:
+        """Replace the open-loop axes' commands and record the tick (what is about to be written)."""
+        prg, k, rec = self.program, self.k, self.rec
+        for i in range(3):
+            if prg.open_loop[k, i]:
+                u[i] = prg.valve_v[k, i]
+        rec.t_s[k] = t_s
+        rec.q_mm[k] = fb.pistons_mm
+        rec.p_bar[k] = fb.pressures_bar
+        rec.u_v[k] = u
+        rec.count = k + 1
+        self.k = k + 1
+        if self.k >= prg.n:
+            self.stop(DONE)
+
+
+def run_virtual(loop, program: Program) -> Recording:
+    """Play ``program`` on an in-process loop in virtual time (``RtLoop.step_virtual``) from READY; returns
+    its recording. A trip ends it (``result`` FAULTED, ``fault`` the loop's text); the loop is then in FAULT
+    with the valves centred. The loop holds where the pistons are afterwards."""
+    from pneu.rt import shm
+    from pneu.rt.states import State, fault_message
+    if loop.state is not State.READY or loop.traj_active or loop.move.active:
+        raise RuntimeError(f"a program starts from READY with nothing moving (loop is {loop.state.name})")
+    rec = loop.start_program(program)
+    while loop.program.active:
+        loop.step_virtual()
+        if loop.state is State.FAULT or loop.state is State.ESTOP:
+            st = loop.sh.status
+            rec.fault = fault_message(int(st[shm.S["fault_code"]]), int(st[shm.S["fault_axis"]]),
+                                      float(st[shm.S["fault_value"]]), float(st[shm.S["fault_limit"]]))
+            break
+    return rec
