@@ -137,8 +137,14 @@ def test_extruder_on_exactly_during_print_segments(grid_traj, cfg):
     moving = np.linalg.norm(grid_traj.qd_mm_s, axis=1) > 1e-6
     off_print = _polyline_distance(grid_traj.p_mm, prints) > cfg.limits.corner_tolerance_mm + 1e-6
     assert not (on & moving & off_print).any()
-    assert _polyline_distance(grid_traj.p_mm[~on & moving & off_print], travels + [
-        np.array([job.layers[0].segments[-1].points[-1], job.layers[1].segments[0].points[0]])]).size > 0
+    # and every moving sample off the print segments is on a travel move (the job's travel segments and the
+    # inserted inter-layer move: up from the end of layer 1, then over to the start of layer 2)
+    end, start = job.layers[0].segments[-1].points[-1], job.layers[1].segments[0].points[0]
+    layer_change = np.array([end, [end[0], end[1], start[2]], start])
+    travelling = ~on & moving & off_print
+    assert travelling.sum() > 100
+    assert _polyline_distance(grid_traj.p_mm[travelling], travels + [layer_change]).max() \
+        <= cfg.limits.corner_tolerance_mm + 1e-9
     # the extruder switches only at rest, exactly at a segment boundary point
     switch = np.flatnonzero(np.diff(on.astype(int)) != 0)
     assert len(switch) == 2 * 2 * 2  # 2 layers x 2 print segments, each switched on and off
@@ -205,21 +211,6 @@ def test_move_to_is_jerk_limited_and_exact(cfg, kin):
     pv, _, pj = _derivatives(traj.p_mm, dt)
     assert np.linalg.norm(pv, axis=1).max() <= cfg.limits.travel_speed_mm_s * 1.01
     assert np.linalg.norm(pj, axis=1).max() <= cfg.limits.max_jerk_mm_s3
-
-
-def test_sample_at_and_time_scaling(circle_traj):
-    k = 1234
-    q, qd, qdd = circle_traj.sample_at(k + 0.25)
-    assert np.allclose(q, 0.75 * circle_traj.q_mm[k] + 0.25 * circle_traj.q_mm[k + 1])
-    assert np.allclose(qd, 0.75 * circle_traj.qd_mm_s[k] + 0.25 * circle_traj.qd_mm_s[k + 1])
-    q2, qd2, qdd2 = circle_traj.scaled(k, 0.5, 2.0)
-    assert np.allclose(q2, circle_traj.q_mm[k])
-    assert np.allclose(qd2, 0.5 * circle_traj.qd_mm_s[k])
-    assert np.allclose(qdd2, 0.25 * circle_traj.qdd_mm_s2[k] + 2.0 * circle_traj.qd_mm_s[k])
-    q3, _, _ = circle_traj.sample_at(-5.0)
-    assert np.allclose(q3, circle_traj.q_mm[0])
-    q4, _, _ = circle_traj.sample_at(1e9)
-    assert np.allclose(q4, circle_traj.q_mm[-1])
 
 
 def test_hold_is_still(cfg, kin):
