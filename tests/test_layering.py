@@ -7,7 +7,7 @@ import each other.
     rank 2  pneu.drivers, pneu.sim                                             (backends)
     rank 3  pneu.control, pneu.planning, pneu.gcode                            (control; jobs from inputs)
     rank 4  pneu.rt                                                            (what runs every tick)
-    rank 5  pneu.daemon                                                        (the pneud process shell)
+    rank 5  pneu.daemon, pneu.identify                                         (the pneud process shell; identification)
     rank 6  pneu.cli
     rank 7  bench, tools
 
@@ -24,12 +24,12 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 RANKS = {
-    "pneu": 0, "pneu.errors": 0, "pneu.fsutil": 0, "pneu.config": 0, "pneu.kinematics": 0, "pneu.job": 0,
+    "pneu": 0, "pneu.errors": 0, "pneu.fsutil": 0, "pneu.config": 0, "pneu.kinematics": 0, "pneu.job": 0, "pneu.identified": 0,
     "pneu.hal": 1,
     "pneu.drivers": 2, "pneu.sim": 2,
     "pneu.control": 3, "pneu.planning": 3, "pneu.gcode": 3,
     "pneu.rt": 4,
-    "pneu.daemon": 5,
+    "pneu.daemon": 5, "pneu.identify": 5,
     "pneu.cli": 6,
     "bench": 7, "tools": 7,
 }
