@@ -210,52 +210,87 @@ def _valve_values(cfg, known):
 
 # ---------------------------------------------------------------------------------------------- chambers
 def chambers(rig, known):
-    """Dead volumes from short fill pulses into the small chamber near each end (chamber A near the top,
-    B near the bottom): V = (kappa R T C a N - kappa p A y') / p' (PLANT.md 1.1, 1.4) with the identified
-    C and edges; the dead volume is V less the swept part A y (A (L - y) for B). The command-to-pressure
-    dead time from the same pulses' onset."""
+    """Dead volumes from short fill pulses into each chamber at mid-stroke and near its own end (chamber A
+    near the top of its stroke, B near the bottom): the fill rate per unit of command, p'/(N ds), is
+    kappa R T C / ((1 - d) V) (PLANT.md 1.1, 1.4), so the ratio of the two positions' rates is the inverse
+    ratio of the volumes, whose difference is the known swept volume A (y_mid - y_end): the valve's C and
+    its edges cancel. The command-to-pressure dead time from the same pulses' onset."""
     cfg = rig.cfg
     cx = Context(cfg)
-    null, band, cond = _valve_values(cfg, known)
+    null, band, _ = _valve_values(cfg, known)
     out = {"dead_volume_a_cm3": [0.0] * 3, "dead_volume_b_cm3": [0.0] * 3,
            "dead_volume_a_sigma_cm3": [0.0] * 3, "dead_volume_b_sigma_cm3": [0.0] * 3, "delay_s": [0.0] * 3}
     raw = {}
     extra = np.array([0.008, 0.014, 0.020, 0.026, 0.032])
     delays = []
     skip = int(round(PULSE_SKIP_S / cx.period_s))
-    k = cx.kappa
-    for side, pose, sign in (("a", TOP_MM, 1.0), ("b", BOTTOM_MM, -1.0)):
+    n_pulse = int(round(0.040 / cx.period_s))
+    sides = (("a", TOP_MM, 1.0, 0), ("b", BOTTOM_MM, -1.0, 1))
+
+    # mid-stroke: the chamber is ~10x larger, so longer pulses further open for the same pressure signal
+    extra_mid = np.linspace(0.01, 0.10, 8)
+
+    def levels_for(sign, axes, ext):
+        lv = np.full((ext.size, 3), np.nan)
+        for i in axes:
+            lv[:, i] = null[i] + sign * band[i] + sign * ext
+        return lv
+
+    def fill_rate(r, i, chamber):
+        """(slope of p'/N against |s|, its standard error, mean chamber position y) over the pulses."""
+        p, dp = (r["pa"][:, i], r["dpa"][:, i]) if chamber == 0 else (r["pb"][:, i], r["dpb"][:, i])
+        motion = cx.area_m2 * r["dy"][:, i] * (1.0 if chamber == 0 else -1.0)
+        y = r["y"][:, i].mean()
+        vol = (cx.v0a + cx.area_m2 * y) if chamber == 0 else (cx.v0b + cx.area_m2 * (cx.stroke_m - y))
+        n = E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k)
+        for _ in range(3):  # the piston's small motion, V' = A y', needs V: iterate
+            rate = (dp + cx.kappa * p * motion / vol) / n
+            b, se = E.slope(np.abs(r["u"][:, i]), rate)
+            if b > 0.0:
+                vol = _volume_from_rate(cx, b)
+        return b, se, y
+
+    # mid-stroke rates, all three axes at once, both chambers
+    hold = goto(rig, MID_MM)
+    mid = {}
+    for side, _, sign, chamber in sides:
+        prg, starts = pulse_program(cfg, f"fill pulses {side.upper()} mid-stroke", hold,
+                                    levels_for(sign, range(3), extra_mid), pulse_s=PULSE_S)
+        r = pulse_rates(cx, rig.run(prg).arrays(), starts, int(round(PULSE_S / cx.period_s)), skip)
+        for i in range(3):
+            mid[(side, i)] = fill_rate(r, i, chamber)
+    for side, pose, sign, chamber in sides:
         for i in range(3):
             _, q_pose = P.pose_with_piston(rig.kin, i, pose)
             hold = goto(rig, q_pose, f"pose {'ABC'[i]} at {pose:.0f} mm")
-            edge = null[i] + sign * band[i]  # the edge that fills the small chamber
-            levels = np.full((extra.size, 3), np.nan)
-            levels[:, i] = edge + sign * extra
-            prg, starts = pulse_program(cfg, f"fill pulses {side.upper()}{'ABC'[i]}", hold, levels, pulse_s=0.040)
+            prg, starts = pulse_program(cfg, f"fill pulses {side.upper()}{'ABC'[i]}", hold, levels_for(sign, [i], extra),
+                                        pulse_s=0.040)
             rec = rig.run(prg).arrays()
-            r = pulse_rates(cx, rec, starts, int(round(0.040 / cx.period_s)), skip)
-            a = np.abs(r["u"][:, i] - edge) / (1.0 - band[i])
-            if side == "a":
-                n = E.fill_normaliser(cx.p_s, r["pa"][:, i], cx.b, cx.t_k)
-                dp, p, motion = r["dpa"][:, i], r["pa"][:, i], cx.area_m2 * r["dy"][:, i]
-            else:
-                n = E.fill_normaliser(cx.p_s, r["pb"][:, i], cx.b, cx.t_k)
-                dp, p, motion = r["dpb"][:, i], r["pb"][:, i], -cx.area_m2 * r["dy"][:, i]
-            # V p' = kappa R T m' - kappa p V' with m' = C a N (PLANT.md 1.1, 1.4): least squares for V
-            rhs = k * cx.rt * cond[i] * a * n - k * p * motion
-            vol = float(dp @ rhs / (dp @ dp))
-            res = rhs - vol * dp
-            vol_sigma = math.sqrt(float(res @ res) / max(1, dp.size - 1) / float(dp @ dp))
-            swept = cx.area_m2 * (r["y"][:, i].mean() if side == "a" else cx.stroke_m - r["y"][:, i].mean())
-            out[f"dead_volume_{side}_cm3"][i] = round((vol - swept) * 1e6, 3)
-            out[f"dead_volume_{side}_sigma_cm3"][i] = round(vol_sigma * 1e6, 3)
-            chamber = 0 if side == "a" else 1
+            r = pulse_rates(cx, rec, starts, n_pulse, skip)
+            b_end, se_end, y_end = fill_rate(r, i, chamber)
+            b_mid, se_mid, y_mid = mid[(side, i)]
+            rho = b_mid / b_end  # V_end / V_mid
+            # V0 + A x_end = rho (V0 + A x_mid), x the chamber's swept length (y for A, L - y for B)
+            x_end = y_end if chamber == 0 else cx.stroke_m - y_end
+            x_mid = y_mid if chamber == 0 else cx.stroke_m - y_mid
+            v0 = cx.area_m2 * (rho * x_mid - x_end) / (1.0 - rho)
+            rel = math.hypot(se_end / b_end, se_mid / b_mid)
+            v0_sigma = cx.area_m2 * (x_mid - x_end) * rho * rel / (1.0 - rho) ** 2
+            out[f"dead_volume_{side}_cm3"][i] = round(v0 * 1e6, 3)
+            out[f"dead_volume_{side}_sigma_cm3"][i] = round(v0_sigma * 1e6, 3)
             delays.append([_onset(rec, k0, i, chamber, cx.period_s) for k0 in starts])
             raw[(side, i)] = {"rec": rec, "starts": starts}
     d = np.array(delays).reshape(2, 3, -1)
     out["delay_s"] = np.round(np.nanmedian(d, axis=(0, 2)), 4).tolist()
     goto(rig, MID_MM)
     return out, raw
+
+
+def _volume_from_rate(cx, b):
+    """V from the fill-rate slope b = kappa R T C / ((1 - d) V): only the motion term needs it (the ratio
+    of two positions does not), so the config's C serves (the motion term is a few per cent of the rate)."""
+    c = cx.cfg.valves.sonic_conductance_m3_per_s_pa
+    return cx.kappa * cx.rt * c / b
 
 
 def _onset(rec, k0, axis, chamber, dt):

@@ -1,0 +1,112 @@
+"""pneu.rt.program in the daemon's loop: a program's bounds are refused before anything moves, and while it
+plays, a piston leaving its window trips the loop with the valves centred; an abort ends it and holds."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pneu.errors import ConfigError
+from pneu.hal import make_backend
+from pneu.identify import programs as P
+from pneu.identify.rig import ExperimentFault, HeadlessRig
+from pneu.kinematics import DeltaKinematics
+from pneu.rt import shm
+from pneu.rt.program import ABORTED, DONE, FAULTED, TRAVEL, Program, run_virtual
+from pneu.rt.states import Cmd, Fault, State
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    from pneu import config
+    return config.default()
+
+
+@pytest.fixture()
+def rig(cfg):
+    kin = DeltaKinematics.from_config(cfg)
+    hal = make_backend("sim", cfg, profile="nominal", seed=3, clock="virtual", start="home")
+    r = HeadlessRig(cfg, kin, hal)
+    yield r
+    r.close()
+
+
+def _hold(cfg, n, q=250.0):
+    return np.full((n, 3), q)
+
+
+def test_program_refuses_a_window_outside_the_soft_limits(cfg):
+    n = 100
+    with pytest.raises(ConfigError, match="leaves the soft limits"):
+        Program(cfg, "x", _hold(cfg, n), np.zeros((n, 3), bool), np.full((n, 3), 5.0),
+                [cfg.limits.soft_min_y_mm - 1.0] * 3, [300.0] * 3, 50.0)
+
+
+def test_program_refuses_a_reference_faster_than_its_bound_and_names_tick_and_axis(cfg):
+    n = 200
+    q = _hold(cfg, n)
+    q[:, 1] = 250.0 + np.arange(n) * 0.2  # 200 mm/s on axis B
+    with pytest.raises(ConfigError, match=r"tick \d+ axis B exceeds the bound 100.0 mm/s"):
+        Program(cfg, "fast", q, np.zeros((n, 3), bool), np.full((n, 3), 5.0), [200.0] * 3, [300.0] * 3, 100.0)
+
+
+def test_program_refuses_more_than_a_minute_and_a_speed_bound_above_the_limits(cfg):
+    n = int(61.0 / cfg.control.period_s)
+    with pytest.raises(ConfigError, match="allowed 2 ticks to 60 s"):
+        Program(cfg, "long", _hold(cfg, n), np.zeros((n, 3), bool), np.full((n, 3), 5.0), [200.0] * 3, [300.0] * 3, 50.0)
+    with pytest.raises(ConfigError, match="speed bound"):
+        Program(cfg, "v", _hold(cfg, 10), np.zeros((10, 3), bool), np.full((10, 3), 5.0), [200.0] * 3, [300.0] * 3,
+                cfg.limits.max_joint_speed_mm_s + 1.0)
+
+
+def test_open_loop_runaway_trips_program_bound_and_centres_the_valves(rig, cfg):
+    """Axis A driven hard open (+4 V) with no stop travel: it leaves its +-3 mm window within a few tens of
+    ms; the loop trips PROGRAM_BOUND in that tick, the DAC holds the centre code and the program is FAULTED."""
+    hold = rig.pistons_mm()
+    prg = P.open_loop_axis(cfg, "runaway", hold, 0, np.full(2000, 0.8), max_speed_mm_s=250.0)
+    with pytest.raises(ExperimentFault, match="identification program bound on axis A"):
+        rig.run(prg)
+    loop = rig.loop
+    assert loop.state is State.FAULT
+    assert int(loop.sh.status[shm.S["fault_code"]]) == Fault.PROGRAM_BOUND
+    assert loop.program.rec.result == FAULTED
+    assert (rig.hal.applied_codes == rig.hal.cal.centre_code).all()
+    moved = abs(rig.pistons_mm()[0] - hold[0])
+    assert 3.0 <= moved < 10.0  # tripped on leaving the window, not long after (1 m/s for ~5 ms at most)
+    assert loop.program.rec.count < 500
+
+
+def test_stop_travel_ends_the_program_and_the_loop_holds(rig, cfg):
+    hold = rig.pistons_mm()
+    prg = P.open_loop_axis(cfg, "nudge", hold, 2, np.full(3000, -0.15), stop_travel_mm=0.5, max_speed_mm_s=250.0)
+    rec = rig.run(prg)
+    assert rec.result == TRAVEL and rec.count < 3000
+    assert rig.loop.state is State.READY and not rig.loop.program.active
+    # the loop holds where the piston was when the program ended (it coasts a little from its slip speed)
+    last = rec.q_mm[rec.count - 1]
+    assert np.abs(rig.loop.hold - last).max() < 0.1
+    assert 0.4 < abs(last[2] - hold[2]) <= 0.5  # the last recorded tick is the one before the stop tick
+    rec2 = rig.run(P.move(cfg, "hold", rig.loop.hold, rig.loop.hold, 10.0, hold_s=0.3))
+    assert rec2.result == DONE
+    assert np.abs(rig.pistons_mm() - last).max() < 1.0
+
+
+def test_abort_through_the_mailbox_ends_the_program_and_holds(rig, cfg):
+    hold = rig.pistons_mm()
+    prg = P.move(cfg, "long move", hold, hold + np.array([30.0, 30.0, 30.0]), 10.0)
+    loop = rig.loop
+    rec = loop.start_program(prg)
+    for _ in range(200):
+        loop.step_virtual()
+    shm.post_command(loop.sh, Cmd.ABORT)
+    loop.step_virtual()
+    assert rec.result == ABORTED and not loop.program.active
+    q_abort = rig.pistons_mm()
+    for _ in range(300):
+        loop.step_virtual()
+    assert loop.state is State.READY
+    assert np.abs(rig.pistons_mm() - q_abort).max() < 0.5  # held, not carried on to the target
+    assert np.abs(rig.pistons_mm() - hold).max() < 5.0
+    with pytest.raises(RuntimeError, match="starts from READY"):
+        loop.state = State.SAFE
+        run_virtual(loop, prg)
