@@ -8,6 +8,8 @@ and clips it to the soft limits, so a program can only be built if it stays insi
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from pneu.rt.program import Program
@@ -108,7 +110,19 @@ def all_open(cfg, name, q_hold, seconds: float) -> Program:
     return Program(cfg, name, q, np.ones((n, 3), dtype=bool), np.full((n, 3), cfg.valves.centre_v), lo, hi, 20.0)
 
 
+@functools.lru_cache(maxsize=32)
+def _pose_cached(kin, axis: int, target_mm: float, others_mm: float):
+    return _pose_search(kin, axis, target_mm, others_mm)
+
+
 def pose_with_piston(kin, axis: int, target_mm: float, others_mm: float = 300.0):
+    """A platform position (mm) whose inverse kinematics puts piston ``axis`` at ``target_mm`` and keeps
+    the other two near ``others_mm``; returns (platform, pistons). Searched once per geometry."""
+    p, q = _pose_cached(kin, int(axis), float(target_mm), float(others_mm))
+    return p.copy(), q.copy()
+
+
+def _pose_search(kin, axis: int, target_mm: float, others_mm: float = 300.0):
     """A platform position (mm) whose inverse kinematics puts piston ``axis`` at ``target_mm`` and keeps
     the other two near ``others_mm`` (a pose near one end of one stroke is only reachable with the other
     pistons far from it: the rods would otherwise pass the toggle position). Returns (platform, pistons)."""
@@ -142,15 +156,16 @@ def pose_with_piston(kin, axis: int, target_mm: float, others_mm: float = 300.0)
 
 
 def task_move(cfg, kin, name, p_from_mm, p_to_mm, speed_mm_s: float, hold_s: float = 0.4) -> Program:
-    """A smooth straight platform move (quintic in task space, peak speed at most ``speed_mm_s`` along the
-    line) with the piston references from the inverse kinematics: every sample is an assembled pose."""
+    """A smooth straight platform move (quintic in task space) with the piston references from the inverse
+    kinematics (every sample an assembled pose), timed so that no piston's reference exceeds ``speed_mm_s``."""
     dt = cfg.control.period_s
     p0, p1 = np.asarray(p_from_mm, dtype=float), np.asarray(p_to_mm, dtype=float)
-    dist = float(np.linalg.norm(p1 - p0))
-    n = int(np.ceil(max(0.05, 1.875 * dist / speed_mm_s) / dt)) + 1
+    s = smooth_profile(401)[:, None]
+    q_unit = np.array([kin.inverse_pistons(p) for p in p0 + s * (p1 - p0)], dtype=float)
+    peak_per_unit_time = float(np.abs(np.gradient(q_unit, 1.0 / 400, axis=0)).max())  # mm per unit duration
+    duration = max(0.05, peak_per_unit_time / speed_mm_s)
+    n = int(np.ceil(duration / dt)) + 1
     s = smooth_profile(n)[:, None]
-    path = p0 + s * (p1 - p0)
-    q = np.array([kin.inverse_pistons(p) for p in path], dtype=float)
+    q = np.array([kin.inverse_pistons(p) for p in p0 + s * (p1 - p0)], dtype=float)
     q = np.vstack([q, np.repeat(q[-1:], max(2, int(hold_s / dt)), axis=0)])
-    vmax = float(np.abs(np.gradient(q, dt, axis=0)).max())
-    return _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * vmax + 50.0))
+    return _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * speed_mm_s + 50.0))

@@ -25,7 +25,7 @@ PULSE_S = 0.060          # open-loop valve pulse ...
 PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
 FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
-COARSE_LEVELS = (0.15, 0.22)
+COARSE_LEVELS = (0.15, 0.22, 0.30)  # the conductance from these (C is the full-opening value)
 FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0, 160.0)
 FRICTION_STROKE_MM = 80.0
 LEAK_PRIOR = 0.01        # scale of the closed-centre leak flow, fraction of full-open C (PLANT.md 1.3: 1-3 % per edge)
@@ -70,12 +70,14 @@ def goto(rig, q_mm, name="pose"):
 
 # ---------------------------------------------------------------------------------------------- sensors
 def sensors(rig, known):
-    """Sensors at rest: every valve centred for 1.5 s at mid-stroke; noise sigma per pressure sensor and
-    per encoder from first differences (estimators.noise_sigma)."""
+    """Sensors at rest: the pistons held still at mid-stroke for 1.5 s; noise sigma per pressure sensor and
+    per encoder from first differences (estimators.noise_sigma). Held in closed loop, not with the valves
+    centred: an unidentified null offset leaves a centred spool open and the piston drifts; the held
+    chambers' pressures change by far less than the noise in one tick."""
     cx = Context(rig.cfg)
     hold = goto(rig, MID_MM)
-    rec = rig.run(P.all_open(rig.cfg, "sensors at rest", hold, 1.5)).arrays()
-    p = rec["p_bar"][100:]  # skip the hand-over from closed loop (the valves' last commands settle)
+    rec = rig.run(P.move(rig.cfg, "sensors at rest", hold, hold, 10.0, hold_s=1.5)).arrays()
+    p = rec["p_bar"][100:]
     q = rec["q_mm"][100:]
     sig = np.zeros((3, 2))
     for i in range(3):
@@ -111,7 +113,8 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
     lim = cfg.limits
     lo = np.maximum(np.asarray(hold) - P.OPEN_WINDOW_MM, lim.soft_min_y_mm)
     hi = np.minimum(np.asarray(hold) + P.OPEN_WINDOW_MM, lim.soft_max_y_mm)
-    return Program(cfg, name, q, open_loop, valve_v, lo, hi, 80.0, needs_supply=True), np.array(starts)
+    # the window bounds the travel; the speed bound catches a runaway (a 30 % pulse reaches ~100 mm/s in 60 ms)
+    return Program(cfg, name, q, open_loop, valve_v, lo, hi, 150.0, needs_supply=True), np.array(starts)
 
 
 def pulse_rates(cx, rec, starts, n_pulse, skip):
@@ -191,9 +194,14 @@ def valves(rig, known):
         out["dead_band"].append(round(band, 5))
         out["null_offset_sigma"].append(round(sig, 5))
         out["dead_band_sigma"].append(round(sig, 5))
-        # a(s) = (s - edge)/(1 - d) (PLANT.md 1.3): the slope of C a(s) is C / (1 - d)
-        out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{fit['k_hi'] * (1 - band):.4g}"))
-        out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{fit['k_lo'] * (1 - band):.4g}"))
+        # C a(s) with a(s) = (s - edge)/(1 - d) (PLANT.md 1.3), from the wide openings only: the flow per unit
+        # command is not quite constant near the edges (leak edges, spool hysteresis), C is the full-open value
+        su, gu = r["u"][ok, i], g[ok, i]
+        pos, neg = su >= COARSE_LEVELS[0] - 1e-9, su <= -COARSE_LEVELS[0] + 1e-9
+        c_pos = np.mean(gu[pos] * (1 - band) / (su[pos] - fit["e_hi"]))
+        c_neg = np.mean(gu[neg] * (1 - band) / (su[neg] - fit["e_lo"]))
+        out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{c_pos:.4g}"))
+        out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{c_neg:.4g}"))
         out["flow_fit_rms"].append(float(f"{fit['rms']:.3g}"))
         raw.setdefault("fits", []).append(fit)
     out["critical_pressure_ratio_assumed"] = cx.b
@@ -395,7 +403,7 @@ def breakaway(rig, known):
     return out, raw
 
 
-STEPS = {"sensors": (sensors, 3.0, False), "valves": (valves, 10.0, True), "chambers": (chambers, 12.0, True),
-         "breakaway": (breakaway, 30.0, True), "friction": (friction, 30.0, True)}
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True), "chambers": (chambers, 45.0, True),
+         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve."""

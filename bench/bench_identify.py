@@ -1,0 +1,116 @@
+"""Identification on the simulated rig against its truth, and tracking before / after (issue 16).
+
+For each profile and seed: `pneuctl identify --sim`'s steps headless (pneu.identify.run.identify on a
+HeadlessRig), the identified values against SimHal.params with issue 16's tolerances (pneu.identify.truth),
+then one `pneuctl sim`-style run of a sample job on a fresh rig of the same profile and seed with the
+default config and one with the identified values applied (pneu.identified.apply + the null offsets):
+end-effector error max / RMS and the faults (false trips) of each.
+
+    python bench/bench_identify.py [--profiles mismatched,hard] [--seeds 1-8] [--job sample:circle] [--out F.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import json
+import sys
+import time
+
+import numpy as np
+
+
+def seeds_arg(text: str) -> list[int]:
+    if "-" in text:
+        a, b = text.split("-")
+        return list(range(int(a), int(b) + 1))
+    return [int(x) for x in text.split(",")]
+
+
+def track(cfg, kin, job, profile, seed, null_offset_v=None):
+    from pneu.control.report import build_report
+    from pneu.rt.headless import run_headless
+    from pneu.sim.backend import SimHal
+    hal = SimHal(cfg, profile=profile, seed=seed, clock="virtual", start="home")
+    try:
+        res = run_headless(job, hal, cfg, kin, null_offset_v=null_offset_v)
+    finally:
+        hal.close()
+    rep = build_report(res, cfg, kin, job_name="bench", profile=profile, seed=seed)
+    ee = rep["end_effector_error"]
+    return {"max_mm": ee["max_mm"], "rms_mm": ee["rms_mm"], "faults": [f["message"] for f in rep["faults"]]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--profiles", default="mismatched,hard")
+    ap.add_argument("--seeds", default="1-8")
+    ap.add_argument("--job", default="sample:circle")
+    ap.add_argument("--out", default="bench_identify.json")
+    args = ap.parse_args(argv)
+    from pneu import config, identified
+    from pneu.hal import make_backend
+    from pneu.identify.rig import HeadlessRig
+    from pneu.identify.run import identify
+    from pneu.identify.steps import STEPS
+    from pneu.identify.truth import rows
+    from pneu.kinematics import DeltaKinematics
+    from pneu.planning.inputs import load_job
+
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    job = load_job(args.job, cfg, kin)
+    results = []
+    for profile in args.profiles.split(","):
+        for seed in seeds_arg(args.seeds):
+            t0 = time.perf_counter()
+            hal = make_backend("sim", cfg, profile=profile, seed=seed, clock="virtual", start="home")
+            rig = HeadlessRig(cfg, kin, hal)
+            try:
+                data, _ = identify(rig, cfg, list(STEPS), supply_confirmed=True, hal_name=f"sim {profile} {seed}",
+                                   out=io.StringIO())
+                error = None
+            except Exception as exc:  # a trip in an experiment is a result of the benchmark, not its end
+                data, error = None, f"{type(exc).__name__}: {exc}"
+            finally:
+                rig.close()
+            entry = {"profile": profile, "seed": seed, "error": error, "cpu_s": None}
+            if data is not None:
+                entry["rig_time_s"] = data["meta"]["rig_time_s"]
+                entry["rows"] = rows(data, hal.params)
+                entry["identified"] = data
+                entry["before"] = track(cfg, kin, job, profile, seed)
+                entry["after"] = track(identified.apply(cfg, data), kin, job, profile, seed,
+                                       identified.null_offset_v(data, cfg))
+            entry["cpu_s"] = round(time.perf_counter() - t0, 1)
+            results.append(entry)
+            ok = sum(r["ok"] for r in entry.get("rows", []))
+            print(f"{profile} seed {seed}: {ok}/{len(entry.get('rows', []))} within tolerance, "
+                  f"rig {entry.get('rig_time_s', 0):.1f} s, before {entry.get('before')}, after {entry.get('after')}"
+                  + (f", ERROR {error}" if error else ""), flush=True)
+            with open(args.out, "w") as f:
+                json.dump(results, f, indent=1)
+    summarize(results)
+    return 0
+
+
+def summarize(results) -> None:
+    """Worst error per value kind and profile; the tracking table."""
+    print("\n| profile | value | rows within tolerance | worst error |\n|---|---|---|---|")
+    for profile in sorted({r["profile"] for r in results}):
+        rs = [x for r in results if r["profile"] == profile for x in r.get("rows", [])]
+        for name in dict.fromkeys(x["name"] for x in rs):
+            sel = [x for x in rs if x["name"] == name]
+            worst = max(sel, key=lambda x: abs(x["error"]) / x["tolerance"])
+            err = f"{worst['error']:+.4f}" if worst["kind"] == "abs" else f"{100 * worst['error']:+.1f} %"
+            print(f"| {profile} | {name} | {sum(x['ok'] for x in sel)}/{len(sel)} | {err} ({worst['axis']}) |")
+    print("\n| profile | seed | before max / RMS mm | after max / RMS mm | faults before / after |\n|---|---|---|---|---|")
+    for r in results:
+        if "before" in r:
+            b, a = r["before"], r["after"]
+            print(f"| {r['profile']} | {r['seed']} | {b['max_mm']:.3f} / {b['rms_mm']:.3f} | {a['max_mm']:.3f} / "
+                  f"{a['rms_mm']:.3f} | {len(b['faults'])} / {len(a['faults'])} |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,152 @@
+"""Identification on the simulated rig (a short slice of bench/bench_identify.py: one profile, one seed,
+the fast steps), the result file, and the controller and pneud using what was identified."""
+
+from __future__ import annotations
+
+import io
+import types
+
+import numpy as np
+import pytest
+import yaml
+
+from pneu import identified
+from pneu.errors import ConfigError
+from pneu.hal import make_backend
+from pneu.identify.rig import HeadlessRig
+from pneu.identify.run import SupplyNotConfirmed, identify
+from pneu.identify.truth import rows
+from pneu.kinematics import DeltaKinematics
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    from pneu import config
+    return config.default()
+
+
+@pytest.fixture(scope="module")
+def slice_result(cfg):
+    """sensors, valves, breakaway and friction (no end-stop poses) on the mismatched rig, seed 2."""
+    kin = DeltaKinematics.from_config(cfg)
+    hal = make_backend("sim", cfg, profile="mismatched", seed=2, clock="virtual", start="home")
+    rig = HeadlessRig(cfg, kin, hal)
+    try:
+        data, raws = identify(rig, cfg, ["sensors", "valves", "breakaway", "friction"], supply_confirmed=True,
+                              hal_name="sim mismatched 2", out=io.StringIO())
+    finally:
+        rig.close()
+    return data, hal.params
+
+
+def test_fast_steps_within_issue_tolerances(slice_result):
+    data, params = slice_result
+    rs = rows(data, params)
+    names = {r["name"] for r in rs}
+    assert names == {"null_offset", "dead_band", "sonic_conductance", "coulomb", "viscous", "breakaway",
+                     "pressure_noise"}
+    bad = [r for r in rs if not r["ok"]]
+    assert not bad, bad
+    assert data["meta"]["rig_time_s"] < 90.0  # these four steps' share of the 3 minutes
+
+
+def test_the_result_validates_and_round_trips_with_history(slice_result, tmp_path):
+    data, _ = slice_result
+    p1 = identified.save(data, tmp_path)
+    assert identified.load(p1) == data
+    later = yaml.safe_load(yaml.safe_dump(data))
+    later["meta"]["date"] = "2099-01-01T00:00:00Z"
+    later["friction"]["coulomb_n"] = [x * 1.3 for x in data["friction"]["coulomb_n"]]
+    identified.save(later, tmp_path)
+    hist = list((tmp_path / "history").glob("identified-*.yaml"))
+    assert len(hist) == 1 and identified.load(hist[0]) == data
+    from pneu.identify.report import show
+    text = show(tmp_path)
+    assert "Coulomb friction on A rose 30 %" in text and "check lubrication" in text
+
+
+def test_strict_validation_one_line_errors(slice_result, tmp_path):
+    data, _ = slice_result
+    bad = yaml.safe_load(yaml.safe_dump(data))
+    bad["valves"]["dead_bnd"] = [0.0, 0.0, 0.0]
+    (tmp_path / "identified.yaml").write_text(yaml.safe_dump(bad))
+    with pytest.raises(ConfigError, match=r"identified.yaml: valves.dead_bnd: unknown key$"):
+        identified.load(tmp_path / "identified.yaml")
+    bad = yaml.safe_load(yaml.safe_dump(data))
+    bad["friction"]["coulomb_n"] = [1.0, "x", 2.0]
+    (tmp_path / "identified.yaml").write_text(yaml.safe_dump(bad))
+    with pytest.raises(ConfigError, match=r"friction.coulomb_n\[1\]: expected a finite number"):
+        identified.load(tmp_path / "identified.yaml")
+    del bad["meta"]
+    (tmp_path / "identified.yaml").write_text(yaml.safe_dump(bad))
+    with pytest.raises(ConfigError, match="meta: missing section"):
+        identified.load(tmp_path / "identified.yaml")
+
+
+def test_flow_steps_need_the_supply_confirmed(cfg):
+    rig = types.SimpleNamespace(elapsed_s=0.0)
+    with pytest.raises(SupplyNotConfirmed, match="--supply-on"):
+        identify(rig, cfg, ["valves"], supply_confirmed=False)
+
+
+def test_controller_uses_the_identified_values(slice_result, cfg):
+    """A changed value in the file changes what the controller computes: the dead band and friction
+    parameters through the applied config, the null offset as a shift of the whole command."""
+    from pneu.control import controller as C
+    data, _ = slice_result
+    ident = yaml.safe_load(yaml.safe_dump(data))
+    ident["valves"]["dead_band"] = [0.041, 0.041, 0.041]
+    ident["valves"]["null_offset"] = [0.01, -0.02, 0.0]
+    applied = identified.apply(cfg, ident)
+    kin = DeltaKinematics.from_config(cfg)
+    ctrl = C.Controller(applied, kin, "best")
+    assert ctrl.params[C.P_DEADBAND] == pytest.approx(0.041)
+    fc0 = np.mean(np.array(ident["friction"]["coulomb_n"])
+                  - cfg.control.friction_coulomb_per_bar_n * np.array(ident["friction"]["pressure_sum_bar"]))
+    assert ctrl.params[C.P_FC] == pytest.approx(fc0)
+    assert ctrl.params[C.P_FVISC] == pytest.approx(np.mean(ident["friction"]["viscous_n_s_per_m"]))
+    # the same state through a controller without and with the null offsets: outputs differ by exactly them
+    from pneu.hal.base import Feedback
+    fb = Feedback()
+    fb.pistons_mm[:] = 250.0
+    fb.pressures_bar[:] = [[3.0, 3.2], [3.1, 3.0], [3.0, 3.0]]
+    ref = np.array([250.5, 249.5, 250.0])
+    outs = []
+    for null in (np.zeros(3), identified.null_offset_v(ident, applied)):
+        c = C.Controller(applied, kin, "best")
+        c.null_offset_v[:] = null
+        c.reset(fb)
+        outs.append(c.step(fb, ref, np.zeros(3), np.zeros(3), cfg.control.period_s).copy())
+    np.testing.assert_allclose(outs[1] - outs[0], [0.05, -0.1, 0.0], atol=1e-12)
+
+
+def test_pneud_loads_the_file_and_applies_it(slice_result, cfg, tmp_path):
+    """pneud's loader (Daemon._load_identified) on a state directory with a file, one without, one broken."""
+    from pneu.daemon.api import Daemon
+    data, _ = slice_result
+    ident = yaml.safe_load(yaml.safe_dump(data))
+    ident["valves"]["dead_band"] = [0.033, 0.033, 0.033]
+    identified.save(ident, tmp_path)
+    d = types.SimpleNamespace(cfg=cfg)
+    Daemon._load_identified(d, tmp_path)
+    assert d.identified["meta"]["date"] == data["meta"]["date"]
+    assert d.cfg.control.valve_dead_band == pytest.approx(0.033)
+    np.testing.assert_allclose(d.null_offset_v, np.array(ident["valves"]["null_offset"]) * 5.0)
+    empty = types.SimpleNamespace(cfg=cfg)
+    Daemon._load_identified(empty, tmp_path / "none")
+    assert empty.identified is None and empty.cfg is cfg and not empty.null_offset_v.any()
+    (tmp_path / "identified.yaml").write_text("meta: [1]\n")
+    with pytest.raises(ConfigError, match="meta: expected a mapping"):
+        Daemon._load_identified(types.SimpleNamespace(cfg=cfg), tmp_path)
+
+
+def test_cli_dry_run_and_bad_arguments(capsys, tmp_path):
+    from pneu.cli.main import main
+    assert main(["identify", "--dry-run", "--state-dir", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    for step in ("sensors", "valves", "chambers", "breakaway", "friction"):
+        assert step in out
+    assert main(["identify", "--only", "valvs", "--dry-run"]) == 2
+    assert "--only 'valvs': unknown step" in capsys.readouterr().err
+    assert main(["identify", "--show", "--state-dir", str(tmp_path)]) == 2
+    assert "no identification yet" in capsys.readouterr().err
