@@ -29,7 +29,7 @@ class HeadlessRig:
         bring_up(hal)
         self.controller = controller or Controller(cfg, kin, "best")
         self.sh = shm.Shared(TEL_RING_N, 16)
-        self.sh.status[shm.S["fault_axis"]] = -1
+        self.sh.status[shm.STATUS_SLOT["fault_axis"]] = -1
         self.loop = RtLoop(cfg, kin, self.sh, hal, self.controller, virtual=True)
         self.loop.adopt_zero(hal.zero_counts.copy())
         self.ticks = 0

@@ -30,18 +30,18 @@ import time
 
 import numpy as np
 
-from pneu.rt import linux as rt
-from pneu.rt import shm as S
-from pneu.rt import kernels as tk
+from pneu.rt import linux
+from pneu.rt import shm
+from pneu.rt import kernels
 from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
 from pneu.rt.program import ABORTED, FAULTED, ProgramPlayer
 from pneu.rt.safety import SafetyMonitor
-from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, Cmd, Fault, PathResult, Refusal, State
+from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, TRANSITIONS, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
 
-_ST = S.S
+_ST = shm.STATUS_SLOT
 IDLE_GC_S = 5.0
 START_TOLERANCE_MM = 2.0
 
@@ -51,7 +51,7 @@ def log(msg: str) -> None:
 
 
 class RtLoop:
-    def __init__(self, cfg, kin, shared: S.Shared, hal, controller, virtual: bool):
+    def __init__(self, cfg, kin, shared: shm.Shared, hal, controller, virtual: bool):
         self.cfg = cfg
         self.sh = shared
         self.hal = hal
@@ -91,7 +91,8 @@ class RtLoop:
         self.qdd_ref = np.zeros(3)
         self.hold = np.zeros(3)
         self.last_compute_us = 0
-        self.state = State.SAFE
+        self.state = State.SAFE  # the one assignment outside _enter: where every machine starts
+        self._commands = self._command_table()
         self.homed = False
         self.post_home = False
         self.leaving_stop = False
@@ -133,12 +134,22 @@ class RtLoop:
             if self.traj_active:
                 self._end_path(PathResult.FAULTED)
             self.program.stop(FAULTED)
-            self.state = State.FAULT
+            self._enter(State.FAULT)
             if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
                 self._set_homed(False)  # the zero can no longer be trusted
             from pneu.rt.states import fault_message
             log(f"FAULT: {fault_message(code, axis, value, limit)} (tick {self.tick}, "
                 f"{self.dt_s * 1e3:.2f} ms after the previous one)")
+
+    def _enter(self, state: State) -> bool:
+        """Every change of the machine state goes through here and the TRANSITIONS table; a change the
+        table does not list is refused (False) and logged: a command's effect that arrives in a state it
+        no longer fits (an emergency stop between the end of homing and the park move) never moves on."""
+        if state not in TRANSITIONS[self.state]:
+            log(f"refused state change {self.state.name} -> {state.name}")
+            return False
+        self.state = state
+        return True
 
     def _set_homed(self, homed: bool) -> None:
         self.homed = homed
@@ -147,8 +158,8 @@ class RtLoop:
     def _end_path(self, result: PathResult) -> None:
         self.traj_active = False
         self.aborting = False
-        self.sh.ctl[S.CTL_DONE_RESULT] = result
-        self.sh.ctl[S.CTL_DONE_ID] = self.traj_id
+        self.sh.ctl[shm.CTL_DONE_RESULT] = result
+        self.sh.ctl[shm.CTL_DONE_ID] = self.traj_id
 
     def _ramp_to(self, target: float) -> None:
         """Start a smooth change of the path rate r to ``target`` (smoothstep, C1, duration ~ |dr|)."""
@@ -188,12 +199,12 @@ class RtLoop:
         self._hold_here(fb.pistons_mm)
         self.ctrl.reset(fb)
         self.u[:] = self.centre_v
-        self.state = State.READY
+        self._enter(State.READY)
         self._status("state", self.state)
 
     def start_program(self, program):
         """Start an identification program (pneu.rt.program) from READY, between ticks; returns its
-        recording. The controller restarts bumplessly from the held pose."""
+        recording."""
         self.move.active = False
         return self.program.start(program, self.hal.feedback)
 
@@ -204,126 +215,152 @@ class RtLoop:
             self.ctrl.reset(fb)
         return code
 
+    def _program_drive(self, fb) -> None:
+        self.program.drive(fb, self.u, self.t_s)
+        if not self.program.active:  # its last tick: hold here from the next one, bumplessly
+            self._hold_here(fb.pistons_mm)
+            self.ctrl.reset(fb)
+
     # ------------------------------------------------------------------ commands
     def _command(self, fb) -> None:
         ctl = self.sh.ctl
-        seq = int(ctl[S.CTL_CMD_SEQ])
+        seq = int(ctl[shm.CTL_CMD_SEQ])
         try:
-            cmd = Cmd(int(ctl[S.CTL_CMD_CODE]))
+            cmd = Cmd(int(ctl[shm.CTL_CMD_CODE]))
         except ValueError:
-            ctl[S.CTL_CMD_RESULT] = Refusal.BAD_ARGS
-            ctl[S.CTL_CMD_ACK] = seq
+            ctl[shm.CTL_CMD_RESULT] = Refusal.BAD_ARGS
+            ctl[shm.CTL_CMD_ACK] = seq
             return
-        ctl[S.CTL_CMD_RESULT] = self._apply(cmd, fb)
+        ctl[shm.CTL_CMD_RESULT] = self._apply(cmd, fb)
         self.sh.status[_ST["state"]] = self.state  # the reply reads the state the command produced
-        ctl[S.CTL_CMD_ACK] = seq
+        ctl[shm.CTL_CMD_ACK] = seq
 
     def _apply(self, cmd: Cmd, fb) -> int:
-        st = self.state
+        """Execute one mailbox command (its Refusal code). SHUTDOWN and ESTOP are taken in every state;
+        any other command only where ALLOWED lists it for the present state."""
         if cmd is Cmd.SHUTDOWN:
             self.stop = True
             return Refusal.OK
         if cmd is Cmd.ESTOP:
-            self.hal.safe()
-            self.u[:] = self.centre_v
-            self.extrude = False
-            if self.traj_active:
-                self._end_path(PathResult.FAULTED)
-            self.program.stop(FAULTED)
-            self.state = State.ESTOP
-            self.sh.status[_ST["estop_count"]] += 1
-            log("ESTOP")
-            return Refusal.OK
-        if cmd not in ALLOWED[st]:
+            return self._cmd_estop()
+        if cmd not in ALLOWED[self.state]:
             return Refusal.WRONG_STATE
-        args = self.sh.args
-        if cmd is Cmd.RESET:
-            for k in ("fault_code", "fault_axis", "fault_value", "fault_limit"):
-                self._status(k, 0.0 if k != "fault_axis" else -1.0)
-            self.state = State.SAFE
-            self.safety.reset()  # the trip tick's sample was never accepted: start the checks afresh
-            self.plaus.reset()
-            return Refusal.OK
-        if cmd is Cmd.OVERRIDE:
-            r = float(args[0])
-            if not (0.05 <= r <= 1.0):
-                return Refusal.BAD_ARGS
-            self.override = r
-            self._status("override", r)
-            if st is State.PRINTING and not self.aborting:
-                self._ramp_to(r)
-            return Refusal.OK
-        if cmd is Cmd.HOME:
-            self._set_homed(False)
-            self.safety.reset()
-            self.homing.start(fb)
-            self.state = State.HOMING
-            log("homing started")
-            return Refusal.OK
-        if cmd is Cmd.ENABLE:
-            if not self.homed:
-                return Refusal.NOT_HOMED
-            if st is State.SAFE:
-                self._hold_here(fb.pistons_mm)
-                self.ctrl.reset(fb)  # bumpless: integrators and filters start from the present state
-                self.state = State.READY
-            return Refusal.OK
-        if cmd is Cmd.DISABLE:
+        return self._commands[cmd](fb, self.sh.args)
+
+    def _command_table(self) -> dict:
+        return {Cmd.RESET: self._cmd_reset, Cmd.OVERRIDE: self._cmd_override, Cmd.HOME: self._cmd_home,
+                Cmd.ENABLE: self._cmd_enable, Cmd.DISABLE: self._cmd_disable, Cmd.MOVE: self._cmd_move,
+                Cmd.START: self._cmd_start, Cmd.PAUSE: self._cmd_pause, Cmd.RESUME: self._cmd_resume,
+                Cmd.ABORT: self._cmd_abort}
+
+    def _cmd_estop(self) -> int:
+        self.hal.safe()
+        self.u[:] = self.centre_v
+        self.extrude = False
+        if self.traj_active:
+            self._end_path(PathResult.FAULTED)
+        self.program.stop(FAULTED)
+        self._enter(State.ESTOP)
+        self.sh.status[_ST["estop_count"]] += 1
+        log("ESTOP")
+        return Refusal.OK
+
+    def _cmd_reset(self, fb, args) -> int:
+        for k in ("fault_code", "fault_axis", "fault_value", "fault_limit"):
+            self._status(k, 0.0 if k != "fault_axis" else -1.0)
+        self._enter(State.SAFE)
+        self.safety.reset()  # the trip tick's sample was never accepted: start the checks afresh
+        self.plaus.reset()
+        return Refusal.OK
+
+    def _cmd_override(self, fb, args) -> int:
+        r = float(args[0])
+        if not (0.05 <= r <= 1.0):
+            return Refusal.BAD_ARGS
+        self.override = r
+        self._status("override", r)
+        if self.state is State.PRINTING and not self.aborting:
+            self._ramp_to(r)
+        return Refusal.OK
+
+    def _cmd_home(self, fb, args) -> int:
+        self._set_homed(False)
+        self.safety.reset()
+        self.homing.start(fb)
+        self._enter(State.HOMING)
+        log("homing started")
+        return Refusal.OK
+
+    def _cmd_enable(self, fb, args) -> int:
+        if not self.homed:
+            return Refusal.NOT_HOMED
+        if self.state is State.SAFE:
+            self._hold_here(fb.pistons_mm)
+            self.ctrl.reset(fb)  # bumpless: integrators and filters start from the present state
+            self._enter(State.READY)
+        return Refusal.OK
+
+    def _cmd_disable(self, fb, args) -> int:
+        self.hal.safe()
+        self.extrude = False
+        self._enter(State.SAFE)
+        return Refusal.OK
+
+    def _cmd_move(self, fb, args) -> int:
+        target = args[0:3]
+        if not np.isfinite(target).all():
+            return Refusal.BAD_ARGS
+        self.move.start(self.q_ref, target, self.move_speed)
+        return Refusal.OK
+
+    def _cmd_start(self, fb, args) -> int:
+        ctl = self.sh.ctl
+        if int(args[0]) != int(ctl[shm.CTL_TRAJ_ID]) or ctl[shm.CTL_TRAJ_TOTAL] < 2 or ctl[shm.CTL_TRAJ_WRITTEN] < 2:
+            return Refusal.BAD_ARGS
+        first = self.sh.traj[0, 0:3]
+        if np.abs(first - self.q_ref).max() > START_TOLERANCE_MM or self.move.active:
+            return Refusal.NOT_AT_START
+        self.traj_id = int(args[0])
+        self.plaus.worst[:] = 0.0
+        self.traj_active = True
+        self.aborting = False
+        self.index = 0.0
+        self.rate, self.r_T, self.rate_dot = self.override, 0.0, 0.0
+        self._enter(State.PRINTING)
+        self._status("traj_id", self.traj_id)
+        return Refusal.OK
+
+    def _cmd_pause(self, fb, args) -> int:
+        if self.state is State.PRINTING:
+            self._ramp_to(0.0)
+            self._enter(State.PAUSED)
+        return Refusal.OK
+
+    def _cmd_resume(self, fb, args) -> int:
+        self._ramp_to(self.override)
+        self._enter(State.PRINTING)
+        return Refusal.OK
+
+    def _cmd_abort(self, fb, args) -> int:
+        st = self.state
+        if st is State.HOMING:
             self.hal.safe()
+            self._enter(State.SAFE)
+        elif st is State.READY:
+            self.program.stop(ABORTED)
+            self._hold_here(self.q_ref)
+        else:
+            self.aborting = True
             self.extrude = False
-            self.state = State.SAFE
-            return Refusal.OK
-        if cmd is Cmd.MOVE:
-            target = args[0:3]
-            if not np.isfinite(target).all():
-                return Refusal.BAD_ARGS
-            self.move.start(self.q_ref, target, self.move_speed)
-            return Refusal.OK
-        if cmd is Cmd.START:
-            ctl = self.sh.ctl
-            if int(args[0]) != int(ctl[S.CTL_TRAJ_ID]) or ctl[S.CTL_TRAJ_TOTAL] < 2 or ctl[S.CTL_TRAJ_WRITTEN] < 2:
-                return Refusal.BAD_ARGS
-            first = self.sh.traj[0, 0:3]
-            if np.abs(first - self.q_ref).max() > START_TOLERANCE_MM or self.move.active:
-                return Refusal.NOT_AT_START
-            self.traj_id = int(args[0])
-            self.plaus.worst[:] = 0.0
-            self.traj_active = True
-            self.aborting = False
-            self.index = 0.0
-            self.rate, self.r_T, self.rate_dot = self.override, 0.0, 0.0
-            self.state = State.PRINTING
-            self._status("traj_id", self.traj_id)
-            return Refusal.OK
-        if cmd is Cmd.PAUSE:
-            if st is State.PRINTING:
-                self._ramp_to(0.0)
-                self.state = State.PAUSED
-            return Refusal.OK
-        if cmd is Cmd.RESUME:
-            self._ramp_to(self.override)
-            self.state = State.PRINTING
-            return Refusal.OK
-        if cmd is Cmd.ABORT:
-            if st is State.HOMING:
-                self.hal.safe()
-                self.state = State.SAFE
-            elif st is State.READY:
-                self.program.stop(ABORTED)
-                self._hold_here(self.q_ref)
-            else:
-                self.aborting = True
-                self.extrude = False
-                self._ramp_to(0.0)
-            return Refusal.OK
-        return Refusal.WRONG_STATE
+            self._ramp_to(0.0)
+        return Refusal.OK
 
     # ------------------------------------------------------------------ references
     def _path_reference(self, dt_s: float) -> int:
         """Sample the shared path ring at the fractional index; returns a fault code (underrun) or 0."""
         ctl = self.sh.ctl
-        total = int(ctl[S.CTL_TRAJ_TOTAL])
-        written = int(ctl[S.CTL_TRAJ_WRITTEN])
+        total = int(ctl[shm.CTL_TRAJ_TOTAL])
+        written = int(ctl[shm.CTL_TRAJ_WRITTEN])
         self._ramp(dt_s)
         self.index += self.rate * dt_s / self.period_s
         last = total - 1
@@ -334,7 +371,7 @@ class RtLoop:
         if k1 >= written:
             return Fault.UNDERRUN
         traj = self.sh.traj
-        a = tk.sample_path(traj, k, k1, self.index - k, self.rate, self.rate_dot, self.q_ref, self.qd_ref,
+        a = kernels.sample_path(traj, k, k1, self.index - k, self.rate, self.rate_dot, self.q_ref, self.qd_ref,
                              self.qdd_ref)
         r = self.rate
         # tags are not interpolated: layer, segment and extruder come from the sample at or before the index
@@ -344,18 +381,19 @@ class RtLoop:
             self._end_path(PathResult.REACHED_END)
             self._hold_here(self.q_ref)
             self.extrude = False
-            self.state = State.READY
+            self._enter(State.READY)
         elif self.rate == 0.0 and self.r_T == 0.0:
             self.qd_ref[:] = 0.0
             self.qdd_ref[:] = 0.0
             if self.aborting:
                 self._end_path(PathResult.ABORTED)
                 self._hold_here(self.q_ref)
-                self.state = State.READY
+                self._enter(State.READY)
         return 0
 
     # ------------------------------------------------------------------ one tick
     def step(self, dt_s: float, late_ns: int) -> None:
+        """One tick: read, command, reference, controller, checks, write, telemetry (the module's order)."""
         sh = self.sh
         self.dt_s = dt_s
         t0 = time.perf_counter_ns()
@@ -367,22 +405,42 @@ class RtLoop:
                 self._trip(Fault.HAL)
             return
         self.read_ns = time.perf_counter_ns() - t0
-        if sh.ctl[S.CTL_CMD_SEQ] != sh.ctl[S.CTL_CMD_ACK]:
+        if sh.ctl[shm.CTL_CMD_SEQ] != sh.ctl[shm.CTL_CMD_ACK]:
             self._command(fb)
         if self.post_home:
-            self.post_home = False
-            self._hold_here(fb.pistons_mm)
-            self.ctrl.reset(fb)
-            self.state = State.READY
-            # first ease off the end stops slowly (the seals stick there: LuGre breakaway, PLANT.md 2),
-            # then move to the park pose at the normal speed
-            np.clip(self.q_ref, self.backoff_lo_mm, self.backoff_hi_mm, out=self.backoff_q)
-            self.move.start(self.q_ref, self.backoff_q, self.backoff_speed)
-            self.leaving_stop = True
+            self._after_homing(fb)
         st = self.state
-        code = 0
-        closed_loop = False
+        code, closed_loop = self._reference(st, fb, dt_s)
+        if code == 0 and closed_loop:
+            self.u[:] = self.ctrl.step(fb, self.q_ref, self.qd_ref, self.qdd_ref, dt_s)
+            if self.program.active:
+                self._program_drive(fb)
+        elif st not in MOVING:
+            self.u[:] = self.centre_v
+            self.extrude = False
         monitor = self.safety  # which checker tripped (its axis/value/limit go to the status)
+        if code == 0 and not self.post_home and self.state not in LATCHED:  # a latched trip is not re-tripped
+            code, monitor = self._checks(fb, dt_s, closed_loop)
+        self._output(code, monitor)
+        self.u_prev[:] = self.u
+        t1 = time.perf_counter_ns()
+        compute_us = (t1 - t0) // 1000
+        self._record(fb, late_ns, compute_us)
+
+    def _after_homing(self, fb) -> None:
+        """The tick after homing found the zero: hold, READY, then ease off the end stops slowly (the seals
+        stick there: LuGre breakaway, PLANT.md 2) before the park move at the normal speed."""
+        self.post_home = False
+        if not self._enter(State.READY):
+            return
+        self._hold_here(fb.pistons_mm)
+        self.ctrl.reset(fb)
+        np.clip(self.q_ref, self.backoff_lo_mm, self.backoff_hi_mm, out=self.backoff_q)
+        self.move.start(self.q_ref, self.backoff_q, self.backoff_speed)
+        self.leaving_stop = True
+
+    def _reference(self, st: State, fb, dt_s: float) -> tuple[int, bool]:
+        """This tick's reference for state ``st``: (fault code, whether the controller closes the loop)."""
         if st is State.HOMING:
             res = self.homing.update(fb, dt_s, self.u)
             if res == DONE:
@@ -395,56 +453,55 @@ class RtLoop:
                 self.u[:] = self.centre_v
                 log("homed: zero counts " + ", ".join(str(int(c)) for c in self.homing.upper_counts))
             elif res == FAILED:
-                code = Fault.HOMING
-        elif st is State.READY:
+                return Fault.HOMING, False
+            return 0, False
+        if st is State.READY:
             if self.program.active:
                 code = self._program_reference(fb)
-                if code:
-                    monitor = self.program
-            elif self.move.active:
+                return code, code == 0
+            if self.move.active:
                 if not self.move.sample(dt_s, self.q_ref, self.qd_ref, self.qdd_ref) and self.leaving_stop:
                     self.leaving_stop = False
                     self.move.start(self.q_ref, self.park_q, self.move_speed)
-            closed_loop = True
-        elif st is State.PRINTING or st is State.PAUSED:
+            return 0, True
+        if st is State.PRINTING or st is State.PAUSED:
             code = self._path_reference(dt_s)
-            closed_loop = code == 0
-        if code == 0 and closed_loop:
-            self.u[:] = self.ctrl.step(fb, self.q_ref, self.qd_ref, self.qdd_ref, dt_s)
-            if self.program.active:
-                self.program.drive(fb, self.u, self.t_s)
-                if not self.program.active:  # its last tick: hold here from the next one, bumplessly
-                    self._hold_here(fb.pistons_mm)
-                    self.ctrl.reset(fb)
-        elif st not in MOVING:
-            self.u[:] = self.centre_v
-            self.extrude = False
-        if code == 0 and not self.post_home and self.state not in LATCHED:  # a latched trip is not re-tripped
-            # sensors in every state; following error and soft limits in closed loop on a homed rig (while
-            # easing off the stops homing ended on, no soft limits and FERROR widened for the breakaway)
-            track = closed_loop and self.homed
-            leaving = self.leaving_stop
-            code = self.safety.check(fb, dt_s, self.q_ref, self.qd_ref, track, not leaving,
-                                     self.breakaway_mm if leaving else 0.0)
-            if code == 0 and track and self.traj_active:
-                # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
-                # homing, the easing off the stops and the park move have other transients. After a late
-                # tick (a stall the watchdog tolerates) the windows of nominal periods no longer hold:
-                # the checks start afresh from this sample (FERROR and the sensor checks stay on)
-                if dt_s > self.plaus_max_dt_s and self.plaus.have_prev:
-                    self.plaus.reset()
-                code = self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s)
-                monitor = self.plaus
-            elif self.plaus.have_prev:
-                self.plaus.reset()  # each path starts the checks afresh
+            return code, code == 0
+        return 0, False
+
+    def _checks(self, fb, dt_s: float, closed_loop: bool):
+        """Sensors in every state; following error and soft limits in closed loop on a homed rig (while
+        easing off the stops homing ended on, no soft limits and FERROR widened for the breakaway); the
+        plausibility checks on a job's path. Returns (fault code, the monitor that found it)."""
+        track = closed_loop and self.homed
+        leaving = self.leaving_stop
+        code = self.safety.check(fb, dt_s, self.q_ref, self.qd_ref, track, not leaving,
+                                 self.breakaway_mm if leaving else 0.0)
+        if code == 0 and track and self.traj_active:
+            # on the job's path only (PRINTING/PAUSED): the regime the thresholds were measured in;
+            # homing, the easing off the stops and the park move have other transients. After a late
+            # tick (a stall the watchdog tolerates) the windows of nominal periods no longer hold:
+            # the checks start afresh from this sample (FERROR and the sensor checks stay on)
+            if dt_s > self.plaus_max_dt_s and self.plaus.have_prev:
+                self.plaus.reset()
+            return self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s), self.plaus
+        if self.plaus.have_prev:
+            self.plaus.reset()  # each path starts the checks afresh
+        return code, self.safety
+
+    def _output(self, code: int, monitor) -> None:
+        """Trip on ``code`` (outputs safe in this tick), else write the command while the machine may move,
+        and centred outputs otherwise (so a virtual-clock plant keeps advancing while nothing moves)."""
         if code:
             if code == Fault.HOMING:
                 self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)
             elif code == Fault.UNDERRUN:
-                self._trip(code, -1, self.index, float(sh.ctl[S.CTL_TRAJ_WRITTEN]))
+                self._trip(code, -1, self.index, float(self.sh.ctl[shm.CTL_TRAJ_WRITTEN]))
+            elif code == Fault.PROGRAM_BOUND:
+                p = self.program
+                self._trip(code, p.axis, p.value, p.limit)
             else:
-                s = monitor
-                self._trip(code, s.axis, s.value, s.limit)
+                self._trip(code, monitor.axis, monitor.value, monitor.limit)
         elif self.state in MOVING:
             try:
                 self.hal.write(self.u, self.extrude)
@@ -452,26 +509,21 @@ class RtLoop:
                 log(f"HAL fault on write: {exc}")
                 self._trip(Fault.HAL)
         else:
-            # centred outputs, written so a virtual-clock plant keeps advancing while nothing moves
             try:
                 self.hal.write(self.centre, False)
             except Exception:
                 self.hal.safe()
-        self.u_prev[:] = self.u
-        t1 = time.perf_counter_ns()
-        compute_us = (t1 - t0) // 1000
-        self._record(fb, late_ns, compute_us)
 
     def _record(self, fb, late_ns: int, compute_us: int) -> None:
         sh = self.sh
-        head = int(sh.ctl[S.CTL_TEL_HEAD])
-        tk.record(sh.tel, head, sh.status, sh.hist_compute, self.q_ref, self.qd_ref, fb.pistons_mm,
+        head = int(sh.ctl[shm.CTL_TEL_HEAD])
+        kernels.record(sh.tel, head, sh.status, sh.hist_compute, self.q_ref, self.qd_ref, fb.pistons_mm,
                     fb.pressures_bar, self.u, self.t_s, float(self.state), 1.0 if self.extrude else 0.0,
                     self.layer, self.segment, self.index if self.traj_active else -1.0, late_ns * 1e-3,
                     float(compute_us), self.read_ns * 1e-3, float(self.tick), self.index, self.rate,
                     float(self.homing.step) if self.state is State.HOMING else -1.0,
                     1.0 if (self.move.active or self.post_home) else 0.0)
-        sh.ctl[S.CTL_TEL_HEAD] = head + 1  # published after the row is in place
+        sh.ctl[shm.CTL_TEL_HEAD] = head + 1  # published after the row is in place
         self.last_compute_us = compute_us
 
     # ------------------------------------------------------------------ timing
@@ -479,7 +531,7 @@ class RtLoop:
         sh = self.sh
         st = sh.status
         us = late_ns // 1000
-        sh.hist_late[us if us < S.HIST_BINS else S.HIST_BINS - 1] += 1
+        sh.hist_late[us if us < shm.HIST_BINS else shm.HIST_BINS - 1] += 1
         if late_ns > st[_ST["max_late_us"]] * 1000:
             st[_ST["max_late_us"]] = late_ns * 1e-3
         if gap_ns > st[_ST["max_gap_us"]] * 1000:
@@ -516,18 +568,18 @@ class RtLoop:
         st[_ST["virtual"]] = 1.0 if self.virtual else 0.0
         st[_ST["override"]] = self.override
         st[_ST["fault_axis"]] = -1
-        sh.ctl[S.CTL_RT_RUNNING] = 1
+        sh.ctl[shm.CTL_RT_RUNNING] = 1
         period_ns = self.period_ns
-        start_ns = rt.monotonic_ns()
+        start_ns = linux.monotonic_ns()
         deadline = start_ns + period_ns
         prev_wake = start_ns
-        while not self.stop and not sh.ctl[S.CTL_STOP]:
+        while not self.stop and not sh.ctl[shm.CTL_STOP]:
             if self.virtual:
                 dt_s = self.period_s
                 self.step_virtual()
             else:
-                rt.wait_until_ns(deadline, self.spin_ns)
-                wake = rt.monotonic_ns()
+                linux.wait_until_ns(deadline, self.spin_ns)
+                wake = linux.monotonic_ns()
                 late_ns = wake - deadline
                 gap_ns = wake - prev_wake
                 dt_s = gap_ns * 1e-9  # the controller integrates over the real elapsed time
@@ -537,7 +589,7 @@ class RtLoop:
                 self._account_lateness(late_ns, gap_ns)
                 self.step(dt_s, late_ns)
                 deadline += period_ns
-                behind = rt.monotonic_ns() - deadline
+                behind = linux.monotonic_ns() - deadline
                 if behind > 0:  # whole periods already missed: skip them (counted), never burst-run
                     skipped = behind // period_ns + 1
                     st[_ST["missed_ticks"]] += skipped

@@ -208,7 +208,7 @@ def run_virtual(loop, program: Program) -> Recording:
         loop.step_virtual()
         if loop.state is State.FAULT or loop.state is State.ESTOP:
             st = loop.sh.status
-            rec.fault = fault_message(int(st[shm.S["fault_code"]]), int(st[shm.S["fault_axis"]]),
-                                      float(st[shm.S["fault_value"]]), float(st[shm.S["fault_limit"]]))
+            rec.fault = fault_message(int(st[shm.STATUS_SLOT["fault_code"]]), int(st[shm.STATUS_SLOT["fault_axis"]]),
+                                      float(st[shm.STATUS_SLOT["fault_value"]]), float(st[shm.STATUS_SLOT["fault_limit"]]))
             break
     return rec

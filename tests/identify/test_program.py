@@ -68,7 +68,7 @@ def test_open_loop_runaway_trips_program_bound_and_centres_the_valves(rig, cfg):
         rig.run(prg)
     loop = rig.loop
     assert loop.state is State.FAULT
-    assert int(loop.sh.status[shm.S["fault_code"]]) == Fault.PROGRAM_BOUND
+    assert int(loop.sh.status[shm.STATUS_SLOT["fault_code"]]) == Fault.PROGRAM_BOUND
     assert loop.program.rec.result == FAULTED
     assert (rig.hal.applied_codes == rig.hal.cal.centre_code).all()
     moved = abs(rig.pistons_mm()[0] - hold[0])
