@@ -20,13 +20,13 @@ from pneu.rt.program import Program
 MID_MM = 250.0           # mid-stroke pose for the valve and friction experiments (all pistons equal)
 TOP_MM = 15.0            # near the upper end: chamber A small (dead volume + 7.4 cm3)
 BOTTOM_MM = 485.0        # near the lower end: chamber B small
-POSE_SPEED_MM_S = 120.0   # moves between poses
+POSE_SPEED_MM_S = 60.0   # moves between poses
 PULSE_S = 0.060          # open-loop valve pulse ...
 PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
 FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
-COARSE_LEVELS = (0.15, 0.22, 0.30)  # the conductance from these (C is the full-opening value)
-FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0, 160.0)
+COARSE_LEVELS = (0.15, 0.22)  # the conductance from these (C is the full-open value; 0.3 slips > 150 mm/s)
+FRICTION_SPEEDS_MM_S = (12.0, 30.0, 60.0, 100.0)
 FRICTION_STROKE_MM = 80.0
 LEAK_PRIOR = 0.01        # scale of the closed-centre leak flow, fraction of full-open C (PLANT.md 1.3: 1-3 % per edge)
 BREAKAWAY_EXTRA = 0.015  # command this far past the identified edge: the pressure difference ramps ~0.5 bar/s
@@ -113,7 +113,7 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
     lim = cfg.limits
     lo = np.maximum(np.asarray(hold) - P.OPEN_WINDOW_MM, lim.soft_min_y_mm)
     hi = np.minimum(np.asarray(hold) + P.OPEN_WINDOW_MM, lim.soft_max_y_mm)
-    # the window bounds the travel; the speed bound catches a runaway (a 30 % pulse reaches ~100 mm/s in 60 ms)
+    # the window bounds the travel; the speed bound catches a runaway (a 22 % pulse reaches ~80 mm/s in 60 ms)
     return Program(cfg, name, q, open_loop, valve_v, lo, hi, 150.0, needs_supply=True), np.array(starts)
 
 
