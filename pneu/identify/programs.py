@@ -33,6 +33,9 @@ def _program(cfg, name, q_ref, open_loop=None, valve_v=None, max_speed_mm_s=None
         valve_v = np.full((n, 3), cfg.valves.centre_v)
     lo, hi = _window(cfg, q_ref)
     if max_speed_mm_s is None:
+        # closed loop: the following-error watch bounds where a piston may be, the joint speed limit how fast
+        # (a controller overshooting a slow reference is not a runaway; the hard profile's first moves reach
+        # ~2.4x their reference speed)
         max_speed_mm_s = cfg.limits.max_joint_speed_mm_s
     return Program(cfg, name, q_ref, open_loop, valve_v, lo, hi, max_speed_mm_s, **kw)
 
@@ -53,7 +56,7 @@ def move(cfg, name, q_from, q_to, speed_mm_s: float, hold_s: float = 0.3) -> Pro
     n_move = int(np.ceil(t_move / dt)) + 1
     s = smooth_profile(n_move)[:, None]
     q = np.vstack([q_from + s * (q_to - q_from), np.repeat(q_to[None], max(2, int(hold_s / dt)), axis=0)])
-    return _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * speed_mm_s + 50.0))
+    return _program(cfg, name, q)
 
 
 def constant_speed_pass(cfg, name, q_start, stroke_mm, speed_mm_s: float, accel_mm_s2: float,
@@ -75,8 +78,7 @@ def constant_speed_pass(cfg, name, q_start, stroke_mm, speed_mm_s: float, accel_
     q = np.asarray(q_start, dtype=float)[None, :] + travel[:, None]
     cruise = np.zeros(v.shape[0], dtype=bool)
     cruise[n_ramp:n_ramp + n_cruise] = True
-    prg = _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * speed_mm_s + 50.0))
-    return prg, cruise
+    return _program(cfg, name, q), cruise
 
 
 def open_loop_axis(cfg, name, q_hold, axis: int, spool_cmd, needs_supply: bool = False,
@@ -168,4 +170,4 @@ def task_move(cfg, kin, name, p_from_mm, p_to_mm, speed_mm_s: float, hold_s: flo
     s = smooth_profile(n)[:, None]
     q = np.array([kin.inverse_pistons(p) for p in p0 + s * (p1 - p0)], dtype=float)
     q = np.vstack([q, np.repeat(q[-1:], max(2, int(hold_s / dt)), axis=0)])
-    return _program(cfg, name, q, max_speed_mm_s=min(cfg.limits.max_joint_speed_mm_s, 2.0 * speed_mm_s + 50.0))
+    return _program(cfg, name, q)
