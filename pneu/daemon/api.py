@@ -109,6 +109,9 @@ class Daemon:
         meta = self.identified["meta"]
         log(f"identified values from {self.identified_path} (measured {meta['date']}, steps "
             f"{', '.join(meta['steps'])}) replace the nominal ones")
+        if abs(meta["supply_bar_abs"] - self.cfg.pneumatics.supply_bar_abs) > 1.0:  # Festo's rule for a new run
+            log(f"WARNING: identified at {meta['supply_bar_abs']:.2f} bar supply, configured "
+                f"{self.cfg.pneumatics.supply_bar_abs:.2f} bar: run pneuctl identify again")
 
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
