@@ -24,6 +24,7 @@ POSE_SPEED_MM_S = 60.0   # moves between poses
 PULSE_S = 0.060          # open-loop valve pulse ...
 PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
+END_WINDOW_MM = 6.0        # open-loop room for the fill pulses near an end (inside the soft limits)
 FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
 COARSE_LEVELS = (0.15, 0.22)  # the conductance from these (C is the full-open value; 0.3 slips > 150 mm/s)
 FRICTION_SPEEDS_MM_S = (12.0, 30.0, 60.0, 100.0)
@@ -91,7 +92,8 @@ def sensors(rig, known):
 
 
 # ---------------------------------------------------------------------------------------------- pulses
-def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S, axes=(0, 1, 2)):
+def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S, axes=(0, 1, 2),
+                  window_mm=P.OPEN_WINDOW_MM):
     """Open-loop pulses of the given command fractions (rows: pulse, columns: axis; NaN = that axis stays
     closed loop), each followed by a closed-loop hold at ``hold``. Returns (program, pulse start ticks)."""
     dt = cfg.control.period_s
@@ -111,8 +113,8 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
                 open_loop[k0:k0 + n_p, i] = True
                 valve_v[k0:k0 + n_p, i] = cfg.valves.centre_v + half * row[i]
     lim = cfg.limits
-    lo = np.maximum(np.asarray(hold) - P.OPEN_WINDOW_MM, lim.soft_min_y_mm)
-    hi = np.minimum(np.asarray(hold) + P.OPEN_WINDOW_MM, lim.soft_max_y_mm)
+    lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)
+    hi = np.minimum(np.asarray(hold) + window_mm, lim.soft_max_y_mm)
     # the window bounds the travel; the speed bound catches a runaway (a 22 % pulse reaches ~80 mm/s in 60 ms)
     return Program(cfg, name, q, open_loop, valve_v, lo, hi, 150.0, needs_supply=True), np.array(starts)
 
@@ -271,8 +273,9 @@ def chambers(rig, known):
         for i in range(3):
             _, q_pose = P.pose_with_piston(rig.kin, i, pose)
             hold = goto(rig, q_pose, f"pose {'ABC'[i]} at {pose:.0f} mm")
+            # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
             prg, starts = pulse_program(cfg, f"fill pulses {side.upper()}{'ABC'[i]}", hold, levels_for(sign, [i], extra),
-                                        pulse_s=0.040)
+                                        pulse_s=0.040, window_mm=END_WINDOW_MM)
             rec = rig.run(prg).arrays()
             r = pulse_rates(cx, rec, starts, n_pulse, skip)
             b_end, se_end, y_end = fill_rate(r, i, chamber)

@@ -210,15 +210,20 @@ class RtLoop:
 
     def _program_reference(self, fb) -> int:
         code = self.program.reference(fb, self.q_ref, self.qd_ref, self.qdd_ref)
-        if not self.program.active:  # ended on its stop travel: hold here, bumplessly
-            self._hold_here(fb.pistons_mm)
-            self.ctrl.reset(fb)
+        if not self.program.active:  # ended on its stop travel: hold here
+            self._program_ended(fb)
         return code
 
     def _program_drive(self, fb) -> None:
         self.program.drive(fb, self.u, self.t_s)
-        if not self.program.active:  # its last tick: hold here from the next one, bumplessly
-            self._hold_here(fb.pistons_mm)
+        if not self.program.active:  # its last tick: hold here from the next one
+            self._program_ended(fb)
+
+    def _program_ended(self, fb) -> None:
+        """Hold where the pistons are; the controller restarts bumplessly only if some axis ran open loop
+        (its integrators and filters saw commands it did not give); a closed-loop program chains on."""
+        self._hold_here(fb.pistons_mm)
+        if self.program.program.open_loop.any():
             self.ctrl.reset(fb)
 
     # ------------------------------------------------------------------ commands
