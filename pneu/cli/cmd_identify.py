@@ -56,7 +56,7 @@ def run(args) -> int:
     if args.dry_run:
         print(plan_text(names))
         print(f"bounds: soft limits {cfg.limits.soft_min_y_mm}..{cfg.limits.soft_max_y_mm} mm, joint speed <= "
-              f"{cfg.limits.max_joint_speed_mm_s} mm/s, open-loop axes within +-3 mm, every program <= 60 s")
+              f"{cfg.limits.max_joint_speed_mm_s} mm/s, open-loop axes within +-3 mm of their start (+-6 mm for the fill pulses near an end), every program <= 60 s")
         print(f"result: {sdir / identified.FILE_NAME}")
         return 0
     if not (args.sim or args.hal):

@@ -406,7 +406,7 @@ def breakaway(rig, known):
     return out, raw
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True), "chambers": (chambers, 45.0, True),
-         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True)}
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 11.0, True), "chambers": (chambers, 47.0, True),
+         "breakaway": (breakaway, 20.0, True), "friction": (friction, 45.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve."""
