@@ -27,13 +27,13 @@ def seeds_arg(text: str) -> list[int]:
     return [int(x) for x in text.split(",")]
 
 
-def track(cfg, kin, job, profile, seed, null_offset_v=None):
+def track(cfg, kin, job, profile, seed, null_offset_v=None, dead_band=None):
     from pneu.control.report import build_report
     from pneu.rt.headless import run_headless
     from pneu.sim.backend import SimHal
     hal = SimHal(cfg, profile=profile, seed=seed, clock="virtual", start="home")
     try:
-        res = run_headless(job, hal, cfg, kin, null_offset_v=null_offset_v)
+        res = run_headless(job, hal, cfg, kin, null_offset_v=null_offset_v, dead_band=dead_band)
     finally:
         hal.close()
     rep = build_report(res, cfg, kin, job_name="bench", profile=profile, seed=seed)
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
                 entry["identified"] = data
                 entry["before"] = track(cfg, kin, job, profile, seed)
                 entry["after"] = track(identified.apply(cfg, data), kin, job, profile, seed,
-                                       identified.null_offset_v(data, cfg))
+                                       identified.null_offset_v(data, cfg), identified.dead_band(data, cfg))
             entry["cpu_s"] = round(time.perf_counter() - t0, 1)
             results.append(entry)
             ok = sum(r["ok"] for r in entry.get("rows", []))

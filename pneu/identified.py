@@ -7,7 +7,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 
 | file key | replaces (config) | used by |
 |---|---|---|
-| valves.dead_band (mean of 3) | control.valve_dead_band | the best scheme's dead-band skip |
+| valves.dead_band (per valve; mean of 3 in the config) | Controller.dead_band, control.valve_dead_band | the best scheme's dead-band skip |
 | valves.null_offset | (new) Controller.null_offset | the command's null-offset compensation |
 | valves.sonic_conductance_* (mean) | valves.sonic_conductance_m3_per_s_pa | the pressure loop's valve model, the plausibility envelope |
 | chambers.dead_volume_* (mean) | cylinders.dead_volume_a/b_cm3 | the pressure loop's chamber model |
@@ -207,9 +207,24 @@ def apply(cfg, ident: dict | None):
     return cfg.with_overrides(overrides(ident, cfg))
 
 
+def dead_band(ident: dict | None, cfg) -> np.ndarray:
+    """Per-valve dead band (fraction of half range) for the controller's dead-band skip."""
+    if not ident or "valves" not in ident:
+        return np.full(3, cfg.control.valve_dead_band)
+    return np.asarray(ident["valves"]["dead_band"], dtype=float)
+
+
+HYSTERESIS_BAND = 0.003  # spool hysteresis, fraction of half range (PLANT.md 1.3, 5: <= ~0.3 %)
+
+
 def null_offset_v(ident: dict | None, cfg) -> np.ndarray:
-    """Per-valve null offset in volts (the command that centres the spool is centre + this)."""
+    """Per-valve null offset in volts (the command that centres the spool is centre + this). A valve whose
+    measured dead band is within the hysteresis band plus two sigma has no measurable overlap: its null
+    cannot be told from the leak flow by the flow measurement (docs/identify.md, valves), so it stays 0."""
     if not ident or "valves" not in ident:
         return np.zeros(3)
+    v = ident["valves"]
     half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
-    return np.asarray(ident["valves"]["null_offset"], dtype=float) * half
+    null = np.asarray(v["null_offset"], dtype=float)
+    trusted = np.asarray(v["dead_band"]) > HYSTERESIS_BAND + 2.0 * np.asarray(v["dead_band_sigma"])
+    return np.where(trusted, null, 0.0) * half

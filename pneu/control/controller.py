@@ -41,7 +41,8 @@ SCHEMES = ("thesis", "best")
 (P_KP_IN, P_KI_IN, P_KB_IN, P_KP_OUT, P_KD_OUT, P_KI_OUT, P_I_LIM, P_DFILT_HZ, P_OBS_HZ, P_PL_HZ, P_PL_KI,
  P_DEADBAND, P_FC, P_FCP, P_FRATIO, P_VS, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_PAMB,
  P_F_FRICTION, P_F_ESO, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, P_F_OBS, P_F_ADAPT, P_ADAPT_GAIN, P_ADAPT_LAMBDA,
- P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_F_SMC, P_SMC_N, P_SMC_LAMBDA, P_SMC_LAYER, P_FLEAD, N_PARAMS) = range(41)
+ P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_F_SMC, P_SMC_N, P_SMC_LAMBDA, P_SMC_LAYER, P_FLEAD, P_DB0) = range(41)
+N_PARAMS = P_DB0 + 3  # P_DB0..P_DB0+2: the dead band per valve (the config's, or identified)
 
 # the improvements over the thesis scheme, each switchable for the ablation in bench/bench_control.py
 FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "sliding_mode", "observer", "eso",
@@ -207,7 +208,7 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
             p_a = (pr_bar[i, 0] + par[P_PAMB]) * 1e5
             p_b = (pr_bar[i, 1] + par[P_PAMB]) * 1e5
             a, gain = valve_opening_for_rate(pneumatic, y_mm[i] * mm, st_v[i] * mm, p_a, p_b, rate * 1e5)
-            d = par[P_DEADBAND]
+            d = par[P_DB0 + i]
             # spool command: skip the overlap d with a smooth step so noise around a = 0 does not chatter
             s_cmd = a * (1.0 - d) + d * math.tanh(a / 0.005)
             u = par[P_VC] + par[P_SIGN] * s_cmd * (par[P_VMAX] - par[P_VC])
@@ -258,6 +259,7 @@ class Controller:
         par[P_PL_HZ] = c.pressure_loop_hz
         par[P_PL_KI] = c.pressure_loop_ki_per_s2
         par[P_DEADBAND] = c.valve_dead_band
+        par[P_DB0:P_DB0 + 3] = c.valve_dead_band
         par[P_FC], par[P_FCP] = self.model.coulomb_n, self.model.coulomb_per_bar_n
         par[P_FRATIO], par[P_VS], par[P_FVISC] = self.model.friction  # -, m/s, N s/m
         par[P_PAMB] = cfg.pneumatics.ambient_bar_abs
@@ -297,6 +299,7 @@ class Controller:
         # per-valve null offset (V, pneu.identified.null_offset_v): the spool's centre is at centre_v + this,
         # so the whole command, dead-band skip included, is shifted by it (PLANT.md 1.3: s_cmd - s_off)
         self.null_offset_v = np.zeros(3)
+        self.dead_band = self.params[P_DB0:P_DB0 + 3]  # per valve, a view the kernel reads (identified)
         self._v_lim = (v.min_v, v.max_v)
 
     @property

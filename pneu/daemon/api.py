@@ -102,6 +102,7 @@ class Daemon:
         self.identified_path = state_dir / identified.FILE_NAME
         self.identified = identified.load(self.identified_path) if self.identified_path.exists() else None
         self.null_offset_v = identified.null_offset_v(self.identified, self.cfg)
+        self.dead_band = identified.dead_band(self.identified, self.cfg)
         if self.identified is None:
             log(f"no identification at {self.identified_path}: nominal rig values (run pneuctl identify)")
             return
@@ -124,7 +125,7 @@ class Daemon:
         ctx = mp.get_context("fork")
         self.proc = ctx.Process(target=rt_main, name="pneud-loop",
                                 args=(self.cfg, self.sh, self.hal_name, self.hal_options, self.virtual, os.getpid(),
-                                      self.scheme, self.null_offset_v))
+                                      self.scheme, self.null_offset_v, self.dead_band))
         self.proc.start()
         if self.cfg.daemon.rt_cpu >= 0 and not self.virtual:
             ok, msg = linux.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity

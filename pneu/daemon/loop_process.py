@@ -36,7 +36,7 @@ def make_controller(cfg, kin, scheme: str = "best"):
 
 
 def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: bool, parent_pid: int,
-            scheme: str = "best", null_offset_v=None) -> None:
+            scheme: str = "best", null_offset_v=None, dead_band=None) -> None:
     """Entry point of the loop process (forked by the API process before it opens any socket)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the API side decides
     stop = {"flag": False}
@@ -61,6 +61,8 @@ def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: 
         controller, ctrl_name = make_controller(cfg, kin, scheme)
         if null_offset_v is not None and hasattr(controller, "null_offset_v"):
             controller.null_offset_v[:] = null_offset_v  # identified (pneu.identified), else zeros
+        if dead_band is not None and hasattr(controller, "dead_band"):
+            controller.dead_band[:] = dead_band
         loop = RtLoop(cfg, kin, shared, hal, controller, virtual)
         if not virtual:
             ok_m, msg_m = linux.lock_memory()

@@ -70,7 +70,7 @@ def _fault_from_status(sh: shm.Shared, t_s: float) -> dict:
 
 def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: float = 1.0,
                  record_truth: bool = True, following_error: bool = True, features=None,
-                 path_ring_samples: int = PATH_RING_SAMPLES, null_offset_v=None):
+                 path_ring_samples: int = PATH_RING_SAMPLES, null_offset_v=None, dead_band=None):
     """Run a job (or a ready :class:`~pneu.control.trajectory.Trajectory`) through ``RtLoop.step`` on a
     virtual-clock HAL; returns a :class:`pneu.rt.headless.RunResult`. The HAL is left safe (valves
     centred, extruder off), not closed. ``path_ring_samples`` sizes the shared path ring (the daemon's
@@ -96,6 +96,8 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
         controller = Controller(cfg, kin, scheme, features=features)
         if null_offset_v is not None:  # identified per-valve null offsets (pneu.identified.null_offset_v)
             controller.null_offset_v[:] = null_offset_v
+        if dead_band is not None:  # identified per-valve dead bands (pneu.identified.dead_band)
+            controller.dead_band[:] = dead_band
         ring_n = max(16, min(int(path_ring_samples), traj.n + 4))
         sh = shm.Shared(TEL_RING_N, ring_n)
         sh.status[shm.STATUS_SLOT["fault_axis"]] = -1

@@ -99,12 +99,14 @@ def test_controller_uses_the_identified_values(slice_result, cfg):
     from pneu.control import controller as C
     data, _ = slice_result
     ident = yaml.safe_load(yaml.safe_dump(data))
-    ident["valves"]["dead_band"] = [0.041, 0.041, 0.041]
+    ident["valves"]["dead_band"] = [0.041, 0.011, 0.026]
+    ident["valves"]["dead_band_sigma"] = [0.001, 0.001, 0.001]
     ident["valves"]["null_offset"] = [0.01, -0.02, 0.0]
     applied = identified.apply(cfg, ident)
     kin = DeltaKinematics.from_config(cfg)
     ctrl = C.Controller(applied, kin, "best")
-    assert ctrl.params[C.P_DEADBAND] == pytest.approx(0.041)
+    assert ctrl.params[C.P_DEADBAND] == pytest.approx(0.026)  # the config's one number: the mean
+    np.testing.assert_allclose(identified.dead_band(ident, applied), [0.041, 0.011, 0.026])
     fc0 = np.mean(np.array(ident["friction"]["coulomb_n"])
                   - cfg.control.friction_coulomb_per_bar_n * np.array(ident["friction"]["pressure_sum_bar"]))
     assert ctrl.params[C.P_FC] == pytest.approx(fc0)
@@ -118,10 +120,25 @@ def test_controller_uses_the_identified_values(slice_result, cfg):
     outs = []
     for null in (np.zeros(3), identified.null_offset_v(ident, applied)):
         c = C.Controller(applied, kin, "best")
+        c.dead_band[:] = identified.dead_band(ident, applied)
         c.null_offset_v[:] = null
         c.reset(fb)
         outs.append(c.step(fb, ref, np.zeros(3), np.zeros(3), cfg.control.period_s).copy())
     np.testing.assert_allclose(outs[1] - outs[0], [0.05, -0.1, 0.0], atol=1e-12)
+    # a valve whose band is within the spool hysteresis plus 2 sigma: its null is not applied
+    ident["valves"]["dead_band"][1] = 0.004
+    np.testing.assert_allclose(identified.null_offset_v(ident, applied), [0.05, 0.0, 0.0])
+    # the per-valve dead band reaches the command: a wider band on one valve moves only that valve's output
+    wide = C.Controller(applied, kin, "best")
+    wide.dead_band[:] = identified.dead_band(ident, applied)
+    wide.dead_band[2] = 0.08
+    wide.reset(fb)
+    u_wide = wide.step(fb, ref, np.zeros(3), np.zeros(3), cfg.control.period_s).copy()
+    narrow = C.Controller(applied, kin, "best")
+    narrow.dead_band[:] = identified.dead_band(ident, applied)
+    narrow.reset(fb)
+    u_narrow = narrow.step(fb, ref, np.zeros(3), np.zeros(3), cfg.control.period_s).copy()
+    assert u_wide[0] == u_narrow[0] and u_wide[1] == u_narrow[1]
 
 
 def test_pneud_loads_the_file_and_applies_it(slice_result, cfg, tmp_path):
@@ -135,6 +152,7 @@ def test_pneud_loads_the_file_and_applies_it(slice_result, cfg, tmp_path):
     Daemon._load_identified(d, tmp_path)
     assert d.identified["meta"]["date"] == data["meta"]["date"]
     assert d.cfg.control.valve_dead_band == pytest.approx(0.033)
+    np.testing.assert_allclose(d.dead_band, [0.033, 0.033, 0.033])
     np.testing.assert_allclose(d.null_offset_v, np.array(ident["valves"]["null_offset"]) * 5.0)
     empty = types.SimpleNamespace(cfg=cfg)
     Daemon._load_identified(empty, tmp_path / "none")
