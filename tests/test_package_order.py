@@ -34,15 +34,6 @@ RANKS = {
     "bench": 7, "tools": 7,
 }
 
-# Known upward imports, each with who removes it. PciHal's ties to the card drivers run both ways
-# (pneu/hal/pci.py and the safe-state helper import pneu.drivers, which imports pneu.hal.base); moving
-# PciHal into pneu/drivers (a parallel branch) ends it: delete these lines when that lands.
-KNOWN = {
-    ("pneu.hal.pci", "pneu.drivers"),
-    ("pneu.hal.safe_helper", "pneu.drivers"),
-}
-
-
 def unit(module: str) -> str:
     """The layer unit a module belongs to: the longest RANKS key that is the module or its package."""
     parts = module.split(".")
@@ -70,7 +61,7 @@ def imports(module: str, source: str, is_package: bool = False) -> list[tuple[st
     return out
 
 
-def violations(modules: dict[str, str], packages: frozenset[str] = frozenset(), known=frozenset()) -> list[str]:
+def violations(modules: dict[str, str], packages: frozenset[str] = frozenset()) -> list[str]:
     """Imports against the order in ``modules`` (name -> source), and package pairs importing each other."""
     bad = []
     edges: dict[tuple[str, str], str] = {}
@@ -80,7 +71,7 @@ def violations(modules: dict[str, str], packages: frozenset[str] = frozenset(), 
             continue
         for name, line in imports(module, source, module in packages):
             there = unit(name)
-            if not there or there == here or (module, there) in known:
+            if not there or there == here:
                 continue
             edges.setdefault((here, there), f"{module}:{line}")
             if RANKS[there] > RANKS[here]:
@@ -109,7 +100,7 @@ def test_every_import_follows_the_package_order():
     modules, packages = collect(ROOT)
     assert len(modules) > 100 and "pneu.rt.loop" in modules and "tools.fault_sweep" in modules
     assert not [m for m in modules if not unit(m)]  # every module has a place in the order
-    assert violations(modules, packages, KNOWN) == []
+    assert violations(modules, packages) == []
 
 
 def test_an_upward_import_fails_even_inside_a_function():
@@ -133,9 +124,9 @@ def test_a_planted_upward_import_in_a_copy_of_the_tree_fails(tmp_path):
     source = target.read_text()
     target.write_text(source + "\n\ndef _planted():\n    from pneu.daemon import api\n    return api\n")
     modules, packages = collect(tmp_path)
-    found = violations(modules, packages, KNOWN)
+    found = violations(modules, packages)
     line = len(source.splitlines()) + 4
     assert found[0] == (f"pneu.control.controller:{line} imports pneu.daemon: pneu.daemon (rank 5) is above "
                         f"pneu.control (rank 3)")
     assert len(found) == 2 and found[1].startswith("pneu.control and pneu.daemon import each other")
-    assert violations(collect(ROOT)[0], collect(ROOT)[1], KNOWN) == []  # the tree itself was not touched
+    assert violations(*collect(ROOT)) == []  # the tree itself was not touched
