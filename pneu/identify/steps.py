@@ -20,7 +20,7 @@ from pneu.rt.program import Program
 MID_MM = 250.0           # mid-stroke pose for the valve and friction experiments (all pistons equal)
 TOP_MM = 15.0            # near the upper end: chamber A small (dead volume + 7.4 cm3)
 BOTTOM_MM = 485.0        # near the lower end: chamber B small
-POSE_SPEED_MM_S = 60.0   # moves between poses
+POSE_SPEED_MM_S = 90.0   # moves between poses (peak piston speed): the chamber step stays within its minute
 PULSE_S = 0.060          # open-loop valve pulse ...
 PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
@@ -406,7 +406,7 @@ def breakaway(rig, known):
     return out, raw
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 11.0, True), "chambers": (chambers, 47.0, True),
-         "breakaway": (breakaway, 20.0, True), "friction": (friction, 45.0, True)}
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 11.0, True), "chambers": (chambers, 52.0, True),
+         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve."""
