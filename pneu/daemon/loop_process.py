@@ -125,9 +125,13 @@ def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: 
                 pass
         shared.status[_ST["state"]] = State.FAULT
         shared.status[_ST["fault_code"]] = Fault.INTERNAL
-        log(f"loop crashed: {type(exc).__name__}: {exc}")
-        import traceback
-        traceback.print_exc(file=sys.stderr)
+        from pneu.hal.base import HalFault
+        if isinstance(exc, HalFault):  # a card that does not answer, a refused open: the rig's state, one line
+            log(f"FAULT: {exc}")
+        else:
+            log(f"loop crashed: {type(exc).__name__}: {exc}")
+            import traceback
+            traceback.print_exc(file=sys.stderr)
     finally:
         if hal is not None:
             try:

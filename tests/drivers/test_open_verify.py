@@ -86,6 +86,6 @@ def test_pneud_does_not_start_on_a_valve_card_that_does_not_answer(tmp_path):
                         "--runtime-dir", str(tmp_path), "--state-dir", str(tmp_path)],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
-    assert f"loop crashed: HalFault: {REFUSAL['pci1720']}\n" in r.stderr
+    assert f"FAULT: {REFUSAL['pci1720']}\n" in r.stderr and "Traceback" not in r.stderr  # one line
     assert r.stderr.rstrip().endswith("pneud: error: the loop process failed to start "
                                       "(hal 'pneu.drivers.pcihal:EmulatedPciHal'); see the log above")
