@@ -79,7 +79,7 @@ def _warm_up(cfg, hal, controller, loop: RtLoop, virtual: bool) -> None:
 
 
 def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: bool, parent_pid: int,
-            scheme: str = "best") -> None:
+            scheme: str = "best", null_offset_v=None, dead_band=None) -> None:
     """Entry point of the loop process (forked by the API process before it opens any socket)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the API side decides
     stop = {"flag": False}
@@ -102,6 +102,10 @@ def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: 
         hal = make_backend(hal_name, cfg, **hal_options)
         hal.start()
         controller, ctrl_name = make_controller(cfg, kin, scheme)
+        if null_offset_v is not None and hasattr(controller, "null_offset_v"):
+            controller.null_offset_v[:] = null_offset_v  # identified (pneu.identified), else zeros
+        if dead_band is not None and hasattr(controller, "dead_band"):
+            controller.dead_band[:] = dead_band
         loop = RtLoop(cfg, kin, shared, hal, controller, virtual)
         if not virtual:
             _realtime_setup(cfg, shared)
@@ -121,9 +125,13 @@ def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: 
                 pass
         shared.status[_ST["state"]] = State.FAULT
         shared.status[_ST["fault_code"]] = Fault.INTERNAL
-        log(f"loop crashed: {type(exc).__name__}: {exc}")
-        import traceback
-        traceback.print_exc(file=sys.stderr)
+        from pneu.hal.base import HalFault
+        if isinstance(exc, HalFault):  # a card that does not answer, a refused open: the rig's state, one line
+            log(f"FAULT: {exc}")
+        else:
+            log(f"loop crashed: {type(exc).__name__}: {exc}")
+            import traceback
+            traceback.print_exc(file=sys.stderr)
     finally:
         if hal is not None:
             try:

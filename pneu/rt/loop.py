@@ -36,6 +36,7 @@ from pneu.rt import kernels
 from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
+from pneu.rt.program import ABORTED, FAULTED, ProgramPlayer
 from pneu.rt.safety import SafetyMonitor
 from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, TRANSITIONS, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
@@ -74,6 +75,7 @@ class RtLoop:
         self.plaus.worst = shared.status[m0:m0 + len(MARGIN_NAMES)]  # the path's worst margins, for the summary
         self.homing = Homing(cfg)
         self.move = SmoothMove()
+        self.program = ProgramPlayer(cfg)  # identification programs (pneu.rt.program), READY only
         park_p = np.array([cfg.bed.centre_x_mm, cfg.bed.centre_y_mm, cfg.bed.z_mm + cfg.homing.park_height_mm])
         self.park_q = np.asarray(kin.inverse_pistons(park_p), dtype=float)
         self.backoff_q = np.zeros(3)
@@ -133,6 +135,7 @@ class RtLoop:
             st[_ST["fault_count"]] += 1
             if self.traj_active:
                 self._end_path(PathResult.FAULTED)
+            self.program.stop(FAULTED)
             self._enter(State.FAULT)
             if code in (Fault.ENCODER_JUMP, Fault.ENCODER_FROZEN, Fault.HAL, Fault.HOMING):
                 self._set_homed(False)  # the zero can no longer be trusted
@@ -201,6 +204,30 @@ class RtLoop:
         self._enter(State.READY)
         self._status("state", self.state)
 
+    def start_program(self, program):
+        """Start an identification program (pneu.rt.program) from READY, between ticks; returns its
+        recording."""
+        self.move.active = False
+        return self.program.start(program, self.hal.feedback)
+
+    def _program_reference(self, fb) -> int:
+        code = self.program.reference(fb, self.q_ref, self.qd_ref, self.qdd_ref)
+        if not self.program.active:  # ended on its stop travel: hold here
+            self._program_ended(fb)
+        return code
+
+    def _program_drive(self, fb) -> None:
+        self.program.drive(fb, self.u, self.t_s)
+        if not self.program.active:  # its last tick: hold here from the next one
+            self._program_ended(fb)
+
+    def _program_ended(self, fb) -> None:
+        """Hold where the pistons are; the controller restarts bumplessly only if some axis ran open loop
+        (its integrators and filters saw commands it did not give); a closed-loop program chains on."""
+        self._hold_here(fb.pistons_mm)
+        if self.program.program.open_loop.any():
+            self.ctrl.reset(fb)
+
     # ------------------------------------------------------------------ commands
     def _command(self, fb) -> None:
         ctl = self.sh.ctl
@@ -239,6 +266,7 @@ class RtLoop:
         self.extrude = False
         if self.traj_active:
             self._end_path(PathResult.FAULTED)
+        self.program.stop(FAULTED)
         self._enter(State.ESTOP)
         self.sh.status[_ST["estop_count"]] += 1
         log("ESTOP")
@@ -326,6 +354,7 @@ class RtLoop:
             self.hal.safe()
             self._enter(State.SAFE)
         elif st is State.READY:
+            self.program.stop(ABORTED)
             self._hold_here(self.q_ref)
         else:
             self.aborting = True
@@ -391,6 +420,8 @@ class RtLoop:
         code, closed_loop = self._reference(st, fb, dt_s)
         if code == 0 and closed_loop:
             self.u[:] = self.ctrl.step(fb, self.q_ref, self.qd_ref, self.qdd_ref, dt_s)
+            if self.program.active:
+                self._program_drive(fb)
         elif st not in MOVING:
             self.u[:] = self.centre_v
             self.extrude = False
@@ -432,6 +463,9 @@ class RtLoop:
                 return Fault.HOMING, False
             return 0, False
         if st is State.READY:
+            if self.program.active:
+                code = self._program_reference(fb)
+                return code, code == 0
             if self.move.active:
                 if not self.move.sample(dt_s, self.q_ref, self.qd_ref, self.qdd_ref) and self.leaving_stop:
                     self.leaving_stop = False
@@ -470,6 +504,9 @@ class RtLoop:
                 self._trip(code, self.homing.fail_axis, self.homing.fail_value, self.homing.fail_reason)
             elif code == Fault.UNDERRUN:
                 self._trip(code, -1, self.index, float(self.sh.ctl[shm.CTL_TRAJ_WRITTEN]))
+            elif code == Fault.PROGRAM_BOUND:
+                p = self.program
+                self._trip(code, p.axis, p.value, p.limit)
             else:
                 self._trip(code, monitor.axis, monitor.value, monitor.limit, monitor.rule, monitor.chamber)
         elif self.state in MOVING:
