@@ -95,6 +95,35 @@ def cold(groups) -> list[str]:
     return [g for g in groups if not is_warm(g)]
 
 
+def purge(group: str) -> int:
+    """Drop numba's cached machine code of ``group``'s packages; returns how many files went.
+
+    numba keys a cached kernel on its own source file only, yet bakes in the constants it reads from other
+    modules (slot indices, enums): an edit there leaves a stale kernel that numba would load silently. A
+    stale stamp (pneu.kernelcache.digest covers every kernel module of the group) therefore drops the
+    group's whole cache before it is compiled again, in the package's __pycache__ and under $NUMBA_CACHE_DIR.
+    """
+    subs = GROUPS[group][0]
+    files = []
+    env = os.environ.get("NUMBA_CACHE_DIR")
+    if env:  # numba then keeps every cache there (its user-provided locator comes first), under the source path
+        marks = tuple(f"{os.sep}pneu{os.sep}{sub}{os.sep}" for sub in subs)
+        if Path(env).is_dir():
+            files = [f for f in Path(env).rglob("*.nb[ic]") if any(m in str(f) for m in marks)]
+    else:
+        for sub in subs:
+            for d in (_PKG / sub).rglob("__pycache__"):
+                files += list(d.glob("*.nbi")) + list(d.glob("*.nbc"))
+    n = 0
+    for f in files:
+        try:
+            f.unlink()
+            n += 1
+        except OSError:  # read-only install or already gone: numba recompiles in memory
+            pass
+    return n
+
+
 def mark_warm(group: str) -> None:
     try:
         d = stamp_dir()

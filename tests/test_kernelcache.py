@@ -52,3 +52,17 @@ def test_cold_plan_announces_once_then_runs_silently(tmp_path):
     second = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=600)
     assert second.returncode == 0, second.stderr
     assert "compiling" not in second.stderr
+
+
+def test_a_stale_group_drops_its_numba_cache_only(tmp_path, monkeypatch):
+    """numba keys a kernel on its own file but bakes in constants of others: a stale stamp drops the group's
+    cached code (here under $NUMBA_CACHE_DIR, laid out as numba does: the source directory's path)."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    planning = tmp_path / str(kernelcache._PKG / "planning").lstrip("/")
+    rt = tmp_path / str(kernelcache._PKG / "rt").lstrip("/")
+    for d in (planning, rt):
+        d.mkdir(parents=True)
+        (d / "walk.walk-24.py311.nbi").write_text("")
+        (d / "walk.walk-24.py311.1.nbc").write_text("")
+    assert kernelcache.purge("planner") == 2
+    assert not list(planning.iterdir()) and len(list(rt.iterdir())) == 2  # the loop group's files stay

@@ -72,8 +72,11 @@ def warm(groups, cfg, kin=None, out=_STDERR, force: bool = False) -> dict[str, f
     kin = kin or DeltaKinematics.from_config(cfg)
     took = {}
     for g in groups:
-        if not force and kernelcache.is_warm(g):
+        stale = not kernelcache.is_warm(g)
+        if not force and not stale:
             continue
+        if stale:
+            kernelcache.purge(g)  # numba would load a kernel whose imported constants changed
         t0 = time.perf_counter()
         WORKLOADS[g](cfg, kin)
         kernelcache.mark_warm(g)

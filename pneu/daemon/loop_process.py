@@ -59,6 +59,7 @@ def _warm_up(cfg, hal, controller, loop: RtLoop, virtual: bool) -> None:
     line = kernelcache.announcement(("loop",), "pneud")
     if line is not None:
         log(line + "; the loop starts, and READY is reported, after it")
+        kernelcache.purge("loop")  # a stale stamp: never load a kernel compiled against other constants
     centre = np.full(3, cfg.valves.centre_v)
     kernels.warm_up()
     for _ in range(200):
