@@ -444,13 +444,13 @@ def default_path() -> Path:
     return _REPO_CONFIG
 
 
-def load(path: str | os.PathLike | None = None) -> RigConfig:
-    """Load and validate a rig configuration file (the default one when ``path`` is None)."""
-    p = Path(path) if path is not None else default_path()
+def read_yaml(p: Path, what: str):
+    """A YAML file's data, or a one-line ConfigError naming the file (and the line): ``what`` names the
+    file's role in the not-found message ("configuration", "identification")."""
     try:
         text = p.read_text()
     except FileNotFoundError:
-        raise ConfigError(f"{p}: configuration file not found") from None
+        raise ConfigError(f"{p}: {what} file not found") from None
     except OSError as exc:
         raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
     except UnicodeDecodeError as exc:
@@ -461,7 +461,13 @@ def load(path: str | os.PathLike | None = None) -> RigConfig:
         mark = getattr(exc, "problem_mark", None)
         where = f" line {mark.line + 1}" if mark is not None else ""
         raise ConfigError(f"{p}:{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
-    return validate(data, str(p))
+    return data
+
+
+def load(path: str | os.PathLike | None = None) -> RigConfig:
+    """Load and validate a rig configuration file (the default one when ``path`` is None)."""
+    p = Path(path) if path is not None else default_path()
+    return validate(read_yaml(p, "configuration"), str(p))
 
 
 _DEFAULT: RigConfig | None = None

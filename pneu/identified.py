@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from pneu.config import read_yaml
 from pneu.errors import ConfigError
 
 FORMAT = 1
@@ -115,19 +116,7 @@ def validate(data, path: str) -> dict:
 
 def load(path) -> dict:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ConfigError(f"{p}: identification file not found") from None
-    except OSError as exc:
-        raise ConfigError(f"{p}: cannot read: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" line {mark.line + 1}" if mark is not None else ""
-        raise ConfigError(f"{p}:{where}: not valid YAML: {getattr(exc, 'problem', exc)}") from None
-    return validate(data, str(p))
+    return validate(read_yaml(p, "identification"), str(p))
 
 
 def save(data: dict, state_dir) -> Path:
