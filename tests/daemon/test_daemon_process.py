@@ -226,7 +226,8 @@ def test_realtime_loop_statistics(pneud):
     # the statistics exist and are ordered; how small they are is measured in bench/bench_daemon.py, not here
     for stat in ("lateness_us", "compute_us"):
         q = loop[stat]
-        assert q["p50"] is not None and 0 <= q["p50"] <= q["p99"] <= q["p99.9"] <= q["max"], (stat, q)
+        # the percentiles are the upper edges of 1 us histogram bins, the max is exact: 1 us of slack
+        assert q["p50"] is not None and 0 <= q["p50"] <= q["p99"] <= q["p99.9"] <= q["max"] + 1.0, (stat, q)
     rt_ = st["rt"]
     assert rt_["sched_fifo"] == (not rt_["warnings"] or "SCHED_FIFO" not in " ".join(rt_["warnings"]))
     loop_pid, api_pid = rt_["loop_pid"], rt_["api_pid"]
