@@ -181,21 +181,25 @@ def derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam
     dx[layout.X_T] = 1.0
 
 
-@njit(cache=True, error_model="numpy")
-def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
-            k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec):
-    """Advance the state x in place by n_sub sub-steps of h seconds. k1, k2, xt: (NX,) scratch;
-    gen, acc (6,), lam (3,) and the multibody Scratch arrays s, phi_y, w, a3, vec."""
-    flags_sign = flags[0]
+@njit(cache=True, inline="always")
+def valve_hysteresis(x, u_v, flags_sign, ax):
+    """The spool's backlash (PLANT.md 5), for both plant families: the effective command in x[X_HYS] follows
+    the DAC's only beyond a band of AX_HYST; the MPYE centre is 5 V with 5 V of half range (thesis Table 2.1)."""
     for i in range(3):
-        # hysteresis (PLANT.md 5): the effective command follows the DAC's only beyond a backlash band;
-        # the MPYE centre is 5 V with 5 V of half range (thesis Table 2.1)
         cmd = flags_sign * (u_v[i] - 5.0) / 5.0
         width = ax[layout.AX_HYST, i]
         if cmd > x[layout.X_HYS + i] + width:
             x[layout.X_HYS + i] = cmd - width
         elif cmd < x[layout.X_HYS + i] - width:
             x[layout.X_HYS + i] = cmd + width
+
+
+@njit(cache=True, error_model="numpy")
+def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux,
+            k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec):
+    """Advance the state x in place by n_sub sub-steps of h seconds. k1, k2, xt: (NX,) scratch;
+    gen, acc (6,), lam (3,) and the multibody Scratch arrays s, phi_y, w, a3, vec."""
+    valve_hysteresis(x, u_v, flags[0], ax)
     for _ in range(n_sub):
         derivatives(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, gen, acc, lam,
                     s, phi_y, w, a3, vec, k1, aux)

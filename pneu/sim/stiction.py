@@ -39,7 +39,8 @@ from pneu.sim import layout
 _jitcache.refresh()
 from pneu.sim.chamber import temperature_rate, volume, wall_area
 from pneu.sim.multibody import accelerations, jacobian_rows, project, schur, solve3
-from pneu.sim.plant import AUX_FC, AUX_FRIC, AUX_FS, AUX_NORMAL, AUX_STOP, AUX_SUPPLY_MDOT, N_AUX, end_stop_force
+from pneu.sim.plant import (AUX_FC, AUX_FRIC, AUX_FS, AUX_NORMAL, AUX_STOP, AUX_SUPPLY_MDOT, N_AUX, end_stop_force,
+                            valve_hysteresis)
 from pneu.sim.tick import W_ADVANCE, W_CODES, W_LATCH, latch, new_codes
 from pneu.sim.valve import edge_flow, opening, temperature_factor
 
@@ -326,14 +327,7 @@ def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux, st
             k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec):
     """Advance x in place by n_sub sub-steps of h (Heun on the smooth states, the stick switch between
     sub-steps); the same hysteresis and end-of-call projection as pneu.sim.plant.advance."""
-    flags_sign = flags[0]
-    for i in range(3):
-        cmd = flags_sign * (u_v[i] - 5.0) / 5.0
-        width = ax[layout.AX_HYST, i]
-        if cmd > x[layout.X_HYS + i] + width:
-            x[layout.X_HYS + i] = cmd - width
-        elif cmd < x[layout.X_HYS + i] - width:
-            x[layout.X_HYS + i] = cmd + width
+    valve_hysteresis(x, u_v, flags[0], ax)
     sel = scr[5]
     m3 = scr[0:5]
     fric_on = sc[layout.SC_FRICTION] > 0.0
