@@ -27,7 +27,7 @@ r(t) and samples the streamed path with pneu.rt.kernels.sample_path: q(s), q'(s)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -75,6 +75,12 @@ class Trajectory:
         if print_only:
             step = step[self.extrude[1:] & self.extrude[:-1]]
         return float(step.sum())
+
+    def slice(self, start: int, stop: int | None = None) -> "Trajectory":
+        """Samples ``start:stop``, keeping their times."""
+        s = slice(start, stop)
+        return Trajectory(self.period_s, *(getattr(self, f)[s] for f in (
+            "t_s", "p_mm", "q_mm", "qd_mm_s", "qdd_mm_s2", "extrude", "layer", "segment")))
 
     def concat(self, other: "Trajectory", keep_repeat: bool = False) -> "Trajectory":
         """This trajectory followed by ``other``: its first sample dropped if it repeats our last, unless
@@ -146,11 +152,25 @@ class _Kernel:
 class _Move:
     start: np.ndarray
     end: np.ndarray
-    speed_mm_s: float
+    feed_mm_s: float  # the task-space speed cap (feed, travel or limit), before the joint-speed cap
+    gain: float       # max |J_i u| along the move: piston speed per unit task speed
     extrude: bool
     layer: int
     segment: int
     stop_after: bool = False  # exact stop with dwell at the end of this move
+
+    def cap(self, joint_max_mm_s: float) -> float:
+        """Task speed along the move so no piston exceeds ``joint_max_mm_s``: |q'_i| = |J_i u| |p'|."""
+        return min(self.feed_mm_s, joint_max_mm_s / self.gain) if self.gain > 0 else self.feed_mm_s
+
+    def tags(self) -> tuple:
+        return (self.extrude, self.layer, self.segment)
+
+
+# Between two exact stops a job is planned, sampled and smoothed as one group (below); a blended run
+# longer than this many moves gets an exact stop, so one group's samples stay bounded whatever the job's
+# size (a stop every 4096 moves: at ~1 mm moves one dwell of ~0.1 s per 4 m of path).
+MAX_GROUP_MOVES = 4096
 
 
 # ---------------------------------------------------------------------- profile planning
@@ -178,18 +198,21 @@ def _corner_speed(u_in, u_out, len_in_mm, len_out_mm, kernel: _Kernel, accel: fl
     return min(w_dev, w_acc, w_jerk, w_curv_acc, w_curv_jerk)
 
 
-def _sample_profile(moves: list[_Move], accel: float, kernel: _Kernel, limits: _Limits):
-    """Raw (unsmoothed) constant-acceleration profile over the moves, sampled every period.
+@dataclass
+class _Edge:
+    """Where a group starts: its start time and first sample, and the dwell half it begins with (the
+    second half of the stop that ended the group before it), or ``None`` for the first group of a path,
+    which begins at rest with both halves at its first point."""
+    t_s: float = 0.0
+    k: int = 0
+    point: np.ndarray | None = None
 
-    Returns positions (N,3) and per-sample extrude/layer/segment, padded with rest at both ends so the
-    smoothing starts and ends at rest.
-    """
-    dt = limits.period_s
+
+def _junction_speeds(moves: list[_Move], udir, length, cap, accel, kernel, limits) -> np.ndarray:
+    """Junction speeds w[0..k] (w[0] = w[k] = 0): corner limits, then the forward pass (what acceleration
+    allows) and the backward pass (what deceleration allows). A corner too slow to blend becomes an exact
+    stop (``stop_after`` on the move before it)."""
     k = len(moves)
-    length = np.array([np.linalg.norm(m.end - m.start) for m in moves])
-    udir = np.array([(m.end - m.start) / ln for m, ln in zip(moves, length)])
-    cap = np.array([m.speed_mm_s for m in moves])
-    # junction speeds w[0..k]; w[0] = w[k] = 0
     w = np.zeros(k + 1)
     limit = np.zeros(k + 1)
     for i in range(1, k):
@@ -201,29 +224,57 @@ def _sample_profile(moves: list[_Move], accel: float, kernel: _Kernel, limits: _
             if limit[i] < _MIN_CORNER_SPEED_MM_S:
                 limit[i] = 0.0
                 moves[i - 1].stop_after = True
-    for i in range(1, k):  # forward pass: what acceleration allows
+    for i in range(1, k):
         w[i] = min(limit[i], math.sqrt(w[i - 1] ** 2 + 2.0 * accel * length[i - 1]))
-    for i in range(k - 1, 0, -1):  # backward pass: what deceleration allows
+    for i in range(k - 1, 0, -1):
         w[i] = min(w[i], math.sqrt(w[i + 1] ** 2 + 2.0 * accel * length[i]))
+    return w
+
+
+def _sample_profile(moves: list[_Move], accel: float, kernel: _Kernel, limits: _Limits, joint_max_mm_s: float,
+                    edge: _Edge | None = None, last: bool = True):
+    """Raw (unsmoothed) constant-acceleration profile over one group of moves, sampled on the path's
+    global grid t = k * period.
+
+    Every exact stop is a dwell in two halves at the stop point: the first with the flags of the move
+    before it, the second with those of the move after it. A group begins with the second half of the
+    stop before it (``edge``; the first group with both halves at its first point) and, unless ``last``,
+    ends with the first half of its own last stop; the last group ends with both halves. Cutting the path
+    in the middle of a dwell, where the raw path rests for longer than the smoothing kernel's half width
+    on both sides, makes each group's smoothing and differences exactly those of the whole path.
+
+    Returns positions (N,3), extrude/layer/segment, the group's end (time, first sample after it, the
+    stop point) and the sample count of the whole path if ``last``.
+    """
+    dt = limits.period_s
+    edge = edge or _Edge()
+    k = len(moves)
+    length = np.array([np.linalg.norm(m.end - m.start) for m in moves])
+    udir = np.array([(m.end - m.start) / ln for m, ln in zip(moves, length)])
+    cap = np.array([m.cap(joint_max_mm_s) for m in moves])
+    w = _junction_speeds(moves, udir, length, cap, accel, kernel, limits)
 
     dwell_s = kernel.support_s + 4 * dt  # longer than the kernel: the smoothed path reaches the stop point
-    # elements: (start point, dir, w_in, v_peak, t_acc, t_cruise, t_dec, duration, tags)
     el_start, el_dir, el_w, el_v, el_ta, el_tc, el_td, el_dur, el_tags = [], [], [], [], [], [], [], [], []
 
-    def add_dwell(point, tags, dur):
+    def add(point, direction, w_in, v_peak, t_acc, t_cr, t_dec, dur, tags):
         el_start.append(point)
-        el_dir.append(np.zeros(3))
-        el_w.append(0.0)
-        el_v.append(0.0)
-        el_ta.append(0.0)
-        el_tc.append(0.0)
-        el_td.append(0.0)
+        el_dir.append(direction)
+        el_w.append(w_in)
+        el_v.append(v_peak)
+        el_ta.append(t_acc)
+        el_tc.append(t_cr)
+        el_td.append(t_dec)
         el_dur.append(dur)
         el_tags.append(tags)
 
+    def add_dwell(point, tags):
+        add(point, np.zeros(3), 0.0, 0.0, 0.0, 0.0, 0.0, dwell_s / 2, tags)
+
     first = moves[0]
-    add_dwell(first.start, (False, first.layer, -1), dwell_s / 2)  # at rest; the extruder may switch on at
-    add_dwell(first.start, (first.extrude, first.layer, first.segment), dwell_s / 2)  # the dwell's middle
+    if edge.point is None:
+        add_dwell(first.start, (False, first.layer, -1))  # at rest; the extruder may switch on at
+    add_dwell(first.start if edge.point is None else edge.point, first.tags())  # the dwell's middle
     for i, m in enumerate(moves):
         w_in, w_out, ln = w[i], w[i + 1], length[i]
         v_peak = min(cap[i], math.sqrt(accel * ln + 0.5 * (w_in ** 2 + w_out ** 2)))
@@ -233,26 +284,23 @@ def _sample_profile(moves: list[_Move], accel: float, kernel: _Kernel, limits: _
         d_acc = (v_peak ** 2 - w_in ** 2) / (2 * accel)
         d_dec = (v_peak ** 2 - w_out ** 2) / (2 * accel)
         t_cr = max(0.0, ln - d_acc - d_dec) / v_peak if v_peak > 0 else 0.0
-        el_start.append(m.start)
-        el_dir.append(udir[i])
-        el_w.append(w_in)
-        el_v.append(v_peak)
-        el_ta.append(t_acc)
-        el_tc.append(t_cr)
-        el_td.append(t_dec)
-        el_dur.append(t_acc + t_cr + t_dec)
-        el_tags.append((m.extrude, m.layer, m.segment))
-        if m.stop_after or i == k - 1:
-            nxt = (moves[i + 1].extrude, moves[i + 1].layer, moves[i + 1].segment) if i + 1 < k else (
-                False, m.layer, -1)
-            add_dwell(m.end, (m.extrude, m.layer, m.segment), dwell_s / 2)  # first half: this move's flags
-            add_dwell(m.end, nxt, dwell_s / 2)  # second half: the next move's
+        add(m.start, udir[i], w_in, v_peak, t_acc, t_cr, t_dec, t_acc + t_cr + t_dec, m.tags())
+        if i == k - 1:
+            add_dwell(m.end, m.tags())  # first half: this move's flags
+            if last:
+                add_dwell(m.end, (False, m.layer, -1))
+        elif m.stop_after:
+            add_dwell(m.end, m.tags())
+            add_dwell(m.end, moves[i + 1].tags())  # second half: the next move's
 
     dur = np.array(el_dur)
-    t0 = np.concatenate([[0.0], np.cumsum(dur)])
-    total = t0[-1]
-    n = int(math.ceil(total / dt)) + 1
-    t = np.arange(n) * dt
+    t0 = np.cumsum(np.concatenate([[edge.t_s], dur]))  # the whole path's element start times, in order
+    t_end = float(t0[-1])
+    if last:
+        k_end = int(math.ceil(t_end / dt)) + 1
+    else:
+        k_end = _first_sample_at(t_end, dt)
+    t = np.arange(edge.k, k_end) * dt
     e = np.clip(np.searchsorted(t0, t, side="right") - 1, 0, len(dur) - 1)
     tau = np.clip(t - t0[e], 0.0, dur[e])
     wv, vp = np.array(el_w)[e], np.array(el_v)[e]
@@ -264,11 +312,28 @@ def _sample_profile(moves: list[_Move], accel: float, kernel: _Kernel, limits: _
     s = s_acc + s_cr + s_dec
     pos = np.array(el_start)[e] + s[:, None] * np.array(el_dir)[e]
     tags = np.array([(int(a), b, c) for a, b, c in el_tags])[e]
-    return pos, tags[:, 0].astype(bool), tags[:, 1], tags[:, 2]
+    nxt = _Edge(t_end, k_end, moves[-1].end)
+    return pos, tags[:, 0].astype(bool), tags[:, 1], tags[:, 2], nxt
 
 
-def _finish(p_raw, extrude, layer, segment, kernel, limits, kin, joint_space=False) -> Trajectory:
-    """Smooth, map to pistons, differentiate."""
+def _first_sample_at(t_s: float, dt: float) -> int:
+    """The first k with k * dt >= t_s, in the floating point the sampling uses."""
+    k = int(math.ceil(t_s / dt))
+    while k > 0 and (k - 1) * dt >= t_s:
+        k -= 1
+    while k * dt < t_s:
+        k += 1
+    return k
+
+
+_EDGE_ROWS = 2  # rows of rest beyond a group edge that the second differences need
+
+
+def _finish(p_raw, extrude, layer, segment, kernel, limits, kin, joint_space=False, k0: int = 0,
+            open_start: bool = False, open_end: bool = False) -> Trajectory:
+    """Smooth, map to pistons, differentiate. ``open_start`` / ``open_end``: the group continues the path
+    there, at rest in a dwell (see :func:`_sample_profile`), so the difference stencils extend into it with
+    the edge value (which is what the neighbouring group holds there) instead of one-sided differences."""
     dt = limits.period_s
     smooth = kernel.smooth(p_raw)
     if joint_space:
@@ -277,9 +342,16 @@ def _finish(p_raw, extrude, layer, segment, kernel, limits, kin, joint_space=Fal
     else:
         p = smooth
         q = kin.inverse_pistons(p)
-    qd = np.gradient(q, dt, axis=0)
-    qdd = np.gradient(qd, dt, axis=0)
-    t = np.arange(q.shape[0]) * dt
+    lo = _EDGE_ROWS if open_start else 0
+    hi = _EDGE_ROWS if open_end else 0
+    if lo or hi:
+        qx = np.concatenate([np.repeat(q[:1], lo, axis=0), q, np.repeat(q[-1:], hi, axis=0)])
+    else:
+        qx = q
+    qd = np.gradient(qx, dt, axis=0)
+    qdd = np.gradient(qd, dt, axis=0)[lo:lo + q.shape[0]]
+    qd = qd[lo:lo + q.shape[0]]
+    t = (k0 + np.arange(q.shape[0])) * dt
     return Trajectory(dt, t, p, q, qd, qdd, extrude, layer, segment)
 
 
@@ -304,19 +376,30 @@ def _merge_collinear(points: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _joint_speed_cap(kin, a, b, task_cap: float, joint_max: float) -> float:
-    """Task speed along a->b so no piston exceeds the joint speed limit: |q'_i| = |J_i u| |p'|."""
+def _joint_gain(kin, a, b) -> float:
+    """max_i |J_i u| at five points along a->b: piston speed per unit task speed along the move."""
     u = (b - a) / np.linalg.norm(b - a)
     pts = a + np.linspace(0.0, 1.0, 5)[:, None] * (b - a)
-    gain = np.abs(np.einsum("nij,j->ni", kin.jacobian(pts), u)).max()
-    return min(task_cap, joint_max / gain) if gain > 0 else task_cap
+    return float(np.abs(np.einsum("nij,j->ni", kin.jacobian(pts), u)).max())
 
 
-def _job_moves(job, limits: _Limits, kin, speed_scale: float, joint_scale: float) -> list[_Move]:
+def _move(kin, a, b, feed_mm_s, extrude, layer, segment, stop_after=False) -> _Move:
+    return _Move(a.copy(), b.copy(), feed_mm_s, _joint_gain(kin, a, b), extrude, layer, segment, stop_after)
+
+
+def _job_groups(job, limits: _Limits, kin, speed_scale: float):
+    """The job's moves in groups, each ending in an exact stop (a layer change, a print/travel switch, or
+    :data:`MAX_GROUP_MOVES` moves since the last stop); a group is yielded once the move after it exists.
+
+    Collinear runs inside a segment are one move; between layers a vertical move up to the next layer's z
+    and a horizontal travel to its first point are inserted, each ending in an exact stop. The extruder
+    switches only at an exact stop.
+    """
     moves: list[_Move] = []
     seg_index = -1
     prev_end = None
     prev_kind = None
+    travel = min(limits.travel_speed_mm_s * speed_scale, limits.max_speed_mm_s)
     for li, layer in enumerate(job.layers):
         for seg in layer.segments:
             seg_index += 1
@@ -327,28 +410,32 @@ def _job_moves(job, limits: _Limits, kin, speed_scale: float, joint_scale: float
             else:
                 feed = limits.print_speed_mm_s if extrude else limits.travel_speed_mm_s
             feed = min(feed * speed_scale, limits.max_speed_mm_s)
+            new: list[_Move] = []
             if prev_end is not None and np.linalg.norm(pts[0] - prev_end) > _MIN_MOVE_MM:
                 # a gap (between layers): vertical move to the new z, then a horizontal travel
                 up = np.array([prev_end[0], prev_end[1], pts[0, 2]])
                 for a, b in ((prev_end, up), (up, pts[0])):
                     if np.linalg.norm(b - a) > _MIN_MOVE_MM:
-                        cap = _joint_speed_cap(kin, a, b, min(limits.travel_speed_mm_s * speed_scale,
-                                                              limits.max_speed_mm_s),
-                                               limits.max_joint_speed_mm_s * joint_scale)
                         if moves:
                             moves[-1].stop_after = True
-                        moves.append(_Move(a.copy(), b.copy(), cap, False, li, -1, stop_after=True))
+                        new.append(_move(kin, a, b, travel, False, li, -1, stop_after=True))
                 prev_kind = None
             pts = _merge_collinear(pts)
             if moves and prev_kind is not None and prev_kind != extrude:
-                moves[-1].stop_after = True  # extruder switches only at an exact stop
-            for a, b in zip(pts[:-1], pts[1:]):
-                cap = _joint_speed_cap(kin, a, b, feed, limits.max_joint_speed_mm_s * joint_scale)
-                moves.append(_Move(a.copy(), b.copy(), cap, extrude, li, seg_index))
+                moves[-1].stop_after = True  # the extruder switches only at an exact stop
+            new.extend(_move(kin, a, b, feed, extrude, li, seg_index) for a, b in zip(pts[:-1], pts[1:]))
+            for m in new:
+                if moves and moves[-1].stop_after:  # a group is complete once the move after it exists
+                    yield moves
+                    moves = []
+                moves.append(m)
+                if len(moves) >= MAX_GROUP_MOVES and not m.stop_after:
+                    m.stop_after = True  # bounds one group's samples whatever the job's size
             if len(pts) > 1:
                 prev_kind = extrude
             prev_end = pts[-1]
-    return moves
+    if moves:
+        yield moves
 
 
 def _joint_excess(traj: Trajectory, limits: _Limits) -> float:
@@ -358,54 +445,132 @@ def _joint_excess(traj: Trajectory, limits: _Limits) -> float:
     return max(v, a)
 
 
-def _fit_joint_limits(moves_at, accel, kernel, limits: _Limits, kin) -> Trajectory | None:
-    """Sample the moves ``moves_at(scale)`` (``scale``, 1 and then smaller, slows them) at ``accel`` and
-    replan until the joint speeds and accelerations fit: near the edge of the workspace the Jacobian turns
-    task limits into larger joint ones, so each of up to 4 tries divides the scale and the acceleration by
-    the excess (+5 %). ``None`` when ``moves_at`` gives no move."""
+def _fit_joint_limits(moves_at, accel, kernel, limits: _Limits, kin, edge: _Edge | None = None,
+                      last: bool = True):
+    """Sample the moves of ``moves_at(scale) -> (moves, joint speed limit)`` (``scale``, 1 and then
+    smaller, slows them) at ``accel`` and replan until the joint speeds and accelerations fit: near the
+    edge of the workspace the Jacobian turns task limits into larger joint ones, so each of up to 4 tries
+    divides the scale and the acceleration by the excess (+5 %). One group at a time (its ends are at
+    rest, so slowing it leaves the others as they are). Returns the trajectory and the edge after it,
+    ``(None, None)`` when ``moves_at`` gives no move."""
     scale = 1.0
-    traj = None
+    traj = nxt = None
     for _ in range(4):
-        moves = moves_at(scale)
+        moves, joint_max = moves_at(scale)
         if not moves:
-            return None
-        p_raw, ext, lay, seg = _sample_profile(moves, accel, kernel, limits)
-        traj = _finish(p_raw, ext, lay, seg, kernel, limits, kin)
+            return None, None
+        p_raw, ext, lay, seg, nxt = _sample_profile(moves, accel, kernel, limits, joint_max, edge, last)
+        traj = _finish(p_raw, ext, lay, seg, kernel, limits, kin, k0=edge.k if edge else 0,
+                       open_start=edge is not None and edge.point is not None, open_end=not last)
         excess = _joint_excess(traj, limits)
         if excess <= 1.0:
             break
         scale /= excess * 1.05
         accel /= excess * 1.05
-    return traj
+    return traj, nxt
+
+
+def _lookahead(it):
+    """(item, is_last) for each item of ``it``."""
+    it = iter(it)
+    try:
+        cur = next(it)
+    except StopIteration:
+        return
+    for nxt in it:
+        yield cur, False
+        cur = nxt
+    yield cur, True
+
+
+def _fresh(moves: list[_Move]) -> list[_Move]:
+    """Copies whose stop flags a try may change (corner stops depend on the acceleration tried)."""
+    return [replace(m) for m in moves]
+
+
+class JobPath:
+    """A job's reference, produced in pieces: [approach from ``start_q_mm``] + [warm-up, :func:`prime`] +
+    the job, one group of moves between exact stops at a time + final hold. The approach, warm-up and hold
+    carry layer -1 (not job samples). The pieces played back to back are the path: :func:`build` is their
+    concatenation, and the preparation process streams them with bounded memory (docs/control.md).
+
+    ``speed_scale`` multiplies every feed (still capped by the limits). The job is checked against the rig
+    here, before any piece: a :class:`JobError` names the layer/segment/point out of reach.
+    """
+
+    def __init__(self, job, cfg, kin, speed_scale: float = 1.0, start_q_mm=None):
+        from pneu.job import check_against_rig
+
+        if not speed_scale > 0:
+            raise JobError(f"speed scale must be positive, got {speed_scale!r}")
+        check_against_rig(job, kin, cfg.limits)
+        self.job, self.cfg, self.kin = job, cfg, kin
+        self.speed_scale = float(speed_scale)
+        self.start_q_mm = None if start_q_mm is None else np.asarray(start_q_mm, dtype=float)
+        self.limits = _Limits.from_config(cfg)
+        self.kernel = _Kernel(self.limits)
+        self.samples = 0  # yielded so far
+
+    def _groups(self):
+        """The job's groups as trajectories, each with the path's global sample numbering."""
+        limits, kernel, kin = self.limits, self.kernel, self.kin
+        accel = 0.5 * limits.max_accel_mm_s2
+        joint = limits.max_joint_speed_mm_s
+        edge = None
+        for moves, last in _lookahead(_job_groups(self.job, limits, kin, self.speed_scale)):
+            traj, edge = _fit_joint_limits(lambda scale, moves=moves: (_fresh(moves), joint * scale), accel,
+                                           kernel, limits, kin, edge, last)
+            yield traj
+
+    def pieces(self):
+        """The path's pieces in playing order, each to be played whole after the one before."""
+        cfg, kin = self.cfg, self.kin
+        n_hold = max(2, int(round(self.limits.hold_s / self.limits.period_s)))
+        groups = self._groups()
+        first = next(groups, None)
+        if first is None:  # a job of single points: hold at its first point
+            first = hold(kin.inverse_pistons(self.job.layers[0].segments[0].points[0]), n_hold, cfg, kin)
+        warm = prime(first.p_mm[0], cfg, kin)
+        lead = [warm] if warm is not None else []
+        if self.start_q_mm is not None:
+            lead.insert(0, move_to(self.start_q_mm, (warm or first).q_mm[0], cfg, kin))
+        prev = None
+        for piece in lead:
+            piece = _after(prev, piece)
+            yield self._count(piece)
+            prev = piece
+        last = _after(prev, first)
+        yield self._count(last)
+        for traj in groups:
+            yield self._count(traj)
+            last = traj
+        yield self._count(_after(last, hold(last.q_mm[-1], n_hold, cfg, kin)))
+
+    def _count(self, piece: Trajectory) -> Trajectory:
+        self.samples += piece.n
+        return piece
+
+
+def _after(prev: Trajectory | None, piece: Trajectory) -> Trajectory:
+    """``piece`` without its first sample when that repeats the last of ``prev`` (a rest point where one
+    piece ends and the next begins is played once)."""
+    if prev is not None and prev.n and np.abs(piece.q_mm[0] - prev.q_mm[-1]).max() < 1e-9:
+        return piece.slice(1)
+    return piece
+
+
+def concatenate(pieces) -> Trajectory:
+    """The pieces played back to back as one trajectory (time from 0)."""
+    pieces = [p for p in pieces if p.n]
+    dt = pieces[0].period_s
+    fields = ("p_mm", "q_mm", "qd_mm_s", "qdd_mm_s2", "extrude", "layer", "segment")
+    cat = [np.concatenate([getattr(p, f) for p in pieces]) for f in fields]
+    return Trajectory(dt, np.arange(cat[0].shape[0]) * dt, *cat)
 
 
 def build(job, cfg, kin, speed_scale: float = 1.0, start_q_mm=None) -> Trajectory:
-    """The reference for a whole job: [approach from ``start_q_mm``] + [warm-up, :func:`prime`] + job +
-    final hold. The approach, warm-up and hold carry layer -1 (not job samples).
-
-    ``speed_scale`` multiplies every feed (still capped by the limits). Raises :class:`JobError` naming the
-    layer/segment/point when a point is out of reach.
-    """
-    from pneu.job import check_against_rig
-
-    if not speed_scale > 0:
-        raise JobError(f"speed scale must be positive, got {speed_scale!r}")
-    check_against_rig(job, kin, cfg.limits)
-    limits = _Limits.from_config(cfg)
-    kernel = _Kernel(limits)
-    n_hold = max(2, int(round(limits.hold_s / limits.period_s)))
-    traj = _fit_joint_limits(lambda scale: _job_moves(job, limits, kin, speed_scale, scale),
-                             0.5 * limits.max_accel_mm_s2, kernel, limits, kin)
-    if traj is None:  # a job of single points: hold at its first point
-        traj = hold(kin.inverse_pistons(job.layers[0].segments[0].points[0]), n_hold, cfg, kin)
-    tail = hold(traj.q_mm[-1], n_hold, cfg, kin)
-    warm = prime(traj.p_mm[0], cfg, kin)
-    if warm is not None:
-        traj = warm.concat(traj)
-    if start_q_mm is not None:
-        head = move_to(start_q_mm, traj.q_mm[0], cfg, kin)
-        return head.concat(traj).concat(tail)
-    return traj.concat(tail)
+    """The reference for a whole job in one array: :class:`JobPath`'s pieces concatenated."""
+    return concatenate(JobPath(job, cfg, kin, speed_scale, start_q_mm).pieces())
 
 
 def prime(p0_mm, cfg, kin) -> Trajectory | None:
@@ -439,13 +604,14 @@ def prime(p0_mm, cfg, kin) -> Trajectory | None:
         return None
     speed = min(c.prime_speed_mm_s, limits.travel_speed_mm_s)
 
+    gains = [_joint_gain(kin, a, b) for a, b in zip(pts[:-1], pts[1:])]
+
     def moves_at(scale):
         # exact stops after the lift and before the descent; the ring itself is blended
-        return [_Move(a.copy(), b.copy(), _joint_speed_cap(kin, a, b, speed * scale, limits.max_joint_speed_mm_s),
-                      False, -1, -1, stop_after=i in (0, len(pts) - 3))
-                for i, (a, b) in enumerate(zip(pts[:-1], pts[1:]))]
+        return [_Move(a.copy(), b.copy(), speed * scale, g, False, -1, -1, stop_after=i in (0, len(pts) - 3))
+                for i, (a, b, g) in enumerate(zip(pts[:-1], pts[1:], gains))], limits.max_joint_speed_mm_s
 
-    return _fit_joint_limits(moves_at, 0.5 * limits.max_accel_mm_s2, kernel, limits, kin)
+    return _fit_joint_limits(moves_at, 0.5 * limits.max_accel_mm_s2, kernel, limits, kin)[0]
 
 
 def move_to(q_from_mm, q_to_mm, cfg, kin) -> Trajectory:
@@ -468,8 +634,8 @@ def move_to(q_from_mm, q_to_mm, cfg, kin) -> Trajectory:
                                 axis=1).max())
     speed = min(0.5 * limits.max_joint_speed_mm_s, limits.travel_speed_mm_s / gain)
     accel = min(0.25 * limits.max_joint_accel_mm_s2, 0.25 * limits.max_accel_mm_s2 / gain)
-    move = _Move(a, b, speed, False, -1, -1)
-    p_raw, ext, lay, seg = _sample_profile([move], accel, kernel, limits)
+    move = _Move(a, b, speed, 0.0, False, -1, -1)  # gain 0: the speed is already a joint-space one
+    p_raw, ext, lay, seg, _ = _sample_profile([move], accel, kernel, limits, math.inf)
     return _finish(p_raw, ext, lay, seg, kernel, limits, kin, joint_space=True)
 
 
