@@ -19,6 +19,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -115,8 +116,8 @@ def _where(li: int, si: int | None = None, pi: int | None = None) -> str:
     return s
 
 
-def from_dict(doc: Any, source: str = "job", max_points: int | None = None) -> Job:
-    """Parse and structurally validate a job document."""
+def from_dict(doc: Any, source: str = "job", max_points: int | None = None, arrays=None) -> Job:
+    """Parse and structurally validate a job document (``arrays``: the fast path's pre-parsed points)."""
     def fail(msg):
         raise JobError(f"{source}: {msg}")
 
@@ -181,16 +182,20 @@ def from_dict(doc: Any, source: str = "job", max_points: int | None = None) -> J
                                      or not math.isfinite(feed) or feed <= 0):
                 fail(f"{_where(li, si)}: feed_mm_s must be a positive number, got {feed!r}")
             pts_doc = sd.get("points")
-            if not isinstance(pts_doc, list) or len(pts_doc) < 1:
-                fail(f"{_where(li, si)}: points: expected a list of [x, y, z]")
-            total += len(pts_doc)
+            pts = arrays.take(pts_doc) if arrays is not None else None
+            if pts is None:
+                if not isinstance(pts_doc, list) or len(pts_doc) < 1:
+                    fail(f"{_where(li, si)}: points: expected a list of [x, y, z]")
+                if max_points is not None and total + len(pts_doc) > max_points:
+                    fail(f"{_where(li, si)}: more than the configured maximum of {max_points} points")
+                for pi, pt in enumerate(pts_doc):
+                    if (not isinstance(pt, list) or len(pt) != 3
+                            or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in pt)):
+                        fail(f"{_where(li, si, pi)}: expected [x, y, z] numbers, got {pt!r}")
+                pts = np.asarray(pts_doc, dtype=float)
+            total += len(pts)
             if max_points is not None and total > max_points:
                 fail(f"{_where(li, si)}: more than the configured maximum of {max_points} points")
-            for pi, pt in enumerate(pts_doc):
-                if (not isinstance(pt, list) or len(pt) != 3
-                        or any(isinstance(c, bool) or not isinstance(c, (int, float)) for c in pt)):
-                    fail(f"{_where(li, si, pi)}: expected [x, y, z] numbers, got {pt!r}")
-            pts = np.asarray(pts_doc, dtype=float)
             bad = ~np.isfinite(pts).all(axis=1)
             if bad.any():
                 pi = int(np.argmax(bad))
@@ -230,30 +235,61 @@ def _fmt(p) -> str:
 
 def check_against_rig(job: Job, kin, limits=None) -> None:
     """Refuse, before any motion, a job the rig cannot follow: unreachable points, feeds over the limits."""
-    # One vectorized reach test over the whole job; only a failure walks back to its layer/segment/point.
     segs = [(li, si, seg) for li, layer in enumerate(job.layers) for si, seg in enumerate(layer.segments)]
-    if segs:
-        ok = kin.reachable(np.concatenate([seg.points for _, _, seg in segs]))
-        if not ok.all():
-            first = int(np.argmin(ok))
-            for li, si, seg in segs:
-                if first < len(seg.points):
-                    try:
-                        kin.check_reachable(seg.points[first])
-                        reason = "unreachable"
-                    except ValueError as exc:
-                        reason = str(exc).split(": ", 2)[-1]
-                    raise JobError(f"{_where(li, si, first)}: {_fmt(seg.points[first])} mm is out of reach: "
-                                   f"{reason}")
-                first -= len(seg.points)
-    for li, layer in enumerate(job.layers):
-        for si, seg in enumerate(layer.segments):
-            if limits is not None and seg.feed_mm_s is not None and seg.feed_mm_s > limits.max_speed_mm_s + 1e-9:
-                raise JobError(f"{_where(li, si)}: feed {seg.feed_mm_s:g} mm/s exceeds limits.max_speed_mm_s "
-                               f"{limits.max_speed_mm_s:g}")
+    for li, si, seg in segs:
+        if limits is not None and seg.feed_mm_s is not None and seg.feed_mm_s > limits.max_speed_mm_s + 1e-9:
+            raise JobError(f"{_where(li, si)}: feed {seg.feed_mm_s:g} mm/s exceeds limits.max_speed_mm_s "
+                           f"{limits.max_speed_mm_s:g}")
+    # Vectorized reach tests over batches of segments (bounded temporaries whatever the job's size); only
+    # a failure walks back to its layer/segment/point.
+    batch, count = [], 0
+    for k, item in enumerate(segs):
+        batch.append(item)
+        count += len(item[2].points)
+        if count >= _REACH_BATCH or k == len(segs) - 1:
+            _check_reach(batch, kin)
+            batch, count = [], 0
 
 
-def loads(text: str, source: str = "job", max_points: int | None = None) -> Job:
+_REACH_BATCH = 1 << 16  # points per vectorized reach test
+
+
+def _check_reach(segs, kin) -> None:
+    ok = kin.reachable(np.concatenate([seg.points for _, _, seg in segs]))
+    if ok.all():
+        return
+    first = int(np.argmin(ok))
+    for li, si, seg in segs:
+        if first < len(seg.points):
+            try:
+                kin.check_reachable(seg.points[first])
+                reason = "unreachable"
+            except ValueError as exc:
+                reason = str(exc).split(": ", 2)[-1]
+            raise JobError(f"{_where(li, si, first)}: {_fmt(seg.points[first])} mm is out of reach: {reason}")
+        first -= len(seg.points)
+
+
+def loads(text: str | bytes, source: str = "job", max_points: int | None = None) -> Job:
+    """Parse and validate a job document. Big documents take the fast path (:func:`_split_points`); a
+    document it does not take whole, and every refusal, goes through the full JSON parse, so the messages
+    are the same either way."""
+    data = text.encode("utf-8", "surrogatepass") if isinstance(text, str) else text
+    fast = _split_points(data)
+    if fast is not None:
+        skeleton, arrays = fast
+        try:
+            feed = _ArrayFeed(arrays)
+            job = from_dict(json.loads(skeleton), source, max_points, feed)
+            if feed.used == len(arrays):
+                return job
+        except (ValueError, RecursionError, JobError):  # JSONDecodeError and UnicodeDecodeError included
+            pass
+    if isinstance(text, bytes):
+        try:
+            text = text.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise JobError(f"{source}: cannot read: {exc}") from None
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -263,15 +299,72 @@ def loads(text: str, source: str = "job", max_points: int | None = None) -> Job:
     return from_dict(doc, source, max_points)
 
 
+# The fast path: each segment's "points": [[x, y, z], ...] is read from the bytes by a compiled parser
+# (pneu.jobparse: the JSON grammar of a triple array, exact float conversion) and replaced by a
+# placeholder; the rest of the document, small, goes through json.loads. 2 M points: ~0.5 s instead of ~14 s
+# through Python lists and per-point checks (bench/bench_stream.py).
+_POINTS_KEY = re.compile(rb'"points"[ \t\r\n]*+:[ \t\r\n]*+\[')
+_PLACEHOLDER = "\u0000points"  # stands in for a points array; a document with a NUL escape anywhere
+_PLACEHOLDER_JSON = json.dumps(_PLACEHOLDER).encode()  # takes the plain path, so no job can contain it
+_FAST_MIN_BYTES = 1 << 16  # below this the plain parse is as fast
+
+
+def _split_points(data: bytes):
+    """(skeleton, [points arrays]) or ``None`` when the document is small or not of the expected shape."""
+    if len(data) < _FAST_MIN_BYTES or b"\\u0000" in data:
+        return None
+    from pneu.jobparse import parse_points
+
+    buf = np.frombuffer(data, dtype=np.uint8)
+    keys = list(_POINTS_KEY.finditer(data))
+    if not keys:
+        return None
+    parts, arrays, pos = [], [], 0
+    slow = np.empty((1 << 16, 3), dtype=np.int64)
+    for i, key in enumerate(keys):
+        open_at = key.end() - 1
+        if open_at < pos:
+            return None
+        upto = keys[i + 1].start() if i + 1 < len(keys) else len(data)
+        out = np.empty((data.count(b"[", open_at, upto), 3))  # at least one row per point
+        n, end, n_slow = parse_points(buf, open_at, out, slow)
+        if n < 0:
+            return None
+        if n_slow:  # numbers outside the exact fast path: Python's float(), as json.loads would
+            flat = out.reshape(-1)
+            for j, t0, t1 in slow[:n_slow]:
+                flat[j] = float(data[t0:t1])
+        parts.append(data[pos:open_at])
+        parts.append(_PLACEHOLDER_JSON)
+        arrays.append(out[:n])
+        pos = end
+    parts.append(data[pos:])
+    return b"".join(parts), arrays
+
+
+class _ArrayFeed:
+    """Hands the fast path's arrays to :func:`from_dict` in document order."""
+
+    def __init__(self, arrays):
+        self.arrays = arrays
+        self.used = 0
+
+    def take(self, value):
+        if value != _PLACEHOLDER or self.used >= len(self.arrays):
+            return None
+        self.used += 1
+        return self.arrays[self.used - 1]
+
+
 def load(path: str | os.PathLike, max_points: int | None = None) -> Job:
     p = Path(path)
     try:
-        text = p.read_text()
+        data = p.read_bytes()
     except FileNotFoundError:
         raise JobError(f"{p}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+    except OSError as exc:
         raise JobError(f"{p}: cannot read: {exc}") from None
-    return loads(text, str(p), max_points)
+    return loads(data, str(p), max_points)
 
 
 def save(job: Job, path: str | os.PathLike) -> None:

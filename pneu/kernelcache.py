@@ -25,11 +25,12 @@ from pathlib import Path
 
 _PKG = Path(__file__).resolve().parent
 
-# Each group: the packages whose kernels its workload compiles, and the measured cold compile time on this
+# Each group: the packages (or single modules, by file name) whose kernels its workload compiles, and the measured cold compile time on this
 # project's 2-core VMs (README, "First run"), for the announcement.
 GROUPS: dict[str, tuple[tuple[str, ...], str]] = {
     "planner": (("planning",), "the planner's kernels, ~10 s"),
-    "loop": (("control", "rt", "daemon", "sim"), "the control loop's and the simulated rig's kernels, ~40 s"),
+    "loop": (("control", "rt", "daemon", "sim", "jobparse.py"),
+             "the control loop's and the simulated rig's kernels, ~40 s"),
 }
 
 
@@ -49,12 +50,17 @@ def digest(group: str) -> str:
         raise KeyError(f"unknown kernel group {group!r} (known: {', '.join(GROUPS)})")
     h = hashlib.sha256(_cpu_key().encode())
     for sub in GROUPS[group][0]:
-        for f in sorted((_PKG / sub).rglob("*.py")):
+        for f in _sources(sub):
             src = f.read_bytes()
             if b"numba" in src:  # a kernel module, or one that inlines kernels (numba keys on the file alone)
                 h.update(str(f.relative_to(_PKG)).encode())
                 h.update(src)
     return h.hexdigest()
+
+
+def _sources(sub: str) -> list[Path]:
+    path = _PKG / sub
+    return [path] if path.suffix == ".py" else sorted(path.rglob("*.py"))
 
 
 def _writable(d: Path) -> bool:
@@ -106,14 +112,19 @@ def purge(group: str) -> int:
     subs = GROUPS[group][0]
     files = []
     env = os.environ.get("NUMBA_CACHE_DIR")
+    packages = [sub for sub in subs if not sub.endswith(".py")]
+    modules = [sub[:-3] + "." for sub in subs if sub.endswith(".py")]  # numba names a module's files stem.func-...
     if env:  # numba then keeps every cache there (its user-provided locator comes first), under the source path
-        marks = tuple(f"{os.sep}pneu{os.sep}{sub}{os.sep}" for sub in subs)
+        marks = tuple(f"{os.sep}pneu{os.sep}{sub}{os.sep}" for sub in packages)
         if Path(env).is_dir():
-            files = [f for f in Path(env).rglob("*.nb[ic]") if any(m in str(f) for m in marks)]
+            files = [f for f in Path(env).rglob("*.nb[ic]") if any(m in str(f) for m in marks)
+                     or (str(f.parent).endswith(f"{os.sep}pneu") and f.name.startswith(tuple(modules)))]
     else:
-        for sub in subs:
+        for sub in packages:
             for d in (_PKG / sub).rglob("__pycache__"):
                 files += list(d.glob("*.nbi")) + list(d.glob("*.nbc"))
+        for stem in modules:
+            files += [f for f in (_PKG / "__pycache__").glob(stem + "*") if f.suffix in (".nbi", ".nbc")]
     n = 0
     for f in files:
         try:
