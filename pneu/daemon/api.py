@@ -66,8 +66,9 @@ class Daemon:
 
     def __init__(self, cfg, hal_name: str, hal_options: dict, virtual: bool, command_ep: str,
                  telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best",
-                 path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None):
+                 path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None, spool_samples: int = 1 << 18):
         self.cfg = cfg
+        self.spool_samples = int(spool_samples)
         self.config_path = config_path
         # access rules first (docs/security.md): a public tcp endpoint without keys never gets bound
         self.curve = auth.check_endpoints([command_ep, telemetry_ep], keys_dir)
@@ -145,7 +146,8 @@ class Daemon:
             if pid.isdigit() and not Path(f"/proc/{pid}").exists():
                 stale.unlink(missing_ok=True)
         self.prep_conn, child_conn = ctx.Pipe(duplex=True)
-        self.prep = ctx.Process(target=worker_main, name="pneud-prepare", args=(child_conn, self.cfg, os.getpid()))
+        self.prep = ctx.Process(target=worker_main, name="pneud-prepare",
+                                args=(child_conn, self.cfg, os.getpid(), self.spool_samples))
         self.prep.start()
         child_conn.close()
         self.zctx = zmq.Context()
@@ -456,7 +458,7 @@ class Daemon:
         run = self.jobs.run
         if run is not None:
             rec = run.rec
-            remaining = max(0.0, (run.total - 1 - s["traj_index"]) * self.period_s / max(s["override"], 0.05))
+            remaining = run.remaining_s(s["traj_index"], self.period_s) / max(s["override"], 0.05)
             job = {"id": rec.id, "name": rec.name, "state": rec.state, "layer": rec.layer, "layers": rec.layers,
                    "segment": rec.segment, "percent": rec.percent, "eta_s": round(remaining, 1),
                    "start_layer": rec.start_layer}

@@ -3,9 +3,10 @@ done | aborted | failed (| cancelled, interrupted), pneu.daemon.jobs.JobState.
 
 - ``submit`` / ``resume_job`` hand the job to the preparation process (pneu.daemon.prepare); the reply
   is deferred until it answers valid or invalid (:meth:`JobRunner.drain_worker`);
-- a queued job whose path is prepared starts once the rig is homed, READY and not moving
-  (:meth:`JobRunner.supervise`): its path, with an approach in front when needed, is streamed into the
-  path ring (pneu.rt.path) and the loop is told to start;
+- a queued job whose path has its first rows in its spool (pneu.daemon.spool: the preparation process
+  keeps building it ahead) starts once the rig is homed, READY and not moving (:meth:`JobRunner.supervise`):
+  an approach, when needed, and the spool's rows are streamed into the path ring (pneu.rt.path) and the
+  loop is told to start;
 - the telemetry rows of the path go to the job's telemetry file and its statistics (:meth:`account`);
 - the loop's end-of-path result (CTL_DONE_ID / CTL_DONE_RESULT) finishes the record with a summary.
 """
@@ -19,9 +20,10 @@ import numpy as np
 
 from pneu.daemon import protocol
 from pneu.daemon.jobs import RESUMABLE, WAITING, JobQueue, JobState
+from pneu.daemon.spool import Spool
 from pneu.daemon.telemetry import TelemetryWriter
 from pneu.rt import shm
-from pneu.rt.path import PathStreamer, with_approach
+from pneu.rt.path import Chain, PathStreamer, Pieces, approach
 from pneu.rt.states import MARGIN_NAMES, Cmd, PathResult, Refusal, State, fault_text
 
 MAX_WAITING = 16  # jobs validating, preparing or queued at once
@@ -36,11 +38,12 @@ def margins(sh: shm.Shared) -> dict:
 class Run:
     """The job being executed: its path streamer, telemetry file and tracking statistics."""
 
-    def __init__(self, rec, stream: PathStreamer, writer: TelemetryWriter):
+    def __init__(self, rec, stream: PathStreamer, spool, writer: TelemetryWriter):
         self.rec = rec
         self.stream = stream
-        self.total = stream.total
+        self.spool = spool
         self.traj_id = stream.traj_id
+        self.build_failed = ""  # the preparation process could not build the rest of the path
         self.writer = writer
         self.t_start = None
         self.err_max = np.zeros(3)
@@ -49,6 +52,17 @@ class Run:
         self.print_err_max = np.zeros(3)
         self.last_layer = -1
         self.last_segment = -1
+
+    @property
+    def total(self) -> int | None:
+        """Samples in the path, once the preparation process has built it all (None before)."""
+        return self.stream.total
+
+    def remaining_s(self, index: float, period_s: float) -> float:
+        """Path time left after sample ``index``: exact once the path is built, else from the estimate."""
+        if self.total is not None:
+            return max(0.0, (self.total - 1 - index) * period_s)
+        return max(0.0, (self.rec.duration_s or 0.0) - index * period_s)
 
 
 class JobRunner:
@@ -141,8 +155,6 @@ class JobRunner:
 
     # ------------------------------------------------------------------ preparation results
     def drain_worker(self) -> None:
-        from pneu.daemon.prepare import PreparedPath
-
         reply = self.daemon.cmd.send_multipart
         while self.daemon.prep_conn.poll(0):
             msg = self.daemon.prep_conn.recv()
@@ -152,7 +164,8 @@ class JobRunner:
                 continue
             if kind == "valid":
                 self.pending.pop(job_id, None)
-                self.queue.update(rec, state=JobState.PREPARING, points=msg[2], layers=msg[3])
+                self.queue.update(rec, state=JobState.PREPARING, points=msg[2], layers=msg[3],
+                                  duration_s=round(msg[4], 1))
                 reply([ident, b"", protocol.reply_ok(rid, {"job_id": rec.id, "state": rec.state,
                                                            "points": rec.points, "layers": rec.layers,
                                                            "start_layer": rec.start_layer})])
@@ -161,13 +174,21 @@ class JobRunner:
                 self.queue.update(rec, state=JobState.FAILED, message=msg[2], finished_utc=time.time())
                 reply([ident, b"", protocol.reply_error(rid, "job_invalid", msg[2])])
             elif kind == "prepared":
-                path = PreparedPath(msg[2], msg[3], msg[4])
+                sp = Spool.attach(msg[2])
                 if rec.state == JobState.CANCELLED:
-                    path.release()
+                    sp.release()
                     continue
-                self.prepared[rec.id] = (path,)
-                self.queue.update(rec, state=JobState.QUEUED, duration_s=path.duration_s)
+                self.prepared[rec.id] = (sp,)
+                self.queue.update(rec, state=JobState.QUEUED)
+            elif kind == "complete":
+                self.queue.update(rec, duration_s=round(msg[3], 3))
             elif kind == "failed":
+                run = self.run
+                if run is not None and run.rec is rec:  # its path ends early: stop where it is, in order
+                    run.build_failed = msg[2]
+                    self.daemon.send_cmd(Cmd.ABORT)
+                    continue
+                self._release_prepared(rec.id)
                 self.queue.update(rec, state=JobState.FAILED, message=msg[2], finished_utc=time.time())
 
     # ------------------------------------------------------------------ running
@@ -209,6 +230,8 @@ class JobRunner:
             where = f"at layer {run.rec.layer} of {run.rec.layers}"
             if result is PathResult.REACHED_END:
                 self.finish("done", "")
+            elif result is PathResult.ABORTED and run.build_failed:
+                self.finish("failed", f"path build failed {where}: {run.build_failed}")
             elif result is PathResult.ABORTED:
                 self.finish("aborted", f"aborted {where}")
             else:
@@ -221,30 +244,34 @@ class JobRunner:
 
     def _start_run(self, rec) -> None:
         d = self.daemon
-        (traj,) = self.prepared[rec.id]
+        (sp,) = self.prepared[rec.id]
+        sp.hold = True  # nothing leaves the spool for good until the loop has accepted the start
         q_now = np.clip(d.sh.status[shm.STATUS_SLOT["hold_a"]:shm.STATUS_SLOT["hold_c"] + 1], 0.0, d.cfg.cylinders.stroke_mm)
-        pieces = with_approach(q_now, traj, d.cfg, d.kin)
+        source = Chain([Pieces(approach(q_now, sp.first_q_mm(), d.cfg, d.kin)), sp])
         self.traj_seq += 1
         tel_path = self.queue.telemetry_file(rec.id)
         writer = TelemetryWriter(tel_path, d.period_s, {"id": rec.id, "name": rec.name,
                                                        "start_layer": rec.start_layer, "layers": rec.layers})
         # prepared layers already count from the job's first: no layer offset
-        run = Run(rec, PathStreamer(d.sh, pieces, self.traj_seq), writer)
+        run = Run(rec, PathStreamer(d.sh, source, self.traj_seq), sp, writer)
         self.run = run
         self.feed(read_index=0)
         res = d.send_cmd(Cmd.START, float(run.traj_id))
         if res != Refusal.OK:
             writer.close()
             self.run = None
+            sp.rewind()
             if res != Refusal.NOT_AT_START:  # still settling from a move: try again next pass
+                self._release_prepared(rec.id)
                 self.queue.update(rec, state=JobState.FAILED,
                                   message=f"the loop refused to start ({Refusal(res).name})")
             return
+        sp.commit()
         run.t_start = time.monotonic()
         self.prepared.pop(rec.id, None)  # now owned by the run; released when it ends
         self.queue.update(rec, state=JobState.RUNNING, started_utc=time.time(), message="",
                           telemetry=str(tel_path), layer=rec.start_layer)
-        d.log(f"job {rec.id} ({rec.name}) started: {run.total} samples, {run.total * d.period_s:.1f} s planned")
+        d.log(f"job {rec.id} ({rec.name}) started: about {rec.duration_s or 0.0:.1f} s planned, streamed")
 
     def finish(self, state: str, message: str) -> None:
         """End the running job's record with ``state`` and its summary; its telemetry file is complete."""
@@ -261,7 +288,7 @@ class JobRunner:
             "following_error_rms_mm": np.sqrt(run.err_sq / n).round(4).tolist(),
             "printing_error_max_mm": run.print_err_max.round(4).tolist(),
             "wall_s": round(time.monotonic() - (run.t_start or time.monotonic()), 3),
-            "planned_s": round(run.total * self.daemon.period_s, 3),
+            "planned_s": round(run.stream.written * self.daemon.period_s, 3),  # streamed so far (all, if done)
             # each plausibility check's worst statistic / threshold over the path (>= 1 trips): how close
             # this print came to a false trip (docs/bring-up.md: check these on a rig's first prints)
             "plausibility_margins": margins(self.daemon.sh),
@@ -269,9 +296,7 @@ class JobRunner:
         percent = 100.0 if state == JobState.DONE else rec.percent
         self.queue.update(rec, state=JobState(state), message=message, finished_utc=time.time(),
                           summary=summary, percent=percent)
-        for piece in run.stream.pieces:
-            if hasattr(piece, "release"):
-                piece.release()
+        run.spool.release()
         self.daemon.log(f"job {rec.id} {state}" + (f": {message}" if message else ""))
 
     def interrupt(self) -> None:
@@ -314,7 +339,10 @@ class JobRunner:
         last = active[-1]
         layer, seg = int(last[col["layer"]]), int(last[col["segment"]])
         rec = run.rec
-        rec.percent = round(100.0 * last[col["index"]] / max(run.total - 1, 1), 2)
+        if run.total is not None:
+            rec.percent = round(100.0 * last[col["index"]] / max(run.total - 1, 1), 2)
+        elif rec.duration_s:
+            rec.percent = round(min(99.0, 100.0 * last[col["index"]] * self.daemon.period_s / rec.duration_s), 2)
         if layer >= 0 and (layer != run.last_layer or seg != run.last_segment):
             run.last_layer, run.last_segment = layer, seg
             self.queue.update(rec, layer=layer + 1, segment=seg + 1)  # journal: progress is durable

@@ -1,16 +1,19 @@
-"""Job preparation in its own process: parse, validate, build the trajectory, hand it over in shared memory.
+"""Job preparation in its own process: parse, validate, then stream the path into a spool as it is built.
 
-Why a process and not a thread: parsing a 5 MB job holds the GIL for ~150 ms (issue 6), which would
-stall the API process's socket for that long. Here the API process only writes the received bytes to
-the state directory and sends the path; this process does everything slow and writes the prepared
-path as an (n, len(TRAJ_FIELDS)) float64 array into a file in /dev/shm (tmpfs, i.e. shared memory),
-which the API process maps read-only and streams into the loop's path ring. Results come back as small
-messages on a pipe:
+Why a process and not a thread: parsing and building a big job holds the GIL for seconds, which would
+stall the API process's socket. Here the API process only writes the received bytes to the state directory
+and sends the path; this process parses and validates the whole job up front (a refusal still comes before
+any motion), then builds its path one group of moves at a time (pneu.control.trajectory.JobPath) into the
+job's spool (pneu.daemon.spool), as far ahead as the spool has room: back-pressure, so a job of any length
+costs the spool's memory. Several jobs stream at once (the one printing and those queued behind it), each
+a piece at a time in turn, and a new task is answered between pieces. Results come back as small messages
+on a pipe:
 
-    ("valid", job_id, points, layers)            the job passed every check; it is stored in jobs/<id>.json
-    ("invalid", job_id, message)                 refused; message names the layer / segment / point
-    ("prepared", job_id, path, n, duration_s)    trajectory ready in shared memory at ``path``
-    ("failed", job_id, message)                  valid job, but no trajectory could be built
+    ("valid", job_id, points, layers, estimate_s)  the job passed every check; it is stored in jobs/<id>.json
+    ("invalid", job_id, message)                   refused; message names the layer / segment / point
+    ("prepared", job_id, spool_path)               the path's first rows are in the spool: it can start
+    ("complete", job_id, samples, duration_s)      every row is in the spool
+    ("failed", job_id, message)                    valid job, but its path could not be built
 """
 
 from __future__ import annotations
@@ -21,11 +24,7 @@ import signal
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
-from pneu.rt.shm import TRAJ_FIELDS
-
-NF = len(TRAJ_FIELDS)
+from pneu.daemon import spool as spool_mod
 
 
 def shm_dir() -> Path:
@@ -33,36 +32,67 @@ def shm_dir() -> Path:
     return d if d.is_dir() and os.access(d, os.W_OK) else Path(tempfile.gettempdir())
 
 
-class PreparedPath:
-    """A prepared trajectory mapped from shared memory, with the attribute names of
-    :class:`pneu.control.trajectory.Trajectory` that the path streamer reads."""
-
-    def __init__(self, path: str, n: int, duration_s: float):
-        self.file = path
-        self.data = np.memmap(path, dtype=np.float64, mode="r", shape=(n, NF))
-        self.n = n
-        self.duration_s = duration_s
-        self.q_mm = self.data[:, 0:3]
-        self.qd_mm_s = self.data[:, 3:6]
-        self.qdd_mm_s2 = self.data[:, 6:9]
-        self.extrude = self.data[:, 9]
-        self.layer = self.data[:, 10]
-        self.segment = self.data[:, 11]
-
-    def release(self) -> None:
-        try:
-            os.unlink(self.file)
-        except FileNotFoundError:
-            pass
+SPOOL_ROWS = 1 << 18  # rows a job's spool holds ahead of the loop: 262 s of path, 25 MB
+_PIECE_ROWS = 1 << 14  # rows written per turn, so no job waits long behind another's group
 
 
-def worker_main(conn, cfg, api_pid: int) -> None:
+def duration_estimate_s(job, cfg) -> float:
+    """Path length over feed, summed over segments: the job's time before its path is built (a lower bound:
+    acceleration, corners and stops add to it)."""
+    lim = cfg.limits
+    total = 0.0
+    for layer in job.layers:
+        for seg in layer.segments:
+            if len(seg.points) > 1:
+                feed = seg.feed_mm_s or (lim.print_speed_mm_s if seg.kind == "print" else lim.travel_speed_mm_s)
+                total += seg.length_mm / min(feed, lim.max_speed_mm_s)
+    return total
+
+
+class _Stream:
+    """One job's path being written into its spool."""
+
+    def __init__(self, job_id, spool, pieces, layer_offset: int):
+        self.job_id = job_id
+        self.spool = spool
+        self.pieces = pieces
+        self.layer_offset = layer_offset
+        self.cur = None
+        self.pos = 0
+        self.announced = False
+        self.done = False
+
+    def step(self, conn, period_s: float) -> bool:
+        """Write what fits of the next rows; returns True when it did some work."""
+        sp = self.spool
+        room = sp.room()
+        if room <= 0:
+            return False
+        if self.cur is None or self.pos >= self.cur.n:
+            self.cur = next(self.pieces, None)  # builds the next group (the work this process is for)
+            self.pos = 0
+            if self.cur is None:
+                sp.finish()
+                self.done = True
+                if not self.announced:
+                    conn.send(("prepared", self.job_id, sp.path))
+                conn.send(("complete", self.job_id, sp.written, sp.written * period_s))
+                return True
+            if abs(self.cur.period_s - period_s) > 1e-12:
+                raise ValueError(f"trajectory period {self.cur.period_s} s differs from the loop's {period_s} s")
+        m = min(room, self.cur.n - self.pos, _PIECE_ROWS)
+        sp.write(self.cur, slice(self.pos, self.pos + m), self.layer_offset)
+        self.pos += m
+        if not self.announced:  # its first row is known (the approach can be planned): it can start
+            self.announced = True
+            conn.send(("prepared", self.job_id, sp.path))
+        return True
+
+
+def worker_main(conn, cfg, api_pid: int, spool_rows: int = SPOOL_ROWS) -> None:
     """Entry point of the preparation process (forked by the API process before it opens sockets)."""
-    from pneu import job as jobmod
-    from pneu.control import trajectory
-    from pneu.rt import linux
-    from pneu.errors import UserError
     from pneu.kinematics import DeltaKinematics
+    from pneu.rt import linux
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # the API process's SIGTERM handler was inherited through fork: restore the default so that the
@@ -80,55 +110,69 @@ def worker_main(conn, cfg, api_pid: int) -> None:
     maxp = cfg.limits.max_job_points
     period = cfg.control.period_s
     out_dir = shm_dir()
+    streams: list[_Stream] = []
     while True:
+        # block only when no stream has room to fill: back-pressure
+        busy = any(st.spool.room() > 0 for st in streams)
         try:
-            task = conn.recv()
+            ready = conn.poll(0 if busy else 0.02)
+            task = conn.recv() if ready else False
         except (EOFError, OSError):
             return
         if task is None:
             return
-        job_id, source, owned, dest, speed_scale, start_layer = task
-        try:
-            if isinstance(source, dict):
-                job = jobmod.from_dict(source, f"job {job_id}", maxp)
-            else:
-                job = jobmod.load(source, maxp)
-            jobmod.check_against_rig(job, kin, cfg.limits)
-            if start_layer > len(job.layers):
-                raise UserError(f"job {job_id}: start layer {start_layer} beyond its {len(job.layers)} layers")
-            if isinstance(source, dict):
-                jobmod.save(job, dest)
-            elif owned:
-                os.replace(source, dest)  # the received bytes become the stored job (same directory)
-            elif str(source) != str(dest):
-                shutil.copyfile(source, dest)  # a user's file (or a stored job being resumed): copy
-            conn.send(("valid", job_id, job.point_count, len(job.layers)))
-        except (UserError, ValueError, OSError) as exc:
-            if owned and os.path.exists(source):
-                os.unlink(source)
-            conn.send(("invalid", job_id, str(exc)))
-            continue
-        except Exception as exc:
-            conn.send(("invalid", job_id, f"internal error: {type(exc).__name__}: {exc}"))
-            continue
-        try:
-            first = start_layer - 1
-            part = jobmod.Job(job.name, job.layers[first:], job.cell_mm) if first else job
-            traj = trajectory.build(part, cfg, kin, speed_scale=speed_scale)
-            if abs(traj.period_s - period) > 1e-12:
-                raise UserError(f"trajectory period {traj.period_s} s differs from the loop's {period} s")
-            path = str(out_dir / f"pneu-path-{api_pid}-{job_id}.f64")
-            arr = np.memmap(path, dtype=np.float64, mode="w+", shape=(traj.n, NF))
-            arr[:, 0:3] = traj.q_mm
-            arr[:, 3:6] = traj.qd_mm_s
-            arr[:, 6:9] = traj.qdd_mm_s2
-            arr[:, 9] = traj.extrude
-            lay = np.asarray(traj.layer)
-            arr[:, 10] = np.where(lay >= 0, lay + first, -1)  # job layer numbering, also for resumed runs
-            arr[:, 11] = traj.segment
-            arr.flush()
-            del arr
-            conn.send(("prepared", job_id, path, traj.n, traj.duration_s))
-        except Exception as exc:
-            msg = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
-            conn.send(("failed", job_id, msg))
+        if task is not False:
+            st = _accept(task, conn, cfg, kin, maxp, out_dir, api_pid, spool_rows)
+            if st is not None:
+                streams.append(st)
+        for st in list(streams):
+            if st.spool.cancelled:  # the API is done with it (cancelled, aborted, finished)
+                streams.remove(st)
+                continue
+            try:
+                st.step(conn, period)
+            except Exception as exc:
+                from pneu.errors import UserError
+                msg = str(exc) if isinstance(exc, UserError) else f"{type(exc).__name__}: {exc}"
+                st.spool.finish(spool_mod.FAILED)
+                conn.send(("failed", st.job_id, msg))
+                streams.remove(st)
+                continue
+            if st.done:
+                streams.remove(st)
+
+
+def _accept(task, conn, cfg, kin, maxp, out_dir, api_pid, spool_rows: int):
+    """Parse and validate one job; on success its stream, else None (the reply is sent either way)."""
+    from pneu import job as jobmod
+    from pneu.control import trajectory
+    from pneu.errors import UserError
+
+    job_id, source, owned, dest, speed_scale, start_layer = task
+    try:
+        if isinstance(source, dict):
+            job = jobmod.from_dict(source, f"job {job_id}", maxp)
+        else:
+            job = jobmod.load(source, maxp)
+        if start_layer > len(job.layers):
+            raise UserError(f"job {job_id}: start layer {start_layer} beyond its {len(job.layers)} layers")
+        first = start_layer - 1
+        part = jobmod.Job(job.name, job.layers[first:], job.cell_mm) if first else job
+        path = trajectory.JobPath(part, cfg, kin, speed_scale=speed_scale)  # checks it against the rig
+        if isinstance(source, dict):
+            jobmod.save(job, dest)
+        elif owned:
+            os.replace(source, dest)  # the received bytes become the stored job (same directory)
+        elif str(source) != str(dest):
+            shutil.copyfile(source, dest)  # a user's file (or a stored job being resumed): copy
+        conn.send(("valid", job_id, job.point_count, len(job.layers), duration_estimate_s(part, cfg)))
+    except (UserError, ValueError, OSError) as exc:
+        if owned and os.path.exists(source):
+            os.unlink(source)
+        conn.send(("invalid", job_id, str(exc)))
+        return None
+    except Exception as exc:
+        conn.send(("invalid", job_id, f"internal error: {type(exc).__name__}: {exc}"))
+        return None
+    spool = spool_mod.Spool.create(str(out_dir / f"pneu-path-{api_pid}-{job_id}.f64"), spool_rows)
+    return _Stream(job_id, spool, path.pieces(), first)

@@ -38,7 +38,8 @@ import math
 import numpy as np
 
 from pneu.rt import shm
-from pneu.rt.path import PathStreamer, with_approach
+from pneu.control.trajectory import concatenate
+from pneu.rt.path import PathStreamer, Pieces, with_approach
 from pneu.rt.states import Cmd, Fault, Refusal, State, fault_text
 
 TRAJ_ID = 1
@@ -93,18 +94,15 @@ def _fault_from_status(sh: shm.Shared, t_s: float) -> dict:
     return {"kind": Fault(code).name.lower(), "message": fault_text(status), "t_s": float(t_s)}
 
 
-def _path_from(job_or_traj, start_q, cfg, kin, speed_scale: float):
-    """The pieces to stream from the measured start pose, the whole path they make, and the index where the
-    job's first layer starts (the end of the approach)."""
-    from pneu.control.trajectory import Trajectory, build
+def _source(job_or_traj, start_q, cfg, kin, speed_scale: float) -> Pieces:
+    """What the loop plays from the measured start pose: a job's pieces as the daemon's preparation
+    process streams them (pneu.control.trajectory.JobPath, built group by group as the ring has room), or a
+    ready trajectory with the API process's approach in front (pneu.rt.path.with_approach)."""
+    from pneu.control.trajectory import JobPath, Trajectory
 
     if isinstance(job_or_traj, Trajectory):
-        pieces = with_approach(start_q, job_or_traj, cfg, kin)
-    else:  # the approach is part of the built path
-        pieces = [build(job_or_traj, cfg, kin, speed_scale=speed_scale, start_q_mm=start_q)]
-    traj = pieces[0] if len(pieces) == 1 else pieces[0].concat(pieces[1], keep_repeat=True)
-    job = np.flatnonzero(traj.layer >= 0)
-    return pieces, traj, int(job[0]) if job.size else 0
+        return Pieces(with_approach(start_q, job_or_traj, cfg, kin))
+    return Pieces(JobPath(job_or_traj, cfg, kin, speed_scale=speed_scale, start_q_mm=start_q).pieces())
 
 
 def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: float = 1.0,
@@ -121,26 +119,24 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
         raise ValueError(f"run_headless steps in virtual time: the HAL's clock is {hal.clock!r}")
     bring_up(hal)
     try:
-        pieces, traj, approach_end = _path_from(job_or_traj, hal.read().pistons_mm.copy(), cfg, kin, speed_scale)
+        source = _source(job_or_traj, hal.read().pistons_mm.copy(), cfg, kin, speed_scale)
 
         controller = Controller(cfg, kin, scheme, features=features)
         if null_offset_v is not None:  # identified per-valve null offsets (pneu.identified.null_offset_v)
             controller.null_offset_v[:] = null_offset_v
         if dead_band is not None:  # identified per-valve dead bands (pneu.identified.dead_band)
             controller.dead_band[:] = dead_band
-        ring_n = max(16, min(int(path_ring_samples), traj.n + 4))
-        sh = shm.Shared(TEL_RING_N, ring_n)
+        sh = shm.Shared(TEL_RING_N, max(16, int(path_ring_samples)))
         sh.status[shm.STATUS_SLOT["fault_axis"]] = -1
         loop = RtLoop(cfg, kin, sh, hal, controller, virtual=True)
         if not following_error:
             loop.safety.fe_min_mm = math.inf  # the FERROR allowance; soft limits and sensor checks stay
         loop.adopt_zero(hal.zero_counts.copy())
-        feeder = PathStreamer(sh, pieces, TRAJ_ID)
+        feeder = PathStreamer(sh, source, TRAJ_ID)
         feeder.feed(0)
 
-        n = traj.n
-        tm = Telemetry(n + 1)
-        truth = np.full((n, 3), np.nan) if record_truth and hasattr(hal, "platform_mm") else None
+        tm = Telemetry(1 << 14)
+        truth = Rows(3) if record_truth and hasattr(hal, "platform_mm") else None
         truth_into = getattr(hal, "platform_mm_into", None)  # the allocation-free accessor, if the HAL has it
         faults: list[dict] = []
         fbk = hal.feedback
@@ -155,9 +151,9 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
             tm.record(k, loop, fbk, ctrl)
             if truth is not None:
                 if truth_into is not None:
-                    truth_into(truth[k])
+                    truth_into(truth.next_row())
                 else:
-                    truth[k] = hal.platform_mm()
+                    truth.next_row()[:] = hal.platform_mm()
             k += 1
             if start_seq == 0:  # tick 0 held the start pose (sample 0): now start the path
                 start_seq = shm.post_command(sh, Cmd.START, float(TRAJ_ID))
@@ -177,8 +173,29 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
         hal.safe()
     tel = tm.arrays()
     if truth is not None:
-        truth = truth[:tel["t_s"].shape[0]]
-    return RunResult(traj, tel, truth, faults, approach_end, scheme)
+        truth = truth.array()[:tel["t_s"].shape[0]]
+    traj = concatenate(source.played)
+    job = np.flatnonzero(traj.layer >= 0)
+    return RunResult(traj, tel, truth, faults, int(job[0]) if job.size else 0, scheme)
+
+
+class Rows:
+    """A growing (n, width) float array (doubling), for per-tick records of a run of unknown length."""
+
+    def __init__(self, width: int, capacity: int = 1 << 14):
+        self.data = np.full((capacity, width), np.nan)
+        self.n = 0
+
+    def next_row(self) -> np.ndarray:
+        if self.n == self.data.shape[0]:
+            grown = np.full((2 * self.n, self.data.shape[1]), np.nan)
+            grown[:self.n] = self.data
+            self.data = grown
+        self.n += 1
+        return self.data[self.n - 1]
+
+    def array(self) -> np.ndarray:
+        return self.data[:self.n]
 
 
 class Telemetry:
@@ -196,8 +213,19 @@ class Telemetry:
         for f in self.FIELDS3:
             setattr(self, f, np.zeros((self.capacity, 3)))
 
+    def _grow(self) -> None:
+        """Double the capacity (a streamed path's length is known only at its end)."""
+        for f in ("t_s", "dt_s", "extrude", "saturated") + self.FIELDS3:
+            old = getattr(self, f)
+            new = np.zeros((2 * self.capacity,) + old.shape[1:], dtype=old.dtype)
+            new[:self.capacity] = old
+            setattr(self, f, new)
+        self.capacity *= 2
+
     def record(self, k: int, loop, fb, ctrl) -> None:
         """Row ``k``: what the loop's tick just computed and wrote, and the controller's estimates."""
+        if k >= self.capacity:
+            self._grow()
         self.t_s[k] = fb.t_s
         self.dt_s[k] = loop.period_s
         self.extrude[k] = loop.extrude

@@ -65,8 +65,14 @@ def test_missing_daemon_is_one_line_exit_2(tmp_path, capsys):
     assert rc == 2 and err.count("\n") == 1 and "no answer from pneud" in err
 
 
+# A job's path streamed through a 1024-row spool and a 1024-row path ring: every job below is many times
+# longer, so the preparation process builds it ahead while it prints, under back-pressure (issue 18).
+STREAMED = ("--hal", "toyrig:ToyRig", "--clock", "virtual", "--controller", "fallback",
+            "--spool-samples", "1024", "--path-ring-samples", "1024")
+
+
 def test_pause_resume_abort_estop_mid_print(pneud, cfg):
-    d = pneud()
+    d = pneud(STREAMED)
     d.home()
     job = samples.load("circle", cfg)
     res = d.call("submit", {"name": "c"}, frames=[json.dumps(job.to_dict()).encode()])
@@ -176,7 +182,7 @@ def test_message_size_limit_drops_oversized(pneud, tmp_path):
 
 def test_journal_survives_kill_and_resumes_from_layer(pneud, tmp_path, cfg, capsys):
     state = tmp_path / "state"
-    d = pneud(state_dir=state)
+    d = pneud(STREAMED, state_dir=state)
     d.home()
     res = d.call("submit", {"name": "cuboid"}, frames=[_job_bytes(cfg, "cuboid")], timeout_s=60)
     assert res["layers"] == 3
@@ -200,7 +206,7 @@ def test_journal_survives_kill_and_resumes_from_layer(pneud, tmp_path, cfg, caps
     assert rec["state"] == "running" and rec["layer"] >= 2  # durable progress at the crash
     d.stop()
     (tmp_path / "cmd.sock").unlink(missing_ok=True)
-    d2 = pneud(state_dir=state)
+    d2 = pneud(STREAMED, state_dir=state)
     jobs = d2.call("jobs")["jobs"]
     assert jobs[0]["state"] == "interrupted" and jobs[0]["layer"] == rec["layer"]
     assert f"pneuctl jobs --resume {jobs[0]['id']}" in jobs[0]["message"]
@@ -300,10 +306,10 @@ def test_print_sim_embedded_daemon(capsys):
 
 
 def test_path_streams_through_a_small_ring_exactly(pneud, cfg, kin):
-    """A path 3x longer than the shared ring: the loop executes exactly the prepared samples, in order."""
+    """A path 7x longer than the shared ring and the spool: the loop executes exactly the samples of the
+    whole-job build, in order, though the preparation process built them group by group while it printed."""
     from pneu.control import trajectory
-    d = pneud(["--hal", "toyrig:ToyRig", "--clock", "virtual", "--controller", "fallback",
-               "--path-ring-samples", "1024"])
+    d = pneud(STREAMED)
     d.home()
     d.wait(lambda s: not s["moving"], 60, "park")
     job = samples.load("circle", cfg)
@@ -312,7 +318,7 @@ def test_path_streams_through_a_small_ring_exactly(pneud, cfg, kin):
     rec = d.job(res["job_id"])
     assert rec["state"] == "done", rec["message"]
     traj = trajectory.build(samples.load("circle", cfg), cfg, kin)
-    assert traj.n > 3 * 1024
+    assert traj.n > 7 * 1024
     tel = telemetry.read(rec["telemetry"])
     idx = tel["index"]
     # virtual clock, rate 1: the index advances by exactly 1 per tick over approach + job

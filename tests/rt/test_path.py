@@ -9,7 +9,7 @@ import pytest
 from pneu.control.trajectory import hold, move_to
 from pneu.rt import shm
 from pneu.rt.kernels import sample_path
-from pneu.rt.path import PathStreamer, with_approach
+from pneu.rt.path import UNKNOWN_TOTAL, PathStreamer, Pieces, with_approach
 
 
 def _ring():
@@ -65,9 +65,9 @@ def _pieces(cfg, kin, n_hold=3000):
 def test_streamer_writes_pieces_back_to_back_and_never_over_the_samples_in_use(cfg, kin):
     approach, path = _pieces(cfg, kin)
     sh = shm.Shared(16, 1024)
-    stream = PathStreamer(sh, [approach, path], traj_id=7, layer_offset=2)
+    stream = PathStreamer(sh, Pieces([approach, path], layer_offset=2), traj_id=7)
     total = approach.n + path.n
-    assert (sh.ctl[shm.CTL_TRAJ_TOTAL], sh.ctl[shm.CTL_TRAJ_ID]) == (total, 7)
+    assert (sh.ctl[shm.CTL_TRAJ_TOTAL], sh.ctl[shm.CTL_TRAJ_ID]) == (UNKNOWN_TOTAL, 7)  # not known yet
     stream.feed(0)
     assert stream.written == sh.ctl[shm.CTL_TRAJ_WRITTEN] == 1024 - 4  # 4 rows kept behind the reader
     read = 0
@@ -79,7 +79,7 @@ def test_streamer_writes_pieces_back_to_back_and_never_over_the_samples_in_use(c
         read = hi - 1
         stream.feed(read)
         assert stream.written - read <= 1024 - 4
-    assert stream.done and stream.written == total
+    assert stream.done and stream.written == total and sh.ctl[shm.CTL_TRAJ_TOTAL] == total
     assert np.array_equal(rows[:approach.n, 0:3], approach.q_mm)
     assert np.array_equal(rows[approach.n:, 0:3], path.q_mm)
     assert (rows[:approach.n, 10] == -1).all() and (rows[approach.n:, 10] == 2).all()  # job layers shifted
@@ -89,7 +89,7 @@ def test_streamer_writes_pieces_back_to_back_and_never_over_the_samples_in_use(c
 def test_streamer_tops_up_only_below_half_a_ring(cfg, kin):
     _, path = _pieces(cfg, kin)
     sh = shm.Shared(16, 1024)
-    stream = PathStreamer(sh, [path], traj_id=1)
+    stream = PathStreamer(sh, Pieces([path]), traj_id=1)
     stream.feed(0)
     assert not stream.needs_feed(500)        # 1020 written, 520 ahead of the reader
     assert stream.needs_feed(509)            # 511 ahead: less than half of 1024
