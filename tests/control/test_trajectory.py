@@ -237,3 +237,58 @@ def test_feed_override_by_segment_and_scale(cfg_job_only, kin):
     fast = trajectory.build(slow, cfg, kin, speed_scale=2.0)
     assert (np.linalg.norm(np.diff(fast.p_mm, axis=0), axis=1) / cfg.control.period_s).max() == pytest.approx(
         40.0, rel=1e-3)
+
+
+# ---------------------------------------------------------------------- streamed = whole-job build
+def _whole_job_build(job, cfg, kin, start_q_mm=None):
+    """The path built as one array: every move of the job in a single group, sampled on one time grid,
+    smoothed and differenced as a whole (what a job's build was before it streamed), then the same
+    warm-up, approach and hold as :class:`trajectory.JobPath`."""
+    T = trajectory
+    limits = T._Limits.from_config(cfg)
+    kernel = T._Kernel(limits)
+    moves = [m for group in T._job_groups(job, limits, kin, 1.0) for m in group]
+    job_traj, _ = T._fit_joint_limits(lambda s: (T._fresh(moves), limits.max_joint_speed_mm_s * s),
+                                      0.5 * limits.max_accel_mm_s2, kernel, limits, kin)
+    n_hold = max(2, int(round(limits.hold_s / limits.period_s)))
+    pieces = [T.prime(job_traj.p_mm[0], cfg, kin), job_traj]
+    if start_q_mm is not None:
+        pieces.insert(0, T.move_to(start_q_mm, pieces[0].q_mm[0], cfg, kin))
+    pieces.append(T.hold(job_traj.q_mm[-1], n_hold, cfg, kin))
+    out = [pieces[0]]
+    for p in pieces[1:]:
+        out.append(T._after(out[-1], p))
+    return T.concatenate(out)
+
+
+@pytest.mark.parametrize("name", ["circle", "sphere", "cuboid", "polyhedron", "complex"])
+def test_the_streamed_pieces_are_the_whole_job_build_bit_for_bit(cfg, kin, name):
+    """Cut in the middle of each dwell, the groups' samples, smoothing and differences are exactly those
+    of the whole path: the stated bound between streamed and whole-job references is zero."""
+    from pneu.planning import samples
+    job = samples.load(name, cfg)
+    start = np.array([240.0, 250.0, 260.0])
+    path = trajectory.JobPath(job, cfg, kin, start_q_mm=start)
+    pieces = list(path.pieces())
+    whole = _whole_job_build(job, cfg, kin, start)
+    streamed = trajectory.concatenate(pieces)
+    assert len(pieces) > 3 and path.samples == whole.n == streamed.n
+    for f in ("p_mm", "q_mm", "qd_mm_s", "qdd_mm_s2", "extrude", "layer", "segment"):
+        assert np.array_equal(getattr(streamed, f), getattr(whole, f)), f
+
+
+def test_a_long_blended_run_is_cut_into_bounded_groups_at_rest(cfg_job_only, kin):
+    """A finely sampled circle (every point a corner, no exact stop) of 3x MAX_GROUP_MOVES moves: the
+    pieces stay bounded, and each cut is an exact stop (the reference at rest there)."""
+    n = 3 * trajectory.MAX_GROUP_MOVES + 10
+    a = np.linspace(0.0, 4.0 * np.pi, n + 1)
+    pts = np.stack([20.0 * np.cos(a), 20.0 * np.sin(a), np.full(n + 1, -300.0)], 1)
+    job = Job("circles", [Layer(-300.0, [Segment("print", pts)])])
+    path = trajectory.JobPath(job, cfg_job_only, kin)
+    pieces = list(path.pieces())
+    groups = [p for p in pieces if (p.layer >= 0).any()]
+    assert len(groups) == 4  # three cuts
+    biggest = max(g.n for g in groups)
+    assert biggest < 0.4 * sum(g.n for g in groups)
+    for g in groups[:-1]:  # each group ends in the first half of a dwell: at rest
+        assert np.abs(g.qd_mm_s[-1]).max() < 1e-9 and np.abs(g.qdd_mm_s2[-1]).max() < 0.1  # mm/s^2, limit ~1e3
