@@ -58,11 +58,16 @@ def run(args) -> int:
     from pneu.planning.inputs import load_job
     job = load_job(args.job, cfg, kin)
     hal = virtual_hal(cfg, args.hal, profile=args.profile, seed=args.seed)
-    try:
+    import time
+    t0 = time.perf_counter()
+    try:  # the job's path is built group by group as the loop plays it, as in pneud (pneu.rt.headless)
         result = run_virtual(job, hal, cfg, kin, scheme=args.scheme, speed_scale=args.speed)
     finally:
         hal.close()
+    wall_s = time.perf_counter() - t0
     report = build_report(result, cfg, kin, job_name=args.job, profile=args.profile, seed=args.seed)
+    report["wall_s"] = round(wall_s, 3)  # path build + loop + plant, in virtual time
+    report["real_time_factor"] = round(report["duration_s"] / wall_s, 2) if wall_s > 0 else None
     if args.plots:
         from pneu.control.plots import draw
         report["plots"] = draw(result, kin, args.plots, title=f"{args.job} ({args.scheme}, {args.profile})")
@@ -74,6 +79,7 @@ def run(args) -> int:
     print(f"{args.job}: {report['duration_s']:.2f} s, {report['path_length_mm']:.1f} mm at "
           f"{report['average_path_speed_mm_s']:.1f} mm/s; end-effector error max {ee['max_mm']:.3f} mm, "
           f"RMS {ee['rms_mm']:.3f} mm ({args.scheme}, {args.profile}, seed {args.seed}"
+          f", {wall_s:.1f} s wall, {report['real_time_factor']}x real time"
           + (f", {args.hal}" if args.hal != "sim" else "") + ")"
           + (f"; FAULT: {report['faults'][0]['message']}" if report["faults"] else ""))
     return 1 if report["faults"] else 0
