@@ -342,6 +342,16 @@ def _split_points(data: bytes):
     return b"".join(parts), arrays
 
 
+def warm_fast_path() -> None:
+    """Load (or compile) the fast path's kernel by reading a small document through it."""
+    row = "[1.25, -2.5, -300.0]"
+    layer = '{"z": Z, "segments": [{"kind": "travel", "points": [' + ", ".join([row] * 64) + "]}]}"
+    layers = ", ".join(layer.replace("Z", f"{-300.0 + k:.1f}") for k in range(_FAST_MIN_BYTES // len(layer) + 1))
+    doc = ('{"format": "pneu-job", "version": 1, "units": "mm", "layers": [' + layers + "]}").encode()
+    assert _split_points(doc) is not None
+    loads(doc)
+
+
 class _ArrayFeed:
     """Hands the fast path's arrays to :func:`from_dict` in document order."""
 

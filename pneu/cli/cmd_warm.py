@@ -50,12 +50,8 @@ def _warm_loop(cfg, kin) -> None:
         finally:
             hal.close()
     # the job file's fast parser (pneu.jobparse), as the preparation process meets a big job
-    from pneu.job import _FAST_MIN_BYTES, loads
-    row = "[1.25, -2.5, -300.0]"
-    layer = '{"z": -300.0, "segments": [{"kind": "travel", "points": [' + ", ".join([row] * 64) + "]}]}"
-    n_layers = _FAST_MIN_BYTES // len(layer) + 1
-    loads('{"format": "pneu-job", "version": 1, "units": "mm", "layers": [' + ", ".join(
-        layer.replace("-300.0", f"{-300.0 + k:.1f}") for k in range(n_layers)) + "]}")
+    from pneu.job import warm_fast_path
+    warm_fast_path()
     # the second plant family (profiles stiction*) has its own write kernel: open() compiles it
     hal = SimHal(cfg, profile="stiction", seed=0, clock="virtual", start="home")
     hal.open()

@@ -107,6 +107,8 @@ def worker_main(conn, cfg, api_pid: int, spool_rows: int = SPOOL_ROWS) -> None:
     except OSError:
         pass
     kin = DeltaKinematics.from_config(cfg)
+    from pneu.job import warm_fast_path
+    warm_fast_path()  # the big-file parser's kernel loaded now, not in the first big job's validation
     maxp = cfg.limits.max_job_points
     period = cfg.control.period_s
     out_dir = shm_dir()
