@@ -7,9 +7,10 @@ Measured:
 1. validation (parse + structural checks + reach test) of the job file: the fast path (pneu.jobparse) and
    the full JSON parse it replaces, each in a fresh subprocess (time, peak RSS);
 2. the whole-job build of the same job's first 50 k and 100 k points in fresh subprocesses (time, peak
-   RSS), extrapolated linearly to the whole job: what the daemon did before it streamed;
+   RSS), extrapolated to the whole job (time in proportion, memory along the two sizes' slope): what the
+   daemon did before it streamed;
 3. a real pneud (sim, real clock), homed and idle: the job submitted as one frame; time to the reply
-   (validated), to the first motion (PRINTING with the path index moving), the API and preparation
+   (validated), to the first motion (PRINTING: the loop plays the path), the API and preparation
    processes' RSS while it prints (--print-s), the preparation rate (spool rows per CPU second of the
    preparation process) against the 1,000 samples per second the loop plays;
 4. the loop's tick lateness and compute from the telemetry: a small job printing alone, and the first
@@ -173,15 +174,14 @@ def main() -> int:
 
     builds = [whole_build(job_path, k) for k in (50_000, 100_000)]
     (a, b) = builds
-    slope_s = (b["build_s"] - a["build_s"]) / (b["points"] - a["points"])
     slope_mb = (b["hwm_mb"] - a["hwm_mb"]) / (b["points"] - a["points"])
     for r in builds:
         print(f"whole-job build, first {r['points']} points: {r['build_s']:.1f} s, {r['samples']} samples, "
               f"peak RSS {r['hwm_mb']:.0f} MB")
-    est_s = b["build_s"] + slope_s * (n_points - b["points"])
+    est_s = b["build_s"] * n_points / b["points"]  # proportional: one timing on a shared machine is noisy
     est_mb = b["hwm_mb"] + slope_mb * (n_points - b["points"])
     est_samples = b["samples"] * n_points / b["points"]
-    print(f"whole-job build of all {n_points} points (linear extrapolation): ~{est_s:.0f} s before the first "
+    print(f"whole-job build of all {n_points} points (extrapolated): ~{est_s:.0f} s before the first "
           f"motion, ~{est_mb / 1024:.1f} GB, ~{est_samples / 1e6:.0f} M samples ({est_samples / 3.6e6:.1f} h)")
 
     import yaml
@@ -221,7 +221,7 @@ def main() -> int:
         t_valid = time.monotonic() - t0
         del data
         big_id = res["job_id"]
-        st = wait(client, lambda s: s["state"] == "PRINTING" and s["traj_index"] > 0, 120)
+        st = wait(client, lambda s: s["state"] == "PRINTING", 120)  # the loop plays the path: it moves
         t_motion = time.monotonic() - t0
         cpu0, t_cpu0 = cpu_s(prep_pid), time.monotonic()
         spool = next(Path("/dev/shm").glob(f"pneu-path-{proc.pid}-{big_id}.f64"), None)
@@ -241,7 +241,7 @@ def main() -> int:
                 break
             time.sleep(0.5)
         hwm_api, hwm_prep = proc_status(proc.pid), proc_status(prep_pid)
-        index = st["traj_index"]
+        percent = st["job"]["percent"] if st.get("job") else 0.0
         client.call("abort")
         wait(client, lambda s: job_state(client, big_id) in ("aborted", "failed", "done"), 60)
         print(f"pneud: submit -> validated reply {t_valid:.2f} s; -> first motion {t_motion:.2f} s "
@@ -258,7 +258,7 @@ def main() -> int:
                   f"loop's 1,000/s (then back-pressure: the spool was full)")
         else:
             cpu = cpu_s(prep_pid) - cpu0
-            print(f"preparation: spool not full within the window; {cpu:.2f} s CPU, path index {index:.0f}")
+            print(f"preparation: spool not full within the window; {cpu:.2f} s CPU, {percent}% printed")
         for name, jid in (("small job alone", small_id), ("big job streaming", big_id)):
             tel = telemetry.read(job_record(client, jid)["telemetry"])
             printing = tel["state"] == 3

@@ -7,10 +7,11 @@ What the daemon's processes do, done here in one process without sockets or fork
 
 1. the HAL comes up with its known encoder zero (a SimHal knows where y = 0 is), and the loop adopts it
    (:meth:`RtLoop.adopt_zero`: the end of homing, without homing), holding where the pistons are;
-2. the trajectory is built from the measured start pose exactly as ``pneu.control.trajectory.build`` does
-   for every headless run (approach + warm-up + job + final hold); a ready trajectory that starts
-   elsewhere gets the API process's approach move in front (:func:`pneu.rt.path.with_approach`);
-3. the path is streamed into the shared path ring by the API process's streamer
+2. the path is a job's pieces from the measured start pose (pneu.control.trajectory.JobPath: approach +
+   warm-up + the job group by group + final hold, each group built when the ring has room for it, as the
+   daemon's preparation process builds them into its spool); a ready trajectory that starts elsewhere gets
+   the API process's approach move in front (:func:`pneu.rt.path.with_approach`);
+3. the pieces are streamed into the shared path ring by the API process's streamer
    (:class:`pneu.rt.path.PathStreamer`, between ticks), and the start command goes through the same
    mailbox (:func:`pneu.rt.shm.post_command`);
 4. the loop is stepped (``RtLoop.step_virtual``: read -> mailbox -> path reference -> controller ->
@@ -18,7 +19,7 @@ What the daemon's processes do, done here in one process without sockets or fork
 
 Tick 0 is the loop holding at the start pose in READY (sample 0 of the path is that pose: the daemon's
 start tick executes sample 1, the hold before it plays sample 0), ticks 1..n-1 execute samples 1..n-1 at
-rate 1, so row k of the telemetry is sample k of ``RunResult.traj``. The telemetry rows have the keys of
+rate 1, so row k of the telemetry is sample k of ``RunResult.traj`` (the pieces played, concatenated). The telemetry rows have the keys of
 :meth:`Telemetry.arrays` and are copied from the loop's and the controller's attributes
 right after each tick (no control logic here). A trip ends the run: its tick is not recorded (the HAL
 was made safe in it), the fault is returned as ``{"kind", "message", "t_s"}`` with the daemon's fault
