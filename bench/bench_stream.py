@@ -70,8 +70,9 @@ def job_doc(points: int, z0: float) -> dict:
 
 def child(code: str) -> dict:
     """Run ``code`` (which prints one JSON line) in a fresh interpreter; its result and peak RSS (MB)."""
-    wrapper = code + "\nimport resource\nprint(json.dumps(dict(RESULT, hwm_mb=resource.getrusage(" \
-                     "resource.RUSAGE_SELF).ru_maxrss / 1024)))\n"
+    # VmHWM, not ru_maxrss: the latter keeps the forking parent's high-water mark across exec
+    wrapper = code + "\nhwm = [int(x.split()[1]) for x in open('/proc/self/status') if x.startswith('VmHWM')][0]" \
+                     "\nprint(json.dumps(dict(RESULT, hwm_mb=hwm / 1024)))\n"
     out = subprocess.run([sys.executable, "-c", wrapper], capture_output=True, text=True, cwd=REPO, check=True)
     return json.loads(out.stdout.strip().splitlines()[-1])
 
@@ -92,12 +93,12 @@ def validation(path: Path, fast: bool) -> dict:
     code = PREAMBLE.format(repo=str(REPO)) + f"""
 p = {str(path)!r}
 {warm}
-t0 = time.perf_counter()
+t0, c0 = time.perf_counter(), time.process_time()
 job = {load}
 t1 = time.perf_counter()
 jobmod.check_against_rig(job, kin, cfg.limits)
-t2 = time.perf_counter()
-RESULT = dict(points=job.point_count, parse_s=t1 - t0, check_s=t2 - t1)
+t2, c2 = time.perf_counter(), time.process_time()
+RESULT = dict(points=job.point_count, parse_s=t1 - t0, check_s=t2 - t1, cpu_s=c2 - c0)
 """
     return child(code)
 
@@ -121,12 +122,17 @@ RESULT = dict(points=n, build_s=time.perf_counter() - t0, samples=traj.n)
 
 
 def proc_status(pid: int) -> dict:
+    """VmRSS, VmHWM and Pss (MB). The preparation process is a fork of the API process: RSS counts the
+    libraries they share (numpy, numba, zmq; ~75 MB idle) in both, PSS splits them."""
     out = {}
     try:
         for line in open(f"/proc/{pid}/status"):
             if line.startswith(("VmRSS", "VmHWM")):
                 k, v = line.split(":")
                 out[k] = int(v.split()[0]) / 1024
+        for line in open(f"/proc/{pid}/smaps_rollup"):
+            if line.startswith("Pss:"):
+                out["Pss"] = int(line.split()[1]) / 1024
     except OSError:
         pass
     return out
@@ -168,8 +174,9 @@ def main() -> int:
     slow = validation(job_path, False)
     for name, r in (("fast path", fast), ("full JSON parse", slow)):
         total = r["parse_s"] + r["check_s"]
-        print(f"validation, {name}: parse {r['parse_s']:.2f} s + reach {r['check_s']:.2f} s = {total:.2f} s, "
-              f"{r['points'] / total / 1e6:.2f} M points/s, peak RSS {r['hwm_mb']:.0f} MB")
+        print(f"validation, {name}: parse {r['parse_s']:.2f} s + reach {r['check_s']:.2f} s = {total:.2f} s "
+              f"({r['cpu_s']:.2f} s CPU), {r['points'] / total / 1e6:.2f} M points/s "
+              f"({r['points'] / r['cpu_s'] / 1e6:.2f} per CPU second), peak RSS {r['hwm_mb']:.0f} MB")
     print(f"validation speed-up: {(slow['parse_s'] + slow['check_s']) / (fast['parse_s'] + fast['check_s']):.1f}x")
 
     builds = [whole_build(job_path, k) for k in (50_000, 100_000)]
@@ -227,12 +234,14 @@ def main() -> int:
         spool = next(Path("/dev/shm").glob(f"pneu-path-{proc.pid}-{big_id}.f64"), None)
         head = np.memmap(spool, dtype=np.int64, mode="r", shape=(8,)) if spool else None
         w0 = int(head[0]) if head is not None else 0
-        rss_api, rss_prep, rates = [], [], []
+        rss_api, rss_prep, pss = [], [], []
         t_end = time.monotonic() + args.print_s
         full_at = None
         while time.monotonic() < t_end:
-            rss_api.append(proc_status(proc.pid).get("VmRSS", 0))
-            rss_prep.append(proc_status(prep_pid).get("VmRSS", 0))
+            a, p = proc_status(proc.pid), proc_status(prep_pid)
+            rss_api.append(a.get("VmRSS", 0))
+            rss_prep.append(p.get("VmRSS", 0))
+            pss.append(a.get("Pss", 0) + p.get("Pss", 0))
             if head is not None and full_at is None and int(head[0]) - int(head[2]) >= int(head[4]) - 1:
                 full_at = (int(head[0]) - w0, cpu_s(prep_pid) - cpu0, time.monotonic() - t_cpu0)
             st = client.call("status")
@@ -248,7 +257,8 @@ def main() -> int:
               f"({t_motion - t_valid:.2f} s after acceptance)")
         print(f"pneud RSS while printing it {args.print_s:g} s: API {max(rss_api):.0f} MB (idle before "
               f"{base_api.get('VmRSS', 0):.0f}), preparation {max(rss_prep):.0f} MB (idle "
-              f"{base_prep.get('VmRSS', 0):.0f}), sum {max(rss_api) + max(rss_prep):.0f} MB; peak (VmHWM, "
+              f"{base_prep.get('VmRSS', 0):.0f}), sum {max(rss_api) + max(rss_prep):.0f} MB (PSS, shared pages "
+              f"split: {max(pss):.0f} MB, idle {base_api.get('Pss', 0) + base_prep.get('Pss', 0):.0f}); peak (VmHWM, "
               f"validation included) API {hwm_api.get('VmHWM', 0):.0f} MB, preparation "
               f"{hwm_prep.get('VmHWM', 0):.0f} MB")
         if full_at:

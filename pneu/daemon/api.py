@@ -66,7 +66,7 @@ class Daemon:
 
     def __init__(self, cfg, hal_name: str, hal_options: dict, virtual: bool, command_ep: str,
                  telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best",
-                 path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None, spool_samples: int = 1 << 18):
+                 path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None, spool_samples: int = 1 << 16):
         self.cfg = cfg
         self.spool_samples = int(spool_samples)
         self.config_path = config_path

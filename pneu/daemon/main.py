@@ -31,8 +31,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="control scheme (pneu.control.controller); fallback = the daemon's plain P loop")
     p.add_argument("--path-ring-samples", type=int, default=1 << 16,
                    help="size of the shared path ring the API streams ahead of the loop (default 65536 = 65 s)")
-    p.add_argument("--spool-samples", type=int, default=1 << 18,
-                   help="rows of a job's path the preparation process builds ahead (default 262144 = 262 s)")
+    p.add_argument("--spool-samples", type=int, default=1 << 16,
+                   help="rows of a job's path the preparation process builds ahead (default 65536 = 65 s)")
     p.add_argument("--endpoint", help="command endpoint (default ipc://<runtime dir>/cmd.sock; also $PNEU_ENDPOINT)")
     p.add_argument("--telemetry-endpoint", help="telemetry endpoint (default derived from the command endpoint)")
     p.add_argument("--runtime-dir", help="directory of the ipc sockets (default $XDG_RUNTIME_DIR/pneu or /run/pneu)")

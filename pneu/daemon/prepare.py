@@ -32,7 +32,7 @@ def shm_dir() -> Path:
     return d if d.is_dir() and os.access(d, os.W_OK) else Path(tempfile.gettempdir())
 
 
-SPOOL_ROWS = 1 << 18  # rows a job's spool holds ahead of the loop: 262 s of path, 25 MB
+SPOOL_ROWS = 1 << 16  # rows a job's spool holds ahead of the loop: 65 s of path (6.3 MB), with the path ring 130 s
 _PIECE_ROWS = 1 << 14  # rows written per turn, so no job waits long behind another's group
 
 
