@@ -358,9 +358,11 @@ def _finish(p_raw, extrude, layer, segment, kernel, limits, kin, joint_space=Fal
 # ---------------------------------------------------------------------- job -> moves
 def _merge_collinear(points: np.ndarray) -> np.ndarray:
     """Drop repeated points and interior points of straight runs (one move per straight run)."""
+    # math.sqrt(d.dot(d)) is np.linalg.norm of a 1-D vector, without its per-call overhead
     keep = [points[0]]
     for pt in points[1:]:
-        if np.linalg.norm(pt - keep[-1]) > _MIN_MOVE_MM:
+        d = pt - keep[-1]
+        if math.sqrt(d.dot(d)) > _MIN_MOVE_MM:
             keep.append(pt)
     pts = np.array(keep)
     if len(pts) <= 2:
@@ -369,7 +371,7 @@ def _merge_collinear(points: np.ndarray) -> np.ndarray:
     for i in range(1, len(pts) - 1):
         a = pts[i] - out[-1]
         b = pts[i + 1] - pts[i]
-        cos = float(a @ b) / (np.linalg.norm(a) * np.linalg.norm(b))
+        cos = float(a @ b) / (math.sqrt(a.dot(a)) * math.sqrt(b.dot(b)))
         if cos < _COLLINEAR_COS:
             out.append(pts[i])
     out.append(pts[-1])
@@ -381,6 +383,16 @@ def _joint_gain(kin, a, b) -> float:
     u = (b - a) / np.linalg.norm(b - a)
     pts = a + np.linspace(0.0, 1.0, 5)[:, None] * (b - a)
     return float(np.abs(np.einsum("nij,j->ni", kin.jacobian(pts), u)).max())
+
+
+def _joint_gains(kin, pts) -> np.ndarray:
+    """:func:`_joint_gain` of every move of the polyline ``pts`` in one Jacobian evaluation (the same
+    numbers: each row is computed as the single-move call computes it)."""
+    a, b = pts[:-1], pts[1:]
+    u = np.array([(bb - aa) / np.linalg.norm(bb - aa) for aa, bb in zip(a, b)]).reshape(-1, 3)
+    probes = (a[:, None, :] + np.linspace(0.0, 1.0, 5)[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
+    jac = kin.jacobian(probes).reshape(len(a), 5, 3, 3)
+    return np.abs(np.einsum("mnij,mj->mni", jac, u)).max(axis=(1, 2))
 
 
 def _move(kin, a, b, feed_mm_s, extrude, layer, segment, stop_after=False) -> _Move:
@@ -423,7 +435,11 @@ def _job_groups(job, limits: _Limits, kin, speed_scale: float):
             pts = _merge_collinear(pts)
             if moves and prev_kind is not None and prev_kind != extrude:
                 moves[-1].stop_after = True  # the extruder switches only at an exact stop
-            new.extend(_move(kin, a, b, feed, extrude, li, seg_index) for a, b in zip(pts[:-1], pts[1:]))
+            if len(pts) > 1:
+                gains = _joint_gains(kin, pts)
+                # rows of the merged polyline, a fresh array no one writes to: views, not copies
+                new.extend(_Move(a, b, feed, float(g), extrude, li, seg_index)
+                           for a, b, g in zip(pts[:-1], pts[1:], gains.tolist()))
             for m in new:
                 if moves and moves[-1].stop_after:  # a group is complete once the move after it exists
                     yield moves
