@@ -229,6 +229,7 @@ def main() -> int:
         del data
         big_id = res["job_id"]
         st = wait(client, lambda s: s["state"] == "PRINTING", 120)  # the loop plays the path: it moves
+        print(f"load average at first motion {os.getloadavg()[0]:.2f}")
         t_motion = time.monotonic() - t0
         cpu0, t_cpu0 = cpu_s(prep_pid), time.monotonic()
         spool = next(Path("/dev/shm").glob(f"pneu-path-{proc.pid}-{big_id}.f64"), None)
@@ -251,8 +252,11 @@ def main() -> int:
             time.sleep(0.5)
         hwm_api, hwm_prep = proc_status(proc.pid), proc_status(prep_pid)
         percent = st["job"]["percent"] if st.get("job") else 0.0
-        client.call("abort")
-        wait(client, lambda s: job_state(client, big_id) in ("aborted", "failed", "done"), 60)
+        if st["state"] == "PRINTING":
+            client.call("abort")
+        t_wait = time.monotonic() + 60
+        while job_state(client, big_id) not in ("aborted", "failed", "done") and time.monotonic() < t_wait:
+            time.sleep(0.1)
         print(f"pneud: submit -> validated reply {t_valid:.2f} s; -> first motion {t_motion:.2f} s "
               f"({t_motion - t_valid:.2f} s after acceptance)")
         print(f"pneud RSS while printing it {args.print_s:g} s: API {max(rss_api):.0f} MB (idle before "
