@@ -159,6 +159,9 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--points", type=int, default=2_000_000)
     ap.add_argument("--print-s", type=float, default=60.0, help="seconds of the big job's print measured")
+    ap.add_argument("--clock", choices=("realtime", "virtual"), default="realtime",
+                    help="virtual: the loop runs as fast as it can (no VM stall can trip it; the preparation "
+                         "then has to keep up with a faster consumer; lateness is not measured)")
     args = ap.parse_args()
     cfg = config.load()
     tmp = Path(tempfile.mkdtemp(prefix="pneu-stream-"))
@@ -197,7 +200,7 @@ def main() -> int:
     rig["limits"]["following_error_min_mm"] = 30.0
     (tmp / "rig.yaml").write_text(yaml.safe_dump(rig))
     log = open(tmp / "pneud.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", "realtime",
+    proc = subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", args.clock,
                              "--config", str(tmp / "rig.yaml"), "--runtime-dir", str(tmp),
                              "--state-dir", str(tmp / "state")], stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
     client = Client(f"ipc://{tmp}/cmd.sock", 10.0)
@@ -273,6 +276,13 @@ def main() -> int:
         else:
             cpu = cpu_s(prep_pid) - cpu0
             print(f"preparation: spool not full within the window; {cpu:.2f} s CPU, {percent}% printed")
+        if args.clock == "virtual":
+            rec = job_record(client, big_id)
+            tel = telemetry.read(rec["telemetry"])
+            print(f"virtual clock: {len(tel['index'])} ticks of the big job played in {args.print_s:g} s wall "
+                  f"({len(tel['index']) / args.print_s:.0f} samples/s consumed); job {rec['state']} "
+                  f"{rec.get('message', '')}")
+            return 0
         for name, jid in (("small job alone", small_id), ("big job streaming", big_id)):
             tel = telemetry.read(job_record(client, jid)["telemetry"])
             printing = tel["state"] == 3
