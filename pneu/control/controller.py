@@ -52,66 +52,70 @@ BEST_FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "v
                  "outer_integral", "reference_velocity_model")
 
 
-@njit(cache=True)
-def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
-          st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, first, out_v,
-          out_sat, out_dpref_bar, out_dp_bar):
-    mm = 1e-3
-    use_fric = par[P_F_FRICTION] > 0.5
-    use_valve = par[P_F_VALVE] > 0.5
-    use_int = par[P_F_INTEGRAL] > 0.5 and par[P_KI_OUT] > 0.0
-    use_refvel = par[P_F_REFVEL] > 0.5
-    use_adapt = par[P_F_ADAPT] > 0.5
-    use_fest = par[P_F_FEST] > 0.5
-    if first:
-        for i in range(3):
-            st_y[i] = y_mm[i]
-            st_v[i] = 0.0
-            st_yprev[i] = y_mm[i]
-            st_oint[i] = 0.0
-            st_yddref[i] = ydd_ref_mm_s2[i]
-            if st_theta[i] <= 0.0:
-                st_theta[i] = 1.0
-    # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
-    m = np.empty((3, 3))
-    n = np.empty(3)
-    p = np.empty(3)
-    vc = np.empty(3)
+@njit(inline="always")
+def _take_over(y_mm, ydd_ref_mm_s2, st_y, st_v, st_yprev, st_oint, st_theta, st_yddref):
+    """First tick after reset: estimators start at the measurement, the outer integral at zero, and an
+    unset friction scale at 1 (the model's Coulomb level as identified)."""
     for i in range(3):
-        vc[i] = yd_ref_mm_s[i] if use_refvel else st_v[i]
+        st_y[i] = y_mm[i]
+        st_v[i] = 0.0
+        st_yprev[i] = y_mm[i]
+        st_oint[i] = 0.0
+        st_yddref[i] = ydd_ref_mm_s2[i]
+        if st_theta[i] <= 0.0:
+            st_theta[i] = 1.0
+
+
+@njit(inline="always")
+def _inertia_and_bias(geom, masses, y_mm, y_ref_mm, vc, m, n, p):
+    """M(q) and C(q, v_c) v_c + G(q) of Eq. 5.4-5.5 into m, n (p scratch), at the measured pistons.
+    A measurement off the assembly falls back to the reference pose, then to the carriage masses alone:
+    never NaN to the valves."""
     ok = model_terms(geom, masses, y_mm, vc, m, n, p)
-    if not ok:  # a measurement off the assembly: use the reference pose (never NaN to the valves)
+    if not ok:
         ok = model_terms(geom, masses, y_ref_mm, vc, m, n, p)
         if not ok:
             for i in range(3):
                 n[i] = 0.0
                 for k in range(3):
                     m[i, k] = masses[0] if i == k else 0.0
-    fric = np.zeros(3)
-    if use_fric:
-        for i in range(3):
-            fc = par[P_FC] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
-            # anticipate a reversal: the pressure difference needs ~the lead time L to swing by 2 F_C,
-            # so the friction direction is taken from q_d'(t + L) ~ q_d' + L q_d'' + L^2/2 jerk (Taylor to
-            # second order; the jerk is the difference of the reference's q_d''). The jerk term matters at
-            # a stop: there q_d'' -> 0 together with q_d', and the first-order guess flips the direction
-            # before the stop (pushing backwards as if reversing); the second-order one stays >= 0.
-            jerk = (ydd_ref_mm_s2[i] - st_yddref[i]) / dt
-            lead = par[P_FLEAD]
-            v_lead = (yd_ref_mm_s[i] + lead * ydd_ref_mm_s2[i] + 0.5 * lead * lead * jerk) * mm
-            if use_fest:
-                # Stribeck level at the estimated speed (cancels the friction curve's negative slope, the
-                # cause of stick-slip), direction and viscous part from the reference
-                vr = yd_ref_mm_s[i] * mm
-                ve = st_v[i] * mm if st_v[i] * yd_ref_mm_s[i] > 0.0 else 0.0
-                x = ve / par[P_VS]
-                fric[i] = (fc * (1.0 + (par[P_FRATIO] - 1.0) * math.exp(-x * x))
-                           * math.tanh(20.0 * v_lead / par[P_VS]) + par[P_FVISC] * vr)
-            else:
-                fric[i] = stribeck_force(v_lead, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
-            if use_adapt:
-                fric[i] *= st_theta[i]
-    # 1. velocity estimate: the encoder's backward difference through a first-order low-pass
+
+
+@njit(inline="always")
+def _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_theta, st_yddref,
+                          use_fest, use_adapt, fric):
+    """The friction term added to Eq. 5.4's tau (N per axis, into fric): the Stribeck curve (PLANT.md 1.4,
+    models.stribeck_force) at a Coulomb level that grows with the chamber pressures, scaled by the adapted
+    theta. Reads the speed estimate of the previous tick (st_v before this tick's update)."""
+    mm = 1e-3
+    for i in range(3):
+        fc = par[P_FC] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
+        # anticipate a reversal: the pressure difference needs ~the lead time L to swing by 2 F_C,
+        # so the friction direction is taken from q_d'(t + L) ~ q_d' + L q_d'' + L^2/2 jerk (Taylor to
+        # second order; the jerk is the difference of the reference's q_d''). The jerk term matters at
+        # a stop: there q_d'' -> 0 together with q_d', and the first-order guess flips the direction
+        # before the stop (pushing backwards as if reversing); the second-order one stays >= 0.
+        jerk = (ydd_ref_mm_s2[i] - st_yddref[i]) / dt
+        lead = par[P_FLEAD]
+        v_lead = (yd_ref_mm_s[i] + lead * ydd_ref_mm_s2[i] + 0.5 * lead * lead * jerk) * mm
+        if use_fest:
+            # Stribeck level at the estimated speed (cancels the friction curve's negative slope, the
+            # cause of stick-slip), direction and viscous part from the reference
+            vr = yd_ref_mm_s[i] * mm
+            ve = st_v[i] * mm if st_v[i] * yd_ref_mm_s[i] > 0.0 else 0.0
+            x = ve / par[P_VS]
+            fric[i] = (fc * (1.0 + (par[P_FRATIO] - 1.0) * math.exp(-x * x))
+                       * math.tanh(20.0 * v_lead / par[P_VS]) + par[P_FVISC] * vr)
+        else:
+            fric[i] = stribeck_force(v_lead, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
+        if use_adapt:
+            fric[i] *= st_theta[i]
+
+
+@njit(inline="always")
+def _estimate_speed(par, y_mm, ydd_ref_mm_s2, dt, first, st_v, st_yprev, st_yddref):
+    """Step 1: the encoder's backward difference through a first-order low-pass (mm/s, into st_v); also
+    remembers this tick's position and q_d'' for the next tick's difference and jerk."""
     alpha = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
     for i in range(3):
         raw = (y_mm[i] - st_yprev[i]) / dt if not first else 0.0
@@ -119,8 +123,14 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     for i in range(3):
         st_yprev[i] = y_mm[i]
         st_yddref[i] = ydd_ref_mm_s2[i]
-    # 2. outer loop, Eq. 5.6 (m/s^2)
-    uq = np.empty(3)
+
+
+@njit(inline="always")
+def _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
+                adapt_friction, uq):
+    """Step 2, Eq. 5.6: u_q = q_d'' + K_D (q_d' - v) + K_P e [+ K_I int e, clamped] (m/s^2, into uq), and
+    the adaptation of the friction scale theta from the same errors."""
+    mm = 1e-3
     for i in range(3):
         e = (y_ref_mm[i] - y_mm[i]) * mm
         ed = (yd_ref_mm_s[i] - st_v[i]) * mm
@@ -134,7 +144,7 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
                 st_oint[i] = -lim
             u += par[P_KI_OUT] * st_oint[i]
         uq[i] = u
-        if use_fric and use_adapt:
+        if adapt_friction:
             # adaptive Coulomb scale: theta' = gamma s sign(q_d'), s = e + e'/lambda (a sliding variable);
             # a positive s while moving forward means too little friction compensation
             sv = e + ed / par[P_ADAPT_LAMBDA]
@@ -143,7 +153,51 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
                 st_theta[i] = par[P_ADAPT_MIN]
             elif st_theta[i] > par[P_ADAPT_MAX]:
                 st_theta[i] = par[P_ADAPT_MAX]
-    # 3. inverse dynamics, Eq. 5.4: tau = M u_q + C v + G (+ friction)
+
+
+@njit(inline="always")
+def _valve_by_inversion(par, pneumatic, i, y_m, v_m_s, pr_bar, ep, dt, first, st_dprate, st_iint):
+    """Step 4b (best scheme), axis i: the desired d(dP)/dt = dP_ref' + 2 pi f_pl e_p + I turned into a
+    spool opening by inverting the chamber and ISO 6358 valve model (docs/control.md); the rate integrator
+    has back-calculation from the saturated output. Returns (unsaturated, saturated) volts."""
+    if first:
+        st_iint[i] = 0.0
+    rate = st_dprate[i] + 2.0 * math.pi * par[P_PL_HZ] * ep + st_iint[i]  # bar/s
+    p_a = (pr_bar[i, 0] + par[P_PAMB]) * 1e5
+    p_b = (pr_bar[i, 1] + par[P_PAMB]) * 1e5
+    a, gain = valve_opening_for_rate(pneumatic, y_m, v_m_s, p_a, p_b, rate * 1e5)
+    d = par[P_DB0 + i]
+    # spool command: skip the overlap d with a smooth step so noise around a = 0 does not chatter
+    s_cmd = a * (1.0 - d) + d * math.tanh(a / 0.005)
+    u = par[P_VC] + par[P_SIGN] * s_cmd * (par[P_VMAX] - par[P_VC])
+    us = min(max(u, par[P_VMIN]), par[P_VMAX])
+    # back-calculation on the rate integrator: the rate the saturated output can deliver
+    excess_bar_s = (us - u) * par[P_SIGN] / (par[P_VMAX] - par[P_VC]) * gain * 1e-5
+    if first:
+        us = par[P_VC]
+    st_iint[i] += dt * (par[P_PL_KI] * ep + par[P_KB_IN] * excess_bar_s)
+    return u, us
+
+
+@njit(inline="always")
+def _valve_by_inner_pi(par, i, ep, dt, first, st_iint):
+    """Step 4a (thesis scheme), axis i: inner PI on the pressure difference with back-calculation
+    anti-windup, Eq. 5.2 / Fig. 5.2; bumpless: the first output is the centre voltage. Returns
+    (unsaturated, saturated) volts."""
+    if first:
+        st_iint[i] = -par[P_KP_IN] * ep
+    u = par[P_VC] + par[P_SIGN] * (par[P_KP_IN] * ep + st_iint[i])
+    us = min(max(u, par[P_VMIN]), par[P_VMAX])
+    st_iint[i] += dt * (par[P_KI_IN] * ep + par[P_KB_IN] * (us - u) * par[P_SIGN])
+    return u, us
+
+
+@njit(inline="always")
+def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_iint, st_dpref, st_dprate,
+                    first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar):
+    """Step 3, Eq. 5.4: tau = M u_q + C v + G (+ friction), to the pressure difference of Fig. 5.4
+    (dP_ref = tau / A_p), with its filtered rate; then step 4 per axis on e_p = dP_ref - (P1 - P2)."""
+    mm = 1e-3
     alpha_d = 1.0 - math.exp(-2.0 * math.pi * par[P_DFILT_HZ] * dt)
     for i in range(3):
         tau = n[i] + fric[i]
@@ -160,33 +214,46 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
         st_dprate[i] += alpha_d * ((dp_ref - st_dpref[i]) / dt - st_dprate[i])
         st_dpref[i] = dp_ref
         if use_valve:
-            # 4b. pressure-rate loop through the inverted valve/chamber model (docs/control.md)
-            if first:
-                st_iint[i] = 0.0
-            rate = st_dprate[i] + 2.0 * math.pi * par[P_PL_HZ] * ep + st_iint[i]  # bar/s
-            p_a = (pr_bar[i, 0] + par[P_PAMB]) * 1e5
-            p_b = (pr_bar[i, 1] + par[P_PAMB]) * 1e5
-            a, gain = valve_opening_for_rate(pneumatic, y_mm[i] * mm, st_v[i] * mm, p_a, p_b, rate * 1e5)
-            d = par[P_DB0 + i]
-            # spool command: skip the overlap d with a smooth step so noise around a = 0 does not chatter
-            s_cmd = a * (1.0 - d) + d * math.tanh(a / 0.005)
-            u = par[P_VC] + par[P_SIGN] * s_cmd * (par[P_VMAX] - par[P_VC])
-            us = min(max(u, par[P_VMIN]), par[P_VMAX])
-            # back-calculation on the rate integrator: the rate the saturated output can deliver
-            excess_bar_s = (us - u) * par[P_SIGN] / (par[P_VMAX] - par[P_VC]) * gain * 1e-5
-            if first:
-                us = par[P_VC]
-            st_iint[i] += dt * (par[P_PL_KI] * ep + par[P_KB_IN] * excess_bar_s)
+            u, us = _valve_by_inversion(par, pneumatic, i, y_mm[i] * mm, st_v[i] * mm, pr_bar, ep, dt, first,
+                                        st_dprate, st_iint)
         else:
-            # 4a. inner PI with back-calculation anti-windup, Eq. 5.2 / Fig. 5.2
-            if first:
-                st_iint[i] = -par[P_KP_IN] * ep  # bumpless: the first output is the centre voltage
-            u = par[P_VC] + par[P_SIGN] * (par[P_KP_IN] * ep + st_iint[i])
-            us = min(max(u, par[P_VMIN]), par[P_VMAX])
-            st_iint[i] += dt * (par[P_KI_IN] * ep + par[P_KB_IN] * (us - u) * par[P_SIGN])
+            u, us = _valve_by_inner_pi(par, i, ep, dt, first, st_iint)
         out_v[i] = us
         out_sat[i] = us != u
 
+
+@njit(cache=True)
+def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
+          st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, first, out_v,
+          out_sat, out_dpref_bar, out_dp_bar):
+    """One control period (module docstring, steps 1-4). The friction term and the model terms read the
+    previous tick's speed estimate, the outer loop this tick's."""
+    use_fric = par[P_F_FRICTION] > 0.5
+    use_valve = par[P_F_VALVE] > 0.5
+    use_int = par[P_F_INTEGRAL] > 0.5 and par[P_KI_OUT] > 0.0
+    use_refvel = par[P_F_REFVEL] > 0.5
+    use_adapt = par[P_F_ADAPT] > 0.5
+    use_fest = par[P_F_FEST] > 0.5
+    if first:
+        _take_over(y_mm, ydd_ref_mm_s2, st_y, st_v, st_yprev, st_oint, st_theta, st_yddref)
+    # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
+    m = np.empty((3, 3))
+    n = np.empty(3)
+    p = np.empty(3)
+    vc = np.empty(3)
+    for i in range(3):
+        vc[i] = yd_ref_mm_s[i] if use_refvel else st_v[i]
+    _inertia_and_bias(geom, masses, y_mm, y_ref_mm, vc, m, n, p)
+    fric = np.zeros(3)
+    if use_fric:
+        _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_theta, st_yddref,
+                              use_fest, use_adapt, fric)
+    _estimate_speed(par, y_mm, ydd_ref_mm_s2, dt, first, st_v, st_yprev, st_yddref)
+    uq = np.empty(3)
+    _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
+                use_fric and use_adapt, uq)
+    _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_iint, st_dpref, st_dprate,
+                    first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar)
 
 class Controller:
     """Position controller of the three axes; ``scheme`` "thesis" (ch. 5 as written) or "best"."""
