@@ -114,6 +114,28 @@ def check_loopback_seen(lb: Loopback) -> FactResult | None:
                       {"ao_v": 2.0, "ai_v": round(v, 4)})
 
 
+def _around_strobe(lb: Loopback) -> tuple[float, float]:
+    """The loopback voltage read after settling, then again after a 0x09 strobe write."""
+    _settle()
+    before = lb.volts()
+    lb.ao.region.write8(ao_regs.SYNC_STROBE, 0)
+    _settle()
+    return before, lb.volts()
+
+
+def _strobe_fact(key: str, fact: str, reference: str, before: float, after: float, assumed, differs,
+                 outcomes: dict, measured: dict) -> FactResult:
+    """The verdict on one strobe fact from the voltages read before and after the strobe: AS_ASSUMED when
+    they match ``assumed`` (before_v, after_v), else DIFFERS when they match ``differs`` (None: any
+    voltage), else INCONCLUSIVE; ``outcomes`` gives each verdict's (outcome, action)."""
+    def matches(expected) -> bool:
+        return all(v is None or _near(x, v) for x, v in zip((before, after), expected))
+
+    verdict = AS_ASSUMED if matches(assumed) else DIFFERS if matches(differs) else INCONCLUSIVE
+    outcome, action = outcomes[verdict]
+    return FactResult(key, fact, reference, verdict, outcome, action, measured)
+
+
 def sync_strobe(lb: Loopback) -> list[FactResult]:
     """REGISTERS.md 3.3 / 6.1: does sync mode hold data until the strobe, does a range change wait for it,
     and what does the strobe do in immediate mode (PciHal's open writes it there)."""
@@ -124,69 +146,45 @@ def sync_strobe(lb: Loopback) -> list[FactResult]:
     ao.write_code(ch, lb.code(2.0))
     ao.set_sync_mode(True)
     ao.write_code(ch, lb.code(8.0))
-    _settle()
-    before = lb.volts()
-    ao.region.write8(ao_regs.SYNC_STROBE, 0)
-    _settle()
-    after = lb.volts()
-    m = {"old_v": 2.0, "new_v": 8.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}
-    fact = "PCI-1720U in synchronized mode (0x0F = 1) holds written data until the 0x09 strobe"
-    if _near(before, 2.0) and _near(after, 8.0):
-        out.append(FactResult("sync_holds", fact, "REGISTERS.md 3.3, 6.1", AS_ASSUMED,
-                              "the output stayed at 2 V until the strobe, then went to 8 V", measured=m))
-    elif _near(before, 8.0):
-        out.append(FactResult("sync_holds", fact, "REGISTERS.md 3.3, 6.1", DIFFERS,
-                              "the output went to 8 V on the data write, before the strobe",
-                              "the three valves then change one after another within a tick (a few us "
-                              "apart): harmless for the control; note it in REGISTERS.md 3.3", m))
-    else:
-        out.append(FactResult("sync_holds", fact, "REGISTERS.md 3.3, 6.1", INCONCLUSIVE,
-                              f"read {before:.3f} V before and {after:.3f} V after the strobe (expected 2 or 8 V)",
-                              "repeat; if it persists, do not run pneud: the valve card does not follow", m))
+    before, after = _around_strobe(lb)
+    out.append(_strobe_fact(
+        "sync_holds", "PCI-1720U in synchronized mode (0x0F = 1) holds written data until the 0x09 strobe",
+        "REGISTERS.md 3.3, 6.1", before, after, (2.0, 8.0), (8.0, None), {
+            AS_ASSUMED: ("the output stayed at 2 V until the strobe, then went to 8 V", ""),
+            DIFFERS: ("the output went to 8 V on the data write, before the strobe",
+                      "the three valves then change one after another within a tick (a few us "
+                      "apart): harmless for the control; note it in REGISTERS.md 3.3"),
+            INCONCLUSIVE: (f"read {before:.3f} V before and {after:.3f} V after the strobe (expected 2 or 8 V)",
+                           "repeat; if it persists, do not run pneud: the valve card does not follow")},
+        {"old_v": 2.0, "new_v": 8.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}))
     # 2. range change in sync mode: 8 V on 0-10 V is 4 V on 0-5 V
     ao.set_ranges(ao_regs.RANGE_0_5V, channels=(ch,))
-    _settle()
-    before = lb.volts()
-    ao.region.write8(ao_regs.SYNC_STROBE, 0)
-    _settle()
-    after = lb.volts()
-    m = {"code_v_0_10": 8.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}
-    fact = "a range change in synchronized mode takes effect at once (not at the strobe)"
-    if _near(before, 4.0) and _near(after, 4.0):
-        out.append(FactResult("range_at_once", fact, "REGISTERS.md 3.3", AS_ASSUMED,
-                              "8 V became 4 V when the range was written, before the strobe", measured=m))
-    elif _near(before, 8.0) and _near(after, 4.0):
-        out.append(FactResult("range_at_once", fact, "REGISTERS.md 3.3", DIFFERS,
-                              "the range change waited for the strobe",
-                              "none needed: centring writes range, codes, then the strobe, so the valves go "
-                              "0 -> 5 V either way (pci1720.py); note it in REGISTERS.md 3.3", m))
-    else:
-        out.append(FactResult("range_at_once", fact, "REGISTERS.md 3.3", INCONCLUSIVE,
-                              f"read {before:.3f} V before and {after:.3f} V after the strobe (expected 4 or 8 V)",
-                              "repeat the check", m))
+    before, after = _around_strobe(lb)
+    out.append(_strobe_fact(
+        "range_at_once", "a range change in synchronized mode takes effect at once (not at the strobe)",
+        "REGISTERS.md 3.3", before, after, (4.0, 4.0), (8.0, 4.0), {
+            AS_ASSUMED: ("8 V became 4 V when the range was written, before the strobe", ""),
+            DIFFERS: ("the range change waited for the strobe",
+                      "none needed: centring writes range, codes, then the strobe, so the valves go "
+                      "0 -> 5 V either way (pci1720.py); note it in REGISTERS.md 3.3"),
+            INCONCLUSIVE: (f"read {before:.3f} V before and {after:.3f} V after the strobe (expected 4 or 8 V)",
+                           "repeat the check")},
+        {"code_v_0_10": 8.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}))
     ao.set_ranges(ao_regs.RANGE_0_10V, channels=(ch,))
     ao.region.write8(ao_regs.SYNC_STROBE, 0)
     # 3. the strobe in immediate mode (PciHal.open centres in immediate mode and writes the strobe)
     ao.set_sync_mode(False)
     ao.write_code(ch, lb.code(6.0))
-    _settle()
-    before = lb.volts()
-    ao.region.write8(ao_regs.SYNC_STROBE, 0)
-    _settle()
-    after = lb.volts()
-    m = {"set_v": 6.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}
-    fact = "writing the 0x09 strobe in immediate mode leaves the outputs as they are"
-    if _near(before, 6.0) and _near(after, 6.0):
-        out.append(FactResult("strobe_immediate", fact, "REGISTERS.md 3.3 (K20 never writes it)", AS_ASSUMED,
-                              "the output stayed at 6 V through the strobe", measured=m))
-    elif _near(before, 6.0):
-        out.append(FactResult("strobe_immediate", fact, "REGISTERS.md 3.3 (K20 never writes it)", DIFFERS,
-                              f"the strobe moved the output from 6 V to {after:.3f} V",
-                              "do not run pneud: Pci1720.centre must not strobe in immediate mode (skip the "
-                              "0x09 write when 0x0F reads 0); report it with this file", m))
-    else:
-        out.append(FactResult("strobe_immediate", fact, "REGISTERS.md 3.3 (K20 never writes it)", INCONCLUSIVE,
-                              f"the immediate write read back {before:.3f} V (expected 6 V)", "repeat the check", m))
+    before, after = _around_strobe(lb)
+    out.append(_strobe_fact(
+        "strobe_immediate", "writing the 0x09 strobe in immediate mode leaves the outputs as they are",
+        "REGISTERS.md 3.3 (K20 never writes it)", before, after, (6.0, 6.0), (6.0, None), {
+            AS_ASSUMED: ("the output stayed at 6 V through the strobe", ""),
+            DIFFERS: (f"the strobe moved the output from 6 V to {after:.3f} V",
+                      "do not run pneud: Pci1720.centre must not strobe in immediate mode (skip the "
+                      "0x09 write when 0x0F reads 0); report it with this file"),
+            INCONCLUSIVE: (f"the immediate write read back {before:.3f} V (expected 6 V)", "repeat the check")},
+        {"set_v": 6.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}))
     return out
 
 
