@@ -9,6 +9,49 @@ from pathlib import Path
 import numpy as np
 
 
+def _fit_figure(plt, path: Path, curves, title: str, xlabel: str, ylabel: str, meas_style: dict) -> str:
+    """One row of three axis panels, each the measured points and the fitted model over them.
+    ``curves[i]`` = (x measured, y measured, measured label, x model, y model, model label); ``title``
+    is formatted with the panel letter and the axis name."""
+    fig, ax = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
+    for i, (xm, ym, meas_label, xf, yf, fit_label) in enumerate(curves):
+        ax[i].plot(xm, ym, "bo", label=meas_label, **meas_style)
+        ax[i].plot(xf, yf, "r--", lw=1.2, label=fit_label)
+        ax[i].set_title(title.format(panel="abc"[i], axis="ABC"[i]))
+        ax[i].set_xlabel(xlabel)
+        ax[i].grid(True, alpha=0.3)
+    ax[0].set_ylabel(ylabel)
+    ax[0].legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return str(path)
+
+
+def _friction_curves(fit: dict, raw: dict, breakaway: dict) -> list:
+    """Measured friction against speed and the Stribeck fit (PLANT.md 1.4) per axis."""
+    curves = []
+    for i in range(3):
+        v = np.linspace(0.0, raw["v"].max() * 1.05, 200) * 1e-3
+        fs = breakaway.get("breakaway_n", [raw["f"][0, i]] * 3)[i]
+        vs = fit["stribeck_speed_mm_s"][i] * 1e-3
+        e = np.exp(-(v / max(vs, 1e-6)) ** 2)
+        model = fit["coulomb_n"][i] + (fs - fit["coulomb_n"][i]) * e + fit["viscous_n_s_per_m"][i] * v
+        curves.append((raw["v"], raw["f"][:, i], "measured A (dP down - dP up)/2", v * 1e3, model, "Stribeck fit"))
+    return curves
+
+
+def _valve_curves(raw: dict) -> list:
+    """Pulse conductances against the command and the dead-zone model per valve."""
+    curves = []
+    for i in range(3):
+        fit = raw["fits"][i]
+        s = np.linspace(np.nanmin(raw["s"][:, i]), np.nanmax(raw["s"][:, i]), 400)
+        model = fit["c0"] + fit["k_lo"] * np.minimum(0, s - fit["e_lo"]) + fit["k_hi"] * np.maximum(0, s - fit["e_hi"])
+        curves.append((raw["s"][:, i], raw["g"][:, i] * 1e9, "pulses", s, model * 1e9, "dead-zone model"))
+    return curves
+
+
 def draw(data: dict, raws: dict, out_dir) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
@@ -18,46 +61,13 @@ def draw(data: dict, raws: dict, out_dir) -> list[str]:
     out.mkdir(parents=True, exist_ok=True)
     paths = []
     if "friction" in raws:
-        f = data["friction"]
-        raw = raws["friction"]
-        fig, ax = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
-        for i in range(3):
-            v = np.linspace(0.0, raw["v"].max() * 1.05, 200) * 1e-3
-            fs = data.get("breakaway", {}).get("breakaway_n", [raw["f"][0, i]] * 3)[i]
-            vs = f["stribeck_speed_mm_s"][i] * 1e-3
-            e = np.exp(-(v / max(vs, 1e-6)) ** 2)
-            model = f["coulomb_n"][i] + (fs - f["coulomb_n"][i]) * e + f["viscous_n_s_per_m"][i] * v
-            ax[i].plot(raw["v"], raw["f"][:, i], "bo", label="measured A (dP down - dP up)/2")
-            ax[i].plot(v * 1e3, model, "r--", lw=1.2, label="Stribeck fit")
-            ax[i].set_title(f"({'abc'[i]}) {'ABC'[i]}-axis friction")
-            ax[i].set_xlabel("piston speed (mm/s)")
-            ax[i].grid(True, alpha=0.3)
-        ax[0].set_ylabel("friction force (N)")
-        ax[0].legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        p = out / "friction_velocity.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(str(p))
+        paths.append(_fit_figure(plt, out / "friction_velocity.png",
+                                 _friction_curves(data["friction"], raws["friction"], data.get("breakaway", {})),
+                                 "({panel}) {axis}-axis friction", "piston speed (mm/s)", "friction force (N)", {}))
     if "valves" in raws:
-        raw = raws["valves"]
-        fig, ax = plt.subplots(1, 3, figsize=(12, 3.8), sharey=True)
-        for i in range(3):
-            fit = raw["fits"][i]
-            s = np.linspace(np.nanmin(raw["s"][:, i]), np.nanmax(raw["s"][:, i]), 400)
-            model = fit["c0"] + fit["k_lo"] * np.minimum(0, s - fit["e_lo"]) + fit["k_hi"] * np.maximum(0, s - fit["e_hi"])
-            ax[i].plot(raw["s"][:, i], raw["g"][:, i] * 1e9, "bo", ms=3, label="pulses")
-            ax[i].plot(s, model * 1e9, "r--", lw=1.2, label="dead-zone model")
-            ax[i].set_title(f"({'abc'[i]}) valve {'ABC'[i]} flow map")
-            ax[i].set_xlabel("command (fraction of half range)")
-            ax[i].grid(True, alpha=0.3)
-        ax[0].set_ylabel("C a(s) (l/(s bar))")
-        ax[0].legend(loc="best", fontsize=8)
-        fig.tight_layout()
-        p = out / "valve_flow_map.png"
-        fig.savefig(p, dpi=110)
-        plt.close(fig)
-        paths.append(str(p))
+        paths.append(_fit_figure(plt, out / "valve_flow_map.png", _valve_curves(raws["valves"]),
+                                 "({panel}) valve {axis} flow map", "command (fraction of half range)",
+                                 "C a(s) (l/(s bar))", {"ms": 3}))
     if "chambers" in raws:
         fig, ax = plt.subplots(2, 3, figsize=(12, 6.5))
         for (side, i), r in raws["chambers"].items():
