@@ -49,7 +49,8 @@ def _warm_loop(cfg, kin) -> None:
             run_virtual(job, hal, cfg, kin, scheme=scheme)
         finally:
             hal.close()
-    # the second plant family (profiles stiction*) has its own write kernel: open() compiles it
+    # the write kernel holds both plant families (compiled above); open() on the second (profiles stiction*)
+    # runs its start-up path once
     hal = SimHal(cfg, profile="stiction", seed=0, clock="virtual", start="home")
     hal.open()
     hal.close()

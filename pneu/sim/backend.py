@@ -37,7 +37,6 @@ from pneu.kinematics import DeltaKinematics, Unreachable
 from pneu.errors import ConfigError
 from pneu.sim import layout
 from pneu.sim import faults as sim_faults
-from pneu.sim import stiction as ST
 from pneu.sim import tick
 from pneu.sim.multibody import mass_matrix
 from pneu.sim.params import SimParams
@@ -88,9 +87,9 @@ class SimHal(Hal):
         self.params = SimParams(cfg, profile, seed, overrides)
         self.period_s = float(cfg.control.period_s)
         self.n_sub = max(1, int(math.ceil(self.period_s / MAX_SUBSTEP_S - 1e-9)))
-        # the plant family's write kernel (both share the read kernel, the sensors and the blocks)
+        # the plant family (the write kernel runs the one sc[SC_FAMILY] names; both share the blocks)
         self.family = int(self.params.scalars[layout.SC_FAMILY])
-        self._wtick = ST.write_tick if self.family else _write_tick
+        self._wtick = _write_tick
         self.substep_s = self.period_s / self.n_sub
         # ---- the three packed blocks the per-tick kernels work on (pneu.sim.layout FW_/KC_/IW_, pneu.sim.tick);
         # every named array below is a view into one of them

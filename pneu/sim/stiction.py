@@ -41,7 +41,6 @@ from pneu.sim.chamber import temperature_rate, volume, wall_area
 from pneu.sim.multibody import accelerations, jacobian_rows, project, schur, solve3
 from pneu.sim.plant import (AUX_FC, AUX_FRIC, AUX_FS, AUX_NORMAL, AUX_STOP, AUX_SUPPLY_MDOT, N_AUX, end_stop_force,
                             valve_hysteresis)
-from pneu.sim.tick import W_ADVANCE, W_CODES, W_LATCH, latch, new_codes
 from pneu.sim.valve import edge_flow, opening, temperature_factor
 
 STICK_SPEED_M_S = 1e-4   # a sliding piston slower than this is a stick candidate (Karnopp's dead zone)
@@ -350,32 +349,3 @@ def advance(x, u_v, forced_s, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux, st
             elif x[layout.X_S + i] < -1.0:
                 x[layout.X_S + i] = -1.0
     project(x, minv, ga, gb, gu, sc[layout.SC_ROD], 1, s, phi_y, w, a3, vec)
-
-
-@njit(cache=True, error_model="numpy")
-def write_tick(fw, kc, ax, sc, iw, n_sub, mode):
-    """pneu.sim.tick.write_tick with this family's plant."""
-    if mode & W_CODES:
-        new_codes(fw, kc, iw)
-    status = 0
-    if mode & W_ADVANCE:
-        x = fw[layout.FW_X:layout.FW_X + layout.NX]
-        advance(x, fw[layout.FW_UV:layout.FW_UV + 3], fw[layout.FW_FORCED:layout.FW_FORCED + 3], fw[layout.FW_FLAGS:layout.FW_FLAGS + 2],
-                kc[layout.KC_GA:layout.KC_GA + 9].reshape((3, 3)), kc[layout.KC_GB:layout.KC_GB + 9].reshape((3, 3)),
-                kc[layout.KC_GU:layout.KC_GU + 9].reshape((3, 3)), kc[layout.KC_MINV:layout.KC_MINV + 36].reshape((6, 6)),
-                ax, sc, n_sub, kc[layout.KC_H], fw[layout.FW_AUX:layout.FW_AUX + N_AUX],
-                fw[layout.FW_STICK:layout.FW_STICK + 9].reshape((3, 3)), fw[layout.FW_MOB:layout.FW_MOB + 18].reshape((6, 3)),
-                fw[layout.FW_SCR:layout.FW_SCR + 18].reshape((6, 3)),
-                fw[layout.FW_K1:layout.FW_K1 + layout.NX], fw[layout.FW_K2:layout.FW_K2 + layout.NX], fw[layout.FW_XT:layout.FW_XT + layout.NX],
-                fw[layout.FW_GEN:layout.FW_GEN + 6], fw[layout.FW_ACC:layout.FW_ACC + 6], fw[layout.FW_LAM:layout.FW_LAM + 3],
-                fw[layout.FW_S:layout.FW_S + 9].reshape((3, 3)), fw[layout.FW_PHIY:layout.FW_PHIY + 18].reshape((3, 6)),
-                fw[layout.FW_W:layout.FW_W + 18].reshape((6, 3)), fw[layout.FW_A3:layout.FW_A3 + 9].reshape((3, 3)),
-                fw[layout.FW_VEC:layout.FW_VEC + 16])
-        iw[layout.IW_SUBSTEPS] += n_sub
-        x[layout.X_T] = iw[layout.IW_SUBSTEPS] * kc[layout.KC_H]
-        for j in range(layout.NX):
-            if not math.isfinite(x[j]):
-                status = 1
-    if mode & W_LATCH:
-        latch(fw, kc, iw)
-    return status

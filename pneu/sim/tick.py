@@ -5,8 +5,8 @@ conversions, the DAC latch, the line delay), each a few hundred ns, plus ~65 ns 
 every numba call. Here the sensor pipeline, the calibration and the DAC bookkeeping run inside the same
 call as the plant, on the three flat blocks of pneu.sim.layout (FW_*, KC_*, IW_*).
 
-Nothing physical changes: the plant is pneu.sim.plant.advance and the sensors pneu.sim.sensors.sample_sensors,
-called as they are. The unit conversions repeat pneu.hal.calibration.Calibration's arithmetic operation
+Nothing physical changes: the plant is pneu.sim.plant.advance (or, for the second plant family,
+pneu.sim.stiction.advance) and the sensors pneu.sim.sensors.sample_sensors, called as they are. The unit conversions repeat pneu.hal.calibration.Calibration's arithmetic operation
 for operation, with its constants (Calibration.kernel_constants()), so the results are the same bits:
 
 - valve: clip to [min_v, max_v], rint(v * 4096 / full scale) (round half to even, like np.rint and
@@ -33,6 +33,7 @@ from pneu.sim import layout
 _jitcache.refresh()
 from pneu.sim.plant import N_AUX, advance
 from pneu.sim.sensors import sample_sensors
+from pneu.sim.stiction import advance as stiction_advance
 
 assert N_AUX == layout.N_AUX_SLOTS
 
@@ -103,24 +104,42 @@ def new_codes(fw, kc, iw):
         iw[layout.IW_NEW + i] = volts_to_code(fw[layout.FW_VIN + i], lo, hi, dac_codes, full_scale)
 
 
+@njit(cache=True, inline="always")
+def _advance(x, fw, kc, ax, sc, n_sub):
+    """n_sub sub-steps of the plant family sc[SC_FAMILY] names (0: pneu.sim.plant.advance, LuGre and ISO 6358;
+    1: pneu.sim.stiction.advance, stick-slip and orifice flow, which also takes its stick state) on the
+    blocks' slices."""
+    u_v, forced, flags = fw[layout.FW_UV:layout.FW_UV + 3], fw[layout.FW_FORCED:layout.FW_FORCED + 3], fw[layout.FW_FLAGS:layout.FW_FLAGS + 2]
+    ga, gb = kc[layout.KC_GA:layout.KC_GA + 9].reshape((3, 3)), kc[layout.KC_GB:layout.KC_GB + 9].reshape((3, 3))
+    gu, minv = kc[layout.KC_GU:layout.KC_GU + 9].reshape((3, 3)), kc[layout.KC_MINV:layout.KC_MINV + 36].reshape((6, 6))
+    h, aux = kc[layout.KC_H], fw[layout.FW_AUX:layout.FW_AUX + N_AUX]
+    k1, k2, xt = fw[layout.FW_K1:layout.FW_K1 + layout.NX], fw[layout.FW_K2:layout.FW_K2 + layout.NX], fw[layout.FW_XT:layout.FW_XT + layout.NX]
+    gen, acc, lam = fw[layout.FW_GEN:layout.FW_GEN + 6], fw[layout.FW_ACC:layout.FW_ACC + 6], fw[layout.FW_LAM:layout.FW_LAM + 3]
+    s, phi_y = fw[layout.FW_S:layout.FW_S + 9].reshape((3, 3)), fw[layout.FW_PHIY:layout.FW_PHIY + 18].reshape((3, 6))
+    w, a3 = fw[layout.FW_W:layout.FW_W + 18].reshape((6, 3)), fw[layout.FW_A3:layout.FW_A3 + 9].reshape((3, 3))
+    vec = fw[layout.FW_VEC:layout.FW_VEC + 16]
+    if sc[layout.SC_FAMILY] > 0.5:
+        stick = fw[layout.FW_STICK:layout.FW_STICK + 9].reshape((3, 3))
+        mob, scr = fw[layout.FW_MOB:layout.FW_MOB + 18].reshape((6, 3)), fw[layout.FW_SCR:layout.FW_SCR + 18].reshape((6, 3))
+        stiction_advance(x, u_v, forced, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux, stick, mob, scr,
+                         k1, k2, xt, gen, acc, lam, s, phi_y, w, a3, vec)
+    else:
+        advance(x, u_v, forced, flags, ga, gb, gu, minv, ax, sc, n_sub, h, aux, k1, k2, xt, gen, acc, lam, s,
+                phi_y, w, a3, vec)
+
+
 @njit(cache=True, error_model="numpy")
 def write_tick(fw, kc, ax, sc, iw, n_sub, mode):
     """One write(): codes from fw[FW_VIN], n_sub plant sub-steps on the previously latched voltages, latch.
-    Returns 0, or 1 when the plant state is no longer finite after the sub-steps."""
+    The plant is the family sc[SC_FAMILY] names (0: pneu.sim.plant, 1: pneu.sim.stiction); the DAC codes,
+    the latch, the time count and the blocks are the same for both. Returns 0, or 1 when the plant state is
+    no longer finite after the sub-steps."""
     if mode & W_CODES:
         new_codes(fw, kc, iw)
     status = 0
     if mode & W_ADVANCE:
         x = fw[layout.FW_X:layout.FW_X + layout.NX]
-        advance(x, fw[layout.FW_UV:layout.FW_UV + 3], fw[layout.FW_FORCED:layout.FW_FORCED + 3], fw[layout.FW_FLAGS:layout.FW_FLAGS + 2],
-                kc[layout.KC_GA:layout.KC_GA + 9].reshape((3, 3)), kc[layout.KC_GB:layout.KC_GB + 9].reshape((3, 3)),
-                kc[layout.KC_GU:layout.KC_GU + 9].reshape((3, 3)), kc[layout.KC_MINV:layout.KC_MINV + 36].reshape((6, 6)),
-                ax, sc, n_sub, kc[layout.KC_H], fw[layout.FW_AUX:layout.FW_AUX + N_AUX],
-                fw[layout.FW_K1:layout.FW_K1 + layout.NX], fw[layout.FW_K2:layout.FW_K2 + layout.NX], fw[layout.FW_XT:layout.FW_XT + layout.NX],
-                fw[layout.FW_GEN:layout.FW_GEN + 6], fw[layout.FW_ACC:layout.FW_ACC + 6], fw[layout.FW_LAM:layout.FW_LAM + 3],
-                fw[layout.FW_S:layout.FW_S + 9].reshape((3, 3)), fw[layout.FW_PHIY:layout.FW_PHIY + 18].reshape((3, 6)),
-                fw[layout.FW_W:layout.FW_W + 18].reshape((6, 3)), fw[layout.FW_A3:layout.FW_A3 + 9].reshape((3, 3)),
-                fw[layout.FW_VEC:layout.FW_VEC + 16])
+        _advance(x, fw, kc, ax, sc, n_sub)
         # time from a sub-step count, not from summing h: t_s stays an exact multiple of the step
         iw[layout.IW_SUBSTEPS] += n_sub
         x[layout.X_T] = iw[layout.IW_SUBSTEPS] * kc[layout.KC_H]

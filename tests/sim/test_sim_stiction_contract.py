@@ -1,6 +1,6 @@
-"""The HAL contract suite (tests/hal_contract/contract.py) on the second plant family: its write kernel is
-its own (pneu.sim.stiction.write_tick), so the DAC codes, centring, faults-to-ERROR and in-place feedback are
-checked on it too."""
+"""The HAL contract suite (tests/hal_contract/contract.py) on the second plant family: the write kernel
+(pneu.sim.tick.write_tick) runs its plant (pneu.sim.stiction.advance), so the DAC codes, centring,
+faults-to-ERROR and in-place feedback are checked on it too."""
 
 import numpy as np
 import pytest
