@@ -25,6 +25,7 @@ import numpy as np
 SAMPLES = ("circle", "sphere", "cuboid", "polyhedron", "complex")
 PROFILES = ("nominal", "mismatched")
 SEEDS = (1, 2)
+WALL_CLOCK_COLUMNS = ("late_us", "compute_us", "read_us")  # of a trip snapshot (pneu.rt.snapshot)
 
 
 def _run_virtual():
@@ -65,6 +66,9 @@ def run_one(sample: str, profile: str, seed: int) -> dict:
         hal.close()
     wall_s = time.perf_counter() - t0
     report = build_report(result, cfg, kin, job_name=name, profile=profile, seed=seed)
+    trip = report.get("trip_snapshot")
+    if trip is not None:  # the tick's wall-clock timings are this machine's, not the run's: not compared
+        trip["columns"] = {k: v for k, v in trip["columns"].items() if k not in WALL_CLOCK_COLUMNS}
     arrays = {k: _digest(v) for k, v in sorted(result.telemetry.items())}
     if result.truth_platform_mm is not None:
         arrays["truth_platform_mm"] = _digest(result.truth_platform_mm)

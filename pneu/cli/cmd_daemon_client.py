@@ -376,6 +376,10 @@ def run_jobs(args) -> int:
     for r in jobs:
         print(f"{r['id']:4d}  {r['state']:<11} {r['name'][:24]:<24} layer {r['layer']}/{r['layers']}  "
               f"{r['percent']:5.1f}%  {r['message']}")
+        trip = r.get("trip")
+        if trip:  # the last ~200 ms before the fault (docs/security.md, "Trip snapshot")
+            print(f"      trip snapshot: {trip.get('ticks', '?')} ticks up to the fault, "
+                  f"`pneuctl plot-run {trip.get('file')}` draws it")
     return 0
 
 

@@ -63,6 +63,9 @@ def build_report(result, cfg, kin, job_name: str = "", profile: str = "", seed: 
         },
         "faults": list(result.faults),
     }
+    trip = getattr(result, "trip_snapshot", None)
+    if trip is not None:  # the last ~200 ms before the fault, as its check saw it (docs/security.md)
+        report["trip_snapshot"] = trip
     if result.truth_platform_mm is not None:
         true_err = np.linalg.norm(result.truth_platform_mm - p_ref, axis=1)
         report["true_platform_error"] = _stats(true_err[window])

@@ -20,7 +20,7 @@ import numpy as np
 from pneu.daemon import protocol
 from pneu.daemon.jobs import RESUMABLE, WAITING, JobQueue, JobState
 from pneu.daemon.telemetry import TelemetryWriter
-from pneu.rt import shm
+from pneu.rt import shm, snapshot
 from pneu.rt.path import PathStreamer, with_approach
 from pneu.rt.states import MARGIN_NAMES, Cmd, PathResult, Refusal, State, fault_text
 
@@ -213,7 +213,9 @@ class JobRunner:
                 self.finish("aborted", f"aborted {where}")
             else:
                 why = "emergency stop" if st is State.ESTOP else fault_text(sh.status_dict())
-                self.finish("failed", f"{why} {where}")
+                # cut at once: the ring holds daemon.telemetry_ring_s (>= 1 s), this is one poll after the trip
+                trip = snapshot.take(sh, self.daemon.cfg) if st is State.FAULT else None
+                self.finish("failed", f"{why} {where}", trip)
             return
         want = JobState.PAUSED if st is State.PAUSED else JobState.RUNNING
         if run.rec.state != want:
@@ -246,8 +248,9 @@ class JobRunner:
                           telemetry=str(tel_path), layer=rec.start_layer)
         d.log(f"job {rec.id} ({rec.name}) started: {run.total} samples, {run.total * d.period_s:.1f} s planned")
 
-    def finish(self, state: str, message: str) -> None:
-        """End the running job's record with ``state`` and its summary; its telemetry file is complete."""
+    def finish(self, state: str, message: str, trip: dict | None = None) -> None:
+        """End the running job's record with ``state`` and its summary; its telemetry file is complete.
+        ``trip``: the fault's snapshot (pneu.rt.snapshot), kept in the record and beside the telemetry."""
         run = self.run
         self.daemon.pump_telemetry()  # the rows up to the end (or the trip) into the file while run is set
         self.run = None
@@ -267,6 +270,8 @@ class JobRunner:
             "plausibility_margins": margins(self.daemon.sh),
         }
         percent = 100.0 if state == JobState.DONE else rec.percent
+        if trip is not None:
+            self.queue.store_trip(rec, trip)
         self.queue.update(rec, state=JobState(state), message=message, finished_utc=time.time(),
                           summary=summary, percent=percent)
         for piece in run.stream.pieces:

@@ -5,6 +5,7 @@ Layout under the state directory::
     journal.json          {"format": "pneu-journal", "version": 1, "next_id": N, "jobs": [record, ...]}
     jobs/<id>.json        the validated job as submitted (pneu.job format), written atomically
     telemetry/<id>.tel    full-rate samples of the job's run (pneu.daemon.telemetry)
+    telemetry/<id>.trip.json  the trip snapshot of a job a fault ended (pneu.rt.snapshot), written once
 
 Every change of a record's state and every layer or segment change of the running job rewrites the
 journal atomically: write a temporary file, fsync it, rename it over the old one, fsync the directory.
@@ -26,6 +27,9 @@ from pneu.fsutil import atomic_write
 FORMAT = "pneu-journal"
 VERSION = 1
 KEEP_FINISHED = 200
+# trip snapshots (~50 kB of JSON each) kept whole in the journal, newest first; older records keep the fault
+# and the file name (the journal is rewritten at every layer change, so it stays small)
+KEEP_TRIPS = 20
 
 
 class JobState(enum.StrEnum):
@@ -71,6 +75,7 @@ class JobRecord:
     resumed_from: int | None = None
     telemetry: str | None = None
     summary: dict = field(default_factory=dict)
+    trip: dict | None = None    # the fault's snapshot (pneu.rt.snapshot) with "file", where it is kept whole
 
     def public(self) -> dict:
         return asdict(self)
@@ -131,6 +136,9 @@ class JobQueue:
         if len(finished) > KEEP_FINISHED:
             drop = {r.id for r in finished[:len(finished) - KEEP_FINISHED]}
             self.records = [r for r in self.records if r.id not in drop]
+        tripped = [r for r in self.records if r.trip and "columns" in r.trip]
+        for r in tripped[:max(0, len(tripped) - KEEP_TRIPS)]:
+            r.trip = {k: v for k, v in r.trip.items() if k != "columns"}  # whole in r.trip["file"]
         atomic_write_json(self.journal_path, {"format": FORMAT, "version": VERSION, "next_id": self.next_id,
                                               "jobs": [r.public() for r in self.records]})
         self.writes += 1
@@ -178,6 +186,16 @@ class JobQueue:
 
     def telemetry_file(self, job_id: int) -> Path:
         return self.tel_dir / f"{job_id}.tel"
+
+    def trip_file(self, job_id: int) -> Path:
+        return self.tel_dir / f"{job_id}.trip.json"
+
+    def store_trip(self, rec: JobRecord, trip: dict) -> None:
+        """Keep a fault's snapshot: whole in its own file (atomically, once) and in the record."""
+        path = self.trip_file(rec.id)
+        trip = dict(trip, file=str(path))
+        atomic_write_json(path, trip)
+        rec.trip = trip
 
     def listing(self) -> list[dict]:
         return [r.public() for r in self.records]

@@ -22,8 +22,10 @@ rate 1, so row k of the telemetry is sample k of ``RunResult.traj``. The telemet
 :meth:`Telemetry.arrays` and are copied from the loop's and the controller's attributes
 right after each tick (no control logic here). A trip ends the run: its tick is not recorded (the HAL
 was made safe in it), the fault is returned as ``{"kind", "message", "t_s"}`` with the daemon's fault
-name and text. ``following_error=False`` gives the loop's SafetyMonitor an infinite following-error
-allowance (measurement runs of a scheme that cannot hold the limit); every other check stays on.
+name and text, and the trip snapshot (pneu.rt.snapshot: the last 200 ticks of the loop's telemetry ring,
+the trip tick last) as ``RunResult.trip_snapshot``. ``following_error=False`` gives the loop's
+SafetyMonitor an infinite following-error allowance (measurement runs of a scheme that cannot hold the
+limit); every other check stays on.
 
 - :class:`Telemetry`: preallocated per-tick records (``arrays()``: t_s, dt_s, extrude, saturated, q_ref_mm,
   qd_ref_mm_s, q_mm, v_est_mm_s, valve_v, dp_bar, dp_ref_bar), read by pneu.control.report and plots;
@@ -37,7 +39,7 @@ import math
 
 import numpy as np
 
-from pneu.rt import shm
+from pneu.rt import shm, snapshot
 from pneu.rt.path import PathStreamer, with_approach
 from pneu.rt.states import Cmd, Fault, Refusal, State, fault_text
 
@@ -143,6 +145,7 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
         truth = np.full((n, 3), np.nan) if record_truth and hasattr(hal, "platform_mm") else None
         truth_into = getattr(hal, "platform_mm_into", None)  # the allocation-free accessor, if the HAL has it
         faults: list[dict] = []
+        trip = None
         fbk = hal.feedback
         ctrl = controller
         start_seq = 0
@@ -151,6 +154,7 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
             loop.step_virtual()
             if loop.state is State.FAULT or loop.state is State.ESTOP:
                 faults.append(_fault_from_status(sh, fbk.t_s))
+                trip = snapshot.take(sh, cfg)  # the trip tick's row is the ring's newest
                 break
             tm.record(k, loop, fbk, ctrl)
             if truth is not None:
@@ -178,7 +182,7 @@ def run_headless(job_or_traj, hal, cfg, kin, scheme: str = "best", speed_scale: 
     tel = tm.arrays()
     if truth is not None:
         truth = truth[:tel["t_s"].shape[0]]
-    return RunResult(traj, tel, truth, faults, approach_end, scheme)
+    return RunResult(traj, tel, truth, faults, approach_end, scheme, trip)
 
 
 class Telemetry:
@@ -224,13 +228,14 @@ class RunResult:
     """What a headless run produced: the trajectory, the telemetry, ground truth (if any) and faults."""
 
     def __init__(self, traj, telemetry: dict, truth_platform_mm, faults: list[dict], approach_end: int,
-                 scheme: str):
+                 scheme: str, trip_snapshot: dict | None = None):
         self.traj = traj
         self.telemetry = telemetry
         self.truth_platform_mm = truth_platform_mm
         self.faults = faults
         self.approach_end = approach_end
         self.scheme = scheme
+        self.trip_snapshot = trip_snapshot  # pneu.rt.snapshot of the fault that ended the run, or None
 
     @property
     def ticks(self) -> int:

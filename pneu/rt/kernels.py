@@ -14,6 +14,7 @@ import numpy as np
 from numba import njit
 
 from pneu.rt import shm
+from pneu.rt.states import MARGIN_NAMES
 
 # Status-block slots as literals: numba bakes module constants into the machine code it caches, and its
 # cache is keyed on this file alone, so slots read from shm.STATUS_SLOT would go stale in the cache when
@@ -27,8 +28,11 @@ _HIST_LAST = 5000
 _SLOTS = {"t_s": _ST_T, "state": _ST_STATE, "tick": _ST_TICK, "traj_index": _ST_INDEX, "rate": _ST_RATE,
           "layer": _ST_LAYER, "segment": _ST_SEGMENT, "hold_a": _ST_HOLD, "homing_step": _ST_HSTEP,
           "moving": _ST_MOVING, "max_compute_us": _ST_MAXC}
-if any(shm.STATUS_SLOT[name] != slot for name, slot in _SLOTS.items()) or _HIST_LAST != shm.HIST_BINS - 1:
-    raise ImportError("pneu.rt.kernels: the status-block slots differ from pneu.rt.shm.STATUS_FIELDS; update them")
+_TEL_MARGIN = 28  # the row's margin and margin_check columns (shm.TEL_FIELDS), literals for the same reason
+if (any(shm.STATUS_SLOT[name] != slot for name, slot in _SLOTS.items()) or _HIST_LAST != shm.HIST_BINS - 1
+        or shm.TEL_COLUMN["margin"] != _TEL_MARGIN or shm.TEL_COLUMN["margin_check"] != _TEL_MARGIN + 1):
+    raise ImportError("pneu.rt.kernels: the status-block slots or telemetry columns differ from pneu.rt.shm; "
+                      "update them")
 
 
 @njit(cache=True, nogil=True)
@@ -51,9 +55,10 @@ def sample_path(traj, k, k1, f, r, rate_dot, q_ref, qd_ref, qdd_ref):
 
 @njit(cache=True, nogil=True)
 def record(tel, head, st, hist_compute, q_ref, qd_ref, y, p, u, t_s, state, extrude, layer, segment,
-           index, late_us, compute_us, read_us, tick, traj_index, rate, homing_step, moving):
+           index, late_us, compute_us, read_us, tick, traj_index, rate, homing_step, moving, margins, checked):
     """One telemetry row (the columns of shm.TEL_FIELDS) at ``head % ring``, the compute histogram and the
-    loop's part of the status block."""
+    loop's part of the status block. ``margins``: the plausibility checks' statistic / threshold of this
+    tick, valid when ``checked`` (the row keeps the closest and its index, for the trip snapshot)."""
     row = tel[head % tel.shape[0]]
     row[0] = head
     row[1] = t_s
@@ -72,6 +77,16 @@ def record(tel, head, st, hist_compute, q_ref, qd_ref, y, p, u, t_s, state, extr
     row[25] = late_us
     row[26] = compute_us
     row[27] = read_us
+    if checked:
+        k = 0
+        for m in range(1, margins.shape[0]):
+            if margins[m] > margins[k]:
+                k = m
+        row[_TEL_MARGIN] = margins[k]
+        row[_TEL_MARGIN + 1] = k
+    else:
+        row[_TEL_MARGIN] = np.nan
+        row[_TEL_MARGIN + 1] = -1.0
     c = int(compute_us)
     hist_compute[c if c < _HIST_LAST else _HIST_LAST] += 1
     st[_ST_T] = t_s
@@ -95,4 +110,5 @@ def warm_up() -> None:
     v = np.zeros(3)
     sample_path(traj, 0, 1, 0.5, 1.0, 0.0, v, v.copy(), v.copy())
     record(np.zeros((2, len(shm.TEL_FIELDS))), 0, np.zeros(len(shm.STATUS_FIELDS)), np.zeros(shm.HIST_BINS, np.int64),
-           v, v, v, np.zeros((3, 2)), v, 0.0, 0.0, 0.0, -1.0, -1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0)
+           v, v, v, np.zeros((3, 2)), v, 0.0, 0.0, 0.0, -1.0, -1.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0,
+           np.zeros(len(MARGIN_NAMES)), True)

@@ -91,6 +91,7 @@ class RtLoop:
         self.qdd_ref = np.zeros(3)
         self.hold = np.zeros(3)
         self.last_compute_us = 0
+        self.plaus_checked = False  # the plausibility checks ran this tick (their margins go to telemetry)
         self.state = State.SAFE  # the one assignment outside _enter: where every machine starts
         self._commands = self._command_table()
         self.homed = False
@@ -133,6 +134,7 @@ class RtLoop:
             st[_ST["fault_value"]], st[_ST["fault_limit"]] = value, limit
             st[_ST["fault_rule"]], st[_ST["fault_chamber"]] = rule, chamber
             st[_ST["fault_count"]] += 1
+            st[_ST["fault_seq"]] = self.sh.ctl[shm.CTL_TEL_HEAD]  # this tick's row, written after the trip
             if self.traj_active:
                 self._end_path(PathResult.FAULTED)
             self.program.stop(FAULTED)
@@ -403,6 +405,7 @@ class RtLoop:
         """One tick: read, command, reference, controller, checks, write, telemetry (the module's order)."""
         sh = self.sh
         self.dt_s = dt_s
+        self.plaus_checked = False
         t0 = time.perf_counter_ns()
         try:
             fb = self.hal.read()
@@ -491,6 +494,7 @@ class RtLoop:
             # the checks start afresh from this sample (FERROR and the sensor checks stay on)
             if dt_s > self.plaus_max_dt_s and self.plaus.have_prev:
                 self.plaus.reset()
+            self.plaus_checked = True
             return self.plaus.check(fb, self.u_prev, fb.pistons_mm, self.q_ref, self.qd_ref, dt_s), self.plaus
         if self.plaus.have_prev:
             self.plaus.reset()  # each path starts the checks afresh
@@ -529,7 +533,7 @@ class RtLoop:
                     self.layer, self.segment, self.index if self.traj_active else -1.0, late_ns * 1e-3,
                     float(compute_us), self.read_ns * 1e-3, float(self.tick), self.index, self.rate,
                     float(self.homing.step) if self.state is State.HOMING else -1.0,
-                    1.0 if (self.move.active or self.post_home) else 0.0)
+                    1.0 if (self.move.active or self.post_home) else 0.0, self.plaus.margins, self.plaus_checked)
         sh.ctl[shm.CTL_TEL_HEAD] = head + 1  # published after the row is in place
         self.last_compute_us = compute_us
 

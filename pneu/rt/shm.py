@@ -45,7 +45,9 @@ STATUS_FIELDS = (
     "max_gap_us", "traj_id", "traj_index", "rate", "override", "layer", "segment",
     "hold_a", "hold_b", "hold_c", "homing_step", "stroke_a", "stroke_b", "stroke_c",
     "rt_fifo", "rt_mlock", "period_s", "virtual", "estop_count", "fault_count", "elapsed_s", "moving",
-) + tuple(f"margin_{name}" for name in MARGIN_NAMES)  # the plausibility checks' worst over the current path
+) + tuple(f"margin_{name}" for name in MARGIN_NAMES) + (  # the plausibility checks' worst over the current path
+    "fault_seq",  # the telemetry row (seq) of the tick that tripped: where the trip snapshot ends (pneu.rt.snapshot)
+)
 STATUS_SLOT = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 TEL_FIELDS = (
@@ -55,6 +57,9 @@ TEL_FIELDS = (
     "p1_a", "p1_b", "p1_c", "p2_a", "p2_b", "p2_c",
     "u_a", "u_b", "u_c",
     "extrude", "layer", "segment", "index", "late_us", "compute_us", "read_us",
+    # the closest plausibility margin of the tick (statistic / threshold, >= 1 trips; NaN: the checks did not
+    # run) and which check it is (index into MARGIN_NAMES, -1: none): the trip snapshot's statistic
+    "margin", "margin_check",
 )
 TEL_COLUMN = {name: i for i, name in enumerate(TEL_FIELDS)}
 

@@ -69,3 +69,24 @@ def test_unfinished_records_become_interrupted_and_finished_ones_are_pruned(tmp_
     assert "interrupted at layer 2 of 5" in rec.message and f"pneuctl jobs --resume {run.id}" in rec.message
     assert "interrupted before it started" in q2.get(waiting.id).message
     assert q2.next_queued() is None
+
+
+def test_trip_snapshots_stay_whole_in_their_files_and_in_the_newest_records(tmp_path):
+    """A faulted job's snapshot goes to telemetry/<id>.trip.json and its record; the journal keeps the columns
+    of the KEEP_TRIPS newest only (it is rewritten at every layer change), the file and the fault for all."""
+    q = jobs.JobQueue(tmp_path)
+    n = jobs.KEEP_TRIPS + 3
+    for k in range(n):
+        rec = q.new(f"job{k}")
+        trip = {"ticks": 2, "fault": {"kind": "encoder_frozen"}, "columns": {"seq": [10.0 * k, 10.0 * k + 1]}}
+        q.store_trip(rec, trip)
+        q.update(rec, state=jobs.JobState.FAILED)
+    doc = json.loads((tmp_path / "journal.json").read_text())
+    trips = [r["trip"] for r in doc["jobs"]]
+    assert [("columns" in t) for t in trips] == [False] * 3 + [True] * jobs.KEEP_TRIPS
+    for k, t in enumerate(trips):
+        assert t["fault"]["kind"] == "encoder_frozen"
+        whole = json.loads(open(t["file"]).read())
+        assert whole["columns"]["seq"] == [10.0 * k, 10.0 * k + 1]
+    again = jobs.JobQueue(tmp_path)  # a restart reads them back
+    assert again.get(n).trip["columns"]["seq"] == [10.0 * (n - 1), 10.0 * (n - 1) + 1]
