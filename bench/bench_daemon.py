@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -28,27 +27,12 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
+sys.path.insert(0, str(REPO / "bench"))
 
 from pneu import config  # noqa: E402
 from pneu.daemon import telemetry  # noqa: E402
-from pneu.daemon.client import Client, DaemonError  # noqa: E402
-
-
-def circles_job(name: str, layers: int, points_per_layer: int, radius_mm: float, z0_mm: float, dz_mm: float) -> dict:
-    out = []
-    for k in range(layers):
-        z = z0_mm + k * dz_mm
-        a = np.linspace(0.0, 2 * np.pi, points_per_layer)
-        pts = np.stack([radius_mm * np.cos(a), radius_mm * np.sin(a), np.full_like(a, z)], axis=1)
-        travel = [[radius_mm, 0.0, z - dz_mm if k else z], [radius_mm, 0.0, z]] if k else None
-        segs = []
-        if travel:
-            segs.append({"kind": "travel", "points": travel})
-        segs.append({"kind": "print", "points": np.round(pts, 6).tolist()})
-        out.append({"z": z, "segments": segs})
-    for k in range(1, layers):  # chain: each layer's travel starts where the previous print ended
-        out[k]["segments"][0]["points"][0] = out[k - 1]["segments"][-1]["points"][-1]
-    return {"format": "pneu-job", "version": 1, "units": "mm", "name": name, "grid": None, "layers": out}
+from pneu.daemon.client import Client  # noqa: E402
+from pneud_run import circles_job, start_pneud, stop_pneud, timing_config, wait_homed  # noqa: E402
 
 
 def pct(x, qs=(50, 99, 99.9)):
@@ -66,41 +50,16 @@ def main() -> int:
     tmp = Path(tempfile.mkdtemp(prefix="pneu-bench-"))
     print("note: daemon.watchdog_max_gap_s relaxed to 5 s and limits.following_error_min_mm to 30 mm for this "
           "measurement of timing (gaps are reported below)")
-    log = open(tmp / "pneud.log", "w")
-    # This benchmark measures timing: a descheduled VM (seen here: SCHED_FIFO woken 40-120 ms late) must
-    # show up in the numbers, not end the run through the gap watchdog, so that one limit is relaxed.
-    import yaml
-    doc = yaml.safe_load(open(config.default_path()))
-    doc["daemon"]["watchdog_max_gap_s"] = 5.0
-    # likewise FERROR: a stall of tens of ms with the valves open ends a print by a following-error trip
-    # (two 10-minute runs here ended after 111 and 119 s); the gaps stay in the numbers
-    doc["limits"]["following_error_min_mm"] = 30.0
+    keys = {}
     if args.spin_us is not None:
-        doc["daemon"]["spin_s"] = args.spin_us * 1e-6
+        keys["spin_s"] = args.spin_us * 1e-6
     if args.rt_cpu is not None:
-        doc["daemon"]["rt_cpu"] = args.rt_cpu
+        keys["rt_cpu"] = args.rt_cpu
+    cfg_path, doc = timing_config(tmp, **keys)
     print(f"daemon.spin_s {doc['daemon']['spin_s'] * 1e6:g} us, daemon.rt_cpu {doc['daemon']['rt_cpu']}")
-    (tmp / "rig.yaml").write_text(yaml.safe_dump(doc))
-    proc = subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", "realtime",
-                             "--config", str(tmp / "rig.yaml"),
-                             "--runtime-dir", str(tmp), "--state-dir", str(tmp / "state")],
-                            stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
-    client = Client(f"ipc://{tmp}/cmd.sock", 10.0)
+    proc, log, client = start_pneud(tmp, cfg_path, "--clock", "realtime")
     try:
-        for _ in range(600):
-            try:
-                client.call("ping", timeout_s=0.5)
-                break
-            except DaemonError:
-                time.sleep(0.1)
-        client.call("home")
-        while True:
-            st = client.call("status")
-            if st["homed"] and st["state"] == "READY":
-                break
-            if st["state"] == "FAULT":
-                raise SystemExit(f"homing failed: {st['fault']}")
-            time.sleep(0.2)
+        wait_homed(client, tries=600)
         time.sleep(8.0)  # the park move
         from pneu import job as jobmod
         from pneu.control import trajectory
@@ -178,15 +137,7 @@ def main() -> int:
               f"median status {np.median(rtt):.3f} ms")
         return 0 if stopped is None else 1
     finally:
-        try:
-            client.call("shutdown", timeout_s=2)
-        except DaemonError:
-            pass
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
+        stop_pneud(client, proc, log)
 
 
 if __name__ == "__main__":

@@ -35,11 +35,10 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 sys.path.insert(0, str(REPO / "bench"))
 
-from bench_daemon import circles_job  # noqa: E402
+from pneud_run import NOTE, circles_job, start_pneud, stop_pneud, timing_config, wait_homed  # noqa: E402
 
 from pneu import config  # noqa: E402
 from pneu.daemon import telemetry  # noqa: E402
-from pneu.daemon.client import Client, DaemonError  # noqa: E402
 
 
 def free_port() -> int:
@@ -102,39 +101,18 @@ def main() -> int:
         clients_main(args.clients_only[0], int(args.clients_only[1]), float(args.clients_only[2]))
         return 0
 
-    import yaml
     cfg = config.load()
     tmp = Path(tempfile.mkdtemp(prefix="pneu-bench-web-"))
-    doc = yaml.safe_load(open(config.default_path()))
-    # as bench_daemon: this measures timing, so a descheduled VM must show in the numbers rather than end
-    # the run through the gap watchdog or a following-error trip
-    doc["daemon"]["watchdog_max_gap_s"] = 5.0
-    doc["limits"]["following_error_min_mm"] = 30.0
-    doc["daemon"]["rt_cpu"] = -1
-    doc["daemon"]["spin_s"] = 0.0
-    (tmp / "rig.yaml").write_text(yaml.safe_dump(doc))
-    print("note: daemon.watchdog_max_gap_s 5 s, limits.following_error_min_mm 30 mm (timing run), loop at "
-          "SCHED_FIFO, rt_cpu -1, spin_s 0 (shared machine)")
-    log = open(tmp / "pneud.log", "w")
-    pneud = subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--config", str(tmp / "rig.yaml"),
-                              "--runtime-dir", str(tmp), "--state-dir", str(tmp / "state"), "--start", "home"],
-                             stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
+    cfg_path, _ = timing_config(tmp, rt_cpu=-1, spin_s=0.0)
+    print(f"note: {NOTE}; loop at SCHED_FIFO, rt_cpu -1, spin_s 0 (shared machine)")
+    pneud, log, client = start_pneud(tmp, cfg_path, "--start", "home")
     port = free_port()
     url = f"http://127.0.0.1:{port}"
     weblog = open(tmp / "web.log", "w")
     web = subprocess.Popen([sys.executable, "-m", "pneu.web.main", "--runtime-dir", str(tmp), "--port", str(port),
-                            "--config", str(tmp / "rig.yaml")], stdout=weblog, stderr=subprocess.STDOUT, cwd=REPO)
-    client = Client(f"ipc://{tmp}/cmd.sock", 10.0)
+                            "--config", str(cfg_path)], stdout=weblog, stderr=subprocess.STDOUT, cwd=REPO)
     try:
-        for _ in range(900):
-            try:
-                client.call("ping", timeout_s=0.5)
-                break
-            except DaemonError:
-                time.sleep(0.1)
-        client.call("home")
-        while not (client.call("status")["homed"] and client.call("status")["state"] == "READY"):
-            time.sleep(0.2)
+        wait_homed(client)
         total_s = 2 * args.rounds * args.phase_s + 30.0
         layers = int(np.ceil(total_s / 3.2)) + 2  # ~3.4 s per 629-point layer of r = 50 mm (bench_daemon)
         job = circles_job("bench-web", layers, 629, 50.0, cfg.bed.z_mm, 0.3)
@@ -204,15 +182,7 @@ def main() -> int:
             web.wait(10)
         except subprocess.TimeoutExpired:
             web.kill()
-        try:
-            client.call("shutdown", timeout_s=2)
-        except DaemonError:
-            pass
-        try:
-            pneud.wait(10)
-        except subprocess.TimeoutExpired:
-            pneud.kill()
-        log.close()
+        stop_pneud(client, pneud, log)
         weblog.close()
 
 
