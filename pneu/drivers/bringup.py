@@ -123,17 +123,53 @@ def _around_strobe(lb: Loopback) -> tuple[float, float]:
     return before, lb.volts()
 
 
-def _strobe_fact(key: str, fact: str, reference: str, before: float, after: float, assumed, differs,
-                 outcomes: dict, measured: dict) -> FactResult:
-    """The verdict on one strobe fact from the voltages read before and after the strobe: AS_ASSUMED when
-    they match ``assumed`` (before_v, after_v), else DIFFERS when they match ``differs`` (None: any
-    voltage), else INCONCLUSIVE; ``outcomes`` gives each verdict's (outcome, action)."""
+# The three strobe facts: (fact, where REGISTERS.md states it as unsure, (before_v, after_v) as assumed,
+# (before_v, after_v) that means it differs (None: any voltage), and each verdict's (outcome, action);
+# outcomes are formatted with the voltages read before and after the strobe.
+_STROBE_FACTS = {
+    "sync_holds": (
+        "PCI-1720U in synchronized mode (0x0F = 1) holds written data until the 0x09 strobe",
+        "REGISTERS.md 3.3, 6.1", (2.0, 8.0), (8.0, None), {
+            AS_ASSUMED: ("the output stayed at 2 V until the strobe, then went to 8 V", ""),
+            DIFFERS: ("the output went to 8 V on the data write, before the strobe",
+                      "the three valves then change one after another within a tick (a few us "
+                      "apart): harmless for the control; note it in REGISTERS.md 3.3"),
+            INCONCLUSIVE: ("read {before:.3f} V before and {after:.3f} V after the strobe (expected 2 or 8 V)",
+                           "repeat; if it persists, do not run pneud: the valve card does not follow")}),
+    "range_at_once": (
+        "a range change in synchronized mode takes effect at once (not at the strobe)",
+        "REGISTERS.md 3.3", (4.0, 4.0), (8.0, 4.0), {
+            AS_ASSUMED: ("8 V became 4 V when the range was written, before the strobe", ""),
+            DIFFERS: ("the range change waited for the strobe",
+                      "none needed: centring writes range, codes, then the strobe, so the valves go "
+                      "0 -> 5 V either way (pci1720.py); note it in REGISTERS.md 3.3"),
+            INCONCLUSIVE: ("read {before:.3f} V before and {after:.3f} V after the strobe (expected 4 or 8 V)",
+                           "repeat the check")}),
+    "strobe_immediate": (
+        "writing the 0x09 strobe in immediate mode leaves the outputs as they are",
+        "REGISTERS.md 3.3 (K20 never writes it)", (6.0, 6.0), (6.0, None), {
+            AS_ASSUMED: ("the output stayed at 6 V through the strobe", ""),
+            DIFFERS: ("the strobe moved the output from 6 V to {after:.3f} V",
+                      "do not run pneud: Pci1720.centre must not strobe in immediate mode (skip the "
+                      "0x09 write when 0x0F reads 0); report it with this file"),
+            INCONCLUSIVE: ("the immediate write read back {before:.3f} V (expected 6 V)", "repeat the check")}),
+}
+
+
+def _strobe_fact(key: str, lb: Loopback, measured: dict) -> FactResult:
+    """Read the loopback around a strobe and judge fact ``key`` of _STROBE_FACTS: AS_ASSUMED when both
+    readings match its assumed voltages, else DIFFERS when they match its other ones, else INCONCLUSIVE.
+    ``measured`` gets the two readings."""
+    before, after = _around_strobe(lb)
+    fact, reference, assumed, differs, outcomes = _STROBE_FACTS[key]
+
     def matches(expected) -> bool:
         return all(v is None or _near(x, v) for x, v in zip((before, after), expected))
 
     verdict = AS_ASSUMED if matches(assumed) else DIFFERS if matches(differs) else INCONCLUSIVE
     outcome, action = outcomes[verdict]
-    return FactResult(key, fact, reference, verdict, outcome, action, measured)
+    measured = dict(measured, before_strobe_v=round(before, 4), after_strobe_v=round(after, 4))
+    return FactResult(key, fact, reference, verdict, outcome.format(before=before, after=after), action, measured)
 
 
 def sync_strobe(lb: Loopback) -> list[FactResult]:
@@ -146,45 +182,16 @@ def sync_strobe(lb: Loopback) -> list[FactResult]:
     ao.write_code(ch, lb.code(2.0))
     ao.set_sync_mode(True)
     ao.write_code(ch, lb.code(8.0))
-    before, after = _around_strobe(lb)
-    out.append(_strobe_fact(
-        "sync_holds", "PCI-1720U in synchronized mode (0x0F = 1) holds written data until the 0x09 strobe",
-        "REGISTERS.md 3.3, 6.1", before, after, (2.0, 8.0), (8.0, None), {
-            AS_ASSUMED: ("the output stayed at 2 V until the strobe, then went to 8 V", ""),
-            DIFFERS: ("the output went to 8 V on the data write, before the strobe",
-                      "the three valves then change one after another within a tick (a few us "
-                      "apart): harmless for the control; note it in REGISTERS.md 3.3"),
-            INCONCLUSIVE: (f"read {before:.3f} V before and {after:.3f} V after the strobe (expected 2 or 8 V)",
-                           "repeat; if it persists, do not run pneud: the valve card does not follow")},
-        {"old_v": 2.0, "new_v": 8.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}))
+    out.append(_strobe_fact("sync_holds", lb, {"old_v": 2.0, "new_v": 8.0}))
     # 2. range change in sync mode: 8 V on 0-10 V is 4 V on 0-5 V
     ao.set_ranges(ao_regs.RANGE_0_5V, channels=(ch,))
-    before, after = _around_strobe(lb)
-    out.append(_strobe_fact(
-        "range_at_once", "a range change in synchronized mode takes effect at once (not at the strobe)",
-        "REGISTERS.md 3.3", before, after, (4.0, 4.0), (8.0, 4.0), {
-            AS_ASSUMED: ("8 V became 4 V when the range was written, before the strobe", ""),
-            DIFFERS: ("the range change waited for the strobe",
-                      "none needed: centring writes range, codes, then the strobe, so the valves go "
-                      "0 -> 5 V either way (pci1720.py); note it in REGISTERS.md 3.3"),
-            INCONCLUSIVE: (f"read {before:.3f} V before and {after:.3f} V after the strobe (expected 4 or 8 V)",
-                           "repeat the check")},
-        {"code_v_0_10": 8.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}))
+    out.append(_strobe_fact("range_at_once", lb, {"code_v_0_10": 8.0}))
     ao.set_ranges(ao_regs.RANGE_0_10V, channels=(ch,))
     ao.region.write8(ao_regs.SYNC_STROBE, 0)
     # 3. the strobe in immediate mode (PciHal.open centres in immediate mode and writes the strobe)
     ao.set_sync_mode(False)
     ao.write_code(ch, lb.code(6.0))
-    before, after = _around_strobe(lb)
-    out.append(_strobe_fact(
-        "strobe_immediate", "writing the 0x09 strobe in immediate mode leaves the outputs as they are",
-        "REGISTERS.md 3.3 (K20 never writes it)", before, after, (6.0, 6.0), (6.0, None), {
-            AS_ASSUMED: ("the output stayed at 6 V through the strobe", ""),
-            DIFFERS: (f"the strobe moved the output from 6 V to {after:.3f} V",
-                      "do not run pneud: Pci1720.centre must not strobe in immediate mode (skip the "
-                      "0x09 write when 0x0F reads 0); report it with this file"),
-            INCONCLUSIVE: (f"the immediate write read back {before:.3f} V (expected 6 V)", "repeat the check")},
-        {"set_v": 6.0, "before_strobe_v": round(before, 4), "after_strobe_v": round(after, 4)}))
+    out.append(_strobe_fact("strobe_immediate", lb, {"set_v": 6.0}))
     return out
 
 
