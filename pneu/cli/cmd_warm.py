@@ -52,7 +52,8 @@ def _warm_loop(cfg, kin) -> None:
     # the job file's fast parser (pneu.jobparse), as the preparation process meets a big job
     from pneu.job import warm_fast_path
     warm_fast_path()
-    # the second plant family (profiles stiction*) has its own write kernel: open() compiles it
+    # the write kernel holds both plant families (compiled above); open() on the second (profiles stiction*)
+    # runs its start-up path once
     hal = SimHal(cfg, profile="stiction", seed=0, clock="virtual", start="home")
     hal.open()
     hal.close()

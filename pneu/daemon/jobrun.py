@@ -22,7 +22,7 @@ from pneu.daemon import protocol
 from pneu.daemon.jobs import RESUMABLE, WAITING, JobQueue, JobState
 from pneu.daemon.spool import Spool
 from pneu.daemon.telemetry import TelemetryWriter
-from pneu.rt import shm
+from pneu.rt import shm, snapshot
 from pneu.rt.path import Chain, PathStreamer, Pieces, approach
 from pneu.rt.states import MARGIN_NAMES, Cmd, PathResult, Refusal, State, fault_text
 
@@ -236,7 +236,9 @@ class JobRunner:
                 self.finish("aborted", f"aborted {where}")
             else:
                 why = "emergency stop" if st is State.ESTOP else fault_text(sh.status_dict())
-                self.finish("failed", f"{why} {where}")
+                # cut at once: the ring holds daemon.telemetry_ring_s (>= 1 s), this is one poll after the trip
+                trip = snapshot.take(sh, self.daemon.cfg) if st is State.FAULT else None
+                self.finish("failed", f"{why} {where}", trip)
             return
         want = JobState.PAUSED if st is State.PAUSED else JobState.RUNNING
         if run.rec.state != want:
@@ -273,8 +275,9 @@ class JobRunner:
                           telemetry=str(tel_path), layer=rec.start_layer)
         d.log(f"job {rec.id} ({rec.name}) started: about {rec.duration_s or 0.0:.1f} s planned, streamed")
 
-    def finish(self, state: str, message: str) -> None:
-        """End the running job's record with ``state`` and its summary; its telemetry file is complete."""
+    def finish(self, state: str, message: str, trip: dict | None = None) -> None:
+        """End the running job's record with ``state`` and its summary; its telemetry file is complete.
+        ``trip``: the fault's snapshot (pneu.rt.snapshot), kept in the record and beside the telemetry."""
         run = self.run
         self.daemon.pump_telemetry()  # the rows up to the end (or the trip) into the file while run is set
         self.run = None
@@ -294,6 +297,8 @@ class JobRunner:
             "plausibility_margins": margins(self.daemon.sh),
         }
         percent = 100.0 if state == JobState.DONE else rec.percent
+        if trip is not None:
+            self.queue.store_trip(rec, trip)
         self.queue.update(rec, state=JobState(state), message=message, finished_utc=time.time(),
                           summary=summary, percent=percent)
         run.spool.release()
