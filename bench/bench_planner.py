@@ -13,13 +13,23 @@ in total): load, slice, reach check, plan, validate, write job.json. Wall time (
 and the child's peak RSS (os.wait4); RSS at three cell sizes of one model shows memory is linear.
 Target >= 100,000 points/s end to end with the default optimizer.
 
+End to end against a baseline (issue 18 item 4). `pneuctl plan bunny.stl --cell 1 --layer 1 -o job.json`
+(273,541 points) as a subprocess, wall time from process start to exit, the child's VmHWM, interleaved
+run by run with the same command from a baseline source tree (a git ref exported to a temporary
+directory, or a directory) so both see the same machine load; then both at three cell sizes for peak RSS
+against points (slope per million points and intercept). Both trees' kernels are warmed first, and the
+two job files are compared (same content or not). Target >= 150,000 points/s end to end and half the
+baseline's MB per million points.
+
 Usage: bench_planner.py [--quick] [--throughput-only]
+       bench_planner.py --e2e [--baseline REF|DIR] [--repeats N]
 (quick: fewer quality instances, one throughput repeat).
 """
 
 from __future__ import annotations
 
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -184,8 +194,113 @@ def throughput(repeats: int) -> dict:
                     memory=lin, mb_per_million=slope[0] * 1e6)
 
 
+# ------------------------------------------------------------------ end to end vs a baseline tree
+HERE_TREE = Path(__file__).resolve().parent.parent
+
+
+def baseline_tree(ref: str) -> Path:
+    """A directory holding the baseline's sources: ``ref`` itself when it is one, else the git ref exported
+    (git archive) into a temporary directory named by its commit, reused by later runs."""
+    if Path(ref).is_dir():
+        return Path(ref).resolve()
+    sha = subprocess.run(["git", "-C", str(HERE_TREE), "rev-parse", ref], capture_output=True, text=True,
+                         check=True).stdout.strip()
+    out = Path(tempfile.gettempdir()) / f"pneu-bench-baseline-{sha[:12]}"
+    if not (out / "pneu").is_dir():
+        out.mkdir(parents=True, exist_ok=True)
+        archive = subprocess.run(["git", "-C", str(HERE_TREE), "archive", sha], capture_output=True, check=True)
+        subprocess.run(["tar", "-x", "-C", str(out)], input=archive.stdout, check=True)
+    return out
+
+
+def _tree_env(tree: Path) -> dict:
+    # PYTHONPATH goes before site-packages, so the tree's pneu wins over the installed (editable) one
+    return dict(os.environ, PYTHONPATH=str(tree))
+
+
+def _warm_tree(tree: Path) -> None:
+    subprocess.run([sys.executable, "-m", "pneu.cli.main", "warm", "--group", "planner", "--quiet"],
+                   env=_tree_env(tree), cwd=str(tree), check=True)
+
+
+def _run_tree(tree: Path, stl: Path, cell: float, out: Path):
+    """(wall s including process start, points, child VmHWM MB) of one `pneuctl plan` from ``tree``."""
+    cmd = [sys.executable, "-c", _CHILD, "plan", str(stl), "--cell", str(cell), "--layer", str(cell), "-o", str(out)]
+    t0 = time.perf_counter()
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=_tree_env(tree), cwd=str(tree))
+    wall = time.perf_counter() - t0
+    if proc.returncode != 0:
+        raise RuntimeError(f"{tree}: {cmd}: exit {proc.returncode}: {proc.stderr[-500:]}")
+    hwm_kb = float(proc.stdout.split("VmHWM_kB")[1].split()[0])
+    with open(out) as fh:
+        points = json.load(fh)["stats"]["points"]
+    return wall, points, hwm_kb / 1024.0
+
+
+def _bunny() -> tuple[Path, bool]:
+    if (SHAPES / "bunny.stl").is_file():
+        return SHAPES / "bunny.stl", True
+    import trimesh  # fallback: a trimesh mesh of similar size, said so in the output
+    p = Path(tempfile.gettempdir()) / "pneu-bench-capsule.stl"
+    p.write_bytes(trimesh.exchange.stl.export_stl(trimesh.creation.capsule(60, 25)))
+    return p, False
+
+
+def end_to_end(baseline_ref: str, repeats: int, cell_mm: float = 1.0, rss_cells=(1.4, 1.0, 0.7)) -> dict:
+    stl, real = _bunny()
+    trees = {"baseline": baseline_tree(baseline_ref), "current": HERE_TREE}
+    print(f"end to end: pneuctl plan {stl.name}{'' if real else ' (bunny.stl not installed: trimesh capsule)'} "
+          f"--cell {cell_mm:g}; baseline {baseline_ref} ({trees['baseline']}), current {HERE_TREE}", flush=True)
+    for tree in trees.values():
+        _warm_tree(tree)
+    res = {name: {"wall_s": [], "rss_mb": []} for name in trees}
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        points = None
+        for r in range(repeats):
+            for name, tree in trees.items():  # interleaved: both see the same load
+                wall, points, peak = _run_tree(tree, stl, cell_mm, tmp / f"{name}.json")
+                res[name]["wall_s"].append(wall)
+                res[name]["rss_mb"].append(peak)
+                print(f"  run {r + 1} {name:8s} {points} points  {wall:6.2f} s  {points / wall:9,.0f} points/s  "
+                      f"VmHWM {peak:5.0f} MB", flush=True)
+        with open(tmp / "baseline.json") as a, open(tmp / "current.json") as b:
+            same = json.load(a) == json.load(b)
+        with open(tmp / "baseline.json", "rb") as a, open(tmp / "current.json", "rb") as b:
+            same_bytes = a.read() == b.read()
+        print(f"  job content {'identical' if same else 'DIFFERENT'} (bytes {'identical' if same_bytes else 'differ'})")
+        for name in trees:
+            w = statistics.median(res[name]["wall_s"])
+            res[name].update(points=points, median_wall_s=w, points_per_s=points / w)
+        ratio = res["baseline"]["median_wall_s"] / res["current"]["median_wall_s"]
+        print(f"  median of {repeats}: baseline {res['baseline']['median_wall_s']:.2f} s "
+              f"({res['baseline']['points_per_s']:,.0f} points/s), current {res['current']['median_wall_s']:.2f} s "
+              f"({res['current']['points_per_s']:,.0f} points/s): {ratio:.2f}x (target >= 150,000 points/s)")
+        for name, tree in trees.items():
+            lin = []
+            for c in rss_cells:
+                _, n, peak = _run_tree(tree, stl, c, tmp / f"{name}-rss.json")
+                lin.append((n, peak))
+            p = np.array(lin, float)
+            slope = np.polyfit(p[:, 0], p[:, 1], 1)
+            resid = float(np.abs(np.polyval(slope, p[:, 0]) - p[:, 1]).max())
+            res[name].update(memory=lin, mb_per_million=slope[0] * 1e6, intercept_mb=slope[1], residual_mb=resid)
+            print(f"  memory {name:8s}: {', '.join(f'{int(a)} pts -> {b:.0f} MB' for a, b in lin)}; "
+                  f"{slope[0] * 1e6:.0f} MB per million points + {slope[1]:.0f} MB, max residual {resid:.0f} MB",
+                  flush=True)
+        print(f"  MB per million points: {res['current']['mb_per_million'] / res['baseline']['mb_per_million']:.2f}"
+              f" of the baseline's (target <= 0.5)")
+    return dict(model=stl.name, real_bunny=real, same_content=same, same_bytes=same_bytes, ratio=ratio, **res)
+
+
+def _opt(argv, name, default):
+    return argv[argv.index(name) + 1] if name in argv else default
+
+
 def main(argv=None) -> dict:
     argv = sys.argv[1:] if argv is None else argv
+    if "--e2e" in argv:
+        return dict(end_to_end=end_to_end(_opt(argv, "--baseline", "main"), int(_opt(argv, "--repeats", "3"))))
     quick = "--quick" in argv
     print("throughput: pneuctl plan on STL models (wall, median of repeats)")
     t = throughput(1 if quick else 3)

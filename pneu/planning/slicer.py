@@ -1,8 +1,8 @@
 """STL -> layers of grid points (thesis 3.1, Figs. 3.1-3.4).
 
-The STL file is read and checked by pneu.planning.stl (binary or ASCII), then made a trimesh mesh; it
-must be watertight and non-empty, and is placed
-with its x-y bounding-box centre on the bed centre and its bottom on the bed height (config ``bed``).
+The STL file is read and checked by pneu.planning.stl (binary or ASCII), its corners merged into a mesh
+(pneu.planning.mesh); it must be watertight, and is placed with its x-y bounding-box centre on the bed
+centre and its bottom on the bed height (config ``bed``).
 Layer k spans [bed + k h, bed + (k + 1) h); its points sit at the layer's bottom z (Fig. 3.4).
 
 "Filled" is decided by ray parity on the cross-section at the layer's mid-height: the triangles that
@@ -22,31 +22,19 @@ import numpy as np
 
 from pneu.errors import InputError
 from pneu.planning.grid import GridLayer, GridObject
+from pneu.planning.mesh import Mesh
 
 
-def load_mesh(path: str | Path):
-    """The checked STL file as a trimesh mesh (vertices merged), watertight and non-empty."""
-    import trimesh
-
+def load_mesh(path: str | Path) -> Mesh:
+    """The checked STL file as a mesh (vertices merged, pneu.planning.mesh), watertight."""
     from pneu.planning import stl
     p = Path(path)
-    tri = stl.read_triangles(p)  # names a bad file as a bad file, before the mesh library sees it
-    try:
-        mesh = trimesh.Trimesh(vertices=tri.reshape(-1, 3), faces=np.arange(3 * len(tri)).reshape(-1, 3),
-                               process=True)
-    except Exception:  # the triangles were read and checked: this is the library's failure, said plainly
-        raise InputError(f"{p}: the {len(tri)} triangles do not form a usable mesh") from None
-    if len(mesh.faces) == 0:
-        raise InputError(f"{p}: the mesh is empty (all {len(tri)} triangles are degenerate)")
+    tri = stl.read_triangles(p)  # names a bad file as a bad file; at least one finite triangle
+    mesh = Mesh.from_triangles(tri)
     if not mesh.is_watertight:
-        raise InputError(f"{p}: the mesh is not watertight ({_open_edges(mesh)} open or non-manifold edges); "
+        raise InputError(f"{p}: the mesh is not watertight ({mesh.open_edge_count()} open or non-manifold edges); "
                          f"repair it first")
     return mesh
-
-
-def _open_edges(mesh) -> int:
-    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
-    return int((counts != 2).sum())
 
 
 def slice_mesh(mesh, layer_mm: float, cell_mm: float, bed_z_mm: float, centre_xy=(0.0, 0.0),

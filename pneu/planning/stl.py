@@ -29,7 +29,7 @@ _FACET_TOKENS = 21  # facet normal n n n outer loop (vertex x y z) x3 endloop en
 _KEYWORDS = {0: "facet", 1: "normal", 5: "outer", 6: "loop", 7: "vertex", 11: "vertex", 15: "vertex",
              19: "endloop", 20: "endfacet"}
 _NUMBER_COLUMNS = [2, 3, 4, 8, 9, 10, 12, 13, 14, 16, 17, 18]
-# trimesh merges vertices by scaling them by 1e8 and rounding to int64 (trimesh.grouping): beyond
+# pneu.planning.mesh merges vertices by scaling them by 1e8 and rounding to int64: beyond
 # 9.2e18 / 1e8 ~ 9e10 that overflows. Nothing this rig prints comes near; a coordinate past it is a
 # corrupt file, not a model in mm.
 MAX_COORD_MM = 1e10
