@@ -5,10 +5,12 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
+from typing import Iterable
 
 
-def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
-    """Write ``data`` to a temporary file beside ``path``, fsync it, then rename it over ``path``.
+def atomic_write(path: str | os.PathLike, data: str | bytes | Iterable[str | bytes]) -> None:
+    """Write ``data`` (or each piece of an iterable of pieces, so a large file needs no single string) to a
+    temporary file beside ``path``, fsync it, then rename it over ``path``.
 
     A reader (or a restart after a crash) sees either the old file or the new one, never a mix: rename
     within one directory is atomic on POSIX file systems. If the rename happened and the directory
@@ -19,7 +21,8 @@ def atomic_write(path: str | os.PathLike, data: str | bytes) -> None:
     fd, tmp = tempfile.mkstemp(dir=p.parent, prefix=p.name + ".", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:
-            fh.write(data.encode() if isinstance(data, str) else data)
+            for piece in ((data,) if isinstance(data, (str, bytes, bytearray, memoryview)) else data):
+                fh.write(piece.encode() if isinstance(piece, str) else piece)
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, p)

@@ -70,14 +70,15 @@ class Job:
         """Per-layer and total print/travel lengths and move counts."""
         per_layer = []
         for layer in self.layers:
-            prints = [s for s in layer.segments if s.kind == "print"]
-            travels = [s for s in layer.segments if s.kind == "travel"]
+            lengths = _segment_lengths_mm(layer.segments)
+            prints = [k for k, s in enumerate(layer.segments) if s.kind == "print"]
+            travels = [k for k, s in enumerate(layer.segments) if s.kind == "travel"]
             per_layer.append({
                 "z": layer.z,
                 "print_segments": len(prints),
-                "print_length_mm": round(sum(s.length_mm for s in prints), 6),
+                "print_length_mm": round(sum(lengths[k] for k in prints), 6),
                 "travel_moves": len(travels),
-                "travel_length_mm": round(sum(s.length_mm for s in travels), 6),
+                "travel_length_mm": round(sum(lengths[k] for k in travels), 6),
             })
         return {
             "layers": len(self.layers),
@@ -89,20 +90,107 @@ class Job:
         }
 
     def to_dict(self) -> dict[str, Any]:
-        layers = []
-        for layer in self.layers:
-            segs = []
-            for s in layer.segments:
-                d: dict[str, Any] = {"kind": s.kind, "points": np.round(s.points, 9).tolist()}
-                if s.feed_mm_s is not None:
-                    d["feed_mm_s"] = float(s.feed_mm_s)
-                segs.append(d)
-            layers.append({"z": float(layer.z), "segments": segs})
         stats = dict(self.stats)
         stats.update(self.compute_stats())
         return {"format": FORMAT, "version": VERSION, "units": "mm", "name": self.name,
                 "grid": {"cell_mm": self.cell_mm} if self.cell_mm else None,
-                "layers": layers, "stats": stats}
+                "layers": [{"z": float(layer.z), "segments": [_segment_dict(s) for s in layer.segments]}
+                           for layer in self.layers],
+                "stats": stats}
+
+
+def _segment_lengths_mm(segments: list[Segment]) -> list[float]:
+    """Each segment's Segment.length_mm, from one pass over the layer's points: the step lengths of the
+    whole chain, each segment's share summed the way length_mm sums it (numpy's pairwise sum of the
+    same values), so the numbers are the same to the last bit."""
+    if len(segments) < 2:
+        return [s.length_mm for s in segments]
+    pts = np.concatenate([s.points for s in segments])
+    steps = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    out, a = [], 0
+    for s in segments:
+        b = a + len(s.points)
+        out.append(float(steps[a:b - 1].sum()))  # steps a .. b-2 lie inside the segment; b-1 joins the next
+        a = b
+    return out
+
+
+# ---------------------------------------------------------------------- writing
+def _points_json(points: list[np.ndarray]) -> list[str] | None:
+    """The JSON text of each (n, 3) array as json.dumps writes np.round(points, 9).tolist(), or None when
+    that is not float64 or a value is not finite (json.dumps then writes NaN/Infinity: left to it). A
+    layer has few distinct coordinates (grid lines, one z), so each is formatted once (float repr, as
+    json does) with the punctuation around it, and each segment's text is one join of those pieces:
+    ~10x faster than json.dumps of nested lists, and no Python list per point."""
+    if any(np.asarray(p).dtype != np.float64 for p in points):  # ints and float32 print otherwise: left to json
+        return None
+    flat = np.round(np.concatenate(points), 9)
+    if not np.isfinite(flat).all():
+        return None
+    bits = np.ascontiguousarray(flat).view(np.int64)  # bit patterns: -0.0 keeps its own text
+    pieces = np.empty(bits.shape, dtype=object)
+    for c, (before, after) in enumerate(((",[", ""), (",", ""), (",", "]"))):
+        uniq, inv = _distinct(bits[:, c])
+        text = np.array([before + float.__repr__(v) + after for v in uniq.view(np.float64).tolist()], dtype=object)
+        pieces[:, c] = text[inv.reshape(-1)]
+    flat_pieces = pieces.reshape(-1).tolist()
+    out, a = [], 0
+    for p in points:
+        b = a + 3 * len(p)
+        out.append("[" + "".join(flat_pieces[a:b])[1:] + "]")  # drop the first point's leading comma
+        a = b
+    return out
+
+
+def _distinct(col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """np.unique(col, return_inverse=True) for a column with few distinct values: the distinct values of a
+    sample, completed by any value the sample missed, then one binary search per value (no sort of the
+    whole column)."""
+    uniq = np.unique(col[::max(1, len(col) // 256)])
+    inv = np.searchsorted(uniq, col)
+    missed = uniq[np.minimum(inv, len(uniq) - 1)] != col
+    if missed.any():
+        uniq = np.union1d(uniq, col[missed])
+        inv = np.searchsorted(uniq, col)
+    return uniq, inv
+
+
+def _layer_json(layer: Layer) -> str:
+    segs = layer.segments
+    texts = _points_json([s.points for s in segs]) if segs else []
+    if texts is None:
+        return json.dumps({"z": float(layer.z), "segments": [_segment_dict(s) for s in segs]}, separators=(",", ":"))
+    parts = []
+    for s, pts in zip(segs, texts):
+        feed = "" if s.feed_mm_s is None else ',"feed_mm_s":' + json.dumps(float(s.feed_mm_s))
+        parts.append('{"kind":' + json.dumps(s.kind) + ',"points":' + pts + feed + "}")
+    return '{"z":' + json.dumps(float(layer.z)) + ',"segments":[' + ",".join(parts) + "]}"
+
+
+def _segment_dict(s: Segment) -> dict[str, Any]:
+    d: dict[str, Any] = {"kind": s.kind, "points": np.round(s.points, 9).tolist()}
+    if s.feed_mm_s is not None:
+        d["feed_mm_s"] = float(s.feed_mm_s)
+    return d
+
+
+def iter_json(job: Job, stats: dict[str, Any] | None = None):
+    """json.dumps(job.to_dict(), separators=(",", ":")) in pieces, one per layer, the same text to the byte
+    (tests/test_job.py): a 2 M-point job is written without holding its nested lists or whole text.
+    ``stats``: job.compute_stats() when the caller already has it."""
+    full = dict(job.stats)
+    full.update(job.compute_stats() if stats is None else stats)
+    head = json.dumps({"format": FORMAT, "version": VERSION, "units": "mm", "name": job.name,
+                       "grid": {"cell_mm": job.cell_mm} if job.cell_mm else None}, separators=(",", ":"))
+    yield head[:-1] + ',"layers":['
+    for k, layer in enumerate(job.layers):
+        yield ("," if k else "") + _layer_json(layer)
+    yield '],"stats":' + json.dumps(full, separators=(",", ":")) + "}"
+
+
+def dumps(job: Job, stats: dict[str, Any] | None = None) -> str:
+    """The job file's text (compact JSON), as :func:`save` writes it."""
+    return "".join(iter_json(job, stats))
 
 
 # ---------------------------------------------------------------------- reading and checking
@@ -274,7 +362,7 @@ def load(path: str | os.PathLike, max_points: int | None = None) -> Job:
     return loads(text, str(p), max_points)
 
 
-def save(job: Job, path: str | os.PathLike) -> None:
-    """Write atomically: a crash never leaves a half-written job file."""
-    # dumps, not dump: json.dump streams through the pure-Python encoder, ~5x slower on big jobs
-    atomic_write(path, json.dumps(job.to_dict(), separators=(",", ":")))
+def save(job: Job, path: str | os.PathLike, stats: dict[str, Any] | None = None) -> None:
+    """Write atomically (a crash never leaves a half-written job file), one layer's text at a time.
+    ``stats``: job.compute_stats() when the caller already has it."""
+    atomic_write(path, iter_json(job, stats))

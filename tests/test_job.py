@@ -115,3 +115,84 @@ def test_atomic_save_leaves_no_temp(tmp_path):
     assert sorted(x.name for x in tmp_path.iterdir()) == ["a.json"]
     assert math.isclose(np.asarray(jobmod.load(tmp_path / "a.json").all_points()).sum(),
                         job.all_points().sum())
+
+
+# ---------------------------------------------------------------------- the fast writer
+def _reference_text(job) -> str:
+    """What the job file held when it was written with json.dumps of the nested lists."""
+    layers = [{"z": float(layer.z), "segments": [
+        dict({"kind": s.kind, "points": np.round(s.points, 9).tolist()},
+             **({} if s.feed_mm_s is None else {"feed_mm_s": float(s.feed_mm_s)})) for s in layer.segments]}
+        for layer in job.layers]
+    per_layer = []
+    for layer in job.layers:  # the statistics as Segment.length_mm sums them, one segment at a time
+        pr = [s for s in layer.segments if s.kind == "print"]
+        tr = [s for s in layer.segments if s.kind == "travel"]
+        per_layer.append({"z": layer.z, "print_segments": len(pr), "print_length_mm": round(sum(s.length_mm for s in pr), 6),
+                          "travel_moves": len(tr), "travel_length_mm": round(sum(s.length_mm for s in tr), 6)})
+    stats = dict(job.stats)
+    stats.update({"layers": len(job.layers), "print_segments": sum(x["print_segments"] for x in per_layer),
+                  "print_length_mm": round(sum(x["print_length_mm"] for x in per_layer), 6),
+                  "travel_moves": sum(x["travel_moves"] for x in per_layer),
+                  "travel_length_mm": round(sum(x["travel_length_mm"] for x in per_layer), 6), "per_layer": per_layer})
+    return json.dumps({"format": "pneu-job", "version": 1, "units": "mm", "name": job.name,
+                       "grid": {"cell_mm": job.cell_mm} if job.cell_mm else None, "layers": layers, "stats": stats},
+                      separators=(",", ":"))
+
+
+def _odd_job():
+    """Values json prints in every way: -0.0, 1e-10 (rounds to 0), 9-digit rounding, 1e+20, repeated
+    and distinct values, a one-point segment, a feed, ints and float32 (written by json itself)."""
+    rng = np.random.default_rng(3)
+    a = np.array([[-0.0, 0.1 + 0.2, -300.0], [1e-10, 123456.7891234567, -300.0], [1e20, -2.5e-7, -300.0]])
+    b = np.round(rng.uniform(-80, 80, (500, 3)), 3)
+    b[:, 2] = -299.5
+    b[0] = a[-1]
+    c = np.repeat(b[-1:], 1, axis=0)
+    layers = [jobmod.Layer(-300.0, [jobmod.Segment("print", a), jobmod.Segment("travel", b, 12.5),
+                                    jobmod.Segment("print", c)]),
+              jobmod.Layer(-299.0, [jobmod.Segment("travel", np.array([[1, 2, 3], [4, 5, 6]])),
+                                    jobmod.Segment("print", np.array([[4, 5, 6]], dtype=np.float32))])]
+    return jobmod.Job("odd \u00e9 \"name\"", layers, None, {"note": [1, 2.5, None]})
+
+
+def _jobs():
+    from pneu import config
+    from pneu.gcode import reader
+    from pneu.planning import inputs, samples
+    from pathlib import Path
+    cfg = config.default()
+    out = {"odd": _odd_job()}
+    for name in ("cuboid", "polyhedron", "complex", "circle", "sphere"):
+        out[name] = inputs.load_job(f"sample:{name}", cfg)
+    data = Path(__file__).parent / "gcode" / "data"
+    out["plate_prusa.gcode"] = reader.read(str(data / "plate_prusa.gcode"), cfg)
+    out["plate stl"] = inputs.load_job(str(data / "plate_20x20x2.stl"), cfg, layer_mm=0.3, cell_mm=0.45)
+    return out
+
+
+def test_writer_text_is_json_dumps_of_the_nested_lists(tmp_path):
+    for name, job in _jobs().items():
+        want = _reference_text(job)
+        assert jobmod.dumps(job) == want, name
+        assert json.dumps(job.to_dict(), separators=(",", ":")) == want, name
+        jobmod.save(job, tmp_path / "j.json")
+        assert (tmp_path / "j.json").read_text() == want, name
+
+
+def test_writer_falls_back_to_json_for_non_finite_values():
+    job = _odd_job()
+    job.layers[0].segments[0].points[1, 0] = np.nan  # not a valid job, but dumps must still match json
+    assert jobmod.dumps(job) == _reference_text(job)
+    assert "NaN" in jobmod.dumps(job)
+
+
+def test_failed_write_keeps_the_old_file(tmp_path):
+    p = tmp_path / "job.json"
+    p.write_text("old")
+    job = _odd_job()
+    stats = job.compute_stats()
+    job.layers.append("not a layer")  # the writer fails on the third layer, after two were written
+    with pytest.raises(AttributeError):
+        jobmod.save(job, p, stats=stats)
+    assert p.read_text() == "old" and [f.name for f in tmp_path.iterdir()] == ["job.json"]

@@ -130,10 +130,11 @@ def _job_bytes(ref: str, cfg) -> tuple[bytes, str]:
             raise UserError(f"{ref}: no such file") from None
         except OSError as exc:
             raise UserError(f"{ref}: cannot read: {exc.strerror}") from None
+    from pneu import job as jobmod
     from pneu.planning.inputs import load_job
     job = load_job(ref, cfg)
     name = ref[len("sample:"):] if ref.startswith("sample:") else path.stem
-    return json.dumps(job.to_dict(), separators=(",", ":")).encode(), name
+    return jobmod.dumps(job).encode(), name
 
 
 def _refuse_if_faulted(st: dict) -> None:

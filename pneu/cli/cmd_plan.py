@@ -56,12 +56,12 @@ def _plan(args, cfg, kin, t0) -> int:
 
     job, n_points = inputs.plan_input(args.input, cfg, kin, args.layer, args.cell, args.optimizer, args.seed,
                                       progress=True)
+    st = job.compute_stats()
     try:
-        jobmod.save(job, args.output)
+        jobmod.save(job, args.output, stats=st)
     except OSError as exc:
         raise UserError(f"{args.output}: cannot write the job: {exc.strerror or exc}") from None
     dt = time.monotonic() - t0
-    st = job.compute_stats()
     sub = job.stats.get("subpaths_per_layer")
     print(f"{args.output}: {n_points} points, {st['layers']} layers, {st['print_segments']} print segments "
           f"({st['print_length_mm']:.1f} mm), {st['travel_moves']} travel moves ({st['travel_length_mm']:.1f} mm)"

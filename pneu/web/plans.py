@@ -84,12 +84,14 @@ def _plan_in_worker(plan_id: int, ref: str, options: dict) -> tuple[str, object]
             job, _ = inputs.plan_input(ref, cfg, kin, options.get("layer_mm"), options.get("cell_mm"),
                                        options.get("optimizer", "best"), int(options.get("seed", 0)),
                                        progress=lambda d, t, k, n: report("planning", d, t, k, n))
-        doc = job.to_dict()
-        stats = {k: v for k, v in doc.get("stats", {}).items() if k in (
+        computed = job.compute_stats()
+        all_stats = dict(job.stats)
+        all_stats.update(computed)
+        stats = {k: v for k, v in all_stats.items() if k in (
             "layers", "print_segments", "print_length_mm", "travel_moves", "travel_length_mm", "optimizer",
             "points", "cell_mm")}
         stats["points_total"] = job.point_count
-        return "ok", (json.dumps(doc, separators=(",", ":")).encode(), stats)
+        return "ok", (jobmod.dumps(job, computed).encode(), stats)
     except UserError as exc:
         return "error", str(exc)
     except ValueError as exc:  # kinematics.Unreachable and the like: a point the rig cannot reach
