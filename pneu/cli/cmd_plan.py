@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import gc
+import sys
 import time
 
 from pneu.cli.cmd_warm import planner_kernels
@@ -44,10 +46,30 @@ def run(args) -> int:
     gc_was_enabled = gc.isenabled()
     gc.disable()
     try:
-        return _plan(args, cfg, kin, t0)
+        with _numba_without_blas():
+            return _plan(args, cfg, kin, t0)
     finally:
         if gc_was_enabled:
             gc.enable()
+
+
+@contextlib.contextmanager
+def _numba_without_blas():
+    """numba's CPU target, at its first compile or cache load in a process, imports scipy.linalg only to
+    learn whether it can compile np.dot and np.linalg against scipy's BLAS: ~0.3 s of CPU and ~15 MB in
+    a process that plans, whose kernels (runs, polish, walk) use no linear algebra. A None entry in
+    sys.modules makes that one import fail at once (numba then registers no BLAS-backed functions in this
+    process); the entry is removed afterwards, and an already imported scipy.linalg is left alone."""
+    key = "scipy.linalg.cython_blas"
+    if key in sys.modules:
+        yield
+        return
+    sys.modules[key] = None
+    try:
+        yield
+    finally:
+        if key in sys.modules and sys.modules[key] is None:
+            del sys.modules[key]
 
 
 def _plan(args, cfg, kin, t0) -> int:
