@@ -22,7 +22,7 @@ two job files are compared (same content or not). Target >= 150,000 points/s end
 baseline's MB per million points.
 
 Usage: bench_planner.py [--quick] [--throughput-only]
-       bench_planner.py --e2e [--baseline REF|DIR] [--repeats N]
+       bench_planner.py --e2e [--baseline REF|DIR] [--repeats N] [--no-rss]
 (quick: fewer quality instances, one throughput repeat).
 """
 
@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import json
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -223,18 +224,26 @@ def _warm_tree(tree: Path) -> None:
                    env=_tree_env(tree), cwd=str(tree), check=True)
 
 
+def _children_cpu_s() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def _run_tree(tree: Path, stl: Path, cell: float, out: Path):
-    """(wall s including process start, points, child VmHWM MB) of one `pneuctl plan` from ``tree``."""
+    """(wall s including process start, points, child VmHWM MB, child CPU s) of one `pneuctl plan` from
+    ``tree``. The CPU seconds (user + system) move less with the machine's load than the wall time."""
     cmd = [sys.executable, "-c", _CHILD, "plan", str(stl), "--cell", str(cell), "--layer", str(cell), "-o", str(out)]
+    c0 = _children_cpu_s()
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, capture_output=True, text=True, env=_tree_env(tree), cwd=str(tree))
     wall = time.perf_counter() - t0
+    cpu = _children_cpu_s() - c0
     if proc.returncode != 0:
         raise RuntimeError(f"{tree}: {cmd}: exit {proc.returncode}: {proc.stderr[-500:]}")
     hwm_kb = float(proc.stdout.split("VmHWM_kB")[1].split()[0])
     with open(out) as fh:
         points = json.load(fh)["stats"]["points"]
-    return wall, points, hwm_kb / 1024.0
+    return wall, points, hwm_kb / 1024.0, cpu
 
 
 def _bunny() -> tuple[Path, bool]:
@@ -246,24 +255,26 @@ def _bunny() -> tuple[Path, bool]:
     return p, False
 
 
-def end_to_end(baseline_ref: str, repeats: int, cell_mm: float = 1.0, rss_cells=(1.4, 1.0, 0.7)) -> dict:
+def end_to_end(baseline_ref: str, repeats: int, cell_mm: float = 1.0, rss_cells=(1.4, 1.0, 0.7),
+               rss: bool = True) -> dict:
     stl, real = _bunny()
     trees = {"baseline": baseline_tree(baseline_ref), "current": HERE_TREE}
     print(f"end to end: pneuctl plan {stl.name}{'' if real else ' (bunny.stl not installed: trimesh capsule)'} "
           f"--cell {cell_mm:g}; baseline {baseline_ref} ({trees['baseline']}), current {HERE_TREE}", flush=True)
     for tree in trees.values():
         _warm_tree(tree)
-    res = {name: {"wall_s": [], "rss_mb": []} for name in trees}
+    res = {name: {"wall_s": [], "rss_mb": [], "cpu_s": []} for name in trees}
     with tempfile.TemporaryDirectory() as td:
         tmp = Path(td)
         points = None
         for r in range(repeats):
             for name, tree in trees.items():  # interleaved: both see the same load
-                wall, points, peak = _run_tree(tree, stl, cell_mm, tmp / f"{name}.json")
+                wall, points, peak, cpu = _run_tree(tree, stl, cell_mm, tmp / f"{name}.json")
                 res[name]["wall_s"].append(wall)
                 res[name]["rss_mb"].append(peak)
+                res[name]["cpu_s"].append(cpu)
                 print(f"  run {r + 1} {name:8s} {points} points  {wall:6.2f} s  {points / wall:9,.0f} points/s  "
-                      f"VmHWM {peak:5.0f} MB", flush=True)
+                      f"CPU {cpu:5.2f} s  VmHWM {peak:5.0f} MB", flush=True)
         with open(tmp / "baseline.json") as a, open(tmp / "current.json") as b:
             same = json.load(a) == json.load(b)
         with open(tmp / "baseline.json", "rb") as a, open(tmp / "current.json", "rb") as b:
@@ -271,15 +282,21 @@ def end_to_end(baseline_ref: str, repeats: int, cell_mm: float = 1.0, rss_cells=
         print(f"  job content {'identical' if same else 'DIFFERENT'} (bytes {'identical' if same_bytes else 'differ'})")
         for name in trees:
             w = statistics.median(res[name]["wall_s"])
-            res[name].update(points=points, median_wall_s=w, points_per_s=points / w)
+            res[name].update(points=points, median_wall_s=w, points_per_s=points / w,
+                             median_cpu_s=statistics.median(res[name]["cpu_s"]))
         ratio = res["baseline"]["median_wall_s"] / res["current"]["median_wall_s"]
+        cpu_ratio = res["baseline"]["median_cpu_s"] / res["current"]["median_cpu_s"]
         print(f"  median of {repeats}: baseline {res['baseline']['median_wall_s']:.2f} s "
-              f"({res['baseline']['points_per_s']:,.0f} points/s), current {res['current']['median_wall_s']:.2f} s "
-              f"({res['current']['points_per_s']:,.0f} points/s): {ratio:.2f}x (target >= 150,000 points/s)")
+              f"({res['baseline']['points_per_s']:,.0f} points/s, CPU {res['baseline']['median_cpu_s']:.2f} s), "
+              f"current {res['current']['median_wall_s']:.2f} s ({res['current']['points_per_s']:,.0f} points/s, "
+              f"CPU {res['current']['median_cpu_s']:.2f} s): {ratio:.2f}x wall, {cpu_ratio:.2f}x CPU "
+              f"(target >= 150,000 points/s)")
         for name, tree in trees.items():
+            if not rss:
+                break
             lin = []
             for c in rss_cells:
-                _, n, peak = _run_tree(tree, stl, c, tmp / f"{name}-rss.json")
+                _, n, peak, _ = _run_tree(tree, stl, c, tmp / f"{name}-rss.json")
                 lin.append((n, peak))
             p = np.array(lin, float)
             slope = np.polyfit(p[:, 0], p[:, 1], 1)
@@ -288,9 +305,11 @@ def end_to_end(baseline_ref: str, repeats: int, cell_mm: float = 1.0, rss_cells=
             print(f"  memory {name:8s}: {', '.join(f'{int(a)} pts -> {b:.0f} MB' for a, b in lin)}; "
                   f"{slope[0] * 1e6:.0f} MB per million points + {slope[1]:.0f} MB, max residual {resid:.0f} MB",
                   flush=True)
-        print(f"  MB per million points: {res['current']['mb_per_million'] / res['baseline']['mb_per_million']:.2f}"
-              f" of the baseline's (target <= 0.5)")
-    return dict(model=stl.name, real_bunny=real, same_content=same, same_bytes=same_bytes, ratio=ratio, **res)
+        if rss:
+            print(f"  MB per million points: {res['current']['mb_per_million'] / res['baseline']['mb_per_million']:.2f}"
+                  f" of the baseline's (target <= 0.5)")
+    return dict(model=stl.name, real_bunny=real, same_content=same, same_bytes=same_bytes, ratio=ratio,
+                cpu_ratio=cpu_ratio, **res)
 
 
 def _opt(argv, name, default):
@@ -300,7 +319,8 @@ def _opt(argv, name, default):
 def main(argv=None) -> dict:
     argv = sys.argv[1:] if argv is None else argv
     if "--e2e" in argv:
-        return dict(end_to_end=end_to_end(_opt(argv, "--baseline", "main"), int(_opt(argv, "--repeats", "3"))))
+        return dict(end_to_end=end_to_end(_opt(argv, "--baseline", "main"), int(_opt(argv, "--repeats", "3")),
+                                          rss="--no-rss" not in argv))
     quick = "--quick" in argv
     print("throughput: pneuctl plan on STL models (wall, median of repeats)")
     t = throughput(1 if quick else 3)
