@@ -10,8 +10,18 @@ way TSP local search does, on the open path with its first point fixed (the laye
   the end of the path.
 
 Candidate moves come from each point's grid neighbours out to a knight's move (20 cells, nearest first,
-found by binary search on the sorted cell keys), and a link is only worked on while it is longer than one cell: a one-cell link is already as short as a link can be. Every move
-strictly shortens the path, so it terminates; lengths are Euclidean mm, as in the job statistics.
+found by binary search on the sorted cell keys), and a link is only worked on while it is longer than
+one cell: a one-cell link is already as short as a link can be. Every move strictly shortens the path,
+so it terminates; lengths are Euclidean mm, as in the job statistics.
+
+Most exams of a long link find nothing, and pass after pass the same links are examined again. An exam
+reads only a window of the path around its link and the predecessors, successors and relative positions
+of the window's grid neighbours; every move stamps the points whose predecessor, successor, direction
+or position relative to the rest it changed (a reversed block and its two ends; a moved stretch, its old
+neighbours and the link it goes into). A link whose last exam found nothing is skipped while no point
+of its window or of those neighbour lists carries a newer stamp: it would find nothing again, so the
+moves made, and the result, are those of examining every link (tested on random and real layers);
+about 40% less time.
 """
 
 from __future__ import annotations
@@ -74,13 +84,42 @@ def _move(order, pos, s, length, p, flip):
             pos[seg[k]] = p + 1 + k
 
 
+@njit(cache=True, inline="always")
+def _touch(order, stamp, lo, hi, ver):
+    """Stamp the points at positions lo..hi (clipped to the path) with move number ``ver``."""
+    for k in range(max(lo, 0), min(hi, order.shape[0] - 1) + 1):
+        stamp[order[k]] = ver
+
+
+@njit(cache=True, inline="always")
+def _unchanged(order, stamp, neigh, i, since):
+    """True when nothing an exam of the link at position i reads has moved since move ``since``: the
+    window order[i-3 .. i+4] (the link, the stretches of 1-3 points on either side of it and their outer
+    neighbours) and the grid neighbours of the stretch points order[i-2 .. i+3] (candidates c, whose
+    position relative to the window, predecessor and successor the moves read). A moved point is
+    stamped, so is every point whose predecessor, successor or direction changed (docstring above)."""
+    for k in range(i - 3, i + 5):
+        if stamp[order[k]] > since:
+            return False
+    for k in range(i - 2, i + 4):
+        u = order[k]
+        for t in range(neigh.shape[1]):
+            c = neigh[u, t]
+            if c >= 0 and stamp[c] > since:
+                return False
+    return True
+
+
 @njit(cache=True)
-def _polish(xy, order, neigh, cell, penalty, max_passes):
+def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
     n = order.shape[0]
     pos = np.empty(n, dtype=np.int64)
     for k in range(n):
         pos[order[k]] = k
     eps = 1e-9 * cell
+    stamp = np.zeros(n, dtype=np.int64)        # move number of each point's last change
+    failed_at = np.full(n, -1, dtype=np.int64)  # move number when the link from this point last found nothing
+    ver = 0
     for _ in range(max_passes):
         improved = False
         for i in range(n - 1):
@@ -88,6 +127,11 @@ def _polish(xy, order, neigh, cell, penalty, max_passes):
             b = order[i + 1]
             dab = _d(xy, a, b, cell, penalty)
             if dab <= cell + eps:
+                continue
+            # an exam that found nothing finds nothing again while nothing it reads has changed; near the
+            # path's ends the window is clipped, so those links are always examined
+            if remember and failed_at[a] >= 0 and 3 <= i <= n - 5 and _unchanged(order, stamp, neigh, i,
+                                                                                  failed_at[a]):
                 continue
             done = False
             # ---- 2-opt, new link (a, c)
@@ -107,6 +151,8 @@ def _polish(xy, order, neigh, cell, penalty, max_passes):
                         gain = dab + _d(xy, c, e, cell, penalty) - dac - _d(xy, b, e, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, i + 1, j)
+                        ver += 1
+                        _touch(order, stamp, i, j + 1, ver)
                         done = True
                         break
                 elif j < i:
@@ -114,6 +160,8 @@ def _polish(xy, order, neigh, cell, penalty, max_passes):
                     gain = _d(xy, c, e, cell, penalty) + dab - dac - _d(xy, e, b, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, j + 1, i)
+                        ver += 1
+                        _touch(order, stamp, j, i + 1, ver)
                         done = True
                         break
             if done:
@@ -133,6 +181,8 @@ def _polish(xy, order, neigh, cell, penalty, max_passes):
                     gain = dab + _d(xy, e, c, cell, penalty) - _d(xy, a, e, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, i + 1, j - 1)
+                        ver += 1
+                        _touch(order, stamp, i, j, ver)
                         done = True
                         break
                 elif 1 <= j < i:
@@ -140,6 +190,8 @@ def _polish(xy, order, neigh, cell, penalty, max_passes):
                     gain = _d(xy, e, c, cell, penalty) + dab - _d(xy, e, a, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, j, i)
+                        ver += 1
+                        _touch(order, stamp, j - 1, i + 1, ver)
                         done = True
                         break
             if done:
@@ -192,6 +244,10 @@ def _polish(xy, order, neigh, cell, penalty, max_passes):
                                 if g1 > best_gain:
                                     best_gain, best_p, best_flip = g1, p, True
                     if best_p >= 0:
+                        # the stretch, its old neighbours and the link it goes into, stamped before they move
+                        ver += 1
+                        _touch(order, stamp, s - 1, s + length, ver)
+                        _touch(order, stamp, best_p, best_p + 1, ver)
                         _move(order, pos, s, length, best_p, best_flip)
                         done = True
                         break
@@ -199,6 +255,8 @@ def _polish(xy, order, neigh, cell, penalty, max_passes):
                     break
             if done:
                 improved = True
+            else:
+                failed_at[a] = ver
         if not improved:
             break
     return order
@@ -222,10 +280,13 @@ def neighbour_table(ij: np.ndarray) -> np.ndarray:
 
 
 def polish(xy_mm: np.ndarray, ij: np.ndarray, order: np.ndarray, cell_mm: float,
-           travel_penalty_cells=None, max_passes: int = 50, neigh: np.ndarray | None = None) -> np.ndarray:
+           travel_penalty_cells=None, max_passes: int = 50, neigh: np.ndarray | None = None,
+           remember: bool = True) -> np.ndarray:
     """A shorter visiting order with the same first point and the same set of points.
     ``travel_penalty_cells``: one penalty or a sequence of passes (default TRAVEL_PENALTY_CELLS);
-    ``neigh``: the layer's neighbour_table(ij), when the caller polishes several orders of one layer."""
+    ``neigh``: the layer's neighbour_table(ij), when the caller polishes several orders of one layer;
+    ``remember``: skip the exams that cannot find a move (False examines every long link on every pass:
+    the same result, tests/planning/test_runs_polish.py compares them)."""
     if len(order) < 4:
         return np.asarray(order, dtype=np.int64)
     if travel_penalty_cells is None:
@@ -236,5 +297,5 @@ def polish(xy_mm: np.ndarray, ij: np.ndarray, order: np.ndarray, cell_mm: float,
         neigh = neighbour_table(ij)
     out = np.array(order, dtype=np.int64)
     for penalty in passes:
-        out = _polish(xy, out, neigh, float(cell_mm), float(penalty * cell_mm), int(max_passes))
+        out = _polish(xy, out, neigh, float(cell_mm), float(penalty * cell_mm), int(max_passes), bool(remember))
     return out

@@ -73,3 +73,51 @@ def test_walk_follows_a_one_cell_wide_spiral():
     order = walk.walk(ij, start)
     assert order[0] == start and len(set(order.tolist())) == len(ij)
     assert grid.is_step(ij[order[:-1]], ij[order[1:]]).all()
+
+
+@settings(max_examples=80, deadline=None)
+@given(layers(), st.integers(0, 2 ** 31 - 1), st.sampled_from([None, 0.0, 2.0]))
+def test_polish_remembering_failed_exams_gives_the_same_order(layer, seed, penalty):
+    """Skipping the exams that found nothing while nothing they read has moved is exact: the same order
+    as examining every long link on every pass, from random orders and from the constructions."""
+    ij, start = layer
+    xy = ij * 1.5 + 0.25
+    rng = np.random.default_rng(seed)
+    rest = rng.permutation(np.delete(np.arange(len(ij)), start))
+    w = walk.Walker(ij)
+    for order in (np.concatenate([[start], rest]), runs._plan_axis(ij, xy, start, 0)[0], w.walk(start)):
+        if order is None:
+            continue
+        kw = {} if penalty is None else {"travel_penalty_cells": penalty}
+        fast = polish.polish(xy, ij, order, 1.5, remember=True, **kw)
+        full = polish.polish(xy, ij, order, 1.5, remember=False, **kw)
+        assert np.array_equal(fast, full)
+
+
+def test_polish_remembering_on_real_layers():
+    """The same on the bunny's and a recycling symbol's layers (solid, ragged, thin), where most exams
+    are skipped."""
+    from pathlib import Path
+
+    from pneu import config
+    from pneu.planning import inputs
+    shapes = Path("/usr/share/PrusaSlicer/shapes")
+    refs = [("sample:complex", None), ("sample:polyhedron", None)]
+    if shapes.is_dir():
+        refs += [(str(shapes / "bunny.stl"), 2.0), (str(shapes / "PLA_recycling_symbol.stl"), 0.35)]
+    cfg = config.default()
+    compared = 0
+    for ref, cell in refs:
+        obj = inputs.load(ref, cfg, cell, cell)
+        for k in range(0, len(obj.layers), 3):
+            ij = np.asarray(obj.layers[k].ij, np.int64)
+            xy = obj.xy_mm(ij, k)
+            start = grid.default_start(ij)
+            neigh = polish.neighbour_table(ij)
+            for order in (runs._plan_axis(ij, xy, start, 1)[0], walk.Walker(ij).walk(start, walk.PRIORITIES[5])):
+                if order is None:
+                    continue
+                fast = polish.polish(xy, ij, order, obj.cell_mm, neigh=neigh)
+                assert np.array_equal(fast, polish.polish(xy, ij, order, obj.cell_mm, neigh=neigh, remember=False))
+                compared += 1
+    assert compared > 20
