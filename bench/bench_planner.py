@@ -21,7 +21,7 @@ against points (slope per million points and intercept). Both trees' kernels are
 two job files are compared (same content or not). Target >= 150,000 points/s end to end and half the
 baseline's MB per million points.
 
-Usage: bench_planner.py [--quick] [--throughput-only]
+Usage: bench_planner.py [--quick] [--throughput-only | --quality-only]
        bench_planner.py --e2e [--baseline REF|DIR] [--repeats N] [--no-rss]
 (quick: fewer quality instances, one throughput repeat).
 """
@@ -322,8 +322,10 @@ def main(argv=None) -> dict:
         return dict(end_to_end=end_to_end(_opt(argv, "--baseline", "main"), int(_opt(argv, "--repeats", "3")),
                                           rss="--no-rss" not in argv))
     quick = "--quick" in argv
-    print("throughput: pneuctl plan on STL models (wall, median of repeats)")
-    t = throughput(1 if quick else 3)
+    t = None
+    if "--quality-only" not in argv:
+        print("throughput: pneuctl plan on STL models (wall, median of repeats)")
+        t = throughput(1 if quick else 3)
     if "--throughput-only" in argv:
         return dict(throughput=t)
     print("quality: in-layer length from the layer's start, vs LKH-3 open path (elkai)")
