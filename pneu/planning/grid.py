@@ -85,7 +85,8 @@ def nearest(ij: np.ndarray, candidates: np.ndarray, target_ij) -> int:
     """The candidate nearest (Euclidean) to ``target_ij``; ties go to the top-left one, as default_start."""
     c = np.asarray(candidates)
     d2 = ((ij[c] - np.asarray(target_ij, float)) ** 2).sum(axis=1)
-    pick = np.lexsort((ij[c, 0], -ij[c, 1], d2))[0]
+    tied = np.flatnonzero(d2 == d2.min())  # the order of a sort by (d2, -j, i), without sorting all
+    pick = tied[np.lexsort((ij[c[tied], 0], -ij[c[tied], 1]))[0]]
     return int(c[pick])
 
 

@@ -28,14 +28,15 @@ DETAIL_MAX_POINTS = 20000  # above this the per-sub-path detail is left out of t
 def layer_segments(xyz: np.ndarray, ij: np.ndarray, order: np.ndarray) -> list[Segment]:
     """Print runs of 4-adjacent steps, joined by travel moves where a step is not one."""
     steps_ok = grid.is_step(ij[order[:-1]], ij[order[1:]])
-    cuts = np.flatnonzero(~steps_ok)
-    starts = np.concatenate([[0], cuts + 1])
-    ends = np.concatenate([cuts, [len(order) - 1]])
+    cuts = np.flatnonzero(~steps_ok).tolist()
+    path = xyz[order]
     segs: list[Segment] = []
-    for k, (s, e) in enumerate(zip(starts, ends)):
-        segs.append(Segment("print", xyz[order[s:e + 1]]))
-        if k < len(starts) - 1:
-            segs.append(Segment("travel", xyz[order[[e, e + 1]]]))
+    s = 0
+    for e in cuts:  # a print run ends at each cut, and a travel move joins it to the next
+        segs.append(Segment("print", path[s:e + 1].copy()))
+        segs.append(Segment("travel", path[e:e + 2].copy()))
+        s = e + 1
+    segs.append(Segment("print", path[s:].copy()))
     return segs
 
 

@@ -269,10 +269,12 @@ def neighbour_table(ij: np.ndarray) -> np.ndarray:
     lo = ij.min(axis=0) - 2
     span = ij.max(axis=0) + 3 - lo
     if span[0] * span[1] <= 16 * n + 4096:  # a dense index image of the layer's bounding box
-        image = np.full((int(span[0]), int(span[1])), -1, dtype=np.int64)
+        w = int(span[1])
+        image = np.full(int(span[0]) * w, -1, dtype=np.int64)  # row-major, flat: one gather for all 20
         local = ij - lo
-        image[local[:, 0], local[:, 1]] = np.arange(n)
-        return np.stack([image[local[:, 0] + di, local[:, 1] + dj] for di, dj in OFFSETS], axis=1)
+        flat = local[:, 0] * w + local[:, 1]
+        image[flat] = np.arange(n)
+        return image[flat[:, None] + (OFFSETS[:, 0] * w + OFFSETS[:, 1])[None, :]]
     k = grid.keys(ij)  # sparse layer: binary search on the sorted keys
     order = np.argsort(k)
     sk = k[order]

@@ -161,8 +161,7 @@ def _plan_axis(ij: np.ndarray, xy: np.ndarray, start: int, axis: int):
     base = np.repeat(firsts_seq, lens)
     last = np.repeat(firsts_seq + lens - 1, lens)
     pos_in_sorted = np.where(np.repeat(rev, lens), last - offs, base + offs)
-    pieces = [(int(s), bool(r), int(n)) for s, r, n in zip(seq, rev, lens)]
-    return order[pos_in_sorted], pieces, links
+    return order[pos_in_sorted], len(seq), links
 
 
 def _path_mm(xy: np.ndarray, order: np.ndarray) -> float:
@@ -174,8 +173,8 @@ def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) ->
     ij = np.asarray(ij, dtype=np.int64)
     best = None
     for axis, name in ((0, "x"), (1, "y")):
-        order, pieces, links = _plan_axis(ij, xy_mm, start, axis)
-        total = links - len(pieces) * cell_mm  # internal length is (n - runs) * cell
+        order, n_runs, links = _plan_axis(ij, xy_mm, start, axis)
+        total = links - n_runs * cell_mm  # internal length is (n - runs) * cell
         if best is None or total < best[0] - 1e-9:
             best = (total, order, name)
     _, order, name = best
