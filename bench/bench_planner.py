@@ -220,6 +220,9 @@ def _tree_env(tree: Path) -> dict:
 
 
 def _warm_tree(tree: Path) -> None:
+    """Both trees start as an installed pneu does: kernels compiled and the modules' bytecode written (a
+    shell with PYTHONDONTWRITEBYTECODE=1 would otherwise make every run compile pneu's sources again)."""
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(tree / "pneu")], check=True)
     subprocess.run([sys.executable, "-m", "pneu.cli.main", "warm", "--group", "planner", "--quiet"],
                    env=_tree_env(tree), cwd=str(tree), check=True)
 
