@@ -261,17 +261,11 @@ def _envelope(par, ring, k, dt_s, resid):
             resid[c] = 0.0
 
 
-@njit(cache=True)
-def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out):
-    """One tick of every check. Returns a Fault code (0 = fine); out[:_E_N] the evidence of a trip,
-    out[_E_N:] the margins (statistic / threshold) of this tick."""
-    for m in range(_NM):
-        out[_E_N + m] = 0.0
-    out[_E_RULE] = 0.0
-    out[_E_CHAMBER] = -1.0
-    k = iv[_IK]
+@njit(cache=True, inline="always")
+def _record(par, iv, fv, ring, k, counts, p_bar, u_v, y_mm, q_ref_mm):
+    """This tick's signals into the ring; on the path's first tick (k == 0) the history starts here.
+    Returns the mean of the six chamber pressures (bar)."""
     s = k % H
-    c_v = par[_P_CENTRE_V]
     mean = 0.0
     for i in range(3):
         ring[s, _RU + i] = u_v[i]
@@ -282,7 +276,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             mean += p_bar[i, j]
     mean /= 6.0
     ring[s, _RM] = mean
-    if k == 0:  # first tick of a path: history starts here
+    if k == 0:
         for i in range(3):
             iv[_IC + i] = counts[i]
             iv[_IST + i] = 0
@@ -301,11 +295,13 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             ring[s, _RLO + c] = 0.0
             ring[s, _RHI + c] = 0.0
         fv[_FM0] = mean
-        iv[_IK] = 1
-        return 0
-    iv[_IK] = k + 1
+    return mean
+
+
+@njit(cache=True, inline="always")
+def _check_open_circuit(par, ring, s, out):
+    """A chamber reading at or below the open-circuit level (PLANT.md 5: 0 V = 0 bar gauge)."""
     code = 0
-    # ---- open circuit (PLANT.md 5: 0 V = 0 bar gauge)
     lowest = 1e9
     for c in range(6):
         v = ring[s, _RP + c]
@@ -318,14 +314,17 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 out[_E_LIMIT] = par[_P_OPEN_BAR]
                 out[_E_CHAMBER] = c % 2
     out[_M_PRESSURE_OPEN] = par[_P_OPEN_BAR] / max(lowest, 1e-9)
-    if code:
-        return code
-    # ---- chamber model envelope
-    resid = fv[_FRS:_FRS + 6]
+    return code
+
+
+@njit(cache=True, inline="always")
+def _update_envelope(par, ring, k, s, dt_s, resid):
+    """The chamber model envelope of this tick and the six residuals (0 while the window still holds
+    ticks from before the envelope had its history). Returns whether the envelope is warm."""
     warm = k >= int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1
     if warm:
         _envelope(par, ring, k, dt_s, resid)
-        if k < int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + int(par[_P_WINDOW_TICKS]):  # the window still holds unbounded ticks
+        if k < int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + int(par[_P_WINDOW_TICKS]):
             for c in range(6):
                 resid[c] = 0.0
     else:
@@ -333,8 +332,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             ring[s, _RLO + c] = 0.0
             ring[s, _RHI + c] = 0.0
             resid[c] = 0.0
-    res = par[_P_RESIDUAL_BAR]
-    # ---- stuck pressure sensor: repeated codes, with the envelope's evidence or the long run
+    return warm
+
+
+@njit(cache=True, inline="always")
+def _check_stuck_sensor(par, iv, fv, ring, k, s, u_v, warm, out):
+    """Repeated ADC codes: the long run with the pneumatics changing, the short run the envelope excludes,
+    the run next to a sibling chamber that moved (module doc)."""
+    code = 0
     for i in range(3):
         moved = u_v[i] != fv[_FPU + i] or ring[s, _RP + 2 * i] != fv[_FPP + 2 * i] \
             or ring[s, _RP + 2 * i + 1] != fv[_FPP + 2 * i + 1]
@@ -379,9 +384,12 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                     out[_E_CHAMBER] = j
     for c in range(6):
         fv[_FPP + c] = ring[s, _RP + c]
-    if code:
-        return code
-    # ---- supply: the mean's fall and drop, and a chamber short of its envelope
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_supply_mean(par, fv, ring, k, mean, out):
+    """The mean of the six pressures: its fall below the path's start, its drop within a few ticks."""
     fall = fv[_FM0] - mean
     out[_M_SUPPLY_FALL] = fall / par[_P_SUPPLY_FALL_BAR]
     if fall > par[_P_SUPPLY_FALL_BAR]:
@@ -394,12 +402,20 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
         if drop > par[_P_SUPPLY_DROP_BAR]:
             out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = -1, mean, drop, _MEAN_DROP
             return _SUPPLY
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _check_supply_chamber(par, iv, resid, out):
+    """A chamber short of its envelope (its sibling not above its own) on consecutive ticks."""
+    code = 0
+    res = par[_P_RESIDUAL_BAR]
     for c in range(6):
         sib = c + 1 if c % 2 == 0 else c - 1
         if resid[c] < 0.0 and resid[sib] <= 0.0:
             out[_M_SUPPLY_MODEL] = max(out[_M_SUPPLY_MODEL], -resid[c] / res)
             # confirmed on consecutive ticks: a spool stuck the other way shows the same first tick, until
-            # its other chamber leaves its envelope upwards too (the valve rule below)
+            # its other chamber leaves its envelope upwards too (the valve rule)
             iv[_ISUP + c] = iv[_ISUP + c] + 1 if -resid[c] > res else 0
             if iv[_ISUP + c] >= par[_P_SUPPLY_MODEL_TICKS] and code == 0:
                 code = _SUPPLY
@@ -408,12 +424,15 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 out[_E_CHAMBER] = c % 2
         else:
             iv[_ISUP + c] = 0
-    if code:
-        return code
-    # common mode: one supply feeds all three valves, so a lost supply leaves a chamber short on several
-    # axes at once, each too little for the per-chamber threshold while the spools swing across centre;
-    # a stuck spool or a noisy chamber is one axis. Summed over the axes with a short chamber (its sibling
-    # not above its own), counted only with two or more axes
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_supply_common(par, iv, resid, out):
+    """Common mode: one supply feeds all three valves, so a lost supply leaves a chamber short on several
+    axes at once, each too little for the per-chamber threshold while the spools swing across centre;
+    a stuck spool or a noisy chamber is one axis. Summed over the axes with a short chamber (its sibling
+    not above its own), counted only with two or more axes."""
     total = 0.0
     n_ax = 0
     for i in range(3):
@@ -432,7 +451,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
     if iv[_ICOM] >= par[_P_SUPPLY_COMMON_TICKS]:
         out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = -1, total, par[_P_SUPPLY_COMMON_BAR], _COMMON_MODE
         return _SUPPLY
-    # ---- encoders: frozen while the reference moves, after the piston moved, or against an open valve
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _check_frozen_encoder(par, iv, fv, ring, k, counts, u_v, qd_ref_mm_s, dt_s, out):
+    """Encoders: frozen while the reference moves, after the piston moved, or against an open valve."""
+    code = 0
+    c_v = par[_P_CENTRE_V]
     for i in range(3):
         if counts[i] == iv[_IC + i]:
             if iv[_IST + i] == 0:  # the run starts: the piston's last measured speed
@@ -460,9 +486,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             fv[_FSS + i] = 0.0
             fv[_FTR + i] = 0.0
         iv[_IC + i] = counts[i]
-    if code:
-        return code
-    # ---- valves: both chambers off their envelopes the opposite ways; the saturated-command backstop
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_valve_model(par, resid, out):
+    """Stuck spool: both chambers of one axis off their envelopes the opposite ways."""
+    code = 0
+    res = par[_P_RESIDUAL_BAR]
     for i in range(3):
         ra = resid[2 * i]
         rb = resid[2 * i + 1]
@@ -472,8 +503,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             if r > res and code == 0:
                 code = _VALVE
                 out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, r, res, _CHAMBER_MODEL
-    if code:
-        return code
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_valve_saturated(par, iv, fv, ring, k, s, u_v, out):
+    """The backstop: a command saturated the same way while the following error grew the wrong way."""
+    code = 0
+    c_v = par[_P_CENTRE_V]
     n = int(par[_P_VALVE_CHECK_TICKS])
     for i in range(3):
         off = u_v[i] - c_v
@@ -495,6 +532,47 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 code = _VALVE
                 out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, growth, par[_P_VALVE_AGAINST_MM], _SATURATED
     return code
+
+
+@njit(cache=True)
+def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out):
+    """One tick of every check, in order; the first that trips ends the tick. Returns a Fault code
+    (0 = fine); out[:_E_N] the evidence of a trip, out[_E_N:] the margins (statistic / threshold) of
+    this tick (checks after the tripping one leave theirs 0)."""
+    for m in range(_NM):
+        out[_E_N + m] = 0.0
+    out[_E_RULE] = 0.0
+    out[_E_CHAMBER] = -1.0
+    k = iv[_IK]
+    s = k % H
+    mean = _record(par, iv, fv, ring, k, counts, p_bar, u_v, y_mm, q_ref_mm)
+    iv[_IK] = k + 1
+    if k == 0:
+        return 0
+    code = _check_open_circuit(par, ring, s, out)
+    if code:
+        return code
+    resid = fv[_FRS:_FRS + 6]
+    warm = _update_envelope(par, ring, k, s, dt_s, resid)
+    code = _check_stuck_sensor(par, iv, fv, ring, k, s, u_v, warm, out)
+    if code:
+        return code
+    code = _check_supply_mean(par, fv, ring, k, mean, out)
+    if code:
+        return code
+    code = _check_supply_chamber(par, iv, resid, out)
+    if code:
+        return code
+    code = _check_supply_common(par, iv, resid, out)
+    if code:
+        return code
+    code = _check_frozen_encoder(par, iv, fv, ring, k, counts, u_v, qd_ref_mm_s, dt_s, out)
+    if code:
+        return code
+    code = _check_valve_model(par, resid, out)
+    if code:
+        return code
+    return _check_valve_saturated(par, iv, fv, ring, k, s, u_v, out)
 
 
 @njit(cache=True)
