@@ -161,20 +161,30 @@ safety:                         # per-tick checks (docs/security.md). pneu.rt.sa
   pressure_stuck_gap_bar: 0.02  # ... than this (fault-free max 0.0023 bar over runs of >= 3 identical codes)
   pressure_stuck_sibling_ticks: 4  # ... or on this many while the axis's other chamber moved more than
   pressure_stuck_sibling_bar: 0.07 # ... this (fault-free max 0.039 bar over runs of >= 4 identical codes)
-  frozen_ref_travel_mm: 0.85    # no count change for >= 2 ticks while the reference moved this far -> frozen
-                                # (fault-free max 0.68 mm: a sticking seal at a move's start, hard profile, seeds 1-8)
-  frozen_moving_mm_s: 8.0       # ... or a piston measured moving this fast stops counting ...
-  frozen_moving_ticks: 3        # ... for this many ticks (fault-free: <= 1 tick above 10 mm/s, <= 3 at 5-10)
-  frozen_open_v: 2.0            # ... or on frozen_open_ticks ticks with the valve this far off centre
-  frozen_open_ticks: 14         # (fault-free max 11, hard profile)
-  model_residual_bar: 0.08      # chamber pressure change this far outside the model envelope (fault-free max
-                                # 0.048 bar) -> stuck spool (both chambers, opposite ways) or supply lost
+  # rig quantities the bounds below are built from (docs/security.md, "Rig quantities"); identified.yaml's
+  # sensors.pressure_noise_bar replaces pressure_noise_bar (pneu.identified.apply)
+  pressure_noise_bar: 0.0225    # sigma_p, white noise per reading: the largest an unidentified sensor may have
+                                # (0.05-0.1 % FS class, PLANT.md 5, x3: the SDE1's own noise is not in a datasheet)
+  pressure_offset_bar: 0.15     # e_off, per-sensor offset: 1.5 % FS of 10 bar (PLANT.md 5)
+  pressure_gain_error: 0.005    # e_gain, per-sensor gain error (PLANT.md 5)
+  noise_k: 7.0                  # k: sigmas of a noise bound (one-sided 1e-12 per test: 1e-11 per tick over the chambers)
+  valve_null_band: 0.07         # dead band 0-5 % + null offset +-2 % of half range (PLANT.md 1.3, 5)
+  valve_flow_gain_lo: 0.6       # least flow of an open edge / the config's C: C -20 % (PLANT.md 1.3) x per-edge area 0.8
+  # frozen encoder (docs/security.md, "Frozen encoder"): no count change while the force exceeds what static
+  # friction can hold, or while the chamber pressures leave what a stuck piston's valve flows allow
+  frozen_breakaway_n: [80.0, 80.0, 80.0]  # F_S,max per axis (N): Coulomb up to 40 N x breakaway up to 2 (PLANT.md 2.2, issue 15)
+  frozen_gravity_n: 18.0        # |G_i| bound: gravity along a guide 9-15 N + 20 % (PLANT.md 3.2)
+  frozen_coupling_n: 5.2        # rod forces from the other axes' accelerations: 1.3 kg off-diagonal M x 4 m/s^2
+  frozen_window_ticks: 4        # force averaged over this many ticks: 1 + ceil((t_1 one count from rest + 1 ms lag) / dt)
+  frozen_delay_ticks: 16        # commands this old may still open the valve: ZOH 1 + line 5 + spool 4 x 2 ms + sensor 2
+  # chamber model envelope (docs/security.md, "Valve stuck, supply lost"): its thresholds follow from the noise,
+  # pneu.rt.plausibility.noise_thresholds_bar: valve 4.75 sqrt(2) sigma_p, supply per chamber k sqrt(2) sigma_p,
+  # supply common mode 2 k sigma_p (0.151 / 0.223 / 0.315 bar at sigma_p 0.0225, k 7)
   model_window_ticks: 8         # ... over this many ticks (8: a lost supply 0-6 ticks after its onset, 4: 0-10)
   model_delay_max_ticks: 8      # commands this many ticks old may still act (ZOH + spool + sensor lag + 3 ms line)
   supply_model_ticks: 2        # a chamber short of its envelope (sibling inside) on this many ticks in a row -> supply lost
-  supply_common_bar: 0.09       # chambers short of their envelopes on two or more axes at once, summed, over
-                                # this (fault-free max 0.073 bar: hard profile, seeds 1-8; nominal 0.008) ...
-  supply_common_ticks: 1        # ... on this many ticks in a row -> supply lost (the common-mode rule)
+  supply_common_ticks: 1        # chambers short on two or more axes at once, summed over 2 k sigma_p, on this many
+                                # ticks in a row -> supply lost (the common-mode rule)
   supply_fall_bar: 0.4          # mean chamber pressure this far below its value at the path's start -> supply lost
   supply_drop_bar: 0.08         # ... or falling this much ...
   supply_drop_ticks: 5          # ... within this many ticks

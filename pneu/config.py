@@ -213,16 +213,21 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "pressure_stuck_gap_bar": _pos(),
         "pressure_stuck_sibling_ticks": _int(2),
         "pressure_stuck_sibling_bar": _pos(),
-        "frozen_ref_travel_mm": _pos(),
-        "frozen_moving_mm_s": _pos(),
-        "frozen_moving_ticks": _int(2),
-        "frozen_open_v": _pos(),
-        "frozen_open_ticks": _int(2),
-        "model_residual_bar": _pos(),
+        # rig quantities the plausibility bounds are built from (docs/security.md, "Fault checks from physics")
+        "pressure_noise_bar": _pos(),
+        "pressure_offset_bar": _num(0.0, 1.0),
+        "pressure_gain_error": _num(0.0, 0.2),
+        "noise_k": _num(1.0, 20.0),
+        "valve_null_band": _num(0.0, 0.5),
+        "valve_flow_gain_lo": _num(0.05, 1.0),
+        "frozen_breakaway_n": _list(_num(0.0, 1000.0), 3),
+        "frozen_gravity_n": _num(0.0, 500.0),
+        "frozen_coupling_n": _num(0.0, 500.0),
+        "frozen_window_ticks": _int(1, 20),
+        "frozen_delay_ticks": _int(0, 21),
         "model_window_ticks": _int(1, 8),
         "model_delay_max_ticks": _int(0, 8),
         "supply_model_ticks": _int(1),
-        "supply_common_bar": _pos(),
         "supply_common_ticks": _int(1),
         "supply_fall_bar": _pos(),
         "supply_drop_bar": _pos(),
@@ -255,16 +260,9 @@ MOVED_FROM_DAEMON = {
     "pressure_stuck_gap_bar": "safety.pressure_stuck_gap_bar",
     "pressure_stuck_sibling_ticks": "safety.pressure_stuck_sibling_ticks",
     "pressure_stuck_sibling_bar": "safety.pressure_stuck_sibling_bar",
-    "frozen_ref_travel_mm": "safety.frozen_ref_travel_mm",
-    "frozen_moving_mm_s": "safety.frozen_moving_mm_s",
-    "frozen_moving_ticks": "safety.frozen_moving_ticks",
-    "frozen_open_v": "safety.frozen_open_v",
-    "frozen_open_ticks": "safety.frozen_open_ticks",
-    "model_residual_bar": "safety.model_residual_bar",
     "model_window_ticks": "safety.model_window_ticks",
     "model_delay_max_ticks": "safety.model_delay_max_ticks",
     "supply_model_ticks": "safety.supply_model_ticks",
-    "supply_common_bar": "safety.supply_common_bar",
     "supply_common_ticks": "safety.supply_common_ticks",
     "supply_fall_bar": "safety.supply_fall_bar",
     "supply_drop_bar": "safety.supply_drop_bar",
@@ -274,9 +272,16 @@ MOVED_FROM_DAEMON = {
     "valve_against_mm": "safety.valve_against_mm",
 }
 _UNUSED_OPTION = "the controller options observer, eso and sliding_mode were measured and not kept (docs/control.md)"
+_FROZEN_RULES = ("a piston held by static friction looks the same (docs/security.md, \"Frozen encoder\"): the frozen "
+                 "encoder is the force and mass balance, safety.frozen_breakaway_n and safety.pressure_noise_bar ...")
+_NOISE_RULES = ("the chamber-model envelope's thresholds follow from safety.pressure_noise_bar and safety.noise_k "
+                "(docs/security.md, \"Valve stuck, supply lost\")")
 REMOVED_KEYS = {
-    ("daemon", "frozen_valve_offset_v"): "the frozen-encoder rule against an open valve is safety.frozen_open_v",
-    ("daemon", "frozen_time_s"): "the frozen-encoder rule against an open valve counts safety.frozen_open_ticks",
+    **{(section, key): _NOISE_RULES for section in ("daemon", "safety")
+       for key in ("model_residual_bar", "supply_common_bar")},
+    **{(section, key): _FROZEN_RULES for section in ("daemon", "safety")
+       for key in ("frozen_ref_travel_mm", "frozen_moving_mm_s", "frozen_moving_ticks", "frozen_open_v",
+                   "frozen_open_ticks", "frozen_valve_offset_v", "frozen_time_s")},
     ("control", "observer_hz"): _UNUSED_OPTION,
     ("control", "sliding_force_n"): _UNUSED_OPTION,
     ("control", "sliding_lambda_per_s"): _UNUSED_OPTION,

@@ -171,6 +171,9 @@ def overrides(ident: dict, cfg) -> dict:
         out.setdefault("cylinders", {}).update(
             dead_volume_a_cm3=float(max(0.5, np.mean(ch["dead_volume_a_cm3"]))),
             dead_volume_b_cm3=float(max(0.5, np.mean(ch["dead_volume_b_cm3"]))))
+    saf = _safety_overrides(ident, cfg)
+    if saf:
+        out["safety"] = saf
     f = ident.get("friction")
     if f:
         k = cfg.control.friction_coulomb_per_bar_n
@@ -186,6 +189,33 @@ def overrides(ident: dict, cfg) -> dict:
             # the feed-forward's ratio stays below the measured one: a full breakaway pulse that arrives a
             # few ms early kicks the piston (docs/control.md: 1.2 measured best against the plant's 1.45)
             ctl["friction_breakaway_ratio"] = float(max(1.0, min(ratio, cfg.control.friction_breakaway_ratio)))
+    return out
+
+
+BREAKAWAY_SPREAD = 1.3  # breakaway per direction and chamber pressure around one measured pull: +-30 % (PLANT.md 2.2)
+
+
+def _safety_overrides(ident: dict, cfg) -> dict:
+    """The rig quantities of the plausibility bounds (docs/security.md, "Rig quantities") from an
+    identification: the largest measured pressure noise, the measured breakaway with its spread, the
+    largest dead band plus null offset with three sigmas of each."""
+    out = {}
+    s = ident.get("sensors")
+    if s and "pressure_noise_bar" in s:
+        out["pressure_noise_bar"] = float(max(1e-4, np.max(s["pressure_noise_bar"])))
+    b = ident.get("breakaway")
+    if b:
+        out["frozen_breakaway_n"] = [float(BREAKAWAY_SPREAD * abs(x)) for x in b["breakaway_n"]]
+    v = ident.get("valves")
+    if v:
+        band = (np.asarray(v["dead_band"]) + 3.0 * np.asarray(v["dead_band_sigma"])
+                + np.abs(v["null_offset"]) + 3.0 * np.asarray(v["null_offset_sigma"]))
+        out["valve_null_band"] = float(min(0.5, np.max(band)))
+        # the edges' flows within three fit residuals of the identified conductances, the least of them
+        c = np.concatenate([v["sonic_conductance_pos_m3_per_s_pa"], v["sonic_conductance_neg_m3_per_s_pa"]])
+        c_cfg = 0.5 * (np.mean(v["sonic_conductance_pos_m3_per_s_pa"]) + np.mean(v["sonic_conductance_neg_m3_per_s_pa"]))
+        lo = np.min(c) / c_cfg * (1.0 - 3.0 * float(np.max(v["flow_fit_rms"])))
+        out["valve_flow_gain_lo"] = float(min(1.0, max(0.05, lo)))
     return out
 
 

@@ -72,6 +72,7 @@ class Instant:
     trip: int | None       # ticks after the injection (None: never detected)
     kind: str              # the daemon's fault name
     message: str = ""      # and its text
+    unseen_mm: float = float("nan")  # encoder_frozen: the true piston's travel past the frozen reading at the trip
 
     @property
     def latency(self) -> int | None:
@@ -120,8 +121,12 @@ def run_instant(cfg, kin, job, spec: sim_faults.Fault, at_s: float, seed: int = 
     if not res.faults:
         return Instant(at_s, None, None, "none", "")
     trip = int(np.searchsorted(hal.t[:n], res.faults[0]["t_s"] - 1e-9))
+    unseen = float("nan")
+    if spec.name == "encoder_frozen":
+        ax = int(spec.params.get("axis", 0))
+        unseen = float(abs(hal.y[min(trip, n - 1), ax] - hal.y[a, ax]))
     return Instant(at_s, _onset(spec, hal, res.telemetry, a, n, twin), trip - a, res.faults[0]["kind"],
-                   res.faults[0]["message"])
+                   res.faults[0]["message"], unseen)
 
 
 def fault_free(cfg, kin, job, seed: int = 3, profile: str = "nominal"):
@@ -155,9 +160,18 @@ def main(argv=None) -> int:
     ap.add_argument("--job", default="circle", help="a sample name (pneu.planning.samples)")
     ap.add_argument("--n", type=int, default=40)
     ap.add_argument("--seed", type=int, default=3)
-    ap.add_argument("--profile", default="nominal", help="the simulated rig's profile (nominal, mismatched, hard)")
+    ap.add_argument("--profile", default="nominal", help="the simulated rig's profile (pneu.sim.params.PROFILES)")
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="what-if config setting, e.g. safety.valve_flow_gain_lo=0.85 (an identified rig's values)")
     args = ap.parse_args(argv)
     cfg = config.default()
+    if args.set:
+        over: dict = {}
+        for item in args.set:
+            path, _, value = item.partition("=")
+            sec, _, key = path.partition(".")
+            over.setdefault(sec, {})[key] = [float(x) for x in value.split(",")] if "," in value else float(value)
+        cfg = cfg.with_overrides(over)
     kin = DeltaKinematics.from_config(cfg)
     try:
         job = samples.load(args.job, cfg)
@@ -172,8 +186,9 @@ def main(argv=None) -> int:
         elif r.onset is None:
             print(f"at {r.at_s:8.3f} s: tripped before any effect, +{r.trip:4d} ticks after injection ({r.message})")
         else:
+            unseen = "" if r.unseen_mm != r.unseen_mm else f", {r.unseen_mm:.1f} mm unseen"
             print(f"at {r.at_s:8.3f} s: onset +{r.onset:4d}, trip +{r.trip:4d} ticks after injection: "
-                  f"{r.latency:4d} after onset ({r.message})")
+                  f"{r.latency:4d} after onset{unseen} ({r.message})")
     lat = [r.latency for r in out if r.latency is not None]
     early = sum(r.trip is not None and r.onset is None for r in out)
     if early:
@@ -182,6 +197,12 @@ def main(argv=None) -> int:
         q = np.percentile(lat, [0, 50, 90, 100])
         print(f"{spec.name}: {len(lat)} of {len(out)} instants detected; ticks after onset min {q[0]:.0f} / "
               f"median {q[1]:.0f} / p90 {q[2]:.0f} / max {q[3]:.0f}")
+        kinds = sorted({r.kind for r in out if r.trip is not None})
+        print(f"{spec.name}: detected as " + ", ".join(f"{k} {sum(r.kind == k for r in out)}" for k in kinds))
+        unseen = [r.unseen_mm for r in out if r.unseen_mm == r.unseen_mm]
+        if unseen:
+            print(f"{spec.name}: unseen travel at the trip min {min(unseen):.1f} / median {np.median(unseen):.1f} / "
+                  f"max {max(unseen):.1f} mm")
     return 0
 
 

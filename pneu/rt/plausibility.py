@@ -113,6 +113,12 @@ _LEAK = 0.04                            # laminar edge leak, a fraction of the f
 _OPENING_MARGIN = 0.08                  # dead band 0-5 % + null offset +-2 % + spool overshoot (PLANT.md 1.3)
 _SUPPLY_LO_BAR, _SUPPLY_HI_BAR = -0.6, 0.3  # supply abs pressure around pneumatics.supply_bar_abs (droop, regulator)
 _MOTION_STEPS = 3                       # encoder steps the piston speed is bounded by
+# frozen-encoder mass balance (docs/security.md, "Frozen encoder"): bounds of a stuck piston's force change
+_B_LO, _B_HI = 0.2, 0.45                # critical pressure ratio b of a spool valve (PLANT.md 1.3)
+_EDGE_EXP_MAX = 1.5                     # most progressive metering edge, area ~ a^n (n 1-1.5)
+_FROZEN_GAIN_HI = 1.7                   # C +-20 % times a per-edge area gain up to 1.35 (asymmetric flow map)
+_V0_TOL = 0.3                           # dead volume +-30 % (PLANT.md 1.4)
+_FROZEN_SETTLE_TICKS = 2                # the reference reading: sensor lag (1 ms) after the last count change
 
 H = 24  # ring length (ticks of history)
 
@@ -120,11 +126,12 @@ H = 24  # ring length (ticks of history)
 _RP, _RU, _RY, _RLO, _RHI, _RM, _RE = 0, 6, 9, 12, 18, 24, 25
 _RCOLS = 28
 # int state
-_IC, _IST, _IOP, _ISAME, _ISAT, _IK, _ISUP, _ICOM = 0, 3, 6, 9, 15, 18, 19, 25
-_INT_N = 26
-# float state
-_FTR, _FSS, _FV0, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 12, 15, 16, 22
-_FLT_N = 28
+_IC, _IST, _ISAME, _ISAT, _IK, _ISUP, _ICOM = 0, 3, 6, 12, 15, 16, 22
+_INT_N = 23
+# float state (frozen encoder: _FF0 the reference force, _FP0 its two pressures, _FSL/_FSH the summed
+# stuck-piston interval of the force change since)
+_FF0, _FSS, _FSL, _FPU, _FSG, _FM0, _FPP, _FRS, _FSH, _FP0 = 0, 3, 6, 9, 12, 15, 16, 22, 28, 31
+_FLT_N = 37
 # parameters
 # The kernel's parameter vector, slot by slot: the name its index constant _P_<NAME> is generated
 # from, and the daemon key that sets it (None: derived from the rig's geometry and pneumatics below).
@@ -145,7 +152,8 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("VALVE_SIGN", None),
     ("DELAY_MAX_TICKS", 'model_delay_max_ticks'),
     ("WINDOW_TICKS", 'model_window_ticks'),
-    ("RESIDUAL_BAR", 'model_residual_bar'),
+    ("VALVE_RESIDUAL_BAR", None),
+    ("SUPPLY_RESIDUAL_BAR", None),
     ("OPEN_BAR", 'pressure_open_bar'),
     ("STUCK_TICKS", 'pressure_stuck_ticks'),
     ("STUCK_SHORT_TICKS", 'pressure_stuck_short_ticks'),
@@ -153,18 +161,26 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("SUPPLY_FALL_BAR", 'supply_fall_bar'),
     ("SUPPLY_DROP_BAR", 'supply_drop_bar'),
     ("SUPPLY_DROP_TICKS", 'supply_drop_ticks'),
-    ("FROZEN_TRAVEL_MM", 'frozen_ref_travel_mm'),
-    ("FROZEN_MOVING_MM_S", 'frozen_moving_mm_s'),
-    ("FROZEN_MOVING_TICKS", 'frozen_moving_ticks'),
-    ("FROZEN_OPEN_V", 'frozen_open_v'),
-    ("FROZEN_OPEN_TICKS", 'frozen_open_ticks'),
+    ("PRESSURE_NOISE_BAR", None),
+    ("PRESSURE_OFFSET_BAR", 'pressure_offset_bar'),
+    ("PRESSURE_GAIN_ERROR", 'pressure_gain_error'),
+    ("NOISE_K", 'noise_k'),
+    ("NULL_BAND", 'valve_null_band'),
+    ("FLOW_GAIN_LO", 'valve_flow_gain_lo'),
+    ("FROZEN_BREAKAWAY_A_N", None),
+    ("FROZEN_BREAKAWAY_B_N", None),
+    ("FROZEN_BREAKAWAY_C_N", None),
+    ("FROZEN_GRAVITY_N", 'frozen_gravity_n'),
+    ("FROZEN_COUPLING_N", 'frozen_coupling_n'),
+    ("FROZEN_WINDOW_TICKS", 'frozen_window_ticks'),
+    ("FROZEN_DELAY_TICKS", 'frozen_delay_ticks'),
     ("VALVE_CHECK_TICKS", 'valve_check_ticks'),
     ("VALVE_SATURATED_V", 'valve_saturated_v'),
     ("VALVE_AGAINST_MM", 'valve_against_mm'),
     ("STUCK_SIBLING_TICKS", 'pressure_stuck_sibling_ticks'),
     ("STUCK_SIBLING_BAR", 'pressure_stuck_sibling_bar'),
     ("SUPPLY_MODEL_TICKS", 'supply_model_ticks'),
-    ("SUPPLY_COMMON_BAR", 'supply_common_bar'),
+    ("SUPPLY_COMMON_BAR", None),
     ("SUPPLY_COMMON_TICKS", 'supply_common_ticks'),
 )
 for _slot, (_name, _key) in enumerate(PARAMETERS):
@@ -178,12 +194,40 @@ _E_AXIS, _E_VALUE, _E_LIMIT, _E_RULE, _E_CHAMBER = 0, 1, 2, 3, 4
 _E_N = 5
 for _slot, _name in enumerate(MARGIN_NAMES):
     globals()["_M_" + _name.upper()] = _E_N + _slot
-_MEAN_FALL, _MEAN_DROP, _CHAMBER_MODEL, _COMMON_MODE, _SATURATED = (
+_MEAN_FALL, _MEAN_DROP, _CHAMBER_MODEL, _COMMON_MODE, _SATURATED, _FORCE_BALANCE, _MASS_BALANCE = (
     int(FaultRule.MEAN_FALL), int(FaultRule.MEAN_DROP), int(FaultRule.CHAMBER_MODEL), int(FaultRule.COMMON_MODE),
-    int(FaultRule.SATURATED_COMMAND))
+    int(FaultRule.SATURATED_COMMAND), int(FaultRule.FORCE_BALANCE), int(FaultRule.MASS_BALANCE))
 # Fault codes as plain ints for the kernel (pneu.rt.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
                                            int(Fault.ENCODER_FROZEN), int(Fault.VALVE_STUCK))
+
+
+def _normal_tail(x: float) -> float:
+    return 0.5 * math.erfc(x / math.sqrt(2.0))
+
+
+def _tail_inverse(q: float) -> float:
+    """x with a standard normal's one-sided tail Q(x) = q (bisection; q in (1e-300, 0.5))."""
+    lo, hi = 0.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _normal_tail(mid) > q:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def noise_thresholds_bar(sigma_p_bar: float, k: float) -> tuple[float, float, float]:
+    """The envelope's residual thresholds from the pressure noise (docs/security.md, "Fault checks from
+    physics"): a residual is a difference of two readings, noise sqrt(2) sigma_p. Every test keeps the
+    one-sided tail Q(k) of one k-sigma reading. Supply, one chamber: k sqrt(2) sigma_p. Supply, common mode
+    (the shortfalls of two axes summed, noise 2 sigma_p): 2 k sigma_p. Valve (both chambers of one axis out
+    at once, opposite ways, independent noise): x sqrt(2) sigma_p with Q(x)^2 = Q(k).
+    Returns (valve, supply per chamber, supply common mode), bar."""
+    x_valve = _tail_inverse(math.sqrt(_normal_tail(k)))
+    s2 = math.sqrt(2.0) * sigma_p_bar
+    return x_valve * s2, k * s2, 2.0 * k * sigma_p_bar
 
 
 @njit(cache=True)
@@ -280,11 +324,11 @@ def _record(par, iv, fv, ring, k, counts, p_bar, u_v, y_mm, q_ref_mm):
         for i in range(3):
             iv[_IC + i] = counts[i]
             iv[_IST + i] = 0
-            iv[_IOP + i] = 0
             iv[_ISAT + i] = 0
-            fv[_FTR + i] = 0.0
+            fv[_FF0 + i] = 0.0
             fv[_FSS + i] = 0.0
-            fv[_FV0 + i] = 0.0
+            fv[_FSL + i] = 0.0
+            fv[_FSH + i] = 0.0
             fv[_FPU + i] = u_v[i]
             fv[_FSG + i] = 0.0
         iv[_ICOM] = 0
@@ -409,7 +453,7 @@ def _check_supply_mean(par, fv, ring, k, mean, out):
 def _check_supply_chamber(par, iv, resid, out):
     """A chamber short of its envelope (its sibling not above its own) on consecutive ticks."""
     code = 0
-    res = par[_P_RESIDUAL_BAR]
+    res = par[_P_SUPPLY_RESIDUAL_BAR]
     for c in range(6):
         sib = c + 1 if c % 2 == 0 else c - 1
         if resid[c] < 0.0 and resid[sib] <= 0.0:
@@ -455,37 +499,129 @@ def _check_supply_common(par, iv, resid, out):
 
 
 @njit(cache=True, inline="always")
-def _check_frozen_encoder(par, iv, fv, ring, k, counts, u_v, qd_ref_mm_s, dt_s, out):
-    """Encoders: frozen while the reference moves, after the piston moved, or against an open valve."""
+def _opening_bounds(par, ring, k, i):
+    """Bounds of the two edge pairs' openings of valve i over the commands that can still act (the delay
+    window of the frozen rule: ZOH, line, spool lag, sensor lag): (pos_lo, pos_hi, neg_lo, neg_hi), pos
+    the P->A / B->R pair (s > 0), neg the P->B / A->R pair. Lower bounds take the largest dead band plus
+    null offset and the most progressive metering edge (area ~ a^n), upper bounds none (PLANT.md 1.3)."""
+    smin = 1e9
+    smax = -1e9
+    for d in range(int(par[_P_FROZEN_DELAY_TICKS]) + 1):
+        x = par[_P_VALVE_SIGN] * (ring[(k - 1 - d) % H, _RU + i] - par[_P_CENTRE_V]) / par[_P_HALF_SPAN_V]
+        smin = min(smin, x)
+        smax = max(smax, x)
+    band = par[_P_NULL_BAND]
+    pos_lo = min(1.0, max(0.0, (smin - band) / (1.0 - band))) ** _EDGE_EXP_MAX
+    neg_lo = min(1.0, max(0.0, (-smax - band) / (1.0 - band))) ** _EDGE_EXP_MAX
+    pos_hi = min(1.0, max(0.0, smax + band))
+    neg_hi = min(1.0, max(0.0, -smin + band))
+    return pos_lo, pos_hi, neg_lo, neg_hi
+
+
+@njit(cache=True, inline="always")
+def _chamber_rates(par, p_gauge_bar, vol_lo, vol_hi, dt_s):
+    """Full-opening pressure rates of one chamber (Pa per tick), as (fill_lo, fill_hi, vent_lo, vent_hi):
+    the slowest a fill / vent can be (isothermal, lowest supply, b 0.2, the largest dead volume, the reading
+    biased by offset and noise toward less flow) and the fastest (adiabatic fill, highest supply, b 0.45, the
+    smallest volume), PLANT.md 1.1, 1.3, 1.4, 5. Flow gain bounds are applied by the caller."""
+    patm, rt, kappa = par[_P_AMBIENT_PA], par[_P_GAS_RT], par[_P_HEAT_RATIO]
+    e_p = (par[_P_PRESSURE_OFFSET_BAR] + par[_P_NOISE_K] * par[_P_PRESSURE_NOISE_BAR]) * 1e5
+    p = p_gauge_bar * 1e5 + patm
+    p_hi = p + e_p
+    p_lo = max(p - e_p, patm)
+    ps_lo, ps_hi = par[_P_SUPPLY_LO_PA], par[_P_SUPPLY_HI_PA]
+    cr = par[_P_SONIC_CONDUCTANCE] * RHO0_KG_M3 * dt_s
+    fill_lo = rt * cr * ps_lo * flow_function(p_hi / ps_lo, _B_LO) / vol_hi
+    fill_hi = kappa * rt * cr * ps_hi * flow_function(p_lo / ps_hi, _B_HI) / vol_lo
+    vent_lo = rt * cr * p_lo * flow_function(patm / p_lo, _B_LO) / vol_hi
+    vent_hi = kappa * rt * cr * p_hi * flow_function(patm / p_hi, _B_HI) / vol_lo
+    return fill_lo, fill_hi, vent_lo, vent_hi
+
+
+@njit(cache=True, inline="always")
+def _stuck_force_rate(par, ring, k, s, i, dt_s):
+    """The interval of the change of A (p_A - p_B) over this tick (N) that a piston of axis i held still
+    can show: the mass flows alone (a stuck piston changes no volume), every uncertain term bounded
+    (docs/security.md, "Frozen encoder", the mass balance)."""
+    area, stroke = par[_P_PISTON_AREA_M2], par[_P_STROKE_M]
+    y_m = min(max(ring[s, _RY + i] * 1e-3, 0.0), stroke)
+    va = par[_P_DEAD_VOLUME_A_M3]
+    vb = par[_P_DEAD_VOLUME_B_M3]
+    fa_lo, fa_hi, va_lo, va_hi = _chamber_rates(par, ring[s, _RP + 2 * i], (1.0 - _V0_TOL) * va + area * y_m,
+                                                (1.0 + _V0_TOL) * va + area * y_m, dt_s)
+    fb_lo, fb_hi, vb_lo, vb_hi = _chamber_rates(par, ring[s, _RP + 2 * i + 1],
+                                                (1.0 - _V0_TOL) * vb + area * (stroke - y_m),
+                                                (1.0 + _V0_TOL) * vb + area * (stroke - y_m), dt_s)
+    pos_lo, pos_hi, neg_lo, neg_hi = _opening_bounds(par, ring, k, i)
+    # the laminar leaks of the edges a pair's opening closes and the A-B leak, each at most _LEAK of a
+    # full-open edge (PLANT.md 1.3: 1-3 %)
+    leak = _LEAK * (fa_hi + va_hi + fb_hi + vb_hi)
+    g_lo = par[_P_FLOW_GAIN_LO]
+    # s > 0 fills A and vents B (force to +y), s < 0 the other way; both pairs may act within the window
+    lo = g_lo * pos_lo * (fa_lo + vb_lo) - _FROZEN_GAIN_HI * neg_hi * (va_hi + fb_hi) - leak
+    hi = _FROZEN_GAIN_HI * pos_hi * (fa_hi + vb_hi) - g_lo * neg_lo * (va_lo + fb_lo) + leak
+    return area * lo, area * hi
+
+
+@njit(cache=True, inline="always")
+def _check_frozen_encoder(par, iv, fv, ring, k, s, counts, dt_s, out):
+    """A frozen encoder on a piston that moves, told apart from a piston held by static friction
+    (docs/security.md, "Frozen encoder"): while the count stands still, a stuck piston (1) has the friction
+    to hold its force, |A (p_A - p_B)| <= F_S,max + |G| + e_F, and (2) changes no chamber volume, so its
+    force changes by what the mass flows alone allow. Either violated: the piston moves."""
     code = 0
-    c_v = par[_P_CENTRE_V]
+    area_n_per_bar = par[_P_PISTON_AREA_M2] * 1e5
+    nf = int(par[_P_FROZEN_WINDOW_TICKS])
+    sig = par[_P_PRESSURE_NOISE_BAR]
+    kk = par[_P_NOISE_K]
     for i in range(3):
-        if counts[i] == iv[_IC + i]:
-            if iv[_IST + i] == 0:  # the run starts: the piston's last measured speed
-                fv[_FV0 + i] = abs(ring[(k - 1) % H, _RY + i] - ring[(k - 2) % H, _RY + i]) / dt_s if k >= 2 else 0.0
-            iv[_IST + i] += 1
-            fv[_FSS + i] += dt_s
-            fv[_FTR + i] += abs(qd_ref_mm_s[i]) * dt_s
-            off = abs(u_v[i] - c_v)
-            if off > par[_P_FROZEN_OPEN_V]:
-                iv[_IOP + i] += 1
-            st = iv[_IST + i]
-            if st >= 2:
-                out[_M_FROZEN_TRAVEL] = max(out[_M_FROZEN_TRAVEL], fv[_FTR + i] / par[_P_FROZEN_TRAVEL_MM])
-            if fv[_FV0 + i] >= par[_P_FROZEN_MOVING_MM_S]:
-                out[_M_FROZEN_MOVING] = max(out[_M_FROZEN_MOVING], st / par[_P_FROZEN_MOVING_TICKS])
-            out[_M_FROZEN_OPEN] = max(out[_M_FROZEN_OPEN], iv[_IOP + i] / par[_P_FROZEN_OPEN_TICKS])
-            if code == 0 and ((st >= 2 and fv[_FTR + i] > par[_P_FROZEN_TRAVEL_MM])
-                              or (fv[_FV0 + i] >= par[_P_FROZEN_MOVING_MM_S] and st >= par[_P_FROZEN_MOVING_TICKS])
-                              or iv[_IOP + i] >= par[_P_FROZEN_OPEN_TICKS]):
-                code = _FROZEN
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, fv[_FSS + i], off
-        else:
+        if counts[i] != iv[_IC + i]:
             iv[_IST + i] = 0
-            iv[_IOP + i] = 0
             fv[_FSS + i] = 0.0
-            fv[_FTR + i] = 0.0
-        iv[_IC + i] = counts[i]
+            iv[_IC + i] = counts[i]
+            continue
+        iv[_IST + i] += 1
+        fv[_FSS + i] += dt_s
+        r = iv[_IST + i]
+        f_now = area_n_per_bar * (ring[s, _RP + 2 * i] - ring[s, _RP + 2 * i + 1])
+        # (1) force balance over the last nf ticks of the run (noise averaged over them)
+        if r >= nf:
+            dp = 0.0
+            for w in range(nf):
+                dp += ring[(k - w) % H, _RP + 2 * i] - ring[(k - w) % H, _RP + 2 * i + 1]
+            dp /= nf
+            bound = (par[_P_FROZEN_BREAKAWAY_A_N + i] + par[_P_FROZEN_GRAVITY_N] + par[_P_FROZEN_COUPLING_N]
+                     + area_n_per_bar * (2.0 * par[_P_PRESSURE_OFFSET_BAR] + par[_P_PRESSURE_GAIN_ERROR] * abs(dp)
+                                         + kk * sig * math.sqrt(2.0 / nf)))
+            imb = abs(area_n_per_bar * dp)
+            out[_M_FROZEN_FORCE] = max(out[_M_FROZEN_FORCE], imb / bound)
+            if imb > bound and code == 0:
+                code = _FROZEN
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, imb, bound, _FORCE_BALANCE
+        # (2) mass balance: the force change since the run's reference tick against the stuck-piston interval
+        if r == _FROZEN_SETTLE_TICKS:
+            fv[_FF0 + i] = f_now
+            fv[_FP0 + i] = ring[s, _RP + 2 * i]
+            fv[_FP0 + 3 + i] = ring[s, _RP + 2 * i + 1]
+            fv[_FSL + i] = 0.0
+            fv[_FSH + i] = 0.0
+        elif r > _FROZEN_SETTLE_TICKS:
+            dlo, dhi = _stuck_force_rate(par, ring, k, s, i, dt_s)
+            fv[_FSL + i] += dlo
+            fv[_FSH + i] += dhi
+            df = f_now - fv[_FF0 + i]
+            # two readings of two chambers, and each sensor's gain error on its own change
+            e_n = area_n_per_bar * (2.0 * kk * sig + par[_P_PRESSURE_GAIN_ERROR]
+                                    * (abs(ring[s, _RP + 2 * i] - fv[_FP0 + i])
+                                       + abs(ring[s, _RP + 2 * i + 1] - fv[_FP0 + 3 + i])))
+            short = fv[_FSL + i] - df   # > 0: less force built than a stuck piston's mass flows must build
+            over = df - fv[_FSH + i]    # > 0: more than they can
+            worst = max(short, over)
+            out[_M_FROZEN_MASS] = max(out[_M_FROZEN_MASS], worst / e_n)
+            if worst > e_n and code == 0:
+                code = _FROZEN
+                lim = fv[_FSL + i] - e_n if short >= over else fv[_FSH + i] + e_n
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, df, lim, _MASS_BALANCE
     return code
 
 
@@ -493,7 +629,7 @@ def _check_frozen_encoder(par, iv, fv, ring, k, counts, u_v, qd_ref_mm_s, dt_s, 
 def _check_valve_model(par, resid, out):
     """Stuck spool: both chambers of one axis off their envelopes the opposite ways."""
     code = 0
-    res = par[_P_RESIDUAL_BAR]
+    res = par[_P_VALVE_RESIDUAL_BAR]
     for i in range(3):
         ra = resid[2 * i]
         rb = resid[2 * i + 1]
@@ -566,7 +702,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
     code = _check_supply_common(par, iv, resid, out)
     if code:
         return code
-    code = _check_frozen_encoder(par, iv, fv, ring, k, counts, u_v, qd_ref_mm_s, dt_s, out)
+    code = _check_frozen_encoder(par, iv, fv, ring, k, s, counts, dt_s, out)
     if code:
         return code
     code = _check_valve_model(par, resid, out)
@@ -607,8 +743,12 @@ class Plausibility:
         for name, key in PARAMETERS:
             if key is not None:
                 par[globals()["_P_" + name]] = getattr(d, key)
+        par[_P_PRESSURE_NOISE_BAR] = d.pressure_noise_bar
+        par[_P_VALVE_RESIDUAL_BAR], par[_P_SUPPLY_RESIDUAL_BAR], par[_P_SUPPLY_COMMON_BAR] = noise_thresholds_bar(
+            d.pressure_noise_bar, d.noise_k)
+        par[_P_FROZEN_BREAKAWAY_A_N:_P_FROZEN_BREAKAWAY_A_N + 3] = d.frozen_breakaway_n
         longest = max(int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1 + int(par[_P_WINDOW_TICKS]), int(par[_P_SUPPLY_DROP_TICKS]) + 1,
-                      int(par[_P_VALVE_CHECK_TICKS]) + 1)
+                      int(par[_P_VALVE_CHECK_TICKS]) + 1, int(par[_P_FROZEN_DELAY_TICKS]) + 2, int(par[_P_FROZEN_WINDOW_TICKS]) + 1)
         if longest > H:
             raise ValueError(f"daemon plausibility windows need {longest} ticks of history; the ring holds {H}")
         self.par = par

@@ -68,7 +68,7 @@ class Fault(enum.IntEnum):
 # ``margins`` after every tick, and the worst of a job's path in the status block (``margin_<name>``)
 # and the job's summary, so the thresholds can be checked on a rig's first prints.
 MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
-                "supply_model", "frozen_travel", "frozen_moving", "frozen_open", "valve_growth", "valve_model",
+                "supply_model", "frozen_force", "frozen_mass", "valve_growth", "valve_model",
                 "pressure_stuck_sibling", "supply_common")
 
 
@@ -90,6 +90,8 @@ class FaultRule(enum.IntEnum):
     CHAMBER_MODEL = 3       # supply / valve: a chamber outside the model envelope (pneu.rt.plausibility)
     COMMON_MODE = 4         # supply: chambers short on two or more axes at once, summed
     SATURATED_COMMAND = 5   # valve: the following error grew against a saturated command
+    FORCE_BALANCE = 6       # encoder frozen: no count while the force exceeds what static friction can hold
+    MASS_BALANCE = 7        # encoder frozen: no count while the pressures left what a stuck piston's flows allow
 
 
 class Refusal(enum.IntEnum):
@@ -153,7 +155,11 @@ def fault_message(code: int, axis: int, value: float, limit: float, rule: int = 
     if f is Fault.ENCODER_JUMP:
         return f"encoder jump on axis {ax}: {value:.3f} mm in one tick (limit {limit:.3f} mm)"
     if f is Fault.ENCODER_FROZEN:
-        return f"encoder frozen on axis {ax}: no count change for {value:.3f} s with the valve {limit:.2f} V off centre"
+        if rule is FaultRule.MASS_BALANCE:
+            return (f"encoder frozen on axis {ax}: no count change while the piston force changed by {value:+.1f} N, "
+                    f"beyond the {limit:+.1f} N a stuck piston's valve flows allow (the chamber volumes changed)")
+        return (f"encoder frozen on axis {ax}: no count change with a piston force of {value:.1f} N, more than "
+                f"any static friction can hold ({limit:.1f} N)")
     if f is Fault.WATCHDOG_LATE:
         return f"watchdog: {value:.0f} late ticks in a row (limit {limit:.0f})"
     if f is Fault.WATCHDOG_GAP:
