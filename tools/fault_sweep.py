@@ -170,7 +170,8 @@ def main(argv=None) -> int:
         for item in args.set:
             path, _, value = item.partition("=")
             sec, _, key = path.partition(".")
-            over.setdefault(sec, {})[key] = [float(x) for x in value.split(",")] if "," in value else float(value)
+            num = [int(x) if x.strip().lstrip("-").isdigit() else float(x) for x in value.split(",")]
+            over.setdefault(sec, {})[key] = num if "," in value else num[0]
         cfg = cfg.with_overrides(over)
     kin = DeltaKinematics.from_config(cfg)
     try:

@@ -118,13 +118,18 @@ _B_LO, _B_HI = 0.2, 0.45                # critical pressure ratio b of a spool v
 _EDGE_EXP_MAX = 1.5                     # most progressive metering edge, area ~ a^n (n 1-1.5)
 _FROZEN_GAIN_HI = 1.7                   # C +-20 % times a per-edge area gain up to 1.35 (asymmetric flow map)
 _V0_TOL = 0.3                           # dead volume +-30 % (PLANT.md 1.4)
-_FROZEN_SETTLE_TICKS = 2                # the reference reading: sensor lag (1 ms) after the last count change
+_EDGE_LEAK = 0.03                       # laminar leak of a closed edge, of its full-open flow (PLANT.md 1.3)
+_FROZEN_SETTLE_TICKS = 2                # the first reading used: sensor lag (1 ms) after the last count change
+_MASS_WINDOW_TICKS = 24                 # W: the mass balance compares the force change over W ticks ...
+_MASS_AVERAGE_TICKS = 8                 # ... between averages of M readings at each end (noise / sqrt(M))
 
-H = 24  # ring length (ticks of history)
+H = 48  # ring length (ticks of history): the frozen encoder's mass-balance window and averages
+_STUCK_RUN_MAX = 23                     # ticks of a stuck-sensor run the envelope and sibling tests look back
 
 # ring columns
 _RP, _RU, _RY, _RLO, _RHI, _RM, _RE = 0, 6, 9, 12, 18, 24, 25
-_RCOLS = 28
+_RFL, _RFH = 28, 31                    # per axis: the stuck-piston force-change interval of the tick (N)
+_RCOLS = 34
 # int state
 _IC, _IST, _ISAME, _ISAT, _IK, _ISUP, _ICOM = 0, 3, 6, 12, 15, 16, 22
 _INT_N = 23
@@ -402,7 +407,7 @@ def _check_stuck_sensor(par, iv, fv, ring, k, s, u_v, warm, out):
                 out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, par[_P_STUCK_TICKS]
                 out[_E_CHAMBER] = j
             if warm and run >= 1:
-                n = min(run, H - 1)
+                n = min(run, _STUCK_RUN_MAX)
                 slo = 0.0
                 shi = 0.0
                 for w in range(n):
@@ -418,7 +423,7 @@ def _check_stuck_sensor(par, iv, fv, ring, k, s, u_v, warm, out):
             if run >= par[_P_STUCK_SIBLING_TICKS]:
                 # the same spool and piston drive both chambers (PLANT.md 1.4): a steady chamber next to
                 # one that changed this much over the same ticks is a frozen reading
-                n = min(run, H - 1)
+                n = min(run, _STUCK_RUN_MAX)
                 sib = 2 * i + 1 - j
                 moved_bar = abs(ring[s, _RP + sib] - ring[(k - n) % H, _RP + sib])
                 out[_M_PRESSURE_STUCK_SIBLING] = max(out[_M_PRESSURE_STUCK_SIBLING], moved_bar / par[_P_STUCK_SIBLING_BAR])
@@ -553,14 +558,54 @@ def _stuck_force_rate(par, ring, k, s, i, dt_s):
                                                 (1.0 - _V0_TOL) * vb + area * (stroke - y_m),
                                                 (1.0 + _V0_TOL) * vb + area * (stroke - y_m), dt_s)
     pos_lo, pos_hi, neg_lo, neg_hi = _opening_bounds(par, ring, k, i)
-    # the laminar leaks of the edges a pair's opening closes and the A-B leak, each at most _LEAK of a
-    # full-open edge (PLANT.md 1.3: 1-3 %)
-    leak = _LEAK * (fa_hi + va_hi + fb_hi + vb_hi)
+    # laminar leaks, each at most _EDGE_LEAK of its edge's full-open flow (PLANT.md 1.3: 1-3 % per edge):
+    # A->R, P->B and A->B lower the force, P->A, B->R and B->A raise it, whatever the spool does
+    leak_down = _EDGE_LEAK * (2.0 * va_hi + fb_hi)
+    leak_up = _EDGE_LEAK * (fa_hi + 2.0 * vb_hi)
     g_lo = par[_P_FLOW_GAIN_LO]
     # s > 0 fills A and vents B (force to +y), s < 0 the other way; both pairs may act within the window
-    lo = g_lo * pos_lo * (fa_lo + vb_lo) - _FROZEN_GAIN_HI * neg_hi * (va_hi + fb_hi) - leak
-    hi = _FROZEN_GAIN_HI * pos_hi * (fa_hi + vb_hi) - g_lo * neg_lo * (va_lo + fb_lo) + leak
+    lo = g_lo * pos_lo * (fa_lo + vb_lo) - _FROZEN_GAIN_HI * neg_hi * (va_hi + fb_hi) - leak_down
+    hi = _FROZEN_GAIN_HI * pos_hi * (fa_hi + vb_hi) - g_lo * neg_lo * (va_lo + fb_lo) + leak_up
     return area * lo, area * hi
+
+
+@njit(cache=True, inline="always")
+def _mass_balance(par, ring, k, i, code, out):
+    """The mass-balance rule of the frozen encoder on axis i (docs/security.md, "Frozen encoder"): the
+    measured change of A (p_A - p_B) over the window against what a stuck piston's valve flows allow."""
+    area_n_per_bar = par[_P_PISTON_AREA_M2] * 1e5
+    w_n, m_n = _MASS_WINDOW_TICKS, _MASS_AVERAGE_TICKS
+    df = 0.0
+    slo = 0.0
+    shi = 0.0
+    dpa = 0.0
+    dpb = 0.0
+    for j in range(m_n):
+        t1 = (k - j) % H
+        t0 = (k - j - w_n) % H
+        da = ring[t1, _RP + 2 * i] - ring[t0, _RP + 2 * i]
+        db = ring[t1, _RP + 2 * i + 1] - ring[t0, _RP + 2 * i + 1]
+        df += area_n_per_bar * (da - db)
+        dpa += abs(da)
+        dpb += abs(db)
+        for t in range(w_n):
+            slo += ring[(k - j - t) % H, _RFL + i]
+            shi += ring[(k - j - t) % H, _RFH + i]
+    df /= m_n
+    slo /= m_n
+    shi /= m_n
+    # two means of M readings of two chambers, and each sensor's gain error on its own change
+    e_n = area_n_per_bar * (2.0 * par[_P_NOISE_K] * par[_P_PRESSURE_NOISE_BAR] / math.sqrt(m_n)
+                            + par[_P_PRESSURE_GAIN_ERROR] * (dpa + dpb) / m_n)
+    short = slo - df   # > 0: less force built than a stuck piston's valve flows must build
+    over = df - shi    # > 0: more than they can
+    worst = max(short, over)
+    out[_M_FROZEN_MASS] = max(out[_M_FROZEN_MASS], worst / e_n)
+    if worst > e_n and code == 0:
+        code = _FROZEN
+        lim = slo - e_n if short >= over else shi + e_n
+        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, df, lim, _MASS_BALANCE
+    return code
 
 
 @njit(cache=True, inline="always")
@@ -583,7 +628,6 @@ def _check_frozen_encoder(par, iv, fv, ring, k, s, counts, dt_s, out):
         iv[_IST + i] += 1
         fv[_FSS + i] += dt_s
         r = iv[_IST + i]
-        f_now = area_n_per_bar * (ring[s, _RP + 2 * i] - ring[s, _RP + 2 * i + 1])
         # (1) force balance over the last nf ticks of the run (noise averaged over them)
         if r >= nf:
             dp = 0.0
@@ -598,30 +642,15 @@ def _check_frozen_encoder(par, iv, fv, ring, k, s, counts, dt_s, out):
             if imb > bound and code == 0:
                 code = _FROZEN
                 out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, imb, bound, _FORCE_BALANCE
-        # (2) mass balance: the force change since the run's reference tick against the stuck-piston interval
-        if r == _FROZEN_SETTLE_TICKS:
-            fv[_FF0 + i] = f_now
-            fv[_FP0 + i] = ring[s, _RP + 2 * i]
-            fv[_FP0 + 3 + i] = ring[s, _RP + 2 * i + 1]
-            fv[_FSL + i] = 0.0
-            fv[_FSH + i] = 0.0
-        elif r > _FROZEN_SETTLE_TICKS:
+        # (2) mass balance over a sliding window of the run: the change between the means of the last M
+        # readings and of the M readings W ticks before, against the mean of the stuck-piston intervals
+        # summed over each reading pair's W ticks
+        if r > _FROZEN_SETTLE_TICKS:
             dlo, dhi = _stuck_force_rate(par, ring, k, s, i, dt_s)
-            fv[_FSL + i] += dlo
-            fv[_FSH + i] += dhi
-            df = f_now - fv[_FF0 + i]
-            # two readings of two chambers, and each sensor's gain error on its own change
-            e_n = area_n_per_bar * (2.0 * kk * sig + par[_P_PRESSURE_GAIN_ERROR]
-                                    * (abs(ring[s, _RP + 2 * i] - fv[_FP0 + i])
-                                       + abs(ring[s, _RP + 2 * i + 1] - fv[_FP0 + 3 + i])))
-            short = fv[_FSL + i] - df   # > 0: less force built than a stuck piston's mass flows must build
-            over = df - fv[_FSH + i]    # > 0: more than they can
-            worst = max(short, over)
-            out[_M_FROZEN_MASS] = max(out[_M_FROZEN_MASS], worst / e_n)
-            if worst > e_n and code == 0:
-                code = _FROZEN
-                lim = fv[_FSL + i] - e_n if short >= over else fv[_FSH + i] + e_n
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, df, lim, _MASS_BALANCE
+            ring[s, _RFL + i] = dlo
+            ring[s, _RFH + i] = dhi
+        if r >= _FROZEN_SETTLE_TICKS + _MASS_WINDOW_TICKS + _MASS_AVERAGE_TICKS:
+            code = _mass_balance(par, ring, k, i, code, out)
     return code
 
 
