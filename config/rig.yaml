@@ -148,21 +148,23 @@ motion:                         # the loop's own moves and its path-rate ramps
   move_speed_mm_s: 60.0         # peak piston speed of internal moves (park, to job start)
   pause_ramp_s: 0.4             # time to ramp the path speed to 0 (pause/abort) or back (resume)
 
-safety:                         # per-tick checks (docs/security.md). pneu.rt.safety in every state: the
-                                # physical windows; pneu.rt.plausibility on a job's path: thresholds 1.6-2x
-                                # above the worst fault-free print of the simulated rig's nominal, mismatched
-                                # and hard profiles (bench/false_trips.py, seeds 1-8)
-  encoder_jump_mm: 2.0          # a piston step per tick larger than this is implausible (2 m/s)
-  pressure_min_bar: -0.5        # plausible gauge pressure window: a chamber cannot fall below vacuum (-1 bar
-  pressure_max_bar: 7.5         # gauge) nor rise above the 6 bar supply + regulator; outside = sensor or wiring
-  pressure_open_bar: 0.05       # a chamber reading at/below this while printing = sensor open circuit (0 V)
-  pressure_stuck_ticks: 10      # identical readings on this many ticks with the axis's pneumatics changing -> stuck
-  pressure_stuck_short_ticks: 3 # ... or on this many while the chamber model says the pressure changed by more
-  pressure_stuck_gap_bar: 0.02  # ... than this (fault-free max 0.0023 bar over runs of >= 3 identical codes)
-  pressure_stuck_sibling_ticks: 4  # ... or on this many while the axis's other chamber moved more than
-  pressure_stuck_sibling_bar: 0.07 # ... this (fault-free max 0.039 bar over runs of >= 4 identical codes)
-  # rig quantities the bounds below are built from (docs/security.md, "Rig quantities"); identified.yaml's
-  # sensors.pressure_noise_bar replaces pressure_noise_bar (pneu.identified.apply)
+safety:                         # per-tick checks. pneu.rt.safety in every state: the physical windows;
+                                # pneu.rt.plausibility on a job's path. Each threshold's derivation in rig
+                                # quantities: docs/security-derivations.md, section named in the comment;
+                                # summary docs/security.md "Fault checks from physics"
+  encoder_jump_mm: 2.0          # a step per tick above the 1.1-1.9 m/s full-open speed (derivations "Encoder jump")
+  pressure_min_bar: -0.5        # gauge window (derivations "Out of range"): no chamber reads above 6.44 bar
+  pressure_max_bar: 7.5         # (6.15 + offset, gain, noise); the minimum is vacuous on the 0-10 V ADC
+  pressure_open_bar: 0.05       # a reading at/below this = open circuit, 0 V (derivations "Open circuit": an
+                                # operating-point bound, the controller keeps chambers > 0.24 bar gauge)
+  pressure_stuck_ticks: 10      # identical codes on this many ticks with the pneumatics changing -> stuck sensor
+                                # (derivations "Stuck pressure sensor": needs sigma_p >= 2 ADC steps, 0.005 bar)
+  pressure_stuck_short_ticks: 3 # ... or on this many while the chamber-model envelope excludes "no change" by
+  pressure_stuck_gap_bar: 0.02  # ... more than this (8 ADC steps; needs the envelope to bound the flow map)
+  pressure_stuck_sibling_ticks: 4  # ... or on this many while the other chamber, same spool and piston, moved
+  pressure_stuck_sibling_bar: 0.07 # ... more than this (needs sigma_p >= 2 ADC steps)
+  # rig quantities the bounds below are built from (docs/security.md, "Fault checks from physics"), replaced
+  # by identified.yaml's values when the rig was identified (pneu.identified.apply)
   pressure_noise_bar: 0.0225    # sigma_p, white noise per reading: the largest an unidentified sensor may have
                                 # (0.05-0.1 % FS class, PLANT.md 5, x3: the SDE1's own noise is not in a datasheet)
   pressure_offset_bar: 0.15     # e_off, per-sensor offset: 1.5 % FS of 10 bar (PLANT.md 5)
@@ -177,17 +179,19 @@ safety:                         # per-tick checks (docs/security.md). pneu.rt.sa
   frozen_coupling_n: 5.2        # rod forces from the other axes' accelerations: 1.3 kg off-diagonal M x 4 m/s^2
   frozen_window_ticks: 4        # force averaged over this many ticks: 1 + ceil((t_1 one count from rest + 1 ms lag) / dt)
   frozen_delay_ticks: 16        # commands this old may still open the valve: ZOH 1 + line 5 + spool 4 x 2 ms + sensor 2
-  # chamber model envelope (docs/security.md, "Valve stuck, supply lost"): its thresholds follow from the noise,
-  # pneu.rt.plausibility.noise_thresholds_bar: valve 4.75 sqrt(2) sigma_p, supply per chamber k sqrt(2) sigma_p,
+  # chamber model envelope (derivations "Valve stuck open", "Supply lost"): its thresholds follow from the noise,
+  # pneu.rt.plausibility.noise_thresholds_bar: valve 4.73 sqrt(2) sigma_p, supply per chamber k sqrt(2) sigma_p,
   # supply common mode 2 k sigma_p (0.151 / 0.223 / 0.315 bar at sigma_p 0.0225, k 7)
-  model_window_ticks: 8         # ... over this many ticks (8: a lost supply 0-6 ticks after its onset, 4: 0-10)
+  model_window_ticks: 8         # the residual's window (8: a lost supply 0-6 ticks after its onset, 4: 0-10)
   model_delay_max_ticks: 8      # commands this many ticks old may still act (ZOH + spool + sensor lag + 3 ms line)
   supply_model_ticks: 2        # a chamber short of its envelope (sibling inside) on this many ticks in a row -> supply lost
   supply_common_ticks: 1        # chambers short on two or more axes at once, summed over 2 k sigma_p, on this many
                                 # ticks in a row -> supply lost (the common-mode rule)
   supply_fall_bar: 0.4          # mean chamber pressure this far below its value at the path's start -> supply lost
-  supply_drop_bar: 0.08         # ... or falling this much ...
+  supply_drop_bar: 0.08         # ... or falling this much (6-19 sigma of the mean's noise; an operating-point
+                                # bound: derivations "Supply lost") ...
   supply_drop_ticks: 5          # ... within this many ticks
   valve_check_ticks: 5          # command saturated the same way this many ticks ...
   valve_saturated_v: 4.5        # ... (|u - centre| above this) ...
   valve_against_mm: 2.0         # ... while the following error grew this much the wrong way -> valve stuck
+                                # (a backstop behind the envelope: a saturated push cannot grow the error)

@@ -14,6 +14,10 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 | friction.coulomb_n, pressure_sum_bar | control.friction_coulomb_n (F_C0 = F_C - k sum) | friction feed-forward |
 | friction.viscous_n_s_per_m, stribeck_speed_mm_s | control.friction_viscous_n_s_per_m, friction_stribeck_speed_mm_s | friction feed-forward |
 | breakaway.breakaway_n / friction.coulomb_n | control.friction_breakaway_ratio | friction feed-forward |
+| sensors.pressure_noise_bar (largest) | safety.pressure_noise_bar | the plausibility envelope's thresholds, the frozen encoder |
+| breakaway.breakaway_n x 1.3 | safety.frozen_breakaway_n | the frozen encoder's force balance |
+| valves.dead_band + null_offset + 3 sigma each (largest) | safety.valve_null_band | the frozen encoder's mass balance |
+| valves.sonic_conductance_* (least) x (1 - 3 flow_fit_rms) / the mean | safety.valve_flow_gain_lo | the frozen encoder's mass balance |
 """
 
 from __future__ import annotations

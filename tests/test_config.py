@@ -120,7 +120,7 @@ def test_the_suite_tests_the_repository_rig_whatever_the_environment_says(cfg, t
 
 @pytest.mark.parametrize("old, new", [
     ("homing_speed_mm_s", "homing.speed_mm_s"), ("park_height_mm", "homing.park_height_mm"),
-    ("pause_ramp_s", "motion.pause_ramp_s"), ("frozen_open_ticks", "safety.frozen_open_ticks"),
+    ("pause_ramp_s", "motion.pause_ramp_s"), ("pressure_stuck_ticks", "safety.pressure_stuck_ticks"),
     ("encoder_jump_mm", "safety.encoder_jump_mm"),
 ])
 def test_a_key_in_its_old_place_names_the_new_one(tmp_path, raw, old, new):
@@ -136,9 +136,16 @@ def test_a_key_in_its_old_place_names_the_new_one(tmp_path, raw, old, new):
 
 def test_a_removed_key_says_what_replaced_it(tmp_path, raw):
     raw["daemon"]["frozen_time_s"] = 0.15
-    with pytest.raises(ConfigError, match=r"daemon\.frozen_time_s: removed \(.*safety\.frozen_open_ticks\)"):
+    with pytest.raises(ConfigError, match=r"daemon\.frozen_time_s: removed \(.*safety\.frozen_breakaway_n"):
         config.load(_write(tmp_path, raw))
     del raw["daemon"]["frozen_time_s"]
+    # the frozen-encoder rules a stuck piston false-tripped, and the envelope thresholds now from the noise
+    for key, says in (("frozen_open_ticks", r"safety\.frozen_breakaway_n"),
+                      ("model_residual_bar", r"safety\.pressure_noise_bar and safety\.noise_k")):
+        raw["safety"][key] = 1
+        with pytest.raises(ConfigError, match=rf"safety\.{key}: removed \(.*{says}"):
+            config.load(_write(tmp_path, raw))
+        del raw["safety"][key]
     raw["control"]["observer_hz"] = 20.0
     with pytest.raises(ConfigError, match=r"control\.observer_hz: removed \(the controller options observer, eso"):
         config.load(_write(tmp_path, raw))

@@ -31,12 +31,13 @@ every uncertain term is bounded instead of guessed:
 
 The residual of a chamber is how far its measured change over the last ``safety.model_window_ticks``
 ticks lies outside the sum of those intervals (0 inside; a window that still holds ticks from before the
-envelope had its history counts 0). On the fault-free prints of the nominal, mismatched and hard
-profiles it stays below 0.048 bar (sensor noise 0.005-0.01 bar per reading).
-A residual over ``safety.model_residual_bar`` means the pneumatics did not do what the command does:
+envelope had its history counts 0). Its thresholds follow from the pressure noise sigma_p
+(``safety.pressure_noise_bar``, identified when measured) and ``safety.noise_k`` (:func:`noise_thresholds_bar`):
+a residual is the difference of two readings, noise sqrt(2) sigma_p.
+A residual over its threshold means the pneumatics did not do what the command does:
 
 - Valve not responding (stuck spool): both chambers of one axis outside their envelopes in *opposite*
-  directions (the spool connects A and B to supply and exhaust the other way round from the command):
+  directions by more than x sqrt(2) sigma_p, Q(x)^2 = Q(k) (two independent readings out at once) (the spool connects A and B to supply and exhaust the other way round from the command):
   20-40 ticks before the following error would show it. Backstop, for a spool stuck where the chambers
   still look plausible: a command saturated the same way (``|u - centre| >
   safety.valve_saturated_v``) for ``safety.valve_check_ticks`` ticks while the following error grew by
@@ -48,9 +49,9 @@ A residual over ``safety.model_residual_bar`` means the pneumatics did not do wh
   its second chamber first, so it is named a valve). Common mode: one supply feeds the three valves, so
   a lost supply leaves chambers short on several axes at once, each by less than the per-chamber
   threshold while the spools swing across centre: the largest shortfall of each axis (its sibling not
-  above), summed over the axes when two or more have one, over ``safety.supply_common_bar`` on
-  ``safety.supply_common_ticks`` ticks (fault-free sums over 120 prints: 0.008 bar nominal, 0.073 bar
-  hard; a stuck spool or a stuck sensor is one axis). Backstops: the
+  above), summed over the axes when two or more have one, over 2 k sigma_p (two axes' residuals) on
+  ``safety.supply_common_ticks`` ticks (a stuck spool or a stuck sensor is one axis). The per-chamber
+  rule's threshold is k sqrt(2) sigma_p. Backstops: the
   mean of the six pressures ``safety.supply_fall_bar`` below its value at the path's start, or falling
   more than ``safety.supply_drop_bar`` within ``safety.supply_drop_ticks`` ticks.
 - Stuck pressure sensor: the same ADC code on ``safety.pressure_stuck_short_ticks`` ticks in a row
@@ -67,28 +68,39 @@ A residual over ``safety.model_residual_bar`` means the pneumatics did not do wh
 **Open-circuit pressure sensor**: a reading at or below ``safety.pressure_open_bar``. The SDE1 reads 0 V
 = 0 bar gauge with its wire off (PLANT.md 5); a chamber of a pressurized rig sits far above ambient.
 
-**Frozen encoder**. There is no second position sensor: while the reference creeps, a frozen counter
-looks like a piston held by its seals (PLANT.md 2; the volume-change signature of 0.1-0.5 mm of real
-travel is 0.003-0.015 bar, below the sensor noise). Three rules:
+**Frozen encoder** (derivation: docs/security-derivations.md, "Frozen encoder"). There is no second
+position sensor, and a piston held by static friction (stick-slip at low speed, at every reversal and
+start) shows no count change for as long as the net force on it stays below its breakaway, while the
+controller, seeing no motion, opens the valve. Two properties of a held piston tell it from a frozen
+counter on a moving one (PLANT.md 1.4, 3.2), each checked while the count stands still:
 
-- a counter unchanged for ``>= 2`` ticks while the reference moved more than
-  ``safety.frozen_ref_travel_mm`` (a sticking seal at the start of a move lets the reference run up
-  to 0.68 mm ahead without a count, hard profile);
-- a counter that stopped dead on a piston that was moving at ``safety.frozen_moving_mm_s`` or more
-  and stays unchanged for ``safety.frozen_moving_ticks`` ticks (a moving piston that sticks, sticks
-  for at most 1 tick above 10 mm/s in the fault-free prints);
-- a counter unchanged on ``safety.frozen_open_ticks`` ticks with the valve more than
-  ``safety.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
+- force balance: friction holds it, so |A mean(p_A - p_B)| over ``safety.frozen_window_ticks`` ticks
+  stays within ``F_S,max + |G|max + coupling + A (2 e_off + e_gain |dp| + k sigma_p sqrt(2/n))``
+  (``safety.frozen_breakaway_n``, ``frozen_gravity_n``, ``frozen_coupling_n``, ``pressure_offset_bar``,
+  ``pressure_gain_error``, ``noise_k``, ``pressure_noise_bar``);
+- mass balance: it changes no chamber volume, so A (p_A - p_B) changes by what the valve flows alone allow:
+  per tick an interval from the commands of the last ``safety.frozen_delay_ticks`` ticks (largest dead band
+  and null offset ``safety.valve_null_band``, a metering edge up to a^1.5, flow gain
+  ``safety.valve_flow_gain_lo`` .. 1.7, b 0.2-0.45, supply -0.6/+0.3 bar, dead volume +-30 %, the readings'
+  offset and noise toward less flow, 3 % edge leaks), summed over a window of 24 ticks and compared with
+  the change between means of 8 readings at its ends, beyond 2 k sigma_p / sqrt(8) A plus the sensors'
+  gain error. A moving piston's growing and shrinking volumes take up the flow (a frozen counter with the
+  controller saturating the valve), so its force builds slower than a held piston's must.
+
+A moving piston is told apart only once its volume term exceeds the uncertainty of the flow: ~0.7 m/s on
+an unidentified rig's bounds (the floor, docs/security.md); identified values (pneu.identified) narrow it.
 
 Trip evidence (``axis``, ``value``, ``limit``, ``rule``, ``chamber``: the fields of
 pneu.rt.states.fault_message): ``rule`` (a FaultRule) names which rule of a fault code tripped, where one
-code has several: the envelope's valve trip gives the smaller of the two chamber residuals against
-``safety.model_residual_bar`` (bar), the saturated-command backstop the error growth (mm); the supply
+code has several: the frozen encoder's force balance gives the force and its bound (N), its mass balance
+the measured force change over the window and the stuck-piston limit it crossed (N); the envelope's valve trip gives the smaller of the two chamber residuals against
+its threshold (bar), the saturated-command backstop the error growth (mm); the supply
 trips give the chamber's shortfall (chamber model), the summed shortfall (common mode), or the mean
 pressure (its fall, its drop); the stuck-sensor trips give the number of identical readings and the
 chamber (0 = P1, 1 = P2).
 
-Cost: all arithmetic is one compiled kernel (:func:`_tick`) over preallocated state arrays; ``check``
+Cost: all arithmetic is one compiled kernel (:func:`_tick`, one inline helper per check) over preallocated
+state arrays; ``check``
 is one call and the unpacking of its result. ``margins`` holds, after every tick, each check's
 statistic divided by its threshold (``MARGIN_NAMES``; >= 1 trips), and ``worst`` the largest of each
 since it was zeroed: the false-trip bench reads it, and the loop keeps it in the status block for the
@@ -133,10 +145,9 @@ _RCOLS = 34
 # int state
 _IC, _IST, _ISAME, _ISAT, _IK, _ISUP, _ICOM = 0, 3, 6, 12, 15, 16, 22
 _INT_N = 23
-# float state (frozen encoder: _FF0 the reference force, _FP0 its two pressures, _FSL/_FSH the summed
-# stuck-piston interval of the force change since)
-_FF0, _FSS, _FSL, _FPU, _FSG, _FM0, _FPP, _FRS, _FSH, _FP0 = 0, 3, 6, 9, 12, 15, 16, 22, 28, 31
-_FLT_N = 37
+# float state
+_FSS, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 10, 16
+_FLT_N = 22
 # parameters
 # The kernel's parameter vector, slot by slot: the name its index constant _P_<NAME> is generated
 # from, and the daemon key that sets it (None: derived from the rig's geometry and pneumatics below).
@@ -330,10 +341,7 @@ def _record(par, iv, fv, ring, k, counts, p_bar, u_v, y_mm, q_ref_mm):
             iv[_IC + i] = counts[i]
             iv[_IST + i] = 0
             iv[_ISAT + i] = 0
-            fv[_FF0 + i] = 0.0
             fv[_FSS + i] = 0.0
-            fv[_FSL + i] = 0.0
-            fv[_FSH + i] = 0.0
             fv[_FPU + i] = u_v[i]
             fv[_FSG + i] = 0.0
         iv[_ICOM] = 0

@@ -21,9 +21,9 @@ from tools import fault_sweep
 
 # fault, instants, expected trip kind(s), bounds on the ticks after onset: (median, p90, max)
 CASES = {
-    # measured (40 instants): median 0 / p90 1 / max 34: the freeze meets a reversal of axis A, where the
-    # reference creeps away from the frozen reading and the valve opens only as the error grows
-    "encoder_frozen:axis=0": (40, ("encoder_frozen",), (1, 3, 45)),
+    # measured (8 instants): 65-75, median 68, by the mass balance: the floor of an unidentified rig's
+    # bounds (docs/security.md, "Frozen encoder"), the piston 26-30 mm past the frozen reading
+    "encoder_frozen:axis=0": (8, ("encoder_frozen",), (75, 80, 85)),
     "encoder_jump:axis=1,counts=-7000": (12, ("encoder_jump",), (0, 1, 1)),
     # measured (12): median 2 / max 7 (40 instants: max 9): the sibling-chamber rule, else the repeats
     "pressure_stuck:axis=2,chamber=0": (12, ("pressure_stuck",), (3, 8, 12)),
@@ -32,19 +32,16 @@ CASES = {
     # measured: at every instant the trip comes before the effect (the spool's signature in the chamber
     # pressures comes before the following error leaves its band): see BEFORE_EFFECT
     "valve_stuck_open:axis=0": (12, ("valve_stuck",), (0, 1, 1)),
-    # measured (40), from the first chamber 0.03 bar off its fault-free twin: median 7 / p90 12 / max 26
-    # (with the common-mode rule; the per-chamber rule alone: 8 / 14 / 37, where the spools swing across
-    # centre as the supply goes and no single chamber falls 0.08 bar short for 15-40 ticks)
-    "supply_lost": (40, ("supply_lost",), (9, 15, 32)),
+    # measured (8), from the first chamber 0.03 bar off its fault-free twin: 7-21, median 14, p90 18, with
+    # the envelope's thresholds from the noise bound of an unidentified sensor (sigma_p 0.0225 bar: common
+    # mode 0.315 bar, one chamber 0.223 bar) and the mean's fast drop (0.08 bar in 5 ticks)
+    "supply_lost": (8, ("supply_lost",), (16, 20, 25)),
 }
 # faults that may trip before their effect is visible at all (no onset in the run), and the bound on the
 # ticks after the injection then; any other fault whose effect never appears fails: the fault or its onset
 # rule is broken (a missing onset is never counted as a latency)
 BEFORE_EFFECT = {
     "valve_stuck_open:axis=0": 40,   # measured 9-22 ticks after injection (docs/security.md)
-    # the loop trips on an open valve with no count change before the piston strays 0.1 mm from the frozen
-    # reading: measured at 8 of 40 instants, 2-13 ticks after the injection
-    "encoder_frozen:axis=0": 20,
 }
 
 

@@ -40,14 +40,16 @@ VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the s
 # fault spec (parse_cli syntax, onset relative to arming), expected status code, detection bound (ticks
 # after the effect onset): the 5 at this instant (ARM_EXTRUDING_TICKS), except the stuck pressure
 # sensor. Measured over 8-9 runs each (the path point is fixed; the sensor noise differs with how long the
-# rig held before the job): frozen encoder 0-1, jump 0, open circuit 0, out of range 0, stuck valve 0,
+# rig held before the job): frozen encoder (its floor, below), jump 0, open circuit 0, out of range 0, stuck valve 0,
 # supply lost 0-3, stuck sensor 1-8: 1-3 when the sibling chamber or the envelope has evidence at the
 # freeze, else the noise-limited 10-repeat rule (9-10 ticks after injection, hence 10; docs/security.md,
 # "Floors"). How the latency depends on the instant is tests/faults/test_fault_sweep.py's subject
 # (tools.fault_sweep, headless): the frozen encoder and the stuck sensor take longer at some instants, where
 # the evidence is physics- or noise-limited (docs/security.md, "Floors").
 CASES = {
-    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 5),
+    # the floor of an unidentified rig (docs/security.md, "Frozen encoder"): the force and mass balance
+    # cannot tell the moving piston from a held one until it runs at ~0.7 m/s; the sweep measured 65-78
+    "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 90),
     "encoder_jump": ("encoder_jump:axis=1,counts=-7000", "encoder_jump", 5),
     "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 10),
     "pressure_open": ("pressure_open:axis=1,chamber=1", "pressure_open", 5),

@@ -4,6 +4,7 @@ the fast steps), the result file, and the controller and pneud using what was id
 from __future__ import annotations
 
 import io
+import math
 import types
 
 import numpy as np
@@ -172,3 +173,36 @@ def test_cli_dry_run_and_bad_arguments(capsys, tmp_path):
     assert "--only 'valvs': unknown step" in capsys.readouterr().err
     assert main(["identify", "--show", "--state-dir", str(tmp_path)]) == 2
     assert "no identification yet" in capsys.readouterr().err
+
+
+def test_the_plausibility_bounds_take_the_identified_rig_quantities(slice_result, cfg):
+    """docs/security.md, "Fault checks from physics": the noise, breakaway, null band and least flow the
+    fault checks are built from come from the identification when it measured them, through the one
+    place pneud applies it (identified.apply), and the envelope's thresholds follow from the noise."""
+    from pneu.rt import plausibility as PL
+    data, _ = slice_result
+    ident = yaml.safe_load(yaml.safe_dump(data))
+    ident["sensors"]["pressure_noise_bar"] = [[0.004, 0.006], [0.005, 0.0055], [0.0045, 0.005]]
+    ident["breakaway"]["breakaway_n"] = [30.0, 25.0, 35.0]
+    ident["valves"].update(dead_band=[0.02, 0.03, 0.01], dead_band_sigma=[0.001, 0.002, 0.001],
+                           null_offset=[0.01, -0.015, 0.0], null_offset_sigma=[0.001, 0.001, 0.001],
+                           flow_fit_rms=[0.02, 0.03, 0.02])
+    applied = identified.apply(cfg, ident)
+    s = applied.safety
+    assert s.pressure_noise_bar == pytest.approx(0.006)
+    assert s.frozen_breakaway_n == pytest.approx([39.0, 32.5, 45.5])
+    assert s.valve_null_band == pytest.approx(0.03 + 0.006 + 0.015 + 0.003)   # valve B is the widest
+    c = np.concatenate([ident["valves"]["sonic_conductance_pos_m3_per_s_pa"],
+                        ident["valves"]["sonic_conductance_neg_m3_per_s_pa"]])
+    assert s.valve_flow_gain_lo == pytest.approx(c.min() / applied.valves.sonic_conductance_m3_per_s_pa * 0.91)
+    par = PL.Plausibility(applied).par
+    assert par[PL._P_PRESSURE_NOISE_BAR] == pytest.approx(0.006)
+    assert par[PL._P_FROZEN_BREAKAWAY_A_N:PL._P_FROZEN_BREAKAWAY_A_N + 3] == pytest.approx([39.0, 32.5, 45.5])
+    # valve 4.73 sqrt(2) sigma_p, supply 7 sqrt(2) sigma_p, common mode 14 sigma_p
+    assert par[PL._P_VALVE_RESIDUAL_BAR] == pytest.approx(4.728 * math.sqrt(2) * 0.006, rel=1e-3)
+    assert par[PL._P_SUPPLY_RESIDUAL_BAR] == pytest.approx(7.0 * math.sqrt(2) * 0.006)
+    assert par[PL._P_SUPPLY_COMMON_BAR] == pytest.approx(14.0 * 0.006)
+    # unidentified: the config's defaults
+    base = PL.Plausibility(cfg).par
+    assert base[PL._P_PRESSURE_NOISE_BAR] == cfg.safety.pressure_noise_bar == 0.0225
+    assert base[PL._P_SUPPLY_COMMON_BAR] == pytest.approx(0.315)

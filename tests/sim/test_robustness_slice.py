@@ -1,16 +1,19 @@
 """The CI slice of bench/robustness.py (issue 15): circle and sphere x {stiction, stiction-mismatched} x
 seeds 1-2, fault-free, through the daemon's loop headless (default config, scheme "best").
 
-What it asserts, per run: the print completes (no trip: no fault is injected, so any trip is a false
-trip), the end-effector error stays within the issue's targets for the stiction profiles (max <= 1.0 mm,
-RMS <= 0.3 mm), and no plausibility check came within reach of its threshold (closest margin < 1).
+What it asserts, per run: no plausibility check trips or comes within reach of its threshold (closest
+margin < 1: no fault is injected, so any trip is a false trip), and on the stiction profile the print
+completes within the issue's tracking targets (max <= 1.0 mm, RMS <= 0.3 mm).
 
-Measured on the checks of pneu/daemon/plausibility.py as they are (issue 15 branch wt15): all 8 runs trip
-``encoder_frozen`` through the open-valve rule (no count change on safety.frozen_open_ticks = 14 ticks with
-the valve more than safety.frozen_open_v = 2 V off centre), 17-69 ms into the path: a piston held by its
-static friction while the controller builds the pressure difference that breaks it away (docs/
-security-derivations.md, "Frozen encoder"). So the test is an expected failure, strict: it turns into a
-failure the day the checks stop false-tripping, and the xfail must then go.
+The frozen-encoder rules these runs used to trip (a short open-valve window, 8/8 runs 17-69 ms into the
+path, on a piston held by its static friction while the controller built its breakaway) are the force and
+mass balance of docs/security.md, "Frozen encoder": a held piston has the friction to hold its force and
+changes no chamber volume. The envelope's supply thresholds, which stiction-mismatched's 3x noise tripped
+(0.08-0.13 bar residuals against 0.08 / 0.09), follow from the noise bound (0.223 / 0.315 bar).
+
+stiction-mismatched's tracking is the controller's, not the checks': measured here, seed 2 ends in a
+following error (3.5-3.6 mm against 3.4-3.6 mm) and seed 1 completes at 2.5-2.8 mm max / 0.71 mm RMS (line
+delays up to 5 ms, 3x noise); the tracking targets on it are a strict expected failure.
 """
 
 import importlib.util
@@ -23,16 +26,42 @@ _SPEC = importlib.util.spec_from_file_location(
 robustness = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(robustness)
 
-SLICE = [("sim", profile, seed, sample) for profile in ("stiction", "stiction-mismatched") for seed in (1, 2)
-         for sample in ("circle", "sphere")]
+PLAUSIBILITY_KINDS = ("encoder_frozen", "pressure_stuck", "pressure_open", "supply_lost", "valve_stuck")
 
 
-@pytest.mark.xfail(strict=True, reason="measured: 8/8 runs false-trip encoder_frozen (open-valve rule, 14 ticks "
-                                       "> 2 V, no count) 17-69 ms into the path on a piston held by stiction")
-def test_stiction_slice_completes_without_false_trips_and_within_the_tracking_targets():
-    rows = [robustness.run_one(case) for case in SLICE]
-    bad = [(r["profile"], r["seed"], r["sample"], r["trip"]) for r in rows if not r["completed"]]
+def _rows(profile):
+    return [robustness.run_one(("sim", profile, seed, sample)) for seed in (1, 2) for sample in ("circle", "sphere")]
+
+
+@pytest.fixture(scope="module")
+def stiction():
+    return _rows("stiction")
+
+
+@pytest.fixture(scope="module")
+def stiction_mismatched():
+    return _rows("stiction-mismatched")
+
+
+def test_stiction_slice_completes_without_false_trips_and_within_the_tracking_targets(stiction):
+    bad = [(r["seed"], r["sample"], r["trip"]) for r in stiction if not r["completed"]]
     assert not bad, bad
-    for r in rows:
+    for r in stiction:
         assert r["ee_max_mm"] <= 1.0 and r["ee_rms_mm"] <= 0.3, r
         assert r["closest_margin"] < 1.0, r
+
+
+def test_stiction_mismatched_slice_has_no_plausibility_trip(stiction_mismatched):
+    """3x noise, 0-5 ms line delay, drawn friction and flow maps: no check of pneu.rt.plausibility trips
+    nor reaches its threshold (a following error, the controller's, is the other test's)."""
+    for r in stiction_mismatched:
+        assert r["trip"] is None or r["trip"]["kind"] not in PLAUSIBILITY_KINDS, r["trip"]
+        assert r["closest_margin"] < 1.0, (r["seed"], r["sample"], r["closest_check"], r["closest_margin"])
+
+
+@pytest.mark.xfail(strict=True, reason="measured: seed 2 ends in a following error (3.5-3.6 mm), seed 1 "
+                                       "tracks at 2.5-2.8 mm max / 0.71 mm RMS: the controller on 5 ms line "
+                                       "delay and 3x noise, not a plausibility check")
+def test_stiction_mismatched_slice_completes_within_the_tracking_targets(stiction_mismatched):
+    for r in stiction_mismatched:
+        assert r["completed"] and r["ee_max_mm"] <= 1.0 and r["ee_rms_mm"] <= 0.3, r
