@@ -17,7 +17,7 @@ closest margin and its check.
     bench/robustness.py --profiles stiction --seeds 1,2 --samples circle
     bench/robustness.py --hal thirdparty.simple_plant:SimplePlant --profiles nominal   (with tests/ on PYTHONPATH)
     bench/robustness.py --jobs 2 --json out.json
-    bench/robustness.py --set safety.frozen_open_ticks=1000000 ...   what-if: which check trips next (a
+    bench/robustness.py --set safety.frozen_delay_ticks=8 ...        what-if: which check trips next (a
                                                                        diagnostic, never a fix)
 
 Not in CI (minutes of CPU); tests/sim/test_robustness_slice.py runs a small slice of it.

@@ -82,3 +82,26 @@ def test_detection_latency_over_the_instant(word, circle):
     print(f"\n{word}: {len(timed)} instants, ticks after onset median {med:.0f} / p90 {p90:.0f} / max {worst} "
           f"(at {timed[int(lat.argmax())].at_s:.3f} s)")
     assert med <= b_med and p90 <= b_p90 and worst <= b_max, lat.tolist()
+
+
+# the frozen encoder on a moving piston, per plant family: named encoder_frozen (the mass balance, before
+# FERROR), within the floor of an unidentified rig's bounds (docs/security.md, "Frozen encoder"). Measured
+# (6-8 instants): nominal 65-78 ticks after onset, 26-30 mm unseen; stiction 69-73 ticks, 31-33 mm
+FROZEN_FLOOR = {"nominal": (80, 31.0), "stiction": (80, 35.0)}
+
+
+@pytest.mark.parametrize("profile", list(FROZEN_FLOOR))
+def test_a_frozen_encoder_on_a_moving_piston_is_named_within_its_floor(profile):
+    from pneu import config
+    from pneu.kinematics import DeltaKinematics
+    from pneu.planning import samples
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    job = samples.load("circle", cfg)
+    spec = faults.parse_cli("encoder_frozen:axis=0")
+    out = fault_sweep.sweep(cfg, kin, job, spec, n=3, frac=(0.2, 0.8), seed=3, profile=profile)
+    ticks, unseen_mm = FROZEN_FLOOR[profile]
+    for r in out:
+        assert r.kind == "encoder_frozen" and r.onset is not None, (r.at_s, r.kind, r.message)
+        assert r.latency <= ticks and r.unseen_mm <= unseen_mm, (r.at_s, r.latency, r.unseen_mm)
+        assert "chamber volumes changed" in r.message or "static friction" in r.message
