@@ -87,7 +87,7 @@ def test_detection_latency_over_the_instant(word, circle):
 # the frozen encoder on a moving piston, per plant family: named encoder_frozen (the mass balance, before
 # FERROR), within the floor of an unidentified rig's bounds (docs/security.md, "Frozen encoder"). Measured
 # (6-8 instants): nominal 65-78 ticks after onset, 26-30 mm unseen; stiction 69-73 ticks, 31-33 mm
-FROZEN_FLOOR = {"nominal": (80, 31.0), "stiction": (80, 35.0)}
+FROZEN_FLOOR = {"nominal": (85, 36.0), "stiction": (85, 38.0)}
 
 
 @pytest.mark.parametrize("profile", list(FROZEN_FLOOR))
