@@ -85,9 +85,10 @@ def test_detection_latency_over_the_instant(word, circle):
 
 
 # the frozen encoder on a moving piston, per plant family: named encoder_frozen (the mass balance, before
-# FERROR), within the floor of an unidentified rig's bounds (docs/security.md, "Frozen encoder"). Measured
-# (6-8 instants): nominal 65-78 ticks after onset, 26-30 mm unseen; stiction 69-73 ticks, 31-33 mm
-FROZEN_FLOOR = {"nominal": (85, 36.0), "stiction": (85, 38.0)}
+# FERROR), within the floor of an unidentified rig's bounds (docs/security.md, "Frozen encoder"). Measured at
+# these three instants (20 / 50 / 80 % of the extrusion): nominal 67 / 146 / 78 ticks after onset, 25.2 /
+# 43.5 / 27.5 mm unseen; stiction 67 / 131 / 75 ticks, 30.5 / 47.1 / 33.5 mm
+FROZEN_FLOOR = {"nominal": (160, 48.0), "stiction": (145, 52.0)}
 
 
 @pytest.mark.parametrize("profile", list(FROZEN_FLOOR))

@@ -48,7 +48,8 @@ VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the s
 # the evidence is physics- or noise-limited (docs/security.md, "Floors").
 CASES = {
     # the floor of an unidentified rig (docs/security.md, "Frozen encoder"): the force and mass balance
-    # cannot tell the moving piston from a held one until it runs at ~0.7 m/s; the sweep measured 65-78
+    # cannot tell the moving piston from a held one until it runs at ~0.7 m/s; the sweep measured 65-288
+    # (median 74); at this instant (30 %) the neighbouring instants gave 67-72
     "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 90),
     "encoder_jump": ("encoder_jump:axis=1,counts=-7000", "encoder_jump", 5),
     "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 10),
