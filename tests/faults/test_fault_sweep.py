@@ -31,7 +31,9 @@ CASES = {
     "pressure_out_of_range:axis=2,chamber=0": (12, ("pressure",), (0, 1, 1)),
     # measured: at every instant the trip comes before the effect (the spool's signature in the chamber
     # pressures comes before the following error leaves its band): see BEFORE_EFFECT
-    "valve_stuck_open:axis=0": (12, ("valve_stuck",), (0, 1, 1)),
+    # with the noise-derived threshold (4.73 sqrt(2) sigma_p = 0.150 bar; the earlier 0.08 gave 0 / 0 / 0):
+    # measured 1 / 1 / 1 where the onset came first
+    "valve_stuck_open:axis=0": (12, ("valve_stuck",), (1, 1, 1)),
     # measured (8), from the first chamber 0.03 bar off its fault-free twin: 7-21, median 14, p90 18, with
     # the envelope's thresholds from the noise bound of an unidentified sensor (sigma_p 0.0225 bar: common
     # mode 0.315 bar, one chamber 0.223 bar) and the mean's fast drop (0.08 bar in 5 ticks)
