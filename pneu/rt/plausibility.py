@@ -31,12 +31,13 @@ every uncertain term is bounded instead of guessed:
 
 The residual of a chamber is how far its measured change over the last ``safety.model_window_ticks``
 ticks lies outside the sum of those intervals (0 inside; a window that still holds ticks from before the
-envelope had its history counts 0). On the fault-free prints of the nominal, mismatched and hard
-profiles it stays below 0.048 bar (sensor noise 0.005-0.01 bar per reading).
-A residual over ``safety.model_residual_bar`` means the pneumatics did not do what the command does:
+envelope had its history counts 0). Its thresholds follow from the pressure noise sigma_p
+(``safety.pressure_noise_bar``, identified when measured) and ``safety.noise_k`` (:func:`noise_thresholds_bar`):
+a residual is the difference of two readings, noise sqrt(2) sigma_p.
+A residual over its threshold means the pneumatics did not do what the command does:
 
 - Valve not responding (stuck spool): both chambers of one axis outside their envelopes in *opposite*
-  directions (the spool connects A and B to supply and exhaust the other way round from the command):
+  directions by more than x sqrt(2) sigma_p, Q(x)^2 = Q(k) (two independent readings out at once) (the spool connects A and B to supply and exhaust the other way round from the command):
   20-40 ticks before the following error would show it. Backstop, for a spool stuck where the chambers
   still look plausible: a command saturated the same way (``|u - centre| >
   safety.valve_saturated_v``) for ``safety.valve_check_ticks`` ticks while the following error grew by
@@ -48,9 +49,9 @@ A residual over ``safety.model_residual_bar`` means the pneumatics did not do wh
   its second chamber first, so it is named a valve). Common mode: one supply feeds the three valves, so
   a lost supply leaves chambers short on several axes at once, each by less than the per-chamber
   threshold while the spools swing across centre: the largest shortfall of each axis (its sibling not
-  above), summed over the axes when two or more have one, over ``safety.supply_common_bar`` on
-  ``safety.supply_common_ticks`` ticks (fault-free sums over 120 prints: 0.008 bar nominal, 0.073 bar
-  hard; a stuck spool or a stuck sensor is one axis). Backstops: the
+  above), summed over the axes when two or more have one, over 2 k sigma_p (two axes' residuals) on
+  ``safety.supply_common_ticks`` ticks (a stuck spool or a stuck sensor is one axis). The per-chamber
+  rule's threshold is k sqrt(2) sigma_p. Backstops: the
   mean of the six pressures ``safety.supply_fall_bar`` below its value at the path's start, or falling
   more than ``safety.supply_drop_bar`` within ``safety.supply_drop_ticks`` ticks.
 - Stuck pressure sensor: the same ADC code on ``safety.pressure_stuck_short_ticks`` ticks in a row
@@ -67,28 +68,39 @@ A residual over ``safety.model_residual_bar`` means the pneumatics did not do wh
 **Open-circuit pressure sensor**: a reading at or below ``safety.pressure_open_bar``. The SDE1 reads 0 V
 = 0 bar gauge with its wire off (PLANT.md 5); a chamber of a pressurized rig sits far above ambient.
 
-**Frozen encoder**. There is no second position sensor: while the reference creeps, a frozen counter
-looks like a piston held by its seals (PLANT.md 2; the volume-change signature of 0.1-0.5 mm of real
-travel is 0.003-0.015 bar, below the sensor noise). Three rules:
+**Frozen encoder** (derivation: docs/security-derivations.md, "Frozen encoder"). There is no second
+position sensor, and a piston held by static friction (stick-slip at low speed, at every reversal and
+start) shows no count change for as long as the net force on it stays below its breakaway, while the
+controller, seeing no motion, opens the valve. Two properties of a held piston tell it from a frozen
+counter on a moving one (PLANT.md 1.4, 3.2), each checked while the count stands still:
 
-- a counter unchanged for ``>= 2`` ticks while the reference moved more than
-  ``safety.frozen_ref_travel_mm`` (a sticking seal at the start of a move lets the reference run up
-  to 0.68 mm ahead without a count, hard profile);
-- a counter that stopped dead on a piston that was moving at ``safety.frozen_moving_mm_s`` or more
-  and stays unchanged for ``safety.frozen_moving_ticks`` ticks (a moving piston that sticks, sticks
-  for at most 1 tick above 10 mm/s in the fault-free prints);
-- a counter unchanged on ``safety.frozen_open_ticks`` ticks with the valve more than
-  ``safety.frozen_open_v`` off centre (the controller, seeing no motion, opens the valve).
+- force balance: friction holds it, so |A mean(p_A - p_B)| over ``safety.frozen_window_ticks`` ticks
+  stays within ``F_S,max + |G|max + coupling + A (2 e_off + e_gain |dp| + k sigma_p sqrt(2/n))``
+  (``safety.frozen_breakaway_n``, ``frozen_gravity_n``, ``frozen_coupling_n``, ``pressure_offset_bar``,
+  ``pressure_gain_error``, ``noise_k``, ``pressure_noise_bar``);
+- mass balance: it changes no chamber volume, so A (p_A - p_B) changes by what the valve flows alone allow:
+  per tick an interval from the commands of the last ``safety.frozen_delay_ticks`` ticks (largest dead band
+  and null offset ``safety.valve_null_band``, a metering edge up to a^1.5, flow gain
+  ``safety.valve_flow_gain_lo`` .. 1.7, b 0.2-0.45, supply -0.6/+0.3 bar, dead volume +-30 %, the readings'
+  offset and noise toward less flow, 3 % edge leaks), summed over a window of 24 ticks and compared with
+  the change between means of 8 readings at its ends, beyond 2 k sigma_p / sqrt(8) A plus the sensors'
+  gain error. A moving piston's growing and shrinking volumes take up the flow (a frozen counter with the
+  controller saturating the valve), so its force builds slower than a held piston's must.
+
+A moving piston is told apart only once its volume term exceeds the uncertainty of the flow: ~0.7 m/s on
+an unidentified rig's bounds (the floor, docs/security.md); identified values (pneu.identified) narrow it.
 
 Trip evidence (``axis``, ``value``, ``limit``, ``rule``, ``chamber``: the fields of
 pneu.rt.states.fault_message): ``rule`` (a FaultRule) names which rule of a fault code tripped, where one
-code has several: the envelope's valve trip gives the smaller of the two chamber residuals against
-``safety.model_residual_bar`` (bar), the saturated-command backstop the error growth (mm); the supply
+code has several: the frozen encoder's force balance gives the force and its bound (N), its mass balance
+the measured force change over the window and the stuck-piston limit it crossed (N); the envelope's valve trip gives the smaller of the two chamber residuals against
+its threshold (bar), the saturated-command backstop the error growth (mm); the supply
 trips give the chamber's shortfall (chamber model), the summed shortfall (common mode), or the mean
 pressure (its fall, its drop); the stuck-sensor trips give the number of identical readings and the
 chamber (0 = P1, 1 = P2).
 
-Cost: all arithmetic is one compiled kernel (:func:`_tick`) over preallocated state arrays; ``check``
+Cost: all arithmetic is one compiled kernel (:func:`_tick`, one inline helper per check) over preallocated
+state arrays; ``check``
 is one call and the unpacking of its result. ``margins`` holds, after every tick, each check's
 statistic divided by its threshold (``MARGIN_NAMES``; >= 1 trips), and ``worst`` the largest of each
 since it was zeroed: the false-trip bench reads it, and the loop keeps it in the status block for the
@@ -113,18 +125,29 @@ _LEAK = 0.04                            # laminar edge leak, a fraction of the f
 _OPENING_MARGIN = 0.08                  # dead band 0-5 % + null offset +-2 % + spool overshoot (PLANT.md 1.3)
 _SUPPLY_LO_BAR, _SUPPLY_HI_BAR = -0.6, 0.3  # supply abs pressure around pneumatics.supply_bar_abs (droop, regulator)
 _MOTION_STEPS = 3                       # encoder steps the piston speed is bounded by
+# frozen-encoder mass balance (docs/security.md, "Frozen encoder"): bounds of a stuck piston's force change
+_B_LO, _B_HI = 0.2, 0.45                # critical pressure ratio b of a spool valve (PLANT.md 1.3)
+_EDGE_EXP_MAX = 1.5                     # most progressive metering edge, area ~ a^n (n 1-1.5)
+_FROZEN_GAIN_HI = 1.7                   # C +-20 % times a per-edge area gain up to 1.35 (asymmetric flow map)
+_V0_TOL = 0.3                           # dead volume +-30 % (PLANT.md 1.4)
+_EDGE_LEAK = 0.03                       # laminar leak of a closed edge, of its full-open flow (PLANT.md 1.3)
+_FROZEN_SETTLE_TICKS = 2                # the first reading used: sensor lag (1 ms) after the last count change
+_MASS_WINDOW_TICKS = 24                 # W: the mass balance compares the force change over W ticks ...
+_MASS_AVERAGE_TICKS = 8                 # ... between averages of M readings at each end (noise / sqrt(M))
 
-H = 24  # ring length (ticks of history)
+H = 48  # ring length (ticks of history): the frozen encoder's mass-balance window and averages
+_STUCK_RUN_MAX = 23                     # ticks of a stuck-sensor run the envelope and sibling tests look back
 
 # ring columns
 _RP, _RU, _RY, _RLO, _RHI, _RM, _RE = 0, 6, 9, 12, 18, 24, 25
-_RCOLS = 28
+_RFL, _RFH = 28, 31                    # per axis: the stuck-piston force-change interval of the tick (N)
+_RCOLS = 34
 # int state
-_IC, _IST, _IOP, _ISAME, _ISAT, _IK, _ISUP, _ICOM = 0, 3, 6, 9, 15, 18, 19, 25
-_INT_N = 26
+_IC, _IST, _ISAME, _ISAT, _IK, _ISUP, _ICOM = 0, 3, 6, 12, 15, 16, 22
+_INT_N = 23
 # float state
-_FTR, _FSS, _FV0, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 12, 15, 16, 22
-_FLT_N = 28
+_FSS, _FPU, _FSG, _FM0, _FPP, _FRS = 0, 3, 6, 9, 10, 16
+_FLT_N = 22
 # parameters
 # The kernel's parameter vector, slot by slot: the name its index constant _P_<NAME> is generated
 # from, and the daemon key that sets it (None: derived from the rig's geometry and pneumatics below).
@@ -145,7 +168,8 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("VALVE_SIGN", None),
     ("DELAY_MAX_TICKS", 'model_delay_max_ticks'),
     ("WINDOW_TICKS", 'model_window_ticks'),
-    ("RESIDUAL_BAR", 'model_residual_bar'),
+    ("VALVE_RESIDUAL_BAR", None),
+    ("SUPPLY_RESIDUAL_BAR", None),
     ("OPEN_BAR", 'pressure_open_bar'),
     ("STUCK_TICKS", 'pressure_stuck_ticks'),
     ("STUCK_SHORT_TICKS", 'pressure_stuck_short_ticks'),
@@ -153,18 +177,26 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("SUPPLY_FALL_BAR", 'supply_fall_bar'),
     ("SUPPLY_DROP_BAR", 'supply_drop_bar'),
     ("SUPPLY_DROP_TICKS", 'supply_drop_ticks'),
-    ("FROZEN_TRAVEL_MM", 'frozen_ref_travel_mm'),
-    ("FROZEN_MOVING_MM_S", 'frozen_moving_mm_s'),
-    ("FROZEN_MOVING_TICKS", 'frozen_moving_ticks'),
-    ("FROZEN_OPEN_V", 'frozen_open_v'),
-    ("FROZEN_OPEN_TICKS", 'frozen_open_ticks'),
+    ("PRESSURE_NOISE_BAR", None),
+    ("PRESSURE_OFFSET_BAR", 'pressure_offset_bar'),
+    ("PRESSURE_GAIN_ERROR", 'pressure_gain_error'),
+    ("NOISE_K", 'noise_k'),
+    ("NULL_BAND", 'valve_null_band'),
+    ("FLOW_GAIN_LO", 'valve_flow_gain_lo'),
+    ("FROZEN_BREAKAWAY_A_N", None),
+    ("FROZEN_BREAKAWAY_B_N", None),
+    ("FROZEN_BREAKAWAY_C_N", None),
+    ("FROZEN_GRAVITY_N", 'frozen_gravity_n'),
+    ("FROZEN_COUPLING_N", 'frozen_coupling_n'),
+    ("FROZEN_WINDOW_TICKS", 'frozen_window_ticks'),
+    ("FROZEN_DELAY_TICKS", 'frozen_delay_ticks'),
     ("VALVE_CHECK_TICKS", 'valve_check_ticks'),
     ("VALVE_SATURATED_V", 'valve_saturated_v'),
     ("VALVE_AGAINST_MM", 'valve_against_mm'),
     ("STUCK_SIBLING_TICKS", 'pressure_stuck_sibling_ticks'),
     ("STUCK_SIBLING_BAR", 'pressure_stuck_sibling_bar'),
     ("SUPPLY_MODEL_TICKS", 'supply_model_ticks'),
-    ("SUPPLY_COMMON_BAR", 'supply_common_bar'),
+    ("SUPPLY_COMMON_BAR", None),
     ("SUPPLY_COMMON_TICKS", 'supply_common_ticks'),
 )
 for _slot, (_name, _key) in enumerate(PARAMETERS):
@@ -178,12 +210,40 @@ _E_AXIS, _E_VALUE, _E_LIMIT, _E_RULE, _E_CHAMBER = 0, 1, 2, 3, 4
 _E_N = 5
 for _slot, _name in enumerate(MARGIN_NAMES):
     globals()["_M_" + _name.upper()] = _E_N + _slot
-_MEAN_FALL, _MEAN_DROP, _CHAMBER_MODEL, _COMMON_MODE, _SATURATED = (
+_MEAN_FALL, _MEAN_DROP, _CHAMBER_MODEL, _COMMON_MODE, _SATURATED, _FORCE_BALANCE, _MASS_BALANCE = (
     int(FaultRule.MEAN_FALL), int(FaultRule.MEAN_DROP), int(FaultRule.CHAMBER_MODEL), int(FaultRule.COMMON_MODE),
-    int(FaultRule.SATURATED_COMMAND))
+    int(FaultRule.SATURATED_COMMAND), int(FaultRule.FORCE_BALANCE), int(FaultRule.MASS_BALANCE))
 # Fault codes as plain ints for the kernel (pneu.rt.states.Fault)
 _OPEN, _STUCK, _SUPPLY, _FROZEN, _VALVE = (int(Fault.PRESSURE_OPEN), int(Fault.PRESSURE_STUCK), int(Fault.SUPPLY_LOST),
                                            int(Fault.ENCODER_FROZEN), int(Fault.VALVE_STUCK))
+
+
+def _normal_tail(x: float) -> float:
+    return 0.5 * math.erfc(x / math.sqrt(2.0))
+
+
+def _tail_inverse(q: float) -> float:
+    """x with a standard normal's one-sided tail Q(x) = q (bisection; q in (1e-300, 0.5))."""
+    lo, hi = 0.0, 40.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if _normal_tail(mid) > q:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def noise_thresholds_bar(sigma_p_bar: float, k: float) -> tuple[float, float, float]:
+    """The envelope's residual thresholds from the pressure noise (docs/security.md, "Fault checks from
+    physics"): a residual is a difference of two readings, noise sqrt(2) sigma_p. Every test keeps the
+    one-sided tail Q(k) of one k-sigma reading. Supply, one chamber: k sqrt(2) sigma_p. Supply, common mode
+    (the shortfalls of two axes summed, noise 2 sigma_p): 2 k sigma_p. Valve (both chambers of one axis out
+    at once, opposite ways, independent noise): x sqrt(2) sigma_p with Q(x)^2 = Q(k).
+    Returns (valve, supply per chamber, supply common mode), bar."""
+    x_valve = _tail_inverse(math.sqrt(_normal_tail(k)))
+    s2 = math.sqrt(2.0) * sigma_p_bar
+    return x_valve * s2, k * s2, 2.0 * k * sigma_p_bar
 
 
 @njit(cache=True)
@@ -261,17 +321,11 @@ def _envelope(par, ring, k, dt_s, resid):
             resid[c] = 0.0
 
 
-@njit(cache=True)
-def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out):
-    """One tick of every check. Returns a Fault code (0 = fine); out[:_E_N] the evidence of a trip,
-    out[_E_N:] the margins (statistic / threshold) of this tick."""
-    for m in range(_NM):
-        out[_E_N + m] = 0.0
-    out[_E_RULE] = 0.0
-    out[_E_CHAMBER] = -1.0
-    k = iv[_IK]
+@njit(cache=True, inline="always")
+def _record(par, iv, fv, ring, k, counts, p_bar, u_v, y_mm, q_ref_mm):
+    """This tick's signals into the ring; on the path's first tick (k == 0) the history starts here.
+    Returns the mean of the six chamber pressures (bar)."""
     s = k % H
-    c_v = par[_P_CENTRE_V]
     mean = 0.0
     for i in range(3):
         ring[s, _RU + i] = u_v[i]
@@ -282,15 +336,12 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             mean += p_bar[i, j]
     mean /= 6.0
     ring[s, _RM] = mean
-    if k == 0:  # first tick of a path: history starts here
+    if k == 0:
         for i in range(3):
             iv[_IC + i] = counts[i]
             iv[_IST + i] = 0
-            iv[_IOP + i] = 0
             iv[_ISAT + i] = 0
-            fv[_FTR + i] = 0.0
             fv[_FSS + i] = 0.0
-            fv[_FV0 + i] = 0.0
             fv[_FPU + i] = u_v[i]
             fv[_FSG + i] = 0.0
         iv[_ICOM] = 0
@@ -301,11 +352,13 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             ring[s, _RLO + c] = 0.0
             ring[s, _RHI + c] = 0.0
         fv[_FM0] = mean
-        iv[_IK] = 1
-        return 0
-    iv[_IK] = k + 1
+    return mean
+
+
+@njit(cache=True, inline="always")
+def _check_open_circuit(par, ring, s, out):
+    """A chamber reading at or below the open-circuit level (PLANT.md 5: 0 V = 0 bar gauge)."""
     code = 0
-    # ---- open circuit (PLANT.md 5: 0 V = 0 bar gauge)
     lowest = 1e9
     for c in range(6):
         v = ring[s, _RP + c]
@@ -318,14 +371,17 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 out[_E_LIMIT] = par[_P_OPEN_BAR]
                 out[_E_CHAMBER] = c % 2
     out[_M_PRESSURE_OPEN] = par[_P_OPEN_BAR] / max(lowest, 1e-9)
-    if code:
-        return code
-    # ---- chamber model envelope
-    resid = fv[_FRS:_FRS + 6]
+    return code
+
+
+@njit(cache=True, inline="always")
+def _update_envelope(par, ring, k, s, dt_s, resid):
+    """The chamber model envelope of this tick and the six residuals (0 while the window still holds
+    ticks from before the envelope had its history). Returns whether the envelope is warm."""
     warm = k >= int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1
     if warm:
         _envelope(par, ring, k, dt_s, resid)
-        if k < int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + int(par[_P_WINDOW_TICKS]):  # the window still holds unbounded ticks
+        if k < int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + int(par[_P_WINDOW_TICKS]):
             for c in range(6):
                 resid[c] = 0.0
     else:
@@ -333,8 +389,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             ring[s, _RLO + c] = 0.0
             ring[s, _RHI + c] = 0.0
             resid[c] = 0.0
-    res = par[_P_RESIDUAL_BAR]
-    # ---- stuck pressure sensor: repeated codes, with the envelope's evidence or the long run
+    return warm
+
+
+@njit(cache=True, inline="always")
+def _check_stuck_sensor(par, iv, fv, ring, k, s, u_v, warm, out):
+    """Repeated ADC codes: the long run with the pneumatics changing, the short run the envelope excludes,
+    the run next to a sibling chamber that moved (module doc)."""
+    code = 0
     for i in range(3):
         moved = u_v[i] != fv[_FPU + i] or ring[s, _RP + 2 * i] != fv[_FPP + 2 * i] \
             or ring[s, _RP + 2 * i + 1] != fv[_FPP + 2 * i + 1]
@@ -353,7 +415,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, run + 1, par[_P_STUCK_TICKS]
                 out[_E_CHAMBER] = j
             if warm and run >= 1:
-                n = min(run, H - 1)
+                n = min(run, _STUCK_RUN_MAX)
                 slo = 0.0
                 shi = 0.0
                 for w in range(n):
@@ -369,7 +431,7 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             if run >= par[_P_STUCK_SIBLING_TICKS]:
                 # the same spool and piston drive both chambers (PLANT.md 1.4): a steady chamber next to
                 # one that changed this much over the same ticks is a frozen reading
-                n = min(run, H - 1)
+                n = min(run, _STUCK_RUN_MAX)
                 sib = 2 * i + 1 - j
                 moved_bar = abs(ring[s, _RP + sib] - ring[(k - n) % H, _RP + sib])
                 out[_M_PRESSURE_STUCK_SIBLING] = max(out[_M_PRESSURE_STUCK_SIBLING], moved_bar / par[_P_STUCK_SIBLING_BAR])
@@ -379,9 +441,12 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                     out[_E_CHAMBER] = j
     for c in range(6):
         fv[_FPP + c] = ring[s, _RP + c]
-    if code:
-        return code
-    # ---- supply: the mean's fall and drop, and a chamber short of its envelope
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_supply_mean(par, fv, ring, k, mean, out):
+    """The mean of the six pressures: its fall below the path's start, its drop within a few ticks."""
     fall = fv[_FM0] - mean
     out[_M_SUPPLY_FALL] = fall / par[_P_SUPPLY_FALL_BAR]
     if fall > par[_P_SUPPLY_FALL_BAR]:
@@ -394,12 +459,20 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
         if drop > par[_P_SUPPLY_DROP_BAR]:
             out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = -1, mean, drop, _MEAN_DROP
             return _SUPPLY
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _check_supply_chamber(par, iv, resid, out):
+    """A chamber short of its envelope (its sibling not above its own) on consecutive ticks."""
+    code = 0
+    res = par[_P_SUPPLY_RESIDUAL_BAR]
     for c in range(6):
         sib = c + 1 if c % 2 == 0 else c - 1
         if resid[c] < 0.0 and resid[sib] <= 0.0:
             out[_M_SUPPLY_MODEL] = max(out[_M_SUPPLY_MODEL], -resid[c] / res)
             # confirmed on consecutive ticks: a spool stuck the other way shows the same first tick, until
-            # its other chamber leaves its envelope upwards too (the valve rule below)
+            # its other chamber leaves its envelope upwards too (the valve rule)
             iv[_ISUP + c] = iv[_ISUP + c] + 1 if -resid[c] > res else 0
             if iv[_ISUP + c] >= par[_P_SUPPLY_MODEL_TICKS] and code == 0:
                 code = _SUPPLY
@@ -408,12 +481,15 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 out[_E_CHAMBER] = c % 2
         else:
             iv[_ISUP + c] = 0
-    if code:
-        return code
-    # common mode: one supply feeds all three valves, so a lost supply leaves a chamber short on several
-    # axes at once, each too little for the per-chamber threshold while the spools swing across centre;
-    # a stuck spool or a noisy chamber is one axis. Summed over the axes with a short chamber (its sibling
-    # not above its own), counted only with two or more axes
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_supply_common(par, iv, resid, out):
+    """Common mode: one supply feeds all three valves, so a lost supply leaves a chamber short on several
+    axes at once, each too little for the per-chamber threshold while the spools swing across centre;
+    a stuck spool or a noisy chamber is one axis. Summed over the axes with a short chamber (its sibling
+    not above its own), counted only with two or more axes."""
     total = 0.0
     n_ax = 0
     for i in range(3):
@@ -432,37 +508,165 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
     if iv[_ICOM] >= par[_P_SUPPLY_COMMON_TICKS]:
         out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = -1, total, par[_P_SUPPLY_COMMON_BAR], _COMMON_MODE
         return _SUPPLY
-    # ---- encoders: frozen while the reference moves, after the piston moved, or against an open valve
+    return 0
+
+
+@njit(cache=True, inline="always")
+def _opening_bounds(par, ring, k, i):
+    """Bounds of the two edge pairs' openings of valve i over the commands that can still act (the delay
+    window of the frozen rule: ZOH, line, spool lag, sensor lag): (pos_lo, pos_hi, neg_lo, neg_hi), pos
+    the P->A / B->R pair (s > 0), neg the P->B / A->R pair. Lower bounds take the largest dead band plus
+    null offset and the most progressive metering edge (area ~ a^n), upper bounds none (PLANT.md 1.3)."""
+    smin = 1e9
+    smax = -1e9
+    for d in range(int(par[_P_FROZEN_DELAY_TICKS]) + 1):
+        x = par[_P_VALVE_SIGN] * (ring[(k - 1 - d) % H, _RU + i] - par[_P_CENTRE_V]) / par[_P_HALF_SPAN_V]
+        smin = min(smin, x)
+        smax = max(smax, x)
+    band = par[_P_NULL_BAND]
+    pos_lo = min(1.0, max(0.0, (smin - band) / (1.0 - band))) ** _EDGE_EXP_MAX
+    neg_lo = min(1.0, max(0.0, (-smax - band) / (1.0 - band))) ** _EDGE_EXP_MAX
+    pos_hi = min(1.0, max(0.0, smax + band))
+    neg_hi = min(1.0, max(0.0, -smin + band))
+    return pos_lo, pos_hi, neg_lo, neg_hi
+
+
+@njit(cache=True, inline="always")
+def _chamber_rates(par, p_gauge_bar, vol_lo, vol_hi, dt_s):
+    """Full-opening pressure rates of one chamber (Pa per tick), as (fill_lo, fill_hi, vent_lo, vent_hi):
+    the slowest a fill / vent can be (isothermal, lowest supply, b 0.2, the largest dead volume, the reading
+    biased by offset and noise toward less flow) and the fastest (adiabatic fill, highest supply, b 0.45, the
+    smallest volume), PLANT.md 1.1, 1.3, 1.4, 5. Flow gain bounds are applied by the caller."""
+    patm, rt, kappa = par[_P_AMBIENT_PA], par[_P_GAS_RT], par[_P_HEAT_RATIO]
+    e_p = (par[_P_PRESSURE_OFFSET_BAR] + par[_P_NOISE_K] * par[_P_PRESSURE_NOISE_BAR]) * 1e5
+    p = p_gauge_bar * 1e5 + patm
+    p_hi = p + e_p
+    p_lo = max(p - e_p, patm)
+    ps_lo, ps_hi = par[_P_SUPPLY_LO_PA], par[_P_SUPPLY_HI_PA]
+    cr = par[_P_SONIC_CONDUCTANCE] * RHO0_KG_M3 * dt_s
+    fill_lo = rt * cr * ps_lo * flow_function(p_hi / ps_lo, _B_LO) / vol_hi
+    fill_hi = kappa * rt * cr * ps_hi * flow_function(p_lo / ps_hi, _B_HI) / vol_lo
+    vent_lo = rt * cr * p_lo * flow_function(patm / p_lo, _B_LO) / vol_hi
+    vent_hi = kappa * rt * cr * p_hi * flow_function(patm / p_hi, _B_HI) / vol_lo
+    return fill_lo, fill_hi, vent_lo, vent_hi
+
+
+@njit(cache=True, inline="always")
+def _stuck_force_rate(par, ring, k, s, i, dt_s):
+    """The interval of the change of A (p_A - p_B) over this tick (N) that a piston of axis i held still
+    can show: the mass flows alone (a stuck piston changes no volume), every uncertain term bounded
+    (docs/security.md, "Frozen encoder", the mass balance)."""
+    area, stroke = par[_P_PISTON_AREA_M2], par[_P_STROKE_M]
+    y_m = min(max(ring[s, _RY + i] * 1e-3, 0.0), stroke)
+    va = par[_P_DEAD_VOLUME_A_M3]
+    vb = par[_P_DEAD_VOLUME_B_M3]
+    fa_lo, fa_hi, va_lo, va_hi = _chamber_rates(par, ring[s, _RP + 2 * i], (1.0 - _V0_TOL) * va + area * y_m,
+                                                (1.0 + _V0_TOL) * va + area * y_m, dt_s)
+    fb_lo, fb_hi, vb_lo, vb_hi = _chamber_rates(par, ring[s, _RP + 2 * i + 1],
+                                                (1.0 - _V0_TOL) * vb + area * (stroke - y_m),
+                                                (1.0 + _V0_TOL) * vb + area * (stroke - y_m), dt_s)
+    pos_lo, pos_hi, neg_lo, neg_hi = _opening_bounds(par, ring, k, i)
+    # laminar leaks, each at most _EDGE_LEAK of its edge's full-open flow (PLANT.md 1.3: 1-3 % per edge):
+    # A->R, P->B and A->B lower the force, P->A, B->R and B->A raise it, whatever the spool does
+    leak_down = _EDGE_LEAK * (2.0 * va_hi + fb_hi)
+    leak_up = _EDGE_LEAK * (fa_hi + 2.0 * vb_hi)
+    g_lo = par[_P_FLOW_GAIN_LO]
+    # s > 0 fills A and vents B (force to +y), s < 0 the other way; both pairs may act within the window
+    lo = g_lo * pos_lo * (fa_lo + vb_lo) - _FROZEN_GAIN_HI * neg_hi * (va_hi + fb_hi) - leak_down
+    hi = _FROZEN_GAIN_HI * pos_hi * (fa_hi + vb_hi) - g_lo * neg_lo * (va_lo + fb_lo) + leak_up
+    return area * lo, area * hi
+
+
+@njit(cache=True, inline="always")
+def _mass_balance(par, ring, k, i, code, out):
+    """The mass-balance rule of the frozen encoder on axis i (docs/security.md, "Frozen encoder"): the
+    measured change of A (p_A - p_B) over the window against what a stuck piston's valve flows allow."""
+    area_n_per_bar = par[_P_PISTON_AREA_M2] * 1e5
+    w_n, m_n = _MASS_WINDOW_TICKS, _MASS_AVERAGE_TICKS
+    df = 0.0
+    slo = 0.0
+    shi = 0.0
+    dpa = 0.0
+    dpb = 0.0
+    for j in range(m_n):
+        t1 = (k - j) % H
+        t0 = (k - j - w_n) % H
+        da = ring[t1, _RP + 2 * i] - ring[t0, _RP + 2 * i]
+        db = ring[t1, _RP + 2 * i + 1] - ring[t0, _RP + 2 * i + 1]
+        df += area_n_per_bar * (da - db)
+        dpa += abs(da)
+        dpb += abs(db)
+        for t in range(w_n):
+            slo += ring[(k - j - t) % H, _RFL + i]
+            shi += ring[(k - j - t) % H, _RFH + i]
+    df /= m_n
+    slo /= m_n
+    shi /= m_n
+    # two means of M readings of two chambers, and each sensor's gain error on its own change
+    e_n = area_n_per_bar * (2.0 * par[_P_NOISE_K] * par[_P_PRESSURE_NOISE_BAR] / math.sqrt(m_n)
+                            + par[_P_PRESSURE_GAIN_ERROR] * (dpa + dpb) / m_n)
+    short = slo - df   # > 0: less force built than a stuck piston's valve flows must build
+    over = df - shi    # > 0: more than they can
+    worst = max(short, over)
+    out[_M_FROZEN_MASS] = max(out[_M_FROZEN_MASS], worst / e_n)
+    if worst > e_n and code == 0:
+        code = _FROZEN
+        lim = slo - e_n if short >= over else shi + e_n
+        out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, df, lim, _MASS_BALANCE
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_frozen_encoder(par, iv, fv, ring, k, s, counts, dt_s, out):
+    """A frozen encoder on a piston that moves, told apart from a piston held by static friction
+    (docs/security.md, "Frozen encoder"): while the count stands still, a stuck piston (1) has the friction
+    to hold its force, |A (p_A - p_B)| <= F_S,max + |G| + e_F, and (2) changes no chamber volume, so its
+    force changes by what the mass flows alone allow. Either violated: the piston moves."""
+    code = 0
+    area_n_per_bar = par[_P_PISTON_AREA_M2] * 1e5
+    nf = int(par[_P_FROZEN_WINDOW_TICKS])
+    sig = par[_P_PRESSURE_NOISE_BAR]
+    kk = par[_P_NOISE_K]
     for i in range(3):
-        if counts[i] == iv[_IC + i]:
-            if iv[_IST + i] == 0:  # the run starts: the piston's last measured speed
-                fv[_FV0 + i] = abs(ring[(k - 1) % H, _RY + i] - ring[(k - 2) % H, _RY + i]) / dt_s if k >= 2 else 0.0
-            iv[_IST + i] += 1
-            fv[_FSS + i] += dt_s
-            fv[_FTR + i] += abs(qd_ref_mm_s[i]) * dt_s
-            off = abs(u_v[i] - c_v)
-            if off > par[_P_FROZEN_OPEN_V]:
-                iv[_IOP + i] += 1
-            st = iv[_IST + i]
-            if st >= 2:
-                out[_M_FROZEN_TRAVEL] = max(out[_M_FROZEN_TRAVEL], fv[_FTR + i] / par[_P_FROZEN_TRAVEL_MM])
-            if fv[_FV0 + i] >= par[_P_FROZEN_MOVING_MM_S]:
-                out[_M_FROZEN_MOVING] = max(out[_M_FROZEN_MOVING], st / par[_P_FROZEN_MOVING_TICKS])
-            out[_M_FROZEN_OPEN] = max(out[_M_FROZEN_OPEN], iv[_IOP + i] / par[_P_FROZEN_OPEN_TICKS])
-            if code == 0 and ((st >= 2 and fv[_FTR + i] > par[_P_FROZEN_TRAVEL_MM])
-                              or (fv[_FV0 + i] >= par[_P_FROZEN_MOVING_MM_S] and st >= par[_P_FROZEN_MOVING_TICKS])
-                              or iv[_IOP + i] >= par[_P_FROZEN_OPEN_TICKS]):
-                code = _FROZEN
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT] = i, fv[_FSS + i], off
-        else:
+        if counts[i] != iv[_IC + i]:
             iv[_IST + i] = 0
-            iv[_IOP + i] = 0
             fv[_FSS + i] = 0.0
-            fv[_FTR + i] = 0.0
-        iv[_IC + i] = counts[i]
-    if code:
-        return code
-    # ---- valves: both chambers off their envelopes the opposite ways; the saturated-command backstop
+            iv[_IC + i] = counts[i]
+            continue
+        iv[_IST + i] += 1
+        fv[_FSS + i] += dt_s
+        r = iv[_IST + i]
+        # (1) force balance over the last nf ticks of the run (noise averaged over them)
+        if r >= nf:
+            dp = 0.0
+            for w in range(nf):
+                dp += ring[(k - w) % H, _RP + 2 * i] - ring[(k - w) % H, _RP + 2 * i + 1]
+            dp /= nf
+            bound = (par[_P_FROZEN_BREAKAWAY_A_N + i] + par[_P_FROZEN_GRAVITY_N] + par[_P_FROZEN_COUPLING_N]
+                     + area_n_per_bar * (2.0 * par[_P_PRESSURE_OFFSET_BAR] + par[_P_PRESSURE_GAIN_ERROR] * abs(dp)
+                                         + kk * sig * math.sqrt(2.0 / nf)))
+            imb = abs(area_n_per_bar * dp)
+            out[_M_FROZEN_FORCE] = max(out[_M_FROZEN_FORCE], imb / bound)
+            if imb > bound and code == 0:
+                code = _FROZEN
+                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, imb, bound, _FORCE_BALANCE
+        # (2) mass balance over a sliding window of the run: the change between the means of the last M
+        # readings and of the M readings W ticks before, against the mean of the stuck-piston intervals
+        # summed over each reading pair's W ticks
+        if r > _FROZEN_SETTLE_TICKS:
+            dlo, dhi = _stuck_force_rate(par, ring, k, s, i, dt_s)
+            ring[s, _RFL + i] = dlo
+            ring[s, _RFH + i] = dhi
+        if r >= _FROZEN_SETTLE_TICKS + _MASS_WINDOW_TICKS + _MASS_AVERAGE_TICKS:
+            code = _mass_balance(par, ring, k, i, code, out)
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_valve_model(par, resid, out):
+    """Stuck spool: both chambers of one axis off their envelopes the opposite ways."""
+    code = 0
+    res = par[_P_VALVE_RESIDUAL_BAR]
     for i in range(3):
         ra = resid[2 * i]
         rb = resid[2 * i + 1]
@@ -472,8 +676,14 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
             if r > res and code == 0:
                 code = _VALVE
                 out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, r, res, _CHAMBER_MODEL
-    if code:
-        return code
+    return code
+
+
+@njit(cache=True, inline="always")
+def _check_valve_saturated(par, iv, fv, ring, k, s, u_v, out):
+    """The backstop: a command saturated the same way while the following error grew the wrong way."""
+    code = 0
+    c_v = par[_P_CENTRE_V]
     n = int(par[_P_VALVE_CHECK_TICKS])
     for i in range(3):
         off = u_v[i] - c_v
@@ -495,6 +705,47 @@ def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt
                 code = _VALVE
                 out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, growth, par[_P_VALVE_AGAINST_MM], _SATURATED
     return code
+
+
+@njit(cache=True)
+def _tick(par, iv, fv, ring, counts, p_bar, u_v, y_mm, q_ref_mm, qd_ref_mm_s, dt_s, out):
+    """One tick of every check, in order; the first that trips ends the tick. Returns a Fault code
+    (0 = fine); out[:_E_N] the evidence of a trip, out[_E_N:] the margins (statistic / threshold) of
+    this tick (checks after the tripping one leave theirs 0)."""
+    for m in range(_NM):
+        out[_E_N + m] = 0.0
+    out[_E_RULE] = 0.0
+    out[_E_CHAMBER] = -1.0
+    k = iv[_IK]
+    s = k % H
+    mean = _record(par, iv, fv, ring, k, counts, p_bar, u_v, y_mm, q_ref_mm)
+    iv[_IK] = k + 1
+    if k == 0:
+        return 0
+    code = _check_open_circuit(par, ring, s, out)
+    if code:
+        return code
+    resid = fv[_FRS:_FRS + 6]
+    warm = _update_envelope(par, ring, k, s, dt_s, resid)
+    code = _check_stuck_sensor(par, iv, fv, ring, k, s, u_v, warm, out)
+    if code:
+        return code
+    code = _check_supply_mean(par, fv, ring, k, mean, out)
+    if code:
+        return code
+    code = _check_supply_chamber(par, iv, resid, out)
+    if code:
+        return code
+    code = _check_supply_common(par, iv, resid, out)
+    if code:
+        return code
+    code = _check_frozen_encoder(par, iv, fv, ring, k, s, counts, dt_s, out)
+    if code:
+        return code
+    code = _check_valve_model(par, resid, out)
+    if code:
+        return code
+    return _check_valve_saturated(par, iv, fv, ring, k, s, u_v, out)
 
 
 @njit(cache=True)
@@ -529,8 +780,12 @@ class Plausibility:
         for name, key in PARAMETERS:
             if key is not None:
                 par[globals()["_P_" + name]] = getattr(d, key)
+        par[_P_PRESSURE_NOISE_BAR] = d.pressure_noise_bar
+        par[_P_VALVE_RESIDUAL_BAR], par[_P_SUPPLY_RESIDUAL_BAR], par[_P_SUPPLY_COMMON_BAR] = noise_thresholds_bar(
+            d.pressure_noise_bar, d.noise_k)
+        par[_P_FROZEN_BREAKAWAY_A_N:_P_FROZEN_BREAKAWAY_A_N + 3] = d.frozen_breakaway_n
         longest = max(int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1 + int(par[_P_WINDOW_TICKS]), int(par[_P_SUPPLY_DROP_TICKS]) + 1,
-                      int(par[_P_VALVE_CHECK_TICKS]) + 1)
+                      int(par[_P_VALVE_CHECK_TICKS]) + 1, int(par[_P_FROZEN_DELAY_TICKS]) + 2, int(par[_P_FROZEN_WINDOW_TICKS]) + 1)
         if longest > H:
             raise ValueError(f"daemon plausibility windows need {longest} ticks of history; the ring holds {H}")
         self.par = par
