@@ -27,11 +27,14 @@ def seeds_arg(text: str) -> list[int]:
     return [int(x) for x in text.split(",")]
 
 
-def track(cfg, kin, job, profile, seed, null_offset_v=None, dead_band=None):
+def track(rig_cfg, cfg, kin, job, profile, seed, null_offset_v=None, dead_band=None):
+    """One run of ``job`` on the simulated rig drawn from ``rig_cfg`` (the configuration as read: the
+    plant's parameters are drawn around its nominal values, so it must not see identified values) with the
+    loop and controller on ``cfg`` (the identified values applied, or the same config)."""
     from pneu.control.report import build_report
     from pneu.rt.headless import run_headless
     from pneu.sim.backend import SimHal
-    hal = SimHal(cfg, profile=profile, seed=seed, clock="virtual", start="home")
+    hal = SimHal(rig_cfg, profile=profile, seed=seed, clock="virtual", start="home")
     try:
         res = run_headless(job, hal, cfg, kin, null_offset_v=null_offset_v, dead_band=dead_band)
     finally:
@@ -79,8 +82,8 @@ def main(argv=None) -> int:
                 entry["rig_time_s"] = data["meta"]["rig_time_s"]
                 entry["rows"] = rows(data, hal.params)
                 entry["identified"] = data
-                entry["before"] = track(cfg, kin, job, profile, seed)
-                entry["after"] = track(identified.apply(cfg, data), kin, job, profile, seed,
+                entry["before"] = track(cfg, cfg, kin, job, profile, seed)
+                entry["after"] = track(cfg, identified.apply(cfg, data), kin, job, profile, seed,
                                        identified.null_offset_v(data, cfg), identified.dead_band(data, cfg))
             entry["cpu_s"] = round(time.perf_counter() - t0, 1)
             results.append(entry)

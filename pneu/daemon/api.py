@@ -68,6 +68,9 @@ class Daemon:
                  telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best",
                  path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None):
         self.cfg = cfg
+        # the configuration as read: the HAL is made from it (a simulated rig draws its plant around these
+        # nominal values; identified values are for the controller and the checks, never for the plant)
+        self.rig_cfg = cfg
         self.config_path = config_path
         # access rules first (docs/security.md): a public tcp endpoint without keys never gets bound
         self.curve = auth.check_endpoints([command_ep, telemetry_ep], keys_dir)
@@ -125,7 +128,7 @@ class Daemon:
         ctx = mp.get_context("fork")
         self.proc = ctx.Process(target=rt_main, name="pneud-loop",
                                 args=(self.cfg, self.sh, self.hal_name, self.hal_options, self.virtual, os.getpid(),
-                                      self.scheme, self.null_offset_v, self.dead_band))
+                                      self.scheme, self.null_offset_v, self.dead_band, self.rig_cfg))
         self.proc.start()
         if self.cfg.daemon.rt_cpu >= 0 and not self.virtual:
             ok, msg = linux.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity

@@ -80,8 +80,11 @@ def _warm_up(cfg, hal, controller, loop: RtLoop, virtual: bool) -> None:
 
 
 def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: bool, parent_pid: int,
-            scheme: str = "best", null_offset_v=None, dead_band=None) -> None:
-    """Entry point of the loop process (forked by the API process before it opens any socket)."""
+            scheme: str = "best", null_offset_v=None, dead_band=None, hal_cfg=None) -> None:
+    """Entry point of the loop process (forked by the API process before it opens any socket). ``cfg`` has
+    the identified values applied (controller, checks); ``hal_cfg`` is the configuration as read, which the
+    HAL is made from (default ``cfg``): a simulated rig draws its plant around the nominal values, and an
+    identification must not move the plant it measured."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C reaches the whole group: the API side decides
     stop = {"flag": False}
 
@@ -100,7 +103,7 @@ def rt_main(cfg, shared: shm.Shared, hal_name: str, hal_options: dict, virtual: 
         from pneu.kinematics import DeltaKinematics
 
         kin = DeltaKinematics.from_config(cfg)
-        hal = make_backend(hal_name, cfg, **hal_options)
+        hal = make_backend(hal_name, hal_cfg if hal_cfg is not None else cfg, **hal_options)
         hal.start()
         controller, ctrl_name = make_controller(cfg, kin, scheme)
         if null_offset_v is not None and hasattr(controller, "null_offset_v"):
