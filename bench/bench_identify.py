@@ -46,7 +46,7 @@ def track(rig_cfg, cfg, kin, job, profile, seed, null_offset_v=None, dead_band=N
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--profiles", default="mismatched,hard")
+    ap.add_argument("--profiles", default="mismatched,hard,stiction")
     ap.add_argument("--seeds", default="1-8")
     ap.add_argument("--job", default="sample:circle")
     ap.add_argument("--out", default="bench_identify.json")
@@ -82,6 +82,7 @@ def main(argv=None) -> int:
                 entry["rig_time_s"] = data["meta"]["rig_time_s"]
                 entry["rows"] = rows(data, hal.params)
                 entry["identified"] = data
+                entry["applied"] = [g for g, d in identified.decisions(data, cfg).items() if d["use"]]
                 entry["before"] = track(cfg, cfg, kin, job, profile, seed)
                 entry["after"] = track(cfg, identified.apply(cfg, data), kin, job, profile, seed,
                                        identified.null_offset_v(data, cfg), identified.dead_band(data, cfg))
@@ -89,7 +90,7 @@ def main(argv=None) -> int:
             results.append(entry)
             ok = sum(r["ok"] for r in entry.get("rows", []))
             print(f"{profile} seed {seed}: {ok}/{len(entry.get('rows', []))} within tolerance, "
-                  f"rig {entry.get('rig_time_s', 0):.1f} s, before {entry.get('before')}, after {entry.get('after')}"
+                  f"rig {entry.get('rig_time_s', 0):.1f} s, applied {entry.get('applied')}, before {entry.get('before')}, after {entry.get('after')}"
                   + (f", ERROR {error}" if error else ""), flush=True)
             with open(args.out, "w") as f:
                 json.dump(results, f, indent=1)
@@ -107,12 +108,16 @@ def summarize(results) -> None:
             worst = max(sel, key=lambda x: abs(x["error"]) / x["tolerance"])
             err = f"{worst['error']:+.4f}" if worst["kind"] == "abs" else f"{100 * worst['error']:+.1f} %"
             print(f"| {profile} | {name} | {sum(x['ok'] for x in sel)}/{len(sel)} | {err} ({worst['axis']}) |")
-    print("\n| profile | seed | before max / RMS mm | after max / RMS mm | faults before / after |\n|---|---|---|---|---|")
+    print("\n| profile | seed | before max / RMS mm | after max / RMS mm | applied | faults before / after |\n"
+          "|---|---|---|---|---|---|")
     for r in results:
         if "before" in r:
             b, a = r["before"], r["after"]
             print(f"| {r['profile']} | {r['seed']} | {b['max_mm']:.3f} / {b['rms_mm']:.3f} | {a['max_mm']:.3f} / "
-                  f"{a['rms_mm']:.3f} | {len(b['faults'])} / {len(a['faults'])} |")
+                  f"{a['rms_mm']:.3f} | {', '.join(r['applied']) or 'none'} | {'; '.join(b['faults']) or 0} / "
+                  f"{'; '.join(a['faults']) or 0} |")
+        else:
+            print(f"| {r['profile']} | {r['seed']} | - | - | - | identification stopped: {r['error']} |")
 
 
 if __name__ == "__main__":

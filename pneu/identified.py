@@ -49,7 +49,8 @@ SCHEMA = {
                "dead_band": _vec(3, 0.0, 0.3), "dead_band_sigma": _vec(3, 0.0, 1.0),
                "sonic_conductance_pos_m3_per_s_pa": _vec(3, 1e-11, 1e-7),
                "sonic_conductance_neg_m3_per_s_pa": _vec(3, 1e-11, 1e-7),
-               "flow_fit_rms": _vec(3, 0.0, 1.0), "critical_pressure_ratio_assumed": _num(0.0, 1.0)},
+               "flow_fit_rms": _vec(3, 0.0, 1.0), "critical_pressure_ratio_assumed": _num(0.0, 1.0),
+               "sonic_conductance_rel_sigma": _vec(3, 0.0, 10.0)},
     "chambers": {"dead_volume_a_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_cm3": _vec(3, 0.0, 500.0),
                  "dead_volume_a_sigma_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_sigma_cm3": _vec(3, 0.0, 500.0),
                  "delay_s": _vec(3, 0.0, 0.1)},
@@ -58,7 +59,10 @@ SCHEMA = {
                  "viscous_n_s_per_m": _vec(3, -1000.0, 10000.0), "viscous_sigma_n_s_per_m": _vec(3, 0.0, 10000.0),
                  "stribeck_speed_mm_s": _vec(3, 0.0, 1000.0), "friction_fit_rms_n": _vec(3, 0.0, 1000.0),
                  "pressure_sum_bar": _vec(3, -2.0, 24.0), "levels_n": ("list",), "speeds_mm_s": ("list",)},
+    "verification": {"path": ("str",), "trials": ("list",), "applied": ("list",)},
 }
+# keys a file may lack (written by an earlier pneu): the value they qualify is then not trusted
+OPTIONAL = {("valves", "sonic_conductance_rel_sigma")}
 
 
 def _check(value, spec, where):
@@ -107,8 +111,13 @@ def validate(data, path: str) -> dict:
                 raise ConfigError(f"{path}: {section}.{key}: unknown key")
             _check(value, keys[key], f"{path}: {section}.{key}")
         for key in keys:
-            if key not in values:
+            if key not in values and (section, key) not in OPTIONAL:
                 raise ConfigError(f"{path}: {section}.{key}: missing key")
+    ver = data.get("verification")
+    if ver is not None:
+        for g in ver["applied"]:
+            if g not in GROUPS:
+                raise ConfigError(f"{path}: verification.applied: unknown group {g!r} (groups: {', '.join(GROUPS)})")
     if data["meta"]["format"] != FORMAT:
         raise ConfigError(f"{path}: meta.format: {data['meta']['format']} (this pneu reads format {FORMAT})")
     return data
@@ -159,20 +168,23 @@ def previous(state_dir) -> dict | None:
 
 def overrides(ident: dict, cfg) -> dict:
     """Config overrides (section -> key -> value) from an identification: the means of measured per-axis
-    values where the config holds one number (see the module's table)."""
+    values where the config holds one number (see the module's table), for the groups :func:`decisions`
+    lets through (trusted, and kept by the verification); the others keep the config's nominal values."""
     out: dict[str, dict] = {}
+    use = {g: d["use"] for g, d in decisions(ident, cfg).items()}
     v = ident.get("valves")
-    if v:
-        out.setdefault("control", {})["valve_dead_band"] = float(np.mean(v["dead_band"]))
+    if v and use["valves"]:
+        out.setdefault("control", {})["valve_dead_band"] = float(np.mean(dead_band(ident, cfg)))
+    if v and use["conductance"]:
         c = 0.5 * (np.mean(v["sonic_conductance_pos_m3_per_s_pa"]) + np.mean(v["sonic_conductance_neg_m3_per_s_pa"]))
         out.setdefault("valves", {})["sonic_conductance_m3_per_s_pa"] = float(c)
     ch = ident.get("chambers")
-    if ch:
+    if ch and use["chambers"]:
         out.setdefault("cylinders", {}).update(
             dead_volume_a_cm3=float(max(0.5, np.mean(ch["dead_volume_a_cm3"]))),
             dead_volume_b_cm3=float(max(0.5, np.mean(ch["dead_volume_b_cm3"]))))
     f = ident.get("friction")
-    if f:
+    if f and use["friction"]:
         k = cfg.control.friction_coulomb_per_bar_n
         fc = np.array(f["coulomb_n"])
         fc0 = fc - k * np.array(f["pressure_sum_bar"])  # F_C = F_C0 + k (P1 + P2), PLANT.md 2.1
@@ -189,6 +201,91 @@ def overrides(ident: dict, cfg) -> dict:
     return out
 
 
+# What the controller takes from an identification, in groups that are trusted and verified together:
+# valves = per-valve null offset and dead band; conductance = the valve model's C; chambers = the dead
+# volumes; friction = the feed-forward's Coulomb, viscous, Stribeck speed and breakaway ratio.
+GROUPS = ("valves", "conductance", "chambers", "friction")
+# A value is trusted when its 1-sigma uncertainty is within the accuracy issue 16 asks of it (the
+# tolerance its use in the controller was specified with): a value known worse than that is no better
+# founded than the config's nominal, which PLANT.md's ranges already bound.
+TRUST_REL = {"conductance": 0.10, "chambers": 0.20, "coulomb": 0.15, "viscous": 0.30}
+NULL_SIGMA_MAX = 0.005   # half the issue's 0.01 tolerance on the null offset (fraction of half range)
+
+
+def _valve_trust(v) -> np.ndarray:
+    """Per valve: its null offset and dead band are both known well enough to use."""
+    band, sig = np.asarray(v["dead_band"], dtype=float), np.asarray(v["dead_band_sigma"], dtype=float)
+    nsig = np.asarray(v["null_offset_sigma"], dtype=float)
+    return (sig <= np.maximum(0.2 * band, HYSTERESIS_BAND)) & (nsig <= NULL_SIGMA_MAX)
+
+
+def trust(ident: dict | None, cfg) -> dict:
+    """group -> (trusted, reason in words) from the recorded uncertainties alone."""
+    out = {}
+    ident = ident or {}
+    v = ident.get("valves")
+    if not v:
+        out["valves"] = out["conductance"] = (False, "not measured")
+    else:
+        ok = _valve_trust(v)
+        out["valves"] = (bool(ok.any()), "per valve: " + ", ".join(
+            f"{'ABC'[i]} {'used' if ok[i] else 'nominal'} (dead band {v['dead_band'][i]:.4f} +- {v['dead_band_sigma'][i]:.4f},"
+            f" null {v['null_offset'][i]:+.4f} +- {v['null_offset_sigma'][i]:.4f})" for i in range(3)))
+        rel = v.get("sonic_conductance_rel_sigma")
+        if rel is None:
+            out["conductance"] = (False, "no uncertainty recorded")
+        else:
+            worst = float(np.max(rel))
+            out["conductance"] = (worst <= TRUST_REL["conductance"],
+                                  f"relative sigma up to {100 * worst:.1f} % (trusted within {100 * TRUST_REL['conductance']:.0f} %)")
+    ch = ident.get("chambers")
+    if not ch:
+        out["chambers"] = (False, "not measured")
+    else:
+        rels = []
+        for side in ("a", "b"):
+            m = float(np.mean(ch[f"dead_volume_{side}_cm3"]))
+            s = float(np.sqrt(np.sum(np.square(ch[f"dead_volume_{side}_sigma_cm3"])))) / 3.0  # sigma of the mean
+            rels.append(s / m if m > 0 else math.inf)
+        worst = max(rels)
+        out["chambers"] = (worst <= TRUST_REL["chambers"], f"mean dead volumes A {rels[0] * 100:.0f} %, B {rels[1] * 100:.0f} % "
+                           f"relative sigma (trusted within {100 * TRUST_REL['chambers']:.0f} %)")
+    f = ident.get("friction")
+    if not f:
+        out["friction"] = (False, "not measured")
+    else:
+        fc, fs = np.asarray(f["coulomb_n"], dtype=float), np.asarray(f["coulomb_sigma_n"], dtype=float)
+        vi, vs = np.asarray(f["viscous_n_s_per_m"], dtype=float), np.asarray(f["viscous_sigma_n_s_per_m"], dtype=float)
+        rc = float(np.sqrt(np.sum(fs ** 2)) / 3.0 / max(np.mean(fc), 1e-9))
+        rv = float(np.sqrt(np.sum(vs ** 2)) / 3.0 / max(abs(np.mean(vi)), 1e-9))
+        out["friction"] = (rc <= TRUST_REL["coulomb"] and rv <= TRUST_REL["viscous"],
+                           f"mean Coulomb {100 * rc:.1f} %, viscous {100 * rv:.1f} % relative sigma (trusted within "
+                           f"{100 * TRUST_REL['coulomb']:.0f} / {100 * TRUST_REL['viscous']:.0f} %)")
+    return out
+
+
+def decisions(ident: dict | None, cfg) -> dict:
+    """group -> {"use": bool, "why": str}: a group is used when it is trusted (:func:`trust`) and, if the
+    identification ran its verification (pneu.identify.verify), the verification kept it (the rig tracked
+    its verification path no worse with it than without)."""
+    tr = trust(ident, cfg)
+    ver = (ident or {}).get("verification")
+    out = {}
+    for g in GROUPS:
+        ok, why = tr[g]
+        if ok and ver is not None and g not in ver["applied"]:
+            ok, why = False, why + "; the verification path tracked worse with it: nominal kept"
+        elif not ok and why != "not measured":
+            why += ": nominal kept"
+        out[g] = {"use": bool(ok), "why": why}
+    return out
+
+
+def summary(ident: dict | None, cfg) -> list[str]:
+    """One line per group: used or nominal, and why (for status, the log and ``identify --show``)."""
+    return [f"{g}: {'identified' if d['use'] else 'nominal'} ({d['why']})" for g, d in decisions(ident, cfg).items()]
+
+
 def apply(cfg, ident: dict | None):
     """The configuration with the identified values in place (``cfg`` itself when ``ident`` is None)."""
     if not ident:
@@ -198,9 +295,10 @@ def apply(cfg, ident: dict | None):
 
 def dead_band(ident: dict | None, cfg) -> np.ndarray:
     """Per-valve dead band (fraction of half range) for the controller's dead-band skip."""
-    if not ident or "valves" not in ident:
+    if not ident or "valves" not in ident or not _valves_used(ident, cfg):
         return np.full(3, cfg.control.valve_dead_band)
-    return np.asarray(ident["valves"]["dead_band"], dtype=float)
+    ok = _valve_trust(ident["valves"])
+    return np.where(ok, np.asarray(ident["valves"]["dead_band"], dtype=float), cfg.control.valve_dead_band)
 
 
 HYSTERESIS_BAND = 0.003  # spool hysteresis, fraction of half range (PLANT.md 1.3, 5: <= ~0.3 %)
@@ -210,10 +308,15 @@ def null_offset_v(ident: dict | None, cfg) -> np.ndarray:
     """Per-valve null offset in volts (the command that centres the spool is centre + this). A valve whose
     measured dead band is within the hysteresis band plus two sigma has no measurable overlap: its null
     cannot be told from the leak flow by the flow measurement (docs/identify.md, valves), so it stays 0."""
-    if not ident or "valves" not in ident:
+    if not ident or "valves" not in ident or not _valves_used(ident, cfg):
         return np.zeros(3)
     v = ident["valves"]
     half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
     null = np.asarray(v["null_offset"], dtype=float)
-    trusted = np.asarray(v["dead_band"]) > HYSTERESIS_BAND + 2.0 * np.asarray(v["dead_band_sigma"])
+    trusted = (np.asarray(v["dead_band"]) > HYSTERESIS_BAND + 2.0 * np.asarray(v["dead_band_sigma"])) & _valve_trust(v)
     return np.where(trusted, null, 0.0) * half
+
+
+def _valves_used(ident, cfg) -> bool:
+    ver = ident.get("verification")
+    return ver is None or "valves" in ver["applied"]

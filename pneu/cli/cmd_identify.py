@@ -51,7 +51,7 @@ def run(args) -> int:
     sdir = _state_dir(cfg, args)
     if args.show:
         from pneu.identify.report import show
-        print(show(sdir))
+        print(show(sdir, cfg))
         return 0
     if args.dry_run:
         print(plan_text(names))

@@ -106,13 +106,17 @@ class Daemon:
         self.identified = identified.load(self.identified_path) if self.identified_path.exists() else None
         self.null_offset_v = identified.null_offset_v(self.identified, self.cfg)
         self.dead_band = identified.dead_band(self.identified, self.cfg)
+        self.identified_groups = {}
         if self.identified is None:
             log(f"no identification at {self.identified_path}: nominal rig values (run pneuctl identify)")
             return
+        self.identified_groups = identified.decisions(self.identified, self.cfg)
         self.cfg = identified.apply(self.cfg, self.identified)
         meta = self.identified["meta"]
         log(f"identified values from {self.identified_path} (measured {meta['date']}, steps "
-            f"{', '.join(meta['steps'])}) replace the nominal ones")
+            f"{', '.join(meta['steps'])}) replace the nominal ones where trusted and verified:")
+        for line in identified.summary(self.identified, self.rig_cfg if hasattr(self, "rig_cfg") else self.cfg):
+            log("  " + line)
         if abs(meta["supply_bar_abs"] - self.cfg.pneumatics.supply_bar_abs) > 1.0:  # Festo's rule for a new run
             log(f"WARNING: identified at {meta['supply_bar_abs']:.2f} bar supply, configured "
                 f"{self.cfg.pneumatics.supply_bar_abs:.2f} bar: run pneuctl identify again")
@@ -494,7 +498,9 @@ class Daemon:
             "endpoints": {"command": self.command_ep, "telemetry": self.telemetry_ep},
             "protocol": protocol.VERSION,
             "identified": {"path": str(self.identified_path), "loaded": self.identified is not None,
-                           "date": self.identified["meta"]["date"] if self.identified else None},
+                           "date": self.identified["meta"]["date"] if self.identified else None,
+                           "groups": {g: ("identified" if d["use"] else "nominal") + ": " + d["why"]
+                                      for g, d in self.identified_groups.items()}},
         }
 
 

@@ -46,12 +46,14 @@ def changes(new: dict, old: dict) -> list[str]:
     return out
 
 
-def show(state_dir) -> str:
+def show(state_dir, cfg) -> str:
     path = Path(state_dir) / identified.FILE_NAME
     if not path.exists():
         raise ConfigError(f"{path}: no identification yet (run pneuctl identify)")
     new = identified.load(path)
-    text = [f"# {path}", yaml.safe_dump(new, sort_keys=False, default_flow_style=None, width=110).rstrip()]
+    text = [f"# {path}", yaml.safe_dump(new, sort_keys=False, default_flow_style=None, width=110).rstrip(),
+            "what the controller uses (trusted: 1-sigma within issue 16's tolerance; kept by the verification):"]
+    text += [f"- {line}" for line in identified.summary(new, cfg)]
     old = identified.previous(state_dir)
     if old is None:
         text.append("no previous identification to compare with")

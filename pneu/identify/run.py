@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from pneu.errors import UserError
-from pneu.identify.steps import STEPS
+from pneu.identify.steps import SECTION, STEPS
 
 
 class SupplyNotConfirmed(UserError):
@@ -24,6 +24,8 @@ def select(only: str | None) -> list[str]:
     for n in names:
         if n not in STEPS:
             raise UserError(f"--only {n!r}: unknown step (steps: {', '.join(STEPS)})")
+    if names:
+        names.append("verify")  # what was measured is verified before the controller takes it
     return [n for n in STEPS if n in names]  # always in the dependency order
 
 
@@ -41,7 +43,7 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
     if any(STEPS[n][2] for n in names) and not supply_confirmed:
         raise SupplyNotConfirmed("the valve, chamber and friction steps open the valves: confirm the air supply "
                                  "is on (--supply-on) after pneud reports SAFE")
-    known = {k: v for k, v in (known or {}).items() if k != "meta"}
+    known = {k: v for k, v in (known or {}).items() if k not in ("meta", "verification")}
     results, raws = {}, {}
     total_eta = sum(STEPS[n][1] for n in names)
     t_start = rig.elapsed_s
@@ -51,7 +53,7 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
         print(f"[{idx + 1}/{len(names)}] {name}: ~{eta:.0f} s (all remaining ~{total_eta - done_eta:.0f} s)",
               file=out, flush=True)
         t0, w0 = rig.elapsed_s, time.perf_counter()
-        section, raw = fn(rig, {**known, **results})
+        section, raw = fn(rig, {**known, **{SECTION.get(k, k): v for k, v in results.items()}})
         results[name] = section
         raws[name] = raw
         done_eta += eta
@@ -65,10 +67,11 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
     # steps not run now keep the previous identification's values
     data = {"meta": meta}
     for name in STEPS:
+        key = SECTION.get(name, name)
         if name in results:
-            data[name] = _plain(results[name])
-        elif name in known:
-            data[name] = known[name]
+            data[key] = _plain(results[name])
+        elif key in known:
+            data[key] = known[key]
     return data, raws
 
 

@@ -26,7 +26,7 @@ PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line del
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
 END_WINDOW_MM = 6.0        # open-loop room for the fill pulses near an end (inside the soft limits)
 FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
-COARSE_LEVELS = (0.15, 0.22)  # the conductance from these (C is the full-open value; 0.3 slips > 150 mm/s)
+COARSE_LEVELS = (0.15, 0.185, 0.22)  # the conductance from these (C is the full-open value; 0.3 slips > 150 mm/s)
 FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0, 160.0)  # the top speed carries the viscous term
 FRICTION_STROKE_MM = 80.0
 LEAK_PRIOR = 0.01        # scale of the closed-centre leak flow, fraction of full-open C (PLANT.md 1.3: 1-3 % per edge)
@@ -184,7 +184,8 @@ def valves(rig, known):
     ma, mb = mass_flows(cx, r, cx.v0a, cx.v0b)
     g = opening_flow(cx, r, ma, mb)
     out = {"null_offset": [], "null_offset_sigma": [], "dead_band": [], "dead_band_sigma": [],
-           "sonic_conductance_pos_m3_per_s_pa": [], "sonic_conductance_neg_m3_per_s_pa": [], "flow_fit_rms": []}
+           "sonic_conductance_pos_m3_per_s_pa": [], "sonic_conductance_neg_m3_per_s_pa": [], "flow_fit_rms": [],
+           "sonic_conductance_rel_sigma": []}
     raw = {"s": r["u"], "g": g}
     for i in range(3):
         ok = np.isfinite(g[:, i])
@@ -200,8 +201,13 @@ def valves(rig, known):
         # command is not quite constant near the edges (leak edges, spool hysteresis), C is the full-open value
         su, gu = r["u"][ok, i], g[ok, i]
         pos, neg = su >= COARSE_LEVELS[0] - 1e-9, su <= -COARSE_LEVELS[0] + 1e-9
-        c_pos = np.mean(gu[pos] * (1 - band) / (su[pos] - fit["e_hi"]))
-        c_neg = np.mean(gu[neg] * (1 - band) / (su[neg] - fit["e_lo"]))
+        est_pos = gu[pos] * (1 - band) / (su[pos] - fit["e_hi"])
+        est_neg = gu[neg] * (1 - band) / (su[neg] - fit["e_lo"])
+        c_pos, c_neg = np.mean(est_pos), np.mean(est_neg)
+        # the standard error of the mean of both directions (the controller takes one C, their mean)
+        se = 0.5 * math.hypot(np.std(est_pos, ddof=1) / math.sqrt(est_pos.size),
+                              np.std(est_neg, ddof=1) / math.sqrt(est_neg.size))
+        out["sonic_conductance_rel_sigma"].append(round(float(se / (0.5 * (c_pos + c_neg))), 4))
         out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{c_pos:.4g}"))
         out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{c_neg:.4g}"))
         out["flow_fit_rms"].append(float(f"{fit['rms']:.3g}"))
@@ -406,7 +412,16 @@ def breakaway(rig, known):
     return out, raw
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 11.0, True), "chambers": (chambers, 52.0, True),
-         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True)}
+def verify(rig, known):
+    """Verification: the rig follows a figure-eight with the nominal values, then adding each trusted group;
+    the groups that make it track worse are not applied (pneu.identify.verify)."""
+    from pneu.identify.verify import verify as run_verification
+    return run_verification(rig, known)
+
+
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True), "chambers": (chambers, 52.0, True),
+         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 55.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
-breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve."""
+breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
+the verification last (it decides on what the others measured)."""
+SECTION = {"verify": "verification"}  # step -> its section of identified.yaml where the names differ

@@ -54,7 +54,7 @@ def test_fast_steps_within_issue_tolerances(slice_result):
     assert data["meta"]["rig_time_s"] < 90.0  # these four steps' share of the 3 minutes
 
 
-def test_the_result_validates_and_round_trips_with_history(slice_result, tmp_path):
+def test_the_result_validates_and_round_trips_with_history(slice_result, cfg, tmp_path):
     data, _ = slice_result
     p1 = identified.save(data, tmp_path)
     assert identified.load(p1) == data
@@ -65,7 +65,7 @@ def test_the_result_validates_and_round_trips_with_history(slice_result, tmp_pat
     hist = list((tmp_path / "history").glob("identified-*.yaml"))
     assert len(hist) == 1 and identified.load(hist[0]) == data
     from pneu.identify.report import show
-    text = show(tmp_path)
+    text = show(tmp_path, cfg)
     assert "Coulomb friction on A rose 30 %" in text and "check lubrication" in text
 
 
@@ -172,3 +172,85 @@ def test_cli_dry_run_and_bad_arguments(capsys, tmp_path):
     assert "--only 'valvs': unknown step" in capsys.readouterr().err
     assert main(["identify", "--show", "--state-dir", str(tmp_path)]) == 2
     assert "no identification yet" in capsys.readouterr().err
+
+
+def test_a_value_known_worse_than_its_tolerance_is_not_applied(slice_result, cfg):
+    """The trust gate: a value whose 1-sigma exceeds issue 16's tolerance keeps the config's nominal, per
+    group (and per valve for the null offset and dead band), and the summary says so in words."""
+    data, _ = slice_result
+    ident = yaml.safe_load(yaml.safe_dump(data))
+    ident["valves"]["dead_band"] = [0.03, 0.03, 0.03]
+    ident["valves"]["dead_band_sigma"] = [0.001, 0.012, 0.001]  # B: 40 % of its band
+    ident["valves"]["null_offset"] = [0.01, 0.01, 0.01]
+    ident["valves"]["null_offset_sigma"] = [0.001, 0.001, 0.008]  # C: above half the 0.01 tolerance
+    ident["valves"]["sonic_conductance_rel_sigma"] = [0.02, 0.25, 0.02]
+    ident["chambers"] = {"dead_volume_a_cm3": [6.0, 6.0, 6.0], "dead_volume_b_cm3": [9.0, 9.0, 9.0],
+                         "dead_volume_a_sigma_cm3": [0.5, 0.5, 0.5], "dead_volume_b_sigma_cm3": [4.0, 4.0, 4.0],
+                         "delay_s": [0.004] * 3}
+    identified.validate(ident, "test")
+    # a valve whose edges are not known well enough keeps both the nominal band and a zero null
+    np.testing.assert_allclose(identified.dead_band(ident, cfg), [0.03, cfg.control.valve_dead_band, cfg.control.valve_dead_band])
+    np.testing.assert_allclose(identified.null_offset_v(ident, cfg), [0.05, 0.0, 0.0])
+    applied = identified.apply(cfg, ident)
+    # C: 25 % sigma on B -> the config's; chambers: the B mean's sigma 4/sqrt(3)/9 = 26 % -> the config's
+    assert applied.valves.sonic_conductance_m3_per_s_pa == cfg.valves.sonic_conductance_m3_per_s_pa
+    assert applied.cylinders.dead_volume_a_cm3 == cfg.cylinders.dead_volume_a_cm3 == 5.0
+    assert applied.cylinders.dead_volume_b_cm3 == 5.0
+    lines = dict(line.split(": ", 1) for line in identified.summary(ident, cfg))
+    assert lines["conductance"].startswith("nominal (relative sigma up to 25.0 %")
+    assert lines["chambers"].startswith("nominal (") and "B 26 %" in lines["chambers"]
+    assert "B nominal" in lines["valves"] and "C nominal" in lines["valves"] and "A used" in lines["valves"]
+    # once the sigmas are small, the same values are applied
+    ident["valves"]["sonic_conductance_rel_sigma"] = [0.02] * 3
+    ident["chambers"]["dead_volume_b_sigma_cm3"] = [0.5] * 3
+    applied = identified.apply(cfg, ident)
+    assert applied.cylinders.dead_volume_b_cm3 == 9.0
+    c = np.mean(ident["valves"]["sonic_conductance_pos_m3_per_s_pa"] + ident["valves"]["sonic_conductance_neg_m3_per_s_pa"])
+    assert applied.valves.sonic_conductance_m3_per_s_pa == pytest.approx(c)
+    # a file of an earlier pneu (no recorded uncertainty for C) validates, and its C is not applied
+    del ident["valves"]["sonic_conductance_rel_sigma"]
+    identified.validate(ident, "test")
+    assert identified.apply(cfg, ident).valves.sonic_conductance_m3_per_s_pa == cfg.valves.sonic_conductance_m3_per_s_pa
+
+
+def test_verification_rejects_values_that_make_the_rig_track_worse(slice_result, cfg):
+    """The verification step on the simulated rig (mismatched seed 2): a deliberately wrong identification
+    (C at 40 % of the plant's, dead volumes 6x) with small stated sigmas passes the trust gate; the rig's
+    figure-eight then tracks worse with each, so neither is applied, and the running controller is back
+    on the nominal values."""
+    from pneu.identify.verify import verify
+    data, params = slice_result
+    ident = yaml.safe_load(yaml.safe_dump(data))
+    c_true = float(np.mean(params.values["sonic_conductance_m3_per_s_pa"]))
+    ident["valves"]["sonic_conductance_pos_m3_per_s_pa"] = [0.4 * c_true] * 3
+    ident["valves"]["sonic_conductance_neg_m3_per_s_pa"] = [0.4 * c_true] * 3
+    ident["valves"]["sonic_conductance_rel_sigma"] = [0.01] * 3
+    ident["chambers"] = {"dead_volume_a_cm3": [30.0] * 3, "dead_volume_b_cm3": [30.0] * 3,
+                         "dead_volume_a_sigma_cm3": [0.5] * 3, "dead_volume_b_sigma_cm3": [0.5] * 3,
+                         "delay_s": [0.004] * 3}
+    assert identified.trust(ident, cfg)["conductance"][0] and identified.trust(ident, cfg)["chambers"][0]
+    kin = DeltaKinematics.from_config(cfg)
+    hal = make_backend("sim", cfg, profile="mismatched", seed=2, clock="virtual", start="home")
+    rig = HeadlessRig(cfg, kin, hal)
+    try:
+        section, _ = verify(rig, {k: v for k, v in ident.items() if k != "meta"})
+    finally:
+        rig.close()
+    trials = {tuple(t["groups"]): t for t in section["trials"]}
+    base = trials[()]
+    assert 0.0 < base["rms_mm"] < 1.0
+    assert "conductance" not in section["applied"] and "chambers" not in section["applied"]
+    # each was tried on top of the groups kept before it, and tracked worse than without it
+    worse = [(trials[g[:-1]], t) for g, t in trials.items() if g and g[-1] in ("conductance", "chambers")]
+    assert len(worse) == 2
+    assert all(t["rms_mm"] > ref["rms_mm"] or t["max_mm"] > ref["max_mm"] for ref, t in worse), section["trials"]
+    ident["verification"] = section
+    identified.validate(ident, "test")
+    applied = identified.apply(cfg, ident)
+    assert applied.valves.sonic_conductance_m3_per_s_pa == cfg.valves.sonic_conductance_m3_per_s_pa
+    assert applied.cylinders.dead_volume_a_cm3 == cfg.cylinders.dead_volume_a_cm3
+    assert "tracked worse with it" in dict(s.split(": ", 1) for s in identified.summary(ident, cfg))["chambers"]
+    # the running controller holds what the verification kept (here the nominal C and volumes)
+    from pneu.control.controller import Controller
+    expect = Controller(applied, kin, "best")
+    np.testing.assert_allclose(rig.controller.model.pneumatics, expect.model.pneumatics)
