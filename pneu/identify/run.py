@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from pneu.errors import UserError
-from pneu.identify.steps import SECTION, STEPS
+from pneu.identify.steps import ALIASES, SECTION, STEPS, merge_chambers
 
 
 class SupplyNotConfirmed(UserError):
@@ -22,8 +22,9 @@ def select(only: str | None) -> list[str]:
         return list(STEPS)
     names = [s.strip() for s in only.split(",") if s.strip()]
     for n in names:
-        if n not in STEPS:
-            raise UserError(f"--only {n!r}: unknown step (steps: {', '.join(STEPS)})")
+        if n not in STEPS and n not in ALIASES:
+            raise UserError(f"--only {n!r}: unknown step (steps: {', '.join(list(STEPS) + list(ALIASES))})")
+    names = [m for n in names for m in ALIASES.get(n, (n,))]
     if names:
         names.append("verify")  # what was measured is verified before the controller takes it
     return [n for n in STEPS if n in names]  # always in the dependency order
@@ -53,9 +54,17 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
         print(f"[{idx + 1}/{len(names)}] {name}: ~{eta:.0f} s (all remaining ~{total_eta - done_eta:.0f} s)",
               file=out, flush=True)
         t0, w0 = rig.elapsed_s, time.perf_counter()
-        section, raw = fn(rig, {**known, **{SECTION.get(k, k): v for k, v in results.items()}})
-        results[name] = section
-        raws[name] = raw
+        key = SECTION.get(name, name)
+        section, raw = fn(rig, {**known, **results})
+        if section is None:  # the step could not run on this rig (verify through pneud): it says so
+            print(f"      {name}: not available on this rig; the file records no {key}", file=out, flush=True)
+            continue
+        if key == "chambers":  # two steps, one section: the other side from this run, an earlier file or nominal
+            section = merge_chambers(cfg, results.get(key, known.get(key)), section, key in results)
+            raws.setdefault(key, {}).update(raw)
+        else:
+            raws[key] = raw
+        results[key] = section
         done_eta += eta
         print(f"      {name}: done in {rig.elapsed_s - t0:.1f} s of rig time ({time.perf_counter() - w0:.1f} s wall)",
               file=out, flush=True)
@@ -66,10 +75,9 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
             "rig_time_s": round(rig.elapsed_s - t_start, 2)}
     # steps not run now keep the previous identification's values
     data = {"meta": meta}
-    for name in STEPS:
-        key = SECTION.get(name, name)
-        if name in results:
-            data[key] = _plain(results[name])
+    for key in dict.fromkeys(SECTION.get(n, n) for n in STEPS):
+        if key in results:
+            data[key] = _plain(results[key])
         elif key in known:
             data[key] = known[key]
     return data, raws

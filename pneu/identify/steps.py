@@ -20,20 +20,24 @@ from pneu.rt.program import Program
 MID_MM = 250.0           # mid-stroke pose for the valve and friction experiments (all pistons equal)
 TOP_MM = 15.0            # near the upper end: chamber A small (dead volume + 7.4 cm3)
 BOTTOM_MM = 485.0        # near the lower end: chamber B small
-POSE_SPEED_MM_S = 90.0   # moves between poses (peak piston speed): the chamber step stays within its minute
+# moves between poses: at the loop's own internal-move speed (motion.move_speed_mm_s, peak piston speed);
+# a faster reference leaves no room under the joint speed limit for the slip after a sticking seal (the
+# hard profile's pistons reached 250 mm/s on a 90 mm/s pose move)
 PULSE_S = 0.060          # open-loop valve pulse ...
 PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
 END_WINDOW_MM = 6.0        # open-loop room for the fill pulses near an end (inside the soft limits)
 FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
 COARSE_LEVELS = (0.15, 0.185, 0.22)  # the conductance from these (C is the full-open value; 0.3 slips > 150 mm/s)
-FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0, 160.0)  # the top speed carries the viscous term
+FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0)  # and the print speed (limits.print_speed_mm_s, in friction()): the
+# feed-forward is needed over the speeds prints use, and the top one carries the viscous term. Not faster:
+# the joint limit must leave the controller room for the slip after a sticking start (the hard profile's
+# pistons passed 250 mm/s in a 160 mm/s and in a 125 mm/s pass)
 FRICTION_STROKE_MM = 80.0
 LEAK_PRIOR = 0.01        # scale of the closed-centre leak flow, fraction of full-open C (PLANT.md 1.3: 1-3 % per edge)
 BREAKAWAY_EXTRA = 0.015  # command this far past the identified edge: the pressure difference ramps ~0.5 bar/s
 BREAKAWAY_S = 4.0
 BREAKAWAY_TRAVEL_MM = 0.5
-BREAKAWAY_SPEED_MM_S = 150.0  # after breakaway the piston slips: (F_S - F_C)/m ~ 5 m/s^2 reaches ~70 mm/s in 0.5 mm
 
 
 class Context:
@@ -65,7 +69,7 @@ def goto(rig, q_mm, name="pose"):
     if np.abs(target - q0).max() > 0.05:
         kin = rig.kin
         rig.run(P.task_move(rig.cfg, kin, name, kin.forward_pistons(q0), kin.forward_pistons(target),
-                            POSE_SPEED_MM_S))
+                            rig.cfg.motion.move_speed_mm_s))
     return rig.pistons_mm()
 
 
@@ -115,8 +119,12 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
     lim = cfg.limits
     lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)
     hi = np.minimum(np.asarray(hold) + window_mm, lim.soft_max_y_mm)
-    # the window bounds the travel; the speed bound catches a runaway (a 22 % pulse reaches ~80 mm/s in 60 ms)
-    return Program(cfg, name, q, open_loop, valve_v, lo, hi, 150.0, needs_supply=True), np.array(starts)
+    # the window bounds the travel; the speed bound is the machine's joint speed limit (issue 16: never faster
+    # than limits). A pulse's speed is not bounded tighter: a seal that sticks while the pulse builds its
+    # pressure slips at up to (F_S - F_C)/m + A dp/m, so the hard profile's 1.5x friction passes 150 mm/s
+    # inside its +-6 mm window near an end (measured: 151 mm/s, seed 1); the window stops it
+    return (Program(cfg, name, q, open_loop, valve_v, lo, hi, cfg.limits.max_joint_speed_mm_s, needs_supply=True),
+            np.array(starts))
 
 
 def pulse_rates(cx, rec, starts, n_pulse, skip):
@@ -225,26 +233,31 @@ def _valve_values(cfg, known):
 
 
 # ---------------------------------------------------------------------------------------------- chambers
-def chambers(rig, known):
+def chambers(rig, known, measure=("a", "b")):
     """Dead volumes from short fill pulses into each chamber at mid-stroke and near its own end (chamber A
     near the top of its stroke, B near the bottom): the fill rate per unit of command, p'/(N ds), is
     kappa R T C / ((1 - d) V) (PLANT.md 1.1, 1.4), so the ratio of the two positions' rates is the inverse
     ratio of the volumes, whose difference is the known swept volume A (y_mid - y_end): the valve's C and
-    its edges cancel. The command-to-pressure dead time from the same pulses' onset."""
+    its edges cancel. The command-to-pressure dead time from the same pulses' onset. ``measure``: the
+    chambers ("a" upper, "b" lower) this call measures; the section holds only their keys and the delay
+    (merge_chambers completes it)."""
     cfg = rig.cfg
     cx = Context(cfg)
     null, band, _ = _valve_values(cfg, known)
-    out = {"dead_volume_a_cm3": [0.0] * 3, "dead_volume_b_cm3": [0.0] * 3,
-           "dead_volume_a_sigma_cm3": [0.0] * 3, "dead_volume_b_sigma_cm3": [0.0] * 3, "delay_s": [0.0] * 3}
+    out = {"delay_s": [0.0] * 3}
+    for side in measure:
+        out.update({f"dead_volume_{side}_cm3": [0.0] * 3, f"dead_volume_{side}_sigma_cm3": [0.0] * 3})
     raw = {}
     extra = np.array([0.008, 0.014, 0.020, 0.026, 0.032])
     delays = []
     skip = int(round(PULSE_SKIP_S / cx.period_s))
     n_pulse = int(round(0.040 / cx.period_s))
-    sides = (("a", TOP_MM, 1.0, 0), ("b", BOTTOM_MM, -1.0, 1))
+    sides = tuple(sd for sd in (("a", TOP_MM, 1.0, 0), ("b", BOTTOM_MM, -1.0, 1)) if sd[0] in measure)
 
     # mid-stroke: the chamber is ~10x larger, so longer pulses further open for the same pressure signal
+    # (tried: the end's own levels in 160 ms pulses; no smaller scatter with noise, a larger bias on B)
     extra_mid = np.linspace(0.01, 0.10, 8)
+    mid_pulse_s = PULSE_S
 
     def levels_for(sign, axes, ext):
         lv = np.full((ext.size, 3), np.nan)
@@ -271,8 +284,8 @@ def chambers(rig, known):
     mid = {}
     for side, _, sign, chamber in sides:
         prg, starts = pulse_program(cfg, f"fill pulses {side.upper()} mid-stroke", hold,
-                                    levels_for(sign, range(3), extra_mid), pulse_s=PULSE_S)
-        r = pulse_rates(cx, rig.run(prg).arrays(), starts, int(round(PULSE_S / cx.period_s)), skip)
+                                    levels_for(sign, range(3), extra_mid), pulse_s=mid_pulse_s)
+        r = pulse_rates(cx, rig.run(prg).arrays(), starts, int(round(mid_pulse_s / cx.period_s)), skip)
         for i in range(3):
             mid[(side, i)] = fill_rate(r, i, chamber)
     for side, pose, sign, chamber in sides:
@@ -297,10 +310,42 @@ def chambers(rig, known):
             out[f"dead_volume_{side}_sigma_cm3"][i] = round(v0_sigma * 1e6, 3)
             delays.append([_onset(rec, k0, i, chamber, cx.period_s) for k0 in starts])
             raw[(side, i)] = {"rec": rec, "starts": starts}
-    d = np.array(delays).reshape(2, 3, -1)
+    d = np.array(delays).reshape(len(sides), 3, -1)
     out["delay_s"] = np.round(np.nanmedian(d, axis=(0, 2)), 4).tolist()
     goto(rig, MID_MM)
     return out, raw
+
+
+# a dead volume not measured (yet): the config's nominal with PLANT.md 1.4's +-30 % as its sigma, so the
+# trust gate keeps it nominal
+NOMINAL_VOLUME_REL_SIGMA = 0.30
+
+
+def merge_chambers(cfg, base, new, both_now: bool) -> dict:
+    """The chambers section from one side's measurement ``new`` on top of ``base`` (the other side's, from
+    this run or an earlier identification, or None: the config's nominal, untrusted). The delay is the
+    mean of both sides' when both were measured in this run."""
+    if base is None:
+        base = {}
+        for side in ("a", "b"):
+            v0 = getattr(cfg.cylinders, f"dead_volume_{side}_cm3")
+            base[f"dead_volume_{side}_cm3"] = [v0] * 3
+            base[f"dead_volume_{side}_sigma_cm3"] = [round(NOMINAL_VOLUME_REL_SIGMA * v0, 3)] * 3
+        base["delay_s"] = new["delay_s"]
+    out = {**base, **new}
+    if both_now:
+        out["delay_s"] = np.round(0.5 * (np.asarray(base["delay_s"]) + np.asarray(new["delay_s"])), 4).tolist()
+    return out
+
+
+def chambers_upper(rig, known):
+    """Upper dead volumes (chamber A of each axis, filled near the top of its stroke and at mid-stroke)."""
+    return chambers(rig, known, ("a",))
+
+
+def chambers_lower(rig, known):
+    """Lower dead volumes (chamber B of each axis, filled near the bottom of its stroke and at mid-stroke)."""
+    return chambers(rig, known, ("b",))
 
 
 def _volume_from_rate(cx, b):
@@ -336,7 +381,7 @@ def friction(rig, known):
     accel = 0.5 * cfg.limits.max_joint_accel_mm_s2
     levels, speeds, psums = [], [], []
     raw = {"v": [], "f": []}
-    for v in FRICTION_SPEEDS_MM_S:
+    for v in FRICTION_SPEEDS_MM_S + (float(cfg.limits.print_speed_mm_s),):
         forces = []
         for direction in (1.0, -1.0):
             q0 = rig.pistons_mm()
@@ -398,7 +443,7 @@ def breakaway(rig, known):
             cmd[:50] = 0.0  # centred first: the valve closes, the pressures settle from the hold
             prg = P.open_loop_axis(cfg, f"breakaway {'ABC'[i]} {'down' if sign > 0 else 'up'}", hold, i, cmd,
                                    needs_supply=True, stop_travel_mm=BREAKAWAY_TRAVEL_MM,
-                                   max_speed_mm_s=BREAKAWAY_SPEED_MM_S)
+                                   max_speed_mm_s=cfg.limits.max_joint_speed_mm_s)
             rec = rig.run(prg).arrays()
             f = (rec["p_bar"][:, i, 0] - rec["p_bar"][:, i, 1]) * 1e5 * cx.area_m2
             peaks[d, i] = f.max() if sign > 0 else f.min()
@@ -419,9 +464,12 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True), "chambers": (chambers, 52.0, True),
-         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 55.0, True)}
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True),
+         "chambers_upper": (chambers_upper, 40.0, True), "chambers_lower": (chambers_lower, 40.0, True),
+         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 66.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
 the verification last (it decides on what the others measured)."""
-SECTION = {"verify": "verification"}  # step -> its section of identified.yaml where the names differ
+SECTION = {"verify": "verification", "chambers_upper": "chambers", "chambers_lower": "chambers"}
+"""step -> its section of identified.yaml where the names differ (the two chamber steps share one)."""
+ALIASES = {"chambers": ("chambers_upper", "chambers_lower")}  # --only names for several steps

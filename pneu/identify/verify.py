@@ -4,12 +4,16 @@ An identified value can be right and still make tracking worse (the controller's
 the nominal values in its model, docs/control.md), and a value can be wrong within its stated
 uncertainty. So after the measuring steps the rig follows one verification path in closed loop, first
 with the nominal values, then adding each trusted group (pneu.identified.GROUPS, trusted by
-pneu.identified.trust) in turn; a group is kept only if the path's piston following error is no worse
-with it, over every sample, RMS and maximum both. Greedy, in the order valves, conductance, chambers,
-friction (the valve values change the command every other group acts through).
+pneu.identified.trust) in turn. The nominal run is played twice: the difference of the two is the
+path's repeatability (the same values, other noise and starting state; measured on the mismatched
+profile, RMS repeats within ~1 %, the maximum only within ~30 %). A group is kept only if, with it, the
+RMS piston following error over every sample is lower by more than that repeatability and the maximum
+is no higher: an improvement smaller than the measurement repeats is not one. Greedy, in the order
+valves, conductance, chambers, friction (the valve values change the command every other group acts
+through).
 
-The path is not a print of the benchmark's: a figure-eight (Lissajous 1:2) 20 mm above the bed, 60 mm
-by 60 mm, one lap (~10 s) with a quintic phase, so its speed sweeps 0 -> the print speed -> 0 and the friction
+The path is not a print of the benchmark's: a figure-eight (Lissajous 1:2) 20 mm above the bed, 90 mm
+by 45 mm, one lap (~7.5 s) with a quintic phase, so its speed sweeps 0 -> the print speed -> 0 and the friction
 reverses at many speeds. Bounds as every closed-loop program: references inside the soft limits, joint
 speeds within the limits, the following-error watch on (pneu.rt.program).
 """
@@ -24,9 +28,9 @@ from pneu import identified
 from pneu.identify import programs as P
 from pneu.rt.program import Program
 
-PATH_NAME = "figure-eight 120 x 60 mm, 20 mm above the bed, one lap, peak at the print speed"
+PATH_NAME = "figure-eight 90 x 45 mm, 20 mm above the bed, one lap, peak at the print speed"
 LAPS = 1
-HALF_X_MM, HALF_Y_MM, LIFT_MM = 60.0, 30.0, 20.0
+HALF_X_MM, HALF_Y_MM, LIFT_MM = 45.0, 22.5, 20.0
 
 
 def path_program(cfg, kin) -> tuple[Program, np.ndarray]:
@@ -79,6 +83,8 @@ def verify(rig, known):
     path track worse. Returns the ``verification`` section (trials, the kept groups)."""
     cfg = rig.cfg
     ctrl = rig.controller
+    if ctrl is None:  # through pneud: its loop's controller values cannot be switched from here (yet)
+        return None, {}
     measured = {k: v for k, v in known.items() if k in identified.SCHEMA and k != "verification"}
     measured.setdefault("meta", {})
     trusted = identified.trust(measured, cfg)
@@ -87,8 +93,11 @@ def verify(rig, known):
     kept: list[str] = []
     try:
         _use(ctrl, cfg, rig.kin, None)
-        best = tracking(rig, prg, q0)
-        trials.append({"groups": [], **best})
+        first = tracking(rig, prg, q0)
+        again = tracking(rig, prg, q0)
+        trials += [{"groups": [], **first}, {"groups": [], **again}]
+        repeat_rms = abs(first["rms_mm"] - again["rms_mm"])
+        best = {"rms_mm": max(first["rms_mm"], again["rms_mm"]), "max_mm": max(first["max_mm"], again["max_mm"])}
         for g in identified.GROUPS:
             if not trusted[g][0]:
                 continue
@@ -96,7 +105,7 @@ def verify(rig, known):
             _use(ctrl, cfg, rig.kin, trial)
             res = tracking(rig, prg, q0)
             trials.append({"groups": kept + [g], **res})
-            if res["rms_mm"] <= best["rms_mm"] and res["max_mm"] <= best["max_mm"]:
+            if res["rms_mm"] < best["rms_mm"] - repeat_rms and res["max_mm"] <= best["max_mm"]:
                 kept.append(g)
                 best = res
         final = {**measured, "verification": {"path": PATH_NAME, "trials": [], "applied": kept}}

@@ -18,7 +18,11 @@ early when its driven piston has travelled ``stop_travel_mm`` from where it star
 valve-edge experiment is over once the piston moves); the loop then holds where the pistons are. The
 loop's own checks stay on throughout: sensors in every tick, following error and soft limits on every
 closed-loop axis (an open-loop axis's reference is its measured position, so its following error is
-zero and the window and speed bound above watch it instead).
+zero and the window and speed bound above watch it instead). An axis that returns from open loop to
+closed loop takes its reference from where it is and blends it to the table's over ``BLEND_S`` (a
+quintic, zero speed and acceleration at both ends): a pulse that pushed the piston 4 mm within its window
+is then restored without a 4 mm step in the reference, which the following-error watch (3 mm at
+standstill) would trip on. The blended reference lies between two points inside the window.
 
 The player records one row per tick (time, pistons, six pressures, valve volts written) into arrays
 allocated when the program starts, never per tick. :func:`run_virtual` plays one program on an
@@ -35,6 +39,7 @@ from pneu.errors import ConfigError
 from pneu.rt.states import Fault
 
 MAX_PROGRAM_S = 60.0          # one identification step alone within 1 minute (issue 16)
+BLEND_S = 0.100               # an axis back from open loop: its reference blends from where it is to the table
 SPEED_WINDOW_TICKS = 10       # the speed bound's encoder difference spans this many ticks (1 um / 10 ms)
 
 # how a program ended (ProgramPlayer.result)
@@ -105,17 +110,94 @@ class Program:
         return self.n * self.period_s
 
 
-class Recording:
-    """What one program recorded: ``count`` rows of t_s (n,), q_mm (n, 3), p_bar (n, 3, 2), u_v (n, 3)."""
+# pneud's shared program channel (pneu.rt.shm ``prog``, ``prog_rec``, ``prog_hdr``): the API process
+# validates a Program and writes its table; the loop plays it from there without copying or checking it
+# per sample again (that would stall a real-time tick), only the header's bounds against its own config.
+TABLE_COLUMNS = 15   # q_ref (3), qd_ref (3), qdd_ref (3), open loop (3, 0/1), valve_v (3)
+REC_COLUMNS = 13     # t_s, q_mm (3), p_bar (3 x 2, row-major), u_v (3)
+HDR = {"n": 0, "lo": 1, "hi": 4, "max_speed": 7, "stop_axis": 8, "stop_travel": 9, "needs_supply": 10}
+HDR_N = 16
 
-    def __init__(self, n: int):
+
+def write_shared(program: "Program", table: np.ndarray, hdr: np.ndarray) -> None:
+    """Put a validated program into pneud's shared channel (API side, before Cmd.PROGRAM)."""
+    n = program.n
+    if n > table.shape[0]:
+        raise ConfigError(f"program {program.name}: {n} ticks, the channel holds {table.shape[0]}")
+    table[:n, 0:3] = program.q_ref_mm
+    table[:n, 3:6] = program.qd_ref_mm_s
+    table[:n, 6:9] = program.qdd_ref_mm_s2
+    table[:n, 9:12] = program.open_loop
+    table[:n, 12:15] = program.valve_v
+    hdr[:] = 0.0
+    hdr[HDR["lo"]:HDR["lo"] + 3] = program.window_lo_mm
+    hdr[HDR["hi"]:HDR["hi"] + 3] = program.window_hi_mm
+    hdr[HDR["max_speed"]] = program.max_speed_mm_s
+    hdr[HDR["stop_axis"]] = program.stop_axis
+    hdr[HDR["stop_travel"]] = program.stop_travel_mm
+    hdr[HDR["needs_supply"]] = 1.0 if program.needs_supply else 0.0
+    hdr[HDR["n"]] = n  # last: the loop reads n to know a program is there
+
+
+class SharedProgram:
+    """A program the loop plays from the shared channel (views, nothing copied). Only the header is
+    checked here, in O(1): length within the channel, window inside the soft limits, speed bound within the
+    joint limit (the samples were checked by :class:`Program` in the API process; the player's window and
+    speed checks and the loop's own checks run on every tick regardless)."""
+
+    def __init__(self, cfg, table: np.ndarray, hdr: np.ndarray):
+        lim = cfg.limits
+        n = int(hdr[HDR["n"]])
+        self.name = "pneud program"
+        self.period_s = float(cfg.control.period_s)
+        if not 2 <= n <= table.shape[0] or n * self.period_s > MAX_PROGRAM_S + 1e-9:
+            raise ConfigError(f"program of {n} ticks")
+        self.n = n
+        self.q_ref_mm = table[:n, 0:3]
+        self.qd_ref_mm_s = table[:n, 3:6]
+        self.qdd_ref_mm_s2 = table[:n, 6:9]
+        self.open_loop = table[:n, 9:12]
+        self.valve_v = table[:n, 12:15]
+        self.window_lo_mm = hdr[HDR["lo"]:HDR["lo"] + 3].copy()
+        self.window_hi_mm = hdr[HDR["hi"]:HDR["hi"] + 3].copy()
+        self.max_speed_mm_s = float(hdr[HDR["max_speed"]])
+        self.stop_axis = int(hdr[HDR["stop_axis"]])
+        self.stop_travel_mm = float(hdr[HDR["stop_travel"]])
+        self.needs_supply = hdr[HDR["needs_supply"]] > 0.5
+        if ((self.window_lo_mm < lim.soft_min_y_mm).any() or (self.window_hi_mm > lim.soft_max_y_mm).any()
+                or not 0.0 < self.max_speed_mm_s <= lim.max_joint_speed_mm_s or self.stop_axis >= 3):
+            raise ConfigError("program header outside the limits")
+
+    @property
+    def duration_s(self) -> float:
+        return self.n * self.period_s
+
+
+class Recording:
+    """What one program recorded: ``count`` rows of t_s (n,), q_mm (n, 3), p_bar (n, 3, 2), u_v (n, 3).
+    ``buf`` (n or more rows of REC_COLUMNS): record into it (pneud's shared channel) instead of new arrays."""
+
+    def __init__(self, n: int, buf: np.ndarray | None = None):
         self.count = 0
-        self.t_s = np.zeros(n)
-        self.q_mm = np.zeros((n, 3))
-        self.p_bar = np.zeros((n, 3, 2))
-        self.u_v = np.zeros((n, 3))
+        if buf is None:
+            buf = np.zeros((n, REC_COLUMNS))
+        self.buf = buf
+        self.t_s = buf[:n, 0]
+        self.q_mm = buf[:n, 1:4]
+        self.p_bar = buf[:n, 4:10].reshape(n, 3, 2)
+        self.u_v = buf[:n, 10:13]
+        if not np.shares_memory(self.p_bar, buf):  # a reshape that copied would record into nothing
+            raise RuntimeError("recording buffer layout")
         self.result = RUNNING
         self.fault = ""
+
+    @classmethod
+    def from_rows(cls, rows: np.ndarray, result: int, fault: str = "") -> "Recording":
+        """A recording read back from pneud (rows of REC_COLUMNS)."""
+        rec = cls(rows.shape[0], np.ascontiguousarray(rows, dtype=float))
+        rec.count = rows.shape[0]
+        rec.result, rec.fault = result, fault
+        return rec
 
     def arrays(self) -> dict:
         n = self.count
@@ -135,13 +217,19 @@ class ProgramPlayer:
         self.start_q = np.zeros(3)
         self._hist = np.zeros((SPEED_WINDOW_TICKS, 3))
         self.axis, self.value, self.limit = -1, 0.0, 0.0
+        self.blend_ticks = max(1, int(round(BLEND_S / self.period_s)))
+        self._blend_off = np.zeros(3)     # measured - table reference when the axis closed its loop again
+        self._blend_k0 = np.full(3, -1)   # the tick it did; -1: no blend
 
-    def start(self, program: Program, fb) -> Recording:
+    def start(self, program, fb, rec_buf: np.ndarray | None = None) -> Recording:
+        """Start ``program`` (a :class:`Program`, or a :class:`SharedProgram` in pneud) from feedback ``fb``;
+        records into ``rec_buf`` when given (pneud's shared channel)."""
         self.program = program
-        self.rec = Recording(program.n)
+        self.rec = Recording(program.n, rec_buf)
         self.k = 0
         self.start_q[:] = fb.pistons_mm
         self._hist[:] = fb.pistons_mm
+        self._blend_k0[:] = -1
         self.active = True
         return self.rec
 
@@ -175,8 +263,22 @@ class ProgramPlayer:
         for i in range(3):
             if prg.open_loop[k, i]:
                 q_ref[i], qd_ref[i], qdd_ref[i] = y[i], 0.0, 0.0
-            else:
-                q_ref[i], qd_ref[i], qdd_ref[i] = prg.q_ref_mm[k, i], prg.qd_ref_mm_s[k, i], prg.qdd_ref_mm_s2[k, i]
+                continue
+            q_ref[i], qd_ref[i], qdd_ref[i] = prg.q_ref_mm[k, i], prg.qd_ref_mm_s[k, i], prg.qdd_ref_mm_s2[k, i]
+            if k > 0 and prg.open_loop[k - 1, i]:  # back from open loop: blend from here
+                self._blend_k0[i] = k
+                self._blend_off[i] = y[i] - q_ref[i]
+            j = k - self._blend_k0[i]
+            if self._blend_k0[i] >= 0 and j < self.blend_ticks:
+                x = j / self.blend_ticks
+                t_b = self.blend_ticks * self.period_s
+                w = 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)   # 1 -> 0, quintic
+                dw = -(30.0 * x * x - 60.0 * x * x * x + 30.0 * x ** 4) / t_b
+                ddw = -(60.0 * x - 180.0 * x * x + 120.0 * x * x * x) / (t_b * t_b)
+                off = self._blend_off[i]
+                q_ref[i] += off * w
+                qd_ref[i] += off * dw
+                qdd_ref[i] += off * ddw
         return 0
 
     def drive(self, fb, u, t_s: float) -> None:

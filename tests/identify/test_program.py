@@ -110,3 +110,41 @@ def test_abort_through_the_mailbox_ends_the_program_and_holds(rig, cfg):
     with pytest.raises(RuntimeError, match="starts from READY"):
         loop.state = State.SAFE
         run_virtual(loop, prg)
+
+
+def test_an_axis_back_from_open_loop_blends_its_reference_from_where_it_is(cfg):
+    """A pulse pushed axis A 4 mm (inside its window); when it closes its loop again the reference starts
+    at the measured position and reaches the table's hold in BLEND_S with zero end speed, never a 4 mm
+    step (the following-error watch allows 3 mm at standstill)."""
+    from pneu.hal.base import Feedback
+    from pneu.rt.program import BLEND_S, ProgramPlayer
+    n = 400
+    open_loop = np.zeros((n, 3), dtype=bool)
+    open_loop[50:110, 0] = True
+    prg = Program(cfg, "pulse", _hold(cfg, n), open_loop, np.full((n, 3), cfg.valves.centre_v),
+                  np.full(3, 244.0), np.full(3, 256.0), 250.0)
+    player = ProgramPlayer(cfg)
+    fb = Feedback()
+    fb.pistons_mm[:] = 250.0
+    player.start(prg, fb)
+    q, qd, qdd = np.zeros(3), np.zeros(3), np.zeros(3)
+    refs, speeds = [], []
+    u = np.full(3, cfg.valves.centre_v)
+    for k in range(n):
+        if 50 <= k < 110:
+            fb.pistons_mm[0] = 250.0 + 4.0 * (k - 49) / 60.0  # pushed to 254 mm by the pulse
+        assert player.reference(fb, q, qd, qdd) == 0
+        refs.append(q[0])
+        speeds.append(qd[0])
+        player.drive(fb, u, k * cfg.control.period_s)
+    refs, speeds = np.array(refs), np.array(speeds)
+    nb = int(round(BLEND_S / cfg.control.period_s))
+    assert refs[110] == pytest.approx(254.0)               # starts where the piston is
+    assert np.all(np.diff(refs[110:110 + nb + 1]) <= 1e-12)  # goes monotonically back
+    assert refs[110 + nb] == pytest.approx(250.0) and refs[-1] == 250.0
+    assert abs(speeds[110]) < 1e-9 and abs(speeds[110 + nb - 1]) < 0.2
+    # the blended speed is the quintic's: peak 1.875 x 4 mm / BLEND_S
+    assert np.abs(speeds[110:110 + nb]).max() == pytest.approx(1.875 * 4.0 / BLEND_S, rel=0.02)
+    # and matches the reference's own change per tick
+    np.testing.assert_allclose(np.diff(refs[110:110 + nb]) / cfg.control.period_s, speeds[110:110 + nb - 1]
+                               + 0.5 * np.diff(speeds[110:110 + nb]), atol=2.0)
