@@ -1,5 +1,6 @@
 """`pneuctl identify`: measure the rig's sensors, valves, chambers and friction (docs/identify.md).
 
+    pneuctl identify --supply-on [--only STEP,...] [--plots DIR]   on the rig, through the running pneud
     pneuctl identify --sim [--profile P --seed N] [--only STEP,...] [--plots DIR] [--supply-on]
     pneuctl identify --hal module:Class [...]
     pneuctl identify --dry-run [--only ...]        the steps, their bounds and rig time; nothing moves
@@ -24,7 +25,7 @@ def register(sub) -> None:
     where = p.add_mutually_exclusive_group()
     where.add_argument("--sim", action="store_true", help="headless on the simulated rig, in virtual time")
     where.add_argument("--hal", help="headless on a virtual-clock backend given as module:Class")
-    p.add_argument("--profile", default="mismatched", choices=("nominal", "mismatched", "hard"),
+    p.add_argument("--profile", default="mismatched", choices=("nominal", "mismatched", "hard", "stiction", "stiction-mismatched"),
                    help="simulated rig's parameter profile (--sim)")
     p.add_argument("--seed", type=int, default=1, help="simulated rig's seed (--sim)")
     p.add_argument("--only", help="comma-separated steps: sensors, valves, chambers, breakaway, friction")
@@ -34,6 +35,8 @@ def register(sub) -> None:
     p.add_argument("--state-dir", help="pneud's state directory (default: daemon.state_dir of the config)")
     p.add_argument("--supply-on", action="store_true",
                    help="confirm the air supply is on (the valve, chamber and friction steps open the valves)")
+    from pneu.cli.cmd_daemon_client import _common
+    _common(p)
     p.set_defaults(func=run)
 
 
@@ -59,14 +62,13 @@ def run(args) -> int:
               f"{cfg.limits.max_joint_speed_mm_s} mm/s, open-loop axes within +-3 mm of their start (+-6 mm for the fill pulses near an end), every program <= 60 s")
         print(f"result: {sdir / identified.FILE_NAME}")
         return 0
-    if not (args.sim or args.hal):
-        raise UserError("identification through pneud needs the daemon's program command, which this build does "
-                        "not have yet: run it headless with --sim or --hal module:Class (docs/identify.md)")
-    from pneu.hal import make_backend
-    from pneu.identify.rig import ExperimentFault, HeadlessRig
+    from pneu.identify.rig import ExperimentFault, HeadlessRig, ProgramAborted
     from pneu.kinematics import DeltaKinematics
 
     kin = DeltaKinematics.from_config(cfg)
+    if not (args.sim or args.hal):
+        return _through_pneud(args, cfg, kin, names)
+    from pneu.hal import make_backend
     if args.sim:
         hal = make_backend("sim", cfg, profile=args.profile, seed=args.seed, clock="virtual", start="home")
         hal_name = f"sim profile={args.profile} seed={args.seed}"
@@ -85,7 +87,7 @@ def run(args) -> int:
     except ExperimentFault as exc:
         print(f"pneuctl: identification stopped, valves centred: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, ProgramAborted):
         rig.close()
         print("pneuctl: identification aborted, valves centred; nothing written", file=sys.stderr)
         return 130
@@ -102,4 +104,45 @@ def run(args) -> int:
         rs = rows(data, hal.params)
         print(table(rs))
         print(f"{sum(r['ok'] for r in rs)} of {len(rs)} values within tolerance")
+    return 0
+
+
+def _through_pneud(args, cfg, kin, names) -> int:
+    """The steps on the rig through the running pneud (its program command): pneud validates and plays each
+    program in its loop (homed, READY, soft limits, following-error watch, the program's own window and speed
+    bound); Ctrl-C aborts the running program (`pneuctl abort` from another terminal does the same). The
+    result goes to pneud's state directory; pneud takes it at its next start."""
+    from pneu import identified
+    from pneu.cli.cmd_daemon_client import _client
+    from pneu.identify.rig import DaemonRig, ExperimentFault, ProgramAborted
+    from pneu.identify.run import identify
+
+    client = _client(args)
+    st = client.call("status")
+    sdir = Path(args.state_dir) if args.state_dir else Path(st["identified"]["path"]).parent
+    target = sdir / identified.FILE_NAME
+    known = identified.load(target) if target.exists() else None
+    rig = DaemonRig(client, cfg, kin, supply_confirmed=args.supply_on)
+    try:
+        data, raws = identify(rig, cfg, names, known=known, supply_confirmed=args.supply_on,
+                              hal_name=f"pneud at {client.endpoint}")
+    except ExperimentFault as exc:
+        print(f"pneuctl: identification stopped, valves centred by pneud: {exc}", file=sys.stderr)
+        return 1
+    except (KeyboardInterrupt, ProgramAborted) as exc:
+        if isinstance(exc, KeyboardInterrupt):
+            try:
+                client.call("abort")
+            except Exception:
+                pass
+        print("pneuctl: identification aborted, pneud holds where it stopped; nothing written", file=sys.stderr)
+        return 130
+    path = identified.save(data, sdir)
+    print(f"wrote {path} ({data['meta']['rig_time_s']:.1f} s of rig time); pneud uses it from its next start")
+    for line in identified.summary(data, cfg):
+        print(f"  {line}")
+    if args.plots:
+        from pneu.identify.plots import draw
+        for f in draw(data, raws, args.plots):
+            print(f"figure {f}")
     return 0

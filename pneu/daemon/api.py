@@ -84,7 +84,10 @@ class Daemon:
         self.runtime_dir = Path(runtime_dir)
         self.period_s = cfg.control.period_s
         ring_n = int(round(cfg.daemon.telemetry_ring_s / self.period_s))
-        self.sh = shm.Shared(ring_n, int(path_ring_samples))
+        from pneu.rt.program import MAX_PROGRAM_S
+        # the identification program channel: one program of at most MAX_PROGRAM_S (10.6 MB at 1 kHz)
+        self.sh = shm.Shared(ring_n, int(path_ring_samples), int(math.ceil(MAX_PROGRAM_S / self.period_s)) + 1)
+        self.program_seq = 0
         self.jobs = JobRunner(self, state_dir)
         self._load_identified(Path(state_dir))
         self.handlers = self._handlers()
@@ -327,7 +330,12 @@ class Daemon:
             result = self._dispatch(ident, rid, cmd, args, extra)
             if result is None:  # reply deferred (submit)
                 return
+            frames = []
+            if isinstance(result, tuple):  # (result, binary frames after the reply: program_record)
+                result, frames = result
             reply = protocol.reply_ok(rid, _clean(result))
+            self.cmd.send_multipart([ident, b"", reply] + frames)
+            return
         except protocol.ProtocolError as exc:
             self.errors += 1
             # the request's id is echoed on every reply (docs/protocol.md): a client with many requests in
@@ -370,6 +378,9 @@ class Daemon:
             "move": lambda i, r, a, x: self._move(a),
             "stream": lambda i, r, a, x: self._stream(a),
             "shutdown": lambda i, r, a, x: self._shutdown(),
+            "program": lambda i, r, a, x: self._program(a, x),
+            "program_status": lambda i, r, a, x: self._program_status(),
+            "program_record": lambda i, r, a, x: self._program_record(),
         }
         for cmd in MAILBOX_ONLY:
             table[cmd.name.lower()] = lambda i, r, a, x, cmd=cmd: self._motion(cmd)
@@ -395,6 +406,71 @@ class Daemon:
         if not self.kin.reachable(self.kin.forward_pistons(y, check=False)):
             raise protocol.ProtocolError("bad_args", "move: the target pose is not reachable")
         return self._motion(Cmd.MOVE, *y)
+
+    # ------------------------------------------------------------------ identification programs
+    def _program(self, args, extra) -> dict:
+        """Validate an identification program (pneu.rt.program.Program: duration, window inside the soft
+        limits, reference speeds and valve commands within the limits; a ConfigError is bad_args naming the
+        tick and axis), write it into the shared channel and start it in the loop (homed, READY, nothing
+        moving, its first references where the loop holds). Valve-opening programs need the supply confirmed."""
+        from pneu.errors import ConfigError
+        from pneu.rt.program import Program, write_shared
+        if self.jobs.run is not None:
+            raise protocol.ProtocolError("wrong_state", "program: a job is running")
+        if self._program_status()["active"]:
+            raise protocol.ProtocolError("wrong_state", "program: another program is playing")
+        if self.sh.status[shm.STATUS_SLOT["homed"]] != 1.0:
+            raise protocol.ProtocolError("not_homed", "program: the rig is not homed: run `pneuctl home`")
+        if self.state() is not State.READY:
+            raise protocol.ProtocolError("wrong_state", f"program: needs READY (state {self.state().name}): "
+                                                        "`pneuctl enable` after homing")
+        if len(extra) != 1 or len(extra[0]) == 0 or len(extra[0]) % (9 * 8):
+            raise protocol.ProtocolError("bad_args", "program: the table goes in frame 2 as float64, n rows of 9")
+        if args["needs_supply"] and not args.get("supply_confirmed", False):
+            raise protocol.ProtocolError("supply_not_confirmed", "program: it opens the valves: confirm the air "
+                                                                 "supply is on (pneuctl identify --supply-on)")
+        table = np.frombuffer(extra[0], dtype="<f8").reshape(-1, 9)
+        if not np.isin(table[:, 3:6], (0.0, 1.0)).all():
+            raise protocol.ProtocolError("bad_args", "program: the open-loop columns hold 0 or 1")
+        try:
+            prg = Program(self.cfg, args["name"], table[:, 0:3], table[:, 3:6] > 0.5, table[:, 6:9],
+                          args["window_lo_mm"], args["window_hi_mm"], float(args["max_speed_mm_s"]),
+                          stop_axis=int(args.get("stop_axis", -1)),
+                          stop_travel_mm=float(args.get("stop_travel_mm", math.inf)),
+                          needs_supply=bool(args["needs_supply"]))
+            write_shared(prg, self.sh.prog, self.sh.prog_hdr)
+        except ConfigError as exc:
+            raise protocol.ProtocolError("bad_args", str(exc)) from None
+        self.program_seq += 1
+        res = self.send_cmd(Cmd.PROGRAM, float(self.program_seq))
+        if res != Refusal.OK:
+            code, text = REFUSAL_TEXT[Refusal(res)]
+            if Refusal(res) is Refusal.NOT_AT_START:
+                text = "its first references are not where the rig holds (move there first)"
+            raise protocol.ProtocolError(code, "program: " + text.format(state=self.state().name))
+        log(f"program {args['name']!r}: {prg.n} ticks ({prg.duration_s:.1f} s)")
+        return {"seq": self.program_seq, "n": prg.n, "duration_s": round(prg.duration_s, 3)}
+
+    def _program_status(self) -> dict:
+        from pneu.rt.program import FAULTED, RESULT_NAMES, RUNNING
+        s = self.sh.status_dict()
+        seq, res = int(s["program_seq"]), int(s["program_result"])
+        active = seq > 0 and seq == self.program_seq and res == RUNNING
+        return {"seq": seq, "active": active, "k": int(s["program_k"]), "n": int(s["program_n"]),
+                "result": RESULT_NAMES.get(res, str(res)) if seq else None,
+                "fault": fault_text(s) if seq and res == FAULTED else None,
+                "elapsed_s": round(s["elapsed_s"], 4), "state": State(int(s["state"])).name}
+
+    def _program_record(self):
+        """The last program's recording: the reply, then its rows (float64, k x 13: t_s, q_mm x3, p_bar
+        A1 A2 B1 B2 C1 C2... row-major per axis, u_v x3) as frame 2."""
+        st = self._program_status()
+        if st["seq"] == 0:
+            raise protocol.ProtocolError("wrong_state", "program_record: no program has played")
+        if st["active"]:
+            raise protocol.ProtocolError("wrong_state", "program_record: the program is still playing")
+        rows = np.ascontiguousarray(self.sh.prog_rec[:st["k"]], dtype="<f8")
+        return {**st, "rows": st["k"], "columns": 13}, [rows.tobytes()]
 
     def _stream(self, args) -> dict:
         self.stream = bool(args["on"])

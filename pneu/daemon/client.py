@@ -43,6 +43,11 @@ class Client:
 
     def call(self, cmd: str, args: dict | None = None, frames: list[bytes] | None = None,
              timeout_s: float | None = None) -> dict:
+        return self.call_frames(cmd, args, frames, timeout_s)[0]
+
+    def call_frames(self, cmd: str, args: dict | None = None, frames: list[bytes] | None = None,
+                    timeout_s: float | None = None) -> tuple[dict, list[bytes]]:
+        """As :meth:`call`, also returning the binary frames after the reply (program_record)."""
         rid = next(self._ids)
         msg = [protocol.request(cmd, args, rid)] + list(frames or [])
         self.sock.send_multipart(msg)
@@ -51,11 +56,12 @@ class Client:
             self._connect()  # a REQ socket that lost its reply is unusable: start over
             raise DaemonError(f"no answer from pneud at {self.endpoint} within {timeout / 1000:g} s "
                               "(is it running? start it with `pneud --hal sim` or use `pneuctl print --sim`)")
-        reply = json.loads(self.sock.recv())
+        parts = self.sock.recv_multipart()
+        reply = json.loads(parts[0])
         if not reply.get("ok"):
             err = reply.get("error") or {}
             raise DaemonError(f"pneud: {err.get('message', 'error')}", err.get("code", "error"))
-        return reply.get("result", {})
+        return reply.get("result", {}), parts[1:]
 
     def close(self) -> None:
         if self.sock is not None:

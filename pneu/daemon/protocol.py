@@ -99,6 +99,14 @@ COMMANDS: dict[str, dict[str, tuple[Any, bool]]] = {
     "move": {"y_mm": (_triple, True)},
     "stream": {"on": (_boolean, True)},
     "shutdown": {},
+    # identification programs (docs/identify.md): the table (float64 little-endian, n rows of q_ref x3,
+    # open loop x3 (0/1), valve volts x3) travels as frame 2
+    "program": {"name": (_string, True), "window_lo_mm": (_triple, True), "window_hi_mm": (_triple, True),
+                "max_speed_mm_s": (_number(1e-3, 1e4), True), "stop_axis": (_number(-1, 2), False),
+                "stop_travel_mm": (_number(0.0, 1e4), False), "needs_supply": (_boolean, True),
+                "supply_confirmed": (_boolean, False)},
+    "program_status": {},
+    "program_record": {},
 }
 
 

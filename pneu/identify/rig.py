@@ -1,7 +1,7 @@
-"""Where the experiments run: an in-process loop in virtual time (:class:`HeadlessRig`).
-
-The experiments only need ``cfg``, ``kin``, ``pistons_mm()`` and ``run(program) -> Recording``; pneud's
-``identify_step`` API command offers the same through the daemon (see docs/identify.md).
+"""Where the experiments run: an in-process loop in virtual time (:class:`HeadlessRig`), or a running
+pneud through its ``program`` API command (:class:`DaemonRig`). The experiments only need ``cfg``,
+``kin``, ``pistons_mm()``, ``elapsed_s`` and ``run(program) -> Recording`` (and ``controller`` for the
+verification step; docs/identify.md).
 """
 
 from __future__ import annotations
@@ -49,3 +49,73 @@ class HeadlessRig:
 
     def close(self) -> None:
         self.hal.safe()
+
+
+class ProgramAborted(RuntimeError):
+    """The program was aborted (pneuctl abort, Ctrl-C): the loop holds, the identification stops."""
+
+
+class DaemonRig:
+    """The same experiments through a running pneud (its `program` API command, docs/protocol.md): each
+    program is validated by pneud, played by its loop under every check of a job (homed, soft limits,
+    following-error watch on the closed-loop axes, the program's window and speed bound), abortable with
+    `pneuctl abort`; the recording comes back after it ends. ``controller`` is None: the verification
+    step's switching of the controller's values needs the loop's controller, which pneud does not yet
+    expose (see docs/identify.md)."""
+
+    controller = None
+
+    def __init__(self, client, cfg, kin, supply_confirmed: bool, poll_s: float = 0.05, out=None):
+        self.client, self.cfg, self.kin = client, cfg, kin
+        self.supply_confirmed = bool(supply_confirmed)
+        self.poll_s = poll_s
+        self.out = out
+        st = client.call("status")
+        if not st.get("homed"):
+            from pneu.errors import UserError
+            raise UserError("identify: the rig is not homed: run `pneuctl home` first")
+        if st.get("state") != "READY":
+            from pneu.errors import UserError
+            raise UserError(f"identify: pneud is {st.get('state')}, the programs need READY (`pneuctl enable`)")
+
+    def pistons_mm(self):
+        import numpy as np
+        return np.asarray(self.client.call("status")["pistons_mm"], dtype=float)
+
+    @property
+    def elapsed_s(self) -> float:
+        return float(self.client.call("program_status")["elapsed_s"])
+
+    def run(self, program):
+        import time
+        import numpy as np
+        from pneu.rt.program import (ABORTED, FAULTED, RESULT_NAMES, TRAVEL, DONE, Recording)
+        table = np.column_stack([program.q_ref_mm, program.open_loop.astype(float), program.valve_v])
+        args = {"name": program.name, "window_lo_mm": program.window_lo_mm.tolist(),
+                "window_hi_mm": program.window_hi_mm.tolist(), "max_speed_mm_s": program.max_speed_mm_s,
+                "stop_axis": program.stop_axis, "needs_supply": program.needs_supply,
+                "supply_confirmed": self.supply_confirmed}
+        if np.isfinite(program.stop_travel_mm):
+            args["stop_travel_mm"] = program.stop_travel_mm
+        started = self.client.call("program", args, [np.ascontiguousarray(table, dtype="<f8").tobytes()])
+        seq = started["seq"]
+        while True:
+            st = self.client.call("program_status")
+            if st["seq"] == seq and not st["active"]:
+                break
+            time.sleep(self.poll_s)
+        info, frames = self.client.call_frames("program_record")
+        rows = np.frombuffer(frames[0], dtype="<f8").reshape(-1, info["columns"]) if frames and frames[0] else \
+            np.zeros((0, 13))
+        codes = {v: k for k, v in RESULT_NAMES.items()}
+        result = codes.get(info["result"], FAULTED)
+        if result == FAULTED:
+            raise ExperimentFault(f"{program.name}: {info.get('fault') or 'the loop left READY'}")
+        if result == ABORTED:
+            raise ProgramAborted(f"{program.name}: aborted")
+        if result not in (DONE, TRAVEL):
+            raise ExperimentFault(f"{program.name}: ended {info['result']}")
+        return Recording.from_rows(rows, result)
+
+    def close(self) -> None:
+        pass  # pneud holds where the program ended; its loop centres the valves on any fault or exit

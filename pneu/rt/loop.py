@@ -36,10 +36,11 @@ from pneu.rt import kernels
 from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
-from pneu.rt.program import ABORTED, FAULTED, ProgramPlayer
+from pneu.rt.program import ABORTED, FAULTED, ProgramPlayer, SharedProgram
 from pneu.rt.safety import SafetyMonitor
 from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, TRANSITIONS, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
+from pneu.errors import ConfigError
 
 _ST = shm.STATUS_SLOT
 IDLE_GC_S = 5.0
@@ -258,7 +259,7 @@ class RtLoop:
         return {Cmd.RESET: self._cmd_reset, Cmd.OVERRIDE: self._cmd_override, Cmd.HOME: self._cmd_home,
                 Cmd.ENABLE: self._cmd_enable, Cmd.DISABLE: self._cmd_disable, Cmd.MOVE: self._cmd_move,
                 Cmd.START: self._cmd_start, Cmd.PAUSE: self._cmd_pause, Cmd.RESUME: self._cmd_resume,
-                Cmd.ABORT: self._cmd_abort}
+                Cmd.ABORT: self._cmd_abort, Cmd.PROGRAM: self._cmd_program}
 
     def _cmd_estop(self) -> int:
         self.hal.safe()
@@ -314,6 +315,8 @@ class RtLoop:
         return Refusal.OK
 
     def _cmd_move(self, fb, args) -> int:
+        if self.program.active:
+            return Refusal.WRONG_STATE
         target = args[0:3]
         if not np.isfinite(target).all():
             return Refusal.BAD_ARGS
@@ -321,6 +324,8 @@ class RtLoop:
         return Refusal.OK
 
     def _cmd_start(self, fb, args) -> int:
+        if self.program.active:
+            return Refusal.WRONG_STATE
         ctl = self.sh.ctl
         if int(args[0]) != int(ctl[shm.CTL_TRAJ_ID]) or ctl[shm.CTL_TRAJ_TOTAL] < 2 or ctl[shm.CTL_TRAJ_WRITTEN] < 2:
             return Refusal.BAD_ARGS
@@ -335,6 +340,29 @@ class RtLoop:
         self.rate, self.r_T, self.rate_dot = self.override, 0.0, 0.0
         self._enter(State.PRINTING)
         self._status("traj_id", self.traj_id)
+        return Refusal.OK
+
+    def _cmd_program(self, fb, args) -> int:
+        """Play the program in pneud's shared channel (pneu.rt.program.SharedProgram; the API process
+        validated it): homed, READY with nothing moving, its first closed-loop references where the loop
+        holds now. It records into the channel; status program_seq/k/n/result report its progress."""
+        if not self.homed:
+            return Refusal.NOT_HOMED
+        if self.traj_active or self.move.active or self.program.active or self.sh.prog_n == 0:
+            return Refusal.WRONG_STATE
+        try:
+            prg = SharedProgram(self.cfg, self.sh.prog, self.sh.prog_hdr)
+        except ConfigError:
+            return Refusal.BAD_ARGS
+        closed = prg.open_loop[0] < 0.5
+        if (np.abs(prg.q_ref_mm[0] - self.q_ref)[closed] > START_TOLERANCE_MM).any():
+            return Refusal.NOT_AT_START
+        st = self.sh.status
+        st[_ST["program_seq"]] = float(args[0])
+        st[_ST["program_n"]] = prg.n
+        st[_ST["program_k"]] = 0.0
+        self.program.start(prg, fb, self.sh.prog_rec)
+        st[_ST["program_result"]] = self.program.rec.result
         return Refusal.OK
 
     def _cmd_pause(self, fb, args) -> int:
@@ -353,8 +381,10 @@ class RtLoop:
         if st is State.HOMING:
             self.hal.safe()
             self._enter(State.SAFE)
-        elif st is State.READY:
+        elif st is State.READY and self.program.active:
             self.program.stop(ABORTED)
+            self._program_ended(fb)  # hold where the pistons are; bumpless restart after open-loop axes
+        elif st is State.READY:
             self._hold_here(self.q_ref)
         else:
             self.aborting = True
@@ -429,6 +459,9 @@ class RtLoop:
         if code == 0 and not self.post_home and self.state not in LATCHED:  # a latched trip is not re-tripped
             code, monitor = self._checks(fb, dt_s, closed_loop)
         self._output(code, monitor)
+        if self.program.rec is not None and self.sh.prog_n:  # pneud's program channel: progress and result
+            self.sh.status[_ST["program_k"]] = self.program.rec.count
+            self.sh.status[_ST["program_result"]] = self.program.rec.result
         self.u_prev[:] = self.u
         t1 = time.perf_counter_ns()
         compute_us = (t1 - t0) // 1000

@@ -11,6 +11,10 @@ Created by the API process before it forks the loop, so both see the same pages;
 - ``tel`` float64 (ring_n, len(TEL_FIELDS)): one row per tick, written by the loop at ``head % ring_n``.
 - ``traj`` float64 (traj_n, len(TRAJ_FIELDS)): the prepared path, streamed in by the API process ahead
   of the loop's read index (the loop never waits for, or parses, a job).
+- ``prog`` float64 (prog_n, 15), ``prog_hdr`` (16,), ``prog_rec`` (prog_n, 13): pneud's identification
+  program channel (pneu.rt.program: the validated table written by the API process, played by the loop
+  from there; the loop records each tick into ``prog_rec``). prog_n = 0 where no program is played
+  through pneud (headless runs keep their program in-process).
 
 Mailbox protocol (single producer, single consumer): the writer fills ``args`` and CTL_CMD_CODE, then
 increments CTL_CMD_SEQ; the loop executes it at its next tick, writes CTL_CMD_RESULT and sets
@@ -45,7 +49,8 @@ STATUS_FIELDS = (
     "max_gap_us", "traj_id", "traj_index", "rate", "override", "layer", "segment",
     "hold_a", "hold_b", "hold_c", "homing_step", "stroke_a", "stroke_b", "stroke_c",
     "rt_fifo", "rt_mlock", "period_s", "virtual", "estop_count", "fault_count", "elapsed_s", "moving",
-) + tuple(f"margin_{name}" for name in MARGIN_NAMES)  # the plausibility checks' worst over the current path
+) + tuple(f"margin_{name}" for name in MARGIN_NAMES) + (  # the plausibility checks' worst over the current path
+    "program_seq", "program_k", "program_n", "program_result")  # pneud's program channel: which, where, how ended
 STATUS_SLOT = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 TEL_FIELDS = (
@@ -109,14 +114,17 @@ def wait_command(sh: "Shared", seq: int, timeout_s: float, alive=lambda: True) -
 class Shared:
     """All blocks in one mapping; build before fork, use from both sides."""
 
-    def __init__(self, ring_n: int, traj_n: int):
+    def __init__(self, ring_n: int, traj_n: int, prog_n: int = 0):
         self.ring_n = int(ring_n)
         self.traj_n = int(traj_n)
+        self.prog_n = int(prog_n)
         sizes = [("ctl", np.int64, (CTL_N,)), ("args", np.float64, (16,)),
                  ("status", np.float64, (len(STATUS_FIELDS),)),
                  ("hist_late", np.int64, (HIST_BINS,)), ("hist_compute", np.int64, (HIST_BINS,)),
                  ("tel", np.float64, (self.ring_n, len(TEL_FIELDS))),
-                 ("traj", np.float64, (self.traj_n, len(TRAJ_FIELDS)))]
+                 ("traj", np.float64, (self.traj_n, len(TRAJ_FIELDS))),
+                 ("prog", np.float64, (self.prog_n, 15)), ("prog_hdr", np.float64, (16,)),
+                 ("prog_rec", np.float64, (self.prog_n, 13))]
         total = sum(int(np.prod(shape)) * 8 for _, _, shape in sizes)
         self._map = mmap.mmap(-1, total, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
         offset = 0

@@ -41,6 +41,7 @@ class Cmd(enum.IntEnum):
     OVERRIDE = 10  # args: speed factor
     SHUTDOWN = 11
     MOVE = 12      # READY: smooth internal move to piston positions (args: y_mm x3)
+    PROGRAM = 13   # READY, homed: play the identification program in the shared channel (args: its seq)
 
 
 class Fault(enum.IntEnum):
@@ -107,7 +108,7 @@ ALLOWED: dict[State, frozenset[Cmd]] = {
     State.SAFE: frozenset({Cmd.HOME, Cmd.ENABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.DISABLE, Cmd.OVERRIDE}),
     State.HOMING: frozenset({Cmd.ABORT, Cmd.DISABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
     State.READY: frozenset({Cmd.HOME, Cmd.START, Cmd.DISABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.MOVE, Cmd.OVERRIDE,
-                            Cmd.ABORT, Cmd.ENABLE}),
+                            Cmd.ABORT, Cmd.ENABLE, Cmd.PROGRAM}),
     State.PRINTING: frozenset({Cmd.PAUSE, Cmd.ABORT, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
     State.PAUSED: frozenset({Cmd.RESUME, Cmd.ABORT, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE, Cmd.PAUSE}),
     State.FAULT: frozenset({Cmd.RESET, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
