@@ -381,6 +381,7 @@ class Daemon:
             "program": lambda i, r, a, x: self._program(a, x),
             "program_status": lambda i, r, a, x: self._program_status(),
             "program_record": lambda i, r, a, x: self._program_record(),
+            "controller_values": lambda i, r, a, x: self._controller_values(a),
         }
         for cmd in MAILBOX_ONLY:
             table[cmd.name.lower()] = lambda i, r, a, x, cmd=cmd: self._motion(cmd)
@@ -471,6 +472,40 @@ class Daemon:
             raise protocol.ProtocolError("wrong_state", "program_record: the program is still playing")
         rows = np.ascontiguousarray(self.sh.prog_rec[:st["k"]], dtype="<f8")
         return {**st, "rows": st["k"], "columns": 13}, [rows.tobytes()]
+
+    def _controller_values(self, args) -> dict:
+        """Put the values of an identification (its sections as in identified.yaml, validated; absent: the
+        config's nominal ones) into the running controller, between programs (the verification step). The
+        values are the ones pneu.identified applies at start (trust, the verification's kept groups), on
+        the configuration as read."""
+        from pneu import identified
+        from pneu.control.controller import Controller
+        from pneu.errors import ConfigError
+        ident = args.get("identified")
+        if ident is not None:
+            try:
+                meta = {"format": identified.FORMAT, "date": "", "config": "", "config_sha256": "", "hal": "",
+                        "supply_bar_abs": float(self.rig_cfg.pneumatics.supply_bar_abs), "steps": [],
+                        "rig_time_s": 0.0}
+                ident = identified.validate({**ident, "meta": meta}, "controller_values.identified")
+            except ConfigError as exc:
+                raise protocol.ProtocolError("bad_args", str(exc)) from None
+        if self.scheme == "fallback":
+            raise protocol.ProtocolError("wrong_state", "controller_values: the fallback controller has no model values")
+        ctrl = Controller(identified.apply(self.rig_cfg, ident), self.kin, self.scheme)
+        n_par, n_pn = ctrl.params.shape[0], ctrl.model.pneumatics.shape[0]
+        v = self.sh.ctrl_vals
+        v[:n_par] = ctrl.params
+        v[n_par:n_par + n_pn] = ctrl.model.pneumatics
+        v[n_par + n_pn:n_par + n_pn + 3] = identified.null_offset_v(ident, self.rig_cfg)
+        v[n_par + n_pn + 3:n_par + n_pn + 6] = identified.dead_band(ident, self.rig_cfg)
+        res = self.send_cmd(Cmd.CONTROLLER_VALUES, float(n_par), float(n_pn))
+        if res != Refusal.OK:
+            code, text = REFUSAL_TEXT[Refusal(res)]
+            raise protocol.ProtocolError(code, "controller_values: " + text.format(state=self.state().name))
+        groups = [g for g, d in identified.decisions(ident, self.rig_cfg).items() if d["use"]] if ident else []
+        log(f"controller values: {'identified (' + ', '.join(groups) + ')' if groups else 'nominal'}")
+        return {"groups": groups}
 
     def _stream(self, args) -> dict:
         self.stream = bool(args["on"])

@@ -107,6 +107,7 @@ COMMANDS: dict[str, dict[str, tuple[Any, bool]]] = {
                 "supply_confirmed": (_boolean, False)},
     "program_status": {},
     "program_record": {},
+    "controller_values": {"identified": (_object, False)},  # absent: the nominal values
 }
 
 

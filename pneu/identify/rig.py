@@ -37,6 +37,11 @@ class HeadlessRig:
     def pistons_mm(self):
         return self.hal.feedback.pistons_mm.copy()
 
+    def use_values(self, ident) -> None:
+        """The controller takes the values of ``ident`` (None: the config's nominal ones), in place."""
+        from pneu.identify.verify import use_in_controller
+        use_in_controller(self.controller, self.cfg, self.kin, ident)
+
     @property
     def elapsed_s(self) -> float:
         return self.loop.t_s
@@ -59,11 +64,8 @@ class DaemonRig:
     """The same experiments through a running pneud (its `program` API command, docs/protocol.md): each
     program is validated by pneud, played by its loop under every check of a job (homed, soft limits,
     following-error watch on the closed-loop axes, the program's window and speed bound), abortable with
-    `pneuctl abort`; the recording comes back after it ends. ``controller`` is None: the verification
-    step's switching of the controller's values needs the loop's controller, which pneud does not yet
-    expose (see docs/identify.md)."""
-
-    controller = None
+    `pneuctl abort`; the recording comes back after it ends. The verification step switches the loop's
+    controller values through the controller_values command."""
 
     def __init__(self, client, cfg, kin, supply_confirmed: bool, poll_s: float = 0.05, out=None):
         self.client, self.cfg, self.kin = client, cfg, kin
@@ -116,6 +118,12 @@ class DaemonRig:
         if result not in (DONE, TRAVEL):
             raise ExperimentFault(f"{program.name}: ended {info['result']}")
         return Recording.from_rows(rows, result)
+
+    def use_values(self, ident) -> None:
+        """pneud's controller takes the values of ``ident`` (None: nominal) between programs."""
+        from pneu.identify.run import _plain
+        args = {} if ident is None else {"identified": _plain({k: v for k, v in ident.items() if k != "meta"})}
+        self.client.call("controller_values", args)
 
     def close(self) -> None:
         pass  # pneud holds where the program ended; its loop centres the valves on any fault or exit

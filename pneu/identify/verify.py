@@ -56,7 +56,7 @@ def path_program(cfg, kin) -> tuple[Program, np.ndarray]:
     return P._program(cfg, "verification path", q), q[0]
 
 
-def _use(controller, cfg, kin, ident: dict | None) -> None:
+def use_in_controller(controller, cfg, kin, ident: dict | None) -> None:
     """Put the values of ``ident`` (None: the config's nominal ones) into the running controller in place
     (its kernel reads the parameter arrays; the loop keeps the same object)."""
     from pneu.control.controller import Controller
@@ -82,9 +82,6 @@ def verify(rig, known):
     """Nominal, then each trusted group added greedily; keeps the groups that do not make the verification
     path track worse. Returns the ``verification`` section (trials, the kept groups)."""
     cfg = rig.cfg
-    ctrl = rig.controller
-    if ctrl is None:  # through pneud: its loop's controller values cannot be switched from here (yet)
-        return None, {}
     measured = {k: v for k, v in known.items() if k in identified.SCHEMA and k != "verification"}
     measured.setdefault("meta", {})
     trusted = identified.trust(measured, cfg)
@@ -92,7 +89,7 @@ def verify(rig, known):
     trials = []
     kept: list[str] = []
     try:
-        _use(ctrl, cfg, rig.kin, None)
+        rig.use_values(None)
         first = tracking(rig, prg, q0)
         again = tracking(rig, prg, q0)
         trials += [{"groups": [], **first}, {"groups": [], **again}]
@@ -102,15 +99,15 @@ def verify(rig, known):
             if not trusted[g][0]:
                 continue
             trial = {**measured, "verification": {"path": PATH_NAME, "trials": [], "applied": kept + [g]}}
-            _use(ctrl, cfg, rig.kin, trial)
+            rig.use_values(trial)
             res = tracking(rig, prg, q0)
             trials.append({"groups": kept + [g], **res})
             if res["rms_mm"] < best["rms_mm"] - repeat_rms and res["max_mm"] <= best["max_mm"]:
                 kept.append(g)
                 best = res
         final = {**measured, "verification": {"path": PATH_NAME, "trials": [], "applied": kept}}
-        _use(ctrl, cfg, rig.kin, final)
+        rig.use_values(final)
     except BaseException:
-        _use(ctrl, cfg, rig.kin, None)
+        rig.use_values(None)
         raise
     return {"path": PATH_NAME, "trials": trials, "applied": kept}, {"trials": trials}

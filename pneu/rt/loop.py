@@ -259,7 +259,8 @@ class RtLoop:
         return {Cmd.RESET: self._cmd_reset, Cmd.OVERRIDE: self._cmd_override, Cmd.HOME: self._cmd_home,
                 Cmd.ENABLE: self._cmd_enable, Cmd.DISABLE: self._cmd_disable, Cmd.MOVE: self._cmd_move,
                 Cmd.START: self._cmd_start, Cmd.PAUSE: self._cmd_pause, Cmd.RESUME: self._cmd_resume,
-                Cmd.ABORT: self._cmd_abort, Cmd.PROGRAM: self._cmd_program}
+                Cmd.ABORT: self._cmd_abort, Cmd.PROGRAM: self._cmd_program,
+                Cmd.CONTROLLER_VALUES: self._cmd_controller_values}
 
     def _cmd_estop(self) -> int:
         self.hal.safe()
@@ -363,6 +364,27 @@ class RtLoop:
         st[_ST["program_k"]] = 0.0
         self.program.start(prg, fb, self.sh.prog_rec)
         st[_ST["program_result"]] = self.program.rec.result
+        return Refusal.OK
+
+    def _cmd_controller_values(self, fb, args) -> int:
+        """Replace the controller's parameter arrays in place from the shared block (args: how many
+        parameters, pneumatic-model values): the identification's verification switches between nominal and
+        identified values between programs. Only with nothing moving; the controller restarts bumplessly."""
+        ctrl = self.ctrl
+        n_par, n_pn = int(args[0]), int(args[1])
+        if (self.traj_active or self.move.active or self.program.active or not hasattr(ctrl, "params")
+                or n_par != ctrl.params.shape[0] or n_pn != ctrl.model.pneumatics.shape[0]
+                or n_par + n_pn + 6 > shm.CTRL_VALS_N):
+            return Refusal.WRONG_STATE if not hasattr(ctrl, "params") or self.program.active else Refusal.BAD_ARGS
+        v = self.sh.ctrl_vals
+        if not np.isfinite(v[:n_par + n_pn + 6]).all():
+            return Refusal.BAD_ARGS
+        ctrl.params[:] = v[:n_par]
+        ctrl.model.pneumatics[:] = v[n_par:n_par + n_pn]
+        ctrl.null_offset_v[:] = v[n_par + n_pn:n_par + n_pn + 3]
+        ctrl.dead_band[:] = v[n_par + n_pn + 3:n_par + n_pn + 6]  # a view into params: after them
+        ctrl.reset(fb)
+        self._hold_here(fb.pistons_mm)
         return Refusal.OK
 
     def _cmd_pause(self, fb, args) -> int:

@@ -15,6 +15,8 @@ Created by the API process before it forks the loop, so both see the same pages;
   program channel (pneu.rt.program: the validated table written by the API process, played by the loop
   from there; the loop records each tick into ``prog_rec``). prog_n = 0 where no program is played
   through pneud (headless runs keep their program in-process).
+- ``ctrl_vals`` float64 (64,): values for Cmd.CONTROLLER_VALUES (the identification's verification step
+  puts candidate identified values into the running controller; pneu.rt.loop._cmd_controller_values).
 
 Mailbox protocol (single producer, single consumer): the writer fills ``args`` and CTL_CMD_CODE, then
 increments CTL_CMD_SEQ; the loop executes it at its next tick, writes CTL_CMD_RESULT and sets
@@ -78,6 +80,7 @@ def write_path_rows(dst: np.ndarray, traj, src: slice, layer_offset: int = 0) ->
     dst[:, 10] = np.where(lay >= 0, lay + layer_offset, -1) if layer_offset else lay
     dst[:, 11] = traj.segment[src]
 HIST_BINS = 5001  # 0..4999 us, then overflow
+CTRL_VALS_N = 64  # Cmd.CONTROLLER_VALUES: the controller's parameters, pneumatic model, null offsets (V), dead bands
 
 
 class LoopGone(RuntimeError):
@@ -124,7 +127,7 @@ class Shared:
                  ("tel", np.float64, (self.ring_n, len(TEL_FIELDS))),
                  ("traj", np.float64, (self.traj_n, len(TRAJ_FIELDS))),
                  ("prog", np.float64, (self.prog_n, 15)), ("prog_hdr", np.float64, (16,)),
-                 ("prog_rec", np.float64, (self.prog_n, 13))]
+                 ("prog_rec", np.float64, (self.prog_n, 13)), ("ctrl_vals", np.float64, (CTRL_VALS_N,))]
         total = sum(int(np.prod(shape)) * 8 for _, _, shape in sizes)
         self._map = mmap.mmap(-1, total, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
         offset = 0

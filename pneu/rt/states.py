@@ -42,6 +42,7 @@ class Cmd(enum.IntEnum):
     SHUTDOWN = 11
     MOVE = 12      # READY: smooth internal move to piston positions (args: y_mm x3)
     PROGRAM = 13   # READY, homed: play the identification program in the shared channel (args: its seq)
+    CONTROLLER_VALUES = 14  # READY, nothing moving: controller values from the shared block (args: counts)
 
 
 class Fault(enum.IntEnum):
@@ -108,7 +109,7 @@ ALLOWED: dict[State, frozenset[Cmd]] = {
     State.SAFE: frozenset({Cmd.HOME, Cmd.ENABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.DISABLE, Cmd.OVERRIDE}),
     State.HOMING: frozenset({Cmd.ABORT, Cmd.DISABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
     State.READY: frozenset({Cmd.HOME, Cmd.START, Cmd.DISABLE, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.MOVE, Cmd.OVERRIDE,
-                            Cmd.ABORT, Cmd.ENABLE, Cmd.PROGRAM}),
+                            Cmd.ABORT, Cmd.ENABLE, Cmd.PROGRAM, Cmd.CONTROLLER_VALUES}),
     State.PRINTING: frozenset({Cmd.PAUSE, Cmd.ABORT, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),
     State.PAUSED: frozenset({Cmd.RESUME, Cmd.ABORT, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE, Cmd.PAUSE}),
     State.FAULT: frozenset({Cmd.RESET, Cmd.ESTOP, Cmd.SHUTDOWN, Cmd.OVERRIDE}),

@@ -120,11 +120,15 @@ def test_pneuctl_identify_through_pneud(pneud, tmp_path, capsys):
     rc = main(["identify", "--only", "sensors,valves", "--supply-on", "--endpoint", d.endpoint])
     out = capsys.readouterr()
     assert rc == 0, out.err
-    assert "[1/3] sensors" in out.out and "verify: not available on this rig" in out.out
+    assert "[1/3] sensors" in out.out and "[3/3] verify" in out.out
     from pneu import identified
     data = identified.load(d.state_dir / "identified.yaml")
     assert data["meta"]["hal"].startswith("pneud at ipc://")
-    assert set(data) == {"meta", "sensors", "valves"}
+    assert set(data) == {"meta", "sensors", "valves", "verification"}
+    # the verification ran in pneud's loop: the nominal path twice, then the trusted valve values
+    trials = data["verification"]["trials"]
+    assert [t["groups"] for t in trials[:2]] == [[], []] and all(0.0 < t["rms_mm"] < 1.0 for t in trials)
+    assert "pneud: controller values: nominal" in d.log_text() or "controller values: nominal" in d.log_text()
     # seed 2's valves (mismatched): the nulls within the issue's 0.01, as headless
     from pneu.sim.params import SimParams
     truth = SimParams(config.default(), "mismatched", 2).values
