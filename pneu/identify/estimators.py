@@ -10,13 +10,23 @@ import numpy as np
 from pneu.control.models import RHO0_KG_M3, T0_K, flow_function
 
 
-def noise_sigma(x, lsb: float = 0.0) -> tuple[float, float]:
-    """White-noise sigma of a slowly varying signal from its first differences: var(dx) = 2 sigma^2 +
-    2 lsb^2/12 (the floor quantisation adds uniform noise of width one LSB, independent per sample when the
-    noise spans a few LSB, PLANT.md 5). Returns (sigma, relative standard error ~ 1/sqrt(2 n))."""
-    d = np.diff(np.asarray(x, dtype=float))
-    var = 0.5 * float(np.var(d)) - lsb * lsb / 12.0
-    return math.sqrt(max(var, 0.0)), 1.0 / math.sqrt(2.0 * max(1, d.size))
+NOISE_DIFF_ORDER = 3  # k-th differences: white noise passes with variance C(2k, k) sigma^2, a slow signal
+# at frequency f with gain (2 sin(pi f dt))^k: 0.13 at 20 Hz for k = 1, 0.002 for k = 3
+
+
+def noise_sigma(x, lsb: float = 0.0, order: int = NOISE_DIFF_ORDER) -> tuple[float, float]:
+    """White-noise sigma of a slowly varying signal from its ``order``-th differences: var(d^k x) = C(2k, k)
+    (sigma^2 + lsb^2/12) (the floor quantisation adds uniform noise of width one LSB, independent per
+    sample when the noise spans a few LSB, PLANT.md 5). Third differences, not first: a held piston's
+    controller hunts around the valve's dead band at a few to tens of Hz, and first differences pass a
+    0.05 bar oscillation at 20 Hz into sigma (+11 % on a 0.0066 bar sensor; measured: +30 % to +130 % on
+    mismatched seeds 1 and 5). Returns (sigma, its relative standard error: 0.5 sqrt(2 S / n), S the sum of
+    the squared autocorrelations of the k-th difference of white noise, 2.31 for k = 3)."""
+    d = np.diff(np.asarray(x, dtype=float), n=order)
+    var = float(np.mean(d * d)) / math.comb(2 * order, order) - lsb * lsb / 12.0
+    coef = np.array([(-1) ** j * math.comb(order, j) for j in range(order + 1)], dtype=float)
+    acf = np.correlate(coef, coef, "full") / float(coef @ coef)
+    return math.sqrt(max(var, 0.0)), 0.5 * math.sqrt(2.0 * float(acf @ acf) / max(1, d.size))
 
 
 def slope(t, x) -> tuple[float, float]:

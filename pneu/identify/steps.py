@@ -76,7 +76,7 @@ def goto(rig, q_mm, name="pose"):
 # ---------------------------------------------------------------------------------------------- sensors
 def sensors(rig, known):
     """Sensors at rest: the pistons held still at mid-stroke for 1.5 s; noise sigma per pressure sensor and
-    per encoder from first differences (estimators.noise_sigma). Held in closed loop, not with the valves
+    per encoder from third differences (estimators.noise_sigma). Held in closed loop, not with the valves
     centred: an unidentified null offset leaves a centred spool open and the piston drifts; the held
     chambers' pressures change by far less than the noise in one tick."""
     cx = Context(rig.cfg)

@@ -11,8 +11,11 @@ when it is built, before anything moves:
 - valve commands within the valve's range.
 
 While it plays (:class:`ProgramPlayer`, owned by :class:`pneu.rt.loop.RtLoop`, READY state only), every
-tick also checks what open loop cannot promise: each piston inside the window and no piston faster than
-the program's speed bound (a 10-tick difference of the encoder). Either trips the loop with
+tick also checks what open loop cannot promise: each piston inside the window and no open-loop piston
+faster than the program's speed bound (a 10-tick difference of the encoder). A closed-loop axis is
+watched as on a print, by the following-error check around its reference (whose speed was bounded when
+the program was built): a sticking seal's slip takes a piston past the joint speed limit for a few ms in
+closed loop (252 mm/s on a 100 mm/s friction pass, hard profile seed 1), which a print tolerates too. Either trips the loop with
 ``Fault.PROGRAM_BOUND`` (valves centred in that tick, as every trip). An open-loop program may end itself
 early when its driven piston has travelled ``stop_travel_mm`` from where it started (a breakaway or a
 valve-edge experiment is over once the piston moves); the loop then holds where the pistons are. The
@@ -252,6 +255,8 @@ class ProgramPlayer:
         if k >= SPEED_WINDOW_TICKS:
             span_s = SPEED_WINDOW_TICKS * self.period_s
             for i in range(3):
+                if not prg.open_loop[k, i]:
+                    continue  # a closed-loop axis is watched as on a print: following error and soft limits
                 v = abs(y[i] - self._hist[j, i]) / span_s
                 if v > prg.max_speed_mm_s:
                     self.axis, self.value, self.limit = i, v, prg.max_speed_mm_s

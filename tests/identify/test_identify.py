@@ -151,6 +151,8 @@ def test_pneud_loads_the_file_and_applies_it(slice_result, cfg, tmp_path):
     d = types.SimpleNamespace(cfg=cfg)
     Daemon._load_identified(d, tmp_path)
     assert d.identified["meta"]["date"] == data["meta"]["date"]
+    # what status.identified.groups reports: per group used or nominal, and why (no chambers measured here)
+    assert d.identified_groups["valves"]["use"] and d.identified_groups["chambers"] == {"use": False, "why": "not measured"}
     assert d.cfg.control.valve_dead_band == pytest.approx(0.033)
     np.testing.assert_allclose(d.dead_band, [0.033, 0.033, 0.033])
     np.testing.assert_allclose(d.null_offset_v, np.array(ident["valves"]["null_offset"]) * 5.0)

@@ -148,3 +148,22 @@ def test_an_axis_back_from_open_loop_blends_its_reference_from_where_it_is(cfg):
     # and matches the reference's own change per tick
     np.testing.assert_allclose(np.diff(refs[110:110 + nb]) / cfg.control.period_s, speeds[110:110 + nb - 1]
                                + 0.5 * np.diff(speeds[110:110 + nb]), atol=2.0)
+
+
+def test_noise_sigma_ignores_a_slow_hunting_oscillation():
+    """estimators.noise_sigma on white noise (0.0066 bar) plus a 20 Hz, 0.05 bar hunting oscillation and the
+    12-bit floor: third differences recover sigma within 2 of their standard errors; first differences
+    report it ~+11 % high (the oscillation's first difference has gain 2 sin(pi 20 Hz 1 ms) = 0.13)."""
+    import math
+    from pneu.identify.estimators import noise_sigma
+    rng = np.random.default_rng(7)
+    t = np.arange(1400) * 1e-3
+    lsb = 10.0 / 4096.0
+    sigma = 0.0066
+    x = 4.0 + 0.05 * np.sin(2 * math.pi * 20.0 * t) + rng.normal(0.0, sigma, t.size)
+    xq = np.round(x / lsb) * lsb
+    est, rel = noise_sigma(xq, lsb)
+    assert 0.02 < rel < 0.04  # 0.5 sqrt(2 x 2.31 / 1397) = 0.029
+    assert abs(est / sigma - 1.0) < 2.0 * rel
+    first, _ = noise_sigma(xq, lsb, order=1)
+    assert first > 1.08 * est
