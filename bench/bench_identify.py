@@ -7,6 +7,11 @@ default config and one with the identified values applied (pneu.identified.apply
 end-effector error max / RMS and the faults (false trips) of each.
 
     python bench/bench_identify.py [--profiles mismatched,hard] [--seeds 1-8] [--job sample:circle] [--out F.json]
+    python bench/bench_identify.py --reverify F.json --out G.json   verification and tracking again, on F's measurements
+
+--reverify takes an earlier run's measured sections (everything but its verification) and repeats only the
+verification step (on a fresh rig of the same profile and seed) and the after-tracking, with the code as it
+is now; the truth rows and the default-config tracking are F's (they do not depend on the verification).
 """
 
 from __future__ import annotations
@@ -50,7 +55,10 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="1-8")
     ap.add_argument("--job", default="sample:circle")
     ap.add_argument("--out", default="bench_identify.json")
+    ap.add_argument("--reverify", metavar="F.json", help="repeat the verification and the after-tracking on F's measurements")
     args = ap.parse_args(argv)
+    if args.reverify:
+        return reverify(args)
     from pneu import config, identified
     from pneu.hal import make_backend
     from pneu.identify.rig import HeadlessRig
@@ -94,6 +102,48 @@ def main(argv=None) -> int:
                   + (f", ERROR {error}" if error else ""), flush=True)
             with open(args.out, "w") as f:
                 json.dump(results, f, indent=1)
+    summarize(results)
+    return 0
+
+
+def reverify(args) -> int:
+    from pneu import config, identified
+    from pneu.hal import make_backend
+    from pneu.identify.rig import HeadlessRig
+    from pneu.identify.run import _plain
+    from pneu.identify.verify import verify
+    from pneu.kinematics import DeltaKinematics
+    from pneu.planning.inputs import load_job
+
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    job = load_job(args.job, cfg, kin)
+    results = []
+    for entry in json.load(open(args.reverify)):
+        if entry.get("identified") is None:
+            results.append(entry)
+            continue
+        t0 = time.perf_counter()
+        measured = {k: v for k, v in entry["identified"].items() if k not in ("meta", "verification")}
+        hal = make_backend("sim", cfg, profile=entry["profile"], seed=entry["seed"], clock="virtual", start="home")
+        rig = HeadlessRig(cfg, kin, hal)
+        try:
+            t_rig = rig.elapsed_s
+            section, _ = verify(rig, measured)
+            verify_rig_s = rig.elapsed_s - t_rig
+        finally:
+            rig.close()
+        data = {**entry["identified"], "verification": _plain(section)}
+        entry = {**entry, "identified": data, "verify_rig_s": round(verify_rig_s, 2),
+                 "applied": [g for g, d in identified.decisions(data, cfg).items() if d["use"]],
+                 "after": track(cfg, identified.apply(cfg, data), kin, job, entry["profile"], entry["seed"],
+                                identified.null_offset_v(data, cfg), identified.dead_band(data, cfg)),
+                 "reverify_cpu_s": round(time.perf_counter() - t0, 1)}
+        results.append(entry)
+        print(f"{entry['profile']} seed {entry['seed']}: verification {verify_rig_s:.1f} s, applied {entry['applied']}, "
+              f"before {entry['before']}, after {entry['after']}", flush=True)
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=1)
     summarize(results)
     return 0
 

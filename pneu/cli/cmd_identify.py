@@ -95,6 +95,8 @@ def run(args) -> int:
         rig.close()
     path = identified.save(data, sdir)
     print(f"wrote {path} ({data['meta']['rig_time_s']:.1f} s of rig time)")
+    for line in identified.summary(data, cfg):
+        print(f"  {line}")
     if args.plots:
         from pneu.identify.plots import draw
         for f in draw(data, raws, args.plots):

@@ -278,6 +278,12 @@ class Controller:
         self.valve_v[:] = self.centre_v
         self.saturated[:] = False
 
+    def reset_adaptation(self) -> None:
+        """Start the friction adaptation's Coulomb scale afresh (1: the model's level). :meth:`reset` keeps it
+        (a bumpless take-over keeps what was learnt); comparing two sets of values on the same path needs
+        both to start from the same state (pneu.identify.verify)."""
+        self._theta[:] = 1.0
+
     def step(self, fb, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s: float) -> np.ndarray:
         """One control period: measured feedback + reference -> valve volts (3,). ``dt_s`` is the real
         elapsed time since the previous step (the nominal period is used if it is not positive)."""

@@ -466,7 +466,7 @@ def verify(rig, known):
 
 STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True),
          "chambers_upper": (chambers_upper, 40.0, True), "chambers_lower": (chambers_lower, 40.0, True),
-         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 66.0, True)}
+         "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 46.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
 the verification last (it decides on what the others measured)."""

@@ -5,6 +5,14 @@ tolerances. What "true" means where the plant has more structure than the identi
   at (pneu.sim.friction.levels, without its small guide term mu |N| and the zero-mean ripple);
 - breakaway: K_brk times that level at the breakaway's pressure sum;
 - null offset: the spool fraction s_off (PLANT.md 1.3), absolute tolerance 0.01.
+
+The second plant family (profiles "stiction", "stiction-mismatched", pneu.sim.stiction) has its own
+friction and valve parameters: Coulomb per direction without pressure dependence (the friction passes
+measure the mean of the two directions: truth = (F_C+ + F_C-)/2), breakaway K_brk times that, its own
+viscous coefficient; the valve's C at full opening per side from Cd Av (C = Cd Av C1 / (rho0 sqrt(T0)),
+PLANT.md 1.2) times the mean area gain of the two edges that side opens (P->A and B->R; A->R and P->B).
+Its flow map is progressive (area ~ a^n, n 1-1.5), so a C fitted at openings of 0.15-0.22 reads lower
+than the full-opening value by about a^(n-1): that row shows the model mismatch, not noise.
 """
 
 from __future__ import annotations
@@ -16,9 +24,26 @@ TOLERANCES = {"null_offset": ("abs", 0.01), "dead_band": ("rel", 0.20), "sonic_c
               "viscous": ("rel", 0.30), "pressure_noise": ("rel", 0.20)}
 
 
+def _second_family(params) -> bool:
+    return getattr(params, "profile", "") in ("stiction", "stiction-mismatched")
+
+
+def _conductance_truth(pv, i, side, params):
+    """C at full opening of valve ``i`` on side "pos" or "neg" (m^3/(s Pa))."""
+    if not _second_family(params):
+        return pv["sonic_conductance_m3_per_s_pa"][i]
+    import math
+    from pneu.sim.stiction import orifice_constants
+    c1 = orifice_constants(1.4, 287.0, 0.995)[0]
+    c = pv["orifice_cd_area_m2"][i] * c1 / (1.185 * math.sqrt(293.15))
+    gains = ("edge_gain_pa", "edge_gain_br") if side == "pos" else ("edge_gain_ar", "edge_gain_pb")
+    return c * 0.5 * (pv[gains[0]][i] + pv[gains[1]][i])
+
+
 def rows(ident: dict, params) -> list[dict]:
     """One row per value and axis: name, axis, truth, identified, error (abs or relative), tolerance, ok."""
     pv = params.values
+    second = _second_family(params)
     out = []
 
     def add(name, axis, truth, value):
@@ -34,7 +59,7 @@ def rows(ident: dict, params) -> list[dict]:
             add("dead_band", "ABC"[i], pv["dead_band"][i], v["dead_band"][i])
             for d in ("pos", "neg"):
                 add("sonic_conductance", f"{'ABC'[i]}{'+' if d == 'pos' else '-'}",
-                    pv["sonic_conductance_m3_per_s_pa"][i], v[f"sonic_conductance_{d}_m3_per_s_pa"][i])
+                    _conductance_truth(pv, i, d, params), v[f"sonic_conductance_{d}_m3_per_s_pa"][i])
     c = ident.get("chambers")
     if c:
         for i in range(3):
@@ -43,14 +68,22 @@ def rows(ident: dict, params) -> list[dict]:
     f = ident.get("friction")
     if f:
         for i in range(3):
-            level = pv["coulomb_n"][i] + pv["coulomb_per_pa"][i] * f["pressure_sum_bar"][i] * 1e5
+            if second:
+                level = 0.5 * (pv["coulomb_pos_n"][i] + pv["coulomb_neg_n"][i])
+                visc = pv["viscous_stick_n_s_m"][i]
+            else:
+                level = pv["coulomb_n"][i] + pv["coulomb_per_pa"][i] * f["pressure_sum_bar"][i] * 1e5
+                visc = pv["viscous_n_s_m"][i]
             add("coulomb", "ABC"[i], level, f["coulomb_n"][i])
-            add("viscous", "ABC"[i], pv["viscous_n_s_m"][i], f["viscous_n_s_per_m"][i])
+            add("viscous", "ABC"[i], visc, f["viscous_n_s_per_m"][i])
     b = ident.get("breakaway")
     if b:
         for i in range(3):
-            level = pv["coulomb_n"][i] + pv["coulomb_per_pa"][i] * b["pressure_sum_bar"][i] * 1e5
-            add("breakaway", "ABC"[i], pv["breakaway_ratio"][i] * level, b["breakaway_n"][i])
+            if second:
+                fs = pv["breakaway_ratio_stick"][i] * 0.5 * (pv["coulomb_pos_n"][i] + pv["coulomb_neg_n"][i])
+            else:
+                fs = pv["breakaway_ratio"][i] * (pv["coulomb_n"][i] + pv["coulomb_per_pa"][i] * b["pressure_sum_bar"][i] * 1e5)
+            add("breakaway", "ABC"[i], fs, b["breakaway_n"][i])
     s = ident.get("sensors")
     if s:
         sig = np.asarray(s["pressure_noise_bar"])

@@ -384,6 +384,8 @@ class RtLoop:
         ctrl.null_offset_v[:] = v[n_par + n_pn:n_par + n_pn + 3]
         ctrl.dead_band[:] = v[n_par + n_pn + 3:n_par + n_pn + 6]  # a view into params: after them
         ctrl.reset(fb)
+        if hasattr(ctrl, "reset_adaptation"):  # each verification trial from the same adaptation state
+            ctrl.reset_adaptation()
         self._hold_here(fb.pistons_mm)
         return Refusal.OK
 
