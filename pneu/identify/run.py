@@ -38,9 +38,11 @@ def plan_text(names) -> str:
 
 
 def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_name: str = "",
-             out=sys.stdout) -> tuple[dict, dict]:
+             out=None) -> tuple[dict, dict]:
     """Run the named steps on ``rig``; returns (identified mapping, raw data per step for the figures).
-    ``known``: an earlier identification whose values stand in for steps not run now."""
+    ``known``: an earlier identification whose values stand in for steps not run now. Progress lines go
+    to ``out`` (default: sys.stdout as it is at the call, not at import)."""
+    out = sys.stdout if out is None else out
     if any(STEPS[n][2] for n in names) and not supply_confirmed:
         raise SupplyNotConfirmed("the valve, chamber and friction steps open the valves: confirm the air supply "
                                  "is on (--supply-on) after pneud reports SAFE")

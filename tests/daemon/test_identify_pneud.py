@@ -60,7 +60,8 @@ def test_programs_play_in_pneud_with_their_bounds(pneud, cfg, kin, tmp_path):
     assert np.abs(rig.pistons_mm() - before).max() < 0.05
     # a valve-opening program without the supply confirmed: refused before anything moves
     hold = rig.pistons_mm()
-    pulses, starts = steps.pulse_program(cfg, "test pulses", hold, [[0.05, np.nan, np.nan], [-0.05, np.nan, np.nan]])
+    # +-12 % of half range: beyond any valve's dead band plus null offset (PLANT.md 1.3: <= 5 % + 2 %)
+    pulses, starts = steps.pulse_program(cfg, "test pulses", hold, [[0.12, np.nan, np.nan], [-0.12, np.nan, np.nan]])
     with pytest.raises(DaemonError, match="confirm the air supply") as exc:
         _send(d, pulses)
     assert exc.value.code == "supply_not_confirmed"
@@ -78,10 +79,10 @@ def test_programs_play_in_pneud_with_their_bounds(pneud, cfg, kin, tmp_path):
     rec = rig.run(pulses).arrays()
     half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
     k0 = starts[0]
-    assert rec["u_v"][k0 + 5, 0] == pytest.approx(cfg.valves.centre_v + 0.05 * half)
+    assert rec["u_v"][k0 + 5, 0] == pytest.approx(cfg.valves.centre_v + 0.12 * half)
     dp1 = rec["p_bar"][k0 + 55, 0, 0] - rec["p_bar"][k0, 0, 0]
     dp2 = rec["p_bar"][starts[1] + 55, 0, 0] - rec["p_bar"][starts[1], 0, 0]
-    assert dp1 * dp2 < 0.0 and max(abs(dp1), abs(dp2)) > 0.02  # +5 % fills one chamber, -5 % empties it
+    assert dp1 * dp2 < 0.0 and min(abs(dp1), abs(dp2)) > 0.02  # one sign fills chamber A, the other empties it
     assert d.call("status")["state"] == "READY"
 
 
@@ -108,7 +109,9 @@ def test_abort_stops_a_program_and_the_loop_holds(pneud, cfg, kin):
     q0 = rig.pistons_mm()
     long = P.move(cfg, "long hold", q0, q0, 10.0, hold_s=20.0)
     import threading
-    threading.Timer(0.5, lambda: d.call("abort")).start()
+    from pneu.daemon.client import Client
+    other = Client(d.endpoint, 5.0)  # `pneuctl abort` from another terminal: its own socket (REQ is not thread-safe)
+    threading.Timer(0.5, lambda: other.call("abort")).start()
     with pytest.raises(ProgramAborted):
         rig.run(long)
 

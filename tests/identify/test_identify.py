@@ -71,6 +71,8 @@ def test_the_result_validates_and_round_trips_with_history(slice_result, cfg, tm
     from pneu.identify.report import show
     text = show(tmp_path, cfg)
     assert "Coulomb friction on A rose 30 %" in text and "check lubrication" in text
+    # and what the controller takes from it, per group, with the reason
+    assert "- chambers: nominal (not measured)" in text and "- valves: identified (per valve: A used" in text
 
 
 def test_strict_validation_one_line_errors(slice_result, tmp_path):
