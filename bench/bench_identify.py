@@ -7,6 +7,11 @@ default config and one with the identified values applied (pneu.identified.apply
 end-effector error max / RMS and the faults (false trips) of each.
 
     python bench/bench_identify.py [--profiles mismatched,hard] [--seeds 1-8] [--job sample:circle] [--out F.json]
+    python bench/bench_identify.py --reverify F.json --out G.json   verification and tracking again, on F's measurements
+
+--reverify takes an earlier run's measured sections (everything but its verification) and repeats only the
+verification step (on a fresh rig of the same profile and seed) and the after-tracking, with the code as it
+is now; the truth rows and the default-config tracking are F's (they do not depend on the verification).
 """
 
 from __future__ import annotations
@@ -27,11 +32,14 @@ def seeds_arg(text: str) -> list[int]:
     return [int(x) for x in text.split(",")]
 
 
-def track(cfg, kin, job, profile, seed, null_offset_v=None, dead_band=None):
+def track(rig_cfg, cfg, kin, job, profile, seed, null_offset_v=None, dead_band=None):
+    """One run of ``job`` on the simulated rig drawn from ``rig_cfg`` (the configuration as read: the
+    plant's parameters are drawn around its nominal values, so it must not see identified values) with the
+    loop and controller on ``cfg`` (the identified values applied, or the same config)."""
     from pneu.control.report import build_report
     from pneu.rt.headless import run_headless
     from pneu.sim.backend import SimHal
-    hal = SimHal(cfg, profile=profile, seed=seed, clock="virtual", start="home")
+    hal = SimHal(rig_cfg, profile=profile, seed=seed, clock="virtual", start="home")
     try:
         res = run_headless(job, hal, cfg, kin, null_offset_v=null_offset_v, dead_band=dead_band)
     finally:
@@ -43,11 +51,14 @@ def track(cfg, kin, job, profile, seed, null_offset_v=None, dead_band=None):
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--profiles", default="mismatched,hard")
+    ap.add_argument("--profiles", default="mismatched,hard,stiction")
     ap.add_argument("--seeds", default="1-8")
     ap.add_argument("--job", default="sample:circle")
     ap.add_argument("--out", default="bench_identify.json")
+    ap.add_argument("--reverify", metavar="F.json", help="repeat the verification and the after-tracking on F's measurements")
     args = ap.parse_args(argv)
+    if args.reverify:
+        return reverify(args)
     from pneu import config, identified
     from pneu.hal import make_backend
     from pneu.identify.rig import HeadlessRig
@@ -79,17 +90,60 @@ def main(argv=None) -> int:
                 entry["rig_time_s"] = data["meta"]["rig_time_s"]
                 entry["rows"] = rows(data, hal.params)
                 entry["identified"] = data
-                entry["before"] = track(cfg, kin, job, profile, seed)
-                entry["after"] = track(identified.apply(cfg, data), kin, job, profile, seed,
+                entry["applied"] = [g for g, d in identified.decisions(data, cfg).items() if d["use"]]
+                entry["before"] = track(cfg, cfg, kin, job, profile, seed)
+                entry["after"] = track(cfg, identified.apply(cfg, data), kin, job, profile, seed,
                                        identified.null_offset_v(data, cfg), identified.dead_band(data, cfg))
             entry["cpu_s"] = round(time.perf_counter() - t0, 1)
             results.append(entry)
             ok = sum(r["ok"] for r in entry.get("rows", []))
             print(f"{profile} seed {seed}: {ok}/{len(entry.get('rows', []))} within tolerance, "
-                  f"rig {entry.get('rig_time_s', 0):.1f} s, before {entry.get('before')}, after {entry.get('after')}"
+                  f"rig {entry.get('rig_time_s', 0):.1f} s, applied {entry.get('applied')}, before {entry.get('before')}, after {entry.get('after')}"
                   + (f", ERROR {error}" if error else ""), flush=True)
             with open(args.out, "w") as f:
                 json.dump(results, f, indent=1)
+    summarize(results)
+    return 0
+
+
+def reverify(args) -> int:
+    from pneu import config, identified
+    from pneu.hal import make_backend
+    from pneu.identify.rig import HeadlessRig
+    from pneu.identify.run import _plain
+    from pneu.identify.verify import verify
+    from pneu.kinematics import DeltaKinematics
+    from pneu.planning.inputs import load_job
+
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    job = load_job(args.job, cfg, kin)
+    results = []
+    for entry in json.load(open(args.reverify)):
+        if entry.get("identified") is None:
+            results.append(entry)
+            continue
+        t0 = time.perf_counter()
+        measured = {k: v for k, v in entry["identified"].items() if k not in ("meta", "verification")}
+        hal = make_backend("sim", cfg, profile=entry["profile"], seed=entry["seed"], clock="virtual", start="home")
+        rig = HeadlessRig(cfg, kin, hal)
+        try:
+            t_rig = rig.elapsed_s
+            section, _ = verify(rig, measured)
+            verify_rig_s = rig.elapsed_s - t_rig
+        finally:
+            rig.close()
+        data = {**entry["identified"], "verification": _plain(section)}
+        entry = {**entry, "identified": data, "verify_rig_s": round(verify_rig_s, 2),
+                 "applied": [g for g, d in identified.decisions(data, cfg).items() if d["use"]],
+                 "after": track(cfg, identified.apply(cfg, data), kin, job, entry["profile"], entry["seed"],
+                                identified.null_offset_v(data, cfg), identified.dead_band(data, cfg)),
+                 "reverify_cpu_s": round(time.perf_counter() - t0, 1)}
+        results.append(entry)
+        print(f"{entry['profile']} seed {entry['seed']}: verification {verify_rig_s:.1f} s, applied {entry['applied']}, "
+              f"before {entry['before']}, after {entry['after']}", flush=True)
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=1)
     summarize(results)
     return 0
 
@@ -104,12 +158,16 @@ def summarize(results) -> None:
             worst = max(sel, key=lambda x: abs(x["error"]) / x["tolerance"])
             err = f"{worst['error']:+.4f}" if worst["kind"] == "abs" else f"{100 * worst['error']:+.1f} %"
             print(f"| {profile} | {name} | {sum(x['ok'] for x in sel)}/{len(sel)} | {err} ({worst['axis']}) |")
-    print("\n| profile | seed | before max / RMS mm | after max / RMS mm | faults before / after |\n|---|---|---|---|---|")
+    print("\n| profile | seed | before max / RMS mm | after max / RMS mm | applied | faults before / after |\n"
+          "|---|---|---|---|---|---|")
     for r in results:
         if "before" in r:
             b, a = r["before"], r["after"]
             print(f"| {r['profile']} | {r['seed']} | {b['max_mm']:.3f} / {b['rms_mm']:.3f} | {a['max_mm']:.3f} / "
-                  f"{a['rms_mm']:.3f} | {len(b['faults'])} / {len(a['faults'])} |")
+                  f"{a['rms_mm']:.3f} | {', '.join(r['applied']) or 'none'} | {'; '.join(b['faults']) or 0} / "
+                  f"{'; '.join(a['faults']) or 0} |")
+        else:
+            print(f"| {r['profile']} | {r['seed']} | - | - | - | identification stopped: {r['error']} |")
 
 
 if __name__ == "__main__":

@@ -69,6 +69,9 @@ class Daemon:
                  path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None, spool_samples: int = 1 << 16):
         self.cfg = cfg
         self.spool_samples = int(spool_samples)
+        # the configuration as read: the HAL is made from it (a simulated rig draws its plant around these
+        # nominal values; identified values are for the controller and the checks, never for the plant)
+        self.rig_cfg = cfg
         self.config_path = config_path
         # access rules first (docs/security.md): a public tcp endpoint without keys never gets bound
         self.curve = auth.check_endpoints([command_ep, telemetry_ep], keys_dir)
@@ -82,7 +85,10 @@ class Daemon:
         self.runtime_dir = Path(runtime_dir)
         self.period_s = cfg.control.period_s
         ring_n = int(round(cfg.daemon.telemetry_ring_s / self.period_s))
-        self.sh = shm.Shared(ring_n, int(path_ring_samples))
+        from pneu.rt.program import MAX_PROGRAM_S
+        # the identification program channel: one program of at most MAX_PROGRAM_S (10.6 MB at 1 kHz)
+        self.sh = shm.Shared(ring_n, int(path_ring_samples), int(math.ceil(MAX_PROGRAM_S / self.period_s)) + 1)
+        self.program_seq = 0
         self.jobs = JobRunner(self, state_dir)
         self._load_identified(Path(state_dir))
         self.handlers = self._handlers()
@@ -104,13 +110,17 @@ class Daemon:
         self.identified = identified.load(self.identified_path) if self.identified_path.exists() else None
         self.null_offset_v = identified.null_offset_v(self.identified, self.cfg)
         self.dead_band = identified.dead_band(self.identified, self.cfg)
+        self.identified_groups = {}
         if self.identified is None:
             log(f"no identification at {self.identified_path}: nominal rig values (run pneuctl identify)")
             return
+        self.identified_groups = identified.decisions(self.identified, self.cfg)
         self.cfg = identified.apply(self.cfg, self.identified)
         meta = self.identified["meta"]
         log(f"identified values from {self.identified_path} (measured {meta['date']}, steps "
-            f"{', '.join(meta['steps'])}) replace the nominal ones")
+            f"{', '.join(meta['steps'])}) replace the nominal ones where trusted and verified:")
+        for line in identified.summary(self.identified, self.rig_cfg if hasattr(self, "rig_cfg") else self.cfg):
+            log("  " + line)
         if abs(meta["supply_bar_abs"] - self.cfg.pneumatics.supply_bar_abs) > 1.0:  # Festo's rule for a new run
             log(f"WARNING: identified at {meta['supply_bar_abs']:.2f} bar supply, configured "
                 f"{self.cfg.pneumatics.supply_bar_abs:.2f} bar: run pneuctl identify again")
@@ -126,7 +136,7 @@ class Daemon:
         ctx = mp.get_context("fork")
         self.proc = ctx.Process(target=rt_main, name="pneud-loop",
                                 args=(self.cfg, self.sh, self.hal_name, self.hal_options, self.virtual, os.getpid(),
-                                      self.scheme, self.null_offset_v, self.dead_band))
+                                      self.scheme, self.null_offset_v, self.dead_band, self.rig_cfg))
         self.proc.start()
         if self.cfg.daemon.rt_cpu >= 0 and not self.virtual:
             ok, msg = linux.avoid_cpu(self.cfg.daemon.rt_cpu)  # after the fork: the loop keeps its own affinity
@@ -322,7 +332,12 @@ class Daemon:
             result = self._dispatch(ident, rid, cmd, args, extra)
             if result is None:  # reply deferred (submit)
                 return
+            frames = []
+            if isinstance(result, tuple):  # (result, binary frames after the reply: program_record)
+                result, frames = result
             reply = protocol.reply_ok(rid, _clean(result))
+            self.cmd.send_multipart([ident, b"", reply] + frames)
+            return
         except protocol.ProtocolError as exc:
             self.errors += 1
             # the request's id is echoed on every reply (docs/protocol.md): a client with many requests in
@@ -365,6 +380,10 @@ class Daemon:
             "move": lambda i, r, a, x: self._move(a),
             "stream": lambda i, r, a, x: self._stream(a),
             "shutdown": lambda i, r, a, x: self._shutdown(),
+            "program": lambda i, r, a, x: self._program(a, x),
+            "program_status": lambda i, r, a, x: self._program_status(),
+            "program_record": lambda i, r, a, x: self._program_record(),
+            "controller_values": lambda i, r, a, x: self._controller_values(a),
         }
         for cmd in MAILBOX_ONLY:
             table[cmd.name.lower()] = lambda i, r, a, x, cmd=cmd: self._motion(cmd)
@@ -390,6 +409,105 @@ class Daemon:
         if not self.kin.reachable(self.kin.forward_pistons(y, check=False)):
             raise protocol.ProtocolError("bad_args", "move: the target pose is not reachable")
         return self._motion(Cmd.MOVE, *y)
+
+    # ------------------------------------------------------------------ identification programs
+    def _program(self, args, extra) -> dict:
+        """Validate an identification program (pneu.rt.program.Program: duration, window inside the soft
+        limits, reference speeds and valve commands within the limits; a ConfigError is bad_args naming the
+        tick and axis), write it into the shared channel and start it in the loop (homed, READY, nothing
+        moving, its first references where the loop holds). Valve-opening programs need the supply confirmed."""
+        from pneu.errors import ConfigError
+        from pneu.rt.program import Program, write_shared
+        if self.jobs.run is not None:
+            raise protocol.ProtocolError("wrong_state", "program: a job is running")
+        if self._program_status()["active"]:
+            raise protocol.ProtocolError("wrong_state", "program: another program is playing")
+        if self.sh.status[shm.STATUS_SLOT["homed"]] != 1.0:
+            raise protocol.ProtocolError("not_homed", "program: the rig is not homed: run `pneuctl home`")
+        if self.state() is not State.READY:
+            raise protocol.ProtocolError("wrong_state", f"program: needs READY (state {self.state().name}): "
+                                                        "`pneuctl enable` after homing")
+        if len(extra) != 1 or len(extra[0]) == 0 or len(extra[0]) % (9 * 8):
+            raise protocol.ProtocolError("bad_args", "program: the table goes in frame 2 as float64, n rows of 9")
+        if args["needs_supply"] and not args.get("supply_confirmed", False):
+            raise protocol.ProtocolError("supply_not_confirmed", "program: it opens the valves: confirm the air "
+                                                                 "supply is on (pneuctl identify --supply-on)")
+        table = np.frombuffer(extra[0], dtype="<f8").reshape(-1, 9)
+        if not np.isin(table[:, 3:6], (0.0, 1.0)).all():
+            raise protocol.ProtocolError("bad_args", "program: the open-loop columns hold 0 or 1")
+        try:
+            prg = Program(self.cfg, args["name"], table[:, 0:3], table[:, 3:6] > 0.5, table[:, 6:9],
+                          args["window_lo_mm"], args["window_hi_mm"], float(args["max_speed_mm_s"]),
+                          stop_axis=int(args.get("stop_axis", -1)),
+                          stop_travel_mm=float(args.get("stop_travel_mm", math.inf)),
+                          needs_supply=bool(args["needs_supply"]))
+            write_shared(prg, self.sh.prog, self.sh.prog_hdr)
+        except ConfigError as exc:
+            raise protocol.ProtocolError("bad_args", str(exc)) from None
+        self.program_seq += 1
+        res = self.send_cmd(Cmd.PROGRAM, float(self.program_seq))
+        if res != Refusal.OK:
+            code, text = REFUSAL_TEXT[Refusal(res)]
+            if Refusal(res) is Refusal.NOT_AT_START:
+                text = "its first references are not where the rig holds (move there first)"
+            raise protocol.ProtocolError(code, "program: " + text.format(state=self.state().name))
+        log(f"program {args['name']!r}: {prg.n} ticks ({prg.duration_s:.1f} s)")
+        return {"seq": self.program_seq, "n": prg.n, "duration_s": round(prg.duration_s, 3)}
+
+    def _program_status(self) -> dict:
+        from pneu.rt.program import FAULTED, RESULT_NAMES, RUNNING
+        s = self.sh.status_dict()
+        seq, res = int(s["program_seq"]), int(s["program_result"])
+        active = seq > 0 and seq == self.program_seq and res == RUNNING
+        return {"seq": seq, "active": active, "k": int(s["program_k"]), "n": int(s["program_n"]),
+                "result": RESULT_NAMES.get(res, str(res)) if seq else None,
+                "fault": fault_text(s) if seq and res == FAULTED else None,
+                "elapsed_s": round(s["elapsed_s"], 4), "state": State(int(s["state"])).name}
+
+    def _program_record(self):
+        """The last program's recording: the reply, then its rows (float64, k x 13: t_s, q_mm x3, p_bar
+        A1 A2 B1 B2 C1 C2... row-major per axis, u_v x3) as frame 2."""
+        st = self._program_status()
+        if st["seq"] == 0:
+            raise protocol.ProtocolError("wrong_state", "program_record: no program has played")
+        if st["active"]:
+            raise protocol.ProtocolError("wrong_state", "program_record: the program is still playing")
+        rows = np.ascontiguousarray(self.sh.prog_rec[:st["k"]], dtype="<f8")
+        return {**st, "rows": st["k"], "columns": 13}, [rows.tobytes()]
+
+    def _controller_values(self, args) -> dict:
+        """Put the values of an identification (its sections as in identified.yaml, validated; absent: the
+        config's nominal ones) into the running controller, between programs (the verification step). The
+        values are the ones pneu.identified applies at start (trust, the verification's kept groups), on
+        the configuration as read."""
+        from pneu import identified
+        from pneu.control.controller import Controller
+        from pneu.errors import ConfigError
+        ident = args.get("identified")
+        if ident is not None:
+            try:
+                meta = {"format": identified.FORMAT, "date": "", "config": "", "config_sha256": "", "hal": "",
+                        "supply_bar_abs": float(self.rig_cfg.pneumatics.supply_bar_abs), "steps": [],
+                        "rig_time_s": 0.0}
+                ident = identified.validate({**ident, "meta": meta}, "controller_values.identified")
+            except ConfigError as exc:
+                raise protocol.ProtocolError("bad_args", str(exc)) from None
+        if self.scheme == "fallback":
+            raise protocol.ProtocolError("wrong_state", "controller_values: the fallback controller has no model values")
+        ctrl = Controller(identified.apply(self.rig_cfg, ident), self.kin, self.scheme)
+        n_par, n_pn = ctrl.params.shape[0], ctrl.model.pneumatics.shape[0]
+        v = self.sh.ctrl_vals
+        v[:n_par] = ctrl.params
+        v[n_par:n_par + n_pn] = ctrl.model.pneumatics
+        v[n_par + n_pn:n_par + n_pn + 3] = identified.null_offset_v(ident, self.rig_cfg)
+        v[n_par + n_pn + 3:n_par + n_pn + 6] = identified.dead_band(ident, self.rig_cfg)
+        res = self.send_cmd(Cmd.CONTROLLER_VALUES, float(n_par), float(n_pn))
+        if res != Refusal.OK:
+            code, text = REFUSAL_TEXT[Refusal(res)]
+            raise protocol.ProtocolError(code, "controller_values: " + text.format(state=self.state().name))
+        groups = [g for g, d in identified.decisions(ident, self.rig_cfg).items() if d["use"]] if ident else []
+        log(f"controller values: {'identified (' + ', '.join(groups) + ')' if groups else 'nominal'}")
+        return {"groups": groups}
 
     def _stream(self, args) -> dict:
         self.stream = bool(args["on"])
@@ -493,7 +611,9 @@ class Daemon:
             "endpoints": {"command": self.command_ep, "telemetry": self.telemetry_ep},
             "protocol": protocol.VERSION,
             "identified": {"path": str(self.identified_path), "loaded": self.identified is not None,
-                           "date": self.identified["meta"]["date"] if self.identified else None},
+                           "date": self.identified["meta"]["date"] if self.identified else None,
+                           "groups": {g: ("identified" if d["use"] else "nominal") + ": " + d["why"]
+                                      for g, d in self.identified_groups.items()}},
         }
 
 

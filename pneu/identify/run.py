@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from pneu.errors import UserError
-from pneu.identify.steps import STEPS
+from pneu.identify.steps import ALIASES, SECTION, STEPS, merge_chambers
 
 
 class SupplyNotConfirmed(UserError):
@@ -22,8 +22,11 @@ def select(only: str | None) -> list[str]:
         return list(STEPS)
     names = [s.strip() for s in only.split(",") if s.strip()]
     for n in names:
-        if n not in STEPS:
-            raise UserError(f"--only {n!r}: unknown step (steps: {', '.join(STEPS)})")
+        if n not in STEPS and n not in ALIASES:
+            raise UserError(f"--only {n!r}: unknown step (steps: {', '.join(list(STEPS) + list(ALIASES))})")
+    names = [m for n in names for m in ALIASES.get(n, (n,))]
+    if names:
+        names.append("verify")  # what was measured is verified before the controller takes it
     return [n for n in STEPS if n in names]  # always in the dependency order
 
 
@@ -35,13 +38,15 @@ def plan_text(names) -> str:
 
 
 def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_name: str = "",
-             out=sys.stdout) -> tuple[dict, dict]:
+             out=None) -> tuple[dict, dict]:
     """Run the named steps on ``rig``; returns (identified mapping, raw data per step for the figures).
-    ``known``: an earlier identification whose values stand in for steps not run now."""
+    ``known``: an earlier identification whose values stand in for steps not run now. Progress lines go
+    to ``out`` (default: sys.stdout as it is at the call, not at import)."""
+    out = sys.stdout if out is None else out
     if any(STEPS[n][2] for n in names) and not supply_confirmed:
         raise SupplyNotConfirmed("the valve, chamber and friction steps open the valves: confirm the air supply "
                                  "is on (--supply-on) after pneud reports SAFE")
-    known = {k: v for k, v in (known or {}).items() if k != "meta"}
+    known = {k: v for k, v in (known or {}).items() if k not in ("meta", "verification")}
     results, raws = {}, {}
     total_eta = sum(STEPS[n][1] for n in names)
     t_start = rig.elapsed_s
@@ -51,9 +56,17 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
         print(f"[{idx + 1}/{len(names)}] {name}: ~{eta:.0f} s (all remaining ~{total_eta - done_eta:.0f} s)",
               file=out, flush=True)
         t0, w0 = rig.elapsed_s, time.perf_counter()
+        key = SECTION.get(name, name)
         section, raw = fn(rig, {**known, **results})
-        results[name] = section
-        raws[name] = raw
+        if section is None:  # the step could not run on this rig (verify through pneud): it says so
+            print(f"      {name}: not available on this rig; the file records no {key}", file=out, flush=True)
+            continue
+        if key == "chambers":  # two steps, one section: the other side from this run, an earlier file or nominal
+            section = merge_chambers(cfg, results.get(key, known.get(key)), section, key in results)
+            raws.setdefault(key, {}).update(raw)
+        else:
+            raws[key] = raw
+        results[key] = section
         done_eta += eta
         print(f"      {name}: done in {rig.elapsed_s - t0:.1f} s of rig time ({time.perf_counter() - w0:.1f} s wall)",
               file=out, flush=True)
@@ -64,11 +77,11 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
             "rig_time_s": round(rig.elapsed_s - t_start, 2)}
     # steps not run now keep the previous identification's values
     data = {"meta": meta}
-    for name in STEPS:
-        if name in results:
-            data[name] = _plain(results[name])
-        elif name in known:
-            data[name] = known[name]
+    for key in dict.fromkeys(SECTION.get(n, n) for n in STEPS):
+        if key in results:
+            data[key] = _plain(results[key])
+        elif key in known:
+            data[key] = known[key]
     return data, raws
 
 
