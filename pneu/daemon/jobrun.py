@@ -235,8 +235,13 @@ class JobRunner:
             elif result is PathResult.ABORTED:
                 self.finish("aborted", f"aborted {where}")
             else:
+                # the loop ends the path inside its trip, before it enters FAULT and writes the trip tick's
+                # row: finish on a later poll, once both are there (the ring holds daemon.telemetry_ring_s)
+                fault_row = int(sh.status[shm.STATUS_SLOT["fault_seq"]])
+                if st not in (State.FAULT, State.ESTOP) or (
+                        st is State.FAULT and int(sh.ctl[shm.CTL_TEL_HEAD]) <= fault_row):
+                    return
                 why = "emergency stop" if st is State.ESTOP else fault_text(sh.status_dict())
-                # cut at once: the ring holds daemon.telemetry_ring_s (>= 1 s), this is one poll after the trip
                 trip = snapshot.take(sh, self.daemon.cfg) if st is State.FAULT else None
                 self.finish("failed", f"{why} {where}", trip)
             return

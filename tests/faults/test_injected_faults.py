@@ -57,9 +57,10 @@ CASES = {
     "pressure_out_of_range": ("pressure_out_of_range:axis=2,chamber=0", "pressure", 5),
     # named before the following error leaves its band
     "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 5),
-    # measured 6 (19 after injection) with the envelope's thresholds from an unidentified sensor's noise
-    # bound (sigma_p 0.0225 bar: 0.223 / 0.315 bar); 0-3 with the earlier 0.08 / 0.09 bar
-    "supply_lost": ("supply_lost", "supply_lost", 8),
+    # with the envelope's thresholds from an unidentified sensor's noise bound (sigma_p 0.0225 bar:
+    # 0.223 / 0.315 bar) the chamber needs more ticks to fall that far short: the sweep over six instants
+    # measured 8-19 ticks on the nominal profile (docs/security.md), 6-11 at this one; 0-3 with 0.08 / 0.09 bar
+    "supply_lost": ("supply_lost", "supply_lost", 19),
 }
 # may trip before its effect appears (no onset); the bound is then on the ticks after the injection
 BEFORE_EFFECT = {"valve_stuck_open": 40}  # measured 9-22 (docs/security.md)

@@ -49,10 +49,11 @@ def _check_common(res, cfg):
     assert np.abs(y - tel["q_mm"][-(SNAPSHOT_TICKS - 1):]).max() < 1e-6
     assert np.abs(u - tel["valve_v"][-(SNAPSHOT_TICKS - 1):]).max() < 1e-6
     assert np.abs(q_ref - tel["q_ref_mm"][-(SNAPSHOT_TICKS - 1):]).max() < 1e-6
-    # the statistic is under its threshold on every tick before the trip and at or over it at the trip
+    # the statistic starts the window under its threshold and is at or over it at the trip (a check that
+    # asks for persistence, the frozen encoder's balances, may stand over it for a few ticks first)
     stat, thr = _col(snap, "statistic"), _col(snap, "threshold")
     assert np.all(np.isfinite(stat)) and np.all(np.isfinite(thr))
-    assert np.all(stat[:-1] < thr[:-1]) and stat[-1] >= thr[-1]
+    assert stat[0] < thr[0] and stat[-1] >= thr[-1]
     # JSON as it stands in the job record and the sim report (NaN never appears: null instead)
     json.dumps(snap, allow_nan=False)
     return snap
