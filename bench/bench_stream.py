@@ -19,7 +19,7 @@ Measured:
 The synthetic job: layers of 4,900 points (70 x 70 rows, 1 mm apart), alternately a serpentine raster (few
 long moves) and a zig-zag (a corner at every point, so as many moves as points), rounded as the planner
 writes them. Timing of the rig's loop is relaxed as in bench_daemon.py (a descheduled VM must show in the
-numbers, not end the run).
+numbers, not end the run: bench/pneud_run.py).
 """
 
 from __future__ import annotations
@@ -40,7 +40,7 @@ sys.path.insert(0, str(REPO))
 
 from pneu import config  # noqa: E402
 from pneu.daemon import telemetry  # noqa: E402
-from pneu.daemon.client import Client, DaemonError  # noqa: E402
+from pneud_run import start_pneud, stop_pneud, timing_config, wait_homed  # noqa: E402
 
 PER_LAYER = 4900  # 70 x 70 cells
 
@@ -163,6 +163,8 @@ def main() -> int:
                     help="virtual: the loop runs as fast as it can (no VM stall can trip it; the preparation "
                          "then has to keep up with a faster consumer; lateness is not measured)")
     args = ap.parse_args()
+    if args.points < 120_000:
+        ap.error("--points: at least 120000 (the whole-job build is measured on 50 k and 100 k of them)")
     cfg = config.load()
     tmp = Path(tempfile.mkdtemp(prefix="pneu-stream-"))
     doc = job_doc(args.points, cfg.bed.z_mm)
@@ -194,25 +196,11 @@ def main() -> int:
     print(f"whole-job build of all {n_points} points (extrapolated): ~{est_s:.0f} s before the first "
           f"motion, ~{est_mb / 1024:.1f} GB, ~{est_samples / 1e6:.0f} M samples ({est_samples / 3.6e6:.1f} h)")
 
-    import yaml
-    rig = yaml.safe_load(open(config.default_path()))
-    rig["daemon"]["watchdog_max_gap_s"] = 5.0
-    rig["limits"]["following_error_min_mm"] = 30.0
-    (tmp / "rig.yaml").write_text(yaml.safe_dump(rig))
-    log = open(tmp / "pneud.log", "w")
-    proc = subprocess.Popen([sys.executable, "-m", "pneu.daemon.main", "--hal", "sim", "--clock", args.clock,
-                             "--config", str(tmp / "rig.yaml"), "--runtime-dir", str(tmp),
-                             "--state-dir", str(tmp / "state")], stdout=log, stderr=subprocess.STDOUT, cwd=REPO)
-    client = Client(f"ipc://{tmp}/cmd.sock", 10.0)
+    cfg_path, _ = timing_config(tmp)
+    proc, log, client = start_pneud(tmp, cfg_path, "--clock", args.clock)
     try:
-        for _ in range(3000):
-            try:
-                client.call("ping", timeout_s=0.5)
-                break
-            except DaemonError:
-                time.sleep(0.1)
-        client.call("home")
-        wait(client, lambda s: s["homed"] and s["state"] == "READY" and not s["moving"], 120)
+        wait_homed(client, tries=3000)
+        wait(client, lambda s: not s["moving"], 120)  # the park move
         loop_pid = client.call("status")["rt"]["loop_pid"]
         prep_pid = [p for p in children(proc.pid) if p != loop_pid][0]
 
@@ -290,15 +278,7 @@ def main() -> int:
                   f"compute us {pct(tel['compute_us'][printing])}")
         return 0
     finally:
-        try:
-            client.call("shutdown", timeout_s=2)
-        except DaemonError:
-            pass
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
+        stop_pneud(client, proc, log)
 
 
 def job_record(client, jid) -> dict:
