@@ -82,20 +82,6 @@ class Trajectory:
         return Trajectory(self.period_s, *(getattr(self, f)[s] for f in (
             "t_s", "p_mm", "q_mm", "qd_mm_s", "qdd_mm_s2", "extrude", "layer", "segment")))
 
-    def concat(self, other: "Trajectory", keep_repeat: bool = False) -> "Trajectory":
-        """This trajectory followed by ``other``: its first sample dropped if it repeats our last, unless
-        ``keep_repeat`` (the samples exactly as pneu.rt.path.PathStreamer streams the two pieces)."""
-        if other.n == 0:
-            return self
-        repeats = self.n and np.abs(other.q_mm[0] - self.q_mm[-1]).max() < 1e-9
-        start = 1 if repeats and not keep_repeat else 0
-        t0 = self.t_s[-1] + self.period_s if self.n else 0.0
-        t_other = t0 + np.arange(other.n - start) * self.period_s
-        return Trajectory(
-            self.period_s, np.concatenate([self.t_s, t_other]),
-            *(np.concatenate([getattr(self, f), getattr(other, f)[start:]])
-              for f in ("p_mm", "q_mm", "qd_mm_s", "qdd_mm_s2", "extrude", "layer", "segment")))
-
 
 # ---------------------------------------------------------------------- limits read once
 @dataclass(frozen=True)
