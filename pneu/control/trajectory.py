@@ -364,16 +364,9 @@ def _merge_collinear(points: np.ndarray) -> np.ndarray:
     return np.array(out)
 
 
-def _joint_gain(kin, a, b) -> float:
-    """max_i |J_i u| at five points along a->b: piston speed per unit task speed along the move."""
-    u = (b - a) / np.linalg.norm(b - a)
-    pts = a + np.linspace(0.0, 1.0, 5)[:, None] * (b - a)
-    return float(np.abs(np.einsum("nij,j->ni", kin.jacobian(pts), u)).max())
-
-
 def _joint_gains(kin, pts) -> np.ndarray:
-    """:func:`_joint_gain` of every move of the polyline ``pts`` in one Jacobian evaluation (the same
-    numbers: each row is computed as the single-move call computes it)."""
+    """max_i |J_i u| at five points along each move of the polyline ``pts`` (u its direction): piston
+    speed per unit task speed, for all moves in one Jacobian evaluation."""
     a, b = pts[:-1], pts[1:]
     u = np.array([(bb - aa) / np.linalg.norm(bb - aa) for aa, bb in zip(a, b)]).reshape(-1, 3)
     probes = (a[:, None, :] + np.linspace(0.0, 1.0, 5)[None, :, None] * (b - a)[:, None, :]).reshape(-1, 3)
@@ -382,7 +375,8 @@ def _joint_gains(kin, pts) -> np.ndarray:
 
 
 def _move(kin, a, b, feed_mm_s, extrude, layer, segment, stop_after=False) -> _Move:
-    return _Move(a.copy(), b.copy(), feed_mm_s, _joint_gain(kin, a, b), extrude, layer, segment, stop_after)
+    gain = float(_joint_gains(kin, np.array([a, b]))[0])
+    return _Move(a.copy(), b.copy(), feed_mm_s, gain, extrude, layer, segment, stop_after)
 
 
 def _job_groups(job, limits: _Limits, kin, speed_scale: float):
@@ -606,7 +600,7 @@ def prime(p0_mm, cfg, kin) -> Trajectory | None:
         return None
     speed = min(c.prime_speed_mm_s, limits.travel_speed_mm_s)
 
-    gains = [_joint_gain(kin, a, b) for a, b in zip(pts[:-1], pts[1:])]
+    gains = _joint_gains(kin, pts).tolist()
 
     def moves_at(scale):
         # exact stops after the lift and before the descent; the ring itself is blended
