@@ -61,13 +61,22 @@ def _clean(o):
     return o
 
 
+def _loop_entry(*args) -> None:
+    """The loop process's entry, imported there and not here: the loop's modules (its compiled kernels, the
+    backend's plant) would cost the API process the pages of the JIT compiler's LLVM, ~80 MB it never uses."""
+    from pneu.daemon.loop_process import rt_main
+    rt_main(*args)
+
+
 class Daemon:
     log = staticmethod(log)
 
     def __init__(self, cfg, hal_name: str, hal_options: dict, virtual: bool, command_ep: str,
                  telemetry_ep: str, state_dir: Path, runtime_dir: Path, scheme: str = "best",
-                 path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None, spool_samples: int = 1 << 16):
+                 path_ring_samples: int = 1 << 16, keys_dir=None, config_path=None, spool_samples: int = 1 << 16,
+                 hal_is_pci: bool = False):
         self.cfg = cfg
+        self.hal_is_pci = bool(hal_is_pci)  # pneu.daemon.main.probe_backend: the API never imports the backend
         self.spool_samples = int(spool_samples)
         # the configuration as read: the HAL is made from it (a simulated rig draws its plant around these
         # nominal values; identified values are for the controller and the checks, never for the plant)
@@ -128,13 +137,12 @@ class Daemon:
     # ------------------------------------------------------------------ start / stop
     def start(self) -> None:
         import multiprocessing as mp
-        from pneu.daemon.loop_process import rt_main
         from pneu.kinematics import DeltaKinematics
 
         self.kin = DeltaKinematics.from_config(self.cfg)
         # fork before any socket or thread exists in this process (zmq contexts do not survive a fork)
         ctx = mp.get_context("fork")
-        self.proc = ctx.Process(target=rt_main, name="pneud-loop",
+        self.proc = ctx.Process(target=_loop_entry, name="pneud-loop",
                                 args=(self.cfg, self.sh, self.hal_name, self.hal_options, self.virtual, os.getpid(),
                                       self.scheme, self.null_offset_v, self.dead_band, self.rig_cfg))
         self.proc.start()
@@ -298,14 +306,8 @@ class Daemon:
     def _emergency_safe(self) -> None:
         """The loop died: on the PCI cards (or their emulators) run the independent safe-state helper as
         well, on the same configuration (channel map, calibration) as this daemon."""
-        from pneu.hal import backend_class
-        from pneu.drivers.pcihal import PciHal
-        try:
-            pci = issubclass(backend_class(self.hal_name), PciHal)
-        except Exception:
-            pci = False
         exe = shutil.which("pneu-safe") or shutil.which("pneu-safe", path=str(Path(sys.executable).parent))
-        if not pci or exe is None:
+        if not self.hal_is_pci or exe is None:
             return
         cmd = [exe] + (["--config", str(self.config_path)] if self.config_path else [])
         if "state_file" in self.hal_options:

@@ -64,12 +64,54 @@ def _value(text: str):
     return {"true": True, "false": False}.get(text.lower(), text)
 
 
-def hal_options(cls, args) -> dict:
-    """Keyword arguments for the backend class: the simulated-rig options (clock, start, seed, profile,
-    faults) only where its constructor names them (a PCI backend takes none of them), then --hal-opt."""
-    import inspect
-    named = {p.name for p in inspect.signature(cls.__init__).parameters.values()
-             if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY)}
+def probe_backend(name: str) -> tuple[frozenset, bool]:
+    """The keyword names the constructor of HAL backend ``name`` takes, and whether it drives the PCI cards,
+    found in a short-lived child process. Importing a backend (the simulated rig's compiled plant, the JIT
+    compiler's LLVM, scipy) would cost the API process ~80 MB it never uses (bench/bench_stream.py); only the loop
+    process, which runs the backend, keeps it. An unknown or broken backend is still one error line before
+    the daemon forks anything."""
+    import json
+    import os
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: resolve, answer, leave without running any of the parent's exit handlers
+        code = 1
+        try:
+            os.close(r)
+            try:
+                import inspect
+                from pneu.drivers.pcihal import PciHal
+                from pneu.hal import backend_class
+                cls = backend_class(name)
+                names = [q.name for q in inspect.signature(cls.__init__).parameters.values()
+                         if q.kind in (q.POSITIONAL_OR_KEYWORD, q.KEYWORD_ONLY)]
+                answer = {"names": names, "pci": issubclass(cls, PciHal)}
+            except UserError as exc:
+                answer = {"error": str(exc)}
+            except Exception as exc:  # a third-party module that fails on import: its own words, one line
+                answer = {"error": f"HAL backend {name!r}: {type(exc).__name__}: {exc}"}
+            with os.fdopen(w, "w") as f:
+                json.dump(answer, f)
+            code = 0
+        finally:
+            os._exit(code)
+    os.close(w)
+    with os.fdopen(r) as f:
+        text = f.read()
+    os.waitpid(pid, 0)
+    try:
+        answer = json.loads(text)
+    except ValueError:
+        raise UserError(f"HAL backend {name!r}: its import ended the probing process") from None
+    if "error" in answer:
+        raise UserError(answer["error"])
+    return frozenset(answer["names"]), bool(answer["pci"])
+
+
+def hal_options(named, args) -> dict:
+    """Keyword arguments for the backend whose constructor takes the keywords ``named``: the simulated-rig
+    options (clock, start, seed, profile, faults) only where it names them (a PCI backend takes none of
+    them), then --hal-opt."""
     options = {}
     for key, value in (("clock", args.clock), ("start", args.start), ("seed", args.seed),
                        ("profile", args.profile)):
@@ -93,19 +135,18 @@ def run(args) -> int:
     from pneu import config
     from pneu.daemon.api import Daemon, install_signals
     from pneu.daemon.endpoints import endpoints, runtime_dir, state_dir
-    from pneu.hal import backend_class
 
     cfg = config.load(args.config) if args.config else config.default()
     if args.best_effort:
         cfg = cfg.with_overrides({"daemon": {"rt_fifo": False, "rt_cpu": -1, "spin_s": 0.0}})
-    cls = backend_class(args.hal)  # an unknown backend is a one-line error before anything forks
-    options = hal_options(cls, args)
+    named, pci = probe_backend(args.hal)
+    options = hal_options(named, args)
     keys = args.keys or (cfg.daemon.keys_dir if cfg.daemon.keys_dir != "none" else None)
     cmd_ep, tel_ep = endpoints(cfg, args.endpoint, args.telemetry_endpoint, args.runtime_dir)
     daemon = Daemon(cfg, args.hal, options, args.clock == "virtual", cmd_ep, tel_ep,
                     state_dir(cfg, args.state_dir), runtime_dir(cfg, args.runtime_dir), args.controller,
                     max(1024, args.path_ring_samples), keys_dir=keys, config_path=args.config,
-                    spool_samples=max(1024, args.spool_samples))
+                    spool_samples=max(1024, args.spool_samples), hal_is_pci=pci)
     install_signals(daemon)
     try:
         daemon.start()

@@ -6,7 +6,9 @@ from __future__ import annotations
 import json
 import os
 import signal
+import subprocess
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -278,6 +280,13 @@ def test_cuboid_on_the_simulated_rig(pneud, capsys):
     assert list(m) == list(MARGIN_NAMES) and all(0.0 <= v < 1.0 for v in m.values()) and max(m.values()) > 0.1
     top = max(m, key=m.get)
     assert f"plausibility: closest to a trip {top} {m[top]:.2f}" in out.out
+    # the simulated rig's compiled plant and the controller live in the loop process only: neither the API
+    # process nor the preparation process maps the JIT compiler's library (~60-80 MB each, bench_stream)
+    kids = subprocess.run(["pgrep", "-P", str(d.proc.pid)], capture_output=True, text=True).stdout.split()
+    maps = {pid: Path(f"/proc/{pid}/maps").read_text() for pid in [str(d.proc.pid)] + kids}
+    with_llvm = [pid for pid, text in maps.items() if "libllvmlite" in text]
+    assert st["rt"]["api_pid"] == d.proc.pid and len(kids) == 2  # the loop and the preparation process
+    assert with_llvm == [str(st["rt"]["loop_pid"])]
 
 
 def test_systemd_notify_ready_and_watchdog(tmp_path, monkeypatch, pneud):
