@@ -256,6 +256,9 @@ def main() -> int:
               f"split: {max(pss):.0f} MB, idle {base_api.get('Pss', 0) + base_prep.get('Pss', 0):.0f}); peak (VmHWM, "
               f"validation included) API {hwm_api.get('VmHWM', 0):.0f} MB, preparation "
               f"{hwm_prep.get('VmHWM', 0):.0f} MB")
+        parsed = [ln for ln in (tmp / "pneud.log").read_text().splitlines() if "parsed in a child process" in ln]
+        if parsed:  # the big job's parse: its own process, ended before the printing (pneu.daemon.prepare)
+            print(parsed[-1].replace("pneud[prepare]: ", "preparation: "))
         if full_at:
             rows, cpu, wall = full_at
             print(f"preparation: {rows} rows into the spool in {wall:.1f} s wall, {cpu:.2f} s CPU: "

@@ -394,12 +394,12 @@ def loads(text: str | bytes, source: str = "job", max_points: int | None = None)
 _POINTS_KEY = re.compile(rb'"points"[ \t\r\n]*+:[ \t\r\n]*+\[')
 _PLACEHOLDER = "\u0000points"  # stands in for a points array; a document with a NUL escape anywhere
 _PLACEHOLDER_JSON = json.dumps(_PLACEHOLDER).encode()  # takes the plain path, so no job can contain it
-_FAST_MIN_BYTES = 1 << 16  # below this the plain parse is as fast
+FAST_MIN_BYTES = 1 << 16  # below this the plain parse is as fast (and needs no compiled code)
 
 
 def _split_points(data: bytes):
     """(skeleton, [points arrays]) or ``None`` when the document is small or not of the expected shape."""
-    if len(data) < _FAST_MIN_BYTES or b"\\u0000" in data:
+    if len(data) < FAST_MIN_BYTES or b"\\u0000" in data:
         return None
     from pneu.jobparse import parse_points
 
@@ -434,7 +434,7 @@ def warm_fast_path() -> None:
     """Load (or compile) the fast path's kernel by reading a small document through it."""
     row = "[1.25, -2.5, -300.0]"
     layer = '{"z": Z, "segments": [{"kind": "travel", "points": [' + ", ".join([row] * 64) + "]}]}"
-    layers = ", ".join(layer.replace("Z", f"{-300.0 + k:.1f}") for k in range(_FAST_MIN_BYTES // len(layer) + 1))
+    layers = ", ".join(layer.replace("Z", f"{-300.0 + k:.1f}") for k in range(FAST_MIN_BYTES // len(layer) + 1))
     doc = ('{"format": "pneu-job", "version": 1, "units": "mm", "layers": [' + layers + "]}").encode()
     assert _split_points(doc) is not None
     loads(doc)

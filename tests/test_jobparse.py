@@ -36,7 +36,7 @@ def _doc(points_text: str, n_pad_layers: int = 45) -> str:
         pts = ", ".join(f"[{x:.3f}, {x / 2:.3f}, {-300 + k:.1f}]" for x in np.linspace(-20, 20, 60))
         layers.append(f'{{"z": {-300 + k:.1f}, "segments": [{{"kind": "travel", "points": [{pts}]}}]}}')
     text = '{"format": "pneu-job", "version": 1, "units": "mm", "name": "t", "layers": [' + ", ".join(layers) + "]}"
-    assert len(text) > jobmod._FAST_MIN_BYTES
+    assert len(text) > jobmod.FAST_MIN_BYTES
     return text
 
 

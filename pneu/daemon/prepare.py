@@ -19,9 +19,12 @@ on a pipe:
 from __future__ import annotations
 
 import os
+import pickle
 import shutil
 import signal
+import sys
 import tempfile
+import time
 from pathlib import Path
 
 from pneu.daemon import spool as spool_mod
@@ -107,8 +110,6 @@ def worker_main(conn, cfg, api_pid: int, spool_rows: int = SPOOL_ROWS) -> None:
     except OSError:
         pass
     kin = DeltaKinematics.from_config(cfg)
-    from pneu.job import warm_fast_path
-    warm_fast_path()  # the big-file parser's kernel loaded now, not in the first big job's validation
     maxp = cfg.limits.max_job_points
     period = cfg.control.period_s
     out_dir = shm_dir()
@@ -144,6 +145,62 @@ def worker_main(conn, cfg, api_pid: int, spool_rows: int = SPOOL_ROWS) -> None:
                 streams.remove(st)
 
 
+def log(msg: str) -> None:
+    print(f"pneud[prepare]: {msg}", file=sys.stderr, flush=True)
+
+
+def load_isolated(path, max_points: int, tag: str):
+    """The job file at ``path`` parsed and validated (pneu.job.load), a big one in a child process.
+
+    A big file takes pneu.job's compiled parser, and loading compiled code costs a process the JIT
+    compiler's runtime (~60 MB here, bench/bench_stream.py) for as long as it lives; this process lives as
+    long as the daemon and parses once per job. The child also takes the file's bytes and the parse's
+    temporaries with it when it ends: what stays here is the job (its points arrays, passed back by pickle
+    through a file in the spool directory). A small file is parsed here, without compiled code."""
+    from pneu import job as jobmod
+    from pneu.errors import UserError
+
+    try:
+        small = os.path.getsize(path) < jobmod.FAST_MIN_BYTES
+    except OSError:
+        small = True  # pneu.job.load names the file and what is wrong with it
+    if small:
+        return jobmod.load(path, max_points)
+    out = shm_dir() / f"pneu-parse-{os.getpid()}-{tag}.pkl"
+    t0 = time.monotonic()
+    pid = os.fork()
+    if pid == 0:  # the child: parse, hand the result over, leave without the parent's exit handlers
+        code = 1
+        try:
+            try:
+                result = ("ok", jobmod.load(path, max_points))
+            except UserError as exc:
+                result = ("refused", str(exc))
+            except Exception as exc:
+                result = ("internal", f"{type(exc).__name__}: {exc}")
+            with open(out, "wb") as f:
+                pickle.dump(result, f, protocol=pickle.HIGHEST_PROTOCOL)
+            code = 0
+        finally:
+            os._exit(code)
+    _, status, usage = os.wait4(pid, 0)
+    try:
+        if not os.WIFEXITED(status) or os.WEXITSTATUS(status) != 0:
+            how = f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"status {os.waitstatus_to_exitcode(status)}"
+            raise RuntimeError(f"the parser process ended by {how}")
+        with open(out, "rb") as f:
+            kind, value = pickle.load(f)
+    finally:
+        out.unlink(missing_ok=True)
+    if kind == "refused":
+        raise UserError(value)
+    if kind == "internal":
+        raise RuntimeError(value)
+    log(f"job {tag}: {value.point_count} points parsed in a child process in {time.monotonic() - t0:.2f} s "
+        f"(its peak RSS {usage.ru_maxrss / 1024:.0f} MB, returned when it ended)")
+    return value
+
+
 def _accept(task, conn, cfg, kin, maxp, out_dir, api_pid, spool_rows: int):
     """Parse and validate one job; on success its stream, else None (the reply is sent either way)."""
     from pneu import job as jobmod
@@ -155,7 +212,7 @@ def _accept(task, conn, cfg, kin, maxp, out_dir, api_pid, spool_rows: int):
         if isinstance(source, dict):
             job = jobmod.from_dict(source, f"job {job_id}", maxp)
         else:
-            job = jobmod.load(source, maxp)
+            job = load_isolated(source, maxp, f"{job_id}")
         if start_layer > len(job.layers):
             raise UserError(f"job {job_id}: start layer {start_layer} beyond its {len(job.layers)} layers")
         first = start_layer - 1
