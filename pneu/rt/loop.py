@@ -45,6 +45,9 @@ from pneu.errors import ConfigError
 _ST = shm.STATUS_SLOT
 IDLE_GC_S = 5.0
 START_TOLERANCE_MM = 2.0
+# virtual clock: wall time a path may wait for its next streamed samples before the underrun trips (the API
+# streams ahead in ms; a silent streamer seconds long is stuck, and a test must end, not hang)
+VIRTUAL_STREAM_WAIT_S = 5.0
 
 
 def log(msg: str) -> None:
@@ -102,6 +105,7 @@ class RtLoop:
         self.stop = False
         # path following
         self.traj_active = False
+        self.stream_wait_s = 0.0  # virtual clock: wall time waited for streamed samples (_awaiting_samples)
         self.traj_id = 0
         self.index = 0.0
         self.rate = 0.0
@@ -621,6 +625,24 @@ class RtLoop:
                 log(f"watchdog detail: woke {late_ns / 1e3:.0f} us late, previous tick computed in "
                     f"{self.last_compute_us:.0f} us of which hal.read {self.read_ns / 1e3:.0f} us")
 
+    def _awaiting_samples(self) -> bool:
+        """Virtual clock only: the path plays on into samples the API has not streamed into the ring yet.
+        Virtual time then waits for them (a short sleep, the tick not taken), as real time cannot: a
+        virtual loop runs tens of times faster than real time and would otherwise outrun any streamer. A
+        streamer silent for ``VIRTUAL_STREAM_WAIT_S`` of wall time lets the tick run into its underrun."""
+        if not self.traj_active or self.state not in (State.PRINTING, State.PAUSED):
+            self.stream_wait_s = 0.0
+            return False
+        ctl = self.sh.ctl
+        written, total = int(ctl[shm.CTL_TRAJ_WRITTEN]), int(ctl[shm.CTL_TRAJ_TOTAL])
+        ahead = int(self.index + max(self.rate, 0.0) * 2.0) + 2  # this tick's index and its interpolation partner
+        if written >= total or ahead < written or self.stream_wait_s >= VIRTUAL_STREAM_WAIT_S:
+            self.stream_wait_s = 0.0
+            return False
+        time.sleep(0.0005)
+        self.stream_wait_s += 0.0005
+        return True
+
     def step_virtual(self) -> None:
         """One tick on the virtual clock: time advances by exactly one period, no sleep, no lateness
         (``run`` in virtual mode, and :func:`pneu.rt.headless.run_headless` stepping in-process)."""
@@ -643,6 +665,8 @@ class RtLoop:
         prev_wake = start_ns
         while not self.stop and not sh.ctl[shm.CTL_STOP]:
             if self.virtual:
+                if self._awaiting_samples():
+                    continue
                 dt_s = self.period_s
                 self.step_virtual()
             else:
