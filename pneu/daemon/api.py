@@ -272,7 +272,9 @@ class Daemon:
                             role = self.access.role(parts[0].get("User-Id"))
                         except zmq.ZMQError:  # no ZAP on this connection (ipc)
                             role = auth.OPERATOR
-                    self._handle([f.bytes for f in parts], role)
+                    # the envelope and request as bytes; data frames (a job's file, a program's table) as
+                    # views of zmq's own buffer: a 45 MB job is then held once, not twice
+                    self._handle([f.bytes for f in parts[:3]] + [f.buffer for f in parts[3:]], role)
             try:
                 self.jobs.drain_worker()
                 self.pump_telemetry()
