@@ -102,8 +102,9 @@ def test_plot_run_writes_the_four_thesis_figures(tmp_path, capsys):
     assert pneuctl(["plot-run", str(tmp_path / "missing.tel")]) == 2
 
 
-def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
-    """rt_main in this process on a HAL that throws a bug mid-homing: outputs safe, HAL closed, cause kept."""
+def _home_on_crashing_rig(cfg, **kw):
+    """rt_main in this process on tests/toyrig.py's CrashingRig, told to home (it crashes mid-homing); the
+    shared block and the rig it made. The handlers rt_main installs and its frozen collector are undone."""
     import gc
     import signal as sig
     from pneu.daemon.loop_process import rt_main
@@ -116,13 +117,20 @@ def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
     CrashingRig.instances.clear()
     old_int, old_term = sig.getsignal(sig.SIGINT), sig.getsignal(sig.SIGTERM)
     try:
-        rt_main(cfg, sh, "toyrig:CrashingRig", {"clock": "virtual"}, True, os.getppid(), "fallback")
+        rt_main(cfg, sh, "toyrig:CrashingRig", {"clock": "virtual"}, True, os.getppid(), "fallback", **kw)
     finally:
         sig.signal(sig.SIGINT, old_int)
         sig.signal(sig.SIGTERM, old_term)
         gc.unfreeze()
         gc.enable()
-    rig = CrashingRig.instances[-1]
+    return sh, CrashingRig.instances[-1]
+
+
+def test_loop_crash_path_centres_the_valves(cfg, monkeypatch):
+    """rt_main in this process on a HAL that throws a bug mid-homing: outputs safe, HAL closed, cause kept."""
+    from toyrig import CrashingRig
+
+    sh, rig = _home_on_crashing_rig(cfg)
     assert rig.writes > CrashingRig.crash_after  # it really was driving (homing) when it crashed
     assert (rig.u == 5.0).all() and rig.extruder is False and rig.state.value == "closed"
     assert sh.status[shm.STATUS_SLOT["state"]] == State.FAULT and sh.status[shm.STATUS_SLOT["fault_code"]] == Fault.INTERNAL
@@ -133,12 +141,8 @@ def test_loop_makes_the_hal_from_the_config_as_read(cfg):
     """pneud applies identified values to the controller's configuration; the HAL (a simulated rig draws
     its plant around the config's nominal values) must get the configuration as read, or loading an
     identification would move the simulated plant it was measured on."""
-    import gc
-    import signal as sig
     from pneu import identified
-    from pneu.daemon.loop_process import rt_main
     from pneu.sim.params import SimParams
-    from toyrig import CrashingRig
 
     ident = {"meta": {}, "chambers": {"dead_volume_a_cm3": [9.0] * 3, "dead_volume_b_cm3": [9.0] * 3,
                                       "dead_volume_a_sigma_cm3": [0.1] * 3, "dead_volume_b_sigma_cm3": [0.1] * 3,
@@ -148,18 +152,5 @@ def test_loop_makes_the_hal_from_the_config_as_read(cfg):
     # why it matters: the simulated plant's draws scale with the configuration it is made from
     assert (SimParams(applied, "mismatched", 4).values["dead_volume_b_m3"]
             > 1.7 * SimParams(cfg, "mismatched", 4).values["dead_volume_b_m3"]).all()
-    sh = shm.Shared(1 << 12, 1 << 12)
-    sh.args[0] = 0
-    sh.ctl[shm.CTL_CMD_CODE] = Cmd.HOME
-    sh.ctl[shm.CTL_CMD_SEQ] = 1
-    CrashingRig.instances.clear()
-    old_int, old_term = sig.getsignal(sig.SIGINT), sig.getsignal(sig.SIGTERM)
-    try:
-        rt_main(applied, sh, "toyrig:CrashingRig", {"clock": "virtual"}, True, os.getppid(), "fallback",
-                hal_cfg=cfg)
-    finally:
-        sig.signal(sig.SIGINT, old_int)
-        sig.signal(sig.SIGTERM, old_term)
-        gc.unfreeze()
-        gc.enable()
-    assert CrashingRig.instances[-1].cfg is cfg
+    _, rig = _home_on_crashing_rig(applied, hal_cfg=cfg)
+    assert rig.cfg is cfg
