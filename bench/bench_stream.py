@@ -13,8 +13,9 @@ Measured:
    (validated), to the first motion (PRINTING: the loop plays the path), the API and preparation
    processes' RSS while it prints (--print-s), the preparation rate (spool rows per CPU second of the
    preparation process) against the 1,000 samples per second the loop plays;
-4. the loop's tick lateness and compute from the telemetry: a small job printing alone, and the first
-   --print-s seconds of the big job, while its path streams.
+4. the loop's tick lateness and compute from the telemetry: a small job printing alone before the big job and
+   again after it (their spread is the machine's own), and the first --print-s seconds of the big job, while its
+   path streams.
 
 The synthetic job: layers of 4,900 points (70 x 70 rows, 1 mm apart), alternately a serpentine raster (few
 long moves) and a zig-zag (a corner at every point, so as many moves as points), rounded as the planner
@@ -274,7 +275,12 @@ def main() -> int:
                   f"({len(tel['index']) / args.print_s:.0f} samples/s consumed); job {rec['state']} "
                   f"{rec.get('message', '')}")
             return 0
-        for name, jid in (("small job alone", small_id), ("big job streaming", big_id)):
+        # the small job alone once more: the spread of two quiet windows is what "unchanged" is judged against
+        res = client.call("submit", {"name": "small-after"}, frames=[json.dumps(small).encode()], timeout_s=60)
+        after_id = res["job_id"]
+        wait(client, lambda s: job_state(client, after_id) in ("done", "failed", "aborted"), 600)
+        for name, jid in (("small job alone, before", small_id), ("big job streaming", big_id),
+                          ("small job alone, after", after_id)):
             tel = telemetry.read(job_record(client, jid)["telemetry"])
             printing = tel["state"] == 3
             print(f"loop, {name}: {printing.sum()} ticks; lateness us p50/p99/p99.9 {pct(tel['late_us'][printing])}; "
