@@ -158,15 +158,18 @@ safety:                         # per-tick checks. pneu.rt.safety in every state
   pressure_open_bar: 0.05       # a reading at/below this = open circuit, 0 V (derivations "Open circuit": an
                                 # operating-point bound, the controller keeps chambers > 0.24 bar gauge)
   pressure_stuck_ticks: 10      # identical codes on this many ticks with the pneumatics changing -> stuck sensor
-                                # (derivations "Stuck pressure sensor": needs sigma_p >= 2 ADC steps, 0.005 bar)
+                                # (raised to the chance run of pressure_noise_min_bar: 16 at 0.005 bar;
+                                # derivations "Stuck pressure sensor")
   pressure_stuck_short_ticks: 3 # ... or on this many while the chamber-model envelope excludes "no change" by
   pressure_stuck_gap_bar: 0.02  # ... more than this (8 ADC steps; needs the envelope to bound the flow map)
   pressure_stuck_sibling_ticks: 4  # ... or on this many while the other chamber, same spool and piston, moved
-  pressure_stuck_sibling_bar: 0.07 # ... more than this (needs sigma_p >= 2 ADC steps)
+  pressure_stuck_sibling_bar: 0.07 # ... more than this (its run also raised to the chance run)
   # rig quantities the bounds below are built from (docs/security.md, "Fault checks from physics"), replaced
   # by identified.yaml's values when the rig was identified (pneu.identified.apply)
   pressure_noise_bar: 0.0225    # sigma_p, white noise per reading: the largest an unidentified sensor may have
                                 # (0.05-0.1 % FS class, PLANT.md 5, x3: the SDE1's own noise is not in a datasheet)
+  pressure_noise_min_bar: 0.005 # the quietest a sensor of that class may be (0.05 % FS): sets how long a run of
+                                # one repeated code a live sensor shows by chance (derivations "Stuck pressure sensor")
   pressure_offset_bar: 0.15     # e_off, per-sensor offset: 1.5 % FS of 10 bar (PLANT.md 5)
   pressure_gain_error: 0.005    # e_gain, per-sensor gain error (PLANT.md 5)
   noise_k: 7.0                  # k: sigmas of a noise bound (one-sided 1e-12 per test: 1e-11 per tick over the chambers)

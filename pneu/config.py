@@ -215,6 +215,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "pressure_stuck_sibling_bar": _pos(),
         # rig quantities the plausibility bounds are built from (docs/security.md, "Fault checks from physics")
         "pressure_noise_bar": _pos(),
+        "pressure_noise_min_bar": _pos(),
         "pressure_offset_bar": _num(0.0, 1.0),
         "pressure_gain_error": _num(0.0, 0.2),
         "noise_k": _num(1.0, 20.0),

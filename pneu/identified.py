@@ -15,6 +15,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 | friction.viscous_n_s_per_m, stribeck_speed_mm_s | control.friction_viscous_n_s_per_m, friction_stribeck_speed_mm_s | friction feed-forward |
 | breakaway.breakaway_n / friction.coulomb_n | control.friction_breakaway_ratio | friction feed-forward |
 | sensors.pressure_noise_bar (largest) | safety.pressure_noise_bar | the plausibility envelope's thresholds, the frozen encoder |
+| sensors.pressure_noise_bar (least) x (1 - 3 pressure_noise_rel_sigma) | safety.pressure_noise_min_bar | the stuck sensor's repeated-code runs |
 | breakaway.breakaway_n x 1.3 | safety.frozen_breakaway_n | the frozen encoder's force balance |
 | valves.dead_band + null_offset + 3 sigma each (largest) | safety.valve_null_band | the frozen encoder's mass balance |
 | valves.sonic_conductance_* (least) x (1 - 3 flow_fit_rms) / the mean | safety.valve_flow_gain_lo | the frozen encoder's mass balance |
@@ -219,6 +220,8 @@ def _safety_overrides(ident: dict, cfg) -> dict:
     s = ident.get("sensors")
     if s and "pressure_noise_bar" in s:
         out["pressure_noise_bar"] = float(max(1e-4, np.max(s["pressure_noise_bar"])))
+        rel = float(s.get("pressure_noise_rel_sigma", 0.0))
+        out["pressure_noise_min_bar"] = float(max(1e-4, np.min(s["pressure_noise_bar"]) * max(0.0, 1.0 - 3.0 * rel)))
     b = ident.get("breakaway")
     if b:
         out["frozen_breakaway_n"] = [float(BREAKAWAY_SPREAD * abs(x)) for x in b["breakaway_n"]]

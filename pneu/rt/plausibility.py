@@ -234,6 +234,28 @@ def _tail_inverse(q: float) -> float:
     return 0.5 * (lo + hi)
 
 
+def chance_repeat_ticks(sigma_p_min_bar: float, lsb_bar: float, k: float) -> int:
+    """The shortest run of one repeated ADC code a stuck-sensor rule may trip on: a live sensor on a
+    steady chamber repeats its code by chance (docs/security-derivations.md, "Stuck pressure sensor"). R
+    repeats are R + 1 readings true + white noise in one code: over the codes j, sum_j P_j^(R+1), P_j the
+    chance of code j (taken at the worst offset of the true pressure within a code). The run trips only
+    where that chance is within the one-sided tail Q(k) every noise test keeps. The quietest sensor the rig
+    may have (``sigma_p_min_bar``) repeats most, so it sets R: 16 at sigma_p = 2 codes, 11 at 6.4."""
+    budget = _normal_tail(k)
+    r = sigma_p_min_bar / lsb_bar  # noise in codes
+    span = int(math.ceil(8.0 * r)) + 2
+    worst = np.zeros(200)
+    for off in np.linspace(0.0, 0.5, 11):  # the true pressure's place within its code (symmetric about 0.5)
+        edges = (np.arange(-span, span + 2) - off) / max(r, 1e-12)
+        pj = np.diff(0.5 * np.array([math.erfc(-e / math.sqrt(2.0)) for e in edges]))
+        worst = np.maximum(worst, [float((pj ** (n + 1)).sum()) for n in range(200)])
+    hits = np.flatnonzero(worst <= budget)
+    if not len(hits):
+        raise ValueError(f"pressure noise {sigma_p_min_bar} bar is too small for a repeated-code rule within "
+                         f"Q({k}) in 200 ticks")
+    return int(max(hits[0], 2))
+
+
 def noise_thresholds_bar(sigma_p_bar: float, k: float) -> tuple[float, float, float]:
     """The envelope's residual thresholds from the pressure noise (docs/security.md, "Fault checks from
     physics"): a residual is a difference of two readings, noise sqrt(2) sigma_p. Every test keeps the
@@ -784,6 +806,12 @@ class Plausibility:
         par[_P_VALVE_RESIDUAL_BAR], par[_P_SUPPLY_RESIDUAL_BAR], par[_P_SUPPLY_COMMON_BAR] = noise_thresholds_bar(
             d.pressure_noise_bar, d.noise_k)
         par[_P_FROZEN_BREAKAWAY_A_N:_P_FROZEN_BREAKAWAY_A_N + 3] = d.frozen_breakaway_n
+        # a repeated code is a stuck sensor only past the run the quietest live sensor shows by chance
+        from pneu.hal.calibration import ADC_CODES
+        self.chance_repeat_ticks = chance_repeat_ticks(d.pressure_noise_min_bar,
+                                                       cfg.sensors.pressure_full_scale_bar / ADC_CODES, d.noise_k)
+        par[_P_STUCK_TICKS] = max(par[_P_STUCK_TICKS], self.chance_repeat_ticks)
+        par[_P_STUCK_SIBLING_TICKS] = max(par[_P_STUCK_SIBLING_TICKS], self.chance_repeat_ticks)
         longest = max(int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1 + int(par[_P_WINDOW_TICKS]), int(par[_P_SUPPLY_DROP_TICKS]) + 1,
                       int(par[_P_VALVE_CHECK_TICKS]) + 1, int(par[_P_FROZEN_DELAY_TICKS]) + 2, int(par[_P_FROZEN_WINDOW_TICKS]) + 1)
         if longest > H:

@@ -25,8 +25,11 @@ CASES = {
     # bounds (docs/security.md, "Frozen encoder"), the piston 26-30 mm past the frozen reading
     "encoder_frozen:axis=0": (8, ("encoder_frozen",), (75, 80, 85)),
     "encoder_jump:axis=1,counts=-7000": (12, ("encoder_jump",), (0, 1, 1)),
-    # measured (12): median 2 / max 7 (40 instants: max 9): the sibling-chamber rule, else the repeats
-    "pressure_stuck:axis=2,chamber=0": (12, ("pressure_stuck",), (3, 8, 12)),
+    # bounded by the chance run (16 repeats for the quietest sensor an unidentified rig may have, 0.005 bar,
+    # docs/security-derivations.md "Stuck pressure sensor") plus the onset tick; earlier instants where the
+    # envelope has evidence trip sooner; measured (12): median 13 / p90 13 / max 14 (before: median 2 by the
+    # 4-repeat sibling rule, which a live sensor reaches by chance)
+    "pressure_stuck:axis=2,chamber=0": (12, ("pressure_stuck",), (17, 17, 17)),
     "pressure_open:axis=1,chamber=1": (12, ("pressure_open",), (0, 1, 1)),
     "pressure_out_of_range:axis=2,chamber=0": (12, ("pressure",), (0, 1, 1)),
     # measured: at every instant the trip comes before the effect (the spool's signature in the chamber

@@ -41,9 +41,9 @@ VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the s
 # after the effect onset): the 5 at this instant (ARM_EXTRUDING_TICKS), except the stuck pressure
 # sensor. Measured over 8-9 runs each (the path point is fixed; the sensor noise differs with how long the
 # rig held before the job): frozen encoder (its floor, below), jump 0, open circuit 0, out of range 0, stuck valve 0,
-# supply lost 0-3, stuck sensor 1-8: 1-3 when the sibling chamber or the envelope has evidence at the
-# freeze, else the noise-limited 10-repeat rule (9-10 ticks after injection, hence 10; docs/security.md,
-# "Floors"). How the latency depends on the instant is tests/faults/test_fault_sweep.py's subject
+# supply lost 0-3, stuck sensor: 1-3 when the envelope has evidence at the freeze, else the noise-limited
+# chance run (16 repeats for the quietest sensor an unidentified rig may have, 0.005 bar; measured 14 here,
+# hence 17; docs/security-derivations.md, "Stuck pressure sensor"). How the latency depends on the instant is tests/faults/test_fault_sweep.py's subject
 # (tools.fault_sweep, headless): the frozen encoder and the stuck sensor take longer at some instants, where
 # the evidence is physics- or noise-limited (docs/security.md, "Floors").
 CASES = {
@@ -52,7 +52,7 @@ CASES = {
     # (median 74); at this instant (30 %) the neighbouring instants gave 67-72
     "encoder_frozen": ("encoder_frozen:axis=0", "encoder_frozen", 90),
     "encoder_jump": ("encoder_jump:axis=1,counts=-7000", "encoder_jump", 5),
-    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 10),
+    "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 17),
     "pressure_open": ("pressure_open:axis=1,chamber=1", "pressure_open", 5),
     "pressure_out_of_range": ("pressure_out_of_range:axis=2,chamber=0", "pressure", 5),
     # named before the following error leaves its band

@@ -214,6 +214,11 @@ def test_the_plausibility_bounds_take_the_identified_rig_quantities(slice_result
     base = PL.Plausibility(cfg).par
     assert base[PL._P_PRESSURE_NOISE_BAR] == cfg.safety.pressure_noise_bar == 0.0225
     assert base[PL._P_SUPPLY_COMMON_BAR] == pytest.approx(0.315)
+    # the stuck sensor's runs from the quietest sensor: identified 0.004 bar less three relative sigmas
+    rel = ident["sensors"]["pressure_noise_rel_sigma"]
+    assert s.pressure_noise_min_bar == pytest.approx(0.004 * (1.0 - 3.0 * rel))
+    assert PL.Plausibility(applied).chance_repeat_ticks == PL.chance_repeat_ticks(s.pressure_noise_min_bar, 10 / 4096, 7.0)
+    assert base[PL._P_STUCK_SIBLING_TICKS] == PL.Plausibility(cfg).chance_repeat_ticks == 16  # 0.005 bar: 2 codes
 
 
 def test_a_value_known_worse_than_its_tolerance_is_not_applied(slice_result, cfg):
