@@ -20,6 +20,7 @@ import numpy as np
 from pneu.job import Job, Layer, Segment
 from pneu.planning import dfs, ga, grid, runs
 from pneu.planning.grid import GridObject
+from pneu.planning.workers import Workers
 
 OPTIMIZERS = ("best", "thesis")
 DETAIL_MAX_POINTS = 20000  # above this the per-sub-path detail is left out of the job's stats
@@ -41,21 +42,28 @@ def layer_segments(xyz: np.ndarray, ij: np.ndarray, order: np.ndarray) -> list[S
 
 
 def plan_single_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float, optimizer: str,
-                      seed, dfs_order=dfs.THESIS_ORDER):
-    """Visiting order of one layer from ``start``, its pieces (sub-paths or runs) and their count."""
+                      seed, dfs_order=dfs.THESIS_ORDER, workers: Workers | None = None):
+    """Visiting order of one layer from ``start``, its pieces (sub-paths or runs) and their count.
+    ``workers``: threads for the default optimizer's independent constructions (same result without)."""
     if optimizer == "thesis":
         found = dfs.modified_dfs(ij, start, dfs_order)
         result = ga.ModifiedGA(found.subpaths, xy_mm, cell_mm, seed=seed).run()
         return result.order, result.pieces, len(found.subpaths)
     if optimizer == "best":
-        result = runs.plan_layer(ij, xy_mm, start, cell_mm)
+        result = runs.plan_layer(ij, xy_mm, start, cell_mm, workers)
         return result.order, result.pieces, len(result.pieces)
     raise ValueError(f"unknown optimizer {optimizer!r}")
 
 
 def plan(obj: GridObject, optimizer: str = "best", seed: int = 0, start_ij=None,
-         dfs_order=dfs.THESIS_ORDER, progress=None) -> Job:
-    """Plan every layer bottom-up and cascade them (3.3) into one chained job."""
+         dfs_order=dfs.THESIS_ORDER, progress=None, threads: int | None = None) -> Job:
+    """Plan every layer bottom-up and cascade them (3.3) into one chained job. ``threads``: worker
+    threads (workers.py; default one per usable core, at most MAX_WORKERS; 1: none); the job is the same."""
+    with Workers(threads if optimizer == "best" else 1) as workers:
+        return _plan(obj, optimizer, seed, start_ij, dfs_order, progress, workers)
+
+
+def _plan(obj: GridObject, optimizer: str, seed: int, start_ij, dfs_order, progress, workers: Workers) -> Job:
     layers: list[Layer] = []
     subpaths_per_layer, points_per_layer, in_layer, pre_paths, details = [], [], [], [], []
     prev_end = None
@@ -76,7 +84,7 @@ def plan(obj: GridObject, optimizer: str = "best", seed: int = 0, start_ij=None,
                 segs.append(Segment("travel", np.stack([above, xyz[start]])))  # pre-path (Fig. 3.25)
         pre_paths.append(len(segs) == 2)
         order, pieces, count = plan_single_layer(ij, xy, start, obj.cell_mm, optimizer,
-                                                 np.random.default_rng([seed, k]), dfs_order)
+                                                 np.random.default_rng([seed, k]), dfs_order, workers)
         body = layer_segments(xyz, ij, order)
         path = xyz[order]
         pre_mm = segs[1].length_mm if len(segs) == 2 else 0.0

@@ -92,6 +92,15 @@ def _touch(order, stamp, lo, hi, ver):
 
 
 @njit(cache=True, inline="always")
+def _mark_long(xy, order, long_at, lo, hi, cell, penalty, eps):
+    """long_at[k] for the links k = lo..hi (clipped to the path): whether order[k] -> order[k+1] is longer
+    than one cell, the test that decides whether the search works on a link. Kept current after every
+    move, it lets a pass step over the one-cell links (most of a path) without their square roots."""
+    for k in range(max(lo, 0), min(hi, order.shape[0] - 2) + 1):
+        long_at[k] = not (_d(xy, order[k], order[k + 1], cell, penalty) <= cell + eps)
+
+
+@njit(cache=True, inline="always")
 def _unchanged(order, stamp, neigh, i, since):
     """True when nothing an exam of the link at position i reads has moved since move ``since``: the
     window order[i-3 .. i+4] (the link, the stretches of 1-3 points on either side of it and their outer
@@ -110,7 +119,7 @@ def _unchanged(order, stamp, neigh, i, since):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
     n = order.shape[0]
     pos = np.empty(n, dtype=np.int64)
@@ -119,15 +128,17 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
     eps = 1e-9 * cell
     stamp = np.zeros(n, dtype=np.int64)        # move number of each point's last change
     failed_at = np.full(n, -1, dtype=np.int64)  # move number when the link from this point last found nothing
+    long_at = np.empty(max(n - 1, 0), dtype=np.bool_)
+    _mark_long(xy, order, long_at, 0, n - 2, cell, penalty, eps)
     ver = 0
     for _ in range(max_passes):
         improved = False
         for i in range(n - 1):
+            if not long_at[i]:
+                continue
             a = order[i]
             b = order[i + 1]
             dab = _d(xy, a, b, cell, penalty)
-            if dab <= cell + eps:
-                continue
             # an exam that found nothing finds nothing again while nothing it reads has changed; near the
             # path's ends the window is clipped, so those links are always examined
             if remember and failed_at[a] >= 0 and 3 <= i <= n - 5 and _unchanged(order, stamp, neigh, i,
@@ -151,6 +162,7 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                         gain = dab + _d(xy, c, e, cell, penalty) - dac - _d(xy, b, e, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, i + 1, j)
+                        _mark_long(xy, order, long_at, i, j, cell, penalty, eps)
                         ver += 1
                         _touch(order, stamp, i, j + 1, ver)
                         done = True
@@ -160,6 +172,7 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                     gain = _d(xy, c, e, cell, penalty) + dab - dac - _d(xy, e, b, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, j + 1, i)
+                        _mark_long(xy, order, long_at, j, i, cell, penalty, eps)
                         ver += 1
                         _touch(order, stamp, j, i + 1, ver)
                         done = True
@@ -181,6 +194,7 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                     gain = dab + _d(xy, e, c, cell, penalty) - _d(xy, a, e, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, i + 1, j - 1)
+                        _mark_long(xy, order, long_at, i, j - 1, cell, penalty, eps)
                         ver += 1
                         _touch(order, stamp, i, j, ver)
                         done = True
@@ -190,6 +204,7 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                     gain = _d(xy, e, c, cell, penalty) + dab - _d(xy, e, a, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, j, i)
+                        _mark_long(xy, order, long_at, j - 1, i, cell, penalty, eps)
                         ver += 1
                         _touch(order, stamp, j - 1, i + 1, ver)
                         done = True
@@ -249,6 +264,11 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                         _touch(order, stamp, s - 1, s + length, ver)
                         _touch(order, stamp, best_p, best_p + 1, ver)
                         _move(order, pos, s, length, best_p, best_flip)
+                        # the positions that changed: the stretch's old and new places and what shifted between
+                        if best_p > s:
+                            _mark_long(xy, order, long_at, s - 1, best_p, cell, penalty, eps)
+                        else:
+                            _mark_long(xy, order, long_at, best_p, s + length - 1, cell, penalty, eps)
                         done = True
                         break
                 if done:

@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit
 
 from pneu.planning import grid, polish, walk
+from pneu.planning.workers import Workers
 
 GOOD_ENOUGH = 1.01  # stop trying constructions within 1% of the (n - 1) * cell bound
 
@@ -70,7 +71,7 @@ def _runs_along(ij: np.ndarray, axis: int, start: int):
     return order, first_run, firsts.astype(np.int64), lengths.astype(np.int64)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _nearest_neighbour(a_xy, b_xy, px, py):
     """Greedy order of the free runs from (px, py); each run entered at its nearer end."""
     n = a_xy.shape[0]
@@ -102,7 +103,7 @@ def _h(p, i, q, j):
     return np.sqrt((p[i, 0] - q[j, 0]) ** 2 + (p[i, 1] - q[j, 1]) ** 2)
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _two_opt(entry, exit_, seq, rev, max_passes):
     """2-opt with orientation on an open path whose position 0 is fixed. entry/exit_: (R, 2) per position."""
     R = seq.shape[0]
@@ -168,8 +169,10 @@ def _path_mm(xy: np.ndarray, order: np.ndarray) -> float:
     return float(np.sqrt((np.diff(xy[order], axis=0) ** 2).sum(axis=1)).sum())
 
 
-def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) -> RunsResult:
-    """Cover the layer with straight runs (rows or columns, the shorter) and order them from ``start``."""
+def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float,
+               workers: Workers | None = None) -> RunsResult:
+    """Cover the layer with straight runs (rows or columns, the shorter) and order them from ``start``.
+    ``workers``: threads that polish the walks ahead (workers.py); the result is the same without them."""
     ij = np.asarray(ij, dtype=np.int64)
     best = None
     for axis, name in ((0, "x"), (1, "y")):
@@ -183,21 +186,33 @@ def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float) ->
     length = _path_mm(xy_mm, order)
     # Thin strips and ragged layers: try Warnsdorff walks (walk.py) under each direction priority until
     # the path is within GOOD_ENOUGH of the bound (n - 1) * cell, which no path can beat; solid layers
-    # usually stop before the first walk.
+    # usually stop before the first walk. Each polished walk depends on the priority alone, so workers
+    # may compute the next ones while this loop judges the current one in priority order.
     bound = (len(ij) - 1) * cell_mm
+    if length <= GOOD_ENOUGH * bound:
+        return _result(ij, xy_mm, order, name)
+    walker = walk.Walker(ij)
+    if not walker.ok:  # too sparse for an index image: no walks
+        return _result(ij, xy_mm, order, name)
+
+    def polished_walk(priority):
+        walked = polish.polish(xy_mm, ij, walker.walk(start, priority), cell_mm, neigh=neigh)
+        return walked, _path_mm(xy_mm, walked)
+
     orders = walk.PRIORITIES if len(ij) <= 50_000 else walk.PRIORITIES[:4]
-    walker = None
-    for k, priority in enumerate(orders):
-        if length <= GOOD_ENOUGH * bound:
-            break
-        walker = walker or walk.Walker(ij)
-        walked = walker.walk(start, priority)
-        if walked is None:
-            break
-        walked = polish.polish(xy_mm, ij, walked, cell_mm, neigh=neigh)
-        w_len = _path_mm(xy_mm, walked)
-        if w_len < length - 1e-9:
-            order, length, name = walked, w_len, f"walk {k + 1}"
+    walks = (workers or Workers(1)).ordered(polished_walk, orders)
+    try:
+        for k, (walked, w_len) in enumerate(walks):
+            if w_len < length - 1e-9:
+                order, length, name = walked, w_len, f"walk {k + 1}"
+            if length <= GOOD_ENOUGH * bound:
+                break
+    finally:
+        walks.close()  # stop the workers' look-ahead now, not when the generator is collected
+    return _result(ij, xy_mm, order, name)
+
+
+def _result(ij: np.ndarray, xy_mm: np.ndarray, order: np.ndarray, name: str) -> RunsResult:
     # the pieces are now the print runs of the polished order (cut where a step is not a grid step)
     ok = grid.is_step(ij[order[:-1]], ij[order[1:]])
     bounds = np.concatenate([[0], np.flatnonzero(~ok) + 1, [len(order)]])

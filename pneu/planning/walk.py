@@ -21,7 +21,7 @@ STEPS = np.array([(1, 0), (0, -1), (-1, 0), (0, 1)], dtype=np.int64)
 PRIORITIES = [np.ascontiguousarray(STEPS[list(p)]) for p in itertools.permutations(range(4))]
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _walk(image, local, start, steps):
     n = local.shape[0]
     w, h = image.shape
