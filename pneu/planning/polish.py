@@ -21,7 +21,10 @@ or position relative to the rest it changed (a reversed block and its two ends; 
 neighbours and the link it goes into). A link whose last exam found nothing is skipped while no point
 of its window or of those neighbour lists carries a newer stamp: it would find nothing again, so the
 moves made, and the result, are those of examining every link (tested on random and real layers);
-about 40% less time.
+about 40% less time. The cost of every link of the path is kept in an array that each move brings up
+to date over the positions it changed: a pass steps over the one-cell links by reading it, and an exam
+reads the costs of the path's own links (the one it works on, the links it would break) from it, the
+same values it would compute.
 """
 
 from __future__ import annotations
@@ -92,12 +95,12 @@ def _touch(order, stamp, lo, hi, ver):
 
 
 @njit(cache=True, inline="always")
-def _mark_long(xy, order, long_at, lo, hi, cell, penalty, eps):
-    """long_at[k] for the links k = lo..hi (clipped to the path): whether order[k] -> order[k+1] is longer
-    than one cell, the test that decides whether the search works on a link. Kept current after every
-    move, it lets a pass step over the one-cell links (most of a path) without their square roots."""
+def _link_costs(xy, order, link, lo, hi, cell, penalty):
+    """link[k] = the cost of the link order[k] -> order[k+1], for k = lo..hi (clipped to the path). Kept
+    current after every move, it spares a pass the square root of each one-cell link it steps over (most
+    of a path) and the exams the costs of the path's own links they read; the same values, computed once."""
     for k in range(max(lo, 0), min(hi, order.shape[0] - 2) + 1):
-        long_at[k] = not (_d(xy, order[k], order[k + 1], cell, penalty) <= cell + eps)
+        link[k] = _d(xy, order[k], order[k + 1], cell, penalty)
 
 
 @njit(cache=True, inline="always")
@@ -128,17 +131,17 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
     eps = 1e-9 * cell
     stamp = np.zeros(n, dtype=np.int64)        # move number of each point's last change
     failed_at = np.full(n, -1, dtype=np.int64)  # move number when the link from this point last found nothing
-    long_at = np.empty(max(n - 1, 0), dtype=np.bool_)
-    _mark_long(xy, order, long_at, 0, n - 2, cell, penalty, eps)
+    link = np.empty(max(n - 1, 0), dtype=np.float64)  # link[k]: cost of order[k] -> order[k+1]
+    _link_costs(xy, order, link, 0, n - 2, cell, penalty)
     ver = 0
     for _ in range(max_passes):
         improved = False
         for i in range(n - 1):
-            if not long_at[i]:
+            dab = link[i]
+            if dab <= cell + eps:
                 continue
             a = order[i]
             b = order[i + 1]
-            dab = _d(xy, a, b, cell, penalty)
             # an exam that found nothing finds nothing again while nothing it reads has changed; near the
             # path's ends the window is clipped, so those links are always examined
             if remember and failed_at[a] >= 0 and 3 <= i <= n - 5 and _unchanged(order, stamp, neigh, i,
@@ -159,20 +162,20 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                         gain = dab - dac
                     else:
                         e = order[j + 1]
-                        gain = dab + _d(xy, c, e, cell, penalty) - dac - _d(xy, b, e, cell, penalty)
+                        gain = dab + link[j] - dac - _d(xy, b, e, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, i + 1, j)
-                        _mark_long(xy, order, long_at, i, j, cell, penalty, eps)
+                        _link_costs(xy, order, link, i, j, cell, penalty)
                         ver += 1
                         _touch(order, stamp, i, j + 1, ver)
                         done = True
                         break
                 elif j < i:
                     e = order[j + 1]
-                    gain = _d(xy, c, e, cell, penalty) + dab - dac - _d(xy, e, b, cell, penalty)
+                    gain = link[j] + dab - dac - _d(xy, e, b, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, j + 1, i)
-                        _mark_long(xy, order, long_at, j, i, cell, penalty, eps)
+                        _link_costs(xy, order, link, j, i, cell, penalty)
                         ver += 1
                         _touch(order, stamp, j, i + 1, ver)
                         done = True
@@ -191,20 +194,20 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                 j = pos[c]
                 if j > i + 1:
                     e = order[j - 1]
-                    gain = dab + _d(xy, e, c, cell, penalty) - _d(xy, a, e, cell, penalty) - dbc
+                    gain = dab + link[j - 1] - _d(xy, a, e, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, i + 1, j - 1)
-                        _mark_long(xy, order, long_at, i, j - 1, cell, penalty, eps)
+                        _link_costs(xy, order, link, i, j - 1, cell, penalty)
                         ver += 1
                         _touch(order, stamp, i, j, ver)
                         done = True
                         break
                 elif 1 <= j < i:
                     e = order[j - 1]
-                    gain = _d(xy, e, c, cell, penalty) + dab - _d(xy, e, a, cell, penalty) - dbc
+                    gain = link[j - 1] + dab - _d(xy, e, a, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, j, i)
-                        _mark_long(xy, order, long_at, j - 1, i, cell, penalty, eps)
+                        _link_costs(xy, order, link, j - 1, i, cell, penalty)
                         ver += 1
                         _touch(order, stamp, j - 1, i + 1, ver)
                         done = True
@@ -222,10 +225,10 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                     f, l = order[s], order[s + length - 1]
                     prev = order[s - 1]
                     has_next = s + length <= n - 1
-                    removed = _d(xy, prev, f, cell, penalty)
+                    removed = link[s - 1]
                     if has_next:
                         nxt = order[s + length]
-                        removed += _d(xy, l, nxt, cell, penalty) - _d(xy, prev, nxt, cell, penalty)
+                        removed += link[s + length - 1] - _d(xy, prev, nxt, cell, penalty)
                     best_gain = eps
                     best_p = -1
                     best_flip = False
@@ -248,7 +251,7 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                                     y = order[p + 1]
                                     if s <= p + 1 <= s + length - 1:
                                         continue
-                                    base = _d(xy, x, y, cell, penalty)
+                                    base = link[p]
                                     g0 = removed + base - _d(xy, x, f, cell, penalty) - _d(xy, l, y, cell, penalty)
                                     g1 = removed + base - _d(xy, x, l, cell, penalty) - _d(xy, f, y, cell, penalty)
                                 else:
@@ -266,9 +269,9 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                         _move(order, pos, s, length, best_p, best_flip)
                         # the positions that changed: the stretch's old and new places and what shifted between
                         if best_p > s:
-                            _mark_long(xy, order, long_at, s - 1, best_p, cell, penalty, eps)
+                            _link_costs(xy, order, link, s - 1, best_p, cell, penalty)
                         else:
-                            _mark_long(xy, order, long_at, best_p, s + length - 1, cell, penalty, eps)
+                            _link_costs(xy, order, link, best_p, s + length - 1, cell, penalty)
                         done = True
                         break
                 if done:
