@@ -24,7 +24,8 @@ moves made, and the result, are those of examining every link (tested on random 
 about 40% less time. The cost of every link of the path is kept in an array that each move brings up
 to date over the positions it changed: a pass steps over the one-cell links by reading it, and an exam
 reads the costs of the path's own links (the one it works on, the links it would break) from it, the
-same values it would compute.
+same values it would compute. An Or-opt exam evaluates each insertion position once (the ends of a
+stretch share many neighbours' positions); a repeat could not beat the strict maximum the exam takes.
 """
 
 from __future__ import annotations
@@ -132,6 +133,12 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
     stamp = np.zeros(n, dtype=np.int64)        # move number of each point's last change
     failed_at = np.full(n, -1, dtype=np.int64)  # move number when the link from this point last found nothing
     link = np.empty(max(n - 1, 0), dtype=np.float64)  # link[k]: cost of order[k] -> order[k+1]
+    # an Or-opt exam's gain at an insertion position depends on that position alone (the stretch being
+    # fixed), and the neighbours of a stretch's ends often share one (consecutive on the path, or both
+    # ends alike when the stretch is one point): a position seen in this stretch's exam is not
+    # evaluated again, which cannot change the strict maximum the exam takes
+    seen = np.zeros(n, dtype=np.int64)
+    exam = 0
     _link_costs(xy, order, link, 0, n - 2, cell, penalty)
     ver = 0
     for _ in range(max_passes):
@@ -232,6 +239,7 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                     best_gain = eps
                     best_p = -1
                     best_flip = False
+                    exam += 1
                     for end in range(2):
                         u = f if end == 0 else l
                         for t in range(neigh.shape[1]):
@@ -244,8 +252,9 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                             # insert between c and its successor, or c's predecessor and c
                             for mode in range(2):
                                 p = pc if mode == 0 else pc - 1
-                                if p < 0 or (s - 1 <= p <= s + length - 1):
+                                if p < 0 or (s - 1 <= p <= s + length - 1) or seen[p] == exam:
                                     continue
+                                seen[p] = exam
                                 x = order[p]
                                 if p + 1 <= n - 1:
                                     y = order[p + 1]

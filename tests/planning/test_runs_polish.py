@@ -121,3 +121,27 @@ def test_polish_remembering_on_real_layers():
                 assert np.array_equal(fast, polish.polish(xy, ij, order, obj.cell_mm, neigh=neigh, remember=False))
                 compared += 1
     assert compared > 20
+
+
+def test_polish_from_random_orders_is_pinned():
+    """Polish from random orders (many 2-opt and Or-opt moves on ragged layers, with and without the
+    travel penalty) gives pinned orders: the kept link costs and the skipped repeat positions of an
+    Or-opt exam are exact, so any change to what the search finds shows here."""
+    import hashlib
+
+    h = hashlib.sha256()
+    rng = np.random.default_rng(20261220)
+    for _ in range(40):
+        w, hgt = rng.integers(3, 30, size=2)
+        mask = rng.random((w, hgt)) < rng.uniform(0.3, 1.0)
+        mask[0, 0] = True
+        i, j = np.nonzero(mask)
+        ij = np.column_stack([i, j]).astype(np.int64)
+        xy = ij * 0.7 + 0.05
+        order = np.concatenate([[0], 1 + rng.permutation(len(ij) - 1)]).astype(np.int64)
+        for penalty in (None, 0.0, 2.0):
+            kw = {} if penalty is None else {"travel_penalty_cells": penalty}
+            out = polish.polish(xy, ij, order, 0.7, **kw)
+            assert out[0] == 0 and _length(xy, out) <= _length(xy, order) + 1e-9
+            h.update(out.tobytes())
+    assert h.hexdigest() == "9d30cc4b37166d64e2070b72cd33aaf629e73cdc73d0cf936985c70368645d58"
