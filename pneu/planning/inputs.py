@@ -131,9 +131,9 @@ def plan_input(ref: str, cfg, kin, layer_mm: float | None = None, cell_mm: float
 
 def _load_kernels_ahead(ref: str, optimizer: str):
     """A started thread that loads the default optimizer's compiled kernels (runs.load_kernels) while this
-    one reads, slices and checks the input, when the input is one that gets planned and the process has
-    a second core; else None. Loading them is numba's start-up in this process, ~0.2 s of the ~1 s a
-    `pneuctl plan` spends before it plans."""
+    one reads, slices and checks the input, when the input is one that gets planned and the process has a
+    second core; else None. The first load starts the compiler's CPU target in this process: ~0.2 s of
+    the ~1 s a `pneuctl plan` spends before it plans."""
     import threading
 
     from pneu.planning import samples, workers
@@ -148,8 +148,8 @@ def _load_kernels_ahead(ref: str, optimizer: str):
 
 
 def _load_kernels_quietly() -> None:
-    # an error here (numba unusable, a cache it cannot write) is raised again, in the caller's thread and
-    # with its traceback, by the planner's first call of the same kernel: nothing is lost by dropping it
+    # an error here (the compiler unusable, a cache it cannot write) is raised again, in the caller's
+    # thread and with its traceback, by the planner's first call of the same kernel: nothing is lost
     try:
         from pneu.planning import runs
         runs.load_kernels()

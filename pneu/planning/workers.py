@@ -2,7 +2,7 @@
 
 A layer's Warnsdorff walks under the 24 direction priorities (runs.plan_layer) are independent of each
 other: each is a pure function of the layer and its start. Their kernels (walk._walk, polish._polish)
-release the GIL (numba ``nogil``), so on a machine with two or more usable cores they run side by side
+release the GIL (compiled ``nogil``), so on a machine with two or more usable cores they run side by side
 in threads. The caller still consumes the results one by one in priority order and applies its own
 sequential accept/stop rule, so the chosen order is the one a single thread finds; a consumer that stops
 early only wastes the few results computed ahead of it (at most the number of workers).
