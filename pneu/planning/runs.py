@@ -168,7 +168,12 @@ def _plan_axis(ij: np.ndarray, xy: np.ndarray, start: int, axis: int):
 
 
 def _path_mm(xy: np.ndarray, order: np.ndarray) -> float:
-    return float(np.sqrt((np.diff(xy[order], axis=0) ** 2).sum(axis=1)).sum())
+    # dx*dx + dy*dy per step is what summing the squared differences along each row adds, bit for bit,
+    # without numpy's slow reduction over a length-2 axis
+    p = xy[order]
+    dx = p[1:, 0] - p[:-1, 0]
+    dy = p[1:, 1] - p[:-1, 1]
+    return float(np.sqrt(dx * dx + dy * dy).sum())
 
 
 def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float,
