@@ -202,9 +202,17 @@ def plan_layer(ij: np.ndarray, xy_mm: np.ndarray, start: int, cell_mm: float,
     if not walker.ok:  # too sparse for an index image: no walks
         return _result(ij, xy_mm, order, name)
 
+    # priorities that break no tie differently give the same walk (about one in nine on the bunny's
+    # layers), and the same walk polishes to the same order: each distinct walk is polished once
+    polished: dict[bytes, tuple[np.ndarray, float]] = {}
+
     def polished_walk(priority):
-        walked = polish.polish(xy_mm, ij, walker.walk(start, priority), cell_mm, neigh=neigh)
-        return walked, _path_mm(xy_mm, walked)
+        walked = walker.walk(start, priority)
+        key = walked.tobytes()
+        if key not in polished:
+            order = polish.polish(xy_mm, ij, walked, cell_mm, neigh=neigh)
+            polished[key] = (order, _path_mm(xy_mm, order))
+        return polished[key]
 
     orders = walk.PRIORITIES if len(ij) <= 50_000 else walk.PRIORITIES[:4]
     walks = (workers or Workers(1)).ordered(polished_walk, orders)
