@@ -68,6 +68,7 @@ def _plan(obj: GridObject, optimizer: str, seed: int, start_ij, dfs_order, progr
     subpaths_per_layer, points_per_layer, in_layer, pre_paths, details = [], [], [], [], []
     prev_end = None
     done = 0
+    keep_details = obj.point_count <= DETAIL_MAX_POINTS
     for k, layer in enumerate(obj.layers):
         ij = np.asarray(layer.ij, dtype=np.int64)
         xy = obj.xy_mm(ij, k)
@@ -88,12 +89,13 @@ def _plan(obj: GridObject, optimizer: str, seed: int, start_ij, dfs_order, progr
         body = layer_segments(xyz, ij, order)
         path = xyz[order]
         pre_mm = segs[1].length_mm if len(segs) == 2 else 0.0
-        in_layer.append(round(float(np.sqrt((np.diff(path, axis=0) ** 2).sum(axis=1)).sum()) + pre_mm, 6))
+        in_layer.append(round(_layer_path_mm(path) + pre_mm, 6))
         segs.extend(body)
         layers.append(Layer(layer.z_mm, segs))
         subpaths_per_layer.append(count)
         points_per_layer.append(len(ij))
-        details.append([[int(g), bool(r), int(n)] for g, r, n in pieces])
+        if keep_details:
+            details.append([[int(g), bool(r), int(n)] for g, r, n in pieces])
         prev_end = xyz[order[-1]]
         done += len(ij)
         if progress is not None:
@@ -103,10 +105,18 @@ def _plan(obj: GridObject, optimizer: str, seed: int, start_ij, dfs_order, progr
         "points_per_layer": points_per_layer, "subpaths_per_layer": subpaths_per_layer,
         "pre_path_per_layer": pre_paths, "in_layer_length_mm": in_layer,
     }
-    if obj.point_count <= DETAIL_MAX_POINTS:
+    if keep_details:
         # pieces in visiting order: [sub-path (thesis: 0 = starter, 1 = rest of Sub-path 1) or run, reversed, points]
         stats["pieces_per_layer"] = details
     return Job(obj.name, layers, obj.cell_mm, stats)
+
+
+def _layer_path_mm(path: np.ndarray) -> float:
+    """Length of a layer's path, (n, 3) points at one z. Summing dx*dx + dy*dy + dz*dz per step gives
+    the row sums of the squared steps bit for bit here (dz is 0), without numpy's slow reduction over a
+    length-3 axis."""
+    d = path[1:] - path[:-1]
+    return float(np.sqrt(d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] + d[:, 2] * d[:, 2]).sum())
 
 
 def _index_of(ij: np.ndarray, target) -> int:
