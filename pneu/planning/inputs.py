@@ -102,59 +102,24 @@ def plan_input(ref: str, cfg, kin, layer_mm: float | None = None, cell_mm: float
     """Any planner input -> a checked job: plan a grid object (samples, CSV, STL) or take a ready path
     (line samples, G-code). Returns (job, object point count)."""
     from pneu import job as jobmod
+    from pneu.planning import planner, samples, validate
 
-    kernels = _load_kernels_ahead(ref, optimizer)
-    try:
-        obj = load(ref, cfg, layer_mm, cell_mm)
-        if isinstance(obj, GridObject):
-            check_reach(obj, kin)
-            from pneu.planning import planner, samples, validate
-            start = samples.start_ij(ref[len("sample:"):]) if ref.startswith("sample:") else None
-            bar = None
-            if callable(progress):  # a caller's own reporter (pneu-web's progress bar), same signature as Progress
-                bar = progress
-            elif progress:
-                from pneu.planning.progress import Progress
-                bar = Progress(obj.point_count)
-            if kernels is not None:
-                kernels.join()
-            job = planner.plan(obj, optimizer, seed, start_ij=start, progress=bar)
-            validate.check_plan(job, [obj.layer_points_mm(k) for k in range(len(obj.layers))])
-            check_travel_reach(job, kin)
-            return job, obj.point_count
-    finally:
-        if kernels is not None:  # a refused input: the load finishes (a fraction of a second) before the error
-            kernels.join()
+    obj = load(ref, cfg, layer_mm, cell_mm)
+    if isinstance(obj, GridObject):
+        check_reach(obj, kin)
+        start = samples.start_ij(ref[len("sample:"):]) if ref.startswith("sample:") else None
+        bar = None
+        if callable(progress):  # a caller's own reporter (pneu-web's progress bar), same signature as Progress
+            bar = progress
+        elif progress:
+            from pneu.planning.progress import Progress
+            bar = Progress(obj.point_count)
+        job = planner.plan(obj, optimizer, seed, start_ij=start, progress=bar)
+        validate.check_plan(job, [obj.layer_points_mm(k) for k in range(len(obj.layers))])
+        check_travel_reach(job, kin)
+        return job, obj.point_count
     jobmod.check_against_rig(obj, kin, cfg.limits)  # a line sample or G-code: already a path
     return obj, obj.point_count
-
-
-def _load_kernels_ahead(ref: str, optimizer: str):
-    """A started thread that loads the default optimizer's compiled kernels (runs.load_kernels) while this
-    one reads, slices and checks the input, when the input is one that gets planned and the process has a
-    second core; else None. The first load starts the compiler's CPU target in this process: ~0.2 s of
-    the ~1 s a `pneuctl plan` spends before it plans."""
-    import threading
-
-    from pneu.planning import samples, workers
-    if optimizer != "best" or workers.usable_cpus() < 2:
-        return None
-    name = ref[len("sample:"):] if ref.startswith("sample:") else None
-    if not (Path(ref).suffix.lower() in (".stl", ".csv") if name is None else name not in samples.LINE_SAMPLES):
-        return None
-    thread = threading.Thread(target=_load_kernels_quietly, name="pneu-kernels", daemon=True)
-    thread.start()
-    return thread
-
-
-def _load_kernels_quietly() -> None:
-    # an error here (the compiler unusable, a cache it cannot write) is raised again, in the caller's
-    # thread and with its traceback, by the planner's first call of the same kernel: nothing is lost
-    try:
-        from pneu.planning import runs
-        runs.load_kernels()
-    except Exception:  # noqa: BLE001
-        pass
 
 
 def load_job(ref: str, cfg, kin=None, **plan_options):

@@ -234,13 +234,3 @@ def _result(ij: np.ndarray, xy_mm: np.ndarray, order: np.ndarray, name: str) -> 
     pieces = [(k, False, int(n)) for k, n in enumerate(np.diff(bounds))]
     links = float(np.hypot(*(xy_mm[order[bounds[1:-1]]] - xy_mm[order[bounds[1:-1] - 1]]).T).sum())
     return RunsResult(order, pieces, name, links)
-
-
-def load_kernels() -> None:
-    """Plan a tiny ragged layer (two rows and a stray cell: the runs leave a long link and the walks run),
-    which makes numba load each of the default optimizer's kernels, for the argument types the planner
-    passes, from its cache (or compile them). A process's first load costs ~0.2 s (numba's CPU target
-    starts up); pneu.planning.inputs does it in a thread while the input is read and sliced."""
-    ij = np.array([(0, 0), (1, 0), (2, 0), (3, 0), (0, 1), (1, 1), (2, 1), (3, 1), (5, 3), (0, 3)], dtype=np.int64)
-    plan_layer(ij, ij * 1.0, 0, 1.0)
-

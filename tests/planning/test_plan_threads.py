@@ -165,21 +165,6 @@ def test_plan_error_in_a_worker_is_raised_once_and_the_pool_stops(monkeypatch):
     assert threading.active_count() == before
 
 
-def test_kernels_load_ahead_only_for_inputs_that_get_planned(monkeypatch):
-    from pneu.planning.inputs import _load_kernels_ahead
-
-    for ref, optimizer in (("model.gcode", "best"), ("job.json", "best"), ("sample:circle", "best"),
-                           ("model.stl", "thesis")):
-        assert _load_kernels_ahead(ref, optimizer) is None, ref
-    for ref in ("model.stl", "points.csv", "sample:complex"):
-        thread = _load_kernels_ahead(ref, "best")
-        assert thread is not None, ref
-        thread.join(timeout=60)
-        assert not thread.is_alive()
-    monkeypatch.setattr(workers.os, "sched_getaffinity", lambda pid: {0})
-    assert _load_kernels_ahead("model.stl", "best") is None
-
-
 def test_refused_input_is_one_error_and_no_thread_left(tmp_path):
     from pneu.errors import InputError
     from pneu.kinematics import DeltaKinematics
@@ -193,3 +178,4 @@ def test_refused_input_is_one_error_and_no_thread_left(tmp_path):
             inputs.plan_input(ref, cfg, DeltaKinematics.from_config(cfg))
         assert str(tmp_path) in str(err.value) and "\n" not in str(err.value)
         assert threading.active_count() == before
+
