@@ -21,7 +21,11 @@ or position relative to the rest it changed (a reversed block and its two ends; 
 neighbours and the link it goes into). A link whose last exam found nothing is skipped while no point
 of its window or of those neighbour lists carries a newer stamp: it would find nothing again, so the
 moves made, and the result, are those of examining every link (tested on random and real layers);
-about 40% less time.
+about 40% less time. The cost of every link of the path is kept in an array that each move brings up
+to date over the positions it changed: a pass steps over the one-cell links by reading it, and an exam
+reads the costs of the path's own links (the one it works on, the links it would break) from it, the
+same values it would compute. An Or-opt exam evaluates each insertion position once (the ends of a
+stretch share many neighbours' positions); a repeat could not beat the strict maximum the exam takes.
 """
 
 from __future__ import annotations
@@ -92,6 +96,15 @@ def _touch(order, stamp, lo, hi, ver):
 
 
 @njit(cache=True, inline="always")
+def _link_costs(xy, order, link, lo, hi, cell, penalty):
+    """link[k] = the cost of the link order[k] -> order[k+1], for k = lo..hi (clipped to the path). Kept
+    current after every move, it spares a pass the square root of each one-cell link it steps over (most
+    of a path) and the exams the costs of the path's own links they read; the same values, computed once."""
+    for k in range(max(lo, 0), min(hi, order.shape[0] - 2) + 1):
+        link[k] = _d(xy, order[k], order[k + 1], cell, penalty)
+
+
+@njit(cache=True, inline="always")
 def _unchanged(order, stamp, neigh, i, since):
     """True when nothing an exam of the link at position i reads has moved since move ``since``: the
     window order[i-3 .. i+4] (the link, the stretches of 1-3 points on either side of it and their outer
@@ -110,7 +123,7 @@ def _unchanged(order, stamp, neigh, i, since):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)
 def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
     n = order.shape[0]
     pos = np.empty(n, dtype=np.int64)
@@ -119,15 +132,23 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
     eps = 1e-9 * cell
     stamp = np.zeros(n, dtype=np.int64)        # move number of each point's last change
     failed_at = np.full(n, -1, dtype=np.int64)  # move number when the link from this point last found nothing
+    link = np.empty(max(n - 1, 0), dtype=np.float64)  # link[k]: cost of order[k] -> order[k+1]
+    # an Or-opt exam's gain at an insertion position depends on that position alone (the stretch being
+    # fixed), and the neighbours of a stretch's ends often share one (consecutive on the path, or both
+    # ends alike when the stretch is one point): a position seen in this stretch's exam is not
+    # evaluated again, which cannot change the strict maximum the exam takes
+    seen = np.zeros(n, dtype=np.int64)
+    exam = 0
+    _link_costs(xy, order, link, 0, n - 2, cell, penalty)
     ver = 0
     for _ in range(max_passes):
         improved = False
         for i in range(n - 1):
-            a = order[i]
-            b = order[i + 1]
-            dab = _d(xy, a, b, cell, penalty)
+            dab = link[i]
             if dab <= cell + eps:
                 continue
+            a = order[i]
+            b = order[i + 1]
             # an exam that found nothing finds nothing again while nothing it reads has changed; near the
             # path's ends the window is clipped, so those links are always examined
             if remember and failed_at[a] >= 0 and 3 <= i <= n - 5 and _unchanged(order, stamp, neigh, i,
@@ -148,18 +169,20 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                         gain = dab - dac
                     else:
                         e = order[j + 1]
-                        gain = dab + _d(xy, c, e, cell, penalty) - dac - _d(xy, b, e, cell, penalty)
+                        gain = dab + link[j] - dac - _d(xy, b, e, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, i + 1, j)
+                        _link_costs(xy, order, link, i, j, cell, penalty)
                         ver += 1
                         _touch(order, stamp, i, j + 1, ver)
                         done = True
                         break
                 elif j < i:
                     e = order[j + 1]
-                    gain = _d(xy, c, e, cell, penalty) + dab - dac - _d(xy, e, b, cell, penalty)
+                    gain = link[j] + dab - dac - _d(xy, e, b, cell, penalty)
                     if gain > eps:
                         _reverse(order, pos, j + 1, i)
+                        _link_costs(xy, order, link, j, i, cell, penalty)
                         ver += 1
                         _touch(order, stamp, j, i + 1, ver)
                         done = True
@@ -178,18 +201,20 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                 j = pos[c]
                 if j > i + 1:
                     e = order[j - 1]
-                    gain = dab + _d(xy, e, c, cell, penalty) - _d(xy, a, e, cell, penalty) - dbc
+                    gain = dab + link[j - 1] - _d(xy, a, e, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, i + 1, j - 1)
+                        _link_costs(xy, order, link, i, j - 1, cell, penalty)
                         ver += 1
                         _touch(order, stamp, i, j, ver)
                         done = True
                         break
                 elif 1 <= j < i:
                     e = order[j - 1]
-                    gain = _d(xy, e, c, cell, penalty) + dab - _d(xy, e, a, cell, penalty) - dbc
+                    gain = link[j - 1] + dab - _d(xy, e, a, cell, penalty) - dbc
                     if gain > eps:
                         _reverse(order, pos, j, i)
+                        _link_costs(xy, order, link, j - 1, i, cell, penalty)
                         ver += 1
                         _touch(order, stamp, j - 1, i + 1, ver)
                         done = True
@@ -207,13 +232,14 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                     f, l = order[s], order[s + length - 1]
                     prev = order[s - 1]
                     has_next = s + length <= n - 1
-                    removed = _d(xy, prev, f, cell, penalty)
+                    removed = link[s - 1]
                     if has_next:
                         nxt = order[s + length]
-                        removed += _d(xy, l, nxt, cell, penalty) - _d(xy, prev, nxt, cell, penalty)
+                        removed += link[s + length - 1] - _d(xy, prev, nxt, cell, penalty)
                     best_gain = eps
                     best_p = -1
                     best_flip = False
+                    exam += 1
                     for end in range(2):
                         u = f if end == 0 else l
                         for t in range(neigh.shape[1]):
@@ -226,14 +252,15 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                             # insert between c and its successor, or c's predecessor and c
                             for mode in range(2):
                                 p = pc if mode == 0 else pc - 1
-                                if p < 0 or (s - 1 <= p <= s + length - 1):
+                                if p < 0 or (s - 1 <= p <= s + length - 1) or seen[p] == exam:
                                     continue
+                                seen[p] = exam
                                 x = order[p]
                                 if p + 1 <= n - 1:
                                     y = order[p + 1]
                                     if s <= p + 1 <= s + length - 1:
                                         continue
-                                    base = _d(xy, x, y, cell, penalty)
+                                    base = link[p]
                                     g0 = removed + base - _d(xy, x, f, cell, penalty) - _d(xy, l, y, cell, penalty)
                                     g1 = removed + base - _d(xy, x, l, cell, penalty) - _d(xy, f, y, cell, penalty)
                                 else:
@@ -249,6 +276,11 @@ def _polish(xy, order, neigh, cell, penalty, max_passes, remember):
                         _touch(order, stamp, s - 1, s + length, ver)
                         _touch(order, stamp, best_p, best_p + 1, ver)
                         _move(order, pos, s, length, best_p, best_flip)
+                        # the positions that changed: the stretch's old and new places and what shifted between
+                        if best_p > s:
+                            _link_costs(xy, order, link, s - 1, best_p, cell, penalty)
+                        else:
+                            _link_costs(xy, order, link, best_p, s + length - 1, cell, penalty)
                         done = True
                         break
                 if done:
