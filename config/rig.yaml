@@ -39,12 +39,16 @@ valves:                         # MPYE-5-M5-010-B
   sonic_conductance_m3_per_s_pa: 3.9e-9   # C at full opening, PLANT.md 1.3
   critical_pressure_ratio: 0.3  # b
   bandwidth_hz: 100.0
+  line_delay_s: 0.005           # valve-to-chamber tube delay L / c (2.9 ms per m, PLANT.md 1.3). ESTIMATE: the mounting
+                                # is unknown, so the largest of PLANT.md / issue 15's 0-5 ms; identification
+                                # replaces it (pneu.identified, docs/control.md 2.3)
   positive_v_fills_chamber: a   # u > 5 V connects supply to chamber A (P1, upper)
 
 sensors:
   pressure_full_scale_bar: 10.0 # SDE1-D10: 0-10 bar gauge ...
   pressure_full_scale_v: 10.0   # ... on 0-10 V
   encoder_resolution_um: 1.0    # Jena LIA20
+  pressure_lag_s: 0.001         # pressure-sensor first-order lag (3 ms rise, PLANT.md 5)
   encoder_counts_increase_downward: true   # counts grow as the piston moves toward the lower end (y up)
 
 daq:                            # channel map (Table 2.1, Fig. 2.5)
@@ -81,7 +85,8 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   outer_integral_limit_mm_s2: 10000.0  # clamp of that integral's contribution to u_q
   derivative_filter_hz: 60.0    # thesis scheme: first-order filter on the raw position difference
   best_derivative_filter_hz: 350.0  # best scheme: the same filter, and the one on dDeltaP_ref/dt
-  pressure_loop_hz: 20.0        # best scheme: bandwidth of the pressure-difference loop (model-inverted valve)
+  pressure_loop_hz: 20.0        # best scheme: the most bandwidth the pressure-difference loop gets (model-inverted valve)
+  pressure_loop_margin_deg: 60.0  # ... less if its delay needs it: phase margin 90 - 360 f T_p (docs/control.md 2.3)
   pressure_loop_ki_per_s2: 0.0  # best scheme: integral gain of that loop, (bar/s) per (bar s)
   valve_dead_band: 0.02         # best scheme: nominal spool overlap skipped by the command (fraction of half range)
   friction_coulomb_n: 8.0       # best scheme: nominal friction (PLANT.md 2.1-2.2 mid-range, NOT identified):

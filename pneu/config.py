@@ -101,12 +101,14 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "sonic_conductance_m3_per_s_pa": _pos(),
         "critical_pressure_ratio": _num(0.0, 0.999),
         "bandwidth_hz": _pos(),
+        "line_delay_s": _num(0.0, 0.02),
         "positive_v_fills_chamber": Field(str, check=_chamber),
     },
     "sensors": {
         "pressure_full_scale_bar": _pos(),
         "pressure_full_scale_v": _pos(),
         "encoder_resolution_um": _pos(),
+        "pressure_lag_s": _num(0.0, 0.02),
         "encoder_counts_increase_downward": Field(bool),
     },
     "daq": {
@@ -140,6 +142,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "derivative_filter_hz": _pos(),
         "best_derivative_filter_hz": _pos(),
         "pressure_loop_hz": _pos(),
+        "pressure_loop_margin_deg": _num(0.0, 89.0),
         "pressure_loop_ki_per_s2": _num(0.0),
         "valve_dead_band": _num(0.0, 0.5),
         "friction_coulomb_n": _num(0.0),

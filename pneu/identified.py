@@ -187,6 +187,9 @@ def overrides(ident: dict, cfg) -> dict:
         out.setdefault("cylinders", {}).update(
             dead_volume_a_cm3=float(max(0.5, np.mean(ch["dead_volume_a_cm3"]))),
             dead_volume_b_cm3=float(max(0.5, np.mean(ch["dead_volume_b_cm3"]))))
+    line = line_delay_s(ident, cfg)
+    if line is not None:
+        out.setdefault("valves", {})["line_delay_s"] = line
     saf = _safety_overrides(ident, cfg)
     if saf:
         out["safety"] = saf
@@ -206,6 +209,26 @@ def overrides(ident: dict, cfg) -> dict:
             # few ms early kicks the piston (docs/control.md: 1.2 measured best against the plant's 1.45)
             ctl["friction_breakaway_ratio"] = float(max(1.0, min(ratio, cfg.control.friction_breakaway_ratio)))
     return out
+
+
+SPOOL_DAMPING = 0.7   # zeta of the MPYE spool (PLANT.md 1.3: zeta ~ 0.7)
+
+
+def spool_delay_s(bandwidth_hz: float, damping: float = SPOOL_DAMPING) -> float:
+    """Low-frequency equivalent dead time of a second-order lag (its phase -2 zeta w / w_n for w << w_n)."""
+    return 2.0 * damping / (2.0 * math.pi * bandwidth_hz)
+
+
+def line_delay_s(ident: dict | None, cfg) -> float | None:
+    """The valve-to-chamber line delay (s) an identification measured, None if it did not: the largest
+    axis's command-to-pressure dead time (identify's chambers step: DAC tick + spool + line + sensor lag,
+    docs/identify.md) less the DAC tick, the spool's equivalent delay and the sensor lag (pneu.control.delay
+    adds them back). The largest axis: a loop-delay rule is safer long than short (docs/control.md 2.3)."""
+    d = np.asarray(((ident or {}).get("chambers") or {}).get("delay_s", []), dtype=float)
+    if d.size == 0 or not np.isfinite(d).all() or d.max() <= 0.0:
+        return None
+    rest = cfg.control.period_s + spool_delay_s(cfg.valves.bandwidth_hz) + cfg.sensors.pressure_lag_s
+    return float(min(0.02, max(0.0, d.max() - rest)))
 
 
 BREAKAWAY_SPREAD = 1.3  # breakaway per direction and chamber pressure around one measured pull: +-30 % (PLANT.md 2.2)

@@ -33,6 +33,7 @@ import numpy as np
 from numba import njit
 
 from pneu.config import valve_sign
+from pneu.control import delay
 from pneu.control.models import ManipulatorModel, model_terms, stribeck_force, valve_opening_for_rate
 
 SCHEMES = ("thesis", "best")
@@ -41,15 +42,16 @@ SCHEMES = ("thesis", "best")
 (P_KP_IN, P_KI_IN, P_KB_IN, P_KP_OUT, P_KD_OUT, P_KI_OUT, P_I_LIM, P_DFILT_HZ, P_PL_HZ, P_PL_KI,
  P_DEADBAND, P_FC, P_FCP, P_FRATIO, P_VS, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_PAMB,
  P_F_FRICTION, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, P_F_ADAPT, P_ADAPT_GAIN, P_ADAPT_LAMBDA,
- P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_FLEAD, P_DB0) = range(34)
+ P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_FLEAD, P_PERIOD, P_PRED_N, P_DB0) = range(36)
 N_PARAMS = P_DB0 + 3  # P_DB0..P_DB0+2: the dead band per valve (the config's, or identified)
+PRED_MAX = 32  # ticks of u_q history the delay predictor keeps (>= the longest loop delay it may be given)
 
 # the improvements over the thesis scheme, each switchable for the ablation in bench/bench_control.py
 FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "valve_inversion", "outer_integral",
-            "reference_velocity_model")
+            "reference_velocity_model", "delay_predictor")
 # kept because they measurably helped on the simulated rig (docs/control.md, bench/bench_control.py)
 BEST_FEATURES = ("friction_ff", "friction_estimated_speed", "friction_adapt", "valve_inversion",
-                 "outer_integral", "reference_velocity_model")
+                 "outer_integral", "reference_velocity_model", "delay_predictor")
 
 
 @njit(inline="always")
@@ -126,17 +128,46 @@ def _estimate_speed(par, y_mm, ydd_ref_mm_s2, dt, first, st_v, st_yprev, st_yddr
 
 
 @njit(inline="always")
-def _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
-                adapt_friction, uq):
-    """Step 2, Eq. 5.6: u_q = q_d'' + K_D (q_d' - v) + K_P e [+ K_I int e, clamped] (m/s^2, into uq), and
-    the adaptation of the friction scale theta from the same errors."""
+def _predict(par, st_uq, head, i, y_mm, v_mm_s):
+    """Position (m) and speed (m/s) of axis i one loop delay (N ticks) ahead: the accelerations commanded
+    in the last N ticks have not acted yet (ZOH, DAC tick, spool, line, PLANT.md 1.3), so they are
+    integrated onto the measured state (a finite-horizon predictor: the PD then acts on the state its
+    command will meet)."""
     mm = 1e-3
+    n = int(par[P_PRED_N])
+    dt = par[P_PERIOD]
+    y = y_mm * mm
+    v = v_mm_s * mm
+    dv = 0.0
+    dy = 0.0
+    for j in range(1, n + 1):
+        a = st_uq[i, (head - j) % PRED_MAX]
+        dv += a * dt
+        dy += a * dt * dt * (j - 0.5)
+    return y + v * n * dt + dy, v + dv
+
+
+@njit(inline="always")
+def _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
+                adapt_friction, st_uq, st_head, uq):
+    """Step 2, Eq. 5.6: u_q = q_d'' + K_D (q_d' - v) + K_P e [+ K_I int e, clamped] (m/s^2, into uq), on the
+    state predicted one loop delay ahead against the reference there, and the adaptation of the friction
+    scale theta from the measured errors."""
+    mm = 1e-3
+    head = int(st_head[0])
+    n = par[P_PRED_N] * par[P_PERIOD]
     for i in range(3):
-        e = (y_ref_mm[i] - y_mm[i]) * mm
-        ed = (yd_ref_mm_s[i] - st_v[i]) * mm
+        e_meas = (y_ref_mm[i] - y_mm[i]) * mm
+        ed_meas = (yd_ref_mm_s[i] - st_v[i]) * mm
+        yp, vp = _predict(par, st_uq, head, i, y_mm[i], st_v[i])
+        # the reference one delay ahead (Taylor, the reference is smooth: jerk-limited)
+        yr = (y_ref_mm[i] + yd_ref_mm_s[i] * n + 0.5 * ydd_ref_mm_s2[i] * n * n) * mm
+        vr = (yd_ref_mm_s[i] + ydd_ref_mm_s2[i] * n) * mm
+        e = yr - yp
+        ed = vr - vp
         u = ydd_ref_mm_s2[i] * mm + par[P_KD_OUT] * ed + par[P_KP_OUT] * e
         if use_int:
-            st_oint[i] += e * dt
+            st_oint[i] += e_meas * dt
             lim = par[P_I_LIM] * mm / par[P_KI_OUT]
             if st_oint[i] > lim:
                 st_oint[i] = lim
@@ -144,10 +175,11 @@ def _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oi
                 st_oint[i] = -lim
             u += par[P_KI_OUT] * st_oint[i]
         uq[i] = u
+        st_uq[i, head % PRED_MAX] = u
         if adapt_friction:
             # adaptive Coulomb scale: theta' = gamma s sign(q_d'), s = e + e'/lambda (a sliding variable);
             # a positive s while moving forward means too little friction compensation
-            sv = e + ed / par[P_ADAPT_LAMBDA]
+            sv = e_meas + ed_meas / par[P_ADAPT_LAMBDA]
             st_theta[i] += dt * par[P_ADAPT_GAIN] * (sv / mm) * math.tanh(yd_ref_mm_s[i] / 1.0)
             if st_theta[i] < par[P_ADAPT_MIN]:
                 st_theta[i] = par[P_ADAPT_MIN]
@@ -224,8 +256,8 @@ def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_i
 
 @njit(cache=True)
 def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
-          st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, first, out_v,
-          out_sat, out_dpref_bar, out_dp_bar):
+          st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, st_uq, st_head,
+          first, out_v, out_sat, out_dpref_bar, out_dp_bar):
     """One control period (module docstring, steps 1-4). The friction term and the model terms read the
     previous tick's speed estimate, the outer loop this tick's."""
     use_fric = par[P_F_FRICTION] > 0.5
@@ -236,6 +268,7 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     use_fest = par[P_F_FEST] > 0.5
     if first:
         _take_over(y_mm, ydd_ref_mm_s2, st_y, st_v, st_yprev, st_oint, st_theta, st_yddref)
+        st_uq[:, :] = 0.0
     # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
     m = np.empty((3, 3))
     n = np.empty(3)
@@ -251,9 +284,10 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     _estimate_speed(par, y_mm, ydd_ref_mm_s2, dt, first, st_v, st_yprev, st_yddref)
     uq = np.empty(3)
     _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
-                use_fric and use_adapt, uq)
+                use_fric and use_adapt, st_uq, st_head, uq)
     _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_iint, st_dpref, st_dprate,
                     first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar)
+    st_head[0] = (int(st_head[0]) + 1) % PRED_MAX
 
 class Controller:
     """Position controller of the three axes; ``scheme`` "thesis" (ch. 5 as written) or "best"."""
@@ -281,7 +315,9 @@ class Controller:
         # the best scheme's raw speed and pressure-rate filters are much faster (measured: section 5 of
         # docs/control.md); the thesis scheme keeps its derivative filter
         par[P_DFILT_HZ] = c.derivative_filter_hz if scheme == "thesis" else c.best_derivative_filter_hz
-        par[P_PL_HZ] = c.pressure_loop_hz
+        # the loop-delay rules (pneu.control.delay, docs/control.md 2.3): the pressure loop's bandwidth from its
+        # phase margin, the outer loop's prediction horizon
+        par[P_PL_HZ] = delay.pressure_loop_hz(cfg)
         par[P_PL_KI] = c.pressure_loop_ki_per_s2
         par[P_DEADBAND] = c.valve_dead_band
         par[P_DB0:P_DB0 + 3] = c.valve_dead_band
@@ -291,6 +327,9 @@ class Controller:
         par[P_ADAPT_GAIN] = c.friction_adapt_gain_per_mm_s
         par[P_ADAPT_LAMBDA] = c.friction_adapt_lambda_per_s
         par[P_FLEAD] = c.friction_lead_s
+        par[P_PERIOD] = c.period_s
+        # delay_predictor off: a horizon of 0 ticks is the plain PD on the measured state
+        par[P_PRED_N] = delay.predictor_ticks(cfg, PRED_MAX - 1) if "delay_predictor" in self.features else 0.0
         par[P_ADAPT_MIN], par[P_ADAPT_MAX] = 0.3, 2.0  # projection: the Coulomb level is known within x0.3..x2
         par[P_AREA] = self.model.piston_area_m2
         par[P_VMIN], par[P_VMAX], par[P_VC] = v.min_v, v.max_v, v.centre_v
@@ -313,6 +352,8 @@ class Controller:
         self._dp_ref_prev = np.zeros(3)
         self._dp_rate = np.zeros(3)
         self._dp_bar = np.zeros(3)
+        self._uq_hist = np.zeros((3, PRED_MAX))
+        self._uq_head = np.zeros(1, dtype=np.int64)
         self._first = True
         self.valve_v = np.full(3, v.centre_v)
         self.saturated = np.zeros(3, dtype=bool)
@@ -359,7 +400,8 @@ class Controller:
         _step(self.params, self.model.geom, self.model.masses, self.model.pneumatics, fb.pistons_mm,
               fb.pressures_bar, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
               self._y_est, self._v_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
-              self._dp_rate, self._theta, self._qdd_ref_prev, self._first, self.valve_v, self.saturated,
+              self._dp_rate, self._theta, self._qdd_ref_prev, self._uq_hist, self._uq_head, self._first,
+              self.valve_v, self.saturated,
               self.dp_ref_bar, self._dp_bar)
         self._first = False
         if self.null_offset_v.any():
