@@ -39,9 +39,9 @@ valves:                         # MPYE-5-M5-010-B
   sonic_conductance_m3_per_s_pa: 3.9e-9   # C at full opening, PLANT.md 1.3
   critical_pressure_ratio: 0.3  # b
   bandwidth_hz: 100.0
-  line_delay_s: 0.005           # valve-to-chamber tube delay L / c (2.9 ms per m, PLANT.md 1.3). ESTIMATE: the mounting
-                                # is unknown, so the largest of PLANT.md / issue 15's 0-5 ms; identification
-                                # replaces it (pneu.identified, docs/control.md 2.3)
+  line_delay_min_s: 0.0         # valve-to-chamber tube delay L / c (2.9 ms per m, PLANT.md 1.3), known within
+  line_delay_max_s: 0.005       # these bounds. ESTIMATE: the mounting is unknown, so PLANT.md / issue 15's 0-5 ms;
+                                # identification measures it (pneu.identified, docs/control.md 2.3)
   positive_v_fills_chamber: a   # u > 5 V connects supply to chamber A (P1, upper)
 
 sensors:

@@ -101,7 +101,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "sonic_conductance_m3_per_s_pa": _pos(),
         "critical_pressure_ratio": _num(0.0, 0.999),
         "bandwidth_hz": _pos(),
-        "line_delay_s": _num(0.0, 0.02),
+        "line_delay_min_s": _num(0.0, 0.02),
+        "line_delay_max_s": _num(0.0, 0.02),
         "positive_v_fills_chamber": Field(str, check=_chamber),
     },
     "sensors": {
@@ -389,6 +390,8 @@ def _cross_checks(d: dict[str, dict[str, Any]], path: str) -> None:
         fail("limits.soft_min_y_mm", "must be below limits.soft_max_y_mm")
     if not (val["min_v"] < val["centre_v"] < val["max_v"]):
         fail("valves.centre_v", "must lie strictly between valves.min_v and valves.max_v")
+    if val["line_delay_min_s"] > val["line_delay_max_s"]:
+        fail("valves.line_delay_min_s", "must not exceed valves.line_delay_max_s")
     if pn["supply_bar_abs"] <= pn["ambient_bar_abs"]:
         fail("pneumatics.supply_bar_abs", "must exceed pneumatics.ambient_bar_abs")
     g = d["geometry"]

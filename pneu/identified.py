@@ -189,7 +189,9 @@ def overrides(ident: dict, cfg) -> dict:
             dead_volume_b_cm3=float(max(0.5, np.mean(ch["dead_volume_b_cm3"]))))
     line = line_delay_s(ident, cfg)
     if line is not None:
-        out.setdefault("valves", {})["line_delay_s"] = line
+        # the onset is a line fit on the 1 kHz samples of the rise: known within one tick either way
+        tick = cfg.control.period_s
+        out.setdefault("valves", {}).update(line_delay_min_s=max(0.0, line - tick), line_delay_max_s=line + tick)
     saf = _safety_overrides(ident, cfg)
     if saf:
         out["safety"] = saf
@@ -223,7 +225,7 @@ def line_delay_s(ident: dict | None, cfg) -> float | None:
     """The valve-to-chamber line delay (s) an identification measured, None if it did not: the largest
     axis's command-to-pressure dead time (identify's chambers step: DAC tick + spool + line + sensor lag,
     docs/identify.md) less the DAC tick, the spool's equivalent delay and the sensor lag (pneu.control.delay
-    adds them back). The largest axis: a loop-delay rule is safer long than short (docs/control.md 2.3)."""
+    adds them back). The largest axis: the pressure loop's margin rule needs the longest delay."""
     d = np.asarray(((ident or {}).get("chambers") or {}).get("delay_s", []), dtype=float)
     if d.size == 0 or not np.isfinite(d).all() or d.max() <= 0.0:
         return None
