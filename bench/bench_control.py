@@ -136,11 +136,14 @@ def main() -> int:
         variants = [("best", BEST_FEATURES, cfg)]
         variants += [(f"best - {f}", tuple(x for x in BEST_FEATURES if x != f), cfg) for f in BEST_FEATURES]
         variants += [(f"best + {f}", BEST_FEATURES + (f,), cfg) for f in FEATURES if f not in BEST_FEATURES]
-        # the configuration-level choices: the warm-up before the job, the friction direction's lead
+        # the configuration-level choices: the warm-up before the job, the friction direction's lead, the
+        # pressure loop's margin rule (docs/control.md 2.3)
         variants += [("best, no warm-up (prime_loops 0)", BEST_FEATURES,
                       cfg.with_overrides({"control": {"prime_loops": 0}})),
                      ("best, no friction lead (friction_lead_s 0)", BEST_FEATURES,
-                      cfg.with_overrides({"control": {"friction_lead_s": 0.0}}))]
+                      cfg.with_overrides({"control": {"friction_lead_s": 0.0}})),
+                     ("best, pressure loop at its ceiling (pressure_loop_margin_deg 0)", BEST_FEATURES,
+                      cfg.with_overrides({"control": {"pressure_loop_margin_deg": 0.0}}))]
         for label, feats, vcfg in variants:
             row = {"variant": label}
             for profile in ("nominal", "mismatched"):
