@@ -11,9 +11,10 @@ mass balance of docs/security.md, "Frozen encoder": a held piston has the fricti
 changes no chamber volume. The envelope's supply thresholds, which stiction-mismatched's 3x noise tripped
 (0.08-0.13 bar residuals against 0.08 / 0.09), follow from the noise bound (0.223 / 0.315 bar).
 
-stiction-mismatched's tracking is the controller's, not the checks': measured here, seed 2 ends in a
-following error (3.5-3.6 mm against 3.4-3.6 mm) and seed 1 completes at 2.5-2.8 mm max / 0.71 mm RMS (line
-delays up to 5 ms, 3x noise); the tracking targets on it are a strict expected failure.
+stiction-mismatched's tracking is the controller's, not the checks': measured here (docs/control.md 5.1),
+seed 1 completes within the targets (circle 0.70 / 0.19 mm, sphere 0.61 / 0.20 mm), seed 2 (a 4.2 ms line
+the unidentified controller cannot predict, friction drops up to 36 N) does not: circle 3.44 / 1.34 mm, the
+sphere ends in a following error; the tracking targets on it are a strict expected failure.
 """
 
 import importlib.util
@@ -59,9 +60,9 @@ def test_stiction_mismatched_slice_has_no_plausibility_trip(stiction_mismatched)
         assert r["closest_margin"] < 1.0, (r["seed"], r["sample"], r["closest_check"], r["closest_margin"])
 
 
-@pytest.mark.xfail(strict=True, reason="measured: seed 2 ends in a following error (3.5-3.6 mm), seed 1 "
-                                       "tracks at 2.5-2.8 mm max / 0.71 mm RMS: the controller on 5 ms line "
-                                       "delay and 3x noise, not a plausibility check")
+@pytest.mark.xfail(strict=True, reason="measured: seed 1 within the targets (<= 0.70 / 0.20 mm), seed 2 not "
+                                       "(circle 3.44 / 1.34 mm, sphere a following error): an unpredicted 4.2 ms "
+                                       "line and 36 N friction drops, the controller's, not a plausibility check")
 def test_stiction_mismatched_slice_completes_within_the_tracking_targets(stiction_mismatched):
     for r in stiction_mismatched:
         assert r["completed"] and r["ee_max_mm"] <= 1.0 and r["ee_rms_mm"] <= 0.3, r
