@@ -97,7 +97,10 @@ def test_following_error_snapshot_recomputes_the_loops_limit(cfg, kin):
     f = snap["fault"]
     stat, thr = _col(snap, "statistic"), _col(snap, "threshold")
     assert stat[-1] == pytest.approx(f["value"], abs=1e-6) and thr[-1] == pytest.approx(f["limit"], abs=1e-6)
-    assert stat[-1] > thr[-1] and np.all(stat[:-1] <= thr[:-1])
+    # the loop's own numbers trip strictly; the snapshot's columns are rounded (pneu.rt.snapshot), so at the
+    # trip tick they may be equal
+    assert f["value"] > f["limit"]
+    assert stat[-1] >= thr[-1] and np.all(stat[:-1] <= thr[:-1])
     assert np.ptp(thr) > 0.0  # the allowance follows the reference speed
 
 
