@@ -7,7 +7,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 
 | file key | replaces (config) | used by |
 |---|---|---|
-| valves.dead_band (per valve; mean of 3 in the config) | Controller.dead_band, control.valve_dead_band | the best scheme's dead-band skip |
+| valves.dead_band + valve_hysteresis (per valve; mean of 3 in the config) | Controller.dead_band, control.valve_dead_band | the best scheme's dead-band skip |
 | valves.null_offset | (new) Controller.null_offset | the command's null-offset compensation |
 | valves.sonic_conductance_* (mean) | valves.sonic_conductance_m3_per_s_pa | the pressure loop's valve model, the plausibility envelope |
 | chambers.dead_volume_* (mean) | cylinders.dead_volume_a/b_cm3 | the pressure loop's chamber model |
@@ -54,7 +54,8 @@ SCHEMA = {
                "sonic_conductance_pos_m3_per_s_pa": _vec(3, 1e-11, 1e-7),
                "sonic_conductance_neg_m3_per_s_pa": _vec(3, 1e-11, 1e-7),
                "flow_fit_rms": _vec(3, 0.0, 1.0), "critical_pressure_ratio_assumed": _num(0.0, 1.0),
-               "sonic_conductance_rel_sigma": _vec(3, 0.0, 10.0)},
+               "sonic_conductance_rel_sigma": _vec(3, 0.0, 10.0), "valve_hysteresis": _vec(3, 0.0, 0.1),
+               "flow_map_exponent": _vec(3, 0.3, 3.0)},
     "chambers": {"dead_volume_a_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_cm3": _vec(3, 0.0, 500.0),
                  "dead_volume_a_sigma_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_sigma_cm3": _vec(3, 0.0, 500.0),
                  "delay_s": _vec(3, 0.0, 0.1)},
@@ -66,7 +67,7 @@ SCHEMA = {
     "verification": {"path": ("str",), "trials": ("list",), "applied": ("list",)},
 }
 # keys a file may lack (written by an earlier pneu): the value they qualify is then not trusted
-OPTIONAL = {("valves", "sonic_conductance_rel_sigma")}
+OPTIONAL = {("valves", "sonic_conductance_rel_sigma"), ("valves", "valve_hysteresis"), ("valves", "flow_map_exponent")}
 
 
 def _check(value, spec, where):
@@ -328,26 +329,34 @@ def apply(cfg, ident: dict | None):
 
 
 def dead_band(ident: dict | None, cfg) -> np.ndarray:
-    """Per-valve dead band (fraction of half range) for the controller's dead-band skip."""
+    """Per-valve dead band (fraction of half range) for the controller's dead-band skip: the overlap plus
+    the spool's backlash where it was measured (a command leaving the centre opens the valve that far from
+    the null: estimators.edge_fit)."""
     if not ident or "valves" not in ident or not _valves_used(ident, cfg):
         return np.full(3, cfg.control.valve_dead_band)
-    ok = _valve_trust(ident["valves"])
-    return np.where(ok, np.asarray(ident["valves"]["dead_band"], dtype=float), cfg.control.valve_dead_band)
+    v = ident["valves"]
+    ok = _valve_trust(v)
+    band = np.asarray(v["dead_band"], dtype=float) + np.asarray(v.get("valve_hysteresis", [0.0] * 3), dtype=float)
+    return np.where(ok, band, cfg.control.valve_dead_band)
 
 
 HYSTERESIS_BAND = 0.003  # spool hysteresis, fraction of half range (PLANT.md 1.3, 5: <= ~0.3 %)
 
 
 def null_offset_v(ident: dict | None, cfg) -> np.ndarray:
-    """Per-valve null offset in volts (the command that centres the spool is centre + this). A valve whose
-    measured dead band is within the hysteresis band plus two sigma has no measurable overlap: its null
-    cannot be told from the leak flow by the flow measurement (docs/identify.md, valves), so it stays 0."""
+    """Per-valve null offset in volts (the command that centres the spool is centre + this), 0 for a valve
+    not trusted. A valve without a measurable overlap has its null only from where the flow crosses zero,
+    which the closed-centre leak flow shifts (estimators.edge_fit): its null sigma says so, and the trust
+    gate (NULL_SIGMA_MAX) keeps such a valve at 0."""
     if not ident or "valves" not in ident or not _valves_used(ident, cfg):
         return np.zeros(3)
     v = ident["valves"]
     half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
     null = np.asarray(v["null_offset"], dtype=float)
-    trusted = (np.asarray(v["dead_band"]) > HYSTERESIS_BAND + 2.0 * np.asarray(v["dead_band_sigma"])) & _valve_trust(v)
+    if "valve_hysteresis" in v:
+        trusted = _valve_trust(v)
+    else:  # a file of an earlier pneu (its fit put a valve without overlap's null anywhere on the leak's line)
+        trusted = (np.asarray(v["dead_band"]) > HYSTERESIS_BAND + 2.0 * np.asarray(v["dead_band_sigma"])) & _valve_trust(v)
     return np.where(trusted, null, 0.0) * half
 
 

@@ -127,3 +127,124 @@ def stribeck_fit(v_m_s, f_n, f_s_n: float):
     cov = np.linalg.pinv(a.T @ a) * ssr / dof
     return (float(coef[0]), float(coef[1]), float(vs), math.sqrt(ssr / dof), math.sqrt(max(cov[0, 0], 0.0)),
             math.sqrt(max(cov[1, 1], 0.0)))
+
+
+EDGE_GRID_STEP = 0.0005      # edge positions, fraction of half range (PLANT.md 1.3's null offset +-2 %, band 0-5 %)
+EDGE_GRID = np.round(np.arange(-0.12, 0.12 + 1e-12, EDGE_GRID_STEP), 6)
+HYSTERESIS_GRID = np.round(np.arange(0.0, 0.0060001, EDGE_GRID_STEP), 6)  # PLANT.md 5: ~0.3 %, twice that searched
+EXPONENT_GRID = np.round(np.arange(0.80, 1.8001, 0.05), 4)  # area ~ a^n: 1 a linear edge, > 1 progressive
+
+
+CENTRE_FLOW_GRID = np.round(np.arange(-0.01, 0.01 + 1e-12, 0.001), 6)  # x the nominal C (see edge_fit)
+CENTRE_FLOW_PRIOR = 0.005  # 1-sigma of the closed-centre net flow, fraction of the nominal full-open C
+
+
+def edge_fit(s, g, weight, approach, c_nominal):
+    """Fit a valve's flow against its command with the physics of PLANT.md 1.3 and a spool backlash:
+
+        g(s) = c0 + k_hi max(0, s - e_hi + h (1 - a))^n - k_lo max(0, e_lo - s + h (1 + a))^n
+
+    s the command fraction of each pulse, g its measured C a(s) (m^3/(s Pa)), a = +1 for a pulse whose
+    command was reached from below, -1 from above (``approach``). A backlash of half-width h leaves the
+    spool h behind the command, so the edges met from the centre are e_hi = s_off + d + h and
+    e_lo = s_off - d - h, the ones met from beyond 2 h closer together: null s_off = (e_hi + e_lo)/2,
+    overlap d = (e_hi - e_lo)/2 - h. n is the metering edge's area exponent (area ~ a^n; 1 for PLANT.md
+    1.3's linear opening), shared by both sides. c0 is the closed-centre net flow (the chamber-to-chamber
+    seal leak and the edges' leaks, PLANT.md 1.3-1.4): measured between the edges when there is an overlap;
+    with none it cannot be told from the edge by flows alone, and its prior (zero, 1-sigma
+    CENTRE_FLOW_PRIOR of ``c_nominal``) puts the null where the flow crosses zero.
+
+    Weighted least squares (``weight`` = 1/variance per pulse): a grid over (e_hi, e_lo, h, n, c0) with
+    closed-form k per side (for given c0, h, n the two sides separate but for the constraint d >= 0).
+    Uncertainties from the profile of the chi^2 (delta chi^2 = 1 with the chi^2 scaled to its minimum per
+    degree of freedom), bounded conservatively per edge. Returns null, overlap, hysteresis, exponent, the
+    edges, k per side, C at full opening per side and the 1-sigma half ranges."""
+    s = np.asarray(s, dtype=float)
+    g = np.asarray(g, dtype=float)
+    w = np.asarray(weight, dtype=float)
+    ap = np.asarray(approach, dtype=float)
+    e, h, n = EDGE_GRID, HYSTERESIS_GRID, EXPONENT_GRID
+    c0 = CENTRE_FLOW_GRID * c_nominal
+    n_e, n_h, n_n, n_c = e.size, h.size, n.size, c0.size
+    x_pos = s[None, None, :] - e[:, None, None] + h[None, :, None] * (1.0 - ap)[None, None, :]
+    x_neg = e[:, None, None] - s[None, None, :] + h[None, :, None] * (1.0 + ap)[None, None, :]
+    # T(c0) = sum w (g - c0)^2 (+ the prior); per side sum w (g - c0) phi = A1 - c0 A0
+    prior_w = 1.0 / (CENTRE_FLOW_PRIOR * c_nominal) ** 2
+    ex = {}
+    kk = {}
+    for side, x, sign in (("pos", x_pos, 1.0), ("neg", x_neg, -1.0)):
+        ex[side] = np.empty((n_e, n_h, n_n, n_c))
+        kk[side] = np.empty((n_e, n_h, n_n, n_c))
+        for j, nn in enumerate(n):
+            phi = np.maximum(x, 0.0) ** nn
+            a1, a0, den = phi @ (w * g), phi @ w, (phi * phi) @ w
+            num = sign * (a1[..., None] - c0[None, None, :] * a0[..., None])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                kv = np.where(den[..., None] > 0.0, num / den[..., None], 0.0)
+            kv = np.maximum(kv, 0.0)          # a side's flow has that side's sign
+            ex[side][:, :, j, :] = kv * num   # explained chi^2: (sum w (g - c0) phi)^2 / sum w phi^2
+            kk[side][:, :, j, :] = kv
+    total = float(w @ (g * g)) - 2.0 * c0 * float(w @ g) + c0 * c0 * (float(w.sum()) + prior_w)  # (n_c,)
+    # best pair per (h, n, c0) under e_lo index <= e_hi index - 2 h / step (d >= 0): prefix maxima
+    best_ssr = np.full((n_h, n_n, n_c), np.inf)
+    lim_hi = np.zeros((n_h, n_e, n_n, n_c))   # per e_hi: the least chi^2 over the allowed e_lo
+    lim_lo = np.zeros((n_h, n_e, n_n, n_c))   # per e_lo: the least chi^2 over the allowed e_hi
+    for jh in range(n_h):
+        shift = int(round(2.0 * h[jh] / EDGE_GRID_STEP))
+        ep, en = ex["pos"][:, jh], ex["neg"][:, jh]                    # (n_e, n_n, n_c)
+        pm = np.maximum.accumulate(en, axis=0)                          # max over e_lo index <= i
+        sm = np.maximum.accumulate(ep[::-1], axis=0)[::-1]              # max over e_hi index >= i
+        a_hi = np.full_like(ep, -np.inf)
+        a_lo = np.full_like(en, -np.inf)
+        a_hi[shift:] = ep[shift:] + pm[:n_e - shift]
+        a_lo[:n_e - shift] = en[:n_e - shift] + sm[shift:]
+        lim_hi[jh] = total[None, None, :] - a_hi
+        lim_lo[jh] = total[None, None, :] - a_lo
+        best_ssr[jh] = lim_hi[jh].min(axis=0)
+    jh, jn, jc = np.unravel_index(int(np.argmin(best_ssr)), best_ssr.shape)
+    ssr0 = float(best_ssr[jh, jn, jc])
+    i_hi = int(np.argmin(lim_hi[jh, :, jn, jc]))
+    shift = int(round(2.0 * h[jh] / EDGE_GRID_STEP))
+    i_lo = int(np.argmax(ex["neg"][:i_hi - shift + 1, jh, jn, jc]))
+    dof = max(1, s.size - 7)
+    scale = ssr0 / dof
+    thr = ssr0 + scale
+    # profile: per (h, n, c0) the e_hi and e_lo each within delta chi^2 = 1 (with the best partner), a
+    # conservative box for the null and the overlap
+    ok_hi = lim_hi <= thr                       # (n_h, n_e, n_n, n_c)
+    ok_lo = lim_lo <= thr
+    big = 10.0
+    e_b = e[None, :, None, None]
+    hi_min = np.where(ok_hi, e_b, big).min(axis=1)
+    hi_max = np.where(ok_hi, e_b, -big).max(axis=1)
+    lo_min = np.where(ok_lo, e_b, big).min(axis=1)
+    lo_max = np.where(ok_lo, e_b, -big).max(axis=1)
+    any_ok = ok_hi.any(axis=1) & ok_lo.any(axis=1)   # (n_h, n_n, n_c)
+    hb = h[:, None, None]
+    null_lo = np.where(any_ok, 0.5 * (hi_min + lo_min), big).min()
+    null_hi = np.where(any_ok, 0.5 * (hi_max + lo_max), -big).max()
+    band_lo = np.where(any_ok, 0.5 * (hi_min - lo_max) - hb, big).min()
+    band_hi = np.where(any_ok, 0.5 * (hi_max - lo_min) - hb, -big).max()
+    ok_n = n[np.nonzero(any_ok)[1]]
+    e_hi, e_lo, hy, ex_n = float(e[i_hi]), float(e[i_lo]), float(h[jh]), float(n[jn])
+    band = 0.5 * (e_hi - e_lo) - hy
+    kp, kn = float(kk["pos"][i_hi, jh, jn, jc]), float(kk["neg"][i_lo, jh, jn, jc])
+    # full-open C per side: a = (s - edge)/(1 - d), area ~ a^n, so k = C / (1 - d)^n
+    c_pos, c_neg = kp * (1.0 - band) ** ex_n, kn * (1.0 - band) ** ex_n
+    # C's spread over the accepted (h, n, c0) at their best edges
+    cs = []
+    for a_h, a_n, a_c in zip(*np.nonzero(any_ok)):
+        ih = int(np.argmin(lim_hi[a_h, :, a_n, a_c]))
+        sh = int(round(2.0 * h[a_h] / EDGE_GRID_STEP))
+        il = int(np.argmax(ex["neg"][:max(1, ih - sh + 1), a_h, a_n, a_c]))
+        d_ = 0.5 * (e[ih] - e[il]) - h[a_h]
+        cs.append(0.5 * (kk["pos"][ih, a_h, a_n, a_c] + kk["neg"][il, a_h, a_n, a_c]) * (1.0 - d_) ** n[a_n])
+    cs = np.array(cs) if cs else np.array([0.5 * (c_pos + c_neg)])
+    step = EDGE_GRID_STEP
+    return {"null": 0.5 * (e_hi + e_lo), "band": band, "hysteresis": hy, "exponent": ex_n, "c0": float(c0[jc]),
+            "e_hi": e_hi, "e_lo": e_lo, "k_hi": kp, "k_lo": kn, "c_pos": c_pos, "c_neg": c_neg,
+            "null_sigma": max(0.5 * float(null_hi - null_lo), 0.5 * step),
+            "band_sigma": max(0.5 * float(band_hi - band_lo), 0.5 * step),
+            "exponent_sigma": max(0.5 * float(ok_n.max() - ok_n.min()) if ok_n.size else 0.0, 0.5 * (n[1] - n[0])),
+            "c_rel_sigma": 0.5 * float(cs.max() - cs.min()) / max(0.5 * (c_pos + c_neg), 1e-30),
+            "chi2_per_dof": scale}

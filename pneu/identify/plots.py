@@ -42,13 +42,14 @@ def _friction_curves(fit: dict, raw: dict, breakaway: dict) -> list:
 
 
 def _valve_curves(raw: dict) -> list:
-    """Pulse conductances against the command and the dead-zone model per valve."""
+    """Pulse conductances against the command and the fitted edge model per valve (as met from the centre)."""
     curves = []
     for i in range(3):
         fit = raw["fits"][i]
         s = np.linspace(np.nanmin(raw["s"][:, i]), np.nanmax(raw["s"][:, i]), 400)
-        model = fit["c0"] + fit["k_lo"] * np.minimum(0, s - fit["e_lo"]) + fit["k_hi"] * np.maximum(0, s - fit["e_hi"])
-        curves.append((raw["s"][:, i], raw["g"][:, i] * 1e9, "pulses", s, model * 1e9, "dead-zone model"))
+        n = fit["exponent"]
+        model = fit["k_hi"] * np.maximum(0, s - fit["e_hi"]) ** n - fit["k_lo"] * np.maximum(0, fit["e_lo"] - s) ** n
+        curves.append((raw["s"][:, i], raw["g"][:, i] * 1e9, "pulses", s, model * 1e9, "edge model"))
     return curves
 
 

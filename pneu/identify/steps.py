@@ -27,14 +27,12 @@ PULSE_S = 0.060          # open-loop valve pulse ...
 PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
 END_WINDOW_MM = 6.0        # open-loop room for the fill pulses near an end (inside the soft limits)
-FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
-COARSE_LEVELS = (0.15, 0.185, 0.22)  # the conductance from these (C is the full-open value; 0.3 slips > 150 mm/s)
 FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0)  # and the print speed (limits.print_speed_mm_s, in friction()): the
 # feed-forward is needed over the speeds prints use, and the top one carries the viscous term. Not faster:
 # the joint limit must leave the controller room for the slip after a sticking start (the hard profile's
 # pistons passed 250 mm/s in a 160 mm/s and in a 125 mm/s pass)
 FRICTION_STROKE_MM = 80.0
-LEAK_PRIOR = 0.01        # scale of the closed-centre leak flow, fraction of full-open C (PLANT.md 1.3: 1-3 % per edge)
+
 BREAKAWAY_EXTRA = 0.015  # command this far past the identified edge: the pressure difference ramps ~0.5 bar/s
 BREAKAWAY_S = 4.0
 BREAKAWAY_TRAVEL_MM = 0.5
@@ -169,66 +167,171 @@ def opening_flow(cx, r, ma, mb):
     return np.where(net >= 0.0, net / pos, net / neg)
 
 
-def _levels_column():
-    fine = []
-    for s in FINE_LEVELS:
-        fine += [s, -s]
-    return np.array([0.0] + fine + [x for c in COARSE_LEVELS for x in (c, -c)])
+def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OPEN_WINDOW_MM):
+    """Open-loop command sequences, one per slot ((n_k, 3) command fractions; NaN = that axis closed loop
+    at ``hold`` in that tick), each slot followed by a closed-loop hold at ``hold`` of ``restore_s``.
+    Returns (program, slot start ticks)."""
+    dt = cfg.control.period_s
+    n_r = int(round(restore_s / dt))
+    n = sum(sl.shape[0] + n_r for sl in slots) + n_r
+    q = np.repeat(np.asarray(hold, dtype=float)[None], n, axis=0)
+    open_loop = np.zeros((n, 3), dtype=bool)
+    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
+    valve_v = np.full((n, 3), cfg.valves.centre_v)
+    starts, k0 = [], n_r
+    for sl in slots:
+        starts.append(k0)
+        ok = np.isfinite(sl)
+        open_loop[k0:k0 + sl.shape[0]] = ok
+        valve_v[k0:k0 + sl.shape[0]] = np.where(ok, cfg.valves.centre_v + half * np.nan_to_num(sl), cfg.valves.centre_v)
+        k0 += sl.shape[0] + n_r
+    lim = cfg.limits
+    lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)
+    hi = np.minimum(np.asarray(hold) + window_mm, lim.soft_max_y_mm)
+    # speed bound: the joint limit (see pulse_program)
+    return (Program(cfg, name, q, open_loop, valve_v, lo, hi, cfg.limits.max_joint_speed_mm_s, needs_supply=True),
+            np.array(starts))
+
+
+def window_rates(cx, rec, windows):
+    """As pulse_rates, for per-pulse and per-axis evaluation windows: ``windows[j][i]`` = (first, end) rows
+    or None; also each slope's standard error (se_dpa, se_dpb) and the command in the window (u)."""
+    t = rec["t_s"]
+    keys = ("pa", "pb", "y", "dpa", "dpb", "dy", "u", "se_dpa", "se_dpb")
+    out = {k: np.full((len(windows), 3), np.nan) for k in keys}
+    for j, row in enumerate(windows):
+        for i, win in enumerate(row):
+            if win is None or win[1] > t.shape[0]:
+                continue
+            a, b = win
+            tt = t[a:b]
+            pa = rec["p_bar"][a:b, i, 0] * 1e5 + cx.p_amb
+            pb = rec["p_bar"][a:b, i, 1] * 1e5 + cx.p_amb
+            y = rec["q_mm"][a:b, i] * 1e-3
+            out["pa"][j, i], out["pb"][j, i], out["y"][j, i] = pa.mean(), pb.mean(), y.mean()
+            out["dpa"][j, i], out["se_dpa"][j, i] = E.slope(tt, pa)
+            out["dpb"][j, i], out["se_dpb"][j, i] = E.slope(tt, pb)
+            out["dy"][j, i] = E.slope(tt, y)[0]
+            out["u"][j, i] = (rec["u_v"][b - 2, i] - cx.centre_v) / cx.half_v  # row k: the command written at tick k
+    return out
+
+
+# The valve pulses. Around centre, from the centre (the edge the controller meets leaving the hold) and
+# come back to from beyond (a backlash shows as the difference: estimators.edge_fit); wide ones for C and
+# the metering exponent, short so the piston stays within its window (at 0.45 the chamber pressures change
+# ~25 bar/s; 36 ms move the piston < 1 mm).
+FINE_LEVELS = np.round(np.arange(0.004, 0.0881, 0.006), 4)        # 15 per side, from the centre
+BACK_LEVELS = np.round(np.arange(0.004, 0.0801, 0.012), 4)        # 7 per side, from beyond
+BACK_OVERSHOOT, BACK_S = 0.03, 0.012   # beyond by this for this long first (> 2 h, spool settled after it)
+WIDE_LEVELS = (0.15, 0.25, 0.35, 0.45)
+WIDE_PULSE_S = 0.036
+BACK_MM_WINDOW = P.OPEN_WINDOW_MM
+
+
+def _valve_pulses(cfg):
+    """The pulse list: (command fraction, kind) with kind "centre", "back" or "wide"."""
+    pulses = [(0.0, "centre")]
+    for lv in FINE_LEVELS:
+        pulses += [(lv, "centre"), (-lv, "centre")]
+    for lv in BACK_LEVELS:
+        pulses += [(lv, "back"), (-lv, "back")]
+    for lv in WIDE_LEVELS:
+        pulses += [(lv, "wide"), (-lv, "wide")]
+    return pulses
+
+
+def _pulse_ticks(cfg, level, kind):
+    """(command sequence, evaluation window (first, end) relative to the slot start)."""
+    dt = cfg.control.period_s
+    skip = int(round(PULSE_SKIP_S / dt))
+    if kind == "wide":
+        n = int(round(WIDE_PULSE_S / dt))
+        return np.full(n, level), (1 + skip, 1 + n)
+    n = int(round(PULSE_S / dt))
+    if kind == "centre":
+        return np.full(n, level), (1 + skip, 1 + n)
+    nb = int(round(BACK_S / dt))
+    sign = 1.0 if level >= 0 else -1.0
+    seq = np.concatenate([np.full(nb, level + sign * BACK_OVERSHOOT), np.full(n, level)])
+    return seq, (1 + nb + skip, 1 + nb + n)
 
 
 def valves(rig, known):
-    """Null offset, dead band and sonic conductance per valve and direction from open-loop pulses at
-    mid-stroke (the flow against the command, estimators.dead_zone_fit on C a(s))."""
+    """Null offset, dead band, spool hysteresis, sonic conductance per valve and direction and the
+    metering exponent, from open-loop pulses at mid-stroke (the flow against the command,
+    estimators.edge_fit on C a(s))."""
     cfg = rig.cfg
     cx = Context(cfg)
     hold = goto(rig, MID_MM)
-    col = _levels_column()
+    pulses = _valve_pulses(cfg)
+    n_pulses = len(pulses)
     # the three valves pulse together; axis i's sequence is rotated so the axes do not push the same way at once
-    levels = np.column_stack([np.roll(col, 7 * i) for i in range(3)])
-    prg, starts = pulse_program(cfg, "valve pulses", hold, levels)
+    order = [[(j + 7 * i) % n_pulses for i in range(3)] for j in range(n_pulses)]
+    slots, rel_windows = [], []
+    for row in order:
+        seqs = [_pulse_ticks(cfg, *pulses[p]) for p in row]
+        n = max(sq.size for sq, _ in seqs)
+        sl = np.full((n, 3), np.nan)
+        for i, (sq, _) in enumerate(seqs):
+            sl[:sq.size, i] = sq
+        slots.append(sl)
+        rel_windows.append([w for _, w in seqs])
+    prg, starts = sequence_program(cfg, "valve pulses", hold, slots)
     rec = rig.run(prg).arrays()
-    n_p, skip = int(round(PULSE_S / cx.period_s)), int(round(PULSE_SKIP_S / cx.period_s))
-    r = pulse_rates(cx, rec, starts, n_p, skip)
+    windows = [[(k0 + a, k0 + b) for a, b in rw] for k0, rw in zip(starts, rel_windows)]
+    r = window_rates(cx, rec, windows)
     ma, mb = mass_flows(cx, r, cx.v0a, cx.v0b)
     g = opening_flow(cx, r, ma, mb)
-    out = {"null_offset": [], "null_offset_sigma": [], "dead_band": [], "dead_band_sigma": [],
-           "sonic_conductance_pos_m3_per_s_pa": [], "sonic_conductance_neg_m3_per_s_pa": [], "flow_fit_rms": [],
-           "sonic_conductance_rel_sigma": []}
-    raw = {"s": r["u"], "g": g}
+    # the flow's variance per pulse: the two slopes' (pressure noise, at least the 12-bit floor's) and 2 %
+    # of the flow for what the model leaves out (spool dynamics in the window, b, the chambers' temperatures)
+    va = cx.v0a + cx.area_m2 * r["y"]
+    vb = cx.v0b + cx.area_m2 * (cx.stroke_m - r["y"])
+    norm = E.fill_normaliser(cx.p_s, r["pa"], cx.b, cx.t_k) + E.fill_normaliser(r["pb"], cx.p_amb, cx.b, cx.t_k)
+    n_win = PULSE_S / cx.period_s
+    se_floor = cx.lsb_bar * 1e5 / math.sqrt(12.0) / (PULSE_S * math.sqrt(n_win / 12.0))  # slope SE of LSB noise
+    sd = np.hypot(va * np.maximum(r["se_dpa"], se_floor), vb * np.maximum(r["se_dpb"], se_floor)) / (cx.kappa * cx.rt) / norm
+    var = sd ** 2 + (0.02 * g) ** 2
+    kinds = np.array([[pulses[p][1] for p in row] for row in order])
+    levels = np.array([[pulses[p][0] for p in row] for row in order])
+    # how each pulse's command was reached: from below (+1) or from above (-1); the zero pulse's spool
+    # rests wherever the hold left it inside the backlash, so it is not fitted
+    approach = np.where(kinds == "back", -np.sign(levels), np.sign(levels))
+    out = {k: [] for k in ("null_offset", "null_offset_sigma", "dead_band", "dead_band_sigma", "valve_hysteresis",
+                           "flow_map_exponent", "sonic_conductance_pos_m3_per_s_pa", "sonic_conductance_neg_m3_per_s_pa",
+                           "flow_fit_rms", "sonic_conductance_rel_sigma")}
+    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": []}
     for i in range(3):
-        ok = np.isfinite(g[:, i])
-        fit = E.dead_zone_fit(r["u"][ok, i], g[ok, i], LEAK_PRIOR * cfg.valves.sonic_conductance_m3_per_s_pa)
-        null = 0.5 * (fit["e_hi"] + fit["e_lo"])
-        band = max(0.0, 0.5 * (fit["e_hi"] - fit["e_lo"]))
-        sig = 0.5 * math.hypot(fit["e_hi_sigma"], fit["e_lo_sigma"])
-        out["null_offset"].append(round(null, 5))
-        out["dead_band"].append(round(band, 5))
-        out["null_offset_sigma"].append(round(sig, 5))
-        out["dead_band_sigma"].append(round(sig, 5))
-        # C a(s) with a(s) = (s - edge)/(1 - d) (PLANT.md 1.3), from the wide openings only: the flow per unit
-        # command is not quite constant near the edges (leak edges, spool hysteresis), C is the full-open value
-        su, gu = r["u"][ok, i], g[ok, i]
-        pos, neg = su >= COARSE_LEVELS[0] - 1e-9, su <= -COARSE_LEVELS[0] + 1e-9
-        est_pos = gu[pos] * (1 - band) / (su[pos] - fit["e_hi"])
-        est_neg = gu[neg] * (1 - band) / (su[neg] - fit["e_lo"])
-        c_pos, c_neg = np.mean(est_pos), np.mean(est_neg)
-        # the standard error of the mean of both directions (the controller takes one C, their mean)
-        se = 0.5 * math.hypot(np.std(est_pos, ddof=1) / math.sqrt(est_pos.size),
-                              np.std(est_neg, ddof=1) / math.sqrt(est_neg.size))
-        out["sonic_conductance_rel_sigma"].append(round(float(se / (0.5 * (c_pos + c_neg))), 4))
-        out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{c_pos:.4g}"))
-        out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{c_neg:.4g}"))
-        out["flow_fit_rms"].append(float(f"{fit['rms']:.3g}"))
-        raw.setdefault("fits", []).append(fit)
+        ok = np.isfinite(g[:, i]) & np.isfinite(var[:, i]) & (approach[:, i] != 0)
+        fit = E.edge_fit(r["u"][ok, i], g[ok, i], 1.0 / var[ok, i], approach[ok, i], cfg.valves.sonic_conductance_m3_per_s_pa)
+        out["null_offset"].append(round(fit["null"], 5))
+        out["null_offset_sigma"].append(round(fit["null_sigma"], 5))
+        out["dead_band"].append(round(max(0.0, fit["band"]), 5))
+        out["dead_band_sigma"].append(round(fit["band_sigma"], 5))
+        out["valve_hysteresis"].append(round(fit["hysteresis"], 5))
+        out["flow_map_exponent"].append(round(fit["exponent"], 3))
+        out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{fit['c_pos']:.4g}"))
+        out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{fit['c_neg']:.4g}"))
+        out["sonic_conductance_rel_sigma"].append(round(fit["c_rel_sigma"], 4))
+        # the residual relative to the full-open flow (the fault checks' flow-gain margin): over the pulses
+        # beyond the edges, relative to each one's own flow
+        n_ = fit["exponent"]
+        model = (fit["c0"] + fit["k_hi"] * np.maximum(0.0, r["u"][ok, i] - fit["e_hi"]) ** n_
+                 - fit["k_lo"] * np.maximum(0.0, fit["e_lo"] - r["u"][ok, i]) ** n_)
+        wide = np.abs(levels[ok, i]) >= WIDE_LEVELS[0]
+        rel = (g[ok, i][wide] - model[wide]) / np.abs(model[wide])
+        out["flow_fit_rms"].append(float(f"{math.sqrt(float(np.mean(rel ** 2))):.3g}"))
+        raw["fits"].append(fit)
     out["critical_pressure_ratio_assumed"] = cx.b
     return out, raw
 
 
 def _valve_values(cfg, known):
+    """(null, the edge's distance from it as met from the centre (overlap + hysteresis), C) per valve."""
     v = known.get("valves")
     if v:
         c = 0.5 * (np.array(v["sonic_conductance_pos_m3_per_s_pa"]) + np.array(v["sonic_conductance_neg_m3_per_s_pa"]))
-        return np.array(v["null_offset"]), np.array(v["dead_band"]), c
+        band = np.array(v["dead_band"]) + np.array(v.get("valve_hysteresis", [0.0] * 3))
+        return np.array(v["null_offset"]), band, c
     return np.zeros(3), np.full(3, cfg.control.valve_dead_band), np.full(3, cfg.valves.sonic_conductance_m3_per_s_pa)
 
 
