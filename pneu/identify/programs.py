@@ -157,17 +157,78 @@ def _pose_search(kin, axis: int, target_mm: float, others_mm: float = 300.0):
     return np.asarray(res.x, dtype=float), q
 
 
+@functools.lru_cache(maxsize=32)
+def _poses_cached(kin, targets: tuple):
+    return _poses_search(kin, dict(targets))
+
+
+def pose_with_pistons(kin, targets: dict):
+    """A platform position (mm) whose inverse kinematics puts each piston of ``targets`` (axis -> mm) where
+    it says; returns (platform, pistons). Searched once per geometry and targets."""
+    p, q = _poses_cached(kin, tuple(sorted((int(k), float(v)) for k, v in targets.items())))
+    return p.copy(), q.copy()
+
+
+def _poses_search(kin, targets: dict):
+    from scipy.optimize import minimize
+
+    def pistons(p):
+        try:
+            return np.asarray(kin.inverse_pistons(np.asarray(p, dtype=float)), dtype=float)
+        except Exception:
+            return None
+
+    def cost(p):
+        q = pistons(p)
+        if q is None:
+            return 1e12
+        return float(sum((q[i] - v) ** 2 for i, v in targets.items()))
+
+    best = None
+    for x in np.arange(-400.0, 401.0, 50.0):
+        for y in np.arange(-400.0, 401.0, 50.0):
+            for z in np.arange(-150.0, -751.0, -50.0):
+                c = cost((x, y, z))
+                if best is None or c < best[0]:
+                    best = (c, (x, y, z))
+    res = minimize(cost, best[1], method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-6, "maxiter": 4000})
+    q = pistons(res.x)
+    if q is None or max(abs(q[i] - v) for i, v in targets.items()) > 0.5:
+        raise ValueError(f"no reachable pose with pistons at {targets} mm")
+    return np.asarray(res.x, dtype=float), q
+
+
+MOVE_RAMP_S = 0.3   # speed ramps of a pose move (raised cosine: peak acceleration pi/2 x speed / ramp, 314 mm/s^2 at 60 mm/s)
+MOVE_NORM_P = 6     # pistons' speeds combined by a 6-norm: >= the fastest one, smooth where the fastest changes
+
+
 def task_move(cfg, kin, name, p_from_mm, p_to_mm, speed_mm_s: float, hold_s: float = 0.4) -> Program:
-    """A smooth straight platform move (quintic in task space) with the piston references from the inverse
-    kinematics (every sample an assembled pose), timed so that no piston's reference exceeds ``speed_mm_s``."""
+    """A straight platform move with the piston references from the inverse kinematics (every sample an
+    assembled pose), timed so that no piston's reference exceeds ``speed_mm_s``: the line is traversed at
+    a constant rate of the pistons' combined (6-norm) travel, reached and left by raised-cosine ramps. A
+    quintic in task time would reach that speed only at its middle (its mean speed is 53 % of its peak);
+    this one cruises at it, so a pose move takes about half the time at the same peak piston speed."""
     dt = cfg.control.period_s
     p0, p1 = np.asarray(p_from_mm, dtype=float), np.asarray(p_to_mm, dtype=float)
-    s = smooth_profile(401)[:, None]
-    q_unit = np.array([kin.inverse_pistons(p) for p in p0 + s * (p1 - p0)], dtype=float)
-    peak_per_unit_time = float(np.abs(np.gradient(q_unit, 1.0 / 400, axis=0)).max())  # mm per unit duration
-    duration = max(0.05, peak_per_unit_time / speed_mm_s)
-    n = int(np.ceil(duration / dt)) + 1
-    s = smooth_profile(n)[:, None]
-    q = np.array([kin.inverse_pistons(p) for p in p0 + s * (p1 - p0)], dtype=float)
+    s_f = np.linspace(0.0, 1.0, 2001)
+    q_f = np.array([kin.inverse_pistons(p) for p in p0 + s_f[:, None] * (p1 - p0)], dtype=float)
+    step = np.sum(np.abs(np.diff(q_f, axis=0)) ** MOVE_NORM_P, axis=1) ** (1.0 / MOVE_NORM_P)
+    tau_f = np.concatenate([[0.0], np.cumsum(step)])
+    length = float(tau_f[-1])
+    v = float(speed_mm_s)
+    t_r = min(MOVE_RAMP_S, length / v) if length > 0 else dt   # short moves: ramps only, at a lower peak
+    t_c = max(0.0, (length - v * t_r) / v)
+    n = max(2, int(np.ceil((2.0 * t_r + t_c) / dt)) + 1)
+    t = np.arange(n) * dt
+    # travel of the raised-cosine ramp up, cruise and ramp down
+    up = lambda x: 0.5 * v * (x - t_r / np.pi * np.sin(np.pi * x / t_r))  # noqa: E731
+    ramp_len = 0.5 * v * t_r
+    tau = np.where(t < t_r, up(np.minimum(t, t_r)),
+                   np.where(t < t_r + t_c, ramp_len + v * (t - t_r),
+                            length - up(np.clip(2.0 * t_r + t_c - t, 0.0, t_r))))
+    tau = np.clip(tau * (length / max(2.0 * ramp_len + v * t_c, 1e-12)), 0.0, length)
+    s = np.interp(tau, tau_f, s_f)
+    s[-1] = 1.0
+    q = np.array([kin.inverse_pistons(p) for p in p0 + s[:, None] * (p1 - p0)], dtype=float)
     q = np.vstack([q, np.repeat(q[-1:], max(2, int(hold_s / dt)), axis=0)])
     return _program(cfg, name, q)

@@ -10,7 +10,7 @@ import time
 from pathlib import Path
 
 from pneu.errors import UserError
-from pneu.identify.steps import ALIASES, SECTION, STEPS, merge_chambers
+from pneu.identify.steps import ALIASES, SECTION, STEPS
 
 
 class SupplyNotConfirmed(UserError):
@@ -61,11 +61,7 @@ def identify(rig, cfg, names, known=None, supply_confirmed: bool = False, hal_na
         if section is None:  # the step could not run on this rig (verify through pneud): it says so
             print(f"      {name}: not available on this rig; the file records no {key}", file=out, flush=True)
             continue
-        if key == "chambers":  # two steps, one section: the other side from this run, an earlier file or nominal
-            section = merge_chambers(cfg, results.get(key, known.get(key)), section, key in results)
-            raws.setdefault(key, {}).update(raw)
-        else:
-            raws[key] = raw
+        raws[key] = raw
         results[key] = section
         done_eta += eta
         print(f"      {name}: done in {rig.elapsed_s - t0:.1f} s of rig time ({time.perf_counter() - w0:.1f} s wall)",

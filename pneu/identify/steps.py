@@ -336,126 +336,121 @@ def _valve_values(cfg, known):
 
 
 # ---------------------------------------------------------------------------------------------- chambers
-def chambers(rig, known, measure=("a", "b")):
-    """Dead volumes from short fill pulses into each chamber at mid-stroke and near its own end (chamber A
-    near the top of its stroke, B near the bottom): the fill rate per unit of command, p'/(N ds), is
-    kappa R T C / ((1 - d) V) (PLANT.md 1.1, 1.4), so the ratio of the two positions' rates is the inverse
-    ratio of the volumes, whose difference is the known swept volume A (y_mid - y_end): the valve's C and
-    its edges cancel. The command-to-pressure dead time from the same pulses' onset. ``measure``: the
-    chambers ("a" upper, "b" lower) this call measures; the section holds only their keys and the delay
-    (merge_chambers completes it)."""
+FILL_EXTRA = np.array([0.010, 0.016, 0.022, 0.028, 0.034, 0.040])  # past the edge met from the centre
+END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to ~0.6 bar in 60 ms)
+MID_FILL_S = 0.150      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
+CHAMBER_RESTORE_S = 0.160
+
+
+def chamber_poses(kin):
+    """The three poses of the chamber step: axis k 15 mm below its upper end, axis k+1 15 mm above its
+    lower end, axis k+2 at mid-stroke, for k = 0, 1, 2 (every axis once at each)."""
+    L = 500.0
+    return [P.pose_with_pistons(kin, {k: TOP_MM, (k + 1) % 3: L - TOP_MM, (k + 2) % 3: MID_MM}) for k in range(3)]
+
+
+def chambers(rig, known):
+    """Dead volumes of every chamber from fill pulses of the same commands with the chamber small (its
+    piston 15 mm from that end) and large (mid-stroke). The same command passes the same mass flow per unit
+    of the ISO 6358 normaliser N(p_s, p) at both (PLANT.md 1.1: the valve's C, edges and metering exponent,
+    the edge leaks and the seal leak at the hold's pressures all cancel), so per command level j
+
+        (V0 + A x_end) p'_end/N_end + kappa p_end A y'_end/N_end = (V0 + A x_mid) p'_mid/N_mid + kappa p_mid A y'_mid/N_mid
+
+    (the chamber equation, PLANT.md 1.4, adiabatic over a short pulse; x the chamber's swept length, y for
+    A, L - y for B; the motion term with its sign for B): one linear equation in V0 per level, solved by
+    least squares over the six levels, its sigma from the propagated slope errors and the levels' scatter.
+    Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
+    the third both at mid-stroke. The command-to-pressure dead time from the end pulses' onset."""
     cfg = rig.cfg
     cx = Context(cfg)
     null, band, _ = _valve_values(cfg, known)
-    out = {"delay_s": [0.0] * 3}
-    for side in measure:
-        out.update({f"dead_volume_{side}_cm3": [0.0] * 3, f"dead_volume_{side}_sigma_cm3": [0.0] * 3})
-    raw = {}
-    extra = np.array([0.008, 0.014, 0.020, 0.026, 0.032])
+    dt = cx.period_s
+    skip = int(round(PULSE_SKIP_S / dt))
+    n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
+    n_lv = FILL_EXTRA.size
+    # rates[(side, axis)][where] = list over levels of (p'/N, motion/N, x, rate se, p)
+    meas = {(sd, i): {"end": [None] * n_lv, "mid": [None] * n_lv} for sd in "ab" for i in range(3)}
     delays = []
-    skip = int(round(PULSE_SKIP_S / cx.period_s))
-    n_pulse = int(round(0.040 / cx.period_s))
-    sides = tuple(sd for sd in (("a", TOP_MM, 1.0, 0), ("b", BOTTOM_MM, -1.0, 1)) if sd[0] in measure)
-
-    # mid-stroke: the chamber is ~10x larger, so longer pulses further open for the same pressure signal
-    # (tried: the end's own levels in 160 ms pulses; no smaller scatter with noise, a larger bias on B)
-    extra_mid = np.linspace(0.01, 0.10, 8)
-    mid_pulse_s = PULSE_S
-
-    def levels_for(sign, axes, ext):
-        lv = np.full((ext.size, 3), np.nan)
-        for i in axes:
-            lv[:, i] = null[i] + sign * band[i] + sign * ext
-        return lv
-
-    def fill_rate(r, i, chamber):
-        """(slope of p'/N against |s|, its standard error, mean chamber position y) over the pulses."""
-        p, dp = (r["pa"][:, i], r["dpa"][:, i]) if chamber == 0 else (r["pb"][:, i], r["dpb"][:, i])
-        motion = cx.area_m2 * r["dy"][:, i] * (1.0 if chamber == 0 else -1.0)
-        y = r["y"][:, i].mean()
-        vol = (cx.v0a + cx.area_m2 * y) if chamber == 0 else (cx.v0b + cx.area_m2 * (cx.stroke_m - y))
-        n = E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k)
-        for _ in range(3):  # the piston's small motion, V' = A y', needs V: iterate
-            rate = (dp + cx.kappa * p * motion / vol) / n
-            b, se = E.slope(np.abs(r["u"][:, i]), rate)
-            if b > 0.0:
-                vol = _volume_from_rate(cx, b)
-        return b, se, y
-
-    # mid-stroke rates, all three axes at once, both chambers
-    hold = goto(rig, MID_MM)
-    mid = {}
-    for side, _, sign, chamber in sides:
-        prg, starts = pulse_program(cfg, f"fill pulses {side.upper()} mid-stroke", hold,
-                                    levels_for(sign, range(3), extra_mid), pulse_s=mid_pulse_s)
-        r = pulse_rates(cx, rig.run(prg).arrays(), starts, int(round(mid_pulse_s / cx.period_s)), skip)
+    raw = {}
+    for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
+        top, bot, mid = k, (k + 1) % 3, (k + 2) % 3
+        hold = goto(rig, q_pose, f"chamber pose {k + 1}")
+        slots, plan = [], []
+        for j in range(2 * n_lv):
+            lv = j % n_lv
+            sl = np.full((max(n_end, n_mid), 3), np.nan)
+            sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
+            sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
+            side_mid = "a" if j < n_lv else "b"
+            sgn = 1.0 if side_mid == "a" else -1.0
+            sl[:n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
+            slots.append(sl)
+            plan.append(((("a", top, "end"), n_end), (("b", bot, "end"), n_end), ((side_mid, mid, "mid"), n_mid), lv))
+        # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
+        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
+                                       restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
+        rec = rig.run(prg).arrays()
+        # the figures: each chamber's fill pulses near its end
+        raw[("a", top)] = {"rec": rec, "starts": starts}
+        raw[("b", bot)] = {"rec": rec, "starts": starts}
+        windows = [[None] * 3 for _ in slots]
+        for j, (e1, e2, e3, lv) in enumerate(plan):
+            for (side, i, where), n_p in (e1, e2, e3):
+                windows[j][i] = (starts[j] + 1 + skip, starts[j] + 1 + n_p)
+        r = window_rates(cx, rec, windows)
+        for j, (e1, e2, e3, lv) in enumerate(plan):
+            for (side, i, where), n_p in (e1, e2, e3):
+                ch = 0 if side == "a" else 1
+                p, dp, se = (r["pa"][j, i], r["dpa"][j, i], r["se_dpa"][j, i]) if ch == 0 else \
+                    (r["pb"][j, i], r["dpb"][j, i], r["se_dpb"][j, i])
+                nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
+                x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
+                motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
+                prev = meas[(side, i)][where][lv]
+                entry = np.array([dp / nn, motion / nn, x, (se / nn) ** 2, 1.0])  # summed over repeats
+                meas[(side, i)][where][lv] = entry if prev is None else prev + entry
+                if where == "end":
+                    delays.append(_onset(rec, starts[j], i, ch, dt))
+    out = {"delay_s": [0.0] * 3}
+    for side in "ab":
+        vols, sigs = [], []
         for i in range(3):
-            mid[(side, i)] = fill_rate(r, i, chamber)
-    for side, pose, sign, chamber in sides:
-        for i in range(3):
-            _, q_pose = P.pose_with_piston(rig.kin, i, pose)
-            hold = goto(rig, q_pose, f"pose {'ABC'[i]} at {pose:.0f} mm")
-            # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
-            prg, starts = pulse_program(cfg, f"fill pulses {side.upper()}{'ABC'[i]}", hold, levels_for(sign, [i], extra),
-                                        pulse_s=0.040, window_mm=END_WINDOW_MM)
-            rec = rig.run(prg).arrays()
-            r = pulse_rates(cx, rec, starts, n_pulse, skip)
-            b_end, se_end, y_end = fill_rate(r, i, chamber)
-            b_mid, se_mid, y_mid = mid[(side, i)]
-            rho = b_mid / b_end  # V_end / V_mid
-            # V0 + A x_end = rho (V0 + A x_mid), x the chamber's swept length (y for A, L - y for B)
-            x_end = y_end if chamber == 0 else cx.stroke_m - y_end
-            x_mid = y_mid if chamber == 0 else cx.stroke_m - y_mid
-            v0 = cx.area_m2 * (rho * x_mid - x_end) / (1.0 - rho)
-            rel = math.hypot(se_end / b_end, se_mid / b_mid)
-            v0_sigma = cx.area_m2 * (x_mid - x_end) * rho * rel / (1.0 - rho) ** 2
-            out[f"dead_volume_{side}_cm3"][i] = round(v0 * 1e6, 3)
-            out[f"dead_volume_{side}_sigma_cm3"][i] = round(v0_sigma * 1e6, 3)
-            delays.append([_onset(rec, k0, i, chamber, cx.period_s) for k0 in starts])
-            raw[(side, i)] = {"rec": rec, "starts": starts}
-    d = np.array(delays).reshape(len(sides), 3, -1)
-    out["delay_s"] = np.round(np.nanmedian(d, axis=(0, 2)), 4).tolist()
+            e_ = np.array(meas[(side, i)]["end"])
+            m_ = np.array(meas[(side, i)]["mid"])
+            # the mean of a level's repeats and its standard error
+            e_, m_ = e_[:, :4] / e_[:, 4:5], m_[:, :4] / m_[:, 4:5]
+            e_[:, 3], m_[:, 3] = np.sqrt(e_[:, 3] / np.array(meas[(side, i)]["end"])[:, 4]), \
+                np.sqrt(m_[:, 3] / np.array(meas[(side, i)]["mid"])[:, 4])
+            v0, v0_sig = _dead_volume_fit(cx, e_, m_)
+            vols.append(round(v0 * 1e6, 3))
+            sigs.append(round(v0_sig * 1e6, 3))
+        out[f"dead_volume_{side}_cm3"] = vols
+        out[f"dead_volume_{side}_sigma_cm3"] = sigs
+    d = np.array(delays, dtype=float)
+    out["delay_s"] = [round(float(np.nanmedian(d)), 4)] * 3
     goto(rig, MID_MM)
     return out, raw
 
 
-# a dead volume not measured (yet): the config's nominal with PLANT.md 1.4's +-30 % as its sigma, so the
-# trust gate keeps it nominal
-NOMINAL_VOLUME_REL_SIGMA = 0.30
+def _dead_volume_fit(cx, end, mid):
+    """V0 (m^3) and its sigma from per-level rows (p'/N, motion/N, x, se(p')/N) at the end and at mid-stroke
+    (chambers): V0 (r_e - r_m) = A x_m r_m - A x_e r_e + mot_m - mot_e, least squares over the levels."""
+    r_e, mo_e, x_e, s_e = end.T
+    r_m, mo_m, x_m, s_m = mid.T
+    c = r_e - r_m
+    d = cx.area_m2 * (x_m * r_m - x_e * r_e) + mo_m - mo_e
+    v0 = float(c @ d / (c @ c))
+    res = d - v0 * c
+    scatter = math.sqrt(float(res @ res) / max(1, c.size - 1) / float(c @ c))
+    return v0, max(scatter, _prop_sigma(v0, cx, c, x_e, x_m, s_e, s_m))
 
 
-def merge_chambers(cfg, base, new, both_now: bool) -> dict:
-    """The chambers section from one side's measurement ``new`` on top of ``base`` (the other side's, from
-    this run or an earlier identification, or None: the config's nominal, untrusted). The delay is the
-    mean of both sides' when both were measured in this run."""
-    if base is None:
-        base = {}
-        for side in ("a", "b"):
-            v0 = getattr(cfg.cylinders, f"dead_volume_{side}_cm3")
-            base[f"dead_volume_{side}_cm3"] = [v0] * 3
-            base[f"dead_volume_{side}_sigma_cm3"] = [round(NOMINAL_VOLUME_REL_SIGMA * v0, 3)] * 3
-        base["delay_s"] = new["delay_s"]
-    out = {**base, **new}
-    if both_now:
-        out["delay_s"] = np.round(0.5 * (np.asarray(base["delay_s"]) + np.asarray(new["delay_s"])), 4).tolist()
-    return out
-
-
-def chambers_upper(rig, known):
-    """Upper dead volumes (chamber A of each axis, filled near the top of its stroke and at mid-stroke)."""
-    return chambers(rig, known, ("a",))
-
-
-def chambers_lower(rig, known):
-    """Lower dead volumes (chamber B of each axis, filled near the bottom of its stroke and at mid-stroke)."""
-    return chambers(rig, known, ("b",))
-
-
-def _volume_from_rate(cx, b):
-    """V from the fill-rate slope b = kappa R T C / ((1 - d) V): only the motion term needs it (the ratio
-    of two positions does not), so the config's C serves (the motion term is a few per cent of the rate)."""
-    c = cx.cfg.valves.sonic_conductance_m3_per_s_pa
-    return cx.kappa * cx.rt * c / b
+def _prop_sigma(v0, cx, c, x_e, x_m, s_e, s_m):
+    """sigma of the least-squares V0 from the slopes' standard errors: V0 = sum c_j d_j / sum c_j^2, with
+    per-level error (V0 + A x_m) s_m - (V0 + A x_e) s_e in d - V0 c."""
+    e_j = np.hypot((v0 + cx.area_m2 * x_e) * s_e, (v0 + cx.area_m2 * x_m) * s_m)
+    return math.sqrt(float(np.sum((c * e_j) ** 2))) / float(c @ c)
 
 
 def _onset(rec, k0, axis, chamber, dt):
@@ -567,12 +562,11 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True),
-         "chambers_upper": (chambers_upper, 40.0, True), "chambers_lower": (chambers_lower, 40.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 40.0, True),
          "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 46.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
 the verification last (it decides on what the others measured)."""
-SECTION = {"verify": "verification", "chambers_upper": "chambers", "chambers_lower": "chambers"}
-"""step -> its section of identified.yaml where the names differ (the two chamber steps share one)."""
-ALIASES = {"chambers": ("chambers_upper", "chambers_lower")}  # --only names for several steps
+SECTION = {"verify": "verification"}
+"""step -> its section of identified.yaml where the names differ."""
+ALIASES: dict = {}  # --only names for several steps
