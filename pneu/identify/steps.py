@@ -287,8 +287,7 @@ def valves(rig, known):
     va = cx.v0a + cx.area_m2 * r["y"]
     vb = cx.v0b + cx.area_m2 * (cx.stroke_m - r["y"])
     norm = E.fill_normaliser(cx.p_s, r["pa"], cx.b, cx.t_k) + E.fill_normaliser(r["pb"], cx.p_amb, cx.b, cx.t_k)
-    n_win = PULSE_S / cx.period_s
-    se_floor = cx.lsb_bar * 1e5 / math.sqrt(12.0) / (PULSE_S * math.sqrt(n_win / 12.0))  # slope SE of LSB noise
+    se_floor = _lsb_slope_se(cx, int(round((PULSE_S - PULSE_SKIP_S) / cx.period_s)))
     sd = np.hypot(va * np.maximum(r["se_dpa"], se_floor), vb * np.maximum(r["se_dpb"], se_floor)) / (cx.kappa * cx.rt) / norm
     var = sd ** 2 + (0.02 * g) ** 2
     kinds = np.array([[pulses[p][1] for p in row] for row in order])
@@ -349,17 +348,24 @@ def chamber_poses(kin):
     return [P.pose_with_pistons(kin, {k: TOP_MM, (k + 1) % 3: L - TOP_MM, (k + 2) % 3: MID_MM}) for k in range(3)]
 
 
+N_CENTRE_SLOTS = 4     # per pose: all valves at their null, the closed-centre (leak) rates at the hold
+
+
 def chambers(rig, known):
     """Dead volumes of every chamber from fill pulses of the same commands with the chamber small (its
-    piston 15 mm from that end) and large (mid-stroke). The same command passes the same mass flow per unit
-    of the ISO 6358 normaliser N(p_s, p) at both (PLANT.md 1.1: the valve's C, edges and metering exponent,
-    the edge leaks and the seal leak at the hold's pressures all cancel), so per command level j
+    piston 15 mm from that end) and large (mid-stroke), and the closed-centre drift at both. Per pulse the
+    chamber equation (PLANT.md 1.4, adiabatic over a short pulse), divided by the fill normaliser
+    N(p_s, p) of ISO 6358 (PLANT.md 1.1), reads
 
-        (V0 + A x_end) p'_end/N_end + kappa p_end A y'_end/N_end = (V0 + A x_mid) p'_mid/N_mid + kappa p_mid A y'_mid/N_mid
+        (V0 + A x) p'/N + kappa p A y'/N = K_j + lambda0 + lambda1 (p - p0) + lambda2 (p_o - p_o0)
 
-    (the chamber equation, PLANT.md 1.4, adiabatic over a short pulse; x the chamber's swept length, y for
-    A, L - y for B; the motion term with its sign for B): one linear equation in V0 per level, solved by
-    least squares over the six levels, its sigma from the propagated slope errors and the levels' scatter.
+    x the chamber's swept length (y for A, L - y for B; the motion term with its sign for B), p_o the other
+    chamber's pressure. K_j = kappa R T C a_j is the open edge's flow at command level j (the same at both
+    volumes: the valve's C, its edges and metering exponent cancel; 0 for the centre pulses); the lambdas
+    are the closed edges' and the seal's leaks (PLANT.md 1.3-1.4), linear in the two pressures about the
+    hold's (they would otherwise differ between the two poses' pressures and bias V0 by 10-20 %). Linear
+    least squares for V0, the six K_j and the lambdas, weighted by the slopes' standard errors; V0's sigma
+    from the covariance with the chi^2 per degree of freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
     the third both at mid-stroke. The command-to-pressure dead time from the end pulses' onset."""
     cfg = rig.cfg
@@ -369,61 +375,63 @@ def chambers(rig, known):
     skip = int(round(PULSE_SKIP_S / dt))
     n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
     n_lv = FILL_EXTRA.size
-    # rates[(side, axis)][where] = list over levels of (p'/N, motion/N, x, rate se, p)
-    meas = {(sd, i): {"end": [None] * n_lv, "mid": [None] * n_lv} for sd in "ab" for i in range(3)}
+    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, p, p_other
     delays = []
     raw = {}
     for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
         top, bot, mid = k, (k + 1) % 3, (k + 2) % 3
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
         slots, plan = [], []
-        for j in range(2 * n_lv):
+        n_slot = max(n_end, n_mid)
+        for j in range(2 * n_lv + N_CENTRE_SLOTS):
+            sl = np.full((n_slot, 3), np.nan)
+            if j >= 2 * n_lv:   # closed centre: every chamber of the pose
+                for i in range(3):
+                    sl[:, i] = null[i]
+                plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
+                             (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
+                slots.append(sl)
+                continue
             lv = j % n_lv
-            sl = np.full((max(n_end, n_mid), 3), np.nan)
             sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
             sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
             side_mid = "a" if j < n_lv else "b"
             sgn = 1.0 if side_mid == "a" else -1.0
             sl[:n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
             slots.append(sl)
-            plan.append(((("a", top, "end"), n_end), (("b", bot, "end"), n_end), ((side_mid, mid, "mid"), n_mid), lv))
+            plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
         prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
         rec = rig.run(prg).arrays()
         # the figures: each chamber's fill pulses near its end
-        raw[("a", top)] = {"rec": rec, "starts": starts}
-        raw[("b", bot)] = {"rec": rec, "starts": starts}
-        windows = [[None] * 3 for _ in slots]
-        for j, (e1, e2, e3, lv) in enumerate(plan):
-            for (side, i, where), n_p in (e1, e2, e3):
-                windows[j][i] = (starts[j] + 1 + skip, starts[j] + 1 + n_p)
-        r = window_rates(cx, rec, windows)
-        for j, (e1, e2, e3, lv) in enumerate(plan):
-            for (side, i, where), n_p in (e1, e2, e3):
-                ch = 0 if side == "a" else 1
-                p, dp, se = (r["pa"][j, i], r["dpa"][j, i], r["se_dpa"][j, i]) if ch == 0 else \
-                    (r["pb"][j, i], r["dpb"][j, i], r["se_dpb"][j, i])
-                nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
-                x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
-                motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
-                prev = meas[(side, i)][where][lv]
-                entry = np.array([dp / nn, motion / nn, x, (se / nn) ** 2, 1.0])  # summed over repeats
-                meas[(side, i)][where][lv] = entry if prev is None else prev + entry
-                if where == "end":
-                    delays.append(_onset(rec, starts[j], i, ch, dt))
+        raw[("a", top)] = {"rec": rec, "starts": starts[:n_lv]}
+        raw[("b", bot)] = {"rec": rec, "starts": starts[:n_lv]}
+        for n_p in (n_end, n_mid):
+            windows = [[(starts[j] + 1 + skip, starts[j] + 1 + n_p)] * 3 for j in range(len(slots))]
+            r = window_rates(cx, rec, windows)
+            n_w = n_p - skip
+            se_floor = _lsb_slope_se(cx, n_w)
+            for j, entries in enumerate(plan):
+                for (side, i), n_e, lv in entries:
+                    if n_e != n_p:
+                        continue
+                    ch = 0 if side == "a" else 1
+                    p, p_o, dp, se = (r["pa"][j, i], r["pb"][j, i], r["dpa"][j, i], r["se_dpa"][j, i]) if ch == 0 \
+                        else (r["pb"][j, i], r["pa"][j, i], r["dpb"][j, i], r["se_dpb"][j, i])
+                    nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
+                    x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
+                    motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
+                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o))
+                    if lv >= 0 and n_p == n_end and i != mid:
+                        delays.append(_onset(rec, starts[j], i, ch, dt))
     out = {"delay_s": [0.0] * 3}
     for side in "ab":
         vols, sigs = [], []
+        v_nom = cx.v0a if side == "a" else cx.v0b
         for i in range(3):
-            e_ = np.array(meas[(side, i)]["end"])
-            m_ = np.array(meas[(side, i)]["mid"])
-            # the mean of a level's repeats and its standard error
-            e_, m_ = e_[:, :4] / e_[:, 4:5], m_[:, :4] / m_[:, 4:5]
-            e_[:, 3], m_[:, 3] = np.sqrt(e_[:, 3] / np.array(meas[(side, i)]["end"])[:, 4]), \
-                np.sqrt(m_[:, 3] / np.array(meas[(side, i)]["mid"])[:, 4])
-            v0, v0_sig = _dead_volume_fit(cx, e_, m_)
-            vols.append(round(v0 * 1e6, 3))
+            v0, v0_sig = _dead_volume_fit(cx, np.array(rows_[(side, i)], dtype=float), n_lv, v_nom)
+            vols.append(round(max(v0, 0.0) * 1e6, 3))
             sigs.append(round(v0_sig * 1e6, 3))
         out[f"dead_volume_{side}_cm3"] = vols
         out[f"dead_volume_{side}_sigma_cm3"] = sigs
@@ -433,24 +441,33 @@ def chambers(rig, known):
     return out, raw
 
 
-def _dead_volume_fit(cx, end, mid):
-    """V0 (m^3) and its sigma from per-level rows (p'/N, motion/N, x, se(p')/N) at the end and at mid-stroke
-    (chambers): V0 (r_e - r_m) = A x_m r_m - A x_e r_e + mot_m - mot_e, least squares over the levels."""
-    r_e, mo_e, x_e, s_e = end.T
-    r_m, mo_m, x_m, s_m = mid.T
-    c = r_e - r_m
-    d = cx.area_m2 * (x_m * r_m - x_e * r_e) + mo_m - mo_e
-    v0 = float(c @ d / (c @ c))
-    res = d - v0 * c
-    scatter = math.sqrt(float(res @ res) / max(1, c.size - 1) / float(c @ c))
-    return v0, max(scatter, _prop_sigma(v0, cx, c, x_e, x_m, s_e, s_m))
+def _lsb_slope_se(cx, n_samples):
+    """Standard error of a least-squares slope (Pa/s) over n samples of the 12-bit floor's quantisation
+    noise alone (uniform, LSB^2/12; PLANT.md 5): the least a slope's error can be."""
+    span = n_samples * cx.period_s
+    return cx.lsb_bar * 1e5 / math.sqrt(12.0) / (span * math.sqrt(n_samples / 12.0))
 
 
-def _prop_sigma(v0, cx, c, x_e, x_m, s_e, s_m):
-    """sigma of the least-squares V0 from the slopes' standard errors: V0 = sum c_j d_j / sum c_j^2, with
-    per-level error (V0 + A x_m) s_m - (V0 + A x_e) s_e in d - V0 c."""
-    e_j = np.hypot((v0 + cx.area_m2 * x_e) * s_e, (v0 + cx.area_m2 * x_m) * s_m)
-    return math.sqrt(float(np.sum((c * e_j) ** 2))) / float(c @ c)
+def _dead_volume_fit(cx, rows, n_levels, v_nominal):
+    """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N, p,
+    p_other; see chambers): weighted linear least squares for (V0, K_1..K_n, lambda0, lambda1, lambda2)."""
+    lv, r, mo, x, se, p, po = rows.T
+    lv = lv.astype(int)
+    n = rows.shape[0]
+    cols = [r]
+    for j in range(n_levels):
+        cols.append(-(lv == j).astype(float))
+    cols += [-np.ones(n), -(p - p.mean()) / 1e5, -(po - po.mean()) / 1e5]
+    a = np.column_stack(cols)
+    y = -cx.area_m2 * x * r - mo
+    wt = 1.0 / np.maximum((v_nominal + cx.area_m2 * x) * se, 1e-30)   # 1/sigma of each equation
+    aw, yw = a * wt[:, None], y * wt
+    coef, *_ = np.linalg.lstsq(aw, yw, rcond=None)
+    res = yw - aw @ coef
+    dof = max(1, n - a.shape[1])
+    chi2 = max(1.0, float(res @ res) / dof)
+    cov = np.linalg.pinv(aw.T @ aw) * chi2
+    return float(coef[0]), math.sqrt(max(float(cov[0, 0]), 0.0))
 
 
 def _onset(rec, k0, axis, chamber, dt):
