@@ -45,61 +45,6 @@ def psi(r: np.ndarray, b: float) -> np.ndarray:
     return np.array([flow_function(float(x), b) for x in np.ravel(r)]).reshape(np.shape(r))
 
 
-def dead_zone_fit(s, w, leak_scale, lo_bounds=(-0.12, 0.02), hi_bounds=(-0.02, 0.12)):
-    """Fit w(s) = c0 + k_lo min(0, s - e_lo) + k_hi max(0, s - e_hi), e_lo <= e_hi (a valve's flow against
-    its command around centre: closed between the edges, linear in the opening beyond, PLANT.md 1.3).
-    Grid search over the edges with linear least squares for (c0, k_lo, k_hi). The closed-centre flow c0
-    (the leaks) carries a prior of zero with scale ``leak_scale`` (about 1 % of the full-open flow, PLANT.md
-    1.3): with a dead band it is measured between the edges and the prior does not matter; with none, c0
-    and the edge are not separable by flows alone and the prior puts the null where the flow crosses zero.
-    Returns a dict with the edges, slopes, the rms residual and each edge's 1-sigma range from the
-    residual's rise (delta chi^2 = 1)."""
-    s = np.asarray(s, dtype=float)
-    w = np.asarray(w, dtype=float)
-    prior = [0.0]  # weight of the c0 = 0 row, set after a first pass gives the residual scale
-
-    def ssr(e_lo, e_hi):
-        a = np.column_stack([np.ones_like(s), np.minimum(0.0, s - e_lo), np.maximum(0.0, s - e_hi)])
-        a_aug = np.vstack([a, [prior[0], 0.0, 0.0]])
-        coef, *_ = np.linalg.lstsq(a_aug, np.append(w, 0.0), rcond=None)
-        r = w - a @ coef
-        return float(r @ r) + (prior[0] * coef[0]) ** 2, coef
-
-    best = (math.inf, 0.0, 0.0, None)
-    for step, span in ((0.002, None), (0.0002, 0.004)):
-        if span is not None:  # second pass: the prior, scaled by the first pass's residual
-            prior[0] = math.sqrt(best[0] / max(1, s.size - 5)) / leak_scale
-            best = (math.inf, best[1], best[2], None)
-        if span is None:
-            glo = np.arange(lo_bounds[0], lo_bounds[1] + 1e-12, step)
-            ghi = np.arange(hi_bounds[0], hi_bounds[1] + 1e-12, step)
-        else:
-            glo = np.arange(best[1] - span, best[1] + span + 1e-12, step)
-            ghi = np.arange(best[2] - span, best[2] + span + 1e-12, step)
-        for e_lo in glo:
-            for e_hi in ghi:
-                if e_hi < e_lo:
-                    continue
-                v, coef = ssr(e_lo, e_hi)
-                if v < best[0]:
-                    best = (v, float(e_lo), float(e_hi), coef)
-    v0, e_lo, e_hi, coef = best
-    dof = max(1, s.size - 5)
-    sigma2 = v0 / dof
-
-    def spread(which):
-        grid = np.arange(-0.01, 0.01 + 1e-12, 0.0005)
-        ok = []
-        for d in grid:
-            lo, hi = (e_lo + d, e_hi) if which == 0 else (e_lo, e_hi + d)
-            if hi >= lo and ssr(lo, hi)[0] <= v0 + sigma2:
-                ok.append(d)
-        return 0.5 * (max(ok) - min(ok)) if ok else 0.01
-
-    return {"e_lo": e_lo, "e_hi": e_hi, "c0": float(coef[0]), "k_lo": float(coef[1]), "k_hi": float(coef[2]),
-            "rms": math.sqrt(sigma2), "e_lo_sigma": max(spread(0), 2e-4), "e_hi_sigma": max(spread(1), 2e-4)}
-
-
 def fill_normaliser(p_up_pa, p_dn_pa, b: float, t_k: float):
     """rho0 p_up sqrt(T0/T) psi(p_dn/p_up): an ISO 6358 edge's mass flow per unit sonic conductance
     (PLANT.md 1.1), so that mass flow / this = C a(s)."""

@@ -35,7 +35,7 @@ FRICTION_STROKE_MM = 80.0
 
 BREAKAWAY_EXTRA = 0.015  # command this far past the identified edge: the pressure difference ramps ~0.5 bar/s
 BREAKAWAY_S = 4.0
-BREAKAWAY_TRAVEL_MM = 0.5
+BREAKAWAY_TRAVEL_MM = 2.0  # > the LuGre presliding before breakaway, F_S / sigma0 <= ~1 mm (PLANT.md 2.2: sigma0 >= 1e5 N/m, F_S <= ~100 N)
 
 
 class Context:
@@ -125,28 +125,6 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
             np.array(starts))
 
 
-def pulse_rates(cx, rec, starts, n_pulse, skip):
-    """Per pulse and axis: mean pressures (Pa abs), position (m) and the slopes of p_A, p_B (Pa/s) and y
-    (m/s) over the pulse after ``skip`` ticks."""
-    t = rec["t_s"]
-    out = {k: np.full((len(starts), 3), np.nan) for k in ("pa", "pb", "y", "dpa", "dpb", "dy", "u")}
-    for j, k0 in enumerate(starts):
-        a, b = k0 + skip, k0 + n_pulse + 1  # row k0 + 1 is the first tick the pulse acts on (ZOH)
-        if b > t.shape[0]:
-            break
-        tt = t[a:b]
-        for i in range(3):
-            pa = rec["p_bar"][a:b, i, 0] * 1e5 + cx.p_amb
-            pb = rec["p_bar"][a:b, i, 1] * 1e5 + cx.p_amb
-            y = rec["q_mm"][a:b, i] * 1e-3
-            out["pa"][j, i], out["pb"][j, i], out["y"][j, i] = pa.mean(), pb.mean(), y.mean()
-            out["dpa"][j, i] = E.slope(tt, pa)[0]
-            out["dpb"][j, i] = E.slope(tt, pb)[0]
-            out["dy"][j, i] = E.slope(tt, y)[0]
-            out["u"][j, i] = (rec["u_v"][k0 + 1, i] - cx.centre_v) / cx.half_v
-    return out
-
-
 def mass_flows(cx, r, v0a, v0b):
     """Chamber mass flows (kg/s, into A and into B) from the chamber equation (PLANT.md 1.4), adiabatic
     over a short pulse: m' = (V p' + kappa p V') / (kappa R T), V_A' = A y', V_B' = -A y'."""
@@ -194,8 +172,9 @@ def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OP
 
 
 def window_rates(cx, rec, windows):
-    """As pulse_rates, for per-pulse and per-axis evaluation windows: ``windows[j][i]`` = (first, end) rows
-    or None; also each slope's standard error (se_dpa, se_dpb) and the command in the window (u)."""
+    """Per pulse and axis, over its evaluation window ``windows[j][i]`` = (first, end) rows (or None): mean
+    pressures (Pa abs), position (m), the slopes of p_A, p_B (Pa/s) and y (m/s) with the pressure slopes'
+    standard errors (se_dpa, se_dpb), and the command (u, fraction of half range)."""
     t = rec["t_s"]
     keys = ("pa", "pb", "y", "dpa", "dpb", "dy", "u", "se_dpa", "se_dpb")
     out = {k: np.full((len(windows), 3), np.nan) for k in keys}
@@ -519,6 +498,7 @@ def friction(rig, known):
         levels.append(lvl)
         speeds.append(v)
         psums.append(psum)
+        raw.setdefault("psum_dir", []).append([ps_d.mean(axis=0).tolist(), ps_u.mean(axis=0).tolist()])
     levels, psums = np.array(levels), np.array(psums)
     brk = known.get("breakaway", {}).get("breakaway_n")
     out = {"coulomb_n": [], "coulomb_sigma_n": [], "viscous_n_s_per_m": [], "viscous_sigma_n_s_per_m": [],
@@ -542,7 +522,7 @@ def friction(rig, known):
 def breakaway(rig, known):
     """Breakaway per axis and direction: from a closed-loop hold at mid-stroke, the valve held just past
     its identified edge, so the pressure difference ramps slowly; the largest pressure force before the
-    piston has moved 1 mm is G + F_S going down and G - F_S going up: F_S = A (max_down - min_up) / 2."""
+    piston has moved BREAKAWAY_TRAVEL_MM (past the presliding) is G + F_S going down and G - F_S going up: F_S = A (max_down - min_up) / 2."""
     cfg = rig.cfg
     cx = Context(cfg)
     null, band, _ = _valve_values(cfg, known)

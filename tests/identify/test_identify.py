@@ -106,9 +106,13 @@ def test_controller_uses_the_identified_values(slice_result, cfg):
     from pneu.control import controller as C
     data, _ = slice_result
     ident = yaml.safe_load(yaml.safe_dump(data))
-    ident["valves"]["dead_band"] = [0.041, 0.011, 0.026]
+    # the controller's band is the overlap plus the spool's backlash: what a command leaving the centre
+    # must pass before the valve opens
+    ident["valves"]["dead_band"] = [0.039, 0.011, 0.025]
+    ident["valves"]["valve_hysteresis"] = [0.002, 0.0, 0.001]
     ident["valves"]["dead_band_sigma"] = [0.001, 0.001, 0.001]
     ident["valves"]["null_offset"] = [0.01, -0.02, 0.0]
+    ident["valves"]["null_offset_sigma"] = [0.001, 0.001, 0.001]
     applied = identified.apply(cfg, ident)
     kin = DeltaKinematics.from_config(cfg)
     ctrl = C.Controller(applied, kin, "best")
@@ -132,9 +136,15 @@ def test_controller_uses_the_identified_values(slice_result, cfg):
         c.reset(fb)
         outs.append(c.step(fb, ref, np.zeros(3), np.zeros(3), cfg.control.period_s).copy())
     np.testing.assert_allclose(outs[1] - outs[0], [0.05, -0.1, 0.0], atol=1e-12)
-    # a valve whose band is within the spool hysteresis plus 2 sigma: its null is not applied
-    ident["valves"]["dead_band"][1] = 0.004
+    # a valve whose null is known worse than half the 0.01 tolerance: its null is not applied
+    ident["valves"]["null_offset_sigma"][1] = 0.006
     np.testing.assert_allclose(identified.null_offset_v(ident, applied), [0.05, 0.0, 0.0])
+    # a file of an earlier pneu (no backlash recorded): a band within the hysteresis plus 2 sigma keeps its null at 0
+    old = yaml.safe_load(yaml.safe_dump(ident))
+    del old["valves"]["valve_hysteresis"], old["valves"]["flow_map_exponent"]
+    old["valves"]["null_offset_sigma"][1] = 0.001
+    old["valves"]["dead_band"][1] = 0.004
+    np.testing.assert_allclose(identified.null_offset_v(old, applied), [0.05, 0.0, 0.0])
     # the per-valve dead band reaches the command: a wider band on one valve moves only that valve's output
     wide = C.Controller(applied, kin, "best")
     wide.dead_band[:] = identified.dead_band(ident, applied)
@@ -154,6 +164,8 @@ def test_pneud_loads_the_file_and_applies_it(slice_result, cfg, tmp_path):
     data, _ = slice_result
     ident = yaml.safe_load(yaml.safe_dump(data))
     ident["valves"]["dead_band"] = [0.033, 0.033, 0.033]
+    ident["valves"]["valve_hysteresis"] = [0.0, 0.0, 0.0]
+    ident["valves"]["null_offset_sigma"] = [0.001, 0.001, 0.001]
     identified.save(ident, tmp_path)
     d = types.SimpleNamespace(cfg=cfg)
     Daemon._load_identified(d, tmp_path)
@@ -222,6 +234,7 @@ def test_a_value_known_worse_than_its_tolerance_is_not_applied(slice_result, cfg
     data, _ = slice_result
     ident = yaml.safe_load(yaml.safe_dump(data))
     ident["valves"]["dead_band"] = [0.03, 0.03, 0.03]
+    ident["valves"]["valve_hysteresis"] = [0.0, 0.0, 0.0]
     ident["valves"]["dead_band_sigma"] = [0.001, 0.012, 0.001]  # B: 40 % of its band
     ident["valves"]["null_offset"] = [0.01, 0.01, 0.01]
     ident["valves"]["null_offset_sigma"] = [0.001, 0.001, 0.008]  # C: above half the 0.01 tolerance
