@@ -63,11 +63,13 @@ SCHEMA = {
     "friction": {"coulomb_n": _vec(3, 0.0, 1000.0), "coulomb_sigma_n": _vec(3, 0.0, 1000.0),
                  "viscous_n_s_per_m": _vec(3, -1000.0, 10000.0), "viscous_sigma_n_s_per_m": _vec(3, 0.0, 10000.0),
                  "stribeck_speed_mm_s": _vec(3, 0.0, 1000.0), "friction_fit_rms_n": _vec(3, 0.0, 1000.0),
-                 "pressure_sum_bar": _vec(3, -2.0, 24.0), "levels_n": ("list",), "speeds_mm_s": ("list",)},
+                 "pressure_sum_bar": _vec(3, -2.0, 24.0), "levels_n": ("list",), "speeds_mm_s": ("list",),
+                 "steady_speeds_mm_s": ("list",)},
     "verification": {"path": ("str",), "trials": ("list",), "applied": ("list",)},
 }
 # keys a file may lack (written by an earlier pneu): the value they qualify is then not trusted
-OPTIONAL = {("valves", "sonic_conductance_rel_sigma"), ("valves", "valve_hysteresis"), ("valves", "flow_map_exponent")}
+OPTIONAL = {("valves", "sonic_conductance_rel_sigma"), ("valves", "valve_hysteresis"), ("valves", "flow_map_exponent"),
+            ("friction", "steady_speeds_mm_s")}
 
 
 def _check(value, spec, where):

@@ -51,27 +51,35 @@ def fill_normaliser(p_up_pa, p_dn_pa, b: float, t_k: float):
     return RHO0_KG_M3 * p_up_pa * math.sqrt(T0_K / t_k) * psi(np.asarray(p_dn_pa) / np.asarray(p_up_pa), b)
 
 
-def stribeck_fit(v_m_s, f_n, f_s_n: float):
+def stribeck_fit(v_m_s, f_n, f_s_n: float, f_se_n=None):
     """Fit F(v) = F_C + (F_S - F_C) exp(-(v/v_s)^2) + sigma2 v (the steady state of LuGre, PLANT.md 2.1) to
     constant-speed friction levels, with the breakaway F_S measured separately: a grid over v_s, linear
-    least squares for (F_C, sigma2). Returns (F_C, sigma2, v_s, rms, F_C sigma, sigma2 sigma)."""
+    least squares for (F_C, sigma2), weighted by the levels' standard errors ``f_se_n`` when given.
+    Returns (F_C, sigma2, v_s, rms, F_C sigma, sigma2 sigma): the sigmas from the weighted covariance,
+    scaled by the chi^2 per degree of freedom where there is one and it exceeds 1."""
     v = np.abs(np.asarray(v_m_s, dtype=float))
     f = np.asarray(f_n, dtype=float)
+    w = np.ones_like(f) if f_se_n is None else 1.0 / np.maximum(np.asarray(f_se_n, dtype=float), 1e-3)
     best = None
     for vs in np.geomspace(0.002, 0.05, 60):
         e = np.exp(-(v / vs) ** 2)
         # F - F_S e = F_C (1 - e) + sigma2 v
         a = np.column_stack([1.0 - e, v])
-        coef, *_ = np.linalg.lstsq(a, f - f_s_n * e, rcond=None)
-        r = f - f_s_n * e - a @ coef
+        coef, *_ = np.linalg.lstsq(a * w[:, None], (f - f_s_n * e) * w, rcond=None)
+        r = (f - f_s_n * e - a @ coef) * w
         ssr = float(r @ r)
-        if best is None or ssr < best[0]:
+        if best is None or ssr < best[0] - 1e-12:
             best = (ssr, coef, vs, a)
     ssr, coef, vs, a = best
-    dof = max(1, v.size - 3)
-    cov = np.linalg.pinv(a.T @ a) * ssr / dof
-    return (float(coef[0]), float(coef[1]), float(vs), math.sqrt(ssr / dof), math.sqrt(max(cov[0, 0], 0.0)),
-            math.sqrt(max(cov[1, 1], 0.0)))
+    dof = v.size - 3
+    resid = f - f_s_n * np.exp(-(v / vs) ** 2) - a @ coef
+    if f_se_n is None:
+        scale = ssr / max(1, dof)
+    else:
+        scale = max(1.0, ssr / dof) if dof > 0 else 1.0
+    cov = np.linalg.pinv((a * w[:, None]).T @ (a * w[:, None])) * scale
+    return (float(coef[0]), float(coef[1]), float(vs), math.sqrt(float(resid @ resid) / max(1, v.size - 2)),
+            math.sqrt(max(cov[0, 0], 0.0)), math.sqrt(max(cov[1, 1], 0.0)))
 
 
 EDGE_GRID_STEP = 0.0005      # edge positions, fraction of half range (PLANT.md 1.3's null offset +-2 %, band 0-5 %)

@@ -215,8 +215,8 @@ def task_move(cfg, kin, name, p_from_mm, p_to_mm, speed_mm_s: float, hold_s: flo
     step = np.sum(np.abs(np.diff(q_f, axis=0)) ** MOVE_NORM_P, axis=1) ** (1.0 / MOVE_NORM_P)
     tau_f = np.concatenate([[0.0], np.cumsum(step)])
     length = float(tau_f[-1])
-    v = float(speed_mm_s)
-    t_r = min(MOVE_RAMP_S, length / v) if length > 0 else dt   # short moves: ramps only, at a lower peak
+    t_r = MOVE_RAMP_S
+    v = max(min(float(speed_mm_s), length / t_r), 1e-9)   # a short move: the two ramps only, at a lower peak
     t_c = max(0.0, (length - v * t_r) / v)
     n = max(2, int(np.ceil((2.0 * t_r + t_c) / dt)) + 1)
     t = np.arange(n) * dt

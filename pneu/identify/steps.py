@@ -32,8 +32,12 @@ FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0)  # and the print speed (limits.print_s
 # the joint limit must leave the controller room for the slip after a sticking start (the hard profile's
 # pistons passed 250 mm/s in a 160 mm/s and in a 125 mm/s pass)
 FRICTION_STROKE_MM = 80.0
+STEADY_SPREAD = 1.0 / 3.0  # a pass slides steadily when its speed's spread is below a third of its speed
 
-BREAKAWAY_EXTRA = 0.015  # command this far past the identified edge: the pressure difference ramps ~0.5 bar/s
+# the command past the identified edge ramps over the program from the first to the second: a fixed 0.015
+# let the chambers' fill and their leaks balance below the breakaway of the hard profile's 1.5x seals (the
+# force levelled at 22 N of a 73 N breakaway); the ramp reaches ~115 N in 4 s (~10 N/s per 0.015 of opening)
+BREAKAWAY_EXTRA = (0.008, 0.08)
 BREAKAWAY_S = 4.0
 BREAKAWAY_TRAVEL_MM = 2.0  # > the LuGre presliding before breakaway, F_S / sigma0 <= ~1 mm (PLANT.md 2.2: sigma0 >= 1e5 N/m, F_S <= ~100 N)
 
@@ -473,7 +477,7 @@ def friction(rig, known):
     lo_mm = MID_MM - 0.5 * FRICTION_STROKE_MM
     goto(rig, lo_mm)
     accel = 0.5 * cfg.limits.max_joint_accel_mm_s2
-    levels, speeds, psums = [], [], []
+    levels, speeds, psums, level_ses = [], [], [], []
     raw = {"v": [], "f": []}
     for v in FRICTION_SPEEDS_MM_S + (float(cfg.limits.print_speed_mm_s),):
         forces = []
@@ -486,27 +490,47 @@ def friction(rig, known):
             dp = (rec["p_bar"][m, :, 0] - rec["p_bar"][m, :, 1]) * 1e5
             ps = (rec["p_bar"][m, :, 0] + rec["p_bar"][m, :, 1])
             forces.append((rec["q_mm"][m], dp * cx.area_m2, ps))
+            # steadiness of the slide: the pistons' speed over 10 ms windows against the pass's speed
+            qv = rec["q_mm"][m]
+            vel = (qv[10:] - qv[:-10]) / (10 * cx.period_s)
+            raw.setdefault("speed_spread", []).append((np.std(vel, axis=0) / v).tolist())
         (q_d, f_d, ps_d), (q_u, f_u, ps_u) = forces
-        lvl, psum = np.zeros(3), np.zeros(3)
+        lvl, psum, lvl_se = np.zeros(3), np.zeros(3), np.zeros(3)
         for i in range(3):
             grid = np.linspace(max(q_d[:, i].min(), q_u[:, i].min()) + 2, min(q_d[:, i].max(), q_u[:, i].max()) - 2, 50)
             od, ou = np.argsort(q_d[:, i]), np.argsort(q_u[:, i])
             fd = np.interp(grid, q_d[od, i], f_d[od, i])
             fu = np.interp(grid, q_u[ou, i], f_u[ou, i])
             lvl[i] = float(np.mean(0.5 * (fd - fu)))
+            # its standard error: the stroke's scatter over ~8 independent 10 mm pieces (the seals' ripple
+            # is position-correlated over centimetres, PLANT.md 2.2)
+            lvl_se[i] = float(np.std(0.5 * (fd - fu)) / math.sqrt(FRICTION_STROKE_MM / 10.0))
             psum[i] = 0.5 * (ps_d[:, i].mean() + ps_u[:, i].mean())
         levels.append(lvl)
+        level_ses.append(lvl_se)
         speeds.append(v)
         psums.append(psum)
-        raw.setdefault("psum_dir", []).append([ps_d.mean(axis=0).tolist(), ps_u.mean(axis=0).tolist()])
-    levels, psums = np.array(levels), np.array(psums)
+    levels, psums, level_se = np.array(levels), np.array(psums), np.array(level_ses)
+    # per speed and axis the larger of the down and up passes' speed spreads
+    spread = np.array(raw["speed_spread"]).reshape(len(speeds), 2, 3).max(axis=1)
     brk = known.get("breakaway", {}).get("breakaway_n")
     out = {"coulomb_n": [], "coulomb_sigma_n": [], "viscous_n_s_per_m": [], "viscous_sigma_n_s_per_m": [],
-           "stribeck_speed_mm_s": [], "friction_fit_rms_n": [], "pressure_sum_bar": [],
+           "stribeck_speed_mm_s": [], "friction_fit_rms_n": [], "pressure_sum_bar": [], "steady_speeds_mm_s": [],
            "levels_n": levels.round(3).T.tolist(), "speeds_mm_s": list(speeds)}
     for i in range(3):
         f_s = float(brk[i]) if brk else float(levels[0, i])
-        fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds) * 1e-3, levels[:, i], f_s)
+        # the steady-state Stribeck curve holds for a steady slide only: passes whose 10 ms speeds spread by
+        # more than a third of the pass's speed come near a stop within three sigma (stick-slip: their
+        # pressure force averages stick and slip phases, not the sliding friction at that speed)
+        steady = spread[:, i] <= STEADY_SPREAD
+        if steady.sum() >= 2:
+            fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds)[steady] * 1e-3, levels[steady, i],
+                                                                 f_s, level_se[steady, i])
+        else:  # no steady slide at two speeds: the curve is not identified (its sigma says so: not trusted)
+            fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds) * 1e-3, levels[:, i], f_s,
+                                                                 level_se[:, i])
+            fc_sig, visc_sig = max(fc_sig, abs(fc)), max(visc_sig, abs(visc), 1.0)
+        out["steady_speeds_mm_s"].append([float(x) for x in np.array(speeds)[steady]])
         out["coulomb_n"].append(round(fc, 3))
         out["coulomb_sigma_n"].append(round(fc_sig, 3))
         out["viscous_n_s_per_m"].append(round(visc, 2))
@@ -534,7 +558,7 @@ def breakaway(rig, known):
     for d, sign in enumerate((1.0, -1.0)):
         for i in range(3):
             hold = goto(rig, MID_MM)
-            cmd = np.full(n, null[i] + sign * (band[i] + BREAKAWAY_EXTRA))
+            cmd = null[i] + sign * (band[i] + np.linspace(BREAKAWAY_EXTRA[0], BREAKAWAY_EXTRA[1], n))
             cmd[:50] = 0.0  # centred first: the valve closes, the pressures settle from the hold
             prg = P.open_loop_axis(cfg, f"breakaway {'ABC'[i]} {'down' if sign > 0 else 'up'}", hold, i, cmd,
                                    needs_supply=True, stop_travel_mm=BREAKAWAY_TRAVEL_MM,
