@@ -1,0 +1,122 @@
+"""The identification's estimators on synthetic signals built from the plant equations they invert
+(PLANT.md 1.1-1.4, 2.1): each recovers the parameters it was given, within the noise it was given, and
+its stated sigma covers its error."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from pneu.identify import estimators as E
+from pneu.identify import steps as S
+
+
+def _valve_pulses(rng, s_off, d, h, n, c_full, c0, noise_rel=0.01, floor=2e-12):
+    """Pulses as the valve step plays them (from the centre, from beyond, wide) and their flows g(s)."""
+    fine = np.arange(0.004, 0.0881, 0.006)
+    back = np.arange(0.004, 0.0801, 0.012)
+    wide = np.array([0.15, 0.25, 0.35, 0.45])
+    s = np.concatenate([fine, -fine, back, -back, wide, -wide])
+    kind_back = np.concatenate([np.zeros(2 * fine.size), np.ones(2 * back.size), np.zeros(2 * wide.size)]).astype(bool)
+    approach = np.where(kind_back, -np.sign(s), np.sign(s))
+    spool = s - approach * h - s_off            # the backlash leaves the spool h behind the command
+    a_pos = np.maximum(0.0, (spool - d) / (1 - d)) ** n
+    a_neg = np.maximum(0.0, (-spool - d) / (1 - d)) ** n
+    g = c0 + c_full * (a_pos - a_neg)
+    sig = np.hypot(floor, noise_rel * np.abs(g))
+    return s, g + rng.normal(0.0, 1.0, s.size) * sig, 1.0 / sig ** 2, approach
+
+
+@pytest.mark.parametrize("s_off, d, h, n", [(-0.013, 0.026, 0.001, 1.0), (0.004, 0.02, 0.0, 1.2),
+                                            (0.008, 0.045, 0.0025, 1.4)])
+def test_edge_fit_recovers_null_overlap_backlash_exponent_and_full_open_c(s_off, d, h, n):
+    rng = np.random.default_rng(7)
+    c_full = 4.0e-9
+    s, g, w, ap = _valve_pulses(rng, s_off, d, h, n, c_full, c0=0.002 * c_full)
+    fit = E.edge_fit(s, g, w, ap, 3.9e-9)
+    assert abs(fit["null"] - s_off) <= 0.001
+    assert abs(fit["band"] - d) <= 0.0015 and abs(fit["hysteresis"] - h) <= 0.001
+    assert abs(fit["exponent"] - n) <= 0.05
+    # C at full opening per side from openings <= 0.45: the exponent extrapolates it
+    for c in (fit["c_pos"], fit["c_neg"]):
+        assert abs(c / c_full - 1.0) <= 0.04
+    assert abs(fit["null"] - s_off) <= 3.0 * fit["null_sigma"] + 0.0005
+
+
+def test_edge_fit_without_overlap_says_its_null_is_uncertain():
+    """No overlap and a backlash: the null is where the flow crosses the closed-centre flow, which the
+    prior puts at zero; a real seal-leak flow of 0.4 % of C shifts it, and the sigma covers that."""
+    rng = np.random.default_rng(3)
+    c_full = 3.5e-9
+    s, g, w, ap = _valve_pulses(rng, -0.004, 0.0002, 0.0017, 1.0, c_full, c0=0.004 * c_full)
+    fit = E.edge_fit(s, g, w, ap, 3.9e-9)
+    assert abs(fit["null"] + 0.004) <= 3.0 * fit["null_sigma"]
+    assert abs(fit["null"] + 0.004) <= 0.01          # issue 16's tolerance
+    assert fit["band"] + fit["hysteresis"] <= 0.004  # the edge met from the centre: overlap + backlash
+
+
+def test_dead_volume_fit_with_leaks_that_differ_between_the_poses():
+    """Rows as the chamber step builds them from the chamber equation: the same command levels at 15 mm
+    and at 250 mm of swept length, the leak flow linear in the pressures, the hold pressures 0.3 bar
+    apart between the two poses. V0 is recovered; without the leak terms it would not be."""
+    from pneu import config
+    cx = S.Context(config.default())
+    rng = np.random.default_rng(11)
+    v0 = 6.2e-6
+    k_levels = np.array([0.8, 1.4, 2.0, 2.6, 3.2, 3.8]) * 1e-6   # kappa R T C a_j per unit N (m^3/s)
+    lam0, lam1, lam2 = 0.25e-6, -0.4e-6, 0.15e-6                 # leak: per bar of p and of p_other
+    rows = []
+    for x, p0, po0, reps in ((0.015, 5.3e5, 5.5e5, 2), (0.250, 5.0e5, 5.3e5, 1)):
+        vol = v0 + cx.area_m2 * x
+        for lv in list(range(6)) * reps + [-1] * 4:
+            p = p0 + (0.2e5 * (lv + 1) / 6 if lv >= 0 and x < 0.1 else 0.0) + rng.normal(0, 2e3)
+            po = po0 + rng.normal(0, 2e3)
+            flow = (k_levels[lv] if lv >= 0 else 0.0) + lam0 + lam1 * (p - 5.1e5) / 1e5 + lam2 * (po - 5.4e5) / 1e5
+            motion = 0.02 * flow if x < 0.1 else 0.0
+            r = (flow - motion) / vol
+            se = 0.004 * abs(r) + 1e-4
+            rows.append((lv, r + rng.normal(0, se), motion, x, se, p, po))
+    rows = np.array(rows)
+    got, sig = S._dead_volume_fit(cx, rows, 6, 5e-6)
+    assert abs(got - v0) <= 3.0 * sig and abs(got / v0 - 1.0) <= 0.05, (got, sig)
+    # the leak terms matter: the same rows fitted without them (lambda fixed at the centre pulses' mean)
+    no_leak = rows.copy()
+    no_leak[:, 5] = no_leak[:, 5].mean()
+    no_leak[:, 6] = no_leak[:, 6].mean()
+    biased, _ = S._dead_volume_fit(cx, no_leak, 6, 5e-6)
+    assert abs(biased / v0 - 1.0) > abs(got / v0 - 1.0)
+
+
+def test_stribeck_fit_weighted_and_on_two_steady_levels():
+    v = np.array([0.07, 0.10])
+    f_c, visc, f_s = 22.0, 55.0, 33.0
+    f = f_c + visc * v + (f_s - f_c) * np.exp(-(v / 0.01) ** 2)
+    fc, vi, _, _, fc_sig, vi_sig = E.stribeck_fit(v, f, f_s, np.array([0.3, 0.3]))
+    assert fc == pytest.approx(f_c, abs=0.05) and vi == pytest.approx(visc, abs=1.0)
+    # two levels, two unknowns: the sigma is the levels' propagated, sqrt(2) 0.3 N over 30 mm/s for sigma2
+    assert vi_sig == pytest.approx(math.sqrt(2) * 0.3 / 0.03, rel=0.05)
+
+
+def test_pose_moves_cruise_at_the_speed_bound_and_never_pass_it():
+    from pneu import config
+    from pneu.identify import programs as P
+    from pneu.kinematics import DeltaKinematics
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    _, q_top = P.pose_with_piston(kin, 0, 15.0)
+    p0, p1 = kin.forward_pistons(np.full(3, 250.0)), kin.forward_pistons(q_top)
+    prg = P.task_move(cfg, kin, "test", p0, p1, 60.0, hold_s=0.0)
+    dt = cfg.control.period_s
+    speed = np.abs(np.diff(prg.q_ref_mm, axis=0)).max(axis=1) / dt
+    assert speed.max() <= 60.0 * (1 + 1e-6)
+    assert np.abs(prg.q_ref_mm[-1] - q_top).max() < 0.01
+    # the longest piston travel (235 mm) at 60 mm/s plus the two 0.3 s ramps' half: ~4.2 s, against
+    # 1.875 x 235 / 60 = 7.3 s for a quintic with the same peak
+    travel = float(np.abs(q_top - 250.0).max())
+    assert prg.n * dt <= 1.1 * (travel / 60.0 + 0.3)
+    # a 2 mm move keeps its 0.3 s ramps (at a lower peak): no acceleration spike
+    short = P.task_move(cfg, kin, "short", p0, kin.forward_pistons(np.array([252.0, 250.0, 250.0])), 60.0, hold_s=0.0)
+    acc = np.abs(np.diff(short.q_ref_mm, n=2, axis=0)).max() / dt ** 2
+    assert acc <= 0.5 * math.pi * (2.0 / 0.3) / 0.3 * 1.05
