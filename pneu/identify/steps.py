@@ -583,7 +583,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 40.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 44.0, True),
          "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 46.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
