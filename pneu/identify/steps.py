@@ -476,7 +476,10 @@ def friction(rig, known):
     cx = Context(cfg)
     lo_mm = MID_MM - 0.5 * FRICTION_STROKE_MM
     goto(rig, lo_mm)
-    accel = 0.5 * cfg.limits.max_joint_accel_mm_s2
+    # speed ramps at a quarter of the joint acceleration limit: a sticking seal lags the ramp and then slips past
+    # it; at half the limit the hard profile's slip at the end of a 100 mm/s pass tripped the following-error watch
+    # (3.85 mm at a 17 mm/s reference, hard seed 1); the cruise, which the estimate uses, is unchanged
+    accel = 0.25 * cfg.limits.max_joint_accel_mm_s2
     levels, speeds, psums, level_ses = [], [], [], []
     raw = {"v": [], "f": []}
     for v in FRICTION_SPEEDS_MM_S + (float(cfg.limits.print_speed_mm_s),):
