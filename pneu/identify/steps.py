@@ -208,10 +208,9 @@ BACK_LEVELS = np.round(np.arange(0.004, 0.0801, 0.012), 4)        # 7 per side, 
 BACK_OVERSHOOT, BACK_S = 0.03, 0.012   # beyond by this for this long first (> 2 h, spool settled after it)
 WIDE_LEVELS = (0.15, 0.25, 0.35, 0.45)
 WIDE_PULSE_S = 0.036
-BACK_MM_WINDOW = P.OPEN_WINDOW_MM
 
 
-def _valve_pulses(cfg):
+def _valve_pulses():
     """The pulse list: (command fraction, kind) with kind "centre", "back" or "wide"."""
     pulses = [(0.0, "centre")]
     for lv in FINE_LEVELS:
@@ -246,7 +245,7 @@ def valves(rig, known):
     cfg = rig.cfg
     cx = Context(cfg)
     hold = goto(rig, MID_MM)
-    pulses = _valve_pulses(cfg)
+    pulses = _valve_pulses()
     n_pulses = len(pulses)
     # the three valves pulse together; axis i's sequence is rotated so the axes do not push the same way at once
     order = [[(j + 7 * i) % n_pulses for i in range(3)] for j in range(n_pulses)]
@@ -327,8 +326,7 @@ CHAMBER_RESTORE_S = 0.160
 def chamber_poses(kin):
     """The three poses of the chamber step: axis k 15 mm below its upper end, axis k+1 15 mm above its
     lower end, axis k+2 at mid-stroke, for k = 0, 1, 2 (every axis once at each)."""
-    L = 500.0
-    return [P.pose_with_pistons(kin, {k: TOP_MM, (k + 1) % 3: L - TOP_MM, (k + 2) % 3: MID_MM}) for k in range(3)]
+    return [P.pose_with_pistons(kin, {k: TOP_MM, (k + 1) % 3: BOTTOM_MM, (k + 2) % 3: MID_MM}) for k in range(3)]
 
 
 N_CENTRE_SLOTS = 4     # per pose: all valves at their null, the closed-centre (leak) rates at the hold
