@@ -136,8 +136,16 @@ def test_pneuctl_identify_through_pneud(pneud, tmp_path, capsys):
     from pneu.sim.params import SimParams
     truth = SimParams(config.default(), "mismatched", 2).values
     assert np.abs(np.asarray(data["valves"]["null_offset"]) - truth["null_offset"]).max() < 0.01
-    # the supply not confirmed: one line, exit 2, nothing moved
-    q_before = np.asarray(d.call("status")["pistons_mm"])
+    # the supply not confirmed: one line, exit 2, nothing moved (beyond the closed-loop hold's own wander
+    # around the identified dead band, measured first: ~0.1 mm peak to peak on this rig)
+    import time
+    held = []
+    for _ in range(10):
+        held.append(d.call("status")["pistons_mm"])
+        time.sleep(0.05)
+    held = np.asarray(held)
+    wander = float((held.max(axis=0) - held.min(axis=0)).max())
     assert main(["identify", "--only", "valves", "--endpoint", d.endpoint]) == 2
     assert "--supply-on" in capsys.readouterr().err
-    assert np.abs(np.asarray(d.call("status")["pistons_mm"]) - q_before).max() < 0.05
+    after = np.asarray(d.call("status")["pistons_mm"])
+    assert (np.maximum(after - held.max(axis=0), held.min(axis=0) - after)).max() < 0.05 + wander
