@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import io
 import json
+import re
 import sys
 import time
 
@@ -77,15 +78,19 @@ def main(argv=None) -> int:
             t0 = time.perf_counter()
             hal = make_backend("sim", cfg, profile=profile, seed=seed, clock="virtual", start="home")
             rig = HeadlessRig(cfg, kin, hal)
+            log = io.StringIO()
             try:
                 data, _ = identify(rig, cfg, list(STEPS), supply_confirmed=True, hal_name=f"sim {profile} {seed}",
-                                   out=io.StringIO())
+                                   out=log)
                 error = None
             except Exception as exc:  # a trip in an experiment is a result of the benchmark, not its end
                 data, error = None, f"{type(exc).__name__}: {exc}"
             finally:
                 rig.close()
             entry = {"profile": profile, "seed": seed, "error": error, "cpu_s": None}
+            # each step's rig time from identify's progress lines ("<step>: done in <s> s of rig time")
+            entry["step_rig_s"] = {m.group(1): float(m.group(2)) for m in
+                                   re.finditer(r"^\s+(\w+): done in ([0-9.]+) s of rig time", log.getvalue(), re.M)}
             if data is not None:
                 entry["rig_time_s"] = data["meta"]["rig_time_s"]
                 entry["rows"] = rows(data, hal.params)
@@ -158,6 +163,14 @@ def summarize(results) -> None:
             worst = max(sel, key=lambda x: abs(x["error"]) / x["tolerance"])
             err = f"{worst['error']:+.4f}" if worst["kind"] == "abs" else f"{100 * worst['error']:+.1f} %"
             print(f"| {profile} | {name} | {sum(x['ok'] for x in sel)}/{len(sel)} | {err} ({worst['axis']}) |")
+    steps = [r["step_rig_s"] for r in results if r.get("step_rig_s")]
+    if steps:
+        names = list(dict.fromkeys(k for s in steps for k in s))
+        print("\nrig time per step, min-max s: " + ", ".join(
+            f"{n} {min(s[n] for s in steps if n in s):.1f}-{max(s[n] for s in steps if n in s):.1f}" for n in names))
+    totals = [r["rig_time_s"] for r in results if r.get("rig_time_s")]
+    if totals:
+        print(f"whole identification: {min(totals):.1f}-{max(totals):.1f} s of rig time over {len(totals)} runs")
     print("\n| profile | seed | before max / RMS mm | after max / RMS mm | applied | faults before / after |\n"
           "|---|---|---|---|---|---|")
     for r in results:
