@@ -332,6 +332,18 @@ def chamber_poses(kin):
 N_CENTRE_SLOTS = 4     # per pose: all valves at their null, the closed-centre (leak) rates at the hold
 
 
+def _chamber_slot_order(n_levels):
+    """The slots of one chamber pose: (kind, level, the mid-stroke axis's chamber), fills of A and B at the
+    mid axis alternating and the centre slots spread over the program, so a slow drift after the pose move
+    (the gas settling to the wall temperature, PLANT.md 1.4) falls on every kind of pulse alike."""
+    fills = [("fill", j % n_levels, "a" if (j // n_levels + j) % 2 == 0 else "b") for j in range(2 * n_levels)]
+    out, step = [], len(fills) // N_CENTRE_SLOTS
+    for c in range(N_CENTRE_SLOTS):
+        out.append(("centre", -1, ""))
+        out += fills[c * step:(c + 1) * step]
+    return out + fills[N_CENTRE_SLOTS * step:]
+
+
 def chambers(rig, known):
     """Dead volumes of every chamber from fill pulses of the same commands with the chamber small (its
     piston 15 mm from that end) and large (mid-stroke), and the closed-centre drift at both. Per pulse the
@@ -364,19 +376,17 @@ def chambers(rig, known):
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
         slots, plan = [], []
         n_slot = max(n_end, n_mid)
-        for j in range(2 * n_lv + N_CENTRE_SLOTS):
+        for kind, lv, side_mid in _chamber_slot_order(n_lv):
             sl = np.full((n_slot, 3), np.nan)
-            if j >= 2 * n_lv:   # closed centre: every chamber of the pose
+            if kind == "centre":   # closed centre: every chamber of the pose
                 for i in range(3):
                     sl[:, i] = null[i]
                 plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
                              (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
                 slots.append(sl)
                 continue
-            lv = j % n_lv
             sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
             sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
-            side_mid = "a" if j < n_lv else "b"
             sgn = 1.0 if side_mid == "a" else -1.0
             sl[:n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
             slots.append(sl)
@@ -386,8 +396,9 @@ def chambers(rig, known):
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
         rec = rig.run(prg).arrays()
         # the figures: each chamber's fill pulses near its end
-        raw[("a", top)] = {"rec": rec, "starts": starts[:n_lv]}
-        raw[("b", bot)] = {"rec": rec, "starts": starts[:n_lv]}
+        fills = [starts[j] for j, (kind, _, _) in enumerate(_chamber_slot_order(n_lv)) if kind == "fill"]
+        raw[("a", top)] = {"rec": rec, "starts": fills}
+        raw[("b", bot)] = {"rec": rec, "starts": fills}
         for n_p in (n_end, n_mid):
             windows = [[(starts[j] + 1 + skip, starts[j] + 1 + n_p)] * 3 for j in range(len(slots))]
             r = window_rates(cx, rec, windows)
@@ -439,6 +450,7 @@ def _dead_volume_fit(cx, rows, n_levels, v_nominal):
     for j in range(n_levels):
         cols.append(-(lv == j).astype(float))
     cols += [-np.ones(n), -(p - p.mean()) / 1e5, -(po - po.mean()) / 1e5]
+
     a = np.column_stack(cols)
     y = -cx.area_m2 * x * r - mo
     wt = 1.0 / np.maximum((v_nominal + cx.area_m2 * x) * se, 1e-30)   # 1/sigma of each equation
