@@ -45,85 +45,159 @@ def psi(r: np.ndarray, b: float) -> np.ndarray:
     return np.array([flow_function(float(x), b) for x in np.ravel(r)]).reshape(np.shape(r))
 
 
-def dead_zone_fit(s, w, leak_scale, lo_bounds=(-0.12, 0.02), hi_bounds=(-0.02, 0.12)):
-    """Fit w(s) = c0 + k_lo min(0, s - e_lo) + k_hi max(0, s - e_hi), e_lo <= e_hi (a valve's flow against
-    its command around centre: closed between the edges, linear in the opening beyond, PLANT.md 1.3).
-    Grid search over the edges with linear least squares for (c0, k_lo, k_hi). The closed-centre flow c0
-    (the leaks) carries a prior of zero with scale ``leak_scale`` (about 1 % of the full-open flow, PLANT.md
-    1.3): with a dead band it is measured between the edges and the prior does not matter; with none, c0
-    and the edge are not separable by flows alone and the prior puts the null where the flow crosses zero.
-    Returns a dict with the edges, slopes, the rms residual and each edge's 1-sigma range from the
-    residual's rise (delta chi^2 = 1)."""
-    s = np.asarray(s, dtype=float)
-    w = np.asarray(w, dtype=float)
-    prior = [0.0]  # weight of the c0 = 0 row, set after a first pass gives the residual scale
-
-    def ssr(e_lo, e_hi):
-        a = np.column_stack([np.ones_like(s), np.minimum(0.0, s - e_lo), np.maximum(0.0, s - e_hi)])
-        a_aug = np.vstack([a, [prior[0], 0.0, 0.0]])
-        coef, *_ = np.linalg.lstsq(a_aug, np.append(w, 0.0), rcond=None)
-        r = w - a @ coef
-        return float(r @ r) + (prior[0] * coef[0]) ** 2, coef
-
-    best = (math.inf, 0.0, 0.0, None)
-    for step, span in ((0.002, None), (0.0002, 0.004)):
-        if span is not None:  # second pass: the prior, scaled by the first pass's residual
-            prior[0] = math.sqrt(best[0] / max(1, s.size - 5)) / leak_scale
-            best = (math.inf, best[1], best[2], None)
-        if span is None:
-            glo = np.arange(lo_bounds[0], lo_bounds[1] + 1e-12, step)
-            ghi = np.arange(hi_bounds[0], hi_bounds[1] + 1e-12, step)
-        else:
-            glo = np.arange(best[1] - span, best[1] + span + 1e-12, step)
-            ghi = np.arange(best[2] - span, best[2] + span + 1e-12, step)
-        for e_lo in glo:
-            for e_hi in ghi:
-                if e_hi < e_lo:
-                    continue
-                v, coef = ssr(e_lo, e_hi)
-                if v < best[0]:
-                    best = (v, float(e_lo), float(e_hi), coef)
-    v0, e_lo, e_hi, coef = best
-    dof = max(1, s.size - 5)
-    sigma2 = v0 / dof
-
-    def spread(which):
-        grid = np.arange(-0.01, 0.01 + 1e-12, 0.0005)
-        ok = []
-        for d in grid:
-            lo, hi = (e_lo + d, e_hi) if which == 0 else (e_lo, e_hi + d)
-            if hi >= lo and ssr(lo, hi)[0] <= v0 + sigma2:
-                ok.append(d)
-        return 0.5 * (max(ok) - min(ok)) if ok else 0.01
-
-    return {"e_lo": e_lo, "e_hi": e_hi, "c0": float(coef[0]), "k_lo": float(coef[1]), "k_hi": float(coef[2]),
-            "rms": math.sqrt(sigma2), "e_lo_sigma": max(spread(0), 2e-4), "e_hi_sigma": max(spread(1), 2e-4)}
-
-
 def fill_normaliser(p_up_pa, p_dn_pa, b: float, t_k: float):
     """rho0 p_up sqrt(T0/T) psi(p_dn/p_up): an ISO 6358 edge's mass flow per unit sonic conductance
     (PLANT.md 1.1), so that mass flow / this = C a(s)."""
     return RHO0_KG_M3 * p_up_pa * math.sqrt(T0_K / t_k) * psi(np.asarray(p_dn_pa) / np.asarray(p_up_pa), b)
 
 
-def stribeck_fit(v_m_s, f_n, f_s_n: float):
+def stribeck_fit(v_m_s, f_n, f_s_n: float, f_se_n=None):
     """Fit F(v) = F_C + (F_S - F_C) exp(-(v/v_s)^2) + sigma2 v (the steady state of LuGre, PLANT.md 2.1) to
     constant-speed friction levels, with the breakaway F_S measured separately: a grid over v_s, linear
-    least squares for (F_C, sigma2). Returns (F_C, sigma2, v_s, rms, F_C sigma, sigma2 sigma)."""
+    least squares for (F_C, sigma2), weighted by the levels' standard errors ``f_se_n`` when given.
+    Returns (F_C, sigma2, v_s, rms, F_C sigma, sigma2 sigma): the sigmas from the weighted covariance,
+    scaled by the chi^2 per degree of freedom where there is one and it exceeds 1."""
     v = np.abs(np.asarray(v_m_s, dtype=float))
     f = np.asarray(f_n, dtype=float)
+    w = np.ones_like(f) if f_se_n is None else 1.0 / np.maximum(np.asarray(f_se_n, dtype=float), 1e-3)
     best = None
     for vs in np.geomspace(0.002, 0.05, 60):
         e = np.exp(-(v / vs) ** 2)
         # F - F_S e = F_C (1 - e) + sigma2 v
         a = np.column_stack([1.0 - e, v])
-        coef, *_ = np.linalg.lstsq(a, f - f_s_n * e, rcond=None)
-        r = f - f_s_n * e - a @ coef
+        coef, *_ = np.linalg.lstsq(a * w[:, None], (f - f_s_n * e) * w, rcond=None)
+        r = (f - f_s_n * e - a @ coef) * w
         ssr = float(r @ r)
-        if best is None or ssr < best[0]:
+        if best is None or ssr < best[0] - 1e-12:
             best = (ssr, coef, vs, a)
     ssr, coef, vs, a = best
-    dof = max(1, v.size - 3)
-    cov = np.linalg.pinv(a.T @ a) * ssr / dof
-    return (float(coef[0]), float(coef[1]), float(vs), math.sqrt(ssr / dof), math.sqrt(max(cov[0, 0], 0.0)),
-            math.sqrt(max(cov[1, 1], 0.0)))
+    dof = v.size - 3
+    resid = f - f_s_n * np.exp(-(v / vs) ** 2) - a @ coef
+    if f_se_n is None:
+        scale = ssr / max(1, dof)
+    else:
+        scale = max(1.0, ssr / dof) if dof > 0 else 1.0
+    cov = np.linalg.pinv((a * w[:, None]).T @ (a * w[:, None])) * scale
+    return (float(coef[0]), float(coef[1]), float(vs), math.sqrt(float(resid @ resid) / max(1, v.size - 2)),
+            math.sqrt(max(cov[0, 0], 0.0)), math.sqrt(max(cov[1, 1], 0.0)))
+
+
+EDGE_GRID_STEP = 0.0005      # edge positions, fraction of half range (PLANT.md 1.3's null offset +-2 %, band 0-5 %)
+EDGE_GRID = np.round(np.arange(-0.12, 0.12 + 1e-12, EDGE_GRID_STEP), 6)
+HYSTERESIS_GRID = np.round(np.arange(0.0, 0.0060001, EDGE_GRID_STEP), 6)  # PLANT.md 5: ~0.3 %, twice that searched
+EXPONENT_GRID = np.round(np.arange(0.80, 1.8001, 0.05), 4)  # area ~ a^n: 1 a linear edge, > 1 progressive
+
+
+CENTRE_FLOW_GRID = np.round(np.arange(-0.01, 0.01 + 1e-12, 0.001), 6)  # x the nominal C (see edge_fit)
+CENTRE_FLOW_PRIOR = 0.005  # 1-sigma of the closed-centre net flow, fraction of the nominal full-open C
+
+
+def edge_fit(s, g, weight, approach, c_nominal):
+    """Fit a valve's flow against its command with the physics of PLANT.md 1.3 and a spool backlash:
+
+        g(s) = c0 + k_hi max(0, s - e_hi + h (1 - a))^n - k_lo max(0, e_lo - s + h (1 + a))^n
+
+    s the command fraction of each pulse, g its measured C a(s) (m^3/(s Pa)), a = +1 for a pulse whose
+    command was reached from below, -1 from above (``approach``). A backlash of half-width h leaves the
+    spool h behind the command, so the edges met from the centre are e_hi = s_off + d + h and
+    e_lo = s_off - d - h, the ones met from beyond 2 h closer together: null s_off = (e_hi + e_lo)/2,
+    overlap d = (e_hi - e_lo)/2 - h. n is the metering edge's area exponent (area ~ a^n; 1 for PLANT.md
+    1.3's linear opening), shared by both sides. c0 is the closed-centre net flow (the chamber-to-chamber
+    seal leak and the edges' leaks, PLANT.md 1.3-1.4): measured between the edges when there is an overlap;
+    with none it cannot be told from the edge by flows alone, and its prior (zero, 1-sigma
+    CENTRE_FLOW_PRIOR of ``c_nominal``) puts the null where the flow crosses zero.
+
+    Weighted least squares (``weight`` = 1/variance per pulse): a grid over (e_hi, e_lo, h, n, c0) with
+    closed-form k per side (for given c0, h, n the two sides separate but for the constraint d >= 0).
+    Uncertainties from the profile of the chi^2 (delta chi^2 = 1 with the chi^2 scaled to its minimum per
+    degree of freedom), bounded conservatively per edge. Returns null, overlap, hysteresis, exponent, the
+    edges, k per side, C at full opening per side and the 1-sigma half ranges."""
+    s = np.asarray(s, dtype=float)
+    g = np.asarray(g, dtype=float)
+    w = np.asarray(weight, dtype=float)
+    ap = np.asarray(approach, dtype=float)
+    e, h, n = EDGE_GRID, HYSTERESIS_GRID, EXPONENT_GRID
+    c0 = CENTRE_FLOW_GRID * c_nominal
+    n_e, n_h, n_n, n_c = e.size, h.size, n.size, c0.size
+    x_pos = s[None, None, :] - e[:, None, None] + h[None, :, None] * (1.0 - ap)[None, None, :]
+    x_neg = e[:, None, None] - s[None, None, :] + h[None, :, None] * (1.0 + ap)[None, None, :]
+    # T(c0) = sum w (g - c0)^2 (+ the prior); per side sum w (g - c0) phi = A1 - c0 A0
+    prior_w = 1.0 / (CENTRE_FLOW_PRIOR * c_nominal) ** 2
+    ex = {}
+    kk = {}
+    for side, x, sign in (("pos", x_pos, 1.0), ("neg", x_neg, -1.0)):
+        ex[side] = np.empty((n_e, n_h, n_n, n_c))
+        kk[side] = np.empty((n_e, n_h, n_n, n_c))
+        for j, nn in enumerate(n):
+            phi = np.maximum(x, 0.0) ** nn
+            a1, a0, den = phi @ (w * g), phi @ w, (phi * phi) @ w
+            num = sign * (a1[..., None] - c0[None, None, :] * a0[..., None])
+            with np.errstate(invalid="ignore", divide="ignore"):
+                kv = np.where(den[..., None] > 0.0, num / den[..., None], 0.0)
+            kv = np.maximum(kv, 0.0)          # a side's flow has that side's sign
+            ex[side][:, :, j, :] = kv * num   # explained chi^2: (sum w (g - c0) phi)^2 / sum w phi^2
+            kk[side][:, :, j, :] = kv
+    total = float(w @ (g * g)) - 2.0 * c0 * float(w @ g) + c0 * c0 * (float(w.sum()) + prior_w)  # (n_c,)
+    # best pair per (h, n, c0) under e_lo index <= e_hi index - 2 h / step (d >= 0): prefix maxima
+    best_ssr = np.full((n_h, n_n, n_c), np.inf)
+    lim_hi = np.zeros((n_h, n_e, n_n, n_c))   # per e_hi: the least chi^2 over the allowed e_lo
+    lim_lo = np.zeros((n_h, n_e, n_n, n_c))   # per e_lo: the least chi^2 over the allowed e_hi
+    for jh in range(n_h):
+        shift = int(round(2.0 * h[jh] / EDGE_GRID_STEP))
+        ep, en = ex["pos"][:, jh], ex["neg"][:, jh]                    # (n_e, n_n, n_c)
+        pm = np.maximum.accumulate(en, axis=0)                          # max over e_lo index <= i
+        sm = np.maximum.accumulate(ep[::-1], axis=0)[::-1]              # max over e_hi index >= i
+        a_hi = np.full_like(ep, -np.inf)
+        a_lo = np.full_like(en, -np.inf)
+        a_hi[shift:] = ep[shift:] + pm[:n_e - shift]
+        a_lo[:n_e - shift] = en[:n_e - shift] + sm[shift:]
+        lim_hi[jh] = total[None, None, :] - a_hi
+        lim_lo[jh] = total[None, None, :] - a_lo
+        best_ssr[jh] = lim_hi[jh].min(axis=0)
+    jh, jn, jc = np.unravel_index(int(np.argmin(best_ssr)), best_ssr.shape)
+    ssr0 = float(best_ssr[jh, jn, jc])
+    i_hi = int(np.argmin(lim_hi[jh, :, jn, jc]))
+    shift = int(round(2.0 * h[jh] / EDGE_GRID_STEP))
+    i_lo = int(np.argmax(ex["neg"][:i_hi - shift + 1, jh, jn, jc]))
+    dof = max(1, s.size - 7)
+    scale = ssr0 / dof
+    thr = ssr0 + scale
+    # profile: per (h, n, c0) the e_hi and e_lo each within delta chi^2 = 1 (with the best partner), a
+    # conservative box for the null and the overlap
+    ok_hi = lim_hi <= thr                       # (n_h, n_e, n_n, n_c)
+    ok_lo = lim_lo <= thr
+    big = 10.0
+    e_b = e[None, :, None, None]
+    hi_min = np.where(ok_hi, e_b, big).min(axis=1)
+    hi_max = np.where(ok_hi, e_b, -big).max(axis=1)
+    lo_min = np.where(ok_lo, e_b, big).min(axis=1)
+    lo_max = np.where(ok_lo, e_b, -big).max(axis=1)
+    any_ok = ok_hi.any(axis=1) & ok_lo.any(axis=1)   # (n_h, n_n, n_c)
+    hb = h[:, None, None]
+    null_lo = np.where(any_ok, 0.5 * (hi_min + lo_min), big).min()
+    null_hi = np.where(any_ok, 0.5 * (hi_max + lo_max), -big).max()
+    band_lo = np.where(any_ok, 0.5 * (hi_min - lo_max) - hb, big).min()
+    band_hi = np.where(any_ok, 0.5 * (hi_max - lo_min) - hb, -big).max()
+    ok_n = n[np.nonzero(any_ok)[1]]
+    e_hi, e_lo, hy, ex_n = float(e[i_hi]), float(e[i_lo]), float(h[jh]), float(n[jn])
+    band = 0.5 * (e_hi - e_lo) - hy
+    kp, kn = float(kk["pos"][i_hi, jh, jn, jc]), float(kk["neg"][i_lo, jh, jn, jc])
+    # full-open C per side: a = (s - edge)/(1 - d), area ~ a^n, so k = C / (1 - d)^n
+    c_pos, c_neg = kp * (1.0 - band) ** ex_n, kn * (1.0 - band) ** ex_n
+    # C's spread over the accepted (h, n, c0) at their best edges
+    cs = []
+    for a_h, a_n, a_c in zip(*np.nonzero(any_ok)):
+        ih = int(np.argmin(lim_hi[a_h, :, a_n, a_c]))
+        sh = int(round(2.0 * h[a_h] / EDGE_GRID_STEP))
+        il = int(np.argmax(ex["neg"][:max(1, ih - sh + 1), a_h, a_n, a_c]))
+        d_ = 0.5 * (e[ih] - e[il]) - h[a_h]
+        cs.append(0.5 * (kk["pos"][ih, a_h, a_n, a_c] + kk["neg"][il, a_h, a_n, a_c]) * (1.0 - d_) ** n[a_n])
+    cs = np.array(cs) if cs else np.array([0.5 * (c_pos + c_neg)])
+    step = EDGE_GRID_STEP
+    return {"null": 0.5 * (e_hi + e_lo), "band": band, "hysteresis": hy, "exponent": ex_n, "c0": float(c0[jc]),
+            "e_hi": e_hi, "e_lo": e_lo, "k_hi": kp, "k_lo": kn, "c_pos": c_pos, "c_neg": c_neg,
+            "null_sigma": max(0.5 * float(null_hi - null_lo), 0.5 * step),
+            "band_sigma": max(0.5 * float(band_hi - band_lo), 0.5 * step),
+            "exponent_sigma": max(0.5 * float(ok_n.max() - ok_n.min()) if ok_n.size else 0.0, 0.5 * (n[1] - n[0])),
+            "c_rel_sigma": 0.5 * float(cs.max() - cs.min()) / max(0.5 * (c_pos + c_neg), 1e-30),
+            "chi2_per_dof": scale}

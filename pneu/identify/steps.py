@@ -27,17 +27,19 @@ PULSE_S = 0.060          # open-loop valve pulse ...
 PULSE_SKIP_S = 0.012     # ... evaluated after this (DAC tick + spool + line delay + sensor lag, PLANT.md 1.3, 5)
 RESTORE_S = 0.160        # closed-loop hold between pulses (pressures and position restored)
 END_WINDOW_MM = 6.0        # open-loop room for the fill pulses near an end (inside the soft limits)
-FINE_LEVELS = np.round(np.arange(0.0045, 0.0901, 0.0045), 5)   # command fractions around centre
-COARSE_LEVELS = (0.15, 0.185, 0.22)  # the conductance from these (C is the full-open value; 0.3 slips > 150 mm/s)
 FRICTION_SPEEDS_MM_S = (12.0, 30.0, 70.0)  # and the print speed (limits.print_speed_mm_s, in friction()): the
 # feed-forward is needed over the speeds prints use, and the top one carries the viscous term. Not faster:
 # the joint limit must leave the controller room for the slip after a sticking start (the hard profile's
 # pistons passed 250 mm/s in a 160 mm/s and in a 125 mm/s pass)
 FRICTION_STROKE_MM = 80.0
-LEAK_PRIOR = 0.01        # scale of the closed-centre leak flow, fraction of full-open C (PLANT.md 1.3: 1-3 % per edge)
-BREAKAWAY_EXTRA = 0.015  # command this far past the identified edge: the pressure difference ramps ~0.5 bar/s
+STEADY_SPREAD = 1.0 / 3.0  # a pass slides steadily when its speed's spread is below a third of its speed
+
+# the command past the identified edge ramps over the program from the first to the second: a fixed 0.015
+# let the chambers' fill and their leaks balance below the breakaway of the hard profile's 1.5x seals (the
+# force levelled at 22 N of a 73 N breakaway); the ramp reaches ~115 N in 4 s (~10 N/s per 0.015 of opening)
+BREAKAWAY_EXTRA = (0.008, 0.08)
 BREAKAWAY_S = 4.0
-BREAKAWAY_TRAVEL_MM = 0.5
+BREAKAWAY_TRAVEL_MM = 2.0  # > the LuGre presliding before breakaway, F_S / sigma0 <= ~1 mm (PLANT.md 2.2: sigma0 >= 1e5 N/m, F_S <= ~100 N)
 
 
 class Context:
@@ -127,28 +129,6 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
             np.array(starts))
 
 
-def pulse_rates(cx, rec, starts, n_pulse, skip):
-    """Per pulse and axis: mean pressures (Pa abs), position (m) and the slopes of p_A, p_B (Pa/s) and y
-    (m/s) over the pulse after ``skip`` ticks."""
-    t = rec["t_s"]
-    out = {k: np.full((len(starts), 3), np.nan) for k in ("pa", "pb", "y", "dpa", "dpb", "dy", "u")}
-    for j, k0 in enumerate(starts):
-        a, b = k0 + skip, k0 + n_pulse + 1  # row k0 + 1 is the first tick the pulse acts on (ZOH)
-        if b > t.shape[0]:
-            break
-        tt = t[a:b]
-        for i in range(3):
-            pa = rec["p_bar"][a:b, i, 0] * 1e5 + cx.p_amb
-            pb = rec["p_bar"][a:b, i, 1] * 1e5 + cx.p_amb
-            y = rec["q_mm"][a:b, i] * 1e-3
-            out["pa"][j, i], out["pb"][j, i], out["y"][j, i] = pa.mean(), pb.mean(), y.mean()
-            out["dpa"][j, i] = E.slope(tt, pa)[0]
-            out["dpb"][j, i] = E.slope(tt, pb)[0]
-            out["dy"][j, i] = E.slope(tt, y)[0]
-            out["u"][j, i] = (rec["u_v"][k0 + 1, i] - cx.centre_v) / cx.half_v
-    return out
-
-
 def mass_flows(cx, r, v0a, v0b):
     """Chamber mass flows (kg/s, into A and into B) from the chamber equation (PLANT.md 1.4), adiabatic
     over a short pulse: m' = (V p' + kappa p V') / (kappa R T), V_A' = A y', V_B' = -A y'."""
@@ -169,190 +149,318 @@ def opening_flow(cx, r, ma, mb):
     return np.where(net >= 0.0, net / pos, net / neg)
 
 
-def _levels_column():
-    fine = []
-    for s in FINE_LEVELS:
-        fine += [s, -s]
-    return np.array([0.0] + fine + [x for c in COARSE_LEVELS for x in (c, -c)])
+def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OPEN_WINDOW_MM):
+    """Open-loop command sequences, one per slot ((n_k, 3) command fractions; NaN = that axis closed loop
+    at ``hold`` in that tick), each slot followed by a closed-loop hold at ``hold`` of ``restore_s``.
+    Returns (program, slot start ticks)."""
+    dt = cfg.control.period_s
+    n_r = int(round(restore_s / dt))
+    n = sum(sl.shape[0] + n_r for sl in slots) + n_r
+    q = np.repeat(np.asarray(hold, dtype=float)[None], n, axis=0)
+    open_loop = np.zeros((n, 3), dtype=bool)
+    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
+    valve_v = np.full((n, 3), cfg.valves.centre_v)
+    starts, k0 = [], n_r
+    for sl in slots:
+        starts.append(k0)
+        ok = np.isfinite(sl)
+        open_loop[k0:k0 + sl.shape[0]] = ok
+        valve_v[k0:k0 + sl.shape[0]] = np.where(ok, cfg.valves.centre_v + half * np.nan_to_num(sl), cfg.valves.centre_v)
+        k0 += sl.shape[0] + n_r
+    lim = cfg.limits
+    lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)
+    hi = np.minimum(np.asarray(hold) + window_mm, lim.soft_max_y_mm)
+    # speed bound: the joint limit (see pulse_program)
+    return (Program(cfg, name, q, open_loop, valve_v, lo, hi, cfg.limits.max_joint_speed_mm_s, needs_supply=True),
+            np.array(starts))
+
+
+def window_rates(cx, rec, windows):
+    """Per pulse and axis, over its evaluation window ``windows[j][i]`` = (first, end) rows (or None): mean
+    pressures (Pa abs), position (m), the slopes of p_A, p_B (Pa/s) and y (m/s) with the pressure slopes'
+    standard errors (se_dpa, se_dpb), and the command (u, fraction of half range)."""
+    t = rec["t_s"]
+    keys = ("pa", "pb", "y", "dpa", "dpb", "dy", "u", "se_dpa", "se_dpb")
+    out = {k: np.full((len(windows), 3), np.nan) for k in keys}
+    for j, row in enumerate(windows):
+        for i, win in enumerate(row):
+            if win is None or win[1] > t.shape[0]:
+                continue
+            a, b = win
+            tt = t[a:b]
+            pa = rec["p_bar"][a:b, i, 0] * 1e5 + cx.p_amb
+            pb = rec["p_bar"][a:b, i, 1] * 1e5 + cx.p_amb
+            y = rec["q_mm"][a:b, i] * 1e-3
+            out["pa"][j, i], out["pb"][j, i], out["y"][j, i] = pa.mean(), pb.mean(), y.mean()
+            out["dpa"][j, i], out["se_dpa"][j, i] = E.slope(tt, pa)
+            out["dpb"][j, i], out["se_dpb"][j, i] = E.slope(tt, pb)
+            out["dy"][j, i] = E.slope(tt, y)[0]
+            out["u"][j, i] = (rec["u_v"][b - 2, i] - cx.centre_v) / cx.half_v  # row k: the command written at tick k
+    return out
+
+
+# The valve pulses. Around centre, from the centre (the edge the controller meets leaving the hold) and
+# come back to from beyond (a backlash shows as the difference: estimators.edge_fit); wide ones for C and
+# the metering exponent, short so the piston stays within its window (at 0.45 the chamber pressures change
+# ~25 bar/s; 36 ms move the piston < 1 mm).
+FINE_LEVELS = np.round(np.arange(0.004, 0.0881, 0.006), 4)        # 15 per side, from the centre
+BACK_LEVELS = np.round(np.arange(0.004, 0.0801, 0.012), 4)        # 7 per side, from beyond
+BACK_OVERSHOOT, BACK_S = 0.03, 0.012   # beyond by this for this long first (> 2 h, spool settled after it)
+WIDE_LEVELS = (0.15, 0.25, 0.35, 0.45)
+WIDE_PULSE_S = 0.036
+
+
+def _valve_pulses():
+    """The pulse list: (command fraction, kind) with kind "centre", "back" or "wide"."""
+    pulses = [(0.0, "centre")]
+    for lv in FINE_LEVELS:
+        pulses += [(lv, "centre"), (-lv, "centre")]
+    for lv in BACK_LEVELS:
+        pulses += [(lv, "back"), (-lv, "back")]
+    for lv in WIDE_LEVELS:
+        pulses += [(lv, "wide"), (-lv, "wide")]
+    return pulses
+
+
+def _pulse_ticks(cfg, level, kind):
+    """(command sequence, evaluation window (first, end) relative to the slot start)."""
+    dt = cfg.control.period_s
+    skip = int(round(PULSE_SKIP_S / dt))
+    if kind == "wide":
+        n = int(round(WIDE_PULSE_S / dt))
+        return np.full(n, level), (1 + skip, 1 + n)
+    n = int(round(PULSE_S / dt))
+    if kind == "centre":
+        return np.full(n, level), (1 + skip, 1 + n)
+    nb = int(round(BACK_S / dt))
+    sign = 1.0 if level >= 0 else -1.0
+    seq = np.concatenate([np.full(nb, level + sign * BACK_OVERSHOOT), np.full(n, level)])
+    return seq, (1 + nb + skip, 1 + nb + n)
 
 
 def valves(rig, known):
-    """Null offset, dead band and sonic conductance per valve and direction from open-loop pulses at
-    mid-stroke (the flow against the command, estimators.dead_zone_fit on C a(s))."""
+    """Null offset, dead band, spool hysteresis, sonic conductance per valve and direction and the
+    metering exponent, from open-loop pulses at mid-stroke (the flow against the command,
+    estimators.edge_fit on C a(s))."""
     cfg = rig.cfg
     cx = Context(cfg)
     hold = goto(rig, MID_MM)
-    col = _levels_column()
+    pulses = _valve_pulses()
+    n_pulses = len(pulses)
     # the three valves pulse together; axis i's sequence is rotated so the axes do not push the same way at once
-    levels = np.column_stack([np.roll(col, 7 * i) for i in range(3)])
-    prg, starts = pulse_program(cfg, "valve pulses", hold, levels)
+    order = [[(j + 7 * i) % n_pulses for i in range(3)] for j in range(n_pulses)]
+    slots, rel_windows = [], []
+    for row in order:
+        seqs = [_pulse_ticks(cfg, *pulses[p]) for p in row]
+        n = max(sq.size for sq, _ in seqs)
+        sl = np.full((n, 3), np.nan)
+        for i, (sq, _) in enumerate(seqs):
+            sl[:sq.size, i] = sq
+        slots.append(sl)
+        rel_windows.append([w for _, w in seqs])
+    prg, starts = sequence_program(cfg, "valve pulses", hold, slots)
     rec = rig.run(prg).arrays()
-    n_p, skip = int(round(PULSE_S / cx.period_s)), int(round(PULSE_SKIP_S / cx.period_s))
-    r = pulse_rates(cx, rec, starts, n_p, skip)
+    windows = [[(k0 + a, k0 + b) for a, b in rw] for k0, rw in zip(starts, rel_windows)]
+    r = window_rates(cx, rec, windows)
     ma, mb = mass_flows(cx, r, cx.v0a, cx.v0b)
     g = opening_flow(cx, r, ma, mb)
-    out = {"null_offset": [], "null_offset_sigma": [], "dead_band": [], "dead_band_sigma": [],
-           "sonic_conductance_pos_m3_per_s_pa": [], "sonic_conductance_neg_m3_per_s_pa": [], "flow_fit_rms": [],
-           "sonic_conductance_rel_sigma": []}
-    raw = {"s": r["u"], "g": g}
+    # the flow's variance per pulse: the two slopes' (pressure noise, at least the 12-bit floor's) and 2 %
+    # of the flow for what the model leaves out (spool dynamics in the window, b, the chambers' temperatures)
+    va = cx.v0a + cx.area_m2 * r["y"]
+    vb = cx.v0b + cx.area_m2 * (cx.stroke_m - r["y"])
+    norm = E.fill_normaliser(cx.p_s, r["pa"], cx.b, cx.t_k) + E.fill_normaliser(r["pb"], cx.p_amb, cx.b, cx.t_k)
+    se_floor = _lsb_slope_se(cx, int(round((PULSE_S - PULSE_SKIP_S) / cx.period_s)))
+    sd = np.hypot(va * np.maximum(r["se_dpa"], se_floor), vb * np.maximum(r["se_dpb"], se_floor)) / (cx.kappa * cx.rt) / norm
+    var = sd ** 2 + (0.02 * g) ** 2
+    kinds = np.array([[pulses[p][1] for p in row] for row in order])
+    levels = np.array([[pulses[p][0] for p in row] for row in order])
+    # how each pulse's command was reached: from below (+1) or from above (-1); the zero pulse's spool
+    # rests wherever the hold left it inside the backlash, so it is not fitted
+    approach = np.where(kinds == "back", -np.sign(levels), np.sign(levels))
+    out = {k: [] for k in ("null_offset", "null_offset_sigma", "dead_band", "dead_band_sigma", "valve_hysteresis",
+                           "flow_map_exponent", "sonic_conductance_pos_m3_per_s_pa", "sonic_conductance_neg_m3_per_s_pa",
+                           "flow_fit_rms", "sonic_conductance_rel_sigma")}
+    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": []}
     for i in range(3):
-        ok = np.isfinite(g[:, i])
-        fit = E.dead_zone_fit(r["u"][ok, i], g[ok, i], LEAK_PRIOR * cfg.valves.sonic_conductance_m3_per_s_pa)
-        null = 0.5 * (fit["e_hi"] + fit["e_lo"])
-        band = max(0.0, 0.5 * (fit["e_hi"] - fit["e_lo"]))
-        sig = 0.5 * math.hypot(fit["e_hi_sigma"], fit["e_lo_sigma"])
-        out["null_offset"].append(round(null, 5))
-        out["dead_band"].append(round(band, 5))
-        out["null_offset_sigma"].append(round(sig, 5))
-        out["dead_band_sigma"].append(round(sig, 5))
-        # C a(s) with a(s) = (s - edge)/(1 - d) (PLANT.md 1.3), from the wide openings only: the flow per unit
-        # command is not quite constant near the edges (leak edges, spool hysteresis), C is the full-open value
-        su, gu = r["u"][ok, i], g[ok, i]
-        pos, neg = su >= COARSE_LEVELS[0] - 1e-9, su <= -COARSE_LEVELS[0] + 1e-9
-        est_pos = gu[pos] * (1 - band) / (su[pos] - fit["e_hi"])
-        est_neg = gu[neg] * (1 - band) / (su[neg] - fit["e_lo"])
-        c_pos, c_neg = np.mean(est_pos), np.mean(est_neg)
-        # the standard error of the mean of both directions (the controller takes one C, their mean)
-        se = 0.5 * math.hypot(np.std(est_pos, ddof=1) / math.sqrt(est_pos.size),
-                              np.std(est_neg, ddof=1) / math.sqrt(est_neg.size))
-        out["sonic_conductance_rel_sigma"].append(round(float(se / (0.5 * (c_pos + c_neg))), 4))
-        out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{c_pos:.4g}"))
-        out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{c_neg:.4g}"))
-        out["flow_fit_rms"].append(float(f"{fit['rms']:.3g}"))
-        raw.setdefault("fits", []).append(fit)
+        ok = np.isfinite(g[:, i]) & np.isfinite(var[:, i]) & (approach[:, i] != 0)
+        fit = E.edge_fit(r["u"][ok, i], g[ok, i], 1.0 / var[ok, i], approach[ok, i], cfg.valves.sonic_conductance_m3_per_s_pa)
+        out["null_offset"].append(round(fit["null"], 5))
+        out["null_offset_sigma"].append(round(fit["null_sigma"], 5))
+        out["dead_band"].append(round(max(0.0, fit["band"]), 5))
+        out["dead_band_sigma"].append(round(fit["band_sigma"], 5))
+        out["valve_hysteresis"].append(round(fit["hysteresis"], 5))
+        out["flow_map_exponent"].append(round(fit["exponent"], 3))
+        out["sonic_conductance_pos_m3_per_s_pa"].append(float(f"{fit['c_pos']:.4g}"))
+        out["sonic_conductance_neg_m3_per_s_pa"].append(float(f"{fit['c_neg']:.4g}"))
+        out["sonic_conductance_rel_sigma"].append(round(fit["c_rel_sigma"], 4))
+        # the residual relative to the full-open flow (the fault checks' flow-gain margin): over the pulses
+        # beyond the edges, relative to each one's own flow
+        n_ = fit["exponent"]
+        model = (fit["c0"] + fit["k_hi"] * np.maximum(0.0, r["u"][ok, i] - fit["e_hi"]) ** n_
+                 - fit["k_lo"] * np.maximum(0.0, fit["e_lo"] - r["u"][ok, i]) ** n_)
+        wide = np.abs(levels[ok, i]) >= WIDE_LEVELS[0]
+        rel = (g[ok, i][wide] - model[wide]) / np.abs(model[wide])
+        out["flow_fit_rms"].append(float(f"{math.sqrt(float(np.mean(rel ** 2))):.3g}"))
+        raw["fits"].append(fit)
     out["critical_pressure_ratio_assumed"] = cx.b
     return out, raw
 
 
 def _valve_values(cfg, known):
+    """(null, the edge's distance from it as met from the centre (overlap + hysteresis), C) per valve."""
     v = known.get("valves")
     if v:
         c = 0.5 * (np.array(v["sonic_conductance_pos_m3_per_s_pa"]) + np.array(v["sonic_conductance_neg_m3_per_s_pa"]))
-        return np.array(v["null_offset"]), np.array(v["dead_band"]), c
+        band = np.array(v["dead_band"]) + np.array(v.get("valve_hysteresis", [0.0] * 3))
+        return np.array(v["null_offset"]), band, c
     return np.zeros(3), np.full(3, cfg.control.valve_dead_band), np.full(3, cfg.valves.sonic_conductance_m3_per_s_pa)
 
 
 # ---------------------------------------------------------------------------------------------- chambers
-def chambers(rig, known, measure=("a", "b")):
-    """Dead volumes from short fill pulses into each chamber at mid-stroke and near its own end (chamber A
-    near the top of its stroke, B near the bottom): the fill rate per unit of command, p'/(N ds), is
-    kappa R T C / ((1 - d) V) (PLANT.md 1.1, 1.4), so the ratio of the two positions' rates is the inverse
-    ratio of the volumes, whose difference is the known swept volume A (y_mid - y_end): the valve's C and
-    its edges cancel. The command-to-pressure dead time from the same pulses' onset. ``measure``: the
-    chambers ("a" upper, "b" lower) this call measures; the section holds only their keys and the delay
-    (merge_chambers completes it)."""
+FILL_EXTRA = np.array([0.010, 0.016, 0.022, 0.028, 0.034, 0.040])  # past the edge met from the centre
+END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to ~0.6 bar in 60 ms)
+MID_FILL_S = 0.150      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
+CHAMBER_RESTORE_S = 0.160
+
+
+def chamber_poses(kin):
+    """The three poses of the chamber step: axis k 15 mm below its upper end, axis k+1 15 mm above its
+    lower end, axis k+2 at mid-stroke, for k = 0, 1, 2 (every axis once at each)."""
+    return [P.pose_with_pistons(kin, {k: TOP_MM, (k + 1) % 3: BOTTOM_MM, (k + 2) % 3: MID_MM}) for k in range(3)]
+
+
+N_CENTRE_SLOTS = 4     # per pose: all valves at their null, the closed-centre (leak) rates at the hold
+
+
+def _chamber_slot_order(n_levels):
+    """The slots of one chamber pose: (kind, level, the mid-stroke axis's chamber), fills of A and B at the
+    mid axis alternating and the centre slots spread over the program, so a slow drift after the pose move
+    (the gas settling to the wall temperature, PLANT.md 1.4) falls on every kind of pulse alike."""
+    fills = [("fill", j % n_levels, "a" if (j // n_levels + j) % 2 == 0 else "b") for j in range(2 * n_levels)]
+    out, step = [], len(fills) // N_CENTRE_SLOTS
+    for c in range(N_CENTRE_SLOTS):
+        out.append(("centre", -1, ""))
+        out += fills[c * step:(c + 1) * step]
+    return out + fills[N_CENTRE_SLOTS * step:]
+
+
+def chambers(rig, known):
+    """Dead volumes of every chamber from fill pulses of the same commands with the chamber small (its
+    piston 15 mm from that end) and large (mid-stroke), and the closed-centre drift at both. Per pulse the
+    chamber equation (PLANT.md 1.4, adiabatic over a short pulse), divided by the fill normaliser
+    N(p_s, p) of ISO 6358 (PLANT.md 1.1), reads
+
+        (V0 + A x) p'/N + kappa p A y'/N = K_j + lambda0 + lambda1 (p - p0) + lambda2 (p_o - p_o0)
+
+    x the chamber's swept length (y for A, L - y for B; the motion term with its sign for B), p_o the other
+    chamber's pressure. K_j = kappa R T C a_j is the open edge's flow at command level j (the same at both
+    volumes: the valve's C, its edges and metering exponent cancel; 0 for the centre pulses); the lambdas
+    are the closed edges' and the seal's leaks (PLANT.md 1.3-1.4), linear in the two pressures about the
+    hold's (they would otherwise differ between the two poses' pressures and bias V0 by 10-20 %). Linear
+    least squares for V0, the six K_j and the lambdas, weighted by the slopes' standard errors; V0's sigma
+    from the covariance with the chi^2 per degree of freedom (at least 1).
+    Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
+    the third both at mid-stroke. The command-to-pressure dead time from the end pulses' onset."""
     cfg = rig.cfg
     cx = Context(cfg)
     null, band, _ = _valve_values(cfg, known)
-    out = {"delay_s": [0.0] * 3}
-    for side in measure:
-        out.update({f"dead_volume_{side}_cm3": [0.0] * 3, f"dead_volume_{side}_sigma_cm3": [0.0] * 3})
-    raw = {}
-    extra = np.array([0.008, 0.014, 0.020, 0.026, 0.032])
+    dt = cx.period_s
+    skip = int(round(PULSE_SKIP_S / dt))
+    n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
+    n_lv = FILL_EXTRA.size
+    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, p, p_other
     delays = []
-    skip = int(round(PULSE_SKIP_S / cx.period_s))
-    n_pulse = int(round(0.040 / cx.period_s))
-    sides = tuple(sd for sd in (("a", TOP_MM, 1.0, 0), ("b", BOTTOM_MM, -1.0, 1)) if sd[0] in measure)
-
-    # mid-stroke: the chamber is ~10x larger, so longer pulses further open for the same pressure signal
-    # (tried: the end's own levels in 160 ms pulses; no smaller scatter with noise, a larger bias on B)
-    extra_mid = np.linspace(0.01, 0.10, 8)
-    mid_pulse_s = PULSE_S
-
-    def levels_for(sign, axes, ext):
-        lv = np.full((ext.size, 3), np.nan)
-        for i in axes:
-            lv[:, i] = null[i] + sign * band[i] + sign * ext
-        return lv
-
-    def fill_rate(r, i, chamber):
-        """(slope of p'/N against |s|, its standard error, mean chamber position y) over the pulses."""
-        p, dp = (r["pa"][:, i], r["dpa"][:, i]) if chamber == 0 else (r["pb"][:, i], r["dpb"][:, i])
-        motion = cx.area_m2 * r["dy"][:, i] * (1.0 if chamber == 0 else -1.0)
-        y = r["y"][:, i].mean()
-        vol = (cx.v0a + cx.area_m2 * y) if chamber == 0 else (cx.v0b + cx.area_m2 * (cx.stroke_m - y))
-        n = E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k)
-        for _ in range(3):  # the piston's small motion, V' = A y', needs V: iterate
-            rate = (dp + cx.kappa * p * motion / vol) / n
-            b, se = E.slope(np.abs(r["u"][:, i]), rate)
-            if b > 0.0:
-                vol = _volume_from_rate(cx, b)
-        return b, se, y
-
-    # mid-stroke rates, all three axes at once, both chambers
-    hold = goto(rig, MID_MM)
-    mid = {}
-    for side, _, sign, chamber in sides:
-        prg, starts = pulse_program(cfg, f"fill pulses {side.upper()} mid-stroke", hold,
-                                    levels_for(sign, range(3), extra_mid), pulse_s=mid_pulse_s)
-        r = pulse_rates(cx, rig.run(prg).arrays(), starts, int(round(mid_pulse_s / cx.period_s)), skip)
+    raw = {}
+    for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
+        top, bot, mid = k, (k + 1) % 3, (k + 2) % 3
+        hold = goto(rig, q_pose, f"chamber pose {k + 1}")
+        slots, plan = [], []
+        n_slot = max(n_end, n_mid)
+        for kind, lv, side_mid in _chamber_slot_order(n_lv):
+            sl = np.full((n_slot, 3), np.nan)
+            if kind == "centre":   # closed centre: every chamber of the pose
+                for i in range(3):
+                    sl[:, i] = null[i]
+                plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
+                             (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
+                slots.append(sl)
+                continue
+            sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
+            sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
+            sgn = 1.0 if side_mid == "a" else -1.0
+            sl[:n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
+            slots.append(sl)
+            plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])
+        # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
+        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
+                                       restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
+        rec = rig.run(prg).arrays()
+        # the figures: each chamber's fill pulses near its end
+        fills = [starts[j] for j, (kind, _, _) in enumerate(_chamber_slot_order(n_lv)) if kind == "fill"]
+        raw[("a", top)] = {"rec": rec, "starts": fills}
+        raw[("b", bot)] = {"rec": rec, "starts": fills}
+        for n_p in (n_end, n_mid):
+            windows = [[(starts[j] + 1 + skip, starts[j] + 1 + n_p)] * 3 for j in range(len(slots))]
+            r = window_rates(cx, rec, windows)
+            n_w = n_p - skip
+            se_floor = _lsb_slope_se(cx, n_w)
+            for j, entries in enumerate(plan):
+                for (side, i), n_e, lv in entries:
+                    if n_e != n_p:
+                        continue
+                    ch = 0 if side == "a" else 1
+                    p, p_o, dp, se = (r["pa"][j, i], r["pb"][j, i], r["dpa"][j, i], r["se_dpa"][j, i]) if ch == 0 \
+                        else (r["pb"][j, i], r["pa"][j, i], r["dpb"][j, i], r["se_dpb"][j, i])
+                    nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
+                    x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
+                    motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
+                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o))
+                    if lv >= 0 and n_p == n_end and i != mid:
+                        delays.append(_onset(rec, starts[j], i, ch, dt))
+    out = {"delay_s": [0.0] * 3}
+    for side in "ab":
+        vols, sigs = [], []
+        v_nom = cx.v0a if side == "a" else cx.v0b
         for i in range(3):
-            mid[(side, i)] = fill_rate(r, i, chamber)
-    for side, pose, sign, chamber in sides:
-        for i in range(3):
-            _, q_pose = P.pose_with_piston(rig.kin, i, pose)
-            hold = goto(rig, q_pose, f"pose {'ABC'[i]} at {pose:.0f} mm")
-            # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
-            prg, starts = pulse_program(cfg, f"fill pulses {side.upper()}{'ABC'[i]}", hold, levels_for(sign, [i], extra),
-                                        pulse_s=0.040, window_mm=END_WINDOW_MM)
-            rec = rig.run(prg).arrays()
-            r = pulse_rates(cx, rec, starts, n_pulse, skip)
-            b_end, se_end, y_end = fill_rate(r, i, chamber)
-            b_mid, se_mid, y_mid = mid[(side, i)]
-            rho = b_mid / b_end  # V_end / V_mid
-            # V0 + A x_end = rho (V0 + A x_mid), x the chamber's swept length (y for A, L - y for B)
-            x_end = y_end if chamber == 0 else cx.stroke_m - y_end
-            x_mid = y_mid if chamber == 0 else cx.stroke_m - y_mid
-            v0 = cx.area_m2 * (rho * x_mid - x_end) / (1.0 - rho)
-            rel = math.hypot(se_end / b_end, se_mid / b_mid)
-            v0_sigma = cx.area_m2 * (x_mid - x_end) * rho * rel / (1.0 - rho) ** 2
-            out[f"dead_volume_{side}_cm3"][i] = round(v0 * 1e6, 3)
-            out[f"dead_volume_{side}_sigma_cm3"][i] = round(v0_sigma * 1e6, 3)
-            delays.append([_onset(rec, k0, i, chamber, cx.period_s) for k0 in starts])
-            raw[(side, i)] = {"rec": rec, "starts": starts}
-    d = np.array(delays).reshape(len(sides), 3, -1)
-    out["delay_s"] = np.round(np.nanmedian(d, axis=(0, 2)), 4).tolist()
+            v0, v0_sig = _dead_volume_fit(cx, np.array(rows_[(side, i)], dtype=float), n_lv, v_nom)
+            vols.append(round(max(v0, 0.0) * 1e6, 3))
+            sigs.append(round(v0_sig * 1e6, 3))
+        out[f"dead_volume_{side}_cm3"] = vols
+        out[f"dead_volume_{side}_sigma_cm3"] = sigs
+    d = np.array(delays, dtype=float)
+    out["delay_s"] = [round(float(np.nanmedian(d)), 4)] * 3
     goto(rig, MID_MM)
     return out, raw
 
 
-# a dead volume not measured (yet): the config's nominal with PLANT.md 1.4's +-30 % as its sigma, so the
-# trust gate keeps it nominal
-NOMINAL_VOLUME_REL_SIGMA = 0.30
+def _lsb_slope_se(cx, n_samples):
+    """Standard error of a least-squares slope (Pa/s) over n samples of the 12-bit floor's quantisation
+    noise alone (uniform, LSB^2/12; PLANT.md 5): the least a slope's error can be."""
+    span = n_samples * cx.period_s
+    return cx.lsb_bar * 1e5 / math.sqrt(12.0) / (span * math.sqrt(n_samples / 12.0))
 
 
-def merge_chambers(cfg, base, new, both_now: bool) -> dict:
-    """The chambers section from one side's measurement ``new`` on top of ``base`` (the other side's, from
-    this run or an earlier identification, or None: the config's nominal, untrusted). The delay is the
-    mean of both sides' when both were measured in this run."""
-    if base is None:
-        base = {}
-        for side in ("a", "b"):
-            v0 = getattr(cfg.cylinders, f"dead_volume_{side}_cm3")
-            base[f"dead_volume_{side}_cm3"] = [v0] * 3
-            base[f"dead_volume_{side}_sigma_cm3"] = [round(NOMINAL_VOLUME_REL_SIGMA * v0, 3)] * 3
-        base["delay_s"] = new["delay_s"]
-    out = {**base, **new}
-    if both_now:
-        out["delay_s"] = np.round(0.5 * (np.asarray(base["delay_s"]) + np.asarray(new["delay_s"])), 4).tolist()
-    return out
+def _dead_volume_fit(cx, rows, n_levels, v_nominal):
+    """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N, p,
+    p_other; see chambers): weighted linear least squares for (V0, K_1..K_n, lambda0, lambda1, lambda2)."""
+    lv, r, mo, x, se, p, po = rows.T
+    lv = lv.astype(int)
+    n = rows.shape[0]
+    cols = [r]
+    for j in range(n_levels):
+        cols.append(-(lv == j).astype(float))
+    cols += [-np.ones(n), -(p - p.mean()) / 1e5, -(po - po.mean()) / 1e5]
 
-
-def chambers_upper(rig, known):
-    """Upper dead volumes (chamber A of each axis, filled near the top of its stroke and at mid-stroke)."""
-    return chambers(rig, known, ("a",))
-
-
-def chambers_lower(rig, known):
-    """Lower dead volumes (chamber B of each axis, filled near the bottom of its stroke and at mid-stroke)."""
-    return chambers(rig, known, ("b",))
-
-
-def _volume_from_rate(cx, b):
-    """V from the fill-rate slope b = kappa R T C / ((1 - d) V): only the motion term needs it (the ratio
-    of two positions does not), so the config's C serves (the motion term is a few per cent of the rate)."""
-    c = cx.cfg.valves.sonic_conductance_m3_per_s_pa
-    return cx.kappa * cx.rt * c / b
+    a = np.column_stack(cols)
+    y = -cx.area_m2 * x * r - mo
+    wt = 1.0 / np.maximum((v_nominal + cx.area_m2 * x) * se, 1e-30)   # 1/sigma of each equation
+    aw, yw = a * wt[:, None], y * wt
+    coef, *_ = np.linalg.lstsq(aw, yw, rcond=None)
+    res = yw - aw @ coef
+    dof = max(1, n - a.shape[1])
+    chi2 = max(1.0, float(res @ res) / dof)
+    cov = np.linalg.pinv(aw.T @ aw) * chi2
+    return float(coef[0]), math.sqrt(max(float(cov[0, 0]), 0.0))
 
 
 def _onset(rec, k0, axis, chamber, dt):
@@ -378,8 +486,11 @@ def friction(rig, known):
     cx = Context(cfg)
     lo_mm = MID_MM - 0.5 * FRICTION_STROKE_MM
     goto(rig, lo_mm)
-    accel = 0.5 * cfg.limits.max_joint_accel_mm_s2
-    levels, speeds, psums = [], [], []
+    # speed ramps at a quarter of the joint acceleration limit: a sticking seal lags the ramp and then slips past
+    # it; at half the limit the hard profile's slip at the end of a 100 mm/s pass tripped the following-error watch
+    # (3.85 mm at a 17 mm/s reference, hard seed 1); the cruise, which the estimate uses, is unchanged
+    accel = 0.25 * cfg.limits.max_joint_accel_mm_s2
+    levels, speeds, psums, level_ses = [], [], [], []
     raw = {"v": [], "f": []}
     for v in FRICTION_SPEEDS_MM_S + (float(cfg.limits.print_speed_mm_s),):
         forces = []
@@ -392,26 +503,47 @@ def friction(rig, known):
             dp = (rec["p_bar"][m, :, 0] - rec["p_bar"][m, :, 1]) * 1e5
             ps = (rec["p_bar"][m, :, 0] + rec["p_bar"][m, :, 1])
             forces.append((rec["q_mm"][m], dp * cx.area_m2, ps))
+            # steadiness of the slide: the pistons' speed over 10 ms windows against the pass's speed
+            qv = rec["q_mm"][m]
+            vel = (qv[10:] - qv[:-10]) / (10 * cx.period_s)
+            raw.setdefault("speed_spread", []).append((np.std(vel, axis=0) / v).tolist())
         (q_d, f_d, ps_d), (q_u, f_u, ps_u) = forces
-        lvl, psum = np.zeros(3), np.zeros(3)
+        lvl, psum, lvl_se = np.zeros(3), np.zeros(3), np.zeros(3)
         for i in range(3):
             grid = np.linspace(max(q_d[:, i].min(), q_u[:, i].min()) + 2, min(q_d[:, i].max(), q_u[:, i].max()) - 2, 50)
             od, ou = np.argsort(q_d[:, i]), np.argsort(q_u[:, i])
             fd = np.interp(grid, q_d[od, i], f_d[od, i])
             fu = np.interp(grid, q_u[ou, i], f_u[ou, i])
             lvl[i] = float(np.mean(0.5 * (fd - fu)))
+            # its standard error: the stroke's scatter over ~8 independent 10 mm pieces (the seals' ripple
+            # is position-correlated over centimetres, PLANT.md 2.2)
+            lvl_se[i] = float(np.std(0.5 * (fd - fu)) / math.sqrt(FRICTION_STROKE_MM / 10.0))
             psum[i] = 0.5 * (ps_d[:, i].mean() + ps_u[:, i].mean())
         levels.append(lvl)
+        level_ses.append(lvl_se)
         speeds.append(v)
         psums.append(psum)
-    levels, psums = np.array(levels), np.array(psums)
+    levels, psums, level_se = np.array(levels), np.array(psums), np.array(level_ses)
+    # per speed and axis the larger of the down and up passes' speed spreads
+    spread = np.array(raw["speed_spread"]).reshape(len(speeds), 2, 3).max(axis=1)
     brk = known.get("breakaway", {}).get("breakaway_n")
     out = {"coulomb_n": [], "coulomb_sigma_n": [], "viscous_n_s_per_m": [], "viscous_sigma_n_s_per_m": [],
-           "stribeck_speed_mm_s": [], "friction_fit_rms_n": [], "pressure_sum_bar": [],
+           "stribeck_speed_mm_s": [], "friction_fit_rms_n": [], "pressure_sum_bar": [], "steady_speeds_mm_s": [],
            "levels_n": levels.round(3).T.tolist(), "speeds_mm_s": list(speeds)}
     for i in range(3):
         f_s = float(brk[i]) if brk else float(levels[0, i])
-        fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds) * 1e-3, levels[:, i], f_s)
+        # the steady-state Stribeck curve holds for a steady slide only: passes whose 10 ms speeds spread by
+        # more than a third of the pass's speed come near a stop within three sigma (stick-slip: their
+        # pressure force averages stick and slip phases, not the sliding friction at that speed)
+        steady = spread[:, i] <= STEADY_SPREAD
+        if steady.sum() >= 2:
+            fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds)[steady] * 1e-3, levels[steady, i],
+                                                                 f_s, level_se[steady, i])
+        else:  # no steady slide at two speeds: the curve is not identified (its sigma says so: not trusted)
+            fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds) * 1e-3, levels[:, i], f_s,
+                                                                 level_se[:, i])
+            fc_sig, visc_sig = max(fc_sig, abs(fc)), max(visc_sig, abs(visc), 1.0)
+        out["steady_speeds_mm_s"].append([float(x) for x in np.array(speeds)[steady]])
         out["coulomb_n"].append(round(fc, 3))
         out["coulomb_sigma_n"].append(round(fc_sig, 3))
         out["viscous_n_s_per_m"].append(round(visc, 2))
@@ -427,7 +559,7 @@ def friction(rig, known):
 def breakaway(rig, known):
     """Breakaway per axis and direction: from a closed-loop hold at mid-stroke, the valve held just past
     its identified edge, so the pressure difference ramps slowly; the largest pressure force before the
-    piston has moved 1 mm is G + F_S going down and G - F_S going up: F_S = A (max_down - min_up) / 2."""
+    piston has moved BREAKAWAY_TRAVEL_MM (past the presliding) is G + F_S going down and G - F_S going up: F_S = A (max_down - min_up) / 2."""
     cfg = rig.cfg
     cx = Context(cfg)
     null, band, _ = _valve_values(cfg, known)
@@ -439,7 +571,7 @@ def breakaway(rig, known):
     for d, sign in enumerate((1.0, -1.0)):
         for i in range(3):
             hold = goto(rig, MID_MM)
-            cmd = np.full(n, null[i] + sign * (band[i] + BREAKAWAY_EXTRA))
+            cmd = null[i] + sign * (band[i] + np.linspace(BREAKAWAY_EXTRA[0], BREAKAWAY_EXTRA[1], n))
             cmd[:50] = 0.0  # centred first: the valve closes, the pressures settle from the hold
             prg = P.open_loop_axis(cfg, f"breakaway {'ABC'[i]} {'down' if sign > 0 else 'up'}", hold, i, cmd,
                                    needs_supply=True, stop_travel_mm=BREAKAWAY_TRAVEL_MM,
@@ -464,12 +596,11 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 12.0, True),
-         "chambers_upper": (chambers_upper, 40.0, True), "chambers_lower": (chambers_lower, 40.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 44.0, True),
          "breakaway": (breakaway, 20.0, True), "friction": (friction, 27.0, True), "verify": (verify, 46.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
 the verification last (it decides on what the others measured)."""
-SECTION = {"verify": "verification", "chambers_upper": "chambers", "chambers_lower": "chambers"}
-"""step -> its section of identified.yaml where the names differ (the two chamber steps share one)."""
-ALIASES = {"chambers": ("chambers_upper", "chambers_lower")}  # --only names for several steps
+SECTION = {"verify": "verification"}
+"""step -> its section of identified.yaml where the names differ."""
+ALIASES: dict = {}  # --only names for several steps
