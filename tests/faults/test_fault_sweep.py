@@ -21,9 +21,11 @@ from tools import fault_sweep
 
 # fault, instants, expected trip kind(s), bounds on the ticks after onset: (median, p90, max)
 CASES = {
-    # measured (8 instants): 65-75, median 68, by the mass balance: the floor of an unidentified rig's
-    # bounds (docs/security.md, "Frozen encoder"), the piston 26-30 mm past the frozen reading
-    "encoder_frozen:axis=0": (8, ("encoder_frozen",), (75, 80, 85)),
+    # measured (8 instants): 70-90, median 74, p90 82, by the mass balance: the floor of an unidentified
+    # rig's bounds (docs/security.md, "Frozen encoder"), the piston 26-30 mm past the frozen reading; with
+    # the pressure loop at its phase-margin bandwidth (8.6 Hz unidentified, docs/control.md 2.3) the force
+    # the mass balance reads changes more slowly than at 20 Hz (65-75, median 68)
+    "encoder_frozen:axis=0": (8, ("encoder_frozen",), (80, 90, 100)),
     "encoder_jump:axis=1,counts=-7000": (12, ("encoder_jump",), (0, 1, 1)),
     # bounded by the chance run (16 repeats for the quietest sensor an unidentified rig may have, 0.005 bar,
     # docs/security-derivations.md "Stuck pressure sensor") plus the onset tick; earlier instants where the
