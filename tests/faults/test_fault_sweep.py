@@ -21,9 +21,10 @@ from tools import fault_sweep
 
 # fault, instants, expected trip kind(s), bounds on the ticks after onset: (median, p90, max)
 CASES = {
-    # measured (8 instants): 65-75, median 68, by the mass balance: the floor of an unidentified rig's
-    # bounds (docs/security.md, "Frozen encoder"), the piston 26-30 mm past the frozen reading
-    "encoder_frozen:axis=0": (8, ("encoder_frozen",), (75, 80, 85)),
+    # measured (8 instants): 70-90, median 74, p90 82, by the mass balance: the floor of an unidentified
+    # rig's bounds (docs/security.md, "Frozen encoder"); before the loop-delay rules of docs/control.md 2.3
+    # (a 20 Hz pressure loop: more valve activity, more evidence) 65-75, median 68
+    "encoder_frozen:axis=0": (8, ("encoder_frozen",), (80, 90, 100)),
     "encoder_jump:axis=1,counts=-7000": (12, ("encoder_jump",), (0, 1, 1)),
     # measured (12): median 2 / max 7 (40 instants: max 9): the sibling-chamber rule, else the repeats
     "pressure_stuck:axis=2,chamber=0": (12, ("pressure_stuck",), (3, 8, 12)),
@@ -32,18 +33,23 @@ CASES = {
     # measured: at every instant the trip comes before the effect (the spool's signature in the chamber
     # pressures comes before the following error leaves its band): see BEFORE_EFFECT
     # with the noise-derived threshold (4.73 sqrt(2) sigma_p = 0.150 bar; the earlier 0.08 gave 0 / 0 / 0):
-    # measured 1 / 1 / 1 where the onset came first
-    "valve_stuck_open:axis=0": (12, ("valve_stuck",), (1, 1, 1)),
+    # measured 2 / 2 / 3 where the onset came first (1 / 1 / 1 with the 20 Hz pressure loop); the issue's
+    # 5 ticks as the worst
+    "valve_stuck_open:axis=0": (12, ("valve_stuck",), (2, 3, 5)),
     # measured (8), from the first chamber 0.03 bar off its fault-free twin: 7-21, median 14, p90 18, with
     # the envelope's thresholds from the noise bound of an unidentified sensor (sigma_p 0.0225 bar: common
-    # mode 0.315 bar, one chamber 0.223 bar) and the mean's fast drop (0.08 bar in 5 ticks)
-    "supply_lost": (8, ("supply_lost",), (16, 20, 25)),
+    # mode 0.315 bar, one chamber 0.223 bar) and the mean's fast drop (0.08 bar in 5 ticks); with the
+    # loop-delay rules (the pressure loop at 8.57 Hz, docs/control.md 2.3) 21-30, median 22, p90 26
+    "supply_lost": (8, ("supply_lost",), (25, 30, 35)),
 }
 # faults that may trip before their effect is visible at all (no onset in the run), and the bound on the
 # ticks after the injection then; any other fault whose effect never appears fails: the fault or its onset
 # rule is broken (a missing onset is never counted as a latency)
 BEFORE_EFFECT = {
-    "valve_stuck_open:axis=0": 40,   # measured 9-22 ticks after injection (docs/security.md)
+    "valve_stuck_open:axis=0": 40,   # measured 9-22 ticks after injection (docs/security.md); 13-18 now
+    # with the 8.57 Hz pressure loop the chamber moves < 0.03 bar in the 9 ticks the 10-repeat rule needs
+    # (safety.pressure_stuck_ticks): measured 9 ticks after injection at all 12 instants
+    "pressure_stuck:axis=2,chamber=0": 10,
 }
 
 
@@ -88,9 +94,10 @@ def test_detection_latency_over_the_instant(word, circle):
 
 # the frozen encoder on a moving piston, per plant family: named encoder_frozen (the mass balance, before
 # FERROR), within the floor of an unidentified rig's bounds (docs/security.md, "Frozen encoder"). Measured at
-# these three instants (20 / 50 / 80 % of the extrusion): nominal 67 / 146 / 78 ticks after onset, 25.2 /
-# 43.5 / 27.5 mm unseen; stiction 67 / 131 / 75 ticks, 30.5 / 47.1 / 33.5 mm
-FROZEN_FLOOR = {"nominal": (160, 48.0), "stiction": (145, 52.0)}
+# these three instants (20 / 50 / 80 % of the extrusion), before the loop-delay rules: nominal 67 / 146 /
+# 78 ticks after onset, 25.2 / 43.5 / 27.5 mm unseen; stiction 67 / 131 / 75 ticks, 30.5 / 47.1 / 33.5 mm;
+# with them the 50 % instant: nominal 169 ticks, 46.1 mm; stiction 144 ticks, 52.9 mm
+FROZEN_FLOOR = {"nominal": (180, 50.0), "stiction": (155, 56.0)}
 
 
 @pytest.mark.parametrize("profile", list(FROZEN_FLOOR))

@@ -17,7 +17,7 @@ def test_a_valid_file_is_named_with_why_it_was_chosen(tmp_path, capsys, monkeypa
     rc, out, err = _run(["config", "check", "--config", str(REPO_CONFIG)], capsys)
     assert rc == 0 and err == ""
     assert out.startswith(f"{REPO_CONFIG}: valid rig configuration (given by --config): ")
-    assert "15 sections, 142 keys checked" in out  # daemon split into daemon, homing, motion, safety; safety: rig quantities of the bounds
+    assert "15 sections, 146 keys checked" in out  # daemon split into daemon, homing, motion, safety; safety: rig quantities of the bounds; the loop-delay terms
     copy = tmp_path / "rig.yaml"
     copy.write_text(REPO_CONFIG.read_text())
     monkeypatch.setenv("PNEU_CONFIG", str(copy))
