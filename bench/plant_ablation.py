@@ -115,7 +115,14 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE")
     a = ap.parse_args(argv)
     from pneu import config
+    from pneu.planning import samples
     cfg = config.default()
+    if a.profile not in NOMINAL_TWIN:
+        print(f"plant_ablation: unknown profile {a.profile!r}: use {', '.join(NOMINAL_TWIN)}", file=sys.stderr)
+        return 2
+    if a.sample not in samples.NAMES:
+        print(f"plant_ablation: unknown sample {a.sample!r}: use {', '.join(samples.NAMES)}", file=sys.stderr)
+        return 2
     stiction = a.profile.startswith("stiction")
     if a.only:
         variants = [("reset " + a.only, a.only.split(","))]
