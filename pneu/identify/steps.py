@@ -36,8 +36,10 @@ STEADY_SPREAD = 1.0 / 3.0  # a pass slides steadily when its speed's spread is b
 
 # the command past the identified edge ramps over the program from the first to the second: a fixed 0.015
 # let the chambers' fill and their leaks balance below the breakaway of the hard profile's 1.5x seals (the
-# force levelled at 22 N of a 73 N breakaway); the ramp reaches ~115 N in 4 s (~10 N/s per 0.015 of opening)
-BREAKAWAY_EXTRA = (0.008, 0.08)
+# force levelled at 22 N of a 73 N breakaway). The ramp's rate matters too: under a rising force LuGre
+# creeps (PLANT.md 2.1's drift under sub-breakaway forces), and with soft bristles a slow ramp reaches the
+# 2 mm stop before the force reaches F_S (to 0.08 in 4 s: -34 % on hard seed 5's axis A; to 0.16: -19 %)
+BREAKAWAY_EXTRA = (0.008, 0.16)
 BREAKAWAY_S = 4.0
 BREAKAWAY_TRAVEL_MM = 2.0  # > the LuGre presliding before breakaway, F_S / sigma0 <= ~1 mm (PLANT.md 2.2: sigma0 >= 1e5 N/m, F_S <= ~100 N)
 
