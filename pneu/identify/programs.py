@@ -124,10 +124,10 @@ def pose_with_piston(kin, axis: int, target_mm: float, others_mm: float = 300.0)
     return p.copy(), q.copy()
 
 
-def _pose_search(kin, axis: int, target_mm: float, others_mm: float = 300.0):
-    """A platform position (mm) whose inverse kinematics puts piston ``axis`` at ``target_mm`` and keeps
-    the other two near ``others_mm`` (a pose near one end of one stroke is only reachable with the other
-    pistons far from it: the rods would otherwise pass the toggle position). Returns (platform, pistons)."""
+def _search_pose(kin, piston_cost):
+    """The platform position (mm) that minimises ``piston_cost(pistons)``: the best point of a 50 mm grid
+    over the workspace, refined by Nelder-Mead (an unreachable position costs 1e12). Returns (platform,
+    pistons or None)."""
     from scipy.optimize import minimize
 
     def pistons(p):
@@ -138,10 +138,7 @@ def _pose_search(kin, axis: int, target_mm: float, others_mm: float = 300.0):
 
     def cost(p):
         q = pistons(p)
-        if q is None:
-            return 1e12
-        rest = [q[j] - others_mm for j in range(3) if j != axis]
-        return (q[axis] - target_mm) ** 2 + 1e-3 * float(np.dot(rest, rest))
+        return 1e12 if q is None else piston_cost(q)
 
     best = None
     for x in np.arange(-400.0, 401.0, 50.0):
@@ -151,10 +148,21 @@ def _pose_search(kin, axis: int, target_mm: float, others_mm: float = 300.0):
                 if best is None or c < best[0]:
                     best = (c, (x, y, z))
     res = minimize(cost, best[1], method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-6, "maxiter": 4000})
-    q = pistons(res.x)
+    return np.asarray(res.x, dtype=float), pistons(res.x)
+
+
+def _pose_search(kin, axis: int, target_mm: float, others_mm: float = 300.0):
+    """A platform position (mm) whose inverse kinematics puts piston ``axis`` at ``target_mm`` and keeps
+    the other two near ``others_mm`` (a pose near one end of one stroke is only reachable with the other
+    pistons far from it: the rods would otherwise pass the toggle position). Returns (platform, pistons)."""
+    def cost(q):
+        rest = [q[j] - others_mm for j in range(3) if j != axis]
+        return (q[axis] - target_mm) ** 2 + 1e-3 * float(np.dot(rest, rest))
+
+    p, q = _search_pose(kin, cost)
     if q is None or abs(q[axis] - target_mm) > 0.5:
         raise ValueError(f"no reachable pose with piston {'ABC'[axis]} at {target_mm} mm")
-    return np.asarray(res.x, dtype=float), q
+    return p, q
 
 
 @functools.lru_cache(maxsize=32)
@@ -170,32 +178,10 @@ def pose_with_pistons(kin, targets: dict):
 
 
 def _poses_search(kin, targets: dict):
-    from scipy.optimize import minimize
-
-    def pistons(p):
-        try:
-            return np.asarray(kin.inverse_pistons(np.asarray(p, dtype=float)), dtype=float)
-        except Exception:
-            return None
-
-    def cost(p):
-        q = pistons(p)
-        if q is None:
-            return 1e12
-        return float(sum((q[i] - v) ** 2 for i, v in targets.items()))
-
-    best = None
-    for x in np.arange(-400.0, 401.0, 50.0):
-        for y in np.arange(-400.0, 401.0, 50.0):
-            for z in np.arange(-150.0, -751.0, -50.0):
-                c = cost((x, y, z))
-                if best is None or c < best[0]:
-                    best = (c, (x, y, z))
-    res = minimize(cost, best[1], method="Nelder-Mead", options={"xatol": 1e-3, "fatol": 1e-6, "maxiter": 4000})
-    q = pistons(res.x)
+    p, q = _search_pose(kin, lambda q: float(sum((q[i] - v) ** 2 for i, v in targets.items())))
     if q is None or max(abs(q[i] - v) for i, v in targets.items()) > 0.5:
         raise ValueError(f"no reachable pose with pistons at {targets} mm")
-    return np.asarray(res.x, dtype=float), q
+    return p, q
 
 
 MOVE_RAMP_S = 0.3   # speed ramps of a pose move (raised cosine: peak acceleration pi/2 x speed / ramp, 314 mm/s^2 at 60 mm/s)
