@@ -100,9 +100,12 @@ def verify(rig, known):
     try:
         # a warm-up lap first, not compared: the first lap after the pose move tracked 2.6x worse in RMS than
         # the laps after it (mismatched seed 2), so every compared lap now follows a lap of the same path
-        warm = tracking(rig, prg, q0, None)
-        first = tracking(rig, prg, q0, None)
-        again = tracking(rig, prg, q0, None)
+        # the nominal laps with what every trial has too and no group decides (the line delay the chambers
+        # step measured, the fault checks' rig quantities): each group is then judged on its own effect
+        base = {**measured, "verification": {"path": PATH_NAME, "trials": [], "applied": []}}
+        warm = tracking(rig, prg, q0, base)
+        first = tracking(rig, prg, q0, base)
+        again = tracking(rig, prg, q0, base)
         trials += [{"groups": [], "warm_up": True, **warm}, {"groups": [], **first}, {"groups": [], **again}]
         repeat_rms = abs(first["rms_mm"] - again["rms_mm"])
         best = {"rms_mm": max(first["rms_mm"], again["rms_mm"]), "max_mm": max(first["max_mm"], again["max_mm"])}

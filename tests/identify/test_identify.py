@@ -319,3 +319,28 @@ def test_verification_rejects_values_that_make_the_rig_track_worse(slice_result,
     from pneu.control.controller import Controller
     expect = Controller(applied, kin, "best")
     np.testing.assert_allclose(rig.controller.model.pneumatics, expect.model.pneumatics)
+
+
+def test_every_verification_lap_carries_the_measured_line_delay(cfg, monkeypatch):
+    """The line delay the chambers step measured is in every lap the verification compares, the nominal
+    ones included: a group is kept for its own effect, never for the delay's (a trial that alone had the
+    delay would be credited with the pressure loop's faster bandwidth)."""
+    from pneu.identify import verify as V
+    laps = []
+
+    def lap(rig, prg, q0, ident):
+        applied = identified.apply(cfg, ident)
+        laps.append((tuple(ident["verification"]["applied"]), applied.valves.line_delay_max_s))
+        return {"rms_mm": 0.1, "max_mm": 0.3}  # no group improves: the nominal values are kept
+
+    monkeypatch.setattr(V, "tracking", lap)
+    rig = types.SimpleNamespace(cfg=cfg, kin=DeltaKinematics.from_config(cfg), use_values=lambda v: None)
+    ident = {"chambers": {"delay_s": [0.0062, 0.0075, 0.0070], "dead_volume_a_cm3": [5.0] * 3,
+                          "dead_volume_b_cm3": [5.0] * 3, "dead_volume_a_sigma_cm3": [0.1] * 3,
+                          "dead_volume_b_sigma_cm3": [0.1] * 3}}
+    section, _ = V.verify(rig, ident)
+    line = identified.line_delay_s(ident, cfg)
+    assert line == pytest.approx(0.0075 - 0.001 - 2.2282e-3 - 0.001, abs=1e-7)
+    assert [g for g, _ in laps] == [(), (), (), ("chambers",)]  # warm-up, two nominal, the trusted group
+    assert all(d == pytest.approx(line + cfg.control.period_s) for _, d in laps)  # not the config's 5 ms
+    assert section["applied"] == []
