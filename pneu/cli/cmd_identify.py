@@ -93,14 +93,7 @@ def run(args) -> int:
         return 130
     finally:
         rig.close()
-    path = identified.save(data, sdir)
-    print(f"wrote {path} ({data['meta']['rig_time_s']:.1f} s of rig time)")
-    for line in identified.summary(data, cfg):
-        print(f"  {line}")
-    if args.plots:
-        from pneu.identify.plots import draw
-        for f in draw(data, raws, args.plots):
-            print(f"figure {f}")
+    _write_result(data, raws, sdir, cfg, args.plots)
     if args.sim:
         from pneu.identify.truth import rows, table
         rs = rows(data, hal.params)
@@ -139,12 +132,18 @@ def _through_pneud(args, cfg, kin, names) -> int:
                 pass
         print("pneuctl: identification aborted, pneud holds where it stopped; nothing written", file=sys.stderr)
         return 130
+    _write_result(data, raws, sdir, cfg, args.plots, "; pneud uses it from its next start")
+    return 0
+
+
+def _write_result(data, raws, sdir, cfg, plots_dir, note: str = "") -> None:
+    """identified.yaml into ``sdir`` (the previous one kept as history), its summary, and the figures."""
+    from pneu import identified
     path = identified.save(data, sdir)
-    print(f"wrote {path} ({data['meta']['rig_time_s']:.1f} s of rig time); pneud uses it from its next start")
+    print(f"wrote {path} ({data['meta']['rig_time_s']:.1f} s of rig time){note}")
     for line in identified.summary(data, cfg):
         print(f"  {line}")
-    if args.plots:
+    if plots_dir:
         from pneu.identify.plots import draw
-        for f in draw(data, raws, args.plots):
+        for f in draw(data, raws, plots_dir):
             print(f"figure {f}")
-    return 0
