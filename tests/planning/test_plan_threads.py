@@ -72,19 +72,17 @@ def test_plan_layer_with_workers_on_real_layers():
     assert walked >= 3  # the look-ahead was exercised where it decides the result
 
 
-# sha256 of the job text of each planned object: pins the planner's output (search, walks, polish,
-# threads), so any change to what it plans shows here and must be a deliberate one
-PINNED = {
-    ("sample:complex", None): "6e55250d13f53d6cd4403ea27151a34bb9749f7663b8fcca2b8207037f058757",
-    ("sample:polyhedron", None): "5c24a20444dd33b602d304fb5bbd55fd024553874753a7ccacd13770c19c9ab7",
-    ("bunny.stl", 2.0): "5daf84b3f858d0a2b8348cd66a0f486fefe8718482a966e3f69d0c700dbecd5f",
-    ("PLA_recycling_symbol.stl", 0.5): "c6e19fd2ea983229715d7166d55986255c0fba09bed2a923cb9978c173059426",
-}
+# objects planned with and without the walk threads: the job texts must be the same bytes. Their content is
+# not pinned to digests recorded here: slicing and the samples' geometry go through numpy's and BLAS's
+# CPU-dispatched kernels (FMA, AVX-512), so the last bits of a coordinate may differ on another CPU; that the
+# planner's output did not change against a baseline is bench/bench_planner.py --e2e's same_bytes, which
+# plans both in the same run on one machine
+OBJECTS = [("sample:complex", None), ("sample:polyhedron", None), ("bunny.stl", 2.0),
+           ("PLA_recycling_symbol.stl", 0.5)]
 
 
-@pytest.mark.parametrize("ref,cell", list(PINNED))
-@pytest.mark.parametrize("threads", [1, 2])
-def test_planned_job_is_pinned_with_and_without_threads(ref, cell, threads):
+@pytest.mark.parametrize("ref,cell", OBJECTS)
+def test_planned_job_is_the_same_with_and_without_threads(ref, cell):
     if ref.endswith(".stl"):
         if not SHAPES.is_dir():
             pytest.skip("PrusaSlicer's shapes are not installed")
@@ -92,8 +90,10 @@ def test_planned_job_is_pinned_with_and_without_threads(ref, cell, threads):
     else:
         path = ref
     obj = inputs.load(path, config.default(), cell, cell)
-    text = jobmod.dumps(planner.plan(obj, threads=threads))
-    assert hashlib.sha256(text.encode()).hexdigest() == PINNED[(ref, cell)]
+    alone = jobmod.dumps(planner.plan(obj, threads=1))
+    ahead = jobmod.dumps(planner.plan(obj, threads=2))
+    assert hashlib.sha256(ahead.encode()).digest() == hashlib.sha256(alone.encode()).digest()
+    assert len(alone) > 1_000 and alone.count("[") > 100  # a real job, not an empty one
 
 
 def test_ordered_yields_in_order_and_raises_at_the_failing_item():
