@@ -199,7 +199,8 @@ safety:                         # per-tick checks. pneu.rt.safety in every state
   supply_drop_bar: 0.08         # ... or falling this much (6-19 sigma of the mean's noise; an operating-point
                                 # bound: derivations "Supply lost") ...
   supply_drop_ticks: 5          # ... within this many ticks
-  valve_check_ticks: 5          # command saturated the same way this many ticks ...
-  valve_saturated_v: 4.5        # ... (|u - centre| above this) ...
-  valve_against_mm: 2.0         # ... while the following error grew this much the wrong way -> valve stuck
-                                # (a backstop behind the envelope: a saturated push cannot grow the error)
+  valve_check_ticks: 5          # backstop behind the envelope: a command saturated one way (|u - centre| above
+  valve_saturated_v: 4.5        # valve_saturated_v) past the line, spool and sensor settling and then at least
+                                # valve_check_ticks, the piston not moving that way, and the pressure difference
+                                # along the push fell since by > 2 k sigma_p + supply droop -> valve stuck
+                                # (docs/security-derivations.md, "Valve stuck": an open spool cannot make it fall)

@@ -239,7 +239,6 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "supply_drop_ticks": _int(1),
         "valve_check_ticks": _int(1),
         "valve_saturated_v": _pos(),
-        "valve_against_mm": _pos(),
     },
 }
 
@@ -274,7 +273,6 @@ MOVED_FROM_DAEMON = {
     "supply_drop_ticks": "safety.supply_drop_ticks",
     "valve_check_ticks": "safety.valve_check_ticks",
     "valve_saturated_v": "safety.valve_saturated_v",
-    "valve_against_mm": "safety.valve_against_mm",
 }
 _UNUSED_OPTION = "the controller options observer, eso and sliding_mode were measured and not kept (docs/control.md)"
 _FROZEN_RULES = ("a piston held by static friction looks the same (docs/security.md, \"Frozen encoder\"): the frozen "
@@ -287,6 +285,9 @@ REMOVED_KEYS = {
     **{(section, key): _FROZEN_RULES for section in ("daemon", "safety")
        for key in ("frozen_ref_travel_mm", "frozen_moving_mm_s", "frozen_moving_ticks", "frozen_open_v",
                    "frozen_open_ticks", "frozen_valve_offset_v", "frozen_time_s")},
+    **{(section, "valve_against_mm"): ("the saturated-command backstop is the pressure force along the push "
+                                       "(docs/security-derivations.md, \"Valve stuck\"): safety.valve_check_ticks")
+       for section in ("daemon", "safety")},
     ("control", "observer_hz"): _UNUSED_OPTION,
     ("control", "sliding_force_n"): _UNUSED_OPTION,
     ("control", "sliding_lambda_per_s"): _UNUSED_OPTION,

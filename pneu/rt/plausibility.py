@@ -38,10 +38,13 @@ A residual over its threshold means the pneumatics did not do what the command d
 
 - Valve not responding (stuck spool): both chambers of one axis outside their envelopes in *opposite*
   directions by more than x sqrt(2) sigma_p, Q(x)^2 = Q(k) (two independent readings out at once) (the spool connects A and B to supply and exhaust the other way round from the command):
-  20-40 ticks before the following error would show it. Backstop, for a spool stuck where the chambers
-  still look plausible: a command saturated the same way (``|u - centre| >
-  safety.valve_saturated_v``) for ``safety.valve_check_ticks`` ticks while the following error grew by
-  more than ``safety.valve_against_mm`` the way that command should reduce. safe() cannot close a
+  20-40 ticks before the following error would show it. Backstop: a command saturated the same way (``|u - centre| >
+  safety.valve_saturated_v``) long enough for every earlier command to have left the chambers
+  (:func:`valve_force_delay_ticks`) and then at least ``safety.valve_check_ticks`` ticks, the piston not
+  moving the way it pushes since, and the pressure difference along the push fell since by more
+  than 2 k sigma_p plus what a drooping supply can take back from the filled chamber
+  (:func:`valve_force_bar`): an open spool fills the push side and vents the other, so only a spool
+  that does not follow the command can make that force fall. safe() cannot close a
   stuck spool: detection names the cause and stops the other axes and the extruder.
 - Supply lost: a chamber below its envelope while its sibling is not above its own, on
   ``safety.supply_model_ticks`` ticks in a row (a chamber being filled falls or lags: the shared supply
@@ -94,7 +97,7 @@ Trip evidence (``axis``, ``value``, ``limit``, ``rule``, ``chamber``: the fields
 pneu.rt.states.fault_message): ``rule`` (a FaultRule) names which rule of a fault code tripped, where one
 code has several: the frozen encoder's force balance gives the force and its bound (N), its mass balance
 the measured force change over the window and the stuck-piston limit it crossed (N); the envelope's valve trip gives the smaller of the two chamber residuals against
-its threshold (bar), the saturated-command backstop the error growth (mm); the supply
+its threshold (bar), the saturated-command backstop the fall of the pressure difference along the push and its limit (bar); the supply
 trips give the chamber's shortfall (chamber model), the summed shortfall (common mode), or the mean
 pressure (its fall, its drop); the stuck-sensor trips give the number of identical readings and the
 chamber (0 = P1, 1 = P2).
@@ -136,6 +139,9 @@ _MASS_WINDOW_TICKS = 24                 # W: the mass balance compares the force
 _MASS_AVERAGE_TICKS = 8                 # ... between averages of M readings at each end (noise / sqrt(M))
 
 H = 48  # ring length (ticks of history): the frozen encoder's mass-balance window and averages
+_FORCE_LAG_TICKS = 2                    # the pressure sensor's lag in ticks (1 ms first order, PLANT.md 5), rounded up
+_SPOOL_SETTLE_DAMPING = 0.7             # the spool's zeta (PLANT.md 1.3): 2 % settling in 4 / (zeta omega_n)
+_SENSOR_SETTLE_TAUS = 5.0               # a first-order sensor within e^-5 of a new trend
 _STUCK_RUN_MAX = 23                     # ticks of a stuck-sensor run the envelope and sibling tests look back
 
 # ring columns
@@ -192,7 +198,8 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("FROZEN_DELAY_TICKS", 'frozen_delay_ticks'),
     ("VALVE_CHECK_TICKS", 'valve_check_ticks'),
     ("VALVE_SATURATED_V", 'valve_saturated_v'),
-    ("VALVE_AGAINST_MM", 'valve_against_mm'),
+    ("VALVE_FORCE_DELAY_TICKS", None),
+    ("VALVE_FORCE_BAR", None),
     ("STUCK_SIBLING_TICKS", 'pressure_stuck_sibling_ticks'),
     ("STUCK_SIBLING_BAR", 'pressure_stuck_sibling_bar'),
     ("SUPPLY_MODEL_TICKS", 'supply_model_ticks'),
@@ -266,6 +273,24 @@ def noise_thresholds_bar(sigma_p_bar: float, k: float) -> tuple[float, float, fl
     x_valve = _tail_inverse(math.sqrt(_normal_tail(k)))
     s2 = math.sqrt(2.0) * sigma_p_bar
     return x_valve * s2, k * s2, 2.0 * k * sigma_p_bar
+
+
+def valve_force_bar(sigma_p_bar: float, k: float) -> float:
+    """The saturated-command backstop's threshold (bar of A (p_A - p_B) / A): the change of a pressure
+    difference between two ticks is four readings' noise, 2 sigma_p, held to the one-sided Q(k)."""
+    return 2.0 * k * sigma_p_bar
+
+
+def valve_force_delay_ticks(cfg) -> int:
+    """Ticks a saturated command must have lasted before the backstop's window starts: every command from
+    before it has left the chambers (docs/security-derivations.md, "Valve stuck"). The DAC's ZOH, the
+    compute tick, the longest line the rig may have, the spool's 2 % settling 4 / (zeta omega_n) and five
+    of the pressure sensor's time constants: 21 ticks unidentified (5 ms line), 16 with no line."""
+    tick = cfg.control.period_s
+    omega_n = 2.0 * math.pi * cfg.valves.bandwidth_hz
+    t = (0.5 * tick + tick + cfg.valves.line_delay_max_s + 4.0 / (_SPOOL_SETTLE_DAMPING * omega_n)
+         + _SENSOR_SETTLE_TAUS * cfg.sensors.pressure_lag_s)
+    return int(math.ceil(t / tick - 1e-9))
 
 
 @njit(cache=True)
@@ -703,10 +728,15 @@ def _check_valve_model(par, resid, out):
 
 @njit(cache=True, inline="always")
 def _check_valve_saturated(par, iv, fv, ring, k, s, u_v, out):
-    """The backstop: a command saturated the same way while the following error grew the wrong way."""
+    """The backstop: a command saturated one way long enough for the spool and the line to have delivered
+    it, the piston not moving that way, and the axis's pressure force along the push fell (docs/
+    security-derivations.md, "Valve stuck"): a spool open toward the push fills that side's chamber from the
+    supply and vents the other, and a piston not moving that way does not grow the filled chamber, so the
+    force cannot fall except by noise and a supply that droops below the filled chamber."""
     code = 0
     c_v = par[_P_CENTRE_V]
     n = int(par[_P_VALVE_CHECK_TICKS])
+    need = n + int(par[_P_VALVE_FORCE_DELAY_TICKS])
     for i in range(3):
         off = u_v[i] - c_v
         if off > par[_P_VALVE_SATURATED_V] or off < -par[_P_VALVE_SATURATED_V]:
@@ -719,13 +749,28 @@ def _check_valve_saturated(par, iv, fv, ring, k, s, u_v, out):
         else:
             iv[_ISAT + i] = 0
             fv[_FSG + i] = 0.0
-        if iv[_ISAT + i] >= n and k >= n:
-            # pushing to +y (sign +1) must make e = q_ref - y fall; growth > 0 is the wrong way
-            growth = fv[_FSG + i] * (ring[s, _RE + i] - ring[(k - n) % H, _RE + i])
-            out[_M_VALVE_GROWTH] = max(out[_M_VALVE_GROWTH], growth / par[_P_VALVE_AGAINST_MM])
-            if growth > par[_P_VALVE_AGAINST_MM] and code == 0:
-                code = _VALVE
-                out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, growth, par[_P_VALVE_AGAINST_MM], _SATURATED
+        if iv[_ISAT + i] < need or k < need:
+            continue
+        sg = fv[_FSG + i]  # +1: the push is to +y, filling chamber A (the envelope's opening > 0)
+        # the window: from the first tick every acting command was this one's, as far back as the ring holds
+        w = min(iv[_ISAT + i] - int(par[_P_VALVE_FORCE_DELAY_TICKS]), H - _FORCE_LAG_TICKS - 2)
+        along = False
+        for d in range(w + _FORCE_LAG_TICKS):  # the sensor lags the encoder: the volumes just before count too
+            if sg * (ring[(k - d) % H, _RY + i] - ring[(k - d - 1) % H, _RY + i]) > 0.0:
+                along = True
+        if along:
+            continue
+        t0 = (k - w) % H
+        f_then = sg * (ring[t0, _RP + 2 * i] - ring[t0, _RP + 2 * i + 1])
+        f_now = sg * (ring[s, _RP + 2 * i] - ring[s, _RP + 2 * i + 1])
+        filled = ring[t0, _RP + 2 * i] if sg > 0.0 else ring[t0, _RP + 2 * i + 1]
+        droop = max(0.0, (filled * 1e5 + par[_P_AMBIENT_PA] - par[_P_SUPPLY_LO_PA]) * 1e-5)
+        limit = par[_P_VALVE_FORCE_BAR] + droop
+        fall = f_then - f_now
+        out[_M_VALVE_FORCE] = max(out[_M_VALVE_FORCE], fall / limit)
+        if fall > limit and code == 0:
+            code = _VALVE
+            out[_E_AXIS], out[_E_VALUE], out[_E_LIMIT], out[_E_RULE] = i, fall, limit, _SATURATED
     return code
 
 
@@ -806,6 +851,8 @@ class Plausibility:
         par[_P_VALVE_RESIDUAL_BAR], par[_P_SUPPLY_RESIDUAL_BAR], par[_P_SUPPLY_COMMON_BAR] = noise_thresholds_bar(
             d.pressure_noise_bar, d.noise_k)
         par[_P_FROZEN_BREAKAWAY_A_N:_P_FROZEN_BREAKAWAY_A_N + 3] = d.frozen_breakaway_n
+        par[_P_VALVE_FORCE_BAR] = valve_force_bar(d.pressure_noise_bar, d.noise_k)
+        par[_P_VALVE_FORCE_DELAY_TICKS] = valve_force_delay_ticks(cfg)
         # a repeated code is a stuck sensor only past the run the quietest live sensor shows by chance
         from pneu.hal.calibration import ADC_CODES
         self.chance_repeat_ticks = chance_repeat_ticks(d.pressure_noise_min_bar,
@@ -813,7 +860,7 @@ class Plausibility:
         par[_P_STUCK_TICKS] = max(par[_P_STUCK_TICKS], self.chance_repeat_ticks)
         par[_P_STUCK_SIBLING_TICKS] = max(par[_P_STUCK_SIBLING_TICKS], self.chance_repeat_ticks)
         longest = max(int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1 + int(par[_P_WINDOW_TICKS]), int(par[_P_SUPPLY_DROP_TICKS]) + 1,
-                      int(par[_P_VALVE_CHECK_TICKS]) + 1, int(par[_P_FROZEN_DELAY_TICKS]) + 2, int(par[_P_FROZEN_WINDOW_TICKS]) + 1)
+                      int(par[_P_VALVE_CHECK_TICKS]) + _FORCE_LAG_TICKS + 2, int(par[_P_FROZEN_DELAY_TICKS]) + 2, int(par[_P_FROZEN_WINDOW_TICKS]) + 1)
         if longest > H:
             raise ValueError(f"daemon plausibility windows need {longest} ticks of history; the ring holds {H}")
         self.par = par

@@ -70,7 +70,7 @@ class Fault(enum.IntEnum):
 # ``margins`` after every tick, and the worst of a job's path in the status block (``margin_<name>``)
 # and the job's summary, so the thresholds can be checked on a rig's first prints.
 MARGIN_NAMES = ("pressure_open", "pressure_stuck_run", "pressure_stuck_model", "supply_fall", "supply_drop",
-                "supply_model", "frozen_force", "frozen_mass", "valve_growth", "valve_model",
+                "supply_model", "frozen_force", "frozen_mass", "valve_force", "valve_model",
                 "pressure_stuck_sibling", "supply_common")
 
 
@@ -91,7 +91,7 @@ class FaultRule(enum.IntEnum):
     MEAN_DROP = 2           # supply: the mean fell fast (within a few ticks)
     CHAMBER_MODEL = 3       # supply / valve: a chamber outside the model envelope (pneu.rt.plausibility)
     COMMON_MODE = 4         # supply: chambers short on two or more axes at once, summed
-    SATURATED_COMMAND = 5   # valve: the following error grew against a saturated command
+    SATURATED_COMMAND = 5   # valve: the pressure force along a saturated command fell
     FORCE_BALANCE = 6       # encoder frozen: no count while the force exceeds what static friction can hold
     MASS_BALANCE = 7        # encoder frozen: no count while the pressures left what a stuck piston's flows allow
 
@@ -192,8 +192,9 @@ def fault_message(code: int, axis: int, value: float, limit: float, rule: int = 
             return (f"valve of axis {ax} not responding (stuck spool): both chambers {value:.3f} bar off what the "
                     f"command can do, opposite ways (limit {limit:.3f} bar); safe() cannot close a stuck spool: "
                     f"cut the supply")
-        return (f"valve of axis {ax} not responding (stuck spool): following error grew {value:.2f} mm against a "
-                f"saturated command (limit {limit:.2f} mm); safe() cannot close a stuck spool: cut the supply")
+        return (f"valve of axis {ax} not responding (stuck spool): the pressure difference along a saturated "
+                f"command fell {value:.3f} bar while the piston did not move that way (limit {limit:.3f} bar); "
+                f"safe() cannot close a stuck spool: cut the supply")
     if f is Fault.PROGRAM_BOUND:
         return f"identification program bound on axis {ax}: {value:.2f} (bound {limit:.2f}, window mm or speed mm/s)"
     if f is Fault.API_DIED:

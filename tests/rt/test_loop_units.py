@@ -337,11 +337,12 @@ def test_percentiles_from_histogram():
 
 def test_fault_messages_name_the_rule_that_tripped():
     """Where one fault code has several rules, the evidence names the rule (FaultRule) and the chamber:
-    the envelope rules of pneu.rt.plausibility report pressure evidence in bar, the backstop in mm."""
+    the envelope rules and the saturated-command backstop of pneu.rt.plausibility report pressure evidence in bar."""
     from pneu.rt.states import FaultRule
     m = fault_message(Fault.VALVE_STUCK, 1, 0.62, 0.08, FaultRule.CHAMBER_MODEL)
     assert "axis B" in m and "0.620 bar" in m and "limit 0.080 bar" in m and " mm" not in m
-    assert "2.05 mm" in fault_message(Fault.VALVE_STUCK, 2, 2.05, 2.0, FaultRule.SATURATED_COMMAND)
+    m = fault_message(Fault.VALVE_STUCK, 2, 0.412, 0.315, FaultRule.SATURATED_COMMAND)
+    assert "axis C" in m and "fell 0.412 bar" in m and "limit 0.315 bar" in m and " mm" not in m
     m = fault_message(Fault.SUPPLY_LOST, 2, 0.125, 0.08, FaultRule.CHAMBER_MODEL, chamber=1)
     assert "chamber P2 of axis C fell 0.125 bar" in m
     assert "fell 0.090 bar within a few ticks, to 4.10 bar" in fault_message(Fault.SUPPLY_LOST, -1, 4.1, 0.09,
