@@ -191,7 +191,8 @@ safety:                         # per-tick checks. pneu.rt.safety in every state
   # pneu.rt.plausibility.noise_thresholds_bar: valve 4.73 sqrt(2) sigma_p, supply per chamber k sqrt(2) sigma_p,
   # supply common mode 2 k sigma_p (0.151 / 0.223 / 0.315 bar at sigma_p 0.0225, k 7)
   model_window_ticks: 8         # the residual's window (8: a lost supply 0-6 ticks after its onset, 4: 0-10)
-  model_delay_max_ticks: 8      # commands this many ticks old may still act (ZOH + spool + sensor lag + 3 ms line)
+                                # the commands it looks back over follow from the loop delay (ZOH, tick, the
+                                # longest line valves.line_delay_max_s, spool settling, sensor lag): 17 ticks
   supply_model_ticks: 2        # a chamber short of its envelope (sibling inside) on this many ticks in a row -> supply lost
   supply_common_ticks: 1        # chambers short on two or more axes at once, summed over 2 k sigma_p, on this many
                                 # ticks in a row -> supply lost (the common-mode rule)

@@ -231,7 +231,6 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "frozen_window_ticks": _int(1, 20),
         "frozen_delay_ticks": _int(0, 21),
         "model_window_ticks": _int(1, 8),
-        "model_delay_max_ticks": _int(0, 8),
         "supply_model_ticks": _int(1),
         "supply_common_ticks": _int(1),
         "supply_fall_bar": _pos(),
@@ -265,7 +264,6 @@ MOVED_FROM_DAEMON = {
     "pressure_stuck_sibling_ticks": "safety.pressure_stuck_sibling_ticks",
     "pressure_stuck_sibling_bar": "safety.pressure_stuck_sibling_bar",
     "model_window_ticks": "safety.model_window_ticks",
-    "model_delay_max_ticks": "safety.model_delay_max_ticks",
     "supply_model_ticks": "safety.supply_model_ticks",
     "supply_common_ticks": "safety.supply_common_ticks",
     "supply_fall_bar": "safety.supply_fall_bar",
@@ -285,6 +283,10 @@ REMOVED_KEYS = {
     **{(section, key): _FROZEN_RULES for section in ("daemon", "safety")
        for key in ("frozen_ref_travel_mm", "frozen_moving_mm_s", "frozen_moving_ticks", "frozen_open_v",
                    "frozen_open_ticks", "frozen_valve_offset_v", "frozen_time_s")},
+    **{(section, "model_delay_max_ticks"): ("the envelope's look-back follows from the loop delay: "
+                                            "valves.line_delay_max_s, valves.bandwidth_hz, sensors.pressure_lag_s "
+                                            "(docs/security-derivations.md, \"Valve stuck open\")")
+       for section in ("daemon", "safety")},
     **{(section, "valve_against_mm"): ("the saturated-command backstop is the pressure force along the push "
                                        "(docs/security-derivations.md, \"Valve stuck\"): safety.valve_check_ticks")
        for section in ("daemon", "safety")},

@@ -19,10 +19,10 @@ times the spool opening), gives an *interval* for the pressure change since the 
 value: the controller's model is not the plant (PLANT.md 3.3, the mismatched and hard profiles), so
 every uncertain term is bounded instead of guessed:
 
-- the spool opening: anywhere between the smallest and the largest command of the last
-  ``safety.model_delay_max_ticks`` ticks (the DAC's one-sample ZOH, the spool's 80-125 Hz second-order
-  lag, the sensor's 1 ms lag, PLANT.md 1.3 and 5, and the hard profile's 3 ms line delay), widened by
-  the dead band and the null offset (``_OPENING_MARGIN``);
+- the spool opening: anywhere between the smallest and the largest command of the last D ticks
+  (:func:`envelope_delay_ticks`: the DAC's ZOH, the compute tick, the longest line the rig may have, the
+  spool's 2 % settling and the sensor's lag, PLANT.md 1.3 and 5: 17 ticks with an unidentified rig's 5 ms
+  line), widened by the dead band and the null offset (``_OPENING_MARGIN``);
 - the flow gain (C and b +-20 %, gas temperature off 293 K after fast fills and vents) and the
   supply pressure (regulator +-0.15 bar, droop of the shared line, PLANT.md 5): ``_GAIN_LO/HI``,
   ``_SUPPLY_LO/HI_BAR``; the laminar leak of every edge (1-3 % of C, PLANT.md 1.3) both ways;
@@ -172,7 +172,7 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("CENTRE_V", None),
     ("HALF_SPAN_V", None),
     ("VALVE_SIGN", None),
-    ("DELAY_MAX_TICKS", 'model_delay_max_ticks'),
+    ("DELAY_MAX_TICKS", None),
     ("WINDOW_TICKS", 'model_window_ticks'),
     ("VALVE_RESIDUAL_BAR", None),
     ("SUPPLY_RESIDUAL_BAR", None),
@@ -281,16 +281,29 @@ def valve_force_bar(sigma_p_bar: float, k: float) -> float:
     return 2.0 * k * sigma_p_bar
 
 
+def _settle_s(cfg) -> float:
+    """Command to chamber, the slowest a rig may be: the DAC's ZOH, the compute tick, the longest line
+    (`valves.line_delay_max_s`, identified when measured) and the spool's 2 % settling 4 / (zeta omega_n)."""
+    tick = cfg.control.period_s
+    omega_n = 2.0 * math.pi * cfg.valves.bandwidth_hz
+    return 0.5 * tick + tick + cfg.valves.line_delay_max_s + 4.0 / (_SPOOL_SETTLE_DAMPING * omega_n)
+
+
+def envelope_delay_ticks(cfg) -> int:
+    """D, the envelope's look-back: a command older than D ticks no longer acts on the opening by more
+    than the spool's 2 % settling (docs/security-derivations.md, "Valve stuck open", item 2), plus one
+    sensor time constant (the reading lags the chamber): 17 ticks unidentified (5 ms line), 12 with none."""
+    t = _settle_s(cfg) + cfg.sensors.pressure_lag_s
+    return int(math.ceil(t / cfg.control.period_s - 1e-9))
+
+
 def valve_force_delay_ticks(cfg) -> int:
     """Ticks a saturated command must have lasted before the backstop's window starts: every command from
     before it has left the chambers (docs/security-derivations.md, "Valve stuck"). The DAC's ZOH, the
     compute tick, the longest line the rig may have, the spool's 2 % settling 4 / (zeta omega_n) and five
     of the pressure sensor's time constants: 21 ticks unidentified (5 ms line), 16 with no line."""
-    tick = cfg.control.period_s
-    omega_n = 2.0 * math.pi * cfg.valves.bandwidth_hz
-    t = (0.5 * tick + tick + cfg.valves.line_delay_max_s + 4.0 / (_SPOOL_SETTLE_DAMPING * omega_n)
-         + _SENSOR_SETTLE_TAUS * cfg.sensors.pressure_lag_s)
-    return int(math.ceil(t / tick - 1e-9))
+    t = _settle_s(cfg) + _SENSOR_SETTLE_TAUS * cfg.sensors.pressure_lag_s
+    return int(math.ceil(t / cfg.control.period_s - 1e-9))
 
 
 @njit(cache=True)
@@ -853,6 +866,7 @@ class Plausibility:
         par[_P_FROZEN_BREAKAWAY_A_N:_P_FROZEN_BREAKAWAY_A_N + 3] = d.frozen_breakaway_n
         par[_P_VALVE_FORCE_BAR] = valve_force_bar(d.pressure_noise_bar, d.noise_k)
         par[_P_VALVE_FORCE_DELAY_TICKS] = valve_force_delay_ticks(cfg)
+        par[_P_DELAY_MAX_TICKS] = envelope_delay_ticks(cfg)
         # a repeated code is a stuck sensor only past the run the quietest live sensor shows by chance
         from pneu.hal.calibration import ADC_CODES
         self.chance_repeat_ticks = chance_repeat_ticks(d.pressure_noise_min_bar,

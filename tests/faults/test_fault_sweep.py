@@ -37,9 +37,11 @@ CASES = {
     # measured: at every instant the trip comes before the effect (the spool's signature in the chamber
     # pressures comes before the following error leaves its band): see BEFORE_EFFECT
     # with the noise-derived threshold (4.73 sqrt(2) sigma_p = 0.150 bar; the earlier 0.08 gave 0 / 0 / 0):
-    # measured 2 / 2 / 3 where the onset came first (1 / 1 / 1 with the 20 Hz pressure loop); the issue's
-    # 5 ticks as the worst
-    "valve_stuck_open:axis=0": (12, ("valve_stuck",), (2, 3, 5)),
+    # measured 2 / 2 / 3 where the onset came first with a look-back of 8 ticks, which a line over ~0.5 ms
+    # outruns; with the look-back from the longest line (D = 17 unidentified, pneu.rt.plausibility.
+    # envelope_delay_ticks) 7-13, median 11, p90 13: the floor is D, the commands that may still be acting
+    # (docs/security-derivations.md, "Valve stuck open"); the issue's 5 ticks need the line identified
+    "valve_stuck_open:axis=0": (12, ("valve_stuck",), (12, 15, 17)),
     # measured (8), from the first chamber 0.03 bar off its fault-free twin: 7-21, median 14, p90 18, with
     # the envelope's thresholds from the noise bound of an unidentified sensor (sigma_p 0.0225 bar: common
     # mode 0.315 bar, one chamber 0.223 bar) and the mean's fast drop (0.08 bar in 5 ticks); with the
@@ -50,7 +52,7 @@ CASES = {
 # ticks after the injection then; any other fault whose effect never appears fails: the fault or its onset
 # rule is broken (a missing onset is never counted as a latency)
 BEFORE_EFFECT = {
-    "valve_stuck_open:axis=0": 40,   # measured 9-22 ticks after injection (docs/security.md); 13-18 now
+    "valve_stuck_open:axis=0": 40,   # measured 9-22 ticks after injection (docs/security.md); 25 with D = 17
     # with the 8.57 Hz pressure loop the chamber may move < 0.03 bar before the repeated-code rules trip:
     # they wait for the chance run of the quietest sensor (16 repeats at 0.005 bar, derivations "Stuck
     # pressure sensor"), so at most 17 ticks after the injection; measured 15 at 11 of 12 instants

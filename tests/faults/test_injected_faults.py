@@ -39,7 +39,7 @@ VALVE_STOP_MM_S = 1200.0       # a stuck-open spool drives its piston into the s
 
 # fault spec (parse_cli syntax, onset relative to arming), expected status code, detection bound (ticks
 # after the effect onset): the 5 at this instant (ARM_EXTRUDING_TICKS), except the stuck pressure
-# sensor. Measured over 8-9 runs each (the path point is fixed; the sensor noise differs with how long the
+# sensor, the stuck valve and the lost supply (their floors below). Measured over 8-9 runs each (the path point is fixed; the sensor noise differs with how long the
 # rig held before the job): frozen encoder (its floor, below), jump 0, open circuit 0, out of range 0, stuck valve 0,
 # supply lost 0-3, stuck sensor: 1-3 when the envelope has evidence at the freeze, else the noise-limited
 # chance run (16 repeats for the quietest sensor an unidentified rig may have, 0.005 bar; measured 14 here,
@@ -55,8 +55,11 @@ CASES = {
     "pressure_stuck": ("pressure_stuck:axis=2,chamber=0", "pressure_stuck", 17),
     "pressure_open": ("pressure_open:axis=1,chamber=1", "pressure_open", 5),
     "pressure_out_of_range": ("pressure_out_of_range:axis=2,chamber=0", "pressure", 5),
-    # named before the following error leaves its band
-    "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 5),
+    # named before the following error leaves its band; the envelope cannot exclude the stuck opening while
+    # a command of its look-back D may still be acting (D = 17 ticks with an unidentified rig's 5 ms line,
+    # pneu.rt.plausibility.envelope_delay_ticks): measured 10 at this instant (2 with D = 8, a look-back
+    # that a line over ~0.5 ms outruns), bound D
+    "valve_stuck_open": ("valve_stuck_open:axis=0", ("valve_stuck", "following_error"), 17),
     # with the envelope's thresholds from an unidentified sensor's noise bound (sigma_p 0.0225 bar:
     # 0.223 / 0.315 bar) the chamber needs more ticks to fall that far short: the sweep over six instants
     # measured 8-19 ticks on the nominal profile (docs/security.md), 6-11 at this one; 0-3 with 0.08 / 0.09 bar

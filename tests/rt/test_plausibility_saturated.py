@@ -20,7 +20,7 @@ import pytest
 
 from pneu.hal.base import Feedback
 from pneu.rt import plausibility
-from pneu.rt.plausibility import Plausibility, valve_force_bar, valve_force_delay_ticks
+from pneu.rt.plausibility import Plausibility, envelope_delay_ticks, valve_force_bar, valve_force_delay_ticks
 from pneu.rt.states import MARGIN_NAMES, Fault, FaultRule, fault_message
 
 DT_S = 1e-3
@@ -125,6 +125,11 @@ def test_the_backstop_waits_for_the_line_spool_and_sensor_and_its_threshold_is_f
     # ZOH 0.5 + tick 1 + line 5 + spool 2 % settling 4 / (0.7 x 2 pi 100 Hz) = 9.09 + sensor 5 x 1 ms
     assert valve_force_delay_ticks(cfg) == 21
     assert valve_force_delay_ticks(cfg.with_overrides({"valves": {"line_delay_max_s": 0.0}})) == 16
+    # the envelope's look-back: the same settling plus one sensor time constant (the reading lags the chamber)
+    assert envelope_delay_ticks(cfg) == 17
+    assert envelope_delay_ticks(cfg.with_overrides({"valves": {"line_delay_max_s": 0.003}})) == 15
+    assert envelope_delay_ticks(cfg.with_overrides({"valves": {"line_delay_max_s": 0.0}})) == 12
+    assert Plausibility(cfg).par[plausibility._P_DELAY_MAX_TICKS] == 17
     # two differences of two readings: 2 sigma_p, at k = 7 and the unidentified sensor's 0.0225 bar
     assert valve_force_bar(0.0225, 7.0) == pytest.approx(0.315)
     assert valve_force_bar(0.0075, 7.0) == pytest.approx(0.105)
