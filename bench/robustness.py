@@ -59,9 +59,39 @@ def _with(cfg, settings):
         values = sec.as_dict()
         if key not in values:
             raise SystemExit(f"--set {item}: config section {sec_name!r} has no key {key!r}")
-        values[key] = type(values[key])(float(value)) if not isinstance(values[key], str) else value
+        if isinstance(values[key], list):
+            values[key] = [float(x) for x in value.split(",")]
+        else:
+            values[key] = type(values[key])(float(value)) if not isinstance(values[key], str) else value
         object.__setattr__(sec, "_values", values)
     return cfg
+
+
+TRUTH = ("line", "friction", "drop")
+
+
+def truth_settings(cfg, profile, seed, level) -> tuple:
+    """The identified-case stand-in: the plant's true values (SimParams, pneu.identify.truth's names) as
+    ``--set`` items. "line": the line delay; "friction": also the per-axis Coulomb levels (the two directions'
+    mean, as the friction passes measure it; this family's friction has no pressure term); "drop": also the
+    least breakaway - Coulomb drop of each axis, (K_brk - 1) x the lower direction's Coulomb."""
+    from pneu.sim.params import STICTION_BASE, SimParams
+    if level not in TRUTH:
+        raise SystemExit(f"--truth {level!r}: use one of {', '.join(TRUTH)}")
+    p = SimParams(cfg, profile, seed)
+    out = [f"valves.line_delay_min_s={p.line_delay_s}", f"valves.line_delay_max_s={p.line_delay_s}"]
+    if level == "line":
+        return tuple(out)
+    if profile not in STICTION_BASE:
+        raise SystemExit(f"--truth {level}: the friction truth is the stiction family's (profile {profile!r})")
+    v = p.values
+    fc = 0.5 * (np.asarray(v["coulomb_pos_n"]) + np.asarray(v["coulomb_neg_n"]))
+    out += [f"control.friction_coulomb_n={fc.mean()}", "control.friction_coulomb_per_bar_n=0",
+            "control.friction_coulomb_scale=" + ",".join(str(x) for x in fc / fc.mean())]
+    if level == "drop":
+        drop = (np.asarray(v["breakaway_ratio_stick"]) - 1.0) * np.minimum(v["coulomb_pos_n"], v["coulomb_neg_n"])
+        out.append("control.friction_breakaway_drop_n=" + ",".join(str(x) for x in drop))
+    return tuple(out)
 
 
 def run_one(case) -> dict:
@@ -69,6 +99,7 @@ def run_one(case) -> dict:
     the table."""
     hal_name, profile, seed, name = case[:4]
     settings = case[4] if len(case) > 4 else ()
+    truth = case[5] if len(case) > 5 else None
     from pneu import config
     from pneu.control.report import build_report
     from pneu.rt.headless import run_headless, virtual_hal
@@ -89,7 +120,10 @@ def run_one(case) -> dict:
 
     loop_mod.Plausibility = Watched
     try:
-        cfg = _with(config.default(), settings)
+        cfg = config.default()
+        if truth:
+            settings = truth_settings(cfg, profile, seed, truth) + tuple(settings)
+        cfg = _with(cfg, settings)
         kin = DeltaKinematics.from_config(cfg)
         job = samples.load(name, cfg)
         hal = virtual_hal(cfg, hal_name, profile=profile, seed=seed)
@@ -105,7 +139,7 @@ def run_one(case) -> dict:
     worst = made[-1].worst if made else np.zeros(len(MARGIN_NAMES))
     k = int(np.argmax(worst))
     fault = res.faults[0] if res.faults else None
-    return {"hal": hal_name, "profile": profile, "seed": seed, "sample": name,
+    return {"hal": hal_name, "profile": profile, "seed": seed, "sample": name, "truth": truth,
             "ticks": int(res.telemetry["t_s"].shape[0]), "completed": fault is None,
             "trip": None if fault is None else {"kind": fault["kind"], "message": fault["message"],
                                                 "t_s": fault["t_s"]},
@@ -165,8 +199,10 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write every run's row here")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="what-if config setting (diagnostic: which check trips next)")
+    ap.add_argument("--truth", choices=TRUTH, help="the identified-case stand-in: each seed's true line delay "
+                    "(line), and per-axis Coulomb (friction), and breakaway drop (drop) in the config")
     a = ap.parse_args(argv)
-    cases = [c + (tuple(a.set),) for c in itertools.product([a.hal], a.profiles.split(","),
+    cases = [c + (tuple(a.set), a.truth) for c in itertools.product([a.hal], a.profiles.split(","),
                                                             [int(s) for s in a.seeds.split(",")],
                                                             a.samples.split(","))]
     t0 = time.perf_counter()

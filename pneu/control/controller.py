@@ -43,7 +43,12 @@ SCHEMES = ("thesis", "best")
  P_DEADBAND, P_FC, P_FCP, P_FRATIO, P_VS, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_PAMB,
  P_F_FRICTION, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, P_F_ADAPT, P_ADAPT_GAIN, P_ADAPT_LAMBDA,
  P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_FLEAD, P_PERIOD, P_PRED_N, P_DB0) = range(36)
-N_PARAMS = P_DB0 + 3  # P_DB0..P_DB0+2: the dead band per valve (the config's, or identified)
+P_FC_AX = P_DB0 + 3     # P_DB0..P_DB0+2: the dead band per valve (the config's, or identified)
+P_DROP = P_FC_AX + 3    # P_FC_AX..+2: the Coulomb level F_C0 per axis (N)
+P_ENC_MM = P_DROP + 3   # P_DROP..+2: the least breakaway - Coulomb drop per axis (N), 0 = the hold step off
+P_HOLD_N = P_ENC_MM + 1  # the encoder's count (mm); then the ticks without a count change that mean "held"
+N_PARAMS = P_HOLD_N + 1
+HOLD_TICKS = 3  # a piston slower than one count in 3 ticks (0.33 mm/s on a 1 um encoder) is held
 PRED_MAX = 32  # ticks of u_q history the delay predictor keeps (>= the longest loop delay it may be given)
 
 # the improvements over the thesis scheme, each switchable for the ablation in bench/bench_control.py
@@ -91,7 +96,7 @@ def _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_
     theta. Reads the speed estimate of the previous tick (st_v before this tick's update)."""
     mm = 1e-3
     for i in range(3):
-        fc = par[P_FC] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
+        fc = par[P_FC_AX + i] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
         # anticipate a reversal: the pressure difference needs ~the lead time L to swing by 2 F_C,
         # so the friction direction is taken from q_d'(t + L) ~ q_d' + L q_d'' + L^2/2 jerk (Taylor to
         # second order; the jerk is the difference of the reference's q_d''). The jerk term matters at
@@ -112,6 +117,51 @@ def _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_
             fric[i] = stribeck_force(v_lead, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
         if use_adapt:
             fric[i] *= st_theta[i]
+
+
+@njit(inline="always")
+def _count_hold(par, y_mm, first, st_hold):
+    """Ticks since the encoder last changed its count, per axis (st_hold row 0; row 1 the count's position,
+    mm): HOLD_TICKS of them mean the piston is held by its friction (slower than one count in that time)."""
+    for i in range(3):
+        if first or abs(y_mm[i] - st_hold[1, i]) >= 0.5 * par[P_ENC_MM]:
+            st_hold[0, i] = 0.0
+            st_hold[1, i] = y_mm[i]
+        else:
+            st_hold[0, i] += 1.0
+
+
+@njit(inline="always")
+def _hold_step(par, pr_bar, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_theta, st_hold, st_gain, fric):
+    """The breakaway drop, compensated when it happens (docs/control.md 2.4), added to fric (N per axis).
+
+    A piston the encoder shows held (no count change for HOLD_TICKS while the reference, ahead of it, moves
+    at least two counts in that time) gets the force step h = the least drop from breakaway to Coulomb its
+    axis surely has, less the drop the feed-forward's own Stribeck level already makes (theta (ratio - 1)
+    F_C): the friction holds against it, so it cannot start the piston before the breakaway would. The
+    tick the encoder counts again the piston is sliding and h goes back to 0. Both at half the valve's
+    full-open pressure rate (the inversion's gain of the last tick, PLANT.md 1.1, 1.4): the ramp is in
+    dP_ref and so in its rate feed-forward, delivered by the valve without waiting for the pressure loop;
+    the other half of the valve is left to that loop. st_hold rows: ticks without a count, the count's
+    position (mm), h (N)."""
+    res = par[P_ENC_MM]
+    for i in range(3):
+        target = 0.0
+        d = 1.0 if yd_ref_mm_s[i] > 0.0 else -1.0
+        moving = abs(yd_ref_mm_s[i]) * par[P_HOLD_N] * dt >= 2.0 * res
+        if st_hold[0, i] >= par[P_HOLD_N] and moving and (y_ref_mm[i] - y_mm[i]) * d > 0.0:
+            fc = par[P_FC_AX + i] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
+            target = d * max(0.0, par[P_DROP + i] - st_theta[i] * (par[P_FRATIO] - 1.0) * fc)
+        step = 0.5 * st_gain[i] * par[P_AREA] * dt  # N per tick: half the full-open rate (Pa/s) x A
+        h = st_hold[2, i]
+        if first:
+            h = 0.0
+        elif target > h:
+            h = min(target, h + step)
+        else:
+            h = max(target, h - step)
+        st_hold[2, i] = h
+        fric[i] += h
 
 
 @njit(inline="always")
@@ -188,7 +238,7 @@ def _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oi
 
 
 @njit(inline="always")
-def _valve_by_inversion(par, pneumatic, i, y_m, v_m_s, pr_bar, ep, dt, first, st_dprate, st_iint):
+def _valve_by_inversion(par, pneumatic, i, y_m, v_m_s, pr_bar, ep, dt, first, st_dprate, st_iint, st_gain):
     """Step 4b (best scheme), axis i: the desired d(dP)/dt = dP_ref' + 2 pi f_pl e_p + I turned into a
     spool opening by inverting the chamber and ISO 6358 valve model (docs/control.md); the rate integrator
     has back-calculation from the saturated output. Returns (unsaturated, saturated) volts."""
@@ -198,6 +248,7 @@ def _valve_by_inversion(par, pneumatic, i, y_m, v_m_s, pr_bar, ep, dt, first, st
     p_a = (pr_bar[i, 0] + par[P_PAMB]) * 1e5
     p_b = (pr_bar[i, 1] + par[P_PAMB]) * 1e5
     a, gain = valve_opening_for_rate(pneumatic, y_m, v_m_s, p_a, p_b, rate * 1e5)
+    st_gain[i] = gain
     d = par[P_DB0 + i]
     # spool command: skip the overlap d with a smooth step so noise around a = 0 does not chatter
     s_cmd = a * (1.0 - d) + d * math.tanh(a / 0.005)
@@ -226,7 +277,7 @@ def _valve_by_inner_pi(par, i, ep, dt, first, st_iint):
 
 @njit(inline="always")
 def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_iint, st_dpref, st_dprate,
-                    first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar):
+                    st_gain, first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar):
     """Step 3, Eq. 5.4: tau = M u_q + C v + G (+ friction), to the pressure difference of Fig. 5.4
     (dP_ref = tau / A_p), with its filtered rate; then step 4 per axis on e_p = dP_ref - (P1 - P2)."""
     mm = 1e-3
@@ -247,7 +298,7 @@ def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_i
         st_dpref[i] = dp_ref
         if use_valve:
             u, us = _valve_by_inversion(par, pneumatic, i, y_mm[i] * mm, st_v[i] * mm, pr_bar, ep, dt, first,
-                                        st_dprate, st_iint)
+                                        st_dprate, st_iint, st_gain)
         else:
             u, us = _valve_by_inner_pi(par, i, ep, dt, first, st_iint)
         out_v[i] = us
@@ -257,7 +308,7 @@ def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_i
 @njit(cache=True)
 def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
           st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, st_uq, st_head,
-          first, out_v, out_sat, out_dpref_bar, out_dp_bar):
+          st_hold, st_gain, first, out_v, out_sat, out_dpref_bar, out_dp_bar):
     """One control period (module docstring, steps 1-4). The friction term and the model terms read the
     previous tick's speed estimate, the outer loop this tick's."""
     use_fric = par[P_F_FRICTION] > 0.5
@@ -269,6 +320,7 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     if first:
         _take_over(y_mm, ydd_ref_mm_s2, st_y, st_v, st_yprev, st_oint, st_theta, st_yddref)
         st_uq[:, :] = 0.0
+    _count_hold(par, y_mm, first, st_hold)
     # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
     m = np.empty((3, 3))
     n = np.empty(3)
@@ -281,12 +333,14 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     if use_fric:
         _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_theta, st_yddref,
                               use_fest, use_adapt, fric)
+        if use_valve:  # the step rides on the inversion's rate feed-forward (the thesis PI has none)
+            _hold_step(par, pr_bar, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_theta, st_hold, st_gain, fric)
     _estimate_speed(par, y_mm, ydd_ref_mm_s2, dt, first, st_v, st_yprev, st_yddref)
     uq = np.empty(3)
     _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
                 use_fric and use_adapt, st_uq, st_head, uq)
     _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_iint, st_dpref, st_dprate,
-                    first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar)
+                    st_gain, first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar)
     st_head[0] = (int(st_head[0]) + 1) % PRED_MAX
 
 class Controller:
@@ -322,6 +376,11 @@ class Controller:
         par[P_DEADBAND] = c.valve_dead_band
         par[P_DB0:P_DB0 + 3] = c.valve_dead_band
         par[P_FC], par[P_FCP] = self.model.coulomb_n, self.model.coulomb_per_bar_n
+        par[P_FC_AX:P_FC_AX + 3] = self.model.coulomb_axis_n
+        # the held piston's force step (docs/control.md 2.4): the least drop per axis, the encoder's count
+        par[P_DROP:P_DROP + 3] = c.friction_breakaway_drop_n
+        par[P_ENC_MM] = cfg.sensors.encoder_resolution_um * 1e-3
+        par[P_HOLD_N] = HOLD_TICKS
         par[P_FRATIO], par[P_VS], par[P_FVISC] = self.model.friction  # -, m/s, N s/m
         par[P_PAMB] = cfg.pneumatics.ambient_bar_abs
         par[P_ADAPT_GAIN] = c.friction_adapt_gain_per_mm_s
@@ -354,6 +413,8 @@ class Controller:
         self._dp_bar = np.zeros(3)
         self._uq_hist = np.zeros((3, PRED_MAX))
         self._uq_head = np.zeros(1, dtype=np.int64)
+        self._hold = np.zeros((3, 3))  # per axis: ticks without a count, the count's position (mm), h (N)
+        self._gain = np.zeros(3)  # the valve inversion's full-open rate of the last tick (Pa/s)
         self._first = True
         self.valve_v = np.full(3, v.centre_v)
         self.saturated = np.zeros(3, dtype=bool)
@@ -362,6 +423,8 @@ class Controller:
         # so the whole command, dead-band skip included, is shifted by it (PLANT.md 1.3: s_cmd - s_off)
         self.null_offset_v = np.zeros(3)
         self.dead_band = self.params[P_DB0:P_DB0 + 3]  # per valve, a view the kernel reads (identified)
+        # the held piston's force step of the last tick (N per axis, docs/control.md 2.4)
+        self.hold_force_n = self._hold[2]
         self._v_lim = (v.min_v, v.max_v)
 
     @property
@@ -400,7 +463,8 @@ class Controller:
         _step(self.params, self.model.geom, self.model.masses, self.model.pneumatics, fb.pistons_mm,
               fb.pressures_bar, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
               self._y_est, self._v_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
-              self._dp_rate, self._theta, self._qdd_ref_prev, self._uq_hist, self._uq_head, self._first,
+              self._dp_rate, self._theta, self._qdd_ref_prev, self._uq_hist, self._uq_head, self._hold,
+              self._gain, self._first,
               self.valve_v, self.saturated,
               self.dp_ref_bar, self._dp_bar)
         self._first = False

@@ -150,3 +150,71 @@ def test_friction_direction_leads_a_reversal_but_not_a_stop(cfg, kin):
     flip = t[np.flatnonzero(rev[2:] < 0.0)[0] + 2]
     assert flip == pytest.approx(-lead, abs=2 * dt)
     assert rev[2] > 5.0 and rev[-1] < -5.0
+
+
+def _held(cfg, kin, drop_n, ref_ahead_mm=0.2, speed_mm_s=30.0, ticks=60, release_at=None):
+    """Axis A held at q (the encoder shows no count change) under a reference ahead of it that moves at
+    speed_mm_s; from tick ``release_at`` the encoder counts again (the piston moving at the reference's
+    speed). Per tick: the held piston's force step (N, axis A) and the dP_ref the controller asked for."""
+    c = cfg.with_overrides({"control": {"friction_breakaway_drop_n": [drop_n, drop_n, drop_n]}})
+    ctl = Controller(c, kin, "best")
+    q = kin.inverse_pistons(BED_MM)
+    fb = _feedback(q, [0.0, 0.0, 0.0])
+    ctl.reset(fb)
+    dt = cfg.control.period_s
+    hs = []
+    for k in range(ticks):
+        y = q.copy()
+        if release_at is not None and k >= release_at:
+            y[0] += speed_mm_s * (k - release_at + 1) * dt
+        fb.pistons_mm[:] = y
+        ref = q.copy()
+        ref[0] += ref_ahead_mm + speed_mm_s * k * dt
+        ctl.step(fb, ref, np.array([speed_mm_s, 0.0, 0.0]), np.zeros(3), dt)
+        hs.append(ctl.hold_force_n[0])
+    return np.array(hs), ctl
+
+
+def test_held_piston_gets_the_least_drop_less_the_feed_forwards_own(cfg, kin):
+    """docs/control.md 2.4: a held piston (no count for 3 ticks) with the reference moving ahead gets
+    h = drop - theta (ratio - 1) F_C in the reference's direction, ramped at half the valve's full-open
+    pressure rate; never more than that."""
+    drop = 30.0
+    hs, ctl = _held(cfg, kin, drop)
+    c = cfg.control
+    fc = c.friction_coulomb_n + c.friction_coulomb_per_bar_n * 7.0  # P1 + P2 = 2 x 3.5 bar gauge
+    assert fc == pytest.approx(22.0)
+    # theta (the adapted Coulomb scale, 1 at the start) grows while the error does: 0.2 x 22 N x theta
+    own = ctl._theta[0] * (c.friction_breakaway_ratio - 1.0) * fc
+    assert 1.0 < ctl._theta[0] <= 2.0
+    # nothing in the first 3 ticks (not yet "held"), then it ramps and settles at drop - own
+    assert np.all(hs[:3] == 0.0) and hs[3] > 0.0
+    assert hs[-1] == pytest.approx(drop - own, abs=0.2)  # theta of the tick before (it moves ~0.06 N a tick)
+    assert hs.max() <= drop - (c.friction_breakaway_ratio - 1.0) * fc + 1e-9  # theta >= 1 all along here
+    # the ramp: half the inversion's full-open rate (hundreds of bar/s x A ~ a few N per tick here)
+    # (45 bar/s into both chambers at mid stroke and 3.5 bar gauge: 1.1 N per tick)
+    step = np.diff(hs[3:12])
+    assert step == pytest.approx(1.12, abs=0.05)
+    # backwards: the step's sign follows the reference
+    back, _ = _held(cfg, kin, drop, ref_ahead_mm=-0.2, speed_mm_s=-30.0)
+    assert back[-1] == pytest.approx(-(drop - own), abs=0.2)
+
+
+def test_breakaway_releases_the_step_and_small_drops_do_nothing(cfg, kin):
+    hs, _ = _held(cfg, kin, 30.0, ticks=80, release_at=40)
+    top = hs[39]
+    assert top > 20.0
+    # the tick the encoder counts again the step starts going back to 0, at the same rate, and stays there
+    assert hs[40] < top and np.all(np.diff(hs[40:]) <= 1e-12) and hs[-1] == 0.0
+    # a drop the feed-forward's Stribeck level already makes (0.2 x 22 N): no step (never over-compensate)
+    small, _ = _held(cfg, kin, 4.0)
+    assert np.all(small == 0.0)
+    # the unidentified default (0 N) is off
+    none, _ = _held(cfg, kin, 0.0)
+    assert np.all(none == 0.0)
+    # the piston ahead of the reference (braked by the PD, not held back by friction): no step
+    ahead, _ = _held(cfg, kin, 30.0, ref_ahead_mm=-0.5)
+    assert np.all(ahead[:15] == 0.0)
+    # a reference at rest (a dwell: the piston is meant to hold): no step
+    still, _ = _held(cfg, kin, 30.0, speed_mm_s=0.0)
+    assert np.all(still == 0.0)
