@@ -120,48 +120,47 @@ def _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_
 
 
 @njit(inline="always")
-def _count_hold(par, y_mm, first, st_hold):
-    """Ticks since the encoder last changed its count, per axis (st_hold row 0; row 1 the count's position,
-    mm): HOLD_TICKS of them mean the piston is held by its friction (slower than one count in that time)."""
+def _breakaway_drop(par, pr_bar, m, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_v, st_theta, st_hold, fric):
+    """The breakaway drop, compensated the tick it happens (docs/control.md 2.4), into fric (N per axis).
+
+    Held: no count change for HOLD_TICKS while the reference moves at least two counts in that time. The
+    tick a held piston counts again toward a reference ahead of it, it is sliding and its friction has
+    fallen from breakaway to Coulomb: the force demand drops at once by c0 = the least drop its axis
+    surely has, less the drop the feed-forward's own Stribeck level makes (theta (ratio - 1) F_C). In
+    dP_ref, so its rate feed-forward turns the valve that tick instead of after the speed estimate and the
+    PD have seen the slip. It then hands over to the PD itself: what the PD has taken back because of the
+    slip, M_ii (K_D v + K_P (y - y_break)) along the motion, comes off the compensation, so the two sum to
+    c0 (never more) and the handover asks no pressure rate of its own. st_hold rows: ticks without a count,
+    the count's position (mm), the compensation (N), c0 (N, signed), the position at the breakaway (mm)."""
+    res = par[P_ENC_MM]
     for i in range(3):
-        if first or abs(y_mm[i] - st_hold[1, i]) >= 0.5 * par[P_ENC_MM]:
+        was_held = st_hold[0, i] >= par[P_HOLD_N]
+        moved = y_mm[i] - st_hold[1, i]
+        if first or abs(moved) >= 0.5 * res:
             st_hold[0, i] = 0.0
             st_hold[1, i] = y_mm[i]
         else:
             st_hold[0, i] += 1.0
-
-
-@njit(inline="always")
-def _hold_step(par, pr_bar, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_theta, st_hold, st_gain, fric):
-    """The breakaway drop, compensated when it happens (docs/control.md 2.4), added to fric (N per axis).
-
-    A piston the encoder shows held (no count change for HOLD_TICKS while the reference, ahead of it, moves
-    at least two counts in that time) gets the force step h = the least drop from breakaway to Coulomb its
-    axis surely has, less the drop the feed-forward's own Stribeck level already makes (theta (ratio - 1)
-    F_C): the friction holds against it, so it cannot start the piston before the breakaway would. The
-    tick the encoder counts again the piston is sliding and h goes back to 0. Both at half the valve's
-    full-open pressure rate (the inversion's gain of the last tick, PLANT.md 1.1, 1.4): the ramp is in
-    dP_ref and so in its rate feed-forward, delivered by the valve without waiting for the pressure loop;
-    the other half of the valve is left to that loop. st_hold rows: ticks without a count, the count's
-    position (mm), h (N)."""
-    res = par[P_ENC_MM]
-    for i in range(3):
-        target = 0.0
         d = 1.0 if yd_ref_mm_s[i] > 0.0 else -1.0
         moving = abs(yd_ref_mm_s[i]) * par[P_HOLD_N] * dt >= 2.0 * res
-        if st_hold[0, i] >= par[P_HOLD_N] and moving and (y_ref_mm[i] - y_mm[i]) * d > 0.0:
-            fc = par[P_FC_AX + i] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
-            target = d * max(0.0, par[P_DROP + i] - st_theta[i] * (par[P_FRATIO] - 1.0) * fc)
-        step = 0.5 * st_gain[i] * par[P_AREA] * dt  # N per tick: half the full-open rate (Pa/s) x A
-        h = st_hold[2, i]
         if first:
-            h = 0.0
-        elif target > h:
-            h = min(target, h + step)
+            st_hold[3, i] = 0.0
+        elif was_held and st_hold[0, i] == 0.0 and moving and moved * d > 0.0 and (y_ref_mm[i] - y_mm[i]) * d > 0.0:
+            fc = par[P_FC_AX + i] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
+            st_hold[3, i] = d * max(0.0, par[P_DROP + i] - st_theta[i] * (par[P_FRATIO] - 1.0) * fc)
+            st_hold[4, i] = st_hold[1, i] - moved  # the held position
+        c0 = st_hold[3, i]
+        if c0 != 0.0:
+            s0 = 1.0 if c0 > 0.0 else -1.0
+            back = m[i, i] * (par[P_KD_OUT] * st_v[i] + par[P_KP_OUT] * (y_mm[i] - st_hold[4, i])) * 1e-3 * s0
+            left = abs(c0) - max(0.0, back)
+            if left <= 0.0:
+                st_hold[3, i] = 0.0
+                left = 0.0
+            st_hold[2, i] = -s0 * left
         else:
-            h = max(target, h - step)
-        st_hold[2, i] = h
-        fric[i] += h
+            st_hold[2, i] = 0.0
+        fric[i] += st_hold[2, i]
 
 
 @njit(inline="always")
@@ -320,7 +319,6 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     if first:
         _take_over(y_mm, ydd_ref_mm_s2, st_y, st_v, st_yprev, st_oint, st_theta, st_yddref)
         st_uq[:, :] = 0.0
-    _count_hold(par, y_mm, first, st_hold)
     # model terms at the measured pistons (Eq. 5.4); C q' with the reference (noise-free) or estimated speed
     m = np.empty((3, 3))
     n = np.empty(3)
@@ -334,7 +332,7 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
         _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_theta, st_yddref,
                               use_fest, use_adapt, fric)
         if use_valve:  # the step rides on the inversion's rate feed-forward (the thesis PI has none)
-            _hold_step(par, pr_bar, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_theta, st_hold, st_gain, fric)
+            _breakaway_drop(par, pr_bar, m, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_v, st_theta, st_hold, fric)
     _estimate_speed(par, y_mm, ydd_ref_mm_s2, dt, first, st_v, st_yprev, st_yddref)
     uq = np.empty(3)
     _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
@@ -413,7 +411,7 @@ class Controller:
         self._dp_bar = np.zeros(3)
         self._uq_hist = np.zeros((3, PRED_MAX))
         self._uq_head = np.zeros(1, dtype=np.int64)
-        self._hold = np.zeros((3, 3))  # per axis: ticks without a count, the count's position (mm), h (N)
+        self._hold = np.zeros((5, 3))  # per axis: ticks without a count, its position (mm), compensation, c0 (N), ticks
         self._gain = np.zeros(3)  # the valve inversion's full-open rate of the last tick (Pa/s)
         self._first = True
         self.valve_v = np.full(3, v.centre_v)
