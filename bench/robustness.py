@@ -19,6 +19,8 @@ closest margin and its check.
     bench/robustness.py --jobs 2 --json out.json
     bench/robustness.py --set safety.frozen_delay_ticks=8 ...        what-if: which check trips next (a
                                                                        diagnostic, never a fix)
+    bench/robustness.py --profiles stiction-mismatched --truth line   the identified case's stand-in: each
+                                                                       seed's true line delay in the config
 
 Not in CI (minutes of CPU); tests/sim/test_robustness_slice.py runs a small slice of it.
 """
@@ -67,31 +69,18 @@ def _with(cfg, settings):
     return cfg
 
 
-TRUTH = ("line", "friction", "drop")
+TRUTH = ("line",)
 
 
 def truth_settings(cfg, profile, seed, level) -> tuple:
-    """The identified-case stand-in: the plant's true values (SimParams, pneu.identify.truth's names) as
-    ``--set`` items. "line": the line delay; "friction": also the per-axis Coulomb levels (the two directions'
-    mean, as the friction passes measure it; this family's friction has no pressure term); "drop": also the
-    least breakaway - Coulomb drop of each axis, (K_brk - 1) x the lower direction's Coulomb."""
-    from pneu.sim.params import STICTION_BASE, SimParams
+    """The identified-case stand-in: the plant's true values (SimParams) as ``--set`` items. "line": each
+    seed's true valve-to-chamber line delay as both ends of the configured range (what identify's chambers
+    step measures within a tick, pneu.identified.line_delay_s)."""
+    from pneu.sim.params import SimParams
     if level not in TRUTH:
         raise SystemExit(f"--truth {level!r}: use one of {', '.join(TRUTH)}")
     p = SimParams(cfg, profile, seed)
-    out = [f"valves.line_delay_min_s={p.line_delay_s}", f"valves.line_delay_max_s={p.line_delay_s}"]
-    if level == "line":
-        return tuple(out)
-    if profile not in STICTION_BASE:
-        raise SystemExit(f"--truth {level}: the friction truth is the stiction family's (profile {profile!r})")
-    v = p.values
-    fc = 0.5 * (np.asarray(v["coulomb_pos_n"]) + np.asarray(v["coulomb_neg_n"]))
-    out += [f"control.friction_coulomb_n={fc.mean()}", "control.friction_coulomb_per_bar_n=0",
-            "control.friction_coulomb_scale=" + ",".join(str(x) for x in fc / fc.mean())]
-    if level == "drop":
-        drop = (np.asarray(v["breakaway_ratio_stick"]) - 1.0) * np.minimum(v["coulomb_pos_n"], v["coulomb_neg_n"])
-        out.append("control.friction_breakaway_drop_n=" + ",".join(str(x) for x in drop))
-    return tuple(out)
+    return (f"valves.line_delay_min_s={p.line_delay_s}", f"valves.line_delay_max_s={p.line_delay_s}")
 
 
 def run_one(case) -> dict:
@@ -200,7 +189,7 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="what-if config setting (diagnostic: which check trips next)")
     ap.add_argument("--truth", choices=TRUTH, help="the identified-case stand-in: each seed's true line delay "
-                    "(line), and per-axis Coulomb (friction), and breakaway drop (drop) in the config")
+                    "in the config (line)")
     a = ap.parse_args(argv)
     cases = [c + (tuple(a.set), a.truth) for c in itertools.product([a.hal], a.profiles.split(","),
                                                             [int(s) for s in a.seeds.split(",")],

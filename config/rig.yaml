@@ -92,10 +92,6 @@ control:                        # docs/control.md; gains of both schemes ("thesi
   friction_coulomb_n: 8.0       # best scheme: nominal friction (PLANT.md 2.1-2.2 mid-range, NOT identified):
   friction_coulomb_per_bar_n: 2.0   #   Coulomb level F_C = F_C0 + k (P1 + P2 gauge, bar)
   friction_breakaway_ratio: 1.2     #   F_S / F_C in the feed-forward (measured best; the plant's nominal is 1.45)
-  friction_coulomb_scale: [1.0, 1.0, 1.0]  #   per axis: F_C0 = friction_coulomb_n x this (identified: each axis's level over the mean)
-  friction_breakaway_drop_n: [0.0, 0.0, 0.0]  # least breakaway - Coulomb drop per axis the rig surely has (N): the held
-                                #   piston's force step, released the tick it breaks away (docs/control.md 2.4). 0 until
-                                #   identified: PLANT.md 2.2's breakaway may be as low as 1.2 F_C, which the feed-forward's ratio already gives
   friction_stribeck_speed_mm_s: 15.0
   friction_viscous_n_s_per_m: 60.0
   friction_lead_s: 0.013        #   friction direction from q_d'(t + lead), 2nd-order Taylor (the pressure difference needs ~this long to swing)

@@ -149,8 +149,6 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "friction_coulomb_n": _num(0.0),
         "friction_coulomb_per_bar_n": _num(0.0),
         "friction_breakaway_ratio": _num(1.0),
-        "friction_coulomb_scale": _list(_num(0.0, 10.0), 3),
-        "friction_breakaway_drop_n": _list(_num(0.0, 1000.0), 3),
         "friction_stribeck_speed_mm_s": _pos(),
         "friction_viscous_n_s_per_m": _num(0.0),
         "friction_lead_s": _num(0.0, 0.2),

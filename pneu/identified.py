@@ -13,9 +13,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 | chambers.dead_volume_* (mean) | cylinders.dead_volume_a/b_cm3 | the pressure loop's chamber model |
 | friction.coulomb_n, pressure_sum_bar | control.friction_coulomb_n (F_C0 = F_C - k sum) | friction feed-forward |
 | friction.viscous_n_s_per_m, stribeck_speed_mm_s | control.friction_viscous_n_s_per_m, friction_stribeck_speed_mm_s | friction feed-forward |
-| friction.coulomb_n per axis / their mean | control.friction_coulomb_scale | friction feed-forward, per axis |
 | breakaway.breakaway_n / friction.coulomb_n | control.friction_breakaway_ratio | friction feed-forward |
-| breakaway.breakaway_n / 1.3 - (Coulomb + 3 sigma) there | control.friction_breakaway_drop_n | the held piston's force step |
 | sensors.pressure_noise_bar (largest) | safety.pressure_noise_bar | the plausibility envelope's thresholds, the frozen encoder |
 | sensors.pressure_noise_bar (least) x (1 - 3 pressure_noise_rel_sigma) | safety.pressure_noise_min_bar | the stuck sensor's repeated-code runs |
 | breakaway.breakaway_n x 1.3 | safety.frozen_breakaway_n | the frozen encoder's force balance |
@@ -207,10 +205,7 @@ def overrides(ident: dict, cfg) -> dict:
         fc = np.array(f["coulomb_n"])
         fc0 = fc - k * np.array(f["pressure_sum_bar"])  # F_C = F_C0 + k (P1 + P2), PLANT.md 2.1
         ctl = out.setdefault("control", {})
-        mean = float(max(0.0, np.mean(fc0)))
-        ctl["friction_coulomb_n"] = mean
-        # the axes' own levels (the seals and guides differ axis by axis: PLANT.md 2.2's 8-40 N range)
-        ctl["friction_coulomb_scale"] = [float(x) for x in (np.maximum(fc0, 0.0) / mean if mean > 0 else np.ones(3))]
+        ctl["friction_coulomb_n"] = float(max(0.0, np.mean(fc0)))
         ctl["friction_viscous_n_s_per_m"] = float(max(0.0, np.mean(f["viscous_n_s_per_m"])))
         ctl["friction_stribeck_speed_mm_s"] = float(min(100.0, max(1.0, np.mean(f["stribeck_speed_mm_s"]))))
         b = ident.get("breakaway")
@@ -219,21 +214,7 @@ def overrides(ident: dict, cfg) -> dict:
             # the feed-forward's ratio stays below the measured one: a full breakaway pulse that arrives a
             # few ms early kicks the piston (docs/control.md: 1.2 measured best against the plant's 1.45)
             ctl["friction_breakaway_ratio"] = float(max(1.0, min(ratio, cfg.control.friction_breakaway_ratio)))
-            ctl["friction_breakaway_drop_n"] = breakaway_drop_n(f, b, k)
     return out
-
-
-def breakaway_drop_n(friction: dict, breakaway: dict, coulomb_per_bar_n: float) -> list[float]:
-    """The least drop from breakaway to Coulomb (N per axis) the rig surely has, for the held piston's force
-    step (docs/control.md 2.4), which must never exceed the true drop (more stalls the piston again after it
-    breaks away): the measured pull's breakaway at its least over direction and chamber pressure
-    (/ BREAKAWAY_SPREAD, PLANT.md 2.2) less the Coulomb level at the pull's pressure sum plus three sigmas."""
-    fc = np.asarray(friction["coulomb_n"], dtype=float)
-    fc_at_pull = (fc - coulomb_per_bar_n * np.asarray(friction["pressure_sum_bar"], dtype=float)
-                  + coulomb_per_bar_n * np.asarray(breakaway["pressure_sum_bar"], dtype=float))
-    lo = (np.abs(np.asarray(breakaway["breakaway_n"], dtype=float)) / BREAKAWAY_SPREAD
-          - (fc_at_pull + 3.0 * np.asarray(friction["coulomb_sigma_n"], dtype=float)))
-    return [float(x) for x in np.maximum(lo, 0.0)]
 
 
 SPOOL_DAMPING = 0.7   # zeta of the MPYE spool (PLANT.md 1.3: zeta ~ 0.7)

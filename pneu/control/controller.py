@@ -43,12 +43,7 @@ SCHEMES = ("thesis", "best")
  P_DEADBAND, P_FC, P_FCP, P_FRATIO, P_VS, P_FVISC, P_AREA, P_VMIN, P_VMAX, P_VC, P_SIGN, P_PAMB,
  P_F_FRICTION, P_F_VALVE, P_F_INTEGRAL, P_F_REFVEL, P_F_ADAPT, P_ADAPT_GAIN, P_ADAPT_LAMBDA,
  P_ADAPT_MIN, P_ADAPT_MAX, P_F_FEST, P_FLEAD, P_PERIOD, P_PRED_N, P_DB0) = range(36)
-P_FC_AX = P_DB0 + 3     # P_DB0..P_DB0+2: the dead band per valve (the config's, or identified)
-P_DROP = P_FC_AX + 3    # P_FC_AX..+2: the Coulomb level F_C0 per axis (N)
-P_ENC_MM = P_DROP + 3   # P_DROP..+2: the least breakaway - Coulomb drop per axis (N), 0 = the hold step off
-P_HOLD_N = P_ENC_MM + 1  # the encoder's count (mm); then the ticks without a count change that mean "held"
-N_PARAMS = P_HOLD_N + 1
-HOLD_TICKS = 3  # a piston slower than one count in 3 ticks (0.33 mm/s on a 1 um encoder) is held
+N_PARAMS = P_DB0 + 3  # P_DB0..P_DB0+2: the dead band per valve (the config's, or identified)
 PRED_MAX = 32  # ticks of u_q history the delay predictor keeps (>= the longest loop delay it may be given)
 
 # the improvements over the thesis scheme, each switchable for the ablation in bench/bench_control.py
@@ -96,7 +91,7 @@ def _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_
     theta. Reads the speed estimate of the previous tick (st_v before this tick's update)."""
     mm = 1e-3
     for i in range(3):
-        fc = par[P_FC_AX + i] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
+        fc = par[P_FC] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
         # anticipate a reversal: the pressure difference needs ~the lead time L to swing by 2 F_C,
         # so the friction direction is taken from q_d'(t + L) ~ q_d' + L q_d'' + L^2/2 jerk (Taylor to
         # second order; the jerk is the difference of the reference's q_d''). The jerk term matters at
@@ -117,50 +112,6 @@ def _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_
             fric[i] = stribeck_force(v_lead, fc, par[P_FRATIO], par[P_VS], par[P_FVISC])
         if use_adapt:
             fric[i] *= st_theta[i]
-
-
-@njit(inline="always")
-def _breakaway_drop(par, pr_bar, m, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_v, st_theta, st_hold, fric):
-    """The breakaway drop, compensated the tick it happens (docs/control.md 2.4), into fric (N per axis).
-
-    Held: no count change for HOLD_TICKS while the reference moves at least two counts in that time. The
-    tick a held piston counts again toward a reference ahead of it, it is sliding and its friction has
-    fallen from breakaway to Coulomb: the force demand drops at once by c0 = the least drop its axis
-    surely has, less the drop the feed-forward's own Stribeck level makes (theta (ratio - 1) F_C). In
-    dP_ref, so its rate feed-forward turns the valve that tick instead of after the speed estimate and the
-    PD have seen the slip. It then hands over to the PD itself: what the PD has taken back because of the
-    slip, M_ii (K_D v + K_P (y - y_break)) along the motion, comes off the compensation, so the two sum to
-    c0 (never more) and the handover asks no pressure rate of its own. st_hold rows: ticks without a count,
-    the count's position (mm), the compensation (N), c0 (N, signed), the position at the breakaway (mm)."""
-    res = par[P_ENC_MM]
-    for i in range(3):
-        was_held = st_hold[0, i] >= par[P_HOLD_N]
-        moved = y_mm[i] - st_hold[1, i]
-        if first or abs(moved) >= 0.5 * res:
-            st_hold[0, i] = 0.0
-            st_hold[1, i] = y_mm[i]
-        else:
-            st_hold[0, i] += 1.0
-        d = 1.0 if yd_ref_mm_s[i] > 0.0 else -1.0
-        moving = abs(yd_ref_mm_s[i]) * par[P_HOLD_N] * dt >= 2.0 * res
-        if first:
-            st_hold[3, i] = 0.0
-        elif was_held and st_hold[0, i] == 0.0 and moving and moved * d > 0.0 and (y_ref_mm[i] - y_mm[i]) * d > 0.0:
-            fc = par[P_FC_AX + i] + par[P_FCP] * (pr_bar[i, 0] + pr_bar[i, 1])
-            st_hold[3, i] = d * max(0.0, par[P_DROP + i] - st_theta[i] * (par[P_FRATIO] - 1.0) * fc)
-            st_hold[4, i] = st_hold[1, i] - moved  # the held position
-        c0 = st_hold[3, i]
-        if c0 != 0.0:
-            s0 = 1.0 if c0 > 0.0 else -1.0
-            back = m[i, i] * (par[P_KD_OUT] * st_v[i] + par[P_KP_OUT] * (y_mm[i] - st_hold[4, i])) * 1e-3 * s0
-            left = abs(c0) - max(0.0, back)
-            if left <= 0.0:
-                st_hold[3, i] = 0.0
-                left = 0.0
-            st_hold[2, i] = -s0 * left
-        else:
-            st_hold[2, i] = 0.0
-        fric[i] += st_hold[2, i]
 
 
 @njit(inline="always")
@@ -237,7 +188,7 @@ def _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oi
 
 
 @njit(inline="always")
-def _valve_by_inversion(par, pneumatic, i, y_m, v_m_s, pr_bar, ep, dt, first, st_dprate, st_iint, st_gain):
+def _valve_by_inversion(par, pneumatic, i, y_m, v_m_s, pr_bar, ep, dt, first, st_dprate, st_iint):
     """Step 4b (best scheme), axis i: the desired d(dP)/dt = dP_ref' + 2 pi f_pl e_p + I turned into a
     spool opening by inverting the chamber and ISO 6358 valve model (docs/control.md); the rate integrator
     has back-calculation from the saturated output. Returns (unsaturated, saturated) volts."""
@@ -247,7 +198,6 @@ def _valve_by_inversion(par, pneumatic, i, y_m, v_m_s, pr_bar, ep, dt, first, st
     p_a = (pr_bar[i, 0] + par[P_PAMB]) * 1e5
     p_b = (pr_bar[i, 1] + par[P_PAMB]) * 1e5
     a, gain = valve_opening_for_rate(pneumatic, y_m, v_m_s, p_a, p_b, rate * 1e5)
-    st_gain[i] = gain
     d = par[P_DB0 + i]
     # spool command: skip the overlap d with a smooth step so noise around a = 0 does not chatter
     s_cmd = a * (1.0 - d) + d * math.tanh(a / 0.005)
@@ -276,7 +226,7 @@ def _valve_by_inner_pi(par, i, ep, dt, first, st_iint):
 
 @njit(inline="always")
 def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_iint, st_dpref, st_dprate,
-                    st_gain, first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar):
+                    first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar):
     """Step 3, Eq. 5.4: tau = M u_q + C v + G (+ friction), to the pressure difference of Fig. 5.4
     (dP_ref = tau / A_p), with its filtered rate; then step 4 per axis on e_p = dP_ref - (P1 - P2)."""
     mm = 1e-3
@@ -297,7 +247,7 @@ def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_i
         st_dpref[i] = dp_ref
         if use_valve:
             u, us = _valve_by_inversion(par, pneumatic, i, y_mm[i] * mm, st_v[i] * mm, pr_bar, ep, dt, first,
-                                        st_dprate, st_iint, st_gain)
+                                        st_dprate, st_iint)
         else:
             u, us = _valve_by_inner_pi(par, i, ep, dt, first, st_iint)
         out_v[i] = us
@@ -307,7 +257,7 @@ def _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_i
 @njit(cache=True)
 def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt,
           st_y, st_v, st_yprev, st_oint, st_iint, st_dpref, st_dprate, st_theta, st_yddref, st_uq, st_head,
-          st_hold, st_gain, first, out_v, out_sat, out_dpref_bar, out_dp_bar):
+          first, out_v, out_sat, out_dpref_bar, out_dp_bar):
     """One control period (module docstring, steps 1-4). The friction term and the model terms read the
     previous tick's speed estimate, the outer loop this tick's."""
     use_fric = par[P_F_FRICTION] > 0.5
@@ -331,14 +281,12 @@ def _step(par, geom, masses, pneumatic, y_mm, pr_bar, y_ref_mm, yd_ref_mm_s, ydd
     if use_fric:
         _friction_feedforward(par, pr_bar, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_theta, st_yddref,
                               use_fest, use_adapt, fric)
-        if use_valve:  # the step rides on the inversion's rate feed-forward (the thesis PI has none)
-            _breakaway_drop(par, pr_bar, m, y_mm, y_ref_mm, yd_ref_mm_s, dt, first, st_v, st_theta, st_hold, fric)
     _estimate_speed(par, y_mm, ydd_ref_mm_s2, dt, first, st_v, st_yprev, st_yddref)
     uq = np.empty(3)
     _outer_loop(par, y_mm, y_ref_mm, yd_ref_mm_s, ydd_ref_mm_s2, dt, st_v, st_oint, st_theta, use_int,
                 use_fric and use_adapt, st_uq, st_head, uq)
     _pressure_loops(par, pneumatic, y_mm, pr_bar, dt, m, n, fric, uq, st_v, st_iint, st_dpref, st_dprate,
-                    st_gain, first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar)
+                    first, use_valve, out_v, out_sat, out_dpref_bar, out_dp_bar)
     st_head[0] = (int(st_head[0]) + 1) % PRED_MAX
 
 class Controller:
@@ -374,11 +322,6 @@ class Controller:
         par[P_DEADBAND] = c.valve_dead_band
         par[P_DB0:P_DB0 + 3] = c.valve_dead_band
         par[P_FC], par[P_FCP] = self.model.coulomb_n, self.model.coulomb_per_bar_n
-        par[P_FC_AX:P_FC_AX + 3] = self.model.coulomb_axis_n
-        # the held piston's force step (docs/control.md 2.4): the least drop per axis, the encoder's count
-        par[P_DROP:P_DROP + 3] = c.friction_breakaway_drop_n
-        par[P_ENC_MM] = cfg.sensors.encoder_resolution_um * 1e-3
-        par[P_HOLD_N] = HOLD_TICKS
         par[P_FRATIO], par[P_VS], par[P_FVISC] = self.model.friction  # -, m/s, N s/m
         par[P_PAMB] = cfg.pneumatics.ambient_bar_abs
         par[P_ADAPT_GAIN] = c.friction_adapt_gain_per_mm_s
@@ -411,8 +354,6 @@ class Controller:
         self._dp_bar = np.zeros(3)
         self._uq_hist = np.zeros((3, PRED_MAX))
         self._uq_head = np.zeros(1, dtype=np.int64)
-        self._hold = np.zeros((5, 3))  # per axis: ticks without a count, its position (mm), compensation, c0 (N), ticks
-        self._gain = np.zeros(3)  # the valve inversion's full-open rate of the last tick (Pa/s)
         self._first = True
         self.valve_v = np.full(3, v.centre_v)
         self.saturated = np.zeros(3, dtype=bool)
@@ -421,8 +362,6 @@ class Controller:
         # so the whole command, dead-band skip included, is shifted by it (PLANT.md 1.3: s_cmd - s_off)
         self.null_offset_v = np.zeros(3)
         self.dead_band = self.params[P_DB0:P_DB0 + 3]  # per valve, a view the kernel reads (identified)
-        # the held piston's force step of the last tick (N per axis, docs/control.md 2.4)
-        self.hold_force_n = self._hold[2]
         self._v_lim = (v.min_v, v.max_v)
 
     @property
@@ -461,8 +400,7 @@ class Controller:
         _step(self.params, self.model.geom, self.model.masses, self.model.pneumatics, fb.pistons_mm,
               fb.pressures_bar, q_ref_mm, qd_ref_mm_s, qdd_ref_mm_s2, dt_s,
               self._y_est, self._v_est, self._y_prev, self._outer_int, self._inner_int, self._dp_ref_prev,
-              self._dp_rate, self._theta, self._qdd_ref_prev, self._uq_hist, self._uq_head, self._hold,
-              self._gain, self._first,
+              self._dp_rate, self._theta, self._qdd_ref_prev, self._uq_hist, self._uq_head, self._first,
               self.valve_v, self.saturated,
               self.dp_ref_bar, self._dp_bar)
         self._first = False

@@ -255,8 +255,6 @@ class ManipulatorModel:
         # Coulomb level F_C = F_C0 + k (P1 + P2) (Simscape cylinder-friction form, PLANT.md 2.1)
         self.coulomb_n = c.friction_coulomb_n
         self.coulomb_per_bar_n = c.friction_coulomb_per_bar_n
-        # per axis: the identified levels differ by axis (identified.overrides: each over the mean)
-        self.coulomb_axis_n = np.array(c.friction_coulomb_scale, dtype=float) * c.friction_coulomb_n
         self.friction = (c.friction_breakaway_ratio, c.friction_stribeck_speed_mm_s * MM,
                          c.friction_viscous_n_s_per_m)
         pn, cyl, val = cfg.pneumatics, cfg.cylinders, cfg.valves
@@ -287,5 +285,5 @@ class ManipulatorModel:
         """Nominal friction (N) per axis at piston speeds (mm/s) and P1 + P2 gauge sums (bar; 0 if None)."""
         v = np.asarray(yd_mm_s, dtype=float)
         ps = np.zeros(3) if pressure_sum_bar is None else np.asarray(pressure_sum_bar, dtype=float)
-        return np.array([stribeck_force(v[i] * MM, self.coulomb_axis_n[i] + self.coulomb_per_bar_n * ps[i], *self.friction)
+        return np.array([stribeck_force(v[i] * MM, self.coulomb_n + self.coulomb_per_bar_n * ps[i], *self.friction)
                          for i in range(3)])

@@ -121,13 +121,6 @@ def test_controller_uses_the_identified_values(slice_result, cfg):
     fc0 = np.mean(np.array(ident["friction"]["coulomb_n"])
                   - cfg.control.friction_coulomb_per_bar_n * np.array(ident["friction"]["pressure_sum_bar"]))
     assert ctrl.params[C.P_FC] == pytest.approx(fc0)
-    # per axis: each axis's own level (the mean x its scale), and the held piston's least drop per axis
-    fc0_axis = (np.array(ident["friction"]["coulomb_n"])
-                - cfg.control.friction_coulomb_per_bar_n * np.array(ident["friction"]["pressure_sum_bar"]))
-    np.testing.assert_allclose(ctrl.params[C.P_FC_AX:C.P_FC_AX + 3], np.maximum(fc0_axis, 0.0), rtol=1e-12)
-    np.testing.assert_allclose(ctrl.params[C.P_DROP:C.P_DROP + 3],
-                               identified.breakaway_drop_n(ident["friction"], ident["breakaway"],
-                                                           cfg.control.friction_coulomb_per_bar_n))
     assert ctrl.params[C.P_FVISC] == pytest.approx(np.mean(ident["friction"]["viscous_n_s_per_m"]))
     # the same state through a controller without and with the null offsets: outputs differ by exactly them
     from pneu.hal.base import Feedback
@@ -351,20 +344,3 @@ def test_every_verification_lap_carries_the_measured_line_delay(cfg, monkeypatch
     assert [g for g, _ in laps] == [(), (), (), ("chambers",)]  # warm-up, two nominal, the trusted group
     assert all(d == pytest.approx(line + cfg.control.period_s) for _, d in laps)  # not the config's 5 ms
     assert section["applied"] == []
-
-
-def test_the_least_breakaway_drop_never_exceeds_a_direction_s_drop():
-    """breakaway / 1.3 (its least over direction and pressure, PLANT.md 2.2) less Coulomb + 3 sigma at the
-    pull's pressure sum; 0 where the measured breakaway does not clear that."""
-    f = {"coulomb_n": [30.0, 20.0, 10.0], "coulomb_sigma_n": [1.0, 0.5, 0.5], "pressure_sum_bar": [4.0, 4.0, 4.0]}
-    b = {"breakaway_n": [60.0, -39.0, 12.0], "pressure_sum_bar": [6.0, 4.0, 4.0]}
-    drop = identified.breakaway_drop_n(f, b, 2.0)
-    # A: 60 / 1.3 = 46.15 less (30 + 2 x 2 bar more at the pull + 3) = 9.15; B: 30 - 21.5 = 8.5; C: 9.2 < 11.5
-    np.testing.assert_allclose(drop, [60.0 / 1.3 - 37.0, 39.0 / 1.3 - 21.5, 0.0])
-    # the pulled direction 30 % stronger than the other (both at the same breakaway ratio, 1.2-2): the
-    # bound stays under the weaker direction's drop (ratio - 1) F_C / 1.3 (identity: F (K / 1.3 - 1) <= (K - 1) F / 1.3)
-    one = {"coulomb_sigma_n": [0.0] * 3, "pressure_sum_bar": [0.0] * 3}
-    for ratio in (1.2, 1.5, 2.0):
-        est = identified.breakaway_drop_n({"coulomb_n": [30.0] * 3, **one},
-                                          {"breakaway_n": [ratio * 30.0] * 3, "pressure_sum_bar": [0.0] * 3}, 0.0)
-        assert 0.0 <= est[0] <= (ratio - 1.0) * 30.0 / 1.3
