@@ -66,3 +66,25 @@ def test_stiction_mismatched_slice_has_no_plausibility_trip(stiction_mismatched)
 def test_stiction_mismatched_slice_completes_within_the_tracking_targets(stiction_mismatched):
     for r in stiction_mismatched:
         assert r["completed"] and r["ee_max_mm"] <= 1.0 and r["ee_rms_mm"] <= 0.3, r
+
+
+def test_the_identified_case_stand_in_puts_each_seed_s_true_line_delay_in_the_config():
+    """--truth line: both ends of the line-delay range at the plant's drawn value (seed 2: 4.21 ms), so the
+    loop-delay rules of docs/control.md 2.3 schedule as an identification would; list-valued keys --set."""
+    from pneu import config
+    from pneu.control import delay
+    from pneu.sim.params import SimParams
+    cfg = config.default()
+    items = robustness.truth_settings(cfg, "stiction-mismatched", 2, "line")
+    line = SimParams(cfg, "stiction-mismatched", 2).line_delay_s
+    assert line == pytest.approx(4.21e-3, abs=5e-6)
+    known = robustness._with(config.default(), items)
+    assert known.valves.line_delay_min_s == known.valves.line_delay_max_s == pytest.approx(line)
+    # the predictor then covers the true delay (4.18 ms + 4.21 ms -> 8 ticks) and the pressure loop
+    # gets the bandwidth that delay allows (60 deg on 8.94 ms: 9.3 Hz, against 8.57 Hz on the 5 ms bound)
+    assert delay.predictor_ticks(known, 31) == 8
+    assert delay.pressure_loop_hz(known) == pytest.approx(30.0 / (360.0 * (4.73e-3 + line)), rel=2e-3)
+    listed = robustness._with(config.default(), ["safety.frozen_breakaway_n=60,70,80"])
+    assert listed.safety.frozen_breakaway_n == [60.0, 70.0, 80.0]
+    with pytest.raises(SystemExit):
+        robustness.truth_settings(cfg, "stiction-mismatched", 2, "friction")
