@@ -39,7 +39,13 @@ class PneudProcess:
         from pneu.daemon.client import Client
         self.client = Client(self.endpoint, 10.0)
         if wait_ready:
-            self.wait_ping()
+            try:
+                self.wait_ping()
+            except BaseException:
+                # the caller never gets this object to stop(): a daemon left running would compile and
+                # print on for the rest of the session, on the CPU every later test needs
+                self.stop()
+                raise
 
     def wait_ping(self, timeout_s: float = 60.0) -> None:
         from pneu.daemon.client import DaemonError

@@ -49,6 +49,7 @@ class WebProcess:
                 return
             except OSError:
                 if time.monotonic() > t_end:
+                    self.stop()  # the caller never gets this object to stop(): do not leave it running
                     raise
                 time.sleep(0.1)
 
