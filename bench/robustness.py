@@ -19,6 +19,18 @@ closest margin and its check.
     bench/robustness.py --jobs 2 --json out.json
     bench/robustness.py --set safety.frozen_delay_ticks=8 ...        what-if: which check trips next (a
                                                                        diagnostic, never a fix)
+    bench/robustness.py --identify --profiles mismatched,hard,stiction --samples circle,sphere --json out.json
+    bench/robustness.py --identify --identified-from bench_identify.json ...   reuse its identifications
+
+--identify (issue 16): per profile and seed the identification once, headless (`pneuctl identify --sim`'s
+steps on a HeadlessRig, as bench/bench_identify.py runs it), then every selected sample twice on the same
+plant draw: with the default config and with what pneud applies from that identified.yaml
+(pneu.identified.apply, the per-valve null offsets and dead bands). The plant is always drawn from the
+config as read (it must not see identified values); the loop, its controller and its plausibility checks run
+on the applied config, as in pneud. Per cell (profile x sample): the seeds better in both max and RMS with
+the identified values, the worst max and RMS of each, the false trips of each. ``--identified-from F.json``
+takes the identifications of an earlier bench_identify or --identify run for the same profile and seed
+(their measured sections; the verification is repeated with the code as it is unless --keep-verification).
 
 Not in CI (minutes of CPU); tests/sim/test_robustness_slice.py runs a small slice of it.
 """
@@ -69,6 +81,7 @@ def run_one(case) -> dict:
     the table."""
     hal_name, profile, seed, name = case[:4]
     settings = case[4] if len(case) > 4 else ()
+    ident = case[5] if len(case) > 5 else None  # an identified.yaml mapping: the loop runs on what pneud applies
     from pneu import config
     from pneu.control.report import build_report
     from pneu.rt.headless import run_headless, virtual_hal
@@ -89,13 +102,20 @@ def run_one(case) -> dict:
 
     loop_mod.Plausibility = Watched
     try:
-        cfg = _with(config.default(), settings)
-        kin = DeltaKinematics.from_config(cfg)
-        job = samples.load(name, cfg)
-        hal = virtual_hal(cfg, hal_name, profile=profile, seed=seed)
+        rig_cfg = _with(config.default(), settings)
+        kin = DeltaKinematics.from_config(rig_cfg)
+        job = samples.load(name, rig_cfg)
+        # the plant is drawn around the config as read, whatever the loop runs on
+        hal = virtual_hal(rig_cfg, hal_name, profile=profile, seed=seed)
+        cfg, extra = rig_cfg, {}
+        if ident is not None:
+            from pneu import identified
+            cfg = identified.apply(rig_cfg, ident)
+            extra = {"null_offset_v": identified.null_offset_v(ident, rig_cfg),
+                     "dead_band": identified.dead_band(ident, rig_cfg)}
         t0 = time.perf_counter()
         try:
-            res = run_headless(job, hal, cfg, kin)
+            res = run_headless(job, hal, cfg, kin, **extra)
         finally:
             hal.close()
         wall = time.perf_counter() - t0
@@ -113,7 +133,69 @@ def run_one(case) -> dict:
             "ee_rms_mm": float(rep["end_effector_error"]["rms_mm"]),
             "true_max_mm": float(rep.get("true_platform_error", {}).get("max_mm", float("nan"))),
             "closest_margin": float(worst[k]), "closest_check": MARGIN_NAMES[k],
-            "margins": dict(zip(MARGIN_NAMES, map(float, worst))), "wall_s": wall}
+            "margins": dict(zip(MARGIN_NAMES, map(float, worst))), "wall_s": wall,
+            "config": "default" if ident is None else "identified",
+            "applied": None if ident is None else _applied(ident, rig_cfg)}
+
+
+def _applied(ident, cfg) -> dict:
+    """What pneud takes from ``ident``: the groups used, and the values the controller ends up with."""
+    from pneu import identified
+    app = identified.apply(cfg, ident)
+    return {"groups": [g for g, d in identified.decisions(ident, cfg).items() if d["use"]],
+            "null_offset_v": [float(x) for x in identified.null_offset_v(ident, cfg)],
+            "dead_band": [float(x) for x in identified.dead_band(ident, cfg)],
+            "line_delay_max_s": float(app.valves.line_delay_max_s),
+            "overrides": identified.overrides(ident, cfg)}
+
+
+def identify_one(case) -> dict:
+    """The identification of (hal, profile, seed) headless, every step (or ``steps``); the identified.yaml
+    mapping, plain (picklable, JSON)."""
+    import io
+
+    from pneu import config
+    from pneu.identify.rig import HeadlessRig
+    from pneu.identify.run import identify, select
+    from pneu.kinematics import DeltaKinematics
+    from pneu.rt.headless import virtual_hal
+    hal_name, profile, seed, steps = case
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    hal = virtual_hal(cfg, hal_name, profile=profile, seed=seed)
+    rig = HeadlessRig(cfg, kin, hal)
+    t0 = time.perf_counter()
+    try:
+        data, _ = identify(rig, cfg, select(steps), supply_confirmed=True, hal_name=f"{hal_name} {profile} {seed}",
+                           out=io.StringIO())
+    finally:
+        rig.close()
+    return {"hal": hal_name, "profile": profile, "seed": seed, "identified": data,
+            "wall_s": time.perf_counter() - t0}
+
+
+def reverify_one(case) -> dict:
+    """An earlier identification's measured sections with the verification repeated (fresh rig, same plant
+    draw) by the code as it is now."""
+    from pneu import config
+    from pneu.identify.rig import HeadlessRig
+    from pneu.identify.run import _plain
+    from pneu.identify.verify import verify
+    from pneu.kinematics import DeltaKinematics
+    from pneu.rt.headless import virtual_hal
+    hal_name, profile, seed, data = case
+    cfg = config.default()
+    kin = DeltaKinematics.from_config(cfg)
+    measured = {k: v for k, v in data.items() if k not in ("meta", "verification")}
+    hal = virtual_hal(cfg, hal_name, profile=profile, seed=seed)
+    rig = HeadlessRig(cfg, kin, hal)
+    t0 = time.perf_counter()
+    try:
+        section, _ = verify(rig, measured)
+    finally:
+        rig.close()
+    return {"hal": hal_name, "profile": profile, "seed": seed, "identified": {**data, "verification": _plain(section)},
+            "wall_s": time.perf_counter() - t0}
 
 
 def cells(rows) -> list[dict]:
@@ -154,6 +236,90 @@ def markdown(table) -> str:
     return "\n".join(lines)
 
 
+def identify_cells(rows) -> list[dict]:
+    """Per (profile, sample): default -> identified over the same seeds (same plant draws)."""
+    pairs = collections.OrderedDict()
+    for r in rows:
+        pairs.setdefault((r["hal"], r["profile"], r["sample"]), {}).setdefault(r["seed"], {})[r["config"]] = r
+    out = []
+    for (hal, profile, sample), by_seed in pairs.items():
+        seeds = sorted(s for s, d in by_seed.items() if "default" in d and "identified" in d)
+        b = [by_seed[s]["default"] for s in seeds]
+        a = [by_seed[s]["identified"] for s in seeds]
+        done = [(x, y) for x, y in zip(b, a) if x["completed"] and y["completed"]]
+        better = [x["seed"] for x, y in done if y["ee_max_mm"] < x["ee_max_mm"] and y["ee_rms_mm"] < x["ee_rms_mm"]]
+        worse = [x["seed"] for x, y in done if y["ee_max_mm"] > x["ee_max_mm"] or y["ee_rms_mm"] > x["ee_rms_mm"]]
+        trips = lambda rs: dict(collections.Counter(r["trip"]["kind"] for r in rs if not r["completed"]))
+        worst = lambda rs, k: max((r[k] for r in rs if r["completed"]), default=float("nan"))
+        out.append({"hal": hal, "profile": profile, "sample": sample, "seeds": seeds, "better_both": better,
+                    "worse_either": worse, "before_max_mm": worst(b, "ee_max_mm"), "before_rms_mm": worst(b, "ee_rms_mm"),
+                    "after_max_mm": worst(a, "ee_max_mm"), "after_rms_mm": worst(a, "ee_rms_mm"),
+                    "trips_before": trips(b), "trips_after": trips(a)})
+    return out
+
+
+def identify_markdown(table, rows) -> str:
+    lines = ["| profile | sample | seeds better in max and RMS | worse in max or RMS (seeds) | worst max before -> after (mm) "
+             "| worst RMS before -> after (mm) | false trips default / identified |", "|---|---|---|---|---|---|---|"]
+    for c in table:
+        trips = lambda d: ", ".join(f"{k}: {v}" for k, v in sorted(d.items())) or "0"
+        lines.append(f"| {c['profile']} | {c['sample']} | {len(c['better_both'])}/{len(c['seeds'])} "
+                     f"| {', '.join(map(str, c['worse_either'])) or '-'} | {c['before_max_mm']:.3f} -> {c['after_max_mm']:.3f} "
+                     f"| {c['before_rms_mm']:.3f} -> {c['after_rms_mm']:.3f} | {trips(c['trips_before'])} / {trips(c['trips_after'])} |")
+    lines += ["", "| profile | seed | sample | default max / RMS (mm) | identified max / RMS (mm) | groups used |",
+              "|---|---|---|---|---|---|"]
+    by = {(r["profile"], r["seed"], r["sample"], r["config"]): r for r in rows}
+    for (profile, seed, sample, conf), r in by.items():
+        if conf != "default" or (profile, seed, sample, "identified") not in by:
+            continue
+        a = by[(profile, seed, sample, "identified")]
+        fmt = lambda x: (f"{x['ee_max_mm']:.3f} / {x['ee_rms_mm']:.3f}" if x["completed"] else f"trip {x['trip']['kind']}")
+        flag = "" if not (r["completed"] and a["completed"]) else (
+            " (better)" if a["ee_max_mm"] < r["ee_max_mm"] and a["ee_rms_mm"] < r["ee_rms_mm"] else
+            " (worse)" if a["ee_max_mm"] > r["ee_max_mm"] or a["ee_rms_mm"] > r["ee_rms_mm"] else "")
+        lines.append(f"| {profile} | {seed} | {sample} | {fmt(r)} | {fmt(a)}{flag} | {', '.join(a['applied']['groups']) or 'none'} |")
+    return "\n".join(lines)
+
+
+def _map(fn, cases, jobs):
+    if jobs > 1:
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(jobs) as pool:
+            return pool.map(fn, cases, chunksize=1)
+    return [fn(c) for c in cases]
+
+
+def main_identify(a) -> int:
+    """--identify: the identification once per (profile, seed), then each sample with and without it."""
+    t0 = time.perf_counter()
+    keys = [(a.hal, p, int(s)) for p in a.profiles.split(",") for s in a.seeds.split(",")]
+    if a.identified_from:
+        earlier = {(e.get("hal", "sim"), e["profile"], int(e["seed"])): e["identified"]
+                   for e in json.loads(Path(a.identified_from).read_text())
+                   if isinstance(e, dict) and e.get("identified")}
+        missing = [k for k in keys if k not in earlier]
+        if missing:
+            raise SystemExit(f"--identified-from {a.identified_from}: no identification for {missing[0]}")
+        if a.keep_verification:
+            idents = [{"hal": k[0], "profile": k[1], "seed": k[2], "identified": earlier[k], "wall_s": 0.0} for k in keys]
+        else:
+            idents = _map(reverify_one, [k + (earlier[k],) for k in keys], a.jobs)
+    else:
+        idents = _map(identify_one, [k + (a.steps,) for k in keys], a.jobs)
+    ident_of = {(e["hal"], e["profile"], e["seed"]): e["identified"] for e in idents}
+    cases = [(h, p, s, name, tuple(a.set)) + extra for (h, p, s) in keys for name in a.samples.split(",")
+             for extra in ((), (ident_of[(h, p, s)],))]
+    rows = _map(run_one, cases, a.jobs)
+    rows.sort(key=lambda r: (PROFILES.index(r["profile"]) if r["profile"] in PROFILES else 99, r["sample"],
+                             r["seed"], r["config"]))
+    table = identify_cells(rows)
+    print(identify_markdown(table, rows))
+    print(f"({len(idents)} identifications and {len(rows)} runs in {time.perf_counter() - t0:.0f} s wall)")
+    if a.json:
+        Path(a.json).write_text(json.dumps({"identifications": idents, "rows": rows, "cells": table}, indent=1))
+    return 0 if all(r["completed"] for r in rows) else 1
+
+
 def main(argv=None) -> int:
     from pneu.planning import samples
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -165,7 +331,16 @@ def main(argv=None) -> int:
     ap.add_argument("--json", help="write every run's row here")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="what-if config setting (diagnostic: which check trips next)")
+    ap.add_argument("--identify", action="store_true",
+                    help="issue 16: each sample with the default config and with what pneud applies after identification")
+    ap.add_argument("--steps", default=None, help="--identify: identification steps (identify's --only; default all)")
+    ap.add_argument("--identified-from", metavar="F.json",
+                    help="--identify: the identifications of an earlier bench_identify / --identify run")
+    ap.add_argument("--keep-verification", action="store_true",
+                    help="--identified-from: keep its verification instead of repeating it")
     a = ap.parse_args(argv)
+    if a.identify:
+        return main_identify(a)
     cases = [c + (tuple(a.set),) for c in itertools.product([a.hal], a.profiles.split(","),
                                                             [int(s) for s in a.seeds.split(",")],
                                                             a.samples.split(","))]
