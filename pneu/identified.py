@@ -12,7 +12,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 | valves.sonic_conductance_* (mean) | valves.sonic_conductance_m3_per_s_pa | the pressure loop's valve model, the plausibility envelope |
 | chambers.dead_volume_* (mean) | cylinders.dead_volume_a/b_cm3 | the pressure loop's chamber model |
 | friction.coulomb_n, pressure_sum_bar | control.friction_coulomb_n (F_C0 = F_C - k sum) | friction feed-forward |
-| friction.viscous_n_s_per_m, stribeck_speed_mm_s | control.friction_viscous_n_s_per_m, friction_stribeck_speed_mm_s | friction feed-forward |
+| friction.viscous_n_s_per_m, stribeck_speed_mm_s (where a steady pass saw it) | control.friction_viscous_n_s_per_m, friction_stribeck_speed_mm_s | friction feed-forward |
 | breakaway.breakaway_n / friction.coulomb_n | control.friction_breakaway_ratio | friction feed-forward |
 | sensors.pressure_noise_bar (largest) | safety.pressure_noise_bar | the plausibility envelope's thresholds, the frozen encoder |
 | sensors.pressure_noise_bar (least) x (1 - 3 pressure_noise_rel_sigma) | safety.pressure_noise_min_bar | the stuck sensor's repeated-code runs |
@@ -207,7 +207,7 @@ def overrides(ident: dict, cfg) -> dict:
         ctl = out.setdefault("control", {})
         ctl["friction_coulomb_n"] = float(max(0.0, np.mean(fc0)))
         ctl["friction_viscous_n_s_per_m"] = float(max(0.0, np.mean(f["viscous_n_s_per_m"])))
-        ctl["friction_stribeck_speed_mm_s"] = float(min(100.0, max(1.0, np.mean(f["stribeck_speed_mm_s"]))))
+        ctl["friction_stribeck_speed_mm_s"] = stribeck_speed_mm_s(ident, cfg)
         b = ident.get("breakaway")
         if b:
             ratio = float(np.mean(np.array(b["breakaway_n"]) / np.maximum(fc, 1e-6)))
@@ -215,6 +215,29 @@ def overrides(ident: dict, cfg) -> dict:
             # few ms early kicks the piston (docs/control.md: 1.2 measured best against the plant's 1.45)
             ctl["friction_breakaway_ratio"] = float(max(1.0, min(ratio, cfg.control.friction_breakaway_ratio)))
     return out
+
+
+STRIBECK_SEEN = 1.5  # a pass at v <= 1.5 v_s carries exp(-(v/v_s)^2) >= e^-2.25 ~ 10 % of F_S - F_C (PLANT.md 2.1)
+
+
+def stribeck_speed_mm_s(ident: dict, cfg) -> float:
+    """The feed-forward's Stribeck speed: the mean over the axes whose fit saw it, the config's for the
+    others. The curve F_C + (F_S - F_C) exp(-(v/v_s)^2) + sigma2 v is fitted to the steady passes only
+    (estimators.stribeck_fit); where the slowest of them is faster than STRIBECK_SEEN v_s the exponential
+    is below 10 % of F_S - F_C at every measured speed, the fit's v_s is wherever its grid ends (2 mm/s
+    on every stiction-profile axis whose slowest steady pass was 30 mm/s, against 10 mm/s true) and says
+    nothing about the plant: the low-speed hump a stop and a reversal pass through then keeps the
+    nominal shape."""
+    f = ident["friction"]
+    vs = np.asarray(f["stribeck_speed_mm_s"], dtype=float)
+    steady = f.get("steady_speeds_mm_s")
+    seen = np.zeros(3, dtype=bool)
+    if steady is not None:
+        for i in range(3):
+            speeds = [abs(float(x)) for x in (steady[i] if i < len(steady) else [])]
+            seen[i] = bool(speeds) and min(speeds) <= STRIBECK_SEEN * vs[i]
+    used = np.where(seen, vs, cfg.control.friction_stribeck_speed_mm_s)
+    return float(min(100.0, max(1.0, np.mean(used))))
 
 
 SPOOL_DAMPING = 0.7   # zeta of the MPYE spool (PLANT.md 1.3: zeta ~ 0.7)
