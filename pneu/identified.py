@@ -7,7 +7,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 
 | file key | replaces (config) | used by |
 |---|---|---|
-| valves.dead_band + valve_hysteresis (per valve; mean of 3 in the config) | Controller.dead_band, control.valve_dead_band | the best scheme's dead-band skip |
+| valves.dead_band - 2 dead_band_sigma + valve_hysteresis (per valve; mean of 3 in the config) | Controller.dead_band, control.valve_dead_band | the best scheme's dead-band skip |
 | valves.null_offset | (new) Controller.null_offset | the command's null-offset compensation |
 | valves.sonic_conductance_* (mean) | valves.sonic_conductance_m3_per_s_pa | the pressure loop's valve model, the plausibility envelope |
 | chambers.dead_volume_* (mean) | cylinders.dead_volume_a/b_cm3 | the pressure loop's chamber model |
@@ -389,8 +389,17 @@ def dead_band(ident: dict | None, cfg) -> np.ndarray:
         return np.full(3, cfg.control.valve_dead_band)
     v = ident["valves"]
     ok = _valve_trust(v)
-    band = np.asarray(v["dead_band"], dtype=float) + np.asarray(v.get("valve_hysteresis", [0.0] * 3), dtype=float)
+    # the band less BAND_SIGMAS of its sigma: the skip jumps a command leaving the centre to the band's edge,
+    # so a band over-estimated opens the valve by the excess at every zero crossing of the demanded flow
+    # (a flow step the pressure loop then reverses: the hunting of docs/identify.md's knife edge, 0.0005-0.001
+    # of band), while one under-estimated leaves a residual overlap the pressure loop's integrator crosses
+    overlap = np.maximum(0.0, np.asarray(v["dead_band"], dtype=float)
+                         - BAND_SIGMAS * np.asarray(v["dead_band_sigma"], dtype=float))
+    band = overlap + np.asarray(v.get("valve_hysteresis", [0.0] * 3), dtype=float)
     return np.where(ok, band, cfg.control.valve_dead_band)
+
+
+BAND_SIGMAS = 2.0  # one-sided 97.7 %: the band the controller skips is over-estimated on ~1 valve in 44
 
 
 HYSTERESIS_BAND = 0.003  # spool hysteresis, fraction of half range (PLANT.md 1.3, 5: <= ~0.3 %)

@@ -599,7 +599,7 @@ def verify(rig, known):
 
 
 STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 44.0, True),
-         "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 46.0, True)}
+         "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
 the verification last (it decides on what the others measured)."""

@@ -107,7 +107,8 @@ def test_controller_uses_the_identified_values(slice_result, cfg):
     data, _ = slice_result
     ident = yaml.safe_load(yaml.safe_dump(data))
     # the controller's band is the overlap plus the spool's backlash: what a command leaving the centre
-    # must pass before the valve opens
+    # must pass before the valve opens; the overlap taken two of its sigmas low (an over-estimated band
+    # opens the valve by the excess at every departure from the centre)
     ident["valves"]["dead_band"] = [0.039, 0.011, 0.025]
     ident["valves"]["valve_hysteresis"] = [0.002, 0.0, 0.001]
     ident["valves"]["dead_band_sigma"] = [0.001, 0.001, 0.001]
@@ -116,8 +117,13 @@ def test_controller_uses_the_identified_values(slice_result, cfg):
     applied = identified.apply(cfg, ident)
     kin = DeltaKinematics.from_config(cfg)
     ctrl = C.Controller(applied, kin, "best")
-    assert ctrl.params[C.P_DEADBAND] == pytest.approx(0.026)  # the config's one number: the mean
-    np.testing.assert_allclose(identified.dead_band(ident, applied), [0.041, 0.011, 0.026])
+    assert ctrl.params[C.P_DEADBAND] == pytest.approx(0.024)  # the config's one number: the mean
+    np.testing.assert_allclose(identified.dead_band(ident, applied), [0.039, 0.009, 0.024])
+    # a band within two sigmas of zero: the skip takes the backlash alone
+    tiny = yaml.safe_load(yaml.safe_dump(ident))
+    tiny["valves"]["dead_band"] = [0.0015, 0.011, 0.025]
+    tiny["valves"]["dead_band_sigma"] = [0.001, 0.001, 0.001]
+    np.testing.assert_allclose(identified.dead_band(tiny, applied), [0.002, 0.009, 0.024])
     fc0 = np.mean(np.array(ident["friction"]["coulomb_n"])
                   - cfg.control.friction_coulomb_per_bar_n * np.array(ident["friction"]["pressure_sum_bar"]))
     assert ctrl.params[C.P_FC] == pytest.approx(fc0)
@@ -328,7 +334,7 @@ def test_every_verification_lap_carries_the_measured_line_delay(cfg, monkeypatch
     from pneu.identify import verify as V
     laps = []
 
-    def lap(rig, prg, q0, ident):
+    def lap(rig, prg, q0, ident, parts=None):
         applied = identified.apply(cfg, ident)
         laps.append((tuple(ident["verification"]["applied"]), applied.valves.line_delay_max_s))
         return {"rms_mm": 0.1, "max_mm": 0.3}  # no group improves: the nominal values are kept
@@ -344,3 +350,73 @@ def test_every_verification_lap_carries_the_measured_line_delay(cfg, monkeypatch
     assert [g for g, _ in laps] == [(), (), (), ("chambers",)]  # warm-up, two nominal, the trusted group
     assert all(d == pytest.approx(line + cfg.control.period_s) for _, d in laps)  # not the config's 5 ms
     assert section["applied"] == []
+
+
+def test_the_stribeck_speed_reaches_the_feed_forward_only_where_a_steady_pass_saw_it(slice_result, cfg):
+    """The steady passes at 30-100 mm/s carry no Stribeck term for a v_s of a few mm/s (exp(-(30/2)^2)): the
+    fit's v_s there is its grid end, and the feed-forward keeps the config's on such an axis; an axis with a
+    steady pass within 1.5 v_s gives its own."""
+    data, _ = slice_result
+    ident = yaml.safe_load(yaml.safe_dump(data))
+    ident["friction"]["stribeck_speed_mm_s"] = [2.0, 2.0, 20.0]
+    ident["friction"]["steady_speeds_mm_s"] = [[30.0, 70.0, 100.0], [30.0, 70.0, 100.0], [12.0, 30.0, 70.0]]
+    nominal = cfg.control.friction_stribeck_speed_mm_s
+    assert identified.stribeck_speed_mm_s(ident, cfg) == pytest.approx((2 * nominal + 20.0) / 3)
+    ident["friction"]["steady_speeds_mm_s"][2] = [40.0, 70.0]  # 40 > 1.5 x 20: not seen either
+    assert identified.stribeck_speed_mm_s(ident, cfg) == pytest.approx(nominal)
+    ident["friction"]["steady_speeds_mm_s"] = [[3.0], [2.5], [12.0]]
+    assert identified.stribeck_speed_mm_s(ident, cfg) == pytest.approx(8.0)
+    del ident["friction"]["steady_speeds_mm_s"]  # a file of an earlier pneu: not known what the fit saw
+    assert identified.stribeck_speed_mm_s(ident, cfg) == pytest.approx(nominal)
+    ident.pop("verification", None)
+    if identified.trust(ident, cfg)["friction"][0]:
+        assert identified.apply(cfg, ident).control.friction_stribeck_speed_mm_s == pytest.approx(nominal)
+
+
+def test_a_group_is_kept_only_if_no_part_of_the_verification_path_tracks_worse():
+    """verify.keeps on numbers: the whole path's RMS must drop by more than the nominal laps' difference,
+    and neither the print-speed lap, the stop, the slow line nor the vertical move may end worse than the
+    worse of the two nominal laps, in RMS or maximum."""
+    from pneu.identify.verify import _pair, _plus, keeps
+
+    def lap(rms, mx, stop_rms, stop_max, slow_rms=0.08):
+        return {"rms_mm": rms, "max_mm": mx, "parts": {
+            "figure-eight": {"rms_mm": rms, "max_mm": mx}, "stop": {"rms_mm": stop_rms, "max_mm": stop_max},
+            "slow": {"rms_mm": slow_rms, "max_mm": 0.2}, "vertical": {"rms_mm": 0.07, "max_mm": 0.2}}}
+
+    ref, rep = _pair(lap(0.076, 0.40, 0.106, 0.137), lap(0.079, 0.36, 0.126, 0.168))
+    assert ref["rms_mm"] == 0.079 and rep["rms_mm"] == pytest.approx(0.003)
+    assert ref["parts"]["stop"] == {"rms_mm": 0.126, "max_mm": 0.168}
+    assert keeps(lap(0.069, 0.29, 0.122, 0.147), ref, rep) == (True, "better")
+    # the same lap with its stop held 0.13 mm off: better overall, worse where a print's stops are
+    assert keeps(lap(0.069, 0.29, 0.130, 0.147), ref, rep) == (False, "stop: RMS higher")
+    assert keeps(lap(0.069, 0.29, 0.120, 0.170), ref, rep) == (False, "stop: maximum higher")
+    assert keeps(lap(0.069, 0.29, 0.12, 0.15, slow_rms=0.09), ref, rep) == (False, "slow: RMS higher")
+    # within the repeatability: not an improvement
+    assert keeps(lap(0.0765, 0.29, 0.10, 0.12), ref, rep)[0] is False
+    assert keeps(lap(0.070, 0.41, 0.10, 0.12), ref, rep) == (False, "maximum higher")
+    # after a kept group its lap (plus the repeatability) is the reference for the next
+    nxt = _plus(lap(0.069, 0.29, 0.122, 0.147), rep)
+    assert nxt["rms_mm"] == pytest.approx(0.072) and nxt["parts"]["stop"]["rms_mm"] == pytest.approx(0.142)
+    assert keeps(lap(0.0685, 0.29, 0.12, 0.14), nxt, rep)[0] is True
+    assert keeps(lap(0.0695, 0.29, 0.12, 0.14), nxt, rep)[0] is False
+
+
+def test_the_verification_path_has_its_parts_within_the_step_budget(cfg):
+    """The path's parts cover it in order, its references stay within the joint speed limit, and seven laps
+    (warm-up, two nominal, four groups) fit the step's minute."""
+    from pneu.identify.verify import path_program
+    kin = DeltaKinematics.from_config(cfg)
+    prg, q0, parts = path_program(cfg, kin)
+    n = prg.q_ref_mm.shape[0]
+    assert list(parts) == ["figure-eight", "stop", "slow", "vertical"]
+    cover = np.sum([m.astype(int) for m in parts.values()], axis=0)
+    assert (cover == 1).all()
+    dt = cfg.control.period_s
+    assert 7 * n * dt < 55.0
+    speed = np.abs(np.diff(prg.q_ref_mm, axis=0)).max() / dt
+    assert speed <= cfg.limits.max_joint_speed_mm_s
+    np.testing.assert_allclose(prg.q_ref_mm[0], q0)
+    # the stop and the holds are standstill
+    stop = prg.q_ref_mm[parts["stop"]]
+    assert np.abs(stop - stop[0]).max() < 1e-9
