@@ -189,13 +189,14 @@ def reverify_one(case) -> dict:
     measured = {k: v for k, v in data.items() if k not in ("meta", "verification")}
     hal = virtual_hal(cfg, hal_name, profile=profile, seed=seed)
     rig = HeadlessRig(cfg, kin, hal)
-    t0 = time.perf_counter()
+    t0, t_rig = time.perf_counter(), rig.elapsed_s
     try:
         section, _ = verify(rig, measured)
+        verify_rig_s = rig.elapsed_s - t_rig
     finally:
         rig.close()
     return {"hal": hal_name, "profile": profile, "seed": seed, "identified": {**data, "verification": _plain(section)},
-            "wall_s": time.perf_counter() - t0}
+            "verify_rig_s": round(verify_rig_s, 2), "wall_s": time.perf_counter() - t0}
 
 
 def cells(rows) -> list[dict]:
