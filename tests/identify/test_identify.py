@@ -170,6 +170,7 @@ def test_pneud_loads_the_file_and_applies_it(slice_result, cfg, tmp_path):
     data, _ = slice_result
     ident = yaml.safe_load(yaml.safe_dump(data))
     ident["valves"]["dead_band"] = [0.033, 0.033, 0.033]
+    ident["valves"]["dead_band_sigma"] = [0.001, 0.001, 0.001]
     ident["valves"]["valve_hysteresis"] = [0.0, 0.0, 0.0]
     ident["valves"]["null_offset_sigma"] = [0.001, 0.001, 0.001]
     identified.save(ident, tmp_path)
@@ -178,8 +179,8 @@ def test_pneud_loads_the_file_and_applies_it(slice_result, cfg, tmp_path):
     assert d.identified["meta"]["date"] == data["meta"]["date"]
     # what status.identified.groups reports: per group used or nominal, and why (no chambers measured here)
     assert d.identified_groups["valves"]["use"] and d.identified_groups["chambers"] == {"use": False, "why": "not measured"}
-    assert d.cfg.control.valve_dead_band == pytest.approx(0.033)
-    np.testing.assert_allclose(d.dead_band, [0.033, 0.033, 0.033])
+    assert d.cfg.control.valve_dead_band == pytest.approx(0.031)  # two sigmas low (identified.BAND_SIGMAS)
+    np.testing.assert_allclose(d.dead_band, [0.031, 0.031, 0.031])
     np.testing.assert_allclose(d.null_offset_v, np.array(ident["valves"]["null_offset"]) * 5.0)
     empty = types.SimpleNamespace(cfg=cfg)
     Daemon._load_identified(empty, tmp_path / "none")
@@ -255,7 +256,7 @@ def test_a_value_known_worse_than_its_tolerance_is_not_applied(slice_result, cfg
                          "delay_s": [0.004] * 3}
     identified.validate(ident, "test")
     # a valve whose edges are not known well enough keeps both the nominal band and a zero null
-    np.testing.assert_allclose(identified.dead_band(ident, cfg), [0.03, cfg.control.valve_dead_band, cfg.control.valve_dead_band])
+    np.testing.assert_allclose(identified.dead_band(ident, cfg), [0.028, cfg.control.valve_dead_band, cfg.control.valve_dead_band])
     np.testing.assert_allclose(identified.null_offset_v(ident, cfg), [0.05, 0.0, 0.0])
     applied = identified.apply(cfg, ident)
     # C: 25 % sigma on B -> the config's; chambers: the B mean's sigma 4/sqrt(3)/9 = 26 % -> the config's
@@ -281,15 +282,18 @@ def test_a_value_known_worse_than_its_tolerance_is_not_applied(slice_result, cfg
 
 def test_verification_rejects_values_that_make_the_rig_track_worse(slice_result, cfg):
     """The verification step on the simulated rig (mismatched seed 2): a deliberately wrong identification
-    (C at 40 % of the plant's, dead volumes 6x) with small stated sigmas passes the trust gate; the rig's
-    figure-eight then decides each group by how it tracks: C tracks worse and is not applied, and the
-    running controller holds what the verification kept."""
+    (C at 3x the plant's, dead volumes 6x) with small stated sigmas passes the trust gate; the rig's
+    verification path then decides each group by how it tracks: C tracks worse and is not applied (the
+    inverted valve model then opens the spool a third of what the demanded rate needs: the pressure loop
+    at a third of its bandwidth), and the running controller holds what the verification kept. (C at 40 %
+    is not such a value on this plant: it raises the pressure loop's gain 2.5x, which the plant's real
+    delay, shorter than the config's unidentified 5 ms bound, allows, and the path tracks better.)"""
     from pneu.identify.verify import verify
     data, params = slice_result
     ident = yaml.safe_load(yaml.safe_dump(data))
     c_true = float(np.mean(params.values["sonic_conductance_m3_per_s_pa"]))
-    ident["valves"]["sonic_conductance_pos_m3_per_s_pa"] = [0.4 * c_true] * 3
-    ident["valves"]["sonic_conductance_neg_m3_per_s_pa"] = [0.4 * c_true] * 3
+    ident["valves"]["sonic_conductance_pos_m3_per_s_pa"] = [3.0 * c_true] * 3
+    ident["valves"]["sonic_conductance_neg_m3_per_s_pa"] = [3.0 * c_true] * 3
     ident["valves"]["sonic_conductance_rel_sigma"] = [0.01] * 3
     ident["chambers"] = {"dead_volume_a_cm3": [30.0] * 3, "dead_volume_b_cm3": [30.0] * 3,
                          "dead_volume_a_sigma_cm3": [0.5] * 3, "dead_volume_b_sigma_cm3": [0.5] * 3,
