@@ -290,34 +290,65 @@ def _map(fn, cases, jobs):
     return [fn(c) for c in cases]
 
 
+def identify_unit(case) -> tuple[dict, list]:
+    """One (hal, profile, seed): its identification (made, reused, or reused with the verification repeated),
+    then every sample with the default config and with the identification applied."""
+    hal, profile, seed, samples_, settings, steps, earlier, keep = case
+    if earlier is None:
+        ident = identify_one((hal, profile, seed, steps))
+    elif keep:
+        ident = {"hal": hal, "profile": profile, "seed": seed, "identified": earlier, "wall_s": 0.0}
+    else:
+        ident = reverify_one((hal, profile, seed, earlier))
+    rows = [run_one((hal, profile, seed, name, settings) + extra) for name in samples_
+            for extra in ((), (ident["identified"],))]
+    return ident, rows
+
+
 def main_identify(a) -> int:
-    """--identify: the identification once per (profile, seed), then each sample with and without it."""
+    """--identify: the identification once per (profile, seed), then each sample with and without it; the
+    JSON is rewritten after every (profile, seed), seeds interleaved across the profiles."""
     t0 = time.perf_counter()
-    keys = [(a.hal, p, int(s)) for p in a.profiles.split(",") for s in a.seeds.split(",")]
+    profiles, seeds = a.profiles.split(","), [int(s) for s in a.seeds.split(",")]
+    keys = [(a.hal, p, s) for s in seeds for p in profiles]
+    earlier = {}
     if a.identified_from:
         earlier = {(e.get("hal", "sim"), e["profile"], int(e["seed"])): e["identified"]
                    for e in json.loads(Path(a.identified_from).read_text())
                    if isinstance(e, dict) and e.get("identified")}
         missing = [k for k in keys if k not in earlier]
-        if missing:
-            raise SystemExit(f"--identified-from {a.identified_from}: no identification for {missing[0]}")
-        if a.keep_verification:
-            idents = [{"hal": k[0], "profile": k[1], "seed": k[2], "identified": earlier[k], "wall_s": 0.0} for k in keys]
-        else:
-            idents = _map(reverify_one, [k + (earlier[k],) for k in keys], a.jobs)
+        for k in missing:
+            print(f"--identified-from {a.identified_from}: no identification for {k}: left out", flush=True)
+        keys = [k for k in keys if k in earlier]
+    units = [k + (a.samples.split(","), tuple(a.set), a.steps, earlier.get(k), a.keep_verification) for k in keys]
+    idents, rows = [], []
+
+    def save():
+        rows.sort(key=lambda r: (PROFILES.index(r["profile"]) if r["profile"] in PROFILES else 99, r["sample"],
+                                 r["seed"], r["config"]))
+        table = identify_cells(rows)
+        if a.json:
+            Path(a.json).write_text(json.dumps({"identifications": idents, "rows": rows, "cells": table}, indent=1))
+        return table
+
+    if a.jobs > 1:
+        import multiprocessing as mp
+        with mp.get_context("spawn").Pool(a.jobs) as pool:
+            for ident, got in pool.imap_unordered(identify_unit, units, chunksize=1):
+                idents.append(ident)
+                rows.extend(got)
+                save()
+                print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)", flush=True)
     else:
-        idents = _map(identify_one, [k + (a.steps,) for k in keys], a.jobs)
-    ident_of = {(e["hal"], e["profile"], e["seed"]): e["identified"] for e in idents}
-    cases = [(h, p, s, name, tuple(a.set)) + extra for (h, p, s) in keys for name in a.samples.split(",")
-             for extra in ((), (ident_of[(h, p, s)],))]
-    rows = _map(run_one, cases, a.jobs)
-    rows.sort(key=lambda r: (PROFILES.index(r["profile"]) if r["profile"] in PROFILES else 99, r["sample"],
-                             r["seed"], r["config"]))
-    table = identify_cells(rows)
+        for u in units:
+            ident, got = identify_unit(u)
+            idents.append(ident)
+            rows.extend(got)
+            save()
+            print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+    table = save()
     print(identify_markdown(table, rows))
     print(f"({len(idents)} identifications and {len(rows)} runs in {time.perf_counter() - t0:.0f} s wall)")
-    if a.json:
-        Path(a.json).write_text(json.dumps({"identifications": idents, "rows": rows, "cells": table}, indent=1))
     return 0 if all(r["completed"] for r in rows) else 1
 
 
