@@ -592,8 +592,9 @@ def breakaway(rig, known):
 
 
 def verify(rig, known):
-    """Verification: the rig follows a figure-eight with the nominal values, then adding each trusted group;
-    the groups that make it track worse are not applied (pneu.identify.verify)."""
+    """Verification: the rig follows a path (print-speed figure-eight, stop, slow line, vertical move) with the
+    nominal values, then adding each trusted group; a group that makes any part track worse is not applied
+    (pneu.identify.verify)."""
     from pneu.identify.verify import verify as run_verification
     return run_verification(rig, known)
 
