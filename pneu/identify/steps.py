@@ -592,14 +592,15 @@ def breakaway(rig, known):
 
 
 def verify(rig, known):
-    """Verification: the rig follows a figure-eight with the nominal values, then adding each trusted group;
-    the groups that make it track worse are not applied (pneu.identify.verify)."""
+    """Verification: the rig follows a path (print-speed figure-eight, stop, slow line, vertical move) with the
+    nominal values, then adding each trusted group; a group that makes any part track worse is not applied
+    (pneu.identify.verify)."""
     from pneu.identify.verify import verify as run_verification
     return run_verification(rig, known)
 
 
 STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 44.0, True),
-         "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 46.0, True)}
+         "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
 the verification last (it decides on what the others measured)."""
