@@ -3,6 +3,7 @@
 import io
 import subprocess
 import sys
+import time
 
 import numpy as np
 import pytest
@@ -68,21 +69,31 @@ def test_check_non_interactive_never_pulses(tmp_path):
 
 
 class ToyResponse:
-    """Stands in for the air: a valve off centre moves its piston and shifts its chamber pressures.
+    """Stands in for the air: a valve off centre moves its piston and shifts its chamber pressures, at a
+    rate per millisecond of wall time the command held (the check times its pulse by the wall clock, as the
+    real air does; a response per write would shrink on a busy machine that writes less often).
 
     ``wiring`` maps valve channel -> (counter, pressure channels) that respond, so a test can swap wires."""
+
+    COUNTS_PER_MS_V, BAR_PER_MS_V = 200.0, 0.02
 
     def __init__(self, hal, wiring):
         self.hal, self.wiring = hal, wiring
         self.p_v = np.full(16, 2.0)   # 2 bar in every chamber
+        self.held_dv = {ch: 0.0 for ch in wiring}
+        self.t_last = time.monotonic()
 
     def __call__(self, ao):
+        now = time.monotonic()
+        ms = min(50.0, (now - self.t_last) * 1e3)
+        self.t_last = now
         for valve_channel, (counter, chambers) in self.wiring.items():
-            dv = ao.output_volts(valve_channel) - 5.0
+            dv = self.held_dv[valve_channel]   # the command that held since the last write
             if abs(dv) > 0.01:
-                self.hal.cards.counter.move(counter, int(200 * dv))
-                self.p_v[chambers[0]] += 0.02 * dv
-                self.p_v[chambers[1]] -= 0.02 * dv
+                self.hal.cards.counter.move(counter, int(round(self.COUNTS_PER_MS_V * dv * ms)))
+                self.p_v[chambers[0]] += self.BAR_PER_MS_V * dv * ms
+                self.p_v[chambers[1]] -= self.BAR_PER_MS_V * dv * ms
+            self.held_dv[valve_channel] = ao.output_volts(valve_channel) - 5.0
 
 
 def emulated_check(cfg, wiring, confirm=True, air_v=0.0):

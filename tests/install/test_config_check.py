@@ -17,7 +17,11 @@ def test_a_valid_file_is_named_with_why_it_was_chosen(tmp_path, capsys, monkeypa
     rc, out, err = _run(["config", "check", "--config", str(REPO_CONFIG)], capsys)
     assert rc == 0 and err == ""
     assert out.startswith(f"{REPO_CONFIG}: valid rig configuration (given by --config): ")
-    assert "15 sections, 147 keys checked" in out  # daemon split into daemon, homing, motion, safety; safety: rig quantities of the bounds; the loop-delay terms
+    # every section and every key of the file is checked: counted here from the YAML itself
+    import yaml
+    doc = yaml.safe_load(REPO_CONFIG.read_text())
+    assert f"{len(doc)} sections, {sum(len(v) for v in doc.values())} keys checked" in out
+    assert len(doc) == 15
     copy = tmp_path / "rig.yaml"
     copy.write_text(REPO_CONFIG.read_text())
     monkeypatch.setenv("PNEU_CONFIG", str(copy))
