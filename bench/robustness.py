@@ -187,13 +187,17 @@ def identify_one(case) -> dict:
     kin = DeltaKinematics.from_config(cfg)
     hal = virtual_hal(cfg, hal_name, profile=profile, seed=seed)
     rig = HeadlessRig(cfg, kin, hal)
+    from pneu.identify.rig import ExperimentFault
     t0 = time.perf_counter()
+    error = None
     try:
         data, _ = identify(rig, cfg, select(steps), supply_confirmed=True, hal_name=f"{hal_name} {profile} {seed}",
                            out=io.StringIO())
+    except ExperimentFault as exc:  # a trip in an experiment is a result of the benchmark (valves centred), not its end
+        data, error = None, str(exc)
     finally:
         rig.close()
-    return {"hal": hal_name, "profile": profile, "seed": seed, "identified": data,
+    return {"hal": hal_name, "profile": profile, "seed": seed, "identified": data, "error": error,
             "wall_s": time.perf_counter() - t0}
 
 
@@ -323,8 +327,9 @@ def identify_unit(case) -> tuple[dict, list]:
         ident = {"hal": hal, "profile": profile, "seed": seed, "identified": earlier, "wall_s": 0.0}
     else:
         ident = reverify_one((hal, profile, seed, earlier))
-    rows = [run_one((hal, profile, seed, name, settings) + extra) for name in samples_
-            for extra in ((None,), (None, ident["identified"]))]
+    # a stopped identification leaves nothing to apply: the default runs alone, the stop in the identifications
+    configs = ((None,),) if ident["identified"] is None else ((None,), (None, ident["identified"]))
+    rows = [run_one((hal, profile, seed, name, settings) + extra) for name in samples_ for extra in configs]
     return ident, rows
 
 
@@ -361,16 +366,21 @@ def main_identify(a) -> int:
                 idents.append(ident)
                 rows.extend(got)
                 save()
-                print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+                print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)"
+                      + (f": identification stopped: {ident['error']}" if ident.get("error") else ""), flush=True)
     else:
         for u in units:
             ident, got = identify_unit(u)
             idents.append(ident)
             rows.extend(got)
             save()
-            print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)", flush=True)
+            print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)"
+                  + (f": identification stopped: {ident['error']}" if ident.get("error") else ""), flush=True)
     table = save()
     print(identify_markdown(table, rows))
+    stopped = [f"{i['profile']} seed {i['seed']}: {i['error']}" for i in idents if i.get("error")]
+    if stopped:
+        print("identifications stopped (their seeds have the default runs only):\n  " + "\n  ".join(stopped))
     print(f"({len(idents)} identifications and {len(rows)} runs in {time.perf_counter() - t0:.0f} s wall)")
     return 0 if all(r["completed"] for r in rows) else 1
 
