@@ -23,7 +23,10 @@ every uncertain term is bounded instead of guessed:
   (:func:`envelope_delay_ticks`: the DAC's ZOH, the compute tick, the longest line the rig may have, the
   spool's 2 % settling and the sensor's lag, PLANT.md 1.3 and 5: 17 ticks with an unidentified rig's 5 ms
   line), widened by the dead band and the null offset (``_OPENING_MARGIN``);
-- the flow gain (C and b +-20 %, gas temperature off 293 K after fast fills and vents) and the
+- the metering edge's shape: the least flow at an opening a is a^1.5 of the full-open flow (the most
+  progressive edge of PLANT.md 1.3; a linear edge passes a), the most is a;
+- the flow gain (C and b +-20 %, a per-edge area gain up to 1.35, gas temperature off 293 K after fast
+  fills and vents; a vent as fast as adiabatic, kappa times the isothermal rate) and the
   supply pressure (regulator +-0.15 bar, droop of the shared line, PLANT.md 5): ``_GAIN_LO/HI``,
   ``_SUPPLY_LO/HI_BAR``; the laminar leak of every edge (1-3 % of C, PLANT.md 1.3) both ways;
 - the volume-change term p A q' / V with the polytropic exponent anywhere in 1.0-1.4 and the piston
@@ -122,7 +125,8 @@ from pneu.control.models import RHO0_KG_M3, flow_function
 from pneu.rt.states import MARGIN_NAMES, Fault, FaultRule
 
 # envelope constants (see the module doc); the residual threshold and the windows are config keys
-_GAIN_LO, _GAIN_HI = 0.6, 1.5           # flow gain: C, b +-20 % (hard profile), gas temperature
+_GAIN_LO, _GAIN_HI = 0.6, 1.7           # flow gain: C +-20 %, b (hard profile), a per-edge area gain of an asymmetric
+                                        # flow map up to 1.35 (as the frozen check's _FROZEN_GAIN_HI), gas temperature
 _POLY_LO, _POLY_HI = 1.0, 1.4           # polytropic exponent of the volume-change term (PLANT.md 1.4)
 _LEAK = 0.04                            # laminar edge leak, a fraction of the full-open flow (PLANT.md 1.3: 1-3 %)
 _OPENING_MARGIN = 0.08                  # dead band 0-5 % + null offset +-2 % + spool overshoot (PLANT.md 1.3)
@@ -349,9 +353,12 @@ def _envelope(par, ring, k, dt_s, resid):
             o2 = side * a_hi
             if o1 > o2:
                 o1, o2 = o2, o1
-            lo = o1 * fill_lo if o1 > 0.0 else o1 * vent
-            hi = o2 * fill_hi if o2 > 0.0 else o2 * vent
-            lo *= _GAIN_LO if lo > 0.0 else _GAIN_HI
+            # a metering edge passes between a^n and a of its full-open flow at opening a (n 1-1.5, PLANT.md
+            # 1.3): the least fill and the least vent take the most progressive edge
+            lo = o1 ** _EDGE_EXP_MAX * fill_lo if o1 > 0.0 else o1 * vent
+            hi = o2 * fill_hi if o2 > 0.0 else -((-o2) ** _EDGE_EXP_MAX) * vent
+            # the fastest vent is adiabatic (n = kappa: the gas cools as it leaves), the slowest isothermal
+            lo *= _GAIN_LO if lo > 0.0 else _GAIN_HI * kappa
             hi *= _GAIN_HI if hi > 0.0 else _GAIN_LO
             leak = _LEAK * (fill_hi + vent)
             lo -= leak

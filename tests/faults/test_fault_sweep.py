@@ -45,8 +45,10 @@ CASES = {
     # measured (8), from the first chamber 0.03 bar off its fault-free twin: 7-21, median 14, p90 18, with
     # the envelope's thresholds from the noise bound of an unidentified sensor (sigma_p 0.0225 bar: common
     # mode 0.315 bar, one chamber 0.223 bar) and the mean's fast drop (0.08 bar in 5 ticks); with the
-    # loop-delay rules (the pressure loop at 8.57 Hz, docs/control.md 2.3) 21-30, median 22, p90 26
-    "supply_lost": (8, ("supply_lost",), (25, 30, 35)),
+    # loop-delay rules (the pressure loop at 8.57 Hz, docs/control.md 2.3) 21-30, median 22, p90 26; with the
+    # envelope's physics-complete flow bounds (the most progressive edge, a per-edge gain up to 1.35, a vent as
+    # fast as adiabatic: pneu.rt.plausibility's module doc) 25-35, median 26.5, p90 29
+    "supply_lost": (8, ("supply_lost",), (28, 32, 40)),
 }
 # faults that may trip before their effect is visible at all (no onset in the run), and the bound on the
 # ticks after the injection then; any other fault whose effect never appears fails: the fault or its onset
