@@ -188,6 +188,17 @@ def test_every_endpoint_on_the_toy_rig(toy_pneud, tmp_path):
                 res = (await _post(c, f"/api/jobs/{j2}/resume", {}))["result"]
                 assert res["job_id"] > j2
                 assert (await _get(c, f"/api/jobs/{res['job_id']}/path"))["path"]["points"] == 469
+
+                # the resumed job starts whenever the rig is homed and idle: end it before the state controls,
+                # which a printing rig refuses (disable: wrong_state in PRINTING)
+                async def resumed_ended():
+                    r = {x["id"]: x for x in (await _get(c, "/api/jobs"))["result"]["jobs"]}[res["job_id"]]
+                    if r["state"] == "queued":
+                        await c.post(f"/api/jobs/{res['job_id']}/cancel", json={})
+                    elif r["state"] not in ("done", "aborted", "failed", "interrupted", "cancelled"):
+                        await c.post("/api/cmd/abort", json={})
+                    return r if r["state"] in ("done", "aborted", "failed", "interrupted", "cancelled") else None
+                await _until(resumed_ended, 60, "the resumed job to end")
             for cmd in ("estop", "reset", "enable", "disable"):
                 assert (await _post(c, f"/api/cmd/{cmd}", {}))["ok"], cmd
             assert (await _post(c, "/api/cmd/move", {}, status=404))["error"]["code"] == "unknown_command"
