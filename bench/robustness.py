@@ -333,6 +333,12 @@ def identify_unit(case) -> tuple[dict, list]:
     return ident, rows
 
 
+def _unit_done(ident, t0) -> str:
+    """The progress line of one finished (profile, seed) of --identify."""
+    return (f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)"
+            + (f": identification stopped: {ident['error']}" if ident.get("error") else ""))
+
+
 def main_identify(a) -> int:
     """--identify: the identification once per (profile, seed), then each sample with and without it; the
     JSON is rewritten after every (profile, seed), seeds interleaved across the profiles."""
@@ -366,16 +372,14 @@ def main_identify(a) -> int:
                 idents.append(ident)
                 rows.extend(got)
                 save()
-                print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)"
-                      + (f": identification stopped: {ident['error']}" if ident.get("error") else ""), flush=True)
+                print(_unit_done(ident, t0), flush=True)
     else:
         for u in units:
             ident, got = identify_unit(u)
             idents.append(ident)
             rows.extend(got)
             save()
-            print(f"{ident['profile']} seed {ident['seed']} done ({time.perf_counter() - t0:.0f} s)"
-                  + (f": identification stopped: {ident['error']}" if ident.get("error") else ""), flush=True)
+            print(_unit_done(ident, t0), flush=True)
     table = save()
     print(identify_markdown(table, rows))
     stopped = [f"{i['profile']} seed {i['seed']}: {i['error']}" for i in idents if i.get("error")]

@@ -22,18 +22,10 @@ from pneu.hal.base import Feedback
 from pneu.rt import plausibility
 from pneu.rt.plausibility import Plausibility, envelope_delay_ticks, valve_force_bar, valve_force_delay_ticks
 from pneu.rt.states import MARGIN_NAMES, Fault, FaultRule, fault_message
+from test_plausibility_frozen import _ellipse as _psi  # the ISO 6358 flow function (PLANT.md 1.1), written once
 
 DT_S = 1e-3
 Y_MM = 250.0
-
-
-def _psi(r, b):
-    """ISO 6358 flow function (PLANT.md 1.1)."""
-    if r >= 1.0:
-        return 0.0
-    if r <= b:
-        return 1.0
-    return math.sqrt(1.0 - ((r - b) / (1.0 - b)) ** 2)
 
 
 def _edge(c_kg, p1, p2, b):
