@@ -22,15 +22,12 @@ import json
 import re
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 
-
-def seeds_arg(text: str) -> list[int]:
-    if "-" in text:
-        a, b = text.split("-")
-        return list(range(int(a), int(b) + 1))
-    return [int(x) for x in text.split(",")]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import cliargs  # noqa: E402
 
 
 def track(rig_cfg, cfg, kin, job, profile, seed, null_offset_v=None, dead_band=None):
@@ -53,7 +50,7 @@ def track(rig_cfg, cfg, kin, job, profile, seed, null_offset_v=None, dead_band=N
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--profiles", default="mismatched,hard,stiction")
-    ap.add_argument("--seeds", default="1-8")
+    ap.add_argument("--seeds", type=cliargs.seeds, default=list(range(1, 9)), help="e.g. 1-8 or 1,3")
     ap.add_argument("--job", default="sample:circle")
     ap.add_argument("--out", default="bench_identify.json")
     ap.add_argument("--reverify", metavar="F.json", help="repeat the verification and the after-tracking on F's measurements")
@@ -74,7 +71,7 @@ def main(argv=None) -> int:
     job = load_job(args.job, cfg, kin)
     results = []
     for profile in args.profiles.split(","):
-        for seed in seeds_arg(args.seeds):
+        for seed in args.seeds:
             t0 = time.perf_counter()
             hal = make_backend("sim", cfg, profile=profile, seed=seed, clock="virtual", start="home")
             rig = HeadlessRig(cfg, kin, hal)

@@ -25,6 +25,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import cliargs  # noqa: E402
 
 PROFILES = ("nominal", "mismatched", "hard")
 SEEDS = tuple(range(1, 9))  # seeds 1-2 alone missed a hard-profile false trip (docs/security.md)
@@ -69,11 +71,11 @@ def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--samples", default=",".join(samples.NAMES))
     ap.add_argument("--profiles", default=",".join(PROFILES))
-    ap.add_argument("--seeds", default=",".join(str(s) for s in SEEDS))
+    ap.add_argument("--seeds", type=cliargs.seeds, default=list(SEEDS), help="e.g. 1-8 or 1,3")
     ap.add_argument("--jobs", type=int, default=2, help="parallel processes")
     ap.add_argument("--json", help="write the rows here")
     a = ap.parse_args()
-    cases = list(itertools.product(a.profiles.split(","), [int(s) for s in a.seeds.split(",")],
+    cases = list(itertools.product(a.profiles.split(","), a.seeds,
                                    a.samples.split(",")))
     if a.jobs > 1:
         import multiprocessing as mp

@@ -17,7 +17,7 @@ closest margin and its check.
     bench/robustness.py --profiles stiction --seeds 1,2 --samples circle
     bench/robustness.py --hal thirdparty.simple_plant:SimplePlant --profiles nominal   (with tests/ on PYTHONPATH)
     bench/robustness.py --jobs 2 --json out.json
-    bench/robustness.py --set safety.frozen_delay_ticks=8 ...        what-if: which check trips next (a
+    bench/robustness.py --set safety.frozen_window_ticks=8 ...       what-if: which check trips next (a
                                                                        diagnostic, never a fix)
     bench/robustness.py --profiles stiction-mismatched --truth line   the identified case's stand-in: each
                                                                        seed's true line delay in the config
@@ -50,6 +50,8 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import cliargs  # noqa: E402
 
 PROFILES = ("nominal", "mismatched", "hard", "stiction", "stiction-mismatched")
 SEEDS = tuple(range(1, 9))
@@ -343,7 +345,7 @@ def main_identify(a) -> int:
     """--identify: the identification once per (profile, seed), then each sample with and without it; the
     JSON is rewritten after every (profile, seed), seeds interleaved across the profiles."""
     t0 = time.perf_counter()
-    profiles, seeds = a.profiles.split(","), [int(s) for s in a.seeds.split(",")]
+    profiles, seeds = a.profiles.split(","), a.seeds
     keys = [(a.hal, p, s) for s in seeds for p in profiles]
     earlier = {}
     if a.identified_from:
@@ -394,7 +396,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--samples", default=",".join(samples.NAMES))
     ap.add_argument("--profiles", default=",".join(PROFILES))
-    ap.add_argument("--seeds", default=",".join(str(s) for s in SEEDS))
+    ap.add_argument("--seeds", type=cliargs.seeds, default=list(SEEDS), help="e.g. 1-8 or 1,3")
     ap.add_argument("--hal", default="sim", help="sim, or a third-party virtual-clock backend module:Class")
     ap.add_argument("--jobs", type=int, default=1, help="parallel processes")
     ap.add_argument("--json", help="write every run's row here")
@@ -413,7 +415,7 @@ def main(argv=None) -> int:
     if a.identify:
         return main_identify(a)
     cases = [c + (tuple(a.set), a.truth) for c in itertools.product([a.hal], a.profiles.split(","),
-                                                            [int(s) for s in a.seeds.split(",")],
+                                                            a.seeds,
                                                             a.samples.split(","))]
     t0 = time.perf_counter()
     if a.jobs > 1:
