@@ -186,7 +186,6 @@ safety:                         # per-tick checks. pneu.rt.safety in every state
   frozen_gravity_n: 18.0        # |G_i| bound: gravity along a guide 9-15 N + 20 % (PLANT.md 3.2)
   frozen_coupling_n: 5.2        # rod forces from the other axes' accelerations: 1.3 kg off-diagonal M x 4 m/s^2
   frozen_window_ticks: 4        # force averaged over this many ticks: 1 + ceil((t_1 one count from rest + 1 ms lag) / dt)
-  frozen_delay_ticks: 16        # commands this old may still open the valve: ZOH 1 + line 5 + spool 4 x 2 ms + sensor 2
   # chamber model envelope (derivations "Valve stuck open", "Supply lost"): its thresholds follow from the noise,
   # pneu.rt.plausibility.noise_thresholds_bar: valve 4.73 sqrt(2) sigma_p, supply per chamber k sqrt(2) sigma_p,
   # supply common mode 2 k sigma_p (0.151 / 0.223 / 0.315 bar at sigma_p 0.0225, k 7)

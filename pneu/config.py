@@ -229,7 +229,6 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "frozen_gravity_n": _num(0.0, 500.0),
         "frozen_coupling_n": _num(0.0, 500.0),
         "frozen_window_ticks": _int(1, 20),
-        "frozen_delay_ticks": _int(0, 21),
         "model_window_ticks": _int(1, 8),
         "supply_model_ticks": _int(1),
         "supply_common_ticks": _int(1),
@@ -286,6 +285,10 @@ REMOVED_KEYS = {
     **{(section, "model_delay_max_ticks"): ("the envelope's look-back follows from the loop delay: "
                                             "valves.line_delay_max_s, valves.bandwidth_hz, sensors.pressure_lag_s "
                                             "(docs/security-derivations.md, \"Valve stuck open\")")
+       for section in ("daemon", "safety")},
+    **{(section, "frozen_delay_ticks"): ("the frozen encoder's mass balance looks back over the commands that can "
+                                         "still act, as the envelope does: valves.line_delay_max_s, valves.bandwidth_hz, "
+                                         "sensors.pressure_lag_s (docs/security-derivations.md, \"Frozen encoder\")")
        for section in ("daemon", "safety")},
     **{(section, "valve_against_mm"): ("the saturated-command backstop is the pressure force along the push "
                                        "(docs/security-derivations.md, \"Valve stuck\"): safety.valve_check_ticks")

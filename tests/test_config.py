@@ -141,7 +141,8 @@ def test_a_removed_key_says_what_replaced_it(tmp_path, raw):
     del raw["daemon"]["frozen_time_s"]
     # the frozen-encoder rules a stuck piston false-tripped, and the envelope thresholds now from the noise
     for key, says in (("frozen_open_ticks", r"safety\.frozen_breakaway_n"),
-                      ("model_residual_bar", r"safety\.pressure_noise_bar and safety\.noise_k")):
+                      ("model_residual_bar", r"safety\.pressure_noise_bar and safety\.noise_k"),
+                      ("frozen_delay_ticks", r"valves\.line_delay_max_s, valves\.bandwidth_hz")):
         raw["safety"][key] = 1
         with pytest.raises(ConfigError, match=rf"safety\.{key}: removed \(.*{says}"):
             config.load(_write(tmp_path, raw))

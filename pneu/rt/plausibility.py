@@ -85,7 +85,8 @@ counter on a moving one (PLANT.md 1.4, 3.2), each checked while the count stands
   (``safety.frozen_breakaway_n``, ``frozen_gravity_n``, ``frozen_coupling_n``, ``pressure_offset_bar``,
   ``pressure_gain_error``, ``noise_k``, ``pressure_noise_bar``);
 - mass balance: it changes no chamber volume, so A (p_A - p_B) changes by what the valve flows alone allow:
-  per tick an interval from the commands of the last ``safety.frozen_delay_ticks`` ticks (largest dead band
+  per tick an interval from the commands that can still act (the envelope's look-back
+  :func:`envelope_delay_ticks`; largest dead band
   and null offset ``safety.valve_null_band``, a metering edge up to a^1.5, flow gain
   ``safety.valve_flow_gain_lo`` .. 1.7, b 0.2-0.45, supply -0.6/+0.3 bar, dead volume +-30 %, the readings'
   offset and noise toward less flow, 3 % edge leaks), summed over a window of 24 ticks and compared with
@@ -199,7 +200,7 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("FROZEN_GRAVITY_N", 'frozen_gravity_n'),
     ("FROZEN_COUPLING_N", 'frozen_coupling_n'),
     ("FROZEN_WINDOW_TICKS", 'frozen_window_ticks'),
-    ("FROZEN_DELAY_TICKS", 'frozen_delay_ticks'),
+    ("FROZEN_DELAY_TICKS", None),
     ("VALVE_CHECK_TICKS", 'valve_check_ticks'),
     ("VALVE_SATURATED_V", 'valve_saturated_v'),
     ("VALVE_FORCE_DELAY_TICKS", None),
@@ -874,6 +875,8 @@ class Plausibility:
         par[_P_VALVE_FORCE_BAR] = valve_force_bar(d.pressure_noise_bar, d.noise_k)
         par[_P_VALVE_FORCE_DELAY_TICKS] = valve_force_delay_ticks(cfg)
         par[_P_DELAY_MAX_TICKS] = envelope_delay_ticks(cfg)
+        # the frozen rule's mass balance bounds the opening over the same commands that can still act
+        par[_P_FROZEN_DELAY_TICKS] = par[_P_DELAY_MAX_TICKS]
         # a repeated code is a stuck sensor only past the run the quietest live sensor shows by chance
         from pneu.hal.calibration import ADC_CODES
         self.chance_repeat_ticks = chance_repeat_ticks(d.pressure_noise_min_bar,

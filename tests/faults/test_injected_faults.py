@@ -206,6 +206,10 @@ def _stall_attempt(pneud, tmp_path, k):
     w = int(np.argmax(safe > safe[0]))
     if a >= 0 and np.diff(truth[w:a, TF["t_s"]]).max(initial=0.0) > data["daemon"]["watchdog_max_gap_s"]:
         a = -1
+    # a safe() already counted in the stalled tick's row: the trip came from the tick before it, on a gap
+    # the VM made on its way into that read (a 10.6 ms gap, not the 30 ms one, seen at load 7)
+    if a >= 0 and truth[a, TF["safe_calls"]] > truth[a - 1, TF["safe_calls"]]:
+        a = -1
     return d, st, truth, a
 
 
