@@ -21,6 +21,8 @@ closest margin and its check.
                                                                        diagnostic, never a fix)
     bench/robustness.py --profiles stiction-mismatched --truth line   the identified case's stand-in: each
                                                                        seed's true line delay in the config
+    bench/robustness.py --profiles mismatched --truth all    a perfect identification: every value pneud
+                                                                       takes from identified.yaml, true
     bench/robustness.py --identify --profiles mismatched,hard,stiction --samples circle,sphere --json out.json
     bench/robustness.py --identify --identified-from bench_identify.json ...   reuse its identifications
 
@@ -83,18 +85,53 @@ def _with(cfg, settings):
     return cfg
 
 
-TRUTH = ("line",)
+TRUTH = ("line", "all")
 
 
 def truth_settings(cfg, profile, seed, level) -> tuple:
     """The identified-case stand-in: the plant's true values (SimParams) as ``--set`` items. "line": each
     seed's true valve-to-chamber line delay as both ends of the configured range (what identify's chambers
-    step measures within a tick, pneu.identified.line_delay_s)."""
+    step measures within a tick, pneu.identified.line_delay_s). "all" adds nothing here: see
+    :func:`oracle`."""
     from pneu.sim.params import SimParams
     if level not in TRUTH:
         raise SystemExit(f"--truth {level!r}: use one of {', '.join(TRUTH)}")
     p = SimParams(cfg, profile, seed)
     return (f"valves.line_delay_min_s={p.line_delay_s}", f"valves.line_delay_max_s={p.line_delay_s}")
+
+
+def oracle(rig_cfg, profile, seed):
+    """A perfect identification's stand-in (--truth all): every value the controller and the fault checks
+    take from identified.yaml (pneu.identified.overrides, null_offset_v, dead_band) set to the plant's true
+    one, for the loop only (the plant stays drawn from the config as read). What identification can give
+    at best: if this does not track better than the default config, no measurement will."""
+    from pneu.identify.truth import _conductance_truth, _second_family
+    from pneu.sim.params import SimParams
+    p = SimParams(rig_cfg, profile, seed)
+    pv = p.values
+    c = np.mean([_conductance_truth(pv, i, d, p) for i in range(3) for d in ("pos", "neg")])
+    if _second_family(p):
+        fc0 = 0.5 * (np.asarray(pv["coulomb_pos_n"]) + np.asarray(pv["coulomb_neg_n"]))
+        visc, ratio, vs = pv["viscous_stick_n_s_m"], pv["breakaway_ratio_stick"], pv["stribeck_stick_m_s"]
+    else:
+        fc0 = np.asarray(pv["coulomb_n"])  # its pressure term stays the config's k per bar
+        visc, ratio, vs = pv["viscous_n_s_m"], pv["breakaway_ratio"], pv["stribeck_m_s"]
+    over = {
+        "valves": {"sonic_conductance_m3_per_s_pa": float(c), "line_delay_min_s": float(p.line_delay_s),
+                   "line_delay_max_s": float(p.line_delay_s)},
+        "cylinders": {"dead_volume_a_cm3": float(np.mean(pv["dead_volume_a_m3"]) * 1e6),
+                      "dead_volume_b_cm3": float(np.mean(pv["dead_volume_b_m3"]) * 1e6)},
+        "control": {"valve_dead_band": float(np.mean(pv["dead_band"])),
+                    "friction_coulomb_n": float(max(0.0, np.mean(fc0))),
+                    "friction_viscous_n_s_per_m": float(np.mean(visc)),
+                    "friction_stribeck_speed_mm_s": float(min(100.0, max(1.0, 1e3 * np.mean(vs)))),
+                    "friction_breakaway_ratio": float(max(1.0, min(np.mean(ratio), rig_cfg.control.friction_breakaway_ratio)))},
+        "safety": {"pressure_noise_bar": float(max(1e-4, pv["pressure_noise_bar"]))},
+    }
+    half = 0.5 * (rig_cfg.valves.max_v - rig_cfg.valves.min_v)
+    extra = {"null_offset_v": np.asarray(pv["null_offset"], dtype=float) * half,
+             "dead_band": np.asarray(pv["dead_band"], dtype=float)}
+    return rig_cfg.with_overrides(over), extra
 
 
 def run_one(case) -> dict:
@@ -125,7 +162,7 @@ def run_one(case) -> dict:
     loop_mod.Plausibility = Watched
     try:
         rig_cfg = config.default()
-        if truth:
+        if truth == "line":
             settings = truth_settings(rig_cfg, profile, seed, truth) + tuple(settings)
         rig_cfg = _with(rig_cfg, settings)
         kin = DeltaKinematics.from_config(rig_cfg)
@@ -133,6 +170,8 @@ def run_one(case) -> dict:
         # the plant is drawn around the config as read, whatever the loop runs on
         hal = virtual_hal(rig_cfg, hal_name, profile=profile, seed=seed)
         cfg, extra = rig_cfg, {}
+        if truth == "all":
+            cfg, extra = oracle(rig_cfg, profile, seed)
         if ident is not None:
             from pneu import identified
             cfg = identified.apply(rig_cfg, ident)
@@ -403,7 +442,7 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="what-if config setting (diagnostic: which check trips next)")
     ap.add_argument("--truth", choices=TRUTH, help="the identified-case stand-in: each seed's true line delay "
-                    "in the config (line)")
+                    "(line), or every value identification gives, true, in the loop's config only (all)")
     ap.add_argument("--identify", action="store_true",
                     help="issue 16: each sample with the default config and with what pneud applies after identification")
     ap.add_argument("--steps", default=None, help="--identify: identification steps (identify's --only; default all)")

@@ -88,3 +88,25 @@ def test_the_identified_case_stand_in_puts_each_seed_s_true_line_delay_in_the_co
     assert listed.safety.frozen_breakaway_n == [60.0, 70.0, 80.0]
     with pytest.raises(SystemExit):
         robustness.truth_settings(cfg, "stiction-mismatched", 2, "friction")
+
+
+@pytest.mark.parametrize("profile", ["mismatched", "stiction"])
+def test_the_perfect_identification_stand_in_takes_the_plants_own_values(profile):
+    """bench/robustness.py --truth all: the loop's config carries the plant draw's values (what an exact
+    identification would write), the plant itself stays drawn from the config as read."""
+    from pneu import config
+    from pneu.identify.truth import _conductance_truth
+    from pneu.sim.params import SimParams
+    cfg = config.default()
+    p = SimParams(cfg, profile, 3)
+    loop_cfg, extra = robustness.oracle(cfg, profile, 3)
+    c_true = [_conductance_truth(p.values, i, d, p) for i in range(3) for d in ("pos", "neg")]
+    assert loop_cfg.valves.sonic_conductance_m3_per_s_pa == pytest.approx(sum(c_true) / 6, rel=1e-12)
+    assert loop_cfg.valves.line_delay_min_s == loop_cfg.valves.line_delay_max_s == pytest.approx(p.line_delay_s)
+    assert loop_cfg.cylinders.dead_volume_a_cm3 == pytest.approx(1e6 * p.values["dead_volume_a_m3"].mean())
+    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
+    assert extra["null_offset_v"] == pytest.approx(p.values["null_offset"] * half)
+    assert extra["dead_band"] == pytest.approx(p.values["dead_band"])
+    # the draw differs from the nominal config, so the stand-in changes what the loop runs on
+    assert abs(loop_cfg.valves.sonic_conductance_m3_per_s_pa / cfg.valves.sonic_conductance_m3_per_s_pa - 1) > 1e-3
+    assert cfg.valves.line_delay_max_s == 0.005  # the config itself is untouched
