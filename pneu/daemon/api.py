@@ -444,7 +444,9 @@ class Daemon:
                           args["window_lo_mm"], args["window_hi_mm"], float(args["max_speed_mm_s"]),
                           stop_axis=int(args.get("stop_axis", -1)),
                           stop_travel_mm=float(args.get("stop_travel_mm", math.inf)),
-                          needs_supply=bool(args["needs_supply"]))
+                          needs_supply=bool(args["needs_supply"]),
+                          release_slack_mm=float(args.get("release_slack_mm", math.inf)),
+                          release_mm_per_n=float(args.get("release_mm_per_n", 0.0)))
             write_shared(prg, self.sh.prog, self.sh.prog_hdr)
         except ConfigError as exc:
             raise protocol.ProtocolError("bad_args", str(exc)) from None
@@ -469,15 +471,16 @@ class Daemon:
                 "elapsed_s": round(s["elapsed_s"], 4), "state": State(int(s["state"])).name}
 
     def _program_record(self):
-        """The last program's recording: the reply, then its rows (float64, k x 13: t_s, q_mm x3, p_bar
-        A1 A2 B1 B2 C1 C2... row-major per axis, u_v x3) as frame 2."""
+        """The last program's recording: the reply, then its rows (float64, k x REC_COLUMNS: t_s, q_mm x3,
+        p_bar A1 A2 B1 B2 C1 C2... row-major per axis, u_v x3, released bits) as frame 2."""
+        from pneu.rt.program import REC_COLUMNS
         st = self._program_status()
         if st["seq"] == 0:
             raise protocol.ProtocolError("wrong_state", "program_record: no program has played")
         if st["active"]:
             raise protocol.ProtocolError("wrong_state", "program_record: the program is still playing")
         rows = np.ascontiguousarray(self.sh.prog_rec[:st["k"]], dtype="<f8")
-        return {**st, "rows": st["k"], "columns": 13}, [rows.tobytes()]
+        return {**st, "rows": st["k"], "columns": REC_COLUMNS}, [rows.tobytes()]
 
     def _controller_values(self, args) -> dict:
         """Put the values of an identification (its sections as in identified.yaml, validated; absent: the

@@ -104,6 +104,7 @@ COMMANDS: dict[str, dict[str, tuple[Any, bool]]] = {
     "program": {"name": (_string, True), "window_lo_mm": (_triple, True), "window_hi_mm": (_triple, True),
                 "max_speed_mm_s": (_number(1e-3, 1e4), True), "stop_axis": (_number(-1, 2), False),
                 "stop_travel_mm": (_number(0.0, 1e4), False), "needs_supply": (_boolean, True),
+                "release_slack_mm": (_number(1e-6, 1e4), False), "release_mm_per_n": (_number(0.0, 1e4), False),
                 "supply_confirmed": (_boolean, False)},
     "program_status": {},
     "program_record": {},

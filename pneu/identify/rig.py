@@ -91,7 +91,7 @@ class DaemonRig:
     def run(self, program):
         import time
         import numpy as np
-        from pneu.rt.program import (ABORTED, FAULTED, RESULT_NAMES, TRAVEL, DONE, Recording)
+        from pneu.rt.program import (ABORTED, FAULTED, REC_COLUMNS, RESULT_NAMES, TRAVEL, DONE, Recording)
         table = np.column_stack([program.q_ref_mm, program.open_loop.astype(float), program.valve_v])
         args = {"name": program.name, "window_lo_mm": program.window_lo_mm.tolist(),
                 "window_hi_mm": program.window_hi_mm.tolist(), "max_speed_mm_s": program.max_speed_mm_s,
@@ -99,6 +99,9 @@ class DaemonRig:
                 "supply_confirmed": self.supply_confirmed}
         if np.isfinite(program.stop_travel_mm):
             args["stop_travel_mm"] = program.stop_travel_mm
+        if np.isfinite(program.release_slack_mm):
+            args["release_slack_mm"] = program.release_slack_mm
+            args["release_mm_per_n"] = program.release_mm_per_n
         started = self.client.call("program", args, [np.ascontiguousarray(table, dtype="<f8").tobytes()])
         seq = started["seq"]
         while True:
@@ -108,7 +111,7 @@ class DaemonRig:
             time.sleep(self.poll_s)
         info, frames = self.client.call_frames("program_record")
         rows = np.frombuffer(frames[0], dtype="<f8").reshape(-1, info["columns"]) if frames and frames[0] else \
-            np.zeros((0, 13))
+            np.zeros((0, REC_COLUMNS))
         codes = {v: k for k, v in RESULT_NAMES.items()}
         result = codes.get(info["result"], FAULTED)
         if result == FAULTED:

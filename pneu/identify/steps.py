@@ -41,6 +41,7 @@ STEADY_SPREAD = 1.0 / 3.0  # a pass slides steadily when its speed's spread is b
 # 2 mm stop before the force reaches F_S (to 0.08 in 4 s: -34 % on hard seed 5's axis A; to 0.16: -19 %)
 BREAKAWAY_EXTRA = (0.008, 0.16)
 BREAKAWAY_S = 4.0
+BRISTLE_STIFFNESS_MIN_N_M = 1e5   # the softest seal bristles, PLANT.md 2.2 (sigma0 1e5-1e6 N/m)
 BREAKAWAY_TRAVEL_MM = 2.0  # > the LuGre presliding before breakaway, F_S / sigma0 <= ~1 mm (PLANT.md 2.2: sigma0 >= 1e5 N/m, F_S <= ~100 N)
 
 
@@ -151,9 +152,30 @@ def opening_flow(cx, r, ma, mb):
     return np.where(net >= 0.0, net / pos, net / neg)
 
 
-def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OPEN_WINDOW_MM):
+def release_rule(cfg, known):
+    """(slack mm, compliance mm/N) of the pulses' release on travel (pneu.rt.program.ProgramPlayer): a piston
+    whose seal holds moves only by the bristles' presliding, at most dF / sigma0 for a change dF of the force
+    on it (PLANT.md 2.1); the pressure force change is measured each tick, so the bound is the softest
+    bristles' (BRISTLE_STIFFNESS_MIN_N_M) compliance times it, plus what the measurement may hide: noise_k
+    sigmas of the force change's noise (four pressure readings, 2 sigma_p A, sigma_p the largest this run's
+    sensors step measured, else the configured bound), the rods' share of the platform's inertia (its lumped
+    mass m_p + 3 m_r / 2, PLANT.md 3.2, at the joint acceleration limit: an assumption, that the neighbours'
+    pulses accelerate the platform no faster while their seals hold) and one encoder count."""
+    cx = Context(cfg)
+    m = cfg.masses
+    rod_force_n = (m.platform_mass_kg + 1.5 * m.rod_pair_mass_kg) * cfg.limits.max_joint_accel_mm_s2 * 1e-3
+    noise = (known.get("sensors") or {}).get("pressure_noise_bar")
+    sigma_p_bar = float(np.max(noise)) if noise is not None else float(cfg.safety.pressure_noise_bar)
+    per_n_mm = 1e3 / BRISTLE_STIFFNESS_MIN_N_M
+    noise_n = float(cfg.safety.noise_k) * 2.0 * sigma_p_bar * 1e5 * cx.area_m2
+    slack_mm = per_n_mm * (noise_n + rod_force_n) + cfg.sensors.encoder_resolution_um * 1e-3
+    return slack_mm, per_n_mm
+
+
+def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OPEN_WINDOW_MM, release=None):
     """Open-loop command sequences, one per slot ((n_k, 3) command fractions; NaN = that axis closed loop
     at ``hold`` in that tick), each slot followed by a closed-loop hold at ``hold`` of ``restore_s``.
+    ``release``: (slack mm, compliance mm/N) of the release on travel (release_rule), None for none.
     Returns (program, slot start ticks)."""
     dt = cfg.control.period_s
     n_r = int(round(restore_s / dt))
@@ -173,8 +195,9 @@ def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OP
     lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)
     hi = np.minimum(np.asarray(hold) + window_mm, lim.soft_max_y_mm)
     # speed bound: the joint limit (see pulse_program)
-    return (Program(cfg, name, q, open_loop, valve_v, lo, hi, cfg.limits.max_joint_speed_mm_s, needs_supply=True),
-            np.array(starts))
+    slack_mm, per_n_mm = release if release is not None else (np.inf, 0.0)
+    return (Program(cfg, name, q, open_loop, valve_v, lo, hi, cfg.limits.max_joint_speed_mm_s, needs_supply=True,
+                    release_slack_mm=slack_mm, release_mm_per_n=per_n_mm), np.array(starts))
 
 
 def window_rates(cx, rec, windows):

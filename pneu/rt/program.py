@@ -58,7 +58,7 @@ class Program:
 
     def __init__(self, cfg, name: str, q_ref_mm, open_loop, valve_v, window_lo_mm, window_hi_mm,
                  max_speed_mm_s: float, stop_axis: int = -1, stop_travel_mm: float = math.inf,
-                 needs_supply: bool = False):
+                 needs_supply: bool = False, release_slack_mm: float = math.inf, release_mm_per_n: float = 0.0):
         self.name = name
         self.period_s = float(cfg.control.period_s)
         self.q_ref_mm = np.ascontiguousarray(q_ref_mm, dtype=float)
@@ -76,6 +76,8 @@ class Program:
         self.stop_axis = int(stop_axis)
         self.stop_travel_mm = float(stop_travel_mm)
         self.needs_supply = bool(needs_supply)
+        self.release_slack_mm = float(release_slack_mm)
+        self.release_mm_per_n = float(release_mm_per_n)
         if n < 2 or n * self.period_s > MAX_PROGRAM_S:
             raise ConfigError(f"program {name}: {n} ticks ({n * self.period_s:.1f} s); allowed 2 ticks to "
                               f"{MAX_PROGRAM_S:.0f} s")
@@ -107,6 +109,9 @@ class Program:
                               f"outside {val.min_v}..{val.max_v} V")
         if self.stop_axis >= 3:
             raise ConfigError(f"program {name}: stop axis {self.stop_axis} (use 0..2 or -1)")
+        if not (self.release_slack_mm > 0.0 and math.isfinite(self.release_mm_per_n) and self.release_mm_per_n >= 0.0):
+            raise ConfigError(f"program {name}: release on travel {self.release_slack_mm} mm + "
+                              f"{self.release_mm_per_n} mm/N (use a slack > 0, a compliance >= 0)")
 
     @property
     def duration_s(self) -> float:
@@ -117,8 +122,9 @@ class Program:
 # validates a Program and writes its table; the loop plays it from there without copying or checking it
 # per sample again (that would stall a real-time tick), only the header's bounds against its own config.
 TABLE_COLUMNS = 15   # q_ref (3), qd_ref (3), qdd_ref (3), open loop (3, 0/1), valve_v (3)
-REC_COLUMNS = 13     # t_s, q_mm (3), p_bar (3 x 2, row-major), u_v (3)
-HDR = {"n": 0, "lo": 1, "hi": 4, "max_speed": 7, "stop_axis": 8, "stop_travel": 9, "needs_supply": 10}
+REC_COLUMNS = 14     # t_s, q_mm (3), p_bar (3 x 2, row-major), u_v (3), released (bit i: axis i's pulse was cut)
+HDR = {"n": 0, "lo": 1, "hi": 4, "max_speed": 7, "stop_axis": 8, "stop_travel": 9, "needs_supply": 10,
+       "release_slack": 11, "release_per_n": 12}
 HDR_N = 16
 
 
@@ -139,6 +145,8 @@ def write_shared(program: "Program", table: np.ndarray, hdr: np.ndarray) -> None
     hdr[HDR["stop_axis"]] = program.stop_axis
     hdr[HDR["stop_travel"]] = program.stop_travel_mm
     hdr[HDR["needs_supply"]] = 1.0 if program.needs_supply else 0.0
+    hdr[HDR["release_slack"]] = program.release_slack_mm
+    hdr[HDR["release_per_n"]] = program.release_mm_per_n
     hdr[HDR["n"]] = n  # last: the loop reads n to know a program is there
 
 
@@ -167,8 +175,11 @@ class SharedProgram:
         self.stop_axis = int(hdr[HDR["stop_axis"]])
         self.stop_travel_mm = float(hdr[HDR["stop_travel"]])
         self.needs_supply = hdr[HDR["needs_supply"]] > 0.5
+        self.release_slack_mm = float(hdr[HDR["release_slack"]])
+        self.release_mm_per_n = float(hdr[HDR["release_per_n"]])
         if ((self.window_lo_mm < lim.soft_min_y_mm).any() or (self.window_hi_mm > lim.soft_max_y_mm).any()
-                or not 0.0 < self.max_speed_mm_s <= lim.max_joint_speed_mm_s or self.stop_axis >= 3):
+                or not 0.0 < self.max_speed_mm_s <= lim.max_joint_speed_mm_s or self.stop_axis >= 3
+                or not self.release_slack_mm > 0.0 or not 0.0 <= self.release_mm_per_n < math.inf):
             raise ConfigError("program header outside the limits")
 
     @property
@@ -177,7 +188,9 @@ class SharedProgram:
 
 
 class Recording:
-    """What one program recorded: ``count`` rows of t_s (n,), q_mm (n, 3), p_bar (n, 3, 2), u_v (n, 3).
+    """What one program recorded: ``count`` rows of t_s (n,), q_mm (n, 3), p_bar (n, 3, 2), u_v (n, 3) and
+    ``released`` (n, 3): the axis's open-loop command was cut in that tick (released on travel, see
+    :class:`ProgramPlayer`).
     ``buf`` (n or more rows of REC_COLUMNS): record into it (pneud's shared channel) instead of new arrays."""
 
     def __init__(self, n: int, buf: np.ndarray | None = None):
@@ -189,6 +202,7 @@ class Recording:
         self.q_mm = buf[:n, 1:4]
         self.p_bar = buf[:n, 4:10].reshape(n, 3, 2)
         self.u_v = buf[:n, 10:13]
+        self.released_bits = buf[:n, 13]
         if not np.shares_memory(self.p_bar, buf):  # a reshape that copied would record into nothing
             raise RuntimeError("recording buffer layout")
         self.result = RUNNING
@@ -202,27 +216,54 @@ class Recording:
         rec.result, rec.fault = result, fault
         return rec
 
+    @property
+    def released(self) -> np.ndarray:
+        bits = self.released_bits[:self.count].astype(np.int64)
+        return np.stack([(bits >> i) & 1 for i in range(3)], axis=1).astype(bool)
+
     def arrays(self) -> dict:
         n = self.count
-        return {"t_s": self.t_s[:n], "q_mm": self.q_mm[:n], "p_bar": self.p_bar[:n], "u_v": self.u_v[:n]}
+        return {"t_s": self.t_s[:n], "q_mm": self.q_mm[:n], "p_bar": self.p_bar[:n], "u_v": self.u_v[:n],
+                "released": self.released}
 
 
 class ProgramPlayer:
     """Plays one :class:`Program` inside the loop's READY state (the loop's hooks: :meth:`reference`
-    before the controller, :meth:`drive` after it, :meth:`stop` from a trip or an abort)."""
+    before the controller, :meth:`drive` after it, :meth:`stop` from a trip or an abort).
+
+    Release on travel: an open-loop pulse (a run of open-loop ticks of one axis) is meant to move pressures,
+    not the piston. While the seal holds, the piston moves only by its presliding, the bristles' deflection
+    under the change of force since the pulse began (PLANT.md 2.1-2.2: at most dF / sigma0), and by the
+    coasting of the speed v0 the hold left it with when the pulse began (|v0| t, no deceleration assumed).
+    Once its travel from where the pulse began exceeds ``release_slack_mm + release_mm_per_n |dF| + |v0| t``
+    (dF the pressure force change A (d p_A - d p_B) since the pulse began, measured each tick), the seal has
+    let go: that axis's valve goes to the centre in that tick for the rest of the pulse (its rows carry the
+    ``released`` bit), the other axes and the rest of the program continue, and the program's hold takes
+    the axis back at the pulse's end as after any pulse. The release centres the valve early; the window
+    stays the backstop."""
 
     def __init__(self, cfg):
         self.period_s = float(cfg.control.period_s)
+        self.area_m2 = math.pi * (cfg.cylinders.bore_mm * 1e-3) ** 2 / 4.0
+        self.centre_v = float(cfg.valves.centre_v)
         self.program: Program | None = None
         self.rec: Recording | None = None
         self.active = False
         self.k = 0
         self.start_q = np.zeros(3)
         self._hist = np.zeros((SPEED_WINDOW_TICKS, 3))
+        self._speed = np.zeros(3)         # each piston's speed over the last SPEED_WINDOW_TICKS (mm/s)
         self.axis, self.value, self.limit = -1, 0.0, 0.0
         self.blend_ticks = max(1, int(round(BLEND_S / self.period_s)))
         self._blend_off = np.zeros(3)     # measured - table reference when the axis closed its loop again
         self._blend_k0 = np.full(3, -1)   # the tick it did; -1: no blend
+        self._was_open = np.zeros(3, dtype=bool)   # the axis ran open loop in the previous tick
+        self._pulse_q0 = np.zeros(3)      # where the axis's present pulse began: position (mm) ...
+        self._pulse_dp0 = np.zeros(3)     # ... p_A - p_B (bar) ...
+        self._pulse_v0 = np.zeros(3)      # ... the speed it had (mm/s, over the last SPEED_WINDOW_TICKS) ...
+        self._pulse_k0 = np.zeros(3, dtype=np.int64)  # ... and its first tick
+        self.released = np.zeros(3, dtype=bool)    # the present pulse of the axis was cut
+        self.releases = 0                 # pulses cut in this program
 
     def start(self, program, fb, rec_buf: np.ndarray | None = None) -> Recording:
         """Start ``program`` (a :class:`Program`, or a :class:`SharedProgram` in pneud) from feedback ``fb``;
@@ -232,7 +273,11 @@ class ProgramPlayer:
         self.k = 0
         self.start_q[:] = fb.pistons_mm
         self._hist[:] = fb.pistons_mm
+        self._speed[:] = 0.0
         self._blend_k0[:] = -1
+        self._was_open[:] = False
+        self.released[:] = False
+        self.releases = 0
         self.active = True
         return self.rec
 
@@ -241,18 +286,16 @@ class ProgramPlayer:
             self.active = False
             self.rec.result = result
 
-    def reference(self, fb, q_ref, qd_ref, qdd_ref) -> int:
-        """This tick's references (closed-loop axes) and the program's bounds; a Fault code or 0. Ends the
-        program (``active`` False) after its last tick or on its stop travel."""
-        prg, k = self.program, self.k
-        y = fb.pistons_mm
+    def _bounds(self, y, k) -> int:
+        """The window (every axis) and the speed bound (open-loop axes): a Fault code or 0."""
+        prg = self.program
         for i in range(3):
             if y[i] < prg.window_lo_mm[i] or y[i] > prg.window_hi_mm[i]:
                 self.axis, self.value = i, float(y[i])
                 self.limit = float(prg.window_lo_mm[i] if y[i] < prg.window_lo_mm[i] else prg.window_hi_mm[i])
                 return Fault.PROGRAM_BOUND
-        j = k % SPEED_WINDOW_TICKS
         if k >= SPEED_WINDOW_TICKS:
+            j = k % SPEED_WINDOW_TICKS
             span_s = SPEED_WINDOW_TICKS * self.period_s
             for i in range(3):
                 if not prg.open_loop[k, i]:
@@ -261,41 +304,85 @@ class ProgramPlayer:
                 if v > prg.max_speed_mm_s:
                     self.axis, self.value, self.limit = i, v, prg.max_speed_mm_s
                     return Fault.PROGRAM_BOUND
-        self._hist[j] = y
+        return 0
+
+    def _pulse(self, i, k, y, p_bar) -> None:
+        """Open-loop tick of axis i: a new pulse starts here, or the present one's seal let go (release)."""
+        prg = self.program
+        dp = p_bar[i, 0] - p_bar[i, 1]
+        if k == 0 or not prg.open_loop[k - 1, i]:
+            self._pulse_q0[i], self._pulse_dp0[i], self._pulse_k0[i] = y[i], dp, k
+            self._pulse_v0[i] = self._speed[i]
+            self.released[i] = False
+            return
+        if self.released[i]:
+            return
+        force_n = abs(dp - self._pulse_dp0[i]) * 1e5 * self.area_m2
+        coast_mm = abs(self._pulse_v0[i]) * (k - self._pulse_k0[i]) * self.period_s
+        if abs(y[i] - self._pulse_q0[i]) > prg.release_slack_mm + prg.release_mm_per_n * force_n + coast_mm:
+            self.released[i] = True
+            self.releases += 1
+
+    def reference(self, fb, q_ref, qd_ref, qdd_ref) -> int:
+        """This tick's references (closed-loop axes) and the program's bounds; a Fault code or 0. Ends the
+        program (``active`` False) after its last tick or on its stop travel."""
+        prg, k = self.program, self.k
+        y = fb.pistons_mm
+        code = self._bounds(y, k)
+        if code:
+            return code
+        # each piston's speed over the last SPEED_WINDOW_TICKS (a pulse starting here coasts at it)
+        if k >= SPEED_WINDOW_TICKS:
+            self._speed[:] = (y - self._hist[k % SPEED_WINDOW_TICKS]) / (SPEED_WINDOW_TICKS * self.period_s)
+        self._hist[k % SPEED_WINDOW_TICKS] = y
         if prg.stop_axis >= 0 and abs(y[prg.stop_axis] - self.start_q[prg.stop_axis]) > prg.stop_travel_mm:
             self.stop(TRAVEL)
             return 0
         for i in range(3):
             if prg.open_loop[k, i]:
+                self._pulse(i, k, y, fb.pressures_bar)
+                self._was_open[i] = True
                 q_ref[i], qd_ref[i], qdd_ref[i] = y[i], 0.0, 0.0
                 continue
             q_ref[i], qd_ref[i], qdd_ref[i] = prg.q_ref_mm[k, i], prg.qd_ref_mm_s[k, i], prg.qdd_ref_mm_s2[k, i]
-            if k > 0 and prg.open_loop[k - 1, i]:  # back from open loop: blend from here
+            if self._was_open[i]:  # back from open loop: blend from where it is
+                self._was_open[i] = False
                 self._blend_k0[i] = k
                 self._blend_off[i] = y[i] - q_ref[i]
-            j = k - self._blend_k0[i]
-            if self._blend_k0[i] >= 0 and j < self.blend_ticks:
-                x = j / self.blend_ticks
-                t_b = self.blend_ticks * self.period_s
-                w = 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)   # 1 -> 0, quintic
-                dw = -(30.0 * x * x - 60.0 * x * x * x + 30.0 * x ** 4) / t_b
-                ddw = -(60.0 * x - 180.0 * x * x + 120.0 * x * x * x) / (t_b * t_b)
-                off = self._blend_off[i]
-                q_ref[i] += off * w
-                qd_ref[i] += off * dw
-                qdd_ref[i] += off * ddw
+            if self._blend_k0[i] >= 0 and k - self._blend_k0[i] < self.blend_ticks:
+                self._blend(i, k, q_ref, qd_ref, qdd_ref)
         return 0
 
+    def _blend(self, i, k, q_ref, qd_ref, qdd_ref) -> None:
+        """Add axis i's handover offset to the table's reference, by a quintic 1 -> 0 (zero speed and
+        acceleration at both ends)."""
+        x = (k - self._blend_k0[i]) / self.blend_ticks
+        t_b = self.blend_ticks * self.period_s
+        w = 1.0 - x * x * x * (10.0 - 15.0 * x + 6.0 * x * x)
+        dw = -(30.0 * x * x - 60.0 * x * x * x + 30.0 * x ** 4) / t_b
+        ddw = -(60.0 * x - 180.0 * x * x + 120.0 * x * x * x) / (t_b * t_b)
+        off = self._blend_off[i]
+        q_ref[i] += off * w
+        qd_ref[i] += off * dw
+        qdd_ref[i] += off * ddw
+
     def drive(self, fb, u, t_s: float) -> None:
-        """Replace the open-loop axes' commands and record the tick (what is about to be written)."""
+        """Replace the open-loop axes' commands (the centre for a released pulse) and record the tick (what
+        is about to be written)."""
         prg, k, rec = self.program, self.k, self.rec
+        bits = 0
         for i in range(3):
             if prg.open_loop[k, i]:
-                u[i] = prg.valve_v[k, i]
+                if self.released[i]:
+                    u[i] = self.centre_v
+                    bits |= 1 << i
+                else:
+                    u[i] = prg.valve_v[k, i]
         rec.t_s[k] = t_s
         rec.q_mm[k] = fb.pistons_mm
         rec.p_bar[k] = fb.pressures_bar
         rec.u_v[k] = u
+        rec.released_bits[k] = bits
         rec.count = k + 1
         self.k = k + 1
         if self.k >= prg.n:

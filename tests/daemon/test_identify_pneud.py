@@ -14,6 +14,7 @@ from pneu.daemon.client import DaemonError
 from pneu.identify import programs as P
 from pneu.identify import steps
 from pneu.identify.rig import DaemonRig, ExperimentFault, ProgramAborted
+from pneu.rt.program import REC_COLUMNS
 from pneu.kinematics import DeltaKinematics
 
 
@@ -84,6 +85,20 @@ def test_programs_play_in_pneud_with_their_bounds(pneud, cfg, kin, tmp_path):
     dp2 = rec["p_bar"][starts[1] + 55, 0, 0] - rec["p_bar"][starts[1], 0, 0]
     assert dp1 * dp2 < 0.0 and min(abs(dp1), abs(dp2)) > 0.02  # one sign fills chamber A, the other empties it
     assert d.call("status")["state"] == "READY"
+    # the release on travel reaches pneud's loop: with a 1 um slack and no compliance, valve A's pulse is cut
+    # (centred) in the tick its piston has moved 2 um, and the rows say so; the program plays to its end
+    slot = np.full((60, 3), np.nan)
+    slot[:, 0] = 0.12
+    cut, starts = steps.sequence_program(cfg, "test release", rig.pistons_mm(), [slot], release=(0.001, 0.0))
+    rec = rig.run(cut).arrays()
+    k0 = starts[0]
+    released = np.flatnonzero(rec["released"][:, 0])
+    assert rec["t_s"].shape[0] == cut.n and released.size and not rec["released"][:, 1:].any()
+    k_cut = released[0]
+    assert k0 < k_cut and released.tolist() == list(range(k_cut, k0 + 60))
+    assert abs(rec["q_mm"][k_cut, 0] - rec["q_mm"][k0, 0]) > 0.001 >= abs(rec["q_mm"][k_cut - 1, 0] - rec["q_mm"][k0, 0])
+    np.testing.assert_array_equal(rec["u_v"][k_cut:k0 + 60, 0], cfg.valves.centre_v)
+    assert rec["u_v"][k_cut - 1, 0] == pytest.approx(cfg.valves.centre_v + 0.12 * half)
 
 
 def test_abort_stops_a_program_and_the_loop_holds(pneud, cfg, kin):
@@ -102,7 +117,7 @@ def test_abort_stops_a_program_and_the_loop_holds(pneud, cfg, kin):
         time.sleep(0.02)
     info, frames = d.client.call_frames("program_record")
     assert info["result"] == "aborted" and 0 < info["rows"] < prg.n
-    assert len(frames[0]) == info["rows"] * 13 * 8
+    assert info["columns"] == REC_COLUMNS and len(frames[0]) == info["rows"] * REC_COLUMNS * 8
     assert d.call("status")["state"] == "READY" and st["homed"]
     # and the client side turns it into a stop of the identification
     rig = DaemonRig(d.client, cfg, kin, supply_confirmed=False, poll_s=0.01)

@@ -3,6 +3,8 @@ plays, a piston leaving its window trips the loop with the valves centred; an ab
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 
@@ -167,3 +169,87 @@ def test_noise_sigma_ignores_a_slow_hunting_oscillation():
     assert abs(est / sigma - 1.0) < 2.0 * rel
     first, _ = noise_sigma(xq, lsb, order=1)
     assert first > 1.08 * est
+
+
+def _release_program(cfg, n=300):
+    """Axes A and B open loop on ticks 50-109 (A at 3.0 V, B at 6.5 V) and A again on 200-229; C holds.
+    Release on travel: 0.05 mm + 0.01 mm/N (a 1e5 N/m bristle) of the pulse's pressure force change."""
+    open_loop = np.zeros((n, 3), dtype=bool)
+    open_loop[50:110, 0:2] = True
+    open_loop[200:230, 0] = True
+    valve_v = np.full((n, 3), cfg.valves.centre_v)
+    valve_v[50:110, 0], valve_v[50:110, 1], valve_v[200:230, 0] = 3.0, 6.5, 3.0
+    return Program(cfg, "release", _hold(cfg, n), open_loop, valve_v, np.full(3, 244.0), np.full(3, 256.0), 250.0,
+                   release_slack_mm=0.05, release_mm_per_n=0.01)
+
+
+def test_a_pulse_whose_piston_travels_is_centred_in_the_tick_its_seal_lets_go_and_the_others_continue(cfg):
+    """Axis A's pulse: its pressure force changes by -0.5 N per tick and the piston presliding follows it at
+    the bound's own compliance (0.01 mm/N) for 20 ticks, then slides 0.03 mm per tick more. Its travel
+    passes 0.05 mm + 0.01 mm/N x |dF| in exactly one tick (computed here from the same samples): from that
+    tick A's command is the centre and its rows carry the released bit, to the end of the pulse only; axis
+    B's pulse (pressures changing, piston held) keeps its 6.5 V throughout, and A's next pulse plays its
+    3.0 V again from its own start, to its end: the piston travels 0.058 mm in it, past the slack, but no
+    further than the 2 mm/s it had when the pulse began carries it."""
+    from pneu.hal.base import Feedback
+    from pneu.rt.program import ProgramPlayer
+    prg = _release_program(cfg)
+    area_m2 = math.pi * (cfg.cylinders.bore_mm * 1e-3) ** 2 / 4.0
+    player = ProgramPlayer(cfg)
+    fb = Feedback()
+    fb.pistons_mm[:] = 250.0
+    fb.pressures_bar[:] = [[3.0, 3.0], [3.0, 3.0], [3.0, 3.0]]
+    player.start(prg, fb)
+    q, qd, qdd = np.zeros(3), np.zeros(3), np.zeros(3)
+    u_written, expected_release = [], None
+    for k in range(prg.n):
+        if 50 <= k < 110:
+            j = k - 50
+            force_n = -0.5 * j                               # A's pressure force change since the pulse began
+            fb.pressures_bar[0] = [3.0 + 0.5 * force_n / (area_m2 * 1e5), 3.0 - 0.5 * force_n / (area_m2 * 1e5)]
+            slide = 0.03 * max(0, j - 20)
+            fb.pistons_mm[0] = 250.0 + 0.01 * force_n - slide   # presliding at the bound's compliance, then slip
+            fb.pressures_bar[1] = [3.0 + 0.02 * j, 3.0 - 0.02 * j]  # B: 2 bar of difference, piston held
+            travel = abs(fb.pistons_mm[0] - 250.0)
+            if expected_release is None and travel > 0.05 + 0.01 * abs(force_n):
+                expected_release = k
+        elif k == 110:
+            fb.pressures_bar[:] = 3.0
+        elif 190 <= k < 230:  # A coasts at the 2 mm/s the hold left it with: 0.058 mm over its second pulse
+            fb.pistons_mm[0] = fb.pistons_mm[0] + 0.002
+        assert player.reference(fb, q, qd, qdd) == 0
+        u = np.full(3, 4.0)  # what the controller would write on the closed-loop axes
+        player.drive(fb, u, k * cfg.control.period_s)
+        u_written.append(u.copy())
+    u_written = np.array(u_written)
+    rec = player.rec
+    assert rec.result == DONE and player.releases == 1
+    assert expected_release == 50 + 20 + 2  # 0.03 mm per tick of slip passes the 0.05 mm slack in the 2nd tick
+    released = rec.arrays()["released"]
+    assert np.flatnonzero(released[:, 0]).tolist() == list(range(expected_release, 110))
+    assert not released[:, 1:].any()
+    np.testing.assert_array_equal(u_written[50:expected_release, 0], 3.0)
+    np.testing.assert_array_equal(u_written[expected_release:110, 0], cfg.valves.centre_v)
+    np.testing.assert_array_equal(u_written[50:110, 1], 6.5)
+    np.testing.assert_array_equal(u_written[200:230, 0], 3.0)     # the next pulse plays again
+    np.testing.assert_array_equal(u_written[110:200, 0], 4.0)     # the hold between them is the controller's
+    np.testing.assert_array_equal(rec.u_v[:rec.count], u_written)  # recorded as written
+
+
+def test_the_release_bounds_are_checked_and_reach_pneud_through_the_shared_header(cfg):
+    from pneu.rt.program import HDR, HDR_N, SharedProgram, write_shared
+    n = 100
+    args = (cfg, "x", _hold(cfg, n), np.zeros((n, 3), bool), np.full((n, 3), 5.0), [240.0] * 3, [260.0] * 3, 50.0)
+    for bad in ({"release_slack_mm": 0.0}, {"release_slack_mm": 0.1, "release_mm_per_n": -1.0},
+                {"release_slack_mm": 0.1, "release_mm_per_n": math.inf}):
+        with pytest.raises(ConfigError, match="release on travel"):
+            Program(*args, **bad)
+    prg = _release_program(cfg)
+    table, hdr = np.zeros((prg.n, 15)), np.zeros(HDR_N)
+    write_shared(prg, table, hdr)
+    shared = SharedProgram(cfg, table, hdr)
+    assert (shared.release_slack_mm, shared.release_mm_per_n) == (0.05, 0.01)
+    assert hdr[HDR["release_slack"]] == 0.05
+    plain = Program(*args)                        # no release: an infinite slack, never cut
+    write_shared(plain, table, hdr)
+    assert SharedProgram(cfg, table, hdr).release_slack_mm == math.inf
