@@ -56,7 +56,7 @@ SCHEMA = {
                "sonic_conductance_neg_m3_per_s_pa": _vec(3, 1e-11, 1e-7),
                "flow_fit_rms": _vec(3, 0.0, 1.0), "critical_pressure_ratio_assumed": _num(0.0, 1.0),
                "sonic_conductance_rel_sigma": _vec(3, 0.0, 10.0), "valve_hysteresis": _vec(3, 0.0, 0.1),
-               "flow_map_exponent": _vec(3, 0.3, 3.0)},
+               "flow_map_exponent": _vec(3, 0.3, 3.0), "pulses_cut": _vec(3, 0.0, 1000.0)},
     "chambers": {"dead_volume_a_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_cm3": _vec(3, 0.0, 500.0),
                  "dead_volume_a_sigma_cm3": _vec(3, 0.0, 500.0), "dead_volume_b_sigma_cm3": _vec(3, 0.0, 500.0),
                  "delay_s": _vec(3, 0.0, 0.1)},
@@ -70,6 +70,7 @@ SCHEMA = {
 }
 # keys a file may lack (written by an earlier pneu): the value they qualify is then not trusted
 OPTIONAL = {("valves", "sonic_conductance_rel_sigma"), ("valves", "valve_hysteresis"), ("valves", "flow_map_exponent"),
+            ("valves", "pulses_cut"),
             ("friction", "steady_speeds_mm_s")}
 
 

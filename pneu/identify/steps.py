@@ -41,8 +41,8 @@ STEADY_SPREAD = 1.0 / 3.0  # a pass slides steadily when its speed's spread is b
 # 2 mm stop before the force reaches F_S (to 0.08 in 4 s: -34 % on hard seed 5's axis A; to 0.16: -19 %)
 BREAKAWAY_EXTRA = (0.008, 0.16)
 BREAKAWAY_S = 4.0
-BRISTLE_STIFFNESS_MIN_N_M = 1e5   # the softest seal bristles, PLANT.md 2.2 (sigma0 1e5-1e6 N/m)
 BREAKAWAY_TRAVEL_MM = 2.0  # > the LuGre presliding before breakaway, F_S / sigma0 <= ~1 mm (PLANT.md 2.2: sigma0 >= 1e5 N/m, F_S <= ~100 N)
+BRISTLE_STIFFNESS_MIN_N_M = 1e5   # the softest seal bristles (PLANT.md 2.2: sigma0 1e5-1e6 N/m): the pulses' release
 
 
 class Context:
@@ -153,9 +153,10 @@ def opening_flow(cx, r, ma, mb):
 
 
 def release_rule(cfg, known):
-    """(slack mm, compliance mm/N) of the pulses' release on travel (pneu.rt.program.ProgramPlayer): a piston
-    whose seal holds moves only by the bristles' presliding, at most dF / sigma0 for a change dF of the force
-    on it (PLANT.md 2.1); the pressure force change is measured each tick, so the bound is the softest
+    """(slack mm, compliance mm/N) of the pulses' release on travel (pneu.rt.program.ProgramPlayer; it adds
+    the coast of the piston's speed at the pulse's start): a piston whose seal holds moves only by the
+    bristles' presliding, at most dF / sigma0 for a change dF of the force on it (PLANT.md 2.1); the
+    pressure force change is measured each tick, so the bound is the softest
     bristles' (BRISTLE_STIFFNESS_MIN_N_M) compliance times it, plus what the measurement may hide: noise_k
     sigmas of the force change's noise (four pressure readings, 2 sigma_p A, sigma_p the largest this run's
     sensors step measured, else the configured bound), the rods' share of the platform's inertia (its lumped
@@ -227,7 +228,8 @@ def window_rates(cx, rec, windows):
 # The valve pulses. Around centre, from the centre (the edge the controller meets leaving the hold) and
 # come back to from beyond (a backlash shows as the difference: estimators.edge_fit); wide ones for C and
 # the metering exponent, short so the piston stays within its window (at 0.45 the chamber pressures change
-# ~25 bar/s; 36 ms move the piston < 1 mm).
+# ~25 bar/s; 36 ms move a held piston < 1 mm; one whose seal lets go slid 3.5 mm, mismatched seed 8, until
+# the release on travel cut such pulses).
 FINE_LEVELS = np.round(np.arange(0.004, 0.0881, 0.006), 4)        # 15 per side, from the centre
 BACK_LEVELS = np.round(np.arange(0.004, 0.0801, 0.012), 4)        # 7 per side, from beyond
 BACK_OVERSHOOT, BACK_S = 0.03, 0.012   # beyond by this for this long first (> 2 h, spool settled after it)
@@ -266,7 +268,8 @@ def _pulse_ticks(cfg, level, kind):
 def valves(rig, known):
     """Null offset, dead band, spool hysteresis, sonic conductance per valve and direction and the
     metering exponent, from open-loop pulses at mid-stroke (the flow against the command,
-    estimators.edge_fit on C a(s))."""
+    estimators.edge_fit on C a(s)). A pulse whose seal let go is cut by the release on travel (release_rule)
+    and left out of the fit (``pulses_cut`` per valve)."""
     cfg = rig.cfg
     cx = Context(cfg)
     hold = goto(rig, MID_MM)
@@ -283,9 +286,14 @@ def valves(rig, known):
             sl[:sq.size, i] = sq
         slots.append(sl)
         rel_windows.append([w for _, w in seqs])
-    prg, starts = sequence_program(cfg, "valve pulses", hold, slots)
+    prg, starts = sequence_program(cfg, "valve pulses", hold, slots, release=release_rule(cfg, known))
     rec = rig.run(prg).arrays()
-    windows = [[(k0 + a, k0 + b) for a, b in rw] for k0, rw in zip(starts, rel_windows)]
+    # a pulse whose seal let go was cut (released on travel): its flows mix a sliding piston's chamber
+    # volumes and the centred valve's, so it does not enter the fit
+    cut = np.array([[bool(rec["released"][k0:k0 + sl.shape[0], i].any()) for i in range(3)]
+                    for k0, sl in zip(starts, slots)])
+    windows = [[None if cut[j, i] else (k0 + a, k0 + b) for i, (a, b) in enumerate(rw)]
+               for j, (k0, rw) in enumerate(zip(starts, rel_windows))]
     r = window_rates(cx, rec, windows)
     ma, mb = mass_flows(cx, r, cx.v0a, cx.v0b)
     g = opening_flow(cx, r, ma, mb)
@@ -305,7 +313,8 @@ def valves(rig, known):
     out = {k: [] for k in ("null_offset", "null_offset_sigma", "dead_band", "dead_band_sigma", "valve_hysteresis",
                            "flow_map_exponent", "sonic_conductance_pos_m3_per_s_pa", "sonic_conductance_neg_m3_per_s_pa",
                            "flow_fit_rms", "sonic_conductance_rel_sigma")}
-    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": []}
+    out["pulses_cut"] = cut.sum(axis=0).astype(int).tolist()
+    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": [], "cut": cut}
     for i in range(3):
         ok = np.isfinite(g[:, i]) & np.isfinite(var[:, i]) & (approach[:, i] != 0)
         fit = E.edge_fit(r["u"][ok, i], g[ok, i], 1.0 / var[ok, i], approach[ok, i], cfg.valves.sonic_conductance_m3_per_s_pa)
