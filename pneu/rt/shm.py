@@ -11,7 +11,7 @@ Created by the API process before it forks the loop, so both see the same pages;
 - ``tel`` float64 (ring_n, len(TEL_FIELDS)): one row per tick, written by the loop at ``head % ring_n``.
 - ``traj`` float64 (traj_n, len(TRAJ_FIELDS)): the prepared path, streamed in by the API process ahead
   of the loop's read index (the loop never waits for, or parses, a job).
-- ``prog`` float64 (prog_n, 15), ``prog_hdr`` (16,), ``prog_rec`` (prog_n, 14): pneud's identification
+- ``prog`` float64 (prog_n, 15), ``prog_hdr`` (16,), ``prog_rec`` (prog_n, 14) (pneu.rt.program TABLE_COLUMNS, HDR_N, REC_COLUMNS): pneud's identification
   program channel (pneu.rt.program: the validated table written by the API process, played by the loop
   from there; the loop records each tick into ``prog_rec``). prog_n = 0 where no program is played
   through pneud (headless runs keep their program in-process).
@@ -30,6 +30,7 @@ import time
 
 import numpy as np
 
+from pneu.rt.program import HDR_N, REC_COLUMNS, TABLE_COLUMNS
 from pneu.rt.states import MARGIN_NAMES
 
 CTL_CMD_SEQ, CTL_CMD_ACK, CTL_CMD_CODE, CTL_CMD_RESULT = 0, 1, 2, 3
@@ -130,8 +131,8 @@ class Shared:
                  ("hist_late", np.int64, (HIST_BINS,)), ("hist_compute", np.int64, (HIST_BINS,)),
                  ("tel", np.float64, (self.ring_n, len(TEL_FIELDS))),
                  ("traj", np.float64, (self.traj_n, len(TRAJ_FIELDS))),
-                 ("prog", np.float64, (self.prog_n, 15)), ("prog_hdr", np.float64, (16,)),
-                 ("prog_rec", np.float64, (self.prog_n, 14)), ("ctrl_vals", np.float64, (CTRL_VALS_N,))]
+                 ("prog", np.float64, (self.prog_n, TABLE_COLUMNS)), ("prog_hdr", np.float64, (HDR_N,)),
+                 ("prog_rec", np.float64, (self.prog_n, REC_COLUMNS)), ("ctrl_vals", np.float64, (CTRL_VALS_N,))]
         total = sum(int(np.prod(shape)) * 8 for _, _, shape in sizes)
         self._map = mmap.mmap(-1, total, flags=mmap.MAP_SHARED, prot=mmap.PROT_READ | mmap.PROT_WRITE)
         offset = 0
