@@ -11,9 +11,10 @@ Created by the API process before it forks the loop, so both see the same pages;
 - ``tel`` float64 (ring_n, len(TEL_FIELDS)): one row per tick, written by the loop at ``head % ring_n``.
 - ``traj`` float64 (traj_n, len(TRAJ_FIELDS)): the prepared path, streamed in by the API process ahead
   of the loop's read index (the loop never waits for, or parses, a job).
-- ``prog`` float64 (prog_n, 15), ``prog_hdr`` (16,), ``prog_rec`` (prog_n, 14) (pneu.rt.program TABLE_COLUMNS, HDR_N, REC_COLUMNS): pneud's identification
-  program channel (pneu.rt.program: the validated table written by the API process, played by the loop
-  from there; the loop records each tick into ``prog_rec``). prog_n = 0 where no program is played
+- ``prog`` float64 (prog_n, 15), ``prog_hdr`` (16,), ``prog_rec`` (prog_n, 14) (widths: pneu.rt.program
+  TABLE_COLUMNS, HDR_N, REC_COLUMNS): pneud's identification program channel (the validated table
+  written by the API process, played by the loop from there; the loop records each tick into
+  ``prog_rec``). prog_n = 0 where no program is played
   through pneud (headless runs keep their program in-process).
 - ``ctrl_vals`` float64 (64,): values for Cmd.CONTROLLER_VALUES (the identification's verification step
   puts candidate identified values into the running controller; pneu.rt.loop._cmd_controller_values).

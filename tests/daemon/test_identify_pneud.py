@@ -96,7 +96,8 @@ def test_programs_play_in_pneud_with_their_bounds(pneud, cfg, kin, tmp_path):
     assert rec["t_s"].shape[0] == cut.n and released.size and not rec["released"][:, 1:].any()
     k_cut = released[0]
     assert k0 < k_cut and released.tolist() == list(range(k_cut, k0 + 60))
-    assert abs(rec["q_mm"][k_cut, 0] - rec["q_mm"][k0, 0]) > 0.001 >= abs(rec["q_mm"][k_cut - 1, 0] - rec["q_mm"][k0, 0])
+    travel = np.abs(rec["q_mm"][:, 0] - rec["q_mm"][k0, 0])
+    assert travel[k_cut] > 0.001 >= travel[k_cut - 1]
     np.testing.assert_array_equal(rec["u_v"][k_cut:k0 + 60, 0], cfg.valves.centre_v)
     assert rec["u_v"][k_cut - 1, 0] == pytest.approx(cfg.valves.centre_v + 0.12 * half)
 
