@@ -42,6 +42,7 @@ STEADY_SPREAD = 1.0 / 3.0  # a pass slides steadily when its speed's spread is b
 BREAKAWAY_EXTRA = (0.008, 0.16)
 BREAKAWAY_S = 4.0
 BREAKAWAY_TRAVEL_MM = 2.0  # > the LuGre presliding before breakaway, F_S / sigma0 <= ~1 mm (PLANT.md 2.2: sigma0 >= 1e5 N/m, F_S <= ~100 N)
+BRISTLE_STIFFNESS_MIN_N_M = 1e5   # the softest seal bristles (PLANT.md 2.2: sigma0 1e5-1e6 N/m): the pulses' release
 
 
 class Context:
@@ -151,9 +152,31 @@ def opening_flow(cx, r, ma, mb):
     return np.where(net >= 0.0, net / pos, net / neg)
 
 
-def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OPEN_WINDOW_MM):
+def release_rule(cfg, known):
+    """(slack mm, compliance mm/N) of the pulses' release on travel (pneu.rt.program.ProgramPlayer; it adds
+    the coast of the piston's speed at the pulse's start): a piston whose seal holds moves only by the
+    bristles' presliding, at most dF / sigma0 for a change dF of the force on it (PLANT.md 2.1); the
+    pressure force change is measured each tick, so the bound is the softest
+    bristles' (BRISTLE_STIFFNESS_MIN_N_M) compliance times it, plus what the measurement may hide: noise_k
+    sigmas of the force change's noise (four pressure readings, 2 sigma_p A, sigma_p the largest this run's
+    sensors step measured, else the configured bound), the rods' share of the platform's inertia (its lumped
+    mass m_p + 3 m_r / 2, PLANT.md 3.2, at the joint acceleration limit: an assumption, that the neighbours'
+    pulses accelerate the platform no faster while their seals hold) and one encoder count."""
+    cx = Context(cfg)
+    m = cfg.masses
+    rod_force_n = (m.platform_mass_kg + 1.5 * m.rod_pair_mass_kg) * cfg.limits.max_joint_accel_mm_s2 * 1e-3
+    noise = (known.get("sensors") or {}).get("pressure_noise_bar")
+    sigma_p_bar = float(np.max(noise)) if noise is not None else float(cfg.safety.pressure_noise_bar)
+    per_n_mm = 1e3 / BRISTLE_STIFFNESS_MIN_N_M
+    noise_n = float(cfg.safety.noise_k) * 2.0 * sigma_p_bar * 1e5 * cx.area_m2
+    slack_mm = per_n_mm * (noise_n + rod_force_n) + cfg.sensors.encoder_resolution_um * 1e-3
+    return slack_mm, per_n_mm
+
+
+def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OPEN_WINDOW_MM, release=None):
     """Open-loop command sequences, one per slot ((n_k, 3) command fractions; NaN = that axis closed loop
     at ``hold`` in that tick), each slot followed by a closed-loop hold at ``hold`` of ``restore_s``.
+    ``release``: (slack mm, compliance mm/N) of the release on travel (release_rule), None for none.
     Returns (program, slot start ticks)."""
     dt = cfg.control.period_s
     n_r = int(round(restore_s / dt))
@@ -173,8 +196,9 @@ def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OP
     lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)
     hi = np.minimum(np.asarray(hold) + window_mm, lim.soft_max_y_mm)
     # speed bound: the joint limit (see pulse_program)
-    return (Program(cfg, name, q, open_loop, valve_v, lo, hi, cfg.limits.max_joint_speed_mm_s, needs_supply=True),
-            np.array(starts))
+    slack_mm, per_n_mm = release if release is not None else (np.inf, 0.0)
+    return (Program(cfg, name, q, open_loop, valve_v, lo, hi, cfg.limits.max_joint_speed_mm_s, needs_supply=True,
+                    release_slack_mm=slack_mm, release_mm_per_n=per_n_mm), np.array(starts))
 
 
 def window_rates(cx, rec, windows):
@@ -204,7 +228,8 @@ def window_rates(cx, rec, windows):
 # The valve pulses. Around centre, from the centre (the edge the controller meets leaving the hold) and
 # come back to from beyond (a backlash shows as the difference: estimators.edge_fit); wide ones for C and
 # the metering exponent, short so the piston stays within its window (at 0.45 the chamber pressures change
-# ~25 bar/s; 36 ms move the piston < 1 mm).
+# ~25 bar/s; 36 ms move a held piston < 1 mm; one whose seal lets go slid 3.5 mm, mismatched seed 8, until
+# the release on travel cut such pulses).
 FINE_LEVELS = np.round(np.arange(0.004, 0.0881, 0.006), 4)        # 15 per side, from the centre
 BACK_LEVELS = np.round(np.arange(0.004, 0.0801, 0.012), 4)        # 7 per side, from beyond
 BACK_OVERSHOOT, BACK_S = 0.03, 0.012   # beyond by this for this long first (> 2 h, spool settled after it)
@@ -243,7 +268,8 @@ def _pulse_ticks(cfg, level, kind):
 def valves(rig, known):
     """Null offset, dead band, spool hysteresis, sonic conductance per valve and direction and the
     metering exponent, from open-loop pulses at mid-stroke (the flow against the command,
-    estimators.edge_fit on C a(s))."""
+    estimators.edge_fit on C a(s)). A pulse whose seal let go is cut by the release on travel (release_rule)
+    and left out of the fit (``pulses_cut`` per valve)."""
     cfg = rig.cfg
     cx = Context(cfg)
     hold = goto(rig, MID_MM)
@@ -260,9 +286,14 @@ def valves(rig, known):
             sl[:sq.size, i] = sq
         slots.append(sl)
         rel_windows.append([w for _, w in seqs])
-    prg, starts = sequence_program(cfg, "valve pulses", hold, slots)
+    prg, starts = sequence_program(cfg, "valve pulses", hold, slots, release=release_rule(cfg, known))
     rec = rig.run(prg).arrays()
-    windows = [[(k0 + a, k0 + b) for a, b in rw] for k0, rw in zip(starts, rel_windows)]
+    # a pulse whose seal let go was cut (released on travel): its flows mix a sliding piston's chamber
+    # volumes and the centred valve's, so it does not enter the fit
+    cut = np.array([[bool(rec["released"][k0:k0 + sl.shape[0], i].any()) for i in range(3)]
+                    for k0, sl in zip(starts, slots)])
+    windows = [[None if cut[j, i] else (k0 + a, k0 + b) for i, (a, b) in enumerate(rw)]
+               for j, (k0, rw) in enumerate(zip(starts, rel_windows))]
     r = window_rates(cx, rec, windows)
     ma, mb = mass_flows(cx, r, cx.v0a, cx.v0b)
     g = opening_flow(cx, r, ma, mb)
@@ -282,7 +313,8 @@ def valves(rig, known):
     out = {k: [] for k in ("null_offset", "null_offset_sigma", "dead_band", "dead_band_sigma", "valve_hysteresis",
                            "flow_map_exponent", "sonic_conductance_pos_m3_per_s_pa", "sonic_conductance_neg_m3_per_s_pa",
                            "flow_fit_rms", "sonic_conductance_rel_sigma")}
-    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": []}
+    out["pulses_cut"] = cut.sum(axis=0).astype(int).tolist()
+    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": [], "cut": cut}
     for i in range(3):
         ok = np.isfinite(g[:, i]) & np.isfinite(var[:, i]) & (approach[:, i] != 0)
         fit = E.edge_fit(r["u"][ok, i], g[ok, i], 1.0 / var[ok, i], approach[ok, i], cfg.valves.sonic_conductance_m3_per_s_pa)
