@@ -321,6 +321,13 @@ def _valve_values(cfg, known):
 # ---------------------------------------------------------------------------------------------- chambers
 FILL_EXTRA = np.array([0.010, 0.016, 0.022, 0.028, 0.034, 0.040])  # past the edge met from the centre
 END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to ~0.6 bar in 60 ms)
+# each slot opens with the valves at their null for this long: the spool's backlash (PLANT.md 5, half-width
+# h <= 0.003) then meets every fill command from the centre, so the opening is command - h at both volumes.
+# Straight from the hold the backlash kept wherever the hold's last command left it, up to 2 h = 0.006 apart
+# on openings of 0.010-0.040 (the closed-loop hold commands past the band both ways): a different K_j per
+# pulse that the fit reads as volume (mismatched seed 4 without sensor noise: dead volumes +34 / -16 / -18 %
+# with a 0.0025 backlash, +11 / -14 / -5 % with none)
+APPROACH_S = 0.005
 MID_FILL_S = 0.150      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
 
@@ -369,6 +376,7 @@ def chambers(rig, known):
     dt = cx.period_s
     skip = int(round(PULSE_SKIP_S / dt))
     n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
+    n_pre = int(round(APPROACH_S / dt))
     n_lv = FILL_EXTRA.size
     rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, p, p_other
     delays = []
@@ -377,9 +385,10 @@ def chambers(rig, known):
         top, bot, mid = k, (k + 1) % 3, (k + 2) % 3
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
         slots, plan = [], []
-        n_slot = max(n_end, n_mid)
+        n_slot = n_pre + max(n_end, n_mid)
         for kind, lv, side_mid in _chamber_slot_order(n_lv):
             sl = np.full((n_slot, 3), np.nan)
+            sl[:n_pre] = null           # the approach from the centre (APPROACH_S)
             if kind == "centre":   # closed centre: every chamber of the pose
                 for i in range(3):
                     sl[:, i] = null[i]
@@ -387,16 +396,17 @@ def chambers(rig, known):
                              (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
                 slots.append(sl)
                 continue
-            sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
-            sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
+            sl[n_pre:n_pre + n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
+            sl[n_pre:n_pre + n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
             sgn = 1.0 if side_mid == "a" else -1.0
-            sl[:n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
+            sl[n_pre:n_pre + n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
             slots.append(sl)
             plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
         prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
         rec = rig.run(prg).arrays()
+        starts = np.asarray(starts) + n_pre   # where the fill (or centre) command begins
         # the figures: each chamber's fill pulses near its end
         fills = [starts[j] for j, (kind, _, _) in enumerate(_chamber_slot_order(n_lv)) if kind == "fill"]
         raw[("a", top)] = {"rec": rec, "starts": fills}
