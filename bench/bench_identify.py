@@ -160,7 +160,7 @@ def summarize(results) -> None:
         rs = [x for r in results if r["profile"] == profile for x in r.get("rows", [])]
         for name in dict.fromkeys(x["name"] for x in rs):
             sel = [x for x in rs if x["name"] == name]
-            worst = max(sel, key=lambda x: abs(x["error"]) / x["tolerance"])
+            worst = max(sel, key=lambda x: x.get("score", abs(x["error"]) / x["tolerance"]))
             err = f"{worst['error']:+.4f}" if worst["kind"] == "abs" else f"{100 * worst['error']:+.1f} %"
             print(f"| {profile} | {name} | {sum(x['ok'] for x in sel)}/{len(sel)} | {err} ({worst['axis']}) |")
     steps = [r["step_rig_s"] for r in results if r.get("step_rig_s")]

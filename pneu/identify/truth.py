@@ -4,7 +4,12 @@ tolerances. What "true" means where the plant has more structure than the identi
 - Coulomb: the plant's level F_C0 + f_cp (p_A + p_B - 2 p_atm) at the pressure sum the friction passes ran
   at (pneu.sim.friction.levels, without its small guide term mu |N| and the zero-mean ripple);
 - breakaway: K_brk times that level at the breakaway's pressure sum;
-- null offset: the spool fraction s_off (PLANT.md 1.3), absolute tolerance 0.01.
+- null offset: the spool fraction s_off (PLANT.md 1.3), absolute tolerance 0.01;
+- dead band: the spool overlap d (PLANT.md 1.3), 20 % of it but never less than one DAC code (10 V / 4096
+  on the 5 V half range: 0.00049 of it, PLANT.md 5). Every command the valve gets, the experiment's pulses
+  and the controller's dead-band skip, is a whole code, so a band known to less than one code changes no
+  command the rig can issue, and the pulses cannot resolve it (their levels are codes; the edge fit's grid
+  is 0.0005). 20 % of a 0.0002 overlap would ask for 0.00004, a tenth of a code.
 
 The second plant family (profiles "stiction", "stiction-mismatched", pneu.sim.stiction) has its own
 friction and valve parameters: Coulomb per direction without pressure dependence (the friction passes
@@ -18,6 +23,13 @@ than the full-opening value by about a^(n-1): that row shows the model mismatch,
 from __future__ import annotations
 
 import numpy as np
+
+from pneu.hal.calibration import DAC_CODES
+
+# one DAC code as a fraction of the valve's half range (PCI-1720U 12 bit on 0-10 V, the MPYE's centre 5 V
+# with 5 V either way: thesis Table 2.1, PLANT.md 5)
+COMMAND_STEP = 10.0 / DAC_CODES / 5.0
+ABS_FLOORS = {"dead_band": COMMAND_STEP}  # relative tolerances with an absolute floor (see above)
 
 TOLERANCES = {"null_offset": ("abs", 0.01), "dead_band": ("rel", 0.20), "sonic_conductance": ("rel", 0.10),
               "dead_volume": ("rel", 0.20), "coulomb": ("rel", 0.15), "breakaway": ("rel", 0.20),
@@ -49,8 +61,15 @@ def rows(ident: dict, params) -> list[dict]:
     def add(name, axis, truth, value):
         kind, tol = TOLERANCES[name]
         err = value - truth if kind == "abs" else (value - truth) / truth if truth else float("inf")
-        out.append({"name": name, "axis": axis, "truth": float(truth), "identified": float(value),
-                    "error": float(err), "kind": kind, "tolerance": tol, "ok": bool(abs(err) <= tol)})
+        # how far outside its tolerance (<= 1: within); a floored relative row is within if either holds
+        score = abs(err) / tol
+        if name in ABS_FLOORS:
+            score = min(score, abs(value - truth) / ABS_FLOORS[name])
+        row = {"name": name, "axis": axis, "truth": float(truth), "identified": float(value),
+               "error": float(err), "kind": kind, "tolerance": tol, "ok": bool(score <= 1.0), "score": float(score)}
+        if name in ABS_FLOORS:
+            row["abs_floor"] = ABS_FLOORS[name]
+        out.append(row)
 
     v = ident.get("valves")
     if v:
@@ -98,6 +117,8 @@ def table(rs: list[dict]) -> str:
     for r in rs:
         err = f"{r['error']:+.4f}" if r["kind"] == "abs" else f"{100 * r['error']:+.1f} %"
         tol = f"{r['tolerance']}" if r["kind"] == "abs" else f"{100 * r['tolerance']:.0f} %"
+        if "abs_floor" in r:
+            tol += f" (>= {r['abs_floor']:.5f})"
         lines.append(f"| {r['name']} | {r['axis']} | {r['truth']:.4g} | {r['identified']:.4g} | {err} | {tol} | "
                      f"{'yes' if r['ok'] else 'NO'} |")
     return "\n".join(lines)
