@@ -328,7 +328,7 @@ END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to
 # pulse that the fit reads as volume (mismatched seed 4 without sensor noise: dead volumes +34 / -16 / -18 %
 # with a 0.0025 backlash, +11 / -14 / -5 % with none)
 APPROACH_S = 0.005
-MID_FILL_S = 0.150      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
+MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
 
 
@@ -359,15 +359,26 @@ def chambers(rig, known):
     chamber equation (PLANT.md 1.4, adiabatic over a short pulse), divided by the fill normaliser
     N(p_s, p) of ISO 6358 (PLANT.md 1.1), reads
 
-        (V0 + A x) p'/N + kappa p A y'/N = K_j + lambda0 + lambda1 (p - p0) + lambda2 (p_o - p_o0)
+        (V0 + A x) p'/N + kappa p A y'/N = K_j + D_k
 
-    x the chamber's swept length (y for A, L - y for B; the motion term with its sign for B), p_o the other
-    chamber's pressure. K_j = kappa R T C a_j is the open edge's flow at command level j (the same at both
-    volumes: the valve's C, its edges and metering exponent cancel; 0 for the centre pulses); the lambdas
-    are the closed edges' and the seal's leaks (PLANT.md 1.3-1.4), linear in the two pressures about the
-    hold's (they would otherwise differ between the two poses' pressures and bias V0 by 10-20 %). Linear
-    least squares for V0, the six K_j and the lambdas, weighted by the slopes' standard errors; V0's sigma
-    from the covariance with the chi^2 per degree of freedom (at least 1).
+    x the chamber's swept length (y for A, L - y for B; the motion term with its sign for B). K_j =
+    kappa R T C a_j is the open edge's flow at command level j (the same at both volumes: the valve's C,
+    its edges and metering exponent cancel; 0 for the centre slots). D_k is the closed-centre drift at pose
+    k, which the pose's centre slots measure: the closed edges' and the seal's leaks (PLANT.md 1.3-1.4) and
+    the wall's heat exchange, (kappa - 1) h A_w (T_w - T) (PLANT.md 1.4), whose wall area A_w grows 7x from
+    the end pose to mid-stroke and whose gas temperature the pose move leaves off the wall's for minutes
+    (tau = p V / ((kappa - 1) h A_w)): a drift that differs per pose by more than any function of the
+    pressures holds (one drift for all poses, linear in p and p_o: -28 / -32 % on hard seed 3's A1 and B1
+    without sensor noise, -3 / -5 % with the walls adiabatic). No pressure terms beside D_k: within a pose
+    a fill's pressure rise grows with its level, so a term in p (or in p_o, which the 5/3 valve's coupled
+    exhaust edge lowers with the level) is collinear with K_j and V0 and only trades against V0. What the
+    fit leaves out: the closed exhaust edge's leak (1-3 % of C, PLANT.md 1.3) rising with the fill's own
+    pressure rise (half of 0.15-0.6 bar near the end, of 0.05-0.25 bar at mid-stroke: the end fills read
+    <= 4 % weak, the mid ones <= 1.5 %) and the fill's own heating lost to the wall (~1 % near the end,
+    ~3 % over the longer mid fills at h = 20 W/(m^2 K)); each moves V0 by (V0 + A x_end) / V0 ~ 2.5 times
+    the difference between the poses, in opposite directions, +6 % and -5 % at most. Weighted linear least
+    squares for V0, the six K_j and the three D_k; V0's sigma from the covariance with the chi^2 per
+    degree of freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
     the third both at mid-stroke. The command-to-pressure dead time from the end pulses' onset."""
     cfg = rig.cfg
@@ -392,6 +403,11 @@ def chambers(rig, known):
             if kind == "centre":   # closed centre: every chamber of the pose
                 for i in range(3):
                     sl[:, i] = null[i]
+                # each chamber's drift over the window its fills are read in: near an end the drift scatters
+                # from slot to slot by far more than a slope's error (the hold leaves the 12 cm3 chamber
+                # differently off its leak balance: 0.03-0.15 per unit N over mismatched seed 1's four A1
+                # slots), and over the whole 250 ms the four centre rows' errors were 11x smaller than that
+                # scatter: they outweighed the fills (A1 -72 %)
                 plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
                              (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
                 slots.append(sl)
@@ -426,7 +442,7 @@ def chambers(rig, known):
                     nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
                     x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
                     motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
-                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o))
+                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o, k))
                     if lv >= 0 and n_p == n_end and i != mid:
                         delays.append(_onset(rec, starts[j], i, ch, dt))
     out = {"delay_s": [0.0] * 3}
@@ -454,14 +470,16 @@ def _lsb_slope_se(cx, n_samples):
 
 def _dead_volume_fit(cx, rows, n_levels, v_nominal):
     """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N, p,
-    p_other; see chambers): weighted linear least squares for (V0, K_1..K_n, lambda0, lambda1, lambda2)."""
-    lv, r, mo, x, se, p, po = rows.T
+    p_other, pose; see chambers): weighted linear least squares for (V0, K_1..K_n, D per pose)."""
+    lv, r, mo, x, se = rows.T[:5]
     lv = lv.astype(int)
-    n = rows.shape[0]
+    pose = rows[:, 7].astype(int)
     cols = [r]
     for j in range(n_levels):
         cols.append(-(lv == j).astype(float))
-    cols += [-np.ones(n), -(p - p.mean()) / 1e5, -(po - po.mean()) / 1e5]
+    for k in np.unique(pose):
+        cols.append(-(pose == k).astype(float))
+    n = rows.shape[0]
 
     a = np.column_stack(cols)
     y = -cx.area_m2 * x * r - mo
@@ -609,7 +627,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 44.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 49.0, True),
          "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,

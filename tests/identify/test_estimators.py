@@ -57,36 +57,36 @@ def test_edge_fit_without_overlap_says_its_null_is_uncertain():
     assert fit["band"] + fit["hysteresis"] <= 0.004  # the edge met from the centre: overlap + backlash
 
 
-def test_dead_volume_fit_with_leaks_that_differ_between_the_poses():
+def test_dead_volume_fit_with_a_drift_that_differs_between_the_poses():
     """Rows as the chamber step builds them from the chamber equation: the same command levels at 15 mm
-    and at 250 mm of swept length, the leak flow linear in the pressures, the hold pressures 0.3 bar
-    apart between the two poses. V0 is recovered; without the leak terms it would not be."""
+    and at 250 mm of swept length and centre slots at both and at 485 mm; a closed-centre drift per pose
+    (leaks plus the wall's heat exchange, whose area grows 7x from the end to mid-stroke: PLANT.md 1.4),
+    the pressures rising with the level near the end. V0 is recovered; with one drift for all poses it is
+    not."""
     from pneu import config
     cx = S.Context(config.default())
     rng = np.random.default_rng(11)
     v0 = 6.2e-6
     k_levels = np.array([0.8, 1.4, 2.0, 2.6, 3.2, 3.8]) * 1e-6   # kappa R T C a_j per unit N (m^3/s)
-    lam0, lam1, lam2 = 0.25e-6, -0.4e-6, 0.15e-6                 # leak: per bar of p and of p_other
+    drift = {0: 0.30e-6, 1: 0.55e-6, 2: 0.80e-6}                  # per pose (m^3/s per unit N)
     rows = []
-    for x, p0, po0, reps in ((0.015, 5.3e5, 5.5e5, 2), (0.250, 5.0e5, 5.3e5, 1)):
+    for pose, x, p0, reps, fills in ((0, 0.015, 5.3e5, 2, True), (1, 0.250, 5.0e5, 1, True), (2, 0.485, 5.2e5, 0, False)):
         vol = v0 + cx.area_m2 * x
-        for lv in list(range(6)) * reps + [-1] * 4:
+        for lv in (list(range(6)) * reps if fills else []) + [-1] * 4:
             p = p0 + (0.2e5 * (lv + 1) / 6 if lv >= 0 and x < 0.1 else 0.0) + rng.normal(0, 2e3)
-            po = po0 + rng.normal(0, 2e3)
-            flow = (k_levels[lv] if lv >= 0 else 0.0) + lam0 + lam1 * (p - 5.1e5) / 1e5 + lam2 * (po - 5.4e5) / 1e5
+            flow = (k_levels[lv] if lv >= 0 else 0.0) + drift[pose]
             motion = 0.02 * flow if x < 0.1 else 0.0
             r = (flow - motion) / vol
             se = 0.004 * abs(r) + 1e-4
-            rows.append((lv, r + rng.normal(0, se), motion, x, se, p, po))
+            rows.append((lv, r + rng.normal(0, se), motion, x, se, p, 5.4e5, pose))
     rows = np.array(rows)
     got, sig = S._dead_volume_fit(cx, rows, 6, 5e-6)
-    assert abs(got - v0) <= 3.0 * sig and abs(got / v0 - 1.0) <= 0.05, (got, sig)
-    # the leak terms matter: the same rows fitted without them (lambda fixed at the centre pulses' mean)
-    no_leak = rows.copy()
-    no_leak[:, 5] = no_leak[:, 5].mean()
-    no_leak[:, 6] = no_leak[:, 6].mean()
-    biased, _ = S._dead_volume_fit(cx, no_leak, 6, 5e-6)
-    assert abs(biased / v0 - 1.0) > abs(got / v0 - 1.0)
+    assert abs(got - v0) <= 3.0 * sig and abs(got / v0 - 1.0) <= 0.03, (got, sig)
+    # the drift per pose matters: the same rows as if from one pose are biased by more than 20 %
+    one = rows.copy()
+    one[:, 7] = 0
+    biased, _ = S._dead_volume_fit(cx, one, 6, 5e-6)
+    assert abs(biased / v0 - 1.0) > 0.20, biased
 
 
 def test_stribeck_fit_weighted_and_on_two_steady_levels():
