@@ -353,6 +353,35 @@ def _chamber_slot_order(n_levels):
     return out + fills[N_CENTRE_SLOTS * step:]
 
 
+def _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid):
+    """One pose's slots ((n_pre + max(n_end, n_mid), 3) command fractions, NaN = closed loop) and per slot
+    the rows it gives: ((side, axis), window ticks, level or -1 for the closed centre)."""
+    slots, plan = [], []
+    n_slot = n_pre + max(n_end, n_mid)
+    for kind, lv, side_mid in _chamber_slot_order(FILL_EXTRA.size):
+        sl = np.full((n_slot, 3), np.nan)
+        sl[:n_pre] = null           # the approach from the centre (APPROACH_S)
+        if kind == "centre":   # closed centre: every chamber of the pose
+            for i in range(3):
+                sl[:, i] = null[i]
+            # each chamber's drift over the window its fills are read in: near an end the drift scatters
+            # from slot to slot by far more than a slope's error (the hold leaves the 12 cm3 chamber
+            # differently off its leak balance: 0.03-0.15 per unit N over mismatched seed 1's four A1
+            # slots), and over the whole 250 ms the four centre rows' errors were 11x smaller than that
+            # scatter: they outweighed the fills (A1 -72 %)
+            plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
+                         (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
+            slots.append(sl)
+            continue
+        sl[n_pre:n_pre + n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
+        sl[n_pre:n_pre + n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
+        sgn = 1.0 if side_mid == "a" else -1.0
+        sl[n_pre:n_pre + n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
+        slots.append(sl)
+        plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])
+    return slots, plan
+
+
 def chambers(rig, known):
     """Dead volumes of every chamber from fill pulses of the same commands with the chamber small (its
     piston 15 mm from that end) and large (mid-stroke), and the closed-centre drift at both. Per pulse the
@@ -395,29 +424,7 @@ def chambers(rig, known):
     for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
         top, bot, mid = k, (k + 1) % 3, (k + 2) % 3
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
-        slots, plan = [], []
-        n_slot = n_pre + max(n_end, n_mid)
-        for kind, lv, side_mid in _chamber_slot_order(n_lv):
-            sl = np.full((n_slot, 3), np.nan)
-            sl[:n_pre] = null           # the approach from the centre (APPROACH_S)
-            if kind == "centre":   # closed centre: every chamber of the pose
-                for i in range(3):
-                    sl[:, i] = null[i]
-                # each chamber's drift over the window its fills are read in: near an end the drift scatters
-                # from slot to slot by far more than a slope's error (the hold leaves the 12 cm3 chamber
-                # differently off its leak balance: 0.03-0.15 per unit N over mismatched seed 1's four A1
-                # slots), and over the whole 250 ms the four centre rows' errors were 11x smaller than that
-                # scatter: they outweighed the fills (A1 -72 %)
-                plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
-                             (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
-                slots.append(sl)
-                continue
-            sl[n_pre:n_pre + n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
-            sl[n_pre:n_pre + n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
-            sgn = 1.0 if side_mid == "a" else -1.0
-            sl[n_pre:n_pre + n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
-            slots.append(sl)
-            plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])
+        slots, plan = _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid)
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
         prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)

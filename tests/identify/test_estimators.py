@@ -120,3 +120,41 @@ def test_pose_moves_cruise_at_the_speed_bound_and_never_pass_it():
     short = P.task_move(cfg, kin, "short", p0, kin.forward_pistons(np.array([252.0, 250.0, 250.0])), 60.0, hold_s=0.0)
     acc = np.abs(np.diff(short.q_ref_mm, n=2, axis=0)).max() / dt ** 2
     assert acc <= 0.5 * math.pi * (2.0 / 0.3) / 0.3 * 1.05
+
+
+def test_chamber_slots_meet_every_fill_from_the_null_and_read_each_drift_over_its_fills_window():
+    """Each slot of a chamber pose opens with every valve at its null (the spool's backlash then meets each
+    fill command from the centre: opening = command - h at both volumes); the fills are the same commands
+    at the end axes (60 ms) and at the mid-stroke axis (250 ms); the centre slots hold the null throughout
+    and give each chamber a row over its fills' window."""
+    from pneu import config
+    dt = config.default().control.period_s
+    null, band = np.array([0.004, -0.003, 0.001]), np.array([0.020, 0.011, 0.030])
+    n_pre, n_end, n_mid = (int(round(t / dt)) for t in (S.APPROACH_S, S.END_FILL_S, S.MID_FILL_S))
+    assert (n_pre, n_end, n_mid) == (5, 60, 250)
+    slots, plan = S._chamber_slots(null, band, 0, 1, 2, n_pre, n_end, n_mid)
+    assert len(slots) == 2 * S.FILL_EXTRA.size + S.N_CENTRE_SLOTS == 16
+    fills = centres = 0
+    for sl, rows in zip(slots, plan):
+        assert sl.shape == (n_pre + n_mid, 3)
+        np.testing.assert_array_equal(sl[:n_pre], np.repeat(null[None], n_pre, axis=0))
+        if rows[0][2] < 0:           # centre slot: the null throughout, every chamber of the pose
+            centres += 1
+            np.testing.assert_array_equal(sl, np.repeat(null[None], n_pre + n_mid, axis=0))
+            assert {(key, n) for key, n, _ in rows} == {(("a", 0), n_end), (("b", 0), n_end), (("a", 1), n_end),
+                                                        (("b", 1), n_end), (("a", 2), n_mid), (("b", 2), n_mid)}
+            continue
+        fills += 1
+        lv = rows[0][2]
+        extra = S.FILL_EXTRA[lv]
+        # upper-end axis 0 fills A, lower-end axis 1 fills B, for 60 ms, then closed loop (NaN)
+        np.testing.assert_allclose(sl[n_pre:n_pre + n_end, 0], null[0] + band[0] + extra)
+        np.testing.assert_allclose(sl[n_pre:n_pre + n_end, 1], null[1] - band[1] - extra)
+        assert np.isnan(sl[n_pre + n_end:, :2]).all()
+        side = rows[2][0][0]
+        sign = 1.0 if side == "a" else -1.0
+        np.testing.assert_allclose(sl[n_pre:, 2], null[2] + sign * (band[2] + extra))
+        # the approach lies below an A fill and above a B fill by more than twice the largest backlash
+        # (PLANT.md 5: h <= 0.003): the spool comes to every fill from the same side
+        assert band[0] + extra > 2 * 0.003 and band[1] + extra > 2 * 0.003
+    assert (fills, centres) == (12, 4)
