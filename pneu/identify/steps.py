@@ -402,10 +402,11 @@ def chambers(rig, known):
     a fill's pressure rise grows with its level, so a term in p (or in p_o, which the 5/3 valve's coupled
     exhaust edge lowers with the level) is collinear with K_j and V0 and only trades against V0. What the
     fit leaves out: the closed exhaust edge's leak (1-3 % of C, PLANT.md 1.3) rising with the fill's own
-    pressure rise (half of 0.15-0.6 bar near the end, of 0.05-0.25 bar at mid-stroke: the end fills read
-    <= 4 % weak, the mid ones <= 1.5 %) and the fill's own heating lost to the wall (~1 % near the end,
-    ~3 % over the longer mid fills at h = 20 W/(m^2 K)); each moves V0 by (V0 + A x_end) / V0 ~ 2.5 times
-    the difference between the poses, in opposite directions, +6 % and -5 % at most. Weighted linear least
+    pressure rise (half of 0.15-0.6 bar near the end, of 0.05-0.25 bar at mid-stroke), which makes the end
+    fills read weak against the mid ones (mismatched seed 4's A2, leak 2.9 % of C: 3-7 % with the true
+    V0), and the other way the fill's own heating lost to the wall (~1 % near the end, ~3 % over the mid
+    fills at h = 20 W/(m^2 K)); each moves V0 by (V0 + A x_end) / V0 = 2.1-3.1 times the difference
+    between the poses: that A2 +18 %. Weighted linear least
     squares for V0, the six K_j and the three D_k; V0's sigma from the covariance with the chi^2 per
     degree of freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
