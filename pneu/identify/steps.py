@@ -321,8 +321,9 @@ def _valve_values(cfg, known):
 # ---------------------------------------------------------------------------------------------- chambers
 FILL_EXTRA = np.array([0.010, 0.016, 0.022, 0.028, 0.034, 0.040])  # past the edge met from the centre
 END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to ~0.6 bar in 60 ms)
-# each slot opens with the valves at their null for this long: the spool's backlash (PLANT.md 5, half-width
-# h <= 0.003) then meets every fill command from the centre, so the opening is command - h at both volumes.
+# each slot opens with the valves at their null, a fill's at the edge met from the centre, for this long:
+# the spool's backlash (PLANT.md 5, half-width h <= 0.003) then meets every fill command from the centre
+# side, so the opening is command - h at both volumes.
 # Straight from the hold the backlash kept wherever the hold's last command left it, up to 2 h = 0.006 apart
 # on openings of 0.010-0.040 (the closed-loop hold commands past the band both ways): a different K_j per
 # pulse that the fit reads as volume (mismatched seed 4 without sensor noise: dead volumes +34 / -16 / -18 %
@@ -360,7 +361,7 @@ def _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid):
     n_slot = n_pre + max(n_end, n_mid)
     for kind, lv, side_mid in _chamber_slot_order(FILL_EXTRA.size):
         sl = np.full((n_slot, 3), np.nan)
-        sl[:n_pre] = null           # the approach from the centre (APPROACH_S)
+        sl[:n_pre] = null           # the approach (APPROACH_S): the null in a centre slot, a fill's edge below
         if kind == "centre":   # closed centre: every chamber of the pose
             for i in range(3):
                 sl[:, i] = null[i]
@@ -373,9 +374,15 @@ def _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid):
                          (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
             slots.append(sl)
             continue
+        # a fill's approach sits at the edge met from the centre, its fill 0.010-0.040 beyond (> 2 h): the
+        # backlash meets the fill from the centre side, and the spool starts from the edge, so the onset is
+        # the spool's response, not its travel across the overlap (from the null the second family's 0.02
+        # overlap added 1.5-2 ms to every dead time: 5.3-6.0 ms measured against 3.7-4.2)
+        sgn = 1.0 if side_mid == "a" else -1.0
+        sl[:n_pre, top], sl[:n_pre, bot] = null[top] + band[top], null[bot] - band[bot]
+        sl[:n_pre, mid] = null[mid] + sgn * band[mid]
         sl[n_pre:n_pre + n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
         sl[n_pre:n_pre + n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
-        sgn = 1.0 if side_mid == "a" else -1.0
         sl[n_pre:n_pre + n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
         slots.append(sl)
         plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])

@@ -123,10 +123,11 @@ def test_pose_moves_cruise_at_the_speed_bound_and_never_pass_it():
 
 
 def test_chamber_slots_meet_every_fill_from_the_null_and_read_each_drift_over_its_fills_window():
-    """Each slot of a chamber pose opens with every valve at its null (the spool's backlash then meets each
-    fill command from the centre: opening = command - h at both volumes); the fills are the same commands
-    at the end axes (60 ms) and at the mid-stroke axis (250 ms); the centre slots hold the null throughout
-    and give each chamber a row over its fills' window."""
+    """Each fill slot of a chamber pose opens with every valve at the edge met from the centre on its fill's
+    side (the spool's backlash then meets each fill command from the centre side: opening = command - h at
+    both volumes, and the onset is the spool's response, not its travel across the overlap); the fills are
+    the same commands at the end axes (60 ms) and at the mid-stroke axis (250 ms); the centre slots hold
+    the null throughout and give each chamber a row over its fills' window."""
     from pneu import config
     dt = config.default().control.period_s
     null, band = np.array([0.004, -0.003, 0.001]), np.array([0.020, 0.011, 0.030])
@@ -137,7 +138,6 @@ def test_chamber_slots_meet_every_fill_from_the_null_and_read_each_drift_over_it
     fills = centres = 0
     for sl, rows in zip(slots, plan):
         assert sl.shape == (n_pre + n_mid, 3)
-        np.testing.assert_array_equal(sl[:n_pre], np.repeat(null[None], n_pre, axis=0))
         if rows[0][2] < 0:           # centre slot: the null throughout, every chamber of the pose
             centres += 1
             np.testing.assert_array_equal(sl, np.repeat(null[None], n_pre + n_mid, axis=0))
@@ -154,7 +154,9 @@ def test_chamber_slots_meet_every_fill_from_the_null_and_read_each_drift_over_it
         side = rows[2][0][0]
         sign = 1.0 if side == "a" else -1.0
         np.testing.assert_allclose(sl[n_pre:, 2], null[2] + sign * (band[2] + extra))
+        np.testing.assert_allclose(sl[:n_pre], np.repeat([[null[0] + band[0], null[1] - band[1],
+                                                           null[2] + sign * band[2]]], n_pre, axis=0))
         # the approach lies below an A fill and above a B fill by more than twice the largest backlash
         # (PLANT.md 5: h <= 0.003): the spool comes to every fill from the same side
-        assert band[0] + extra > 2 * 0.003 and band[1] + extra > 2 * 0.003
+        assert extra > 2 * 0.003
     assert (fills, centres) == (12, 4)
