@@ -321,14 +321,15 @@ def _valve_values(cfg, known):
 # ---------------------------------------------------------------------------------------------- chambers
 FILL_EXTRA = np.array([0.010, 0.016, 0.022, 0.028, 0.034, 0.040])  # past the edge met from the centre
 END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to ~0.6 bar in 60 ms)
-# each slot opens with the valves at their null, a fill's at the edge met from the centre, for this long:
-# the spool's backlash (PLANT.md 5, half-width h <= 0.003) then meets every fill command from the centre
-# side, so the opening is command - h at both volumes.
+# each slot opens with the valves at their null, a fill's then (after a third of it) at the edge met from
+# the centre, for this long (the spool settles within ~8 ms at 80 Hz, zeta 0.7): the spool's backlash
+# (PLANT.md 5, half-width h <= 0.003) then meets every fill command from the centre side, so the opening is
+# command - h at both volumes, and the fill starts from the edge, closed.
 # Straight from the hold the backlash kept wherever the hold's last command left it, up to 2 h = 0.006 apart
 # on openings of 0.010-0.040 (the closed-loop hold commands past the band both ways): a different K_j per
 # pulse that the fit reads as volume (mismatched seed 4 without sensor noise: dead volumes +34 / -16 / -18 %
 # with a 0.0025 backlash, +11 / -14 / -5 % with none)
-APPROACH_S = 0.005
+APPROACH_S = 0.009
 MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
 
@@ -378,9 +379,12 @@ def _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid):
         # backlash meets the fill from the centre side, and the spool starts from the edge, so the onset is
         # the spool's response, not its travel across the overlap (from the null the second family's 0.02
         # overlap added 1.5-2 ms to every dead time: 5.3-6.0 ms measured against 3.7-4.2)
+        # first the null, then the edge: reached from the centre the backlash leaves the spool at the edge
+        # (reached from the hold's side it would sit up to 2 h beyond it, open: the onsets read 1 ms early)
         sgn = 1.0 if side_mid == "a" else -1.0
-        sl[:n_pre, top], sl[:n_pre, bot] = null[top] + band[top], null[bot] - band[bot]
-        sl[:n_pre, mid] = null[mid] + sgn * band[mid]
+        n_null = n_pre // 3
+        sl[n_null:n_pre, top], sl[n_null:n_pre, bot] = null[top] + band[top], null[bot] - band[bot]
+        sl[n_null:n_pre, mid] = null[mid] + sgn * band[mid]
         sl[n_pre:n_pre + n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
         sl[n_pre:n_pre + n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
         sl[n_pre:n_pre + n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])

@@ -132,7 +132,7 @@ def test_chamber_slots_meet_every_fill_from_the_null_and_read_each_drift_over_it
     dt = config.default().control.period_s
     null, band = np.array([0.004, -0.003, 0.001]), np.array([0.020, 0.011, 0.030])
     n_pre, n_end, n_mid = (int(round(t / dt)) for t in (S.APPROACH_S, S.END_FILL_S, S.MID_FILL_S))
-    assert (n_pre, n_end, n_mid) == (5, 60, 250)
+    assert (n_pre, n_end, n_mid) == (9, 60, 250)
     slots, plan = S._chamber_slots(null, band, 0, 1, 2, n_pre, n_end, n_mid)
     assert len(slots) == 2 * S.FILL_EXTRA.size + S.N_CENTRE_SLOTS == 16
     fills = centres = 0
@@ -154,8 +154,10 @@ def test_chamber_slots_meet_every_fill_from_the_null_and_read_each_drift_over_it
         side = rows[2][0][0]
         sign = 1.0 if side == "a" else -1.0
         np.testing.assert_allclose(sl[n_pre:, 2], null[2] + sign * (band[2] + extra))
-        np.testing.assert_allclose(sl[:n_pre], np.repeat([[null[0] + band[0], null[1] - band[1],
-                                                           null[2] + sign * band[2]]], n_pre, axis=0))
+        n_null = n_pre // 3         # the null first, then the edge (the backlash leaves the spool at the edge)
+        np.testing.assert_array_equal(sl[:n_null], np.repeat(null[None], n_null, axis=0))
+        np.testing.assert_allclose(sl[n_null:n_pre], np.repeat([[null[0] + band[0], null[1] - band[1],
+                                                                 null[2] + sign * band[2]]], n_pre - n_null, axis=0))
         # the approach lies below an A fill and above a B fill by more than twice the largest backlash
         # (PLANT.md 5: h <= 0.003): the spool comes to every fill from the same side
         assert extra > 2 * 0.003
