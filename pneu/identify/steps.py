@@ -330,6 +330,7 @@ END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to
 # pulse that the fit reads as volume (mismatched seed 4 without sensor noise: dead volumes +34 / -16 / -18 %
 # with a 0.0025 backlash, +11 / -14 / -5 % with none)
 APPROACH_S = 0.009
+ONSET_LEVELS = (1, 3, 5)  # per pose, end fills at these FILL_EXTRA levels straight from the hold: the dead time
 MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
 
@@ -421,7 +422,8 @@ def chambers(rig, known):
     squares for V0, the six K_j and the three D_k; V0's sigma from the covariance with the chi^2 per
     degree of freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
-    the third both at mid-stroke. The command-to-pressure dead time from the end pulses' onset."""
+    the third both at mid-stroke. The command-to-pressure dead time from the onset of end fills that start
+    straight from the hold (ONSET_LEVELS), as the controller's commands leave the spool."""
     cfg = rig.cfg
     cx = Context(cfg)
     null, band, _ = _valve_values(cfg, known)
@@ -437,10 +439,22 @@ def chambers(rig, known):
         top, bot, mid = k, (k + 1) % 3, (k + 2) % 3
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
         slots, plan = _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid)
+        # the dead time from end fills straight from the hold, as the controller's commands leave it (the
+        # approach's start at the edge, or at the null, moves the onset by 1-2 ms either way); not in the fit
+        onset_slots = []
+        for lv in ONSET_LEVELS:
+            sl = np.full_like(slots[0], np.nan)
+            sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
+            sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
+            onset_slots.append(len(slots))
+            slots.append(sl)
+            plan.append([])
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
         prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
         rec = rig.run(prg).arrays()
+        for j in onset_slots:
+            delays += [_onset(rec, starts[j], top, 0, dt), _onset(rec, starts[j], bot, 1, dt)]
         starts = np.asarray(starts) + n_pre   # where the fill (or centre) command begins
         # the figures: each chamber's fill pulses near its end
         fills = [starts[j] for j, (kind, _, _) in enumerate(_chamber_slot_order(n_lv)) if kind == "fill"]
@@ -462,8 +476,6 @@ def chambers(rig, known):
                     x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
                     motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
                     rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o, k))
-                    if lv >= 0 and n_p == n_end and i != mid:
-                        delays.append(_onset(rec, starts[j], i, ch, dt))
     out = {"delay_s": [0.0] * 3}
     for side in "ab":
         vols, sigs = [], []
@@ -646,7 +658,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 49.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 52.0, True),
          "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
