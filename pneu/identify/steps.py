@@ -353,7 +353,17 @@ def _valve_values(cfg, known):
 # ---------------------------------------------------------------------------------------------- chambers
 FILL_EXTRA = np.array([0.010, 0.016, 0.022, 0.028, 0.034, 0.040])  # past the edge met from the centre
 END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to ~0.6 bar in 60 ms)
-MID_FILL_S = 0.150      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
+# each slot opens with the valves at their null, a fill's then (after a third of it) at the edge met from
+# the centre, for this long (the spool settles within ~8 ms at 80 Hz, zeta 0.7): the spool's backlash
+# (PLANT.md 5, half-width h <= 0.003) then meets every fill command from the centre side, so the opening is
+# command - h at both volumes, and the fill starts from the edge, closed.
+# Straight from the hold the backlash kept wherever the hold's last command left it, up to 2 h = 0.006 apart
+# on openings of 0.010-0.040 (the closed-loop hold commands past the band both ways): a different K_j per
+# pulse that the fit reads as volume (mismatched seed 4 without sensor noise: dead volumes +34 / -16 / -18 %
+# with a 0.0025 backlash, +11 / -14 / -5 % with none)
+APPROACH_S = 0.009
+ONSET_LEVELS = (1, 3, 5)  # per pose, end fills at these FILL_EXTRA levels straight from the hold: the dead time
+MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
 
 
@@ -378,29 +388,81 @@ def _chamber_slot_order(n_levels):
     return out + fills[N_CENTRE_SLOTS * step:]
 
 
+def _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid):
+    """One pose's slots ((n_pre + max(n_end, n_mid), 3) command fractions, NaN = closed loop) and per slot
+    the rows it gives: ((side, axis), window ticks, level or -1 for the closed centre)."""
+    slots, plan = [], []
+    n_slot = n_pre + max(n_end, n_mid)
+    for kind, lv, side_mid in _chamber_slot_order(FILL_EXTRA.size):
+        sl = np.full((n_slot, 3), np.nan)
+        sl[:n_pre] = null           # the approach (APPROACH_S): the null in a centre slot, a fill's edge below
+        if kind == "centre":   # closed centre: every chamber of the pose
+            for i in range(3):
+                sl[:, i] = null[i]
+            # each chamber's drift over the window its fills are read in: near an end the drift scatters
+            # from slot to slot by far more than a slope's error (the hold leaves the 12 cm3 chamber
+            # differently off its leak balance: 0.03-0.15 per unit N over mismatched seed 1's four A1
+            # slots), and over the whole 250 ms the four centre rows' errors were 11x smaller than that
+            # scatter: they outweighed the fills (A1 -72 %)
+            plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
+                         (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
+            slots.append(sl)
+            continue
+        # a fill's approach sits at the edge met from the centre, its fill 0.010-0.040 beyond (> 2 h): the
+        # backlash meets the fill from the centre side, and the spool starts from the edge, so the onset is
+        # the spool's response, not its travel across the overlap (from the null the second family's 0.02
+        # overlap added 1.5-2 ms to every dead time: 5.3-6.0 ms measured against 3.7-4.2)
+        # first the null, then the edge: reached from the centre the backlash leaves the spool at the edge
+        # (reached from the hold's side it would sit up to 2 h beyond it, open: the onsets read 1 ms early)
+        sgn = 1.0 if side_mid == "a" else -1.0
+        n_null = n_pre // 3
+        sl[n_null:n_pre, top], sl[n_null:n_pre, bot] = null[top] + band[top], null[bot] - band[bot]
+        sl[n_null:n_pre, mid] = null[mid] + sgn * band[mid]
+        sl[n_pre:n_pre + n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
+        sl[n_pre:n_pre + n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
+        sl[n_pre:n_pre + n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
+        slots.append(sl)
+        plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])
+    return slots, plan
+
+
 def chambers(rig, known):
     """Dead volumes of every chamber from fill pulses of the same commands with the chamber small (its
     piston 15 mm from that end) and large (mid-stroke), and the closed-centre drift at both. Per pulse the
     chamber equation (PLANT.md 1.4, adiabatic over a short pulse), divided by the fill normaliser
     N(p_s, p) of ISO 6358 (PLANT.md 1.1), reads
 
-        (V0 + A x) p'/N + kappa p A y'/N = K_j + lambda0 + lambda1 (p - p0) + lambda2 (p_o - p_o0)
+        (V0 + A x) p'/N + kappa p A y'/N = K_j + D_k
 
-    x the chamber's swept length (y for A, L - y for B; the motion term with its sign for B), p_o the other
-    chamber's pressure. K_j = kappa R T C a_j is the open edge's flow at command level j (the same at both
-    volumes: the valve's C, its edges and metering exponent cancel; 0 for the centre pulses); the lambdas
-    are the closed edges' and the seal's leaks (PLANT.md 1.3-1.4), linear in the two pressures about the
-    hold's (they would otherwise differ between the two poses' pressures and bias V0 by 10-20 %). Linear
-    least squares for V0, the six K_j and the lambdas, weighted by the slopes' standard errors; V0's sigma
-    from the covariance with the chi^2 per degree of freedom (at least 1).
+    x the chamber's swept length (y for A, L - y for B; the motion term with its sign for B). K_j =
+    kappa R T C a_j is the open edge's flow at command level j (the same at both volumes: the valve's C,
+    its edges and metering exponent cancel; 0 for the centre slots). D_k is the closed-centre drift at pose
+    k, which the pose's centre slots measure: the closed edges' and the seal's leaks (PLANT.md 1.3-1.4) and
+    the wall's heat exchange, (kappa - 1) h A_w (T_w - T) (PLANT.md 1.4), whose wall area A_w grows 7x from
+    the end pose to mid-stroke and whose gas temperature the pose move leaves off the wall's for minutes
+    (tau = p V / ((kappa - 1) h A_w)): a drift that differs per pose by more than any function of the
+    pressures holds (one drift for all poses, linear in p and p_o: -28 / -32 % on hard seed 3's A1 and B1
+    without sensor noise, -3 / -5 % with the walls adiabatic). No pressure terms beside D_k: within a pose
+    a fill's pressure rise grows with its level, so a term in p (or in p_o, which the 5/3 valve's coupled
+    exhaust edge lowers with the level) is collinear with K_j and V0 and only trades against V0. What the
+    fit leaves out: the closed exhaust edge's leak (1-3 % of C, PLANT.md 1.3) rising with the fill's own
+    pressure rise (half of 0.15-0.6 bar near the end, of 0.05-0.25 bar at mid-stroke), which makes the end
+    fills read weak against the mid ones (mismatched seed 4's A2, leak 2.9 % of C: 3-7 % with the true
+    V0), and the other way the fill's own heating lost to the wall (~1 % near the end, ~3 % over the mid
+    fills at h = 20 W/(m^2 K)); each moves V0 by (V0 + A x_end) / V0 = 2.1-3.1 times the difference
+    between the poses: that A2 +18 %. Weighted linear least
+    squares for V0, the six K_j and the three D_k; V0's sigma from the covariance with the chi^2 per
+    degree of freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
-    the third both at mid-stroke. The command-to-pressure dead time from the end pulses' onset."""
+    the third both at mid-stroke. The command-to-pressure dead time from the onset of end fills that start
+    straight from the hold (ONSET_LEVELS), as the controller's commands leave the spool."""
     cfg = rig.cfg
     cx = Context(cfg)
     null, band, _ = _valve_values(cfg, known)
     dt = cx.period_s
     skip = int(round(PULSE_SKIP_S / dt))
     n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
+    n_pre = int(round(APPROACH_S / dt))
     n_lv = FILL_EXTRA.size
     rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, p, p_other
     delays = []
@@ -408,27 +470,24 @@ def chambers(rig, known):
     for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
         top, bot, mid = k, (k + 1) % 3, (k + 2) % 3
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
-        slots, plan = [], []
-        n_slot = max(n_end, n_mid)
-        for kind, lv, side_mid in _chamber_slot_order(n_lv):
-            sl = np.full((n_slot, 3), np.nan)
-            if kind == "centre":   # closed centre: every chamber of the pose
-                for i in range(3):
-                    sl[:, i] = null[i]
-                plan.append([(("a", top), n_end, -1), (("b", top), n_end, -1), (("a", bot), n_end, -1),
-                             (("b", bot), n_end, -1), (("a", mid), n_mid, -1), (("b", mid), n_mid, -1)])
-                slots.append(sl)
-                continue
+        slots, plan = _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid)
+        # the dead time from end fills straight from the hold, as the controller's commands leave it (the
+        # approach's start at the edge, or at the null, moves the onset by 1-2 ms either way); not in the fit
+        onset_slots = []
+        for lv in ONSET_LEVELS:
+            sl = np.full_like(slots[0], np.nan)
             sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
             sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
-            sgn = 1.0 if side_mid == "a" else -1.0
-            sl[:n_mid, mid] = null[mid] + sgn * (band[mid] + FILL_EXTRA[lv])
+            onset_slots.append(len(slots))
             slots.append(sl)
-            plan.append([(("a", top), n_end, lv), (("b", bot), n_end, lv), ((side_mid, mid), n_mid, lv)])
+            plan.append([])
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
         prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
         rec = rig.run(prg).arrays()
+        for j in onset_slots:
+            delays += [_onset(rec, starts[j], top, 0, dt), _onset(rec, starts[j], bot, 1, dt)]
+        starts = np.asarray(starts) + n_pre   # where the fill (or centre) command begins
         # the figures: each chamber's fill pulses near its end
         fills = [starts[j] for j, (kind, _, _) in enumerate(_chamber_slot_order(n_lv)) if kind == "fill"]
         raw[("a", top)] = {"rec": rec, "starts": fills}
@@ -448,9 +507,7 @@ def chambers(rig, known):
                     nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
                     x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
                     motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
-                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o))
-                    if lv >= 0 and n_p == n_end and i != mid:
-                        delays.append(_onset(rec, starts[j], i, ch, dt))
+                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o, k))
     out = {"delay_s": [0.0] * 3}
     for side in "ab":
         vols, sigs = [], []
@@ -476,14 +533,16 @@ def _lsb_slope_se(cx, n_samples):
 
 def _dead_volume_fit(cx, rows, n_levels, v_nominal):
     """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N, p,
-    p_other; see chambers): weighted linear least squares for (V0, K_1..K_n, lambda0, lambda1, lambda2)."""
-    lv, r, mo, x, se, p, po = rows.T
+    p_other, pose; see chambers): weighted linear least squares for (V0, K_1..K_n, D per pose)."""
+    lv, r, mo, x, se = rows.T[:5]
     lv = lv.astype(int)
-    n = rows.shape[0]
+    pose = rows[:, 7].astype(int)
     cols = [r]
     for j in range(n_levels):
         cols.append(-(lv == j).astype(float))
-    cols += [-np.ones(n), -(p - p.mean()) / 1e5, -(po - po.mean()) / 1e5]
+    for k in np.unique(pose):
+        cols.append(-(pose == k).astype(float))
+    n = rows.shape[0]
 
     a = np.column_stack(cols)
     y = -cx.area_m2 * x * r - mo
@@ -631,7 +690,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 44.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 52.0, True),
          "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,

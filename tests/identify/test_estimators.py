@@ -57,36 +57,36 @@ def test_edge_fit_without_overlap_says_its_null_is_uncertain():
     assert fit["band"] + fit["hysteresis"] <= 0.004  # the edge met from the centre: overlap + backlash
 
 
-def test_dead_volume_fit_with_leaks_that_differ_between_the_poses():
+def test_dead_volume_fit_with_a_drift_that_differs_between_the_poses():
     """Rows as the chamber step builds them from the chamber equation: the same command levels at 15 mm
-    and at 250 mm of swept length, the leak flow linear in the pressures, the hold pressures 0.3 bar
-    apart between the two poses. V0 is recovered; without the leak terms it would not be."""
+    and at 250 mm of swept length and centre slots at both and at 485 mm; a closed-centre drift per pose
+    (leaks plus the wall's heat exchange, whose area grows 7x from the end to mid-stroke: PLANT.md 1.4),
+    the pressures rising with the level near the end. V0 is recovered; with one drift for all poses it is
+    not."""
     from pneu import config
     cx = S.Context(config.default())
     rng = np.random.default_rng(11)
     v0 = 6.2e-6
     k_levels = np.array([0.8, 1.4, 2.0, 2.6, 3.2, 3.8]) * 1e-6   # kappa R T C a_j per unit N (m^3/s)
-    lam0, lam1, lam2 = 0.25e-6, -0.4e-6, 0.15e-6                 # leak: per bar of p and of p_other
+    drift = {0: 0.30e-6, 1: 0.55e-6, 2: 0.80e-6}                  # per pose (m^3/s per unit N)
     rows = []
-    for x, p0, po0, reps in ((0.015, 5.3e5, 5.5e5, 2), (0.250, 5.0e5, 5.3e5, 1)):
+    for pose, x, p0, reps, fills in ((0, 0.015, 5.3e5, 2, True), (1, 0.250, 5.0e5, 1, True), (2, 0.485, 5.2e5, 0, False)):
         vol = v0 + cx.area_m2 * x
-        for lv in list(range(6)) * reps + [-1] * 4:
+        for lv in (list(range(6)) * reps if fills else []) + [-1] * 4:
             p = p0 + (0.2e5 * (lv + 1) / 6 if lv >= 0 and x < 0.1 else 0.0) + rng.normal(0, 2e3)
-            po = po0 + rng.normal(0, 2e3)
-            flow = (k_levels[lv] if lv >= 0 else 0.0) + lam0 + lam1 * (p - 5.1e5) / 1e5 + lam2 * (po - 5.4e5) / 1e5
+            flow = (k_levels[lv] if lv >= 0 else 0.0) + drift[pose]
             motion = 0.02 * flow if x < 0.1 else 0.0
             r = (flow - motion) / vol
             se = 0.004 * abs(r) + 1e-4
-            rows.append((lv, r + rng.normal(0, se), motion, x, se, p, po))
+            rows.append((lv, r + rng.normal(0, se), motion, x, se, p, 5.4e5, pose))
     rows = np.array(rows)
     got, sig = S._dead_volume_fit(cx, rows, 6, 5e-6)
-    assert abs(got - v0) <= 3.0 * sig and abs(got / v0 - 1.0) <= 0.05, (got, sig)
-    # the leak terms matter: the same rows fitted without them (lambda fixed at the centre pulses' mean)
-    no_leak = rows.copy()
-    no_leak[:, 5] = no_leak[:, 5].mean()
-    no_leak[:, 6] = no_leak[:, 6].mean()
-    biased, _ = S._dead_volume_fit(cx, no_leak, 6, 5e-6)
-    assert abs(biased / v0 - 1.0) > abs(got / v0 - 1.0)
+    assert abs(got - v0) <= 3.0 * sig and abs(got / v0 - 1.0) <= 0.03, (got, sig)
+    # the drift per pose matters: the same rows as if from one pose are biased by more than 20 %
+    one = rows.copy()
+    one[:, 7] = 0
+    biased, _ = S._dead_volume_fit(cx, one, 6, 5e-6)
+    assert abs(biased / v0 - 1.0) > 0.20, biased
 
 
 def test_stribeck_fit_weighted_and_on_two_steady_levels():
@@ -120,3 +120,45 @@ def test_pose_moves_cruise_at_the_speed_bound_and_never_pass_it():
     short = P.task_move(cfg, kin, "short", p0, kin.forward_pistons(np.array([252.0, 250.0, 250.0])), 60.0, hold_s=0.0)
     acc = np.abs(np.diff(short.q_ref_mm, n=2, axis=0)).max() / dt ** 2
     assert acc <= 0.5 * math.pi * (2.0 / 0.3) / 0.3 * 1.05
+
+
+def test_chamber_slots_meet_every_fill_from_the_null_and_read_each_drift_over_its_fills_window():
+    """Each fill slot of a chamber pose opens with every valve at the edge met from the centre on its fill's
+    side (the spool's backlash then meets each fill command from the centre side: opening = command - h at
+    both volumes, and the onset is the spool's response, not its travel across the overlap); the fills are
+    the same commands at the end axes (60 ms) and at the mid-stroke axis (250 ms); the centre slots hold
+    the null throughout and give each chamber a row over its fills' window."""
+    from pneu import config
+    dt = config.default().control.period_s
+    null, band = np.array([0.004, -0.003, 0.001]), np.array([0.020, 0.011, 0.030])
+    n_pre, n_end, n_mid = (int(round(t / dt)) for t in (S.APPROACH_S, S.END_FILL_S, S.MID_FILL_S))
+    assert (n_pre, n_end, n_mid) == (9, 60, 250)
+    slots, plan = S._chamber_slots(null, band, 0, 1, 2, n_pre, n_end, n_mid)
+    assert len(slots) == 2 * S.FILL_EXTRA.size + S.N_CENTRE_SLOTS == 16
+    fills = centres = 0
+    for sl, rows in zip(slots, plan):
+        assert sl.shape == (n_pre + n_mid, 3)
+        if rows[0][2] < 0:           # centre slot: the null throughout, every chamber of the pose
+            centres += 1
+            np.testing.assert_array_equal(sl, np.repeat(null[None], n_pre + n_mid, axis=0))
+            assert {(key, n) for key, n, _ in rows} == {(("a", 0), n_end), (("b", 0), n_end), (("a", 1), n_end),
+                                                        (("b", 1), n_end), (("a", 2), n_mid), (("b", 2), n_mid)}
+            continue
+        fills += 1
+        lv = rows[0][2]
+        extra = S.FILL_EXTRA[lv]
+        # upper-end axis 0 fills A, lower-end axis 1 fills B, for 60 ms, then closed loop (NaN)
+        np.testing.assert_allclose(sl[n_pre:n_pre + n_end, 0], null[0] + band[0] + extra)
+        np.testing.assert_allclose(sl[n_pre:n_pre + n_end, 1], null[1] - band[1] - extra)
+        assert np.isnan(sl[n_pre + n_end:, :2]).all()
+        side = rows[2][0][0]
+        sign = 1.0 if side == "a" else -1.0
+        np.testing.assert_allclose(sl[n_pre:, 2], null[2] + sign * (band[2] + extra))
+        n_null = n_pre // 3         # the null first, then the edge (the backlash leaves the spool at the edge)
+        np.testing.assert_array_equal(sl[:n_null], np.repeat(null[None], n_null, axis=0))
+        np.testing.assert_allclose(sl[n_null:n_pre], np.repeat([[null[0] + band[0], null[1] - band[1],
+                                                                 null[2] + sign * band[2]]], n_pre - n_null, axis=0))
+        # the approach lies below an A fill and above a B fill by more than twice the largest backlash
+        # (PLANT.md 5: h <= 0.003): the spool comes to every fill from the same side
+        assert extra > 2 * 0.003
+    assert (fills, centres) == (12, 4)
