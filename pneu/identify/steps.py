@@ -362,7 +362,7 @@ END_FILL_S = 0.060      # fill pulse into a chamber near its end (~12 cm3: up to
 # pulse that the fit reads as volume (mismatched seed 4 without sensor noise: dead volumes +34 / -16 / -18 %
 # with a 0.0025 backlash, +11 / -14 / -5 % with none)
 APPROACH_S = 0.009
-ONSET_LEVELS = (1, 3, 5)  # per pose, end fills at these FILL_EXTRA levels straight from the hold: the dead time
+ONSET_LEVELS = (0, 1, 2, 3, 4, 5)  # per pose, end fills at these FILL_EXTRA levels straight from the hold: the dead time
 MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
 
@@ -690,7 +690,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 52.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 56.0, True),
          "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
