@@ -69,20 +69,23 @@ def _loop_module():
 
 
 def _with(cfg, settings):
-    """cfg with ``section.key=value`` what-if settings (bench only: the Section's values replaced by a copy)."""
+    """A new configuration: ``cfg`` with ``section.key=value`` what-if settings, validated as rig.yaml is.
+    ``cfg`` itself is left as it was (config.default() is one object per process: a run that changed it
+    would change every later run's plant and loop)."""
+    over: dict[str, dict] = {}
+    data = cfg.as_dict()
     for item in settings:
         path, _, value = item.partition("=")
         sec_name, _, key = path.partition(".")
-        sec = getattr(cfg, sec_name)
-        values = sec.as_dict()
-        if key not in values:
+        values = data.get(sec_name)
+        if values is None or key not in values:
             raise SystemExit(f"--set {item}: config section {sec_name!r} has no key {key!r}")
         if isinstance(values[key], list):
-            values[key] = [float(x) for x in value.split(",")]
+            over.setdefault(sec_name, {})[key] = [float(x) for x in value.split(",")]
         else:
-            values[key] = type(values[key])(float(value)) if not isinstance(values[key], str) else value
-        object.__setattr__(sec, "_values", values)
-    return cfg
+            over.setdefault(sec_name, {})[key] = (type(values[key])(float(value)) if not isinstance(values[key], str)
+                                                  else value)
+    return cfg.with_overrides(over) if over else cfg
 
 
 TRUTH = ("line", "all")
