@@ -14,6 +14,7 @@ from pneu.daemon.client import DaemonError
 from pneu.identify import programs as P
 from pneu.identify import steps
 from pneu.identify.rig import DaemonRig, ExperimentFault, ProgramAborted
+from pneu.rt import program as P_RT
 from pneu.rt.program import REC_COLUMNS
 from pneu.kinematics import DeltaKinematics
 
@@ -97,7 +98,12 @@ def test_programs_play_in_pneud_with_their_bounds(pneud, cfg, kin, tmp_path):
     k_cut = released[0]
     assert k0 < k_cut and released.tolist() == list(range(k_cut, k0 + 60))
     travel = np.abs(rec["q_mm"][:, 0] - rec["q_mm"][k0, 0])
-    assert travel[k_cut] > 0.001 >= travel[k_cut - 1]
+    # the bound also lets the piston coast at the speed it had when the pulse began (a count moved in the
+    # hold's last 10 ticks is 0.1 mm/s): the player's rule, from the recorded rows
+    w = P_RT.SPEED_WINDOW_TICKS
+    v0 = (rec["q_mm"][k0, 0] - rec["q_mm"][k0 - w, 0]) / (w * cfg.control.period_s)
+    bound = 0.001 + abs(v0) * (np.arange(rec["q_mm"].shape[0]) - k0) * cfg.control.period_s
+    assert travel[k_cut] > bound[k_cut] and travel[k_cut - 1] <= bound[k_cut - 1] + 1e-12
     np.testing.assert_array_equal(rec["u_v"][k_cut:k0 + 60, 0], cfg.valves.centre_v)
     assert rec["u_v"][k_cut - 1, 0] == pytest.approx(cfg.valves.centre_v + 0.12 * half)
 
