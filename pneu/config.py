@@ -504,3 +504,9 @@ def valve_sign(cfg) -> float:
     when it fills B: the one place that maps the wiring to the sign the controller, the fallback loop,
     homing, the plausibility envelope and the simulated rig use (PLANT.md 1.3)."""
     return 1.0 if cfg.valves.positive_v_fills_chamber == "a" else -1.0
+
+
+def piston_area_m2(cfg) -> float:
+    """The cylinders' piston area (m^2) from ``cylinders.bore_mm``: the one place the controller's model,
+    the plausibility checks, the identification and its program player take it from."""
+    return math.pi * (cfg.cylinders.bore_mm * 1e-3) ** 2 / 4.0

@@ -26,6 +26,8 @@ import math
 import numpy as np
 from numba import njit
 
+from pneu.config import piston_area_m2
+
 MM = 1e-3
 
 
@@ -250,7 +252,7 @@ class ManipulatorModel:
         self.geom[6:9] = kin.d0
         self.geom[9, 0] = kin.rod_length_mm
         self.geom[9, 1] = kin.stroke_origin_mm
-        self.piston_area_m2 = math.pi * (cfg.cylinders.bore_mm * MM) ** 2 / 4.0
+        self.piston_area_m2 = piston_area_m2(cfg)
         c = cfg.control
         # Coulomb level F_C = F_C0 + k (P1 + P2) (Simscape cylinder-friction form, PLANT.md 2.1)
         self.coulomb_n = c.friction_coulomb_n

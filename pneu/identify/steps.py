@@ -13,6 +13,7 @@ import math
 
 import numpy as np
 
+from pneu.config import piston_area_m2
 from pneu.identify import estimators as E
 from pneu.identify import programs as P
 from pneu.rt.program import Program
@@ -51,7 +52,7 @@ class Context:
     def __init__(self, cfg):
         self.cfg = cfg
         pn, cyl, val = cfg.pneumatics, cfg.cylinders, cfg.valves
-        self.area_m2 = math.pi * (cyl.bore_mm * 1e-3) ** 2 / 4.0
+        self.area_m2 = piston_area_m2(cfg)
         self.stroke_m = cyl.stroke_mm * 1e-3
         self.rt = pn.gas_constant_j_per_kg_k * pn.air_temperature_k
         self.kappa = pn.heat_ratio
@@ -162,13 +163,12 @@ def release_rule(cfg, known):
     sensors step measured, else the configured bound), the rods' share of the platform's inertia (its lumped
     mass m_p + 3 m_r / 2, PLANT.md 3.2, at the joint acceleration limit: an assumption, that the neighbours'
     pulses accelerate the platform no faster while their seals hold) and one encoder count."""
-    cx = Context(cfg)
     m = cfg.masses
     rod_force_n = (m.platform_mass_kg + 1.5 * m.rod_pair_mass_kg) * cfg.limits.max_joint_accel_mm_s2 * 1e-3
     noise = (known.get("sensors") or {}).get("pressure_noise_bar")
     sigma_p_bar = float(np.max(noise)) if noise is not None else float(cfg.safety.pressure_noise_bar)
     per_n_mm = 1e3 / BRISTLE_STIFFNESS_MIN_N_M
-    noise_n = float(cfg.safety.noise_k) * 2.0 * sigma_p_bar * 1e5 * cx.area_m2
+    noise_n = float(cfg.safety.noise_k) * 2.0 * sigma_p_bar * 1e5 * piston_area_m2(cfg)
     slack_mm = per_n_mm * (noise_n + rod_force_n) + cfg.sensors.encoder_resolution_um * 1e-3
     return slack_mm, per_n_mm
 

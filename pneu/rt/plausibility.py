@@ -121,7 +121,7 @@ import math
 import numpy as np
 from numba import njit
 
-from pneu.config import valve_sign
+from pneu.config import piston_area_m2, valve_sign
 from pneu.control.models import RHO0_KG_M3, flow_function
 from pneu.rt.states import MARGIN_NAMES, Fault, FaultRule
 
@@ -857,7 +857,7 @@ class Plausibility:
         par[_P_AMBIENT_PA] = pn.ambient_bar_abs * 1e5
         par[_P_SONIC_CONDUCTANCE] = val.sonic_conductance_m3_per_s_pa
         par[_P_CRITICAL_RATIO] = val.critical_pressure_ratio
-        par[_P_PISTON_AREA_M2] = math.pi * (cyl.bore_mm * 1e-3) ** 2 / 4.0
+        par[_P_PISTON_AREA_M2] = piston_area_m2(cfg)
         par[_P_DEAD_VOLUME_A_M3] = cyl.dead_volume_a_cm3 * 1e-6
         par[_P_DEAD_VOLUME_B_M3] = cyl.dead_volume_b_cm3 * 1e-6
         par[_P_STROKE_M] = cyl.stroke_mm * 1e-3

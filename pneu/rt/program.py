@@ -38,6 +38,7 @@ import math
 
 import numpy as np
 
+from pneu.config import piston_area_m2
 from pneu.errors import ConfigError
 from pneu.rt.states import Fault
 
@@ -244,7 +245,7 @@ class ProgramPlayer:
 
     def __init__(self, cfg):
         self.period_s = float(cfg.control.period_s)
-        self.area_m2 = math.pi * (cfg.cylinders.bore_mm * 1e-3) ** 2 / 4.0
+        self.area_m2 = piston_area_m2(cfg)
         self.centre_v = float(cfg.valves.centre_v)
         self.program: Program | None = None
         self.rec: Recording | None = None
