@@ -200,7 +200,6 @@ PARAMETERS: tuple[tuple[str, str | None], ...] = (
     ("FROZEN_GRAVITY_N", 'frozen_gravity_n'),
     ("FROZEN_COUPLING_N", 'frozen_coupling_n'),
     ("FROZEN_WINDOW_TICKS", 'frozen_window_ticks'),
-    ("FROZEN_DELAY_TICKS", None),
     ("VALVE_CHECK_TICKS", 'valve_check_ticks'),
     ("VALVE_SATURATED_V", 'valve_saturated_v'),
     ("VALVE_FORCE_DELAY_TICKS", None),
@@ -581,13 +580,13 @@ def _check_supply_common(par, iv, resid, out):
 
 @njit(cache=True, inline="always")
 def _opening_bounds(par, ring, k, i):
-    """Bounds of the two edge pairs' openings of valve i over the commands that can still act (the delay
-    window of the frozen rule: ZOH, line, spool lag, sensor lag): (pos_lo, pos_hi, neg_lo, neg_hi), pos
+    """Bounds of the two edge pairs' openings of valve i over the commands that can still act (the
+    envelope's look-back D, :func:`envelope_delay_ticks`): (pos_lo, pos_hi, neg_lo, neg_hi), pos
     the P->A / B->R pair (s > 0), neg the P->B / A->R pair. Lower bounds take the largest dead band plus
     null offset and the most progressive metering edge (area ~ a^n), upper bounds none (PLANT.md 1.3)."""
     smin = 1e9
     smax = -1e9
-    for d in range(int(par[_P_FROZEN_DELAY_TICKS]) + 1):
+    for d in range(int(par[_P_DELAY_MAX_TICKS]) + 1):
         x = par[_P_VALVE_SIGN] * (ring[(k - 1 - d) % H, _RU + i] - par[_P_CENTRE_V]) / par[_P_HALF_SPAN_V]
         smin = min(smin, x)
         smax = max(smax, x)
@@ -875,8 +874,6 @@ class Plausibility:
         par[_P_VALVE_FORCE_BAR] = valve_force_bar(d.pressure_noise_bar, d.noise_k)
         par[_P_VALVE_FORCE_DELAY_TICKS] = valve_force_delay_ticks(cfg)
         par[_P_DELAY_MAX_TICKS] = envelope_delay_ticks(cfg)
-        # the frozen rule's mass balance bounds the opening over the same commands that can still act
-        par[_P_FROZEN_DELAY_TICKS] = par[_P_DELAY_MAX_TICKS]
         # a repeated code is a stuck sensor only past the run the quietest live sensor shows by chance
         from pneu.hal.calibration import ADC_CODES
         self.chance_repeat_ticks = chance_repeat_ticks(d.pressure_noise_min_bar,
@@ -884,7 +881,7 @@ class Plausibility:
         par[_P_STUCK_TICKS] = max(par[_P_STUCK_TICKS], self.chance_repeat_ticks)
         par[_P_STUCK_SIBLING_TICKS] = max(par[_P_STUCK_SIBLING_TICKS], self.chance_repeat_ticks)
         longest = max(int(par[_P_DELAY_MAX_TICKS]) + _MOTION_STEPS + 1 + int(par[_P_WINDOW_TICKS]), int(par[_P_SUPPLY_DROP_TICKS]) + 1,
-                      int(par[_P_VALVE_CHECK_TICKS]) + _FORCE_LAG_TICKS + 2, int(par[_P_FROZEN_DELAY_TICKS]) + 2, int(par[_P_FROZEN_WINDOW_TICKS]) + 1)
+                      int(par[_P_VALVE_CHECK_TICKS]) + _FORCE_LAG_TICKS + 2, int(par[_P_FROZEN_WINDOW_TICKS]) + 1)
         if longest > H:
             raise ValueError(f"daemon plausibility windows need {longest} ticks of history; the ring holds {H}")
         self.par = par

@@ -122,10 +122,9 @@ def test_the_backstop_waits_for_the_line_spool_and_sensor_and_its_threshold_is_f
     assert envelope_delay_ticks(cfg.with_overrides({"valves": {"line_delay_max_s": 0.003}})) == 15
     assert envelope_delay_ticks(cfg.with_overrides({"valves": {"line_delay_max_s": 0.0}})) == 12
     assert Plausibility(cfg).par[plausibility._P_DELAY_MAX_TICKS] == 17
-    # the frozen encoder's mass balance bounds the opening over the same commands
-    assert Plausibility(cfg).par[plausibility._P_FROZEN_DELAY_TICKS] == 17
+    # the frozen encoder's mass balance bounds the opening over the same commands (_opening_bounds reads D)
     no_line = cfg.with_overrides({"valves": {"line_delay_max_s": 0.0, "line_delay_min_s": 0.0}})
-    assert Plausibility(no_line).par[plausibility._P_FROZEN_DELAY_TICKS] == 12
+    assert Plausibility(no_line).par[plausibility._P_DELAY_MAX_TICKS] == 12
     # two differences of two readings: 2 sigma_p, at k = 7 and the unidentified sensor's 0.0225 bar
     assert valve_force_bar(0.0225, 7.0) == pytest.approx(0.315)
     assert valve_force_bar(0.0075, 7.0) == pytest.approx(0.105)
