@@ -464,7 +464,7 @@ def chambers(rig, known):
     n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
     n_pre = int(round(APPROACH_S / dt))
     n_lv = FILL_EXTRA.size
-    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, p, p_other
+    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, pose
     delays = []
     raw = {}
     for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
@@ -502,12 +502,12 @@ def chambers(rig, known):
                     if n_e != n_p:
                         continue
                     ch = 0 if side == "a" else 1
-                    p, p_o, dp, se = (r["pa"][j, i], r["pb"][j, i], r["dpa"][j, i], r["se_dpa"][j, i]) if ch == 0 \
-                        else (r["pb"][j, i], r["pa"][j, i], r["dpb"][j, i], r["se_dpb"][j, i])
+                    p, dp, se = (r["pa"][j, i], r["dpa"][j, i], r["se_dpa"][j, i]) if ch == 0 \
+                        else (r["pb"][j, i], r["dpb"][j, i], r["se_dpb"][j, i])
                     nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
                     x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
                     motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
-                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, p, p_o, k))
+                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, k))
     out = {"delay_s": [0.0] * 3}
     for side in "ab":
         vols, sigs = [], []
@@ -532,11 +532,11 @@ def _lsb_slope_se(cx, n_samples):
 
 
 def _dead_volume_fit(cx, rows, n_levels, v_nominal):
-    """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N, p,
-    p_other, pose; see chambers): weighted linear least squares for (V0, K_1..K_n, D per pose)."""
-    lv, r, mo, x, se = rows.T[:5]
+    """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N,
+    pose; see chambers): weighted linear least squares for (V0, K_1..K_n, D per pose)."""
+    lv, r, mo, x, se, pose = rows.T
     lv = lv.astype(int)
-    pose = rows[:, 7].astype(int)
+    pose = pose.astype(int)
     cols = [r]
     for j in range(n_levels):
         cols.append(-(lv == j).astype(float))

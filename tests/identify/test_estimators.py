@@ -60,9 +60,8 @@ def test_edge_fit_without_overlap_says_its_null_is_uncertain():
 def test_dead_volume_fit_with_a_drift_that_differs_between_the_poses():
     """Rows as the chamber step builds them from the chamber equation: the same command levels at 15 mm
     and at 250 mm of swept length and centre slots at both and at 485 mm; a closed-centre drift per pose
-    (leaks plus the wall's heat exchange, whose area grows 7x from the end to mid-stroke: PLANT.md 1.4),
-    the pressures rising with the level near the end. V0 is recovered; with one drift for all poses it is
-    not."""
+    (leaks plus the wall's heat exchange, whose area grows 7x from the end to mid-stroke: PLANT.md 1.4).
+    V0 is recovered; with one drift for all poses it is not."""
     from pneu import config
     cx = S.Context(config.default())
     rng = np.random.default_rng(11)
@@ -70,21 +69,20 @@ def test_dead_volume_fit_with_a_drift_that_differs_between_the_poses():
     k_levels = np.array([0.8, 1.4, 2.0, 2.6, 3.2, 3.8]) * 1e-6   # kappa R T C a_j per unit N (m^3/s)
     drift = {0: 0.30e-6, 1: 0.55e-6, 2: 0.80e-6}                  # per pose (m^3/s per unit N)
     rows = []
-    for pose, x, p0, reps, fills in ((0, 0.015, 5.3e5, 2, True), (1, 0.250, 5.0e5, 1, True), (2, 0.485, 5.2e5, 0, False)):
+    for pose, x, reps, fills in ((0, 0.015, 2, True), (1, 0.250, 1, True), (2, 0.485, 0, False)):
         vol = v0 + cx.area_m2 * x
         for lv in (list(range(6)) * reps if fills else []) + [-1] * 4:
-            p = p0 + (0.2e5 * (lv + 1) / 6 if lv >= 0 and x < 0.1 else 0.0) + rng.normal(0, 2e3)
             flow = (k_levels[lv] if lv >= 0 else 0.0) + drift[pose]
             motion = 0.02 * flow if x < 0.1 else 0.0
             r = (flow - motion) / vol
             se = 0.004 * abs(r) + 1e-4
-            rows.append((lv, r + rng.normal(0, se), motion, x, se, p, 5.4e5, pose))
+            rows.append((lv, r + rng.normal(0, se), motion, x, se, pose))
     rows = np.array(rows)
     got, sig = S._dead_volume_fit(cx, rows, 6, 5e-6)
     assert abs(got - v0) <= 3.0 * sig and abs(got / v0 - 1.0) <= 0.03, (got, sig)
     # the drift per pose matters: the same rows as if from one pose are biased by more than 20 %
     one = rows.copy()
-    one[:, 7] = 0
+    one[:, 5] = 0
     biased, _ = S._dead_volume_fit(cx, one, 6, 5e-6)
     assert abs(biased / v0 - 1.0) > 0.20, biased
 
