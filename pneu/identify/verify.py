@@ -132,12 +132,15 @@ def tracking(rig, prg: Program, q_start, ident, parts=None) -> dict:
     rec = rig.run(prg).arrays()
     n = rec["q_mm"].shape[0]
     err = rec["q_mm"] - prg.q_ref_mm[:n]
-    out = {"rms_mm": round(float(np.sqrt(np.mean(err ** 2))), 5), "max_mm": round(float(np.abs(err).max()), 5)}
+    out = _stats(err)
     if parts:
-        out["parts"] = {name: {"rms_mm": round(float(np.sqrt(np.mean(err[m[:n]] ** 2))), 5),
-                               "max_mm": round(float(np.abs(err[m[:n]]).max()), 5)}
-                        for name, m in parts.items() if m[:n].any()}
+        out["parts"] = {name: _stats(err[m[:n]]) for name, m in parts.items() if m[:n].any()}
     return out
+
+
+def _stats(err) -> dict:
+    """RMS and maximum of a piston following error (mm), as the trials record them."""
+    return {"rms_mm": round(float(np.sqrt(np.mean(err ** 2))), 5), "max_mm": round(float(np.abs(err).max()), 5)}
 
 
 def keeps(trial: dict, ref: dict, repeat: dict) -> tuple[bool, str]:
