@@ -353,12 +353,14 @@ def identify_markdown(table, rows) -> str:
     return "\n".join(lines)
 
 
-def _map(fn, cases, jobs):
+def _each(fn, cases, jobs):
+    """fn over cases, in ``jobs`` spawned processes when more than one; results as they finish."""
     if jobs > 1:
         import multiprocessing as mp
         with mp.get_context("spawn").Pool(jobs) as pool:
-            return pool.map(fn, cases, chunksize=1)
-    return [fn(c) for c in cases]
+            yield from pool.imap_unordered(fn, cases, chunksize=1)
+    else:
+        yield from map(fn, cases)
 
 
 def identify_unit(case) -> tuple[dict, list]:
@@ -409,21 +411,11 @@ def main_identify(a) -> int:
             Path(a.json).write_text(json.dumps({"identifications": idents, "rows": rows, "cells": table}, indent=1))
         return table
 
-    if a.jobs > 1:
-        import multiprocessing as mp
-        with mp.get_context("spawn").Pool(a.jobs) as pool:
-            for ident, got in pool.imap_unordered(identify_unit, units, chunksize=1):
-                idents.append(ident)
-                rows.extend(got)
-                save()
-                print(_unit_done(ident, t0), flush=True)
-    else:
-        for u in units:
-            ident, got = identify_unit(u)
-            idents.append(ident)
-            rows.extend(got)
-            save()
-            print(_unit_done(ident, t0), flush=True)
+    for ident, got in _each(identify_unit, units, a.jobs):
+        idents.append(ident)
+        rows.extend(got)
+        save()
+        print(_unit_done(ident, t0), flush=True)
     table = save()
     print(identify_markdown(table, rows))
     stopped = [f"{i['profile']} seed {i['seed']}: {i['error']}" for i in idents if i.get("error")]
@@ -460,12 +452,7 @@ def main(argv=None) -> int:
                                                             a.seeds,
                                                             a.samples.split(","))]
     t0 = time.perf_counter()
-    if a.jobs > 1:
-        import multiprocessing as mp
-        with mp.get_context("spawn").Pool(a.jobs) as pool:
-            rows = pool.map(run_one, cases, chunksize=1)
-    else:
-        rows = [run_one(c) for c in cases]
+    rows = list(_each(run_one, cases, a.jobs))
     rows.sort(key=lambda r: (PROFILES.index(r["profile"]) if r["profile"] in PROFILES else 99, r["sample"],
                              r["seed"]))
     print(markdown(cells(rows)))
