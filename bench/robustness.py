@@ -68,6 +68,12 @@ def _loop_module():
     return loop_mod
 
 
+def _bad_input(message: str):
+    """A user's mistake: one line on stderr, exit code 2 (as pneuctl's), nothing run."""
+    print(f"robustness.py: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _with(cfg, settings):
     """A new configuration: ``cfg`` with ``section.key=value`` what-if settings, validated as rig.yaml is.
     ``cfg`` itself is left as it was (config.default() is one object per process: a run that changed it
@@ -79,13 +85,19 @@ def _with(cfg, settings):
         sec_name, _, key = path.partition(".")
         values = data.get(sec_name)
         if values is None or key not in values:
-            raise SystemExit(f"--set {item}: config section {sec_name!r} has no key {key!r}")
+            _bad_input(f"--set {item}: config section {sec_name!r} has no key {key!r}")
         if isinstance(values[key], list):
             over.setdefault(sec_name, {})[key] = [float(x) for x in value.split(",")]
         else:
             over.setdefault(sec_name, {})[key] = (type(values[key])(float(value)) if not isinstance(values[key], str)
                                                   else value)
-    return cfg.with_overrides(over) if over else cfg
+    if not over:
+        return cfg
+    from pneu.errors import ConfigError
+    try:
+        return cfg.with_overrides(over)
+    except ConfigError as exc:
+        _bad_input(f"--set: {exc}")
 
 
 TRUTH = ("line", "all")
@@ -98,7 +110,7 @@ def truth_settings(cfg, profile, seed, level) -> tuple:
     :func:`oracle`."""
     from pneu.sim.params import SimParams
     if level not in TRUTH:
-        raise SystemExit(f"--truth {level!r}: use one of {', '.join(TRUTH)}")
+        _bad_input(f"--truth {level!r}: use one of {', '.join(TRUTH)}")
     p = SimParams(cfg, profile, seed)
     return (f"valves.line_delay_min_s={p.line_delay_s}", f"valves.line_delay_max_s={p.line_delay_s}")
 
