@@ -35,6 +35,10 @@ on the applied config, as in pneud. Per cell (profile x sample): the seeds bette
 the identified values, the worst max and RMS of each, the false trips of each. ``--identified-from F.json``
 takes the identifications of an earlier bench_identify or --identify run for the same profile and seed
 (their measured sections; the verification is repeated with the code as it is unless --keep-verification).
+``--noise-runs K`` prints each (seed, sample, config) on K realisations of the sensors' noise on the same
+plant draw (SimHal's noise_seed; the seed's own first) and compares their medians: a single print's maximum
+moves by its noise alone (mismatched, circle and sphere, seeds 1-8, 4 realisations: median 3.8 %, at most
+13 %; hard 7.8 %, at most 22 %), more than some of the differences a single comparison counts.
 
 Not in CI (minutes of CPU); tests/sim/test_robustness_slice.py runs a small slice of it.
 """
@@ -156,6 +160,7 @@ def run_one(case) -> dict:
     settings = case[4] if len(case) > 4 else ()
     truth = case[5] if len(case) > 5 else None
     ident = case[6] if len(case) > 6 else None  # an identified.yaml mapping: the loop runs on what pneud applies
+    noise = case[7] if len(case) > 7 else None  # another sensor-noise realisation on the same plant draw
     from pneu import config
     from pneu.control.report import build_report
     from pneu.rt.headless import run_headless, virtual_hal
@@ -183,7 +188,7 @@ def run_one(case) -> dict:
         kin = DeltaKinematics.from_config(rig_cfg)
         job = samples.load(name, rig_cfg)
         # the plant is drawn around the config as read, whatever the loop runs on
-        hal = virtual_hal(rig_cfg, hal_name, profile=profile, seed=seed)
+        hal = virtual_hal(rig_cfg, hal_name, profile=profile, seed=seed, noise_seed=noise)
         cfg, extra = rig_cfg, {}
         if truth == "all":
             cfg, extra = oracle(rig_cfg, profile, seed)
@@ -204,7 +209,7 @@ def run_one(case) -> dict:
     worst = made[-1].worst if made else np.zeros(len(MARGIN_NAMES))
     k = int(np.argmax(worst))
     fault = res.faults[0] if res.faults else None
-    return {"hal": hal_name, "profile": profile, "seed": seed, "sample": name, "truth": truth,
+    return {"hal": hal_name, "profile": profile, "seed": seed, "sample": name, "truth": truth, "noise": noise,
             "ticks": int(res.telemetry["t_s"].shape[0]), "completed": fault is None,
             "trip": None if fault is None else {"kind": fault["kind"], "message": fault["message"],
                                                 "t_s": fault["t_s"]},
@@ -320,8 +325,33 @@ def markdown(table) -> str:
     return "\n".join(lines)
 
 
+def noise_medians(rows) -> list[dict]:
+    """One row per (hal, profile, seed, sample, config) from its noise realisations: completed only if every
+    realisation completed (the first trip kept), max and RMS the medians of the completed ones, their range
+    kept beside them. A single realisation is its own row."""
+    groups = collections.OrderedDict()
+    for r in rows:
+        groups.setdefault((r["hal"], r["profile"], r["seed"], r["sample"], r["config"]), []).append(r)
+    out = []
+    for rs in groups.values():
+        if len(rs) == 1:
+            out.append(rs[0])
+            continue
+        done = [r for r in rs if r["completed"]]
+        trips = [r for r in rs if not r["completed"]]
+        med = lambda k: float(np.median([r[k] for r in done])) if done else float("nan")
+        out.append({**rs[0], "noise": [r.get("noise") for r in rs], "completed": not trips,
+                    "trip": trips[0]["trip"] if trips else None,
+                    "ee_max_mm": med("ee_max_mm"), "ee_rms_mm": med("ee_rms_mm"),
+                    "ee_max_range_mm": [min(r["ee_max_mm"] for r in done), max(r["ee_max_mm"] for r in done)] if done else None,
+                    "ee_rms_range_mm": [min(r["ee_rms_mm"] for r in done), max(r["ee_rms_mm"] for r in done)] if done else None})
+    return out
+
+
 def identify_cells(rows) -> list[dict]:
-    """Per (profile, sample): default -> identified over the same seeds (same plant draws)."""
+    """Per (profile, sample): default -> identified over the same seeds (same plant draws); several noise
+    realisations of a print compared by their medians (noise_medians)."""
+    rows = noise_medians(rows)
     pairs = collections.OrderedDict()
     for r in rows:
         pairs.setdefault((r["hal"], r["profile"], r["sample"]), {}).setdefault(r["seed"], {})[r["config"]] = r
@@ -350,9 +380,12 @@ def identify_markdown(table, rows) -> str:
         lines.append(f"| {c['profile']} | {c['sample']} | {len(c['better_both'])}/{len(c['seeds'])} "
                      f"| {', '.join(map(str, c['worse_either'])) or '-'} | {c['before_max_mm']:.3f} -> {c['after_max_mm']:.3f} "
                      f"| {c['before_rms_mm']:.3f} -> {c['after_rms_mm']:.3f} | {trips(c['trips_before'])} / {trips(c['trips_after'])} |")
-    lines += ["", "| profile | seed | sample | default max / RMS (mm) | identified max / RMS (mm) | groups used |",
+    merged = noise_medians(rows)
+    k = max((len(r["noise"]) for r in merged if isinstance(r.get("noise"), list)), default=1)
+    unit = "mm" if k == 1 else f"mm, medians of {k} noise realisations"
+    lines += ["", f"| profile | seed | sample | default max / RMS ({unit}) | identified max / RMS ({unit}) | groups used |",
               "|---|---|---|---|---|---|"]
-    by = {(r["profile"], r["seed"], r["sample"], r["config"]): r for r in rows}
+    by = {(r["profile"], r["seed"], r["sample"], r["config"]): r for r in merged}
     for (profile, seed, sample, conf), r in by.items():
         if conf != "default" or (profile, seed, sample, "identified") not in by:
             continue
@@ -378,7 +411,7 @@ def _each(fn, cases, jobs):
 def identify_unit(case) -> tuple[dict, list]:
     """One (hal, profile, seed): its identification (made, reused, or reused with the verification repeated),
     then every sample with the default config and with the identification applied."""
-    hal, profile, seed, samples_, settings, steps, earlier, keep = case
+    hal, profile, seed, samples_, settings, steps, earlier, keep, noise_runs = case
     if earlier is None:
         ident = identify_one((hal, profile, seed, steps))
     elif keep:
@@ -387,7 +420,9 @@ def identify_unit(case) -> tuple[dict, list]:
         ident = reverify_one((hal, profile, seed, earlier))
     # a stopped identification leaves nothing to apply: the default runs alone, the stop in the identifications
     configs = ((None,),) if ident["identified"] is None else ((None,), (None, ident["identified"]))
-    rows = [run_one((hal, profile, seed, name, settings) + extra) for name in samples_ for extra in configs]
+    # realisation 0 is the seed's own noise; the others draw the sensors' noise anew on the same plant
+    rows = [run_one((hal, profile, seed, name, settings) + extra + (None,) * (2 - len(extra)) + (k or None,))
+            for name in samples_ for extra in configs for k in range(noise_runs)]
     return ident, rows
 
 
@@ -412,12 +447,13 @@ def main_identify(a) -> int:
         for k in missing:
             print(f"--identified-from {a.identified_from}: no identification for {k}: left out", flush=True)
         keys = [k for k in keys if k in earlier]
-    units = [k + (a.samples.split(","), tuple(a.set), a.steps, earlier.get(k), a.keep_verification) for k in keys]
+    units = [k + (a.samples.split(","), tuple(a.set), a.steps, earlier.get(k), a.keep_verification, a.noise_runs)
+             for k in keys]
     idents, rows = [], []
 
     def save():
         rows.sort(key=lambda r: (PROFILES.index(r["profile"]) if r["profile"] in PROFILES else 99, r["sample"],
-                                 r["seed"], r["config"]))
+                                 r["seed"], r["config"], r.get("noise") or 0))
         table = identify_cells(rows)
         if a.json:
             Path(a.json).write_text(json.dumps({"identifications": idents, "rows": rows, "cells": table}, indent=1))
@@ -457,6 +493,9 @@ def main(argv=None) -> int:
                     help="--identify: the identifications of an earlier bench_identify / --identify run")
     ap.add_argument("--keep-verification", action="store_true",
                     help="--identified-from: keep its verification instead of repeating it")
+    ap.add_argument("--noise-runs", type=int, default=1, metavar="K",
+                    help="--identify: each print on K sensor-noise realisations of the same plant draw (the seed's "
+                         "own first), compared by their medians")
     a = ap.parse_args(argv)
     if a.identify:
         return main_identify(a)

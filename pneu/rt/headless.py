@@ -50,11 +50,12 @@ TEL_RING_N = 256            # the loop's telemetry ring: rows are read from attr
 PATH_RING_SAMPLES = 1 << 16  # as the daemon's default (pneu.daemon.api.Daemon path_ring_samples)
 
 
-def virtual_hal(cfg, hal: str = "sim", profile: str = "nominal", seed: int = 0):
+def virtual_hal(cfg, hal: str = "sim", profile: str = "nominal", seed: int = 0, noise_seed: int | None = None):
     """The HAL a headless run drives: the simulated rig (``hal="sim"``) or any third-party virtual-clock
     backend named ``module:Class`` (a plant model of its own, a recorded-data replay), constructed as
     SimHal is, ``Class(cfg, profile=..., seed=..., clock="virtual", start="home")``; keywords the class
-    does not take are left out (a replay may take neither profile nor seed). Bad names are one-line
+    does not take are left out (a replay may take neither profile nor seed; ``noise_seed``, another sensor
+    noise realisation on the same draw, is passed only when given). Bad names are one-line
     UserErrors (pneu.hal.backend_class); a backend whose clock is not virtual is refused."""
     import inspect
 
@@ -62,6 +63,8 @@ def virtual_hal(cfg, hal: str = "sim", profile: str = "nominal", seed: int = 0):
     from pneu.hal import backend_class
     cls = backend_class(hal)
     kwargs = {"profile": profile, "seed": int(seed), "clock": "virtual", "start": "home"}
+    if noise_seed is not None:
+        kwargs["noise_seed"] = int(noise_seed)
     try:
         params = inspect.signature(cls).parameters
     except (TypeError, ValueError):

@@ -70,12 +70,15 @@ class SimHal(Hal):
     start      "home" (platform at HOME_PLATFORM_MM) | "random" (each piston random, mechanism assembled)
     faults     fault specs (pneu.sim.faults); more with inject()
     overrides  parameter name -> value (or 3 values), applied after the draws
+    noise_seed None: the sensors' noise is the seed's own; an int: another realisation of it from its own
+               stream, with the parameter draw, start pose and encoder offsets the seed's (how much a result
+               moves by the noise alone)
     """
 
     name = "sim"
 
     def __init__(self, cfg, profile: str = "nominal", seed: int = 0, clock: str = "virtual",
-                 start: str = "random", faults=None, overrides: dict | None = None):
+                 start: str = "random", faults=None, overrides: dict | None = None, noise_seed: int | None = None):
         super().__init__(cfg)
         if clock not in ("virtual", "realtime"):
             raise ConfigError(f"sim clock {clock!r}: use 'virtual' or 'realtime'")
@@ -112,6 +115,7 @@ class SimHal(Hal):
         self.valve_sign = valve_sign(cfg)
         self.count_sign = int(self.cal.count_sign)
         self._rng = np.random.default_rng([self.seed, 0xE7C0])
+        self._noise_rng = self._rng if noise_seed is None else np.random.default_rng([self.seed, 0xE7C0, int(noise_seed)])
         # ---- preallocated per-tick buffers
         self.x = fw[layout.FW_X:layout.FW_X + layout.NX]
         self.aux = fw[layout.FW_AUX:layout.FW_AUX + N_AUX]
@@ -360,7 +364,7 @@ class SimHal(Hal):
 
     def _draw_noise(self) -> int:
         """Refill the block of pressure noise (standard normal draws scaled to bar); returns row 0."""
-        self._rng.standard_normal(out=self._noise)
+        self._noise_rng.standard_normal(out=self._noise)
         self._noise *= self.params.pressure_noise_bar
         return 0
 

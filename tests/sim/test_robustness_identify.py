@@ -56,3 +56,25 @@ def test_identify_mode_applies_the_identification_and_measures_both(out):
     assert cell["better_both"] == ([2] if better else [])
     assert cell["trips_before"] == {} and cell["trips_after"] == {}
     assert rc == 0
+
+
+def test_noise_realisations_compare_by_their_medians():
+    """--noise-runs K: each (seed, sample, config)'s K prints collapse to their medians, a trip in any of them
+    makes the print not completed, and the better/worse count is taken on the medians."""
+    def row(config, noise, mx, rms, trip=None):
+        return {"hal": "sim", "profile": "mismatched", "seed": 3, "sample": "circle", "config": config,
+                "noise": noise, "completed": trip is None, "trip": trip, "ee_max_mm": mx, "ee_rms_mm": rms,
+                "applied": None if config == "default" else {"groups": []}}
+    rows = [row("default", None, 0.50, 0.20), row("default", 1, 0.40, 0.18), row("default", 2, 0.45, 0.19),
+            row("identified", None, 0.46, 0.17), row("identified", 1, 0.41, 0.175), row("identified", 2, 0.43, 0.16)]
+    merged = {r["config"]: r for r in robustness.noise_medians(rows)}
+    assert merged["default"]["ee_max_mm"] == pytest.approx(0.45) and merged["default"]["ee_rms_mm"] == pytest.approx(0.19)
+    assert merged["identified"]["ee_max_mm"] == pytest.approx(0.43)
+    assert merged["default"]["ee_max_range_mm"] == [0.40, 0.50] and merged["default"]["noise"] == [None, 1, 2]
+    # a single realisation would have said "worse" (0.40 -> 0.41 on realisation 1); the medians say better
+    (cell,) = robustness.identify_cells(rows)
+    assert cell["better_both"] == [3] and cell["worse_either"] == []
+    assert "medians of 3 noise realisations" in robustness.identify_markdown([cell], rows)
+    tripped = rows[:-1] + [row("identified", 2, 0.9, 0.3, trip={"kind": "following_error", "message": "x", "t_s": 1.0})]
+    (cell,) = robustness.identify_cells(tripped)
+    assert cell["better_both"] == [] and cell["trips_after"] == {"following_error": 1}

@@ -124,6 +124,33 @@ def test_sensor_offsets_gain_and_noise_per_seed(cfg):
     assert np.all(nominal.params.pressure_offset_bar == 0) and np.all(nominal.params.pressure_gain == 1)
 
 
+def test_noise_seed_draws_other_sensor_noise_on_the_same_plant(cfg):
+    """noise_seed: another realisation of the pressure noise; the parameter draw and the encoder offsets are
+    the seed's, and None is the seed's own noise bit for bit."""
+    def run(**kw):
+        hal = SimHal(cfg, profile="mismatched", seed=5, start="home", **kw)
+        hal.start()
+        readings = []
+        for _ in range(300):
+            hal.advance(1)
+            readings.append(hal.read().pressures_bar.copy())
+        out = (np.array(readings), hal.enc_offset.copy(), float(hal.params.pressure_noise_bar),
+               hal.truth()["chamber_pa"].copy())
+        hal.close()
+        return out
+    own, same, other = run(), run(noise_seed=None), run(noise_seed=3)
+    assert np.array_equal(own[0], same[0])
+    np.testing.assert_array_equal(own[1], other[1])
+    assert own[2] == other[2]
+    np.testing.assert_array_equal(own[3], other[3])  # open loop: the plant itself is the same
+    diff = (own[0] - other[0])[50:]
+    assert np.mean(diff != 0) > 0.5  # most readings differ by the noise ...
+    # ... and by as much as two independent draws of it: sqrt(2) sigma, within the 12-bit code's rounding
+    sd = diff.std(axis=0)
+    sigma = own[2]
+    assert np.all(sd > 0.8 * np.sqrt(2) * sigma) and np.all(sd < 1.3 * np.sqrt(2) * sigma + 10.0 / 4096), sd
+
+
 def test_dac_zoh_one_sample_delay(cfg):
     hal = SimHal(cfg, start="home")
     hal.start()
