@@ -233,15 +233,28 @@ def window_rates(cx, rec, windows):
 FINE_LEVELS = np.round(np.arange(0.004, 0.0881, 0.006), 4)        # 15 per side, from the centre
 BACK_LEVELS = np.round(np.arange(0.004, 0.0801, 0.012), 4)        # 7 per side, from beyond
 BACK_OVERSHOOT, BACK_S = 0.03, 0.012   # beyond by this for this long first (> 2 h, spool settled after it)
+BACKLASH_MAX = 0.003   # the spool's backlash half-width h, at most (PLANT.md 5: <= ~0.3 %)
 WIDE_LEVELS = (0.15, 0.25, 0.35, 0.45)
 WIDE_PULSE_S = 0.036
+# C and the metering exponent come from the wide pulses alone (the fine ones reach a <= 0.07), and one wide
+# pulse's flow is known only to its two 24-sample slopes' noise: 6-9 % at 0.15, 1.5-2 % at 0.45 for the
+# nominal 0.0225 bar sensors (stiction seed 4: each pulse off its noise-free value by 1-2 of those sigmas).
+# With one pulse per level the shared exponent landed a grid step off (1.25 for 1.2) and took the overlap
+# (-11..-21 %) and the extrapolated C (+10..+12 %) with it on the second family, whose noise-free pulses fit
+# n = 1.2, the 0.02 overlap and C within +2.4..+4.4 %. The upper three levels (the least noise per pulse)
+# repeat twice more, between the fine and the back pulses (+12 slots, +2.6 s of rig time; two valves pulse wide in the same
+# slot in 12 of the 65 slots, as in 2 of 53 before: the release on travel guards them alike).
+WIDE_REPEAT_LEVELS = (0.25, 0.35, 0.45)
+WIDE_REPEATS = 2
 
 
 def _valve_pulses():
     """The pulse list: (command fraction, kind) with kind "centre", "back" or "wide"."""
+    repeats = [(sgn * lv, "wide") for _ in range(WIDE_REPEATS) for lv in WIDE_REPEAT_LEVELS for sgn in (1.0, -1.0)]
     pulses = [(0.0, "centre")]
     for lv in FINE_LEVELS:
         pulses += [(lv, "centre"), (-lv, "centre")]
+    pulses += repeats
     for lv in BACK_LEVELS:
         pulses += [(lv, "back"), (-lv, "back")]
     for lv in WIDE_LEVELS:
@@ -307,9 +320,16 @@ def valves(rig, known):
     var = sd ** 2 + (0.02 * g) ** 2
     kinds = np.array([[pulses[p][1] for p in row] for row in order])
     levels = np.array([[pulses[p][0] for p in row] for row in order])
-    # how each pulse's command was reached: from below (+1) or from above (-1); the zero pulse's spool
-    # rests wherever the hold left it inside the backlash, so it is not fitted
-    approach = np.where(kinds == "back", -np.sign(levels), np.sign(levels))
+    # how each pulse's command was reached: from below (+1) or from above (-1). A back pulse comes from its
+    # overshoot; any other from the hold's last command, which the controller's dead-band skip leaves
+    # anywhere within +-0.03..0.16 of the centre (mismatched seed 3: 20 of valve A's 31 centre pulses came
+    # from above where "from the centre" would say from below), so the backlash (PLANT.md 5) puts the spool
+    # at the command -+ h by the measured last command. A pulse within 2 h of that command may have left the
+    # spool anywhere in the backlash: not fitted.
+    u_prev = np.array([(rec["u_v"][k0 - 1] - cx.centre_v) / cx.half_v for k0 in starts])
+    step_from_hold = levels - u_prev
+    approach = np.where(kinds == "back", -np.sign(levels),
+                        np.where(np.abs(step_from_hold) >= 2.0 * BACKLASH_MAX, np.sign(step_from_hold), 0.0))
     out = {k: [] for k in ("null_offset", "null_offset_sigma", "dead_band", "dead_band_sigma", "valve_hysteresis",
                            "flow_map_exponent", "sonic_conductance_pos_m3_per_s_pa", "sonic_conductance_neg_m3_per_s_pa",
                            "flow_fit_rms", "sonic_conductance_rel_sigma")}
@@ -690,7 +710,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 56.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 16.0, True), "chambers": (chambers, 56.0, True),
          "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
