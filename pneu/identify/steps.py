@@ -278,6 +278,18 @@ def _pulse_ticks(cfg, level, kind):
     return seq, (1 + nb + skip, 1 + nb + n)
 
 
+def pulse_approach(kinds, levels, u_prev):
+    """How each pulse's command was reached: +1 from below, -1 from above, 0 not known (not fitted). A back
+    pulse comes from its overshoot; any other from the hold's last command ``u_prev`` (fraction of the half
+    range), which the controller's dead-band skip leaves anywhere within +-0.03..0.16 of the centre
+    (mismatched seed 3 valve A: 20 of its 31 centre pulses came from above where "from the centre" said
+    from below), so the backlash (PLANT.md 5) leaves the spool at the command -+ h by that command's side.
+    A pulse within 2 h of it may have left the spool anywhere in the backlash."""
+    step = np.asarray(levels, dtype=float) - np.asarray(u_prev, dtype=float)
+    from_hold = np.where(np.abs(step) >= 2.0 * BACKLASH_MAX, np.sign(step), 0.0)
+    return np.where(np.asarray(kinds) == "back", -np.sign(levels), from_hold)
+
+
 def valves(rig, known):
     """Null offset, dead band, spool hysteresis, sonic conductance per valve and direction and the
     metering exponent, from open-loop pulses at mid-stroke (the flow against the command,
@@ -320,21 +332,13 @@ def valves(rig, known):
     var = sd ** 2 + (0.02 * g) ** 2
     kinds = np.array([[pulses[p][1] for p in row] for row in order])
     levels = np.array([[pulses[p][0] for p in row] for row in order])
-    # how each pulse's command was reached: from below (+1) or from above (-1). A back pulse comes from its
-    # overshoot; any other from the hold's last command, which the controller's dead-band skip leaves
-    # anywhere within +-0.03..0.16 of the centre (mismatched seed 3: 20 of valve A's 31 centre pulses came
-    # from above where "from the centre" would say from below), so the backlash (PLANT.md 5) puts the spool
-    # at the command -+ h by the measured last command. A pulse within 2 h of that command may have left the
-    # spool anywhere in the backlash: not fitted.
     u_prev = np.array([(rec["u_v"][k0 - 1] - cx.centre_v) / cx.half_v for k0 in starts])
-    step_from_hold = levels - u_prev
-    approach = np.where(kinds == "back", -np.sign(levels),
-                        np.where(np.abs(step_from_hold) >= 2.0 * BACKLASH_MAX, np.sign(step_from_hold), 0.0))
+    approach = pulse_approach(kinds, levels, u_prev)
     out = {k: [] for k in ("null_offset", "null_offset_sigma", "dead_band", "dead_band_sigma", "valve_hysteresis",
                            "flow_map_exponent", "sonic_conductance_pos_m3_per_s_pa", "sonic_conductance_neg_m3_per_s_pa",
                            "flow_fit_rms", "sonic_conductance_rel_sigma")}
     out["pulses_cut"] = cut.sum(axis=0).astype(int).tolist()
-    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": [], "cut": cut}
+    raw = {"s": r["u"], "g": g, "kind": kinds, "fits": [], "cut": cut, "approach": approach}
     for i in range(3):
         ok = np.isfinite(g[:, i]) & np.isfinite(var[:, i]) & (approach[:, i] != 0)
         fit = E.edge_fit(r["u"][ok, i], g[ok, i], 1.0 / var[ok, i], approach[ok, i], cfg.valves.sonic_conductance_m3_per_s_pa)
