@@ -10,6 +10,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 | valves.dead_band - 2 dead_band_sigma + valve_hysteresis (per valve; mean of 3 in the config) | Controller.dead_band, control.valve_dead_band | the best scheme's dead-band skip |
 | valves.null_offset | (new) Controller.null_offset | the command's null-offset compensation |
 | valves.sonic_conductance_* (mean) | valves.sonic_conductance_m3_per_s_pa | the pressure loop's valve model, the plausibility envelope |
+| valves.critical_pressure_ratio_assumed (with C) | valves.critical_pressure_ratio | the same, the b C was measured with |
 | chambers.dead_volume_* (mean) | cylinders.dead_volume_a/b_cm3 | the pressure loop's chamber model |
 | friction.coulomb_n, pressure_sum_bar | control.friction_coulomb_n (F_C0 = F_C - k sum) | friction feed-forward |
 | friction.viscous_n_s_per_m, stribeck_speed_mm_s (where a steady pass saw it) | control.friction_viscous_n_s_per_m, friction_stribeck_speed_mm_s | friction feed-forward |
@@ -187,6 +188,10 @@ def overrides(ident: dict, cfg) -> dict:
     if v and use["conductance"]:
         c = 0.5 * (np.mean(v["sonic_conductance_pos_m3_per_s_pa"]) + np.mean(v["sonic_conductance_neg_m3_per_s_pa"]))
         out.setdefault("valves", {})["sonic_conductance_m3_per_s_pa"] = float(c)
+        # C and b come as a pair: the pulses measure C psi(p_d/p_u; b) at their pressure ratios (0.6-0.78), and
+        # C is that divided by the flow function of the b the identification assumed; a model with another b
+        # would pass another flow there (PLANT.md 1.1: +-0.05 in b moves psi(0.7) by 3-4 %)
+        out["valves"]["critical_pressure_ratio"] = float(v["critical_pressure_ratio_assumed"])
     ch = ident.get("chambers")
     if ch and use["chambers"]:
         out.setdefault("cylinders", {}).update(

@@ -77,3 +77,21 @@ def test_the_holds_commands_are_not_the_centre_and_the_step_stays_within_its_tim
     assert (centre & (ap == 0)).sum() <= 0.2 * centre.sum()
     rig_s = float(log.split("valves: done in ")[1].split(" s")[0])
     assert rig_s <= 13.2 + 4.0     # the step's budget: main's 13.2 s plus 4 s
+
+
+def test_the_conductance_reaches_the_controller_with_the_b_it_was_measured_with(stiction4):
+    """C is the pulses' flow divided by the ISO 6358 flow function of the assumed b: with C, the model takes
+    that b (a config whose b changed since would otherwise pass another flow at the same ratios)."""
+    from pneu import config, identified
+    data, _, _, _ = stiction4
+    cfg = config.default()
+    other = cfg.with_overrides({"valves": {"critical_pressure_ratio": 0.42}})
+    assert data["valves"]["critical_pressure_ratio_assumed"] == cfg.valves.critical_pressure_ratio == 0.3
+    applied = identified.apply(other, data)
+    assert identified.decisions(data, other)["conductance"]["use"]
+    assert applied.valves.critical_pressure_ratio == 0.3
+    c = 0.5 * (np.mean(data["valves"]["sonic_conductance_pos_m3_per_s_pa"]) + np.mean(data["valves"]["sonic_conductance_neg_m3_per_s_pa"]))
+    assert applied.valves.sonic_conductance_m3_per_s_pa == pytest.approx(c)
+    # not trusted: neither C nor b replaced
+    untrusted = {**data, "valves": {**data["valves"], "sonic_conductance_rel_sigma": [0.5, 0.5, 0.5]}}
+    assert identified.apply(other, untrusted).valves.critical_pressure_ratio == 0.42
