@@ -45,7 +45,7 @@ def test_a_pulse_whose_seal_lets_go_is_cut_and_left_out_of_the_fit(cfg):
     pulses = steps._valve_pulses()   # slot j plays pulse (j + 7 i) % n on valve i
     assert -0.45 in [pulses[(j + 14) % len(pulses)][0] for j in np.flatnonzero(cut[:, 2])]
     assert np.isnan(raw["g"][cut]).all() and np.isnan(raw["s"][cut]).all()
-    # every pulse not cut has its flow measured (the fit takes them all but the zero pulse)
+    # every pulse not cut has its flow measured (the fit takes them all but those within 2 h of the hold's last command)
     measured = np.isfinite(raw["g"])
     assert not (measured & cut).any()
     assert (measured.sum(axis=0) == len(pulses) - cut.sum(axis=0)).all()
