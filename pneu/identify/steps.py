@@ -242,8 +242,9 @@ WIDE_PULSE_S = 0.036
 # With one pulse per level the shared exponent landed a grid step off (1.25 for 1.2) and took the overlap
 # (-11..-21 %) and the extrapolated C (+10..+12 %) with it on the second family, whose noise-free pulses fit
 # n = 1.2, the 0.02 overlap and C within +2.4..+4.4 %. The upper three levels (the least noise per pulse)
-# repeat twice more, between the fine and the back pulses (+12 slots, +2.6 s of rig time; two valves pulse wide in the same
-# slot in 12 of the 65 slots, as in 2 of 53 before: the release on travel guards them alike).
+# repeat twice more, between the fine and the back pulses (+12 slots, +2.6 s of rig time). Two valves pulse
+# wide in the same slot in 12 of the 65 slots (2 of 53 before); in one of them a released piston of
+# stiction-mismatched seed 3 slid on out of its window (docs/identify.md, "Release on travel").
 WIDE_REPEAT_LEVELS = (0.25, 0.35, 0.45)
 WIDE_REPEATS = 2
 
