@@ -365,6 +365,11 @@ APPROACH_S = 0.009
 ONSET_LEVELS = (0, 1, 2, 3, 4, 5)  # per pose, end fills at these FILL_EXTRA levels straight from the hold: the dead time
 MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
+# the closed exhaust edge's leak, fraction of the valve's full-open C: PLANT.md 1.3's 1-3 % per edge as mean
+# +- 1 sigma. The fill's own rise cannot tell it from V0 (the leak's rise with the pressure and the volume
+# both scale with the fill's rate at every level), so its range bounds it; the fit tightens it where the
+# data can
+EXHAUST_LEAK_FRACTION = (0.02, 0.01)
 
 
 def chamber_poses(kin):
@@ -458,13 +463,13 @@ def chambers(rig, known):
     straight from the hold (ONSET_LEVELS), as the controller's commands leave the spool."""
     cfg = rig.cfg
     cx = Context(cfg)
-    null, band, _ = _valve_values(cfg, known)
+    null, band, c_valve = _valve_values(cfg, known)
     dt = cx.period_s
     skip = int(round(PULSE_SKIP_S / dt))
     n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
     n_pre = int(round(APPROACH_S / dt))
     n_lv = FILL_EXTRA.size
-    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, pose
+    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, pose, leak
     delays = []
     raw = {}
     for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
@@ -472,22 +477,25 @@ def chambers(rig, known):
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
         slots, plan = _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid)
         # the dead time from end fills straight from the hold, as the controller's commands leave it (the
-        # approach's start at the edge, or at the null, moves the onset by 1-2 ms either way); not in the fit
-        onset_slots = []
+        # approach's start at the edge, or at the null, moves the onset by 1-2 ms either way); not in the
+        # fit, so first: the pose move leaves each chamber's gas off the wall's temperature, and it settles
+        # with tau = m c_v / (h A_w) = p V / ((kappa - 1) T h A_w) (PLANT.md 1.4: ~0.9 s for the 12 cm3
+        # chamber, ~1.3 s at mid-stroke at h = 20 W/(m^2 K)), a drift that falls through the first slots
+        # (mismatched seed 2's mid-stroke A1 with the edges' leaks off: 820, 210, 70, 95 x 1e-9 over its
+        # four centre slots); the onset slots' 2.5 s take the most of it before the fit's slots begin
+        onset = []
         for lv in ONSET_LEVELS:
             sl = np.full_like(slots[0], np.nan)
             sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
             sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
-            onset_slots.append(len(slots))
-            slots.append(sl)
-            plan.append([])
+            onset.append(sl)
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
-        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
+        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, onset + slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
         rec = rig.run(prg).arrays()
-        for j in onset_slots:
-            delays += [_onset(rec, starts[j], top, 0, dt), _onset(rec, starts[j], bot, 1, dt)]
-        starts = np.asarray(starts) + n_pre   # where the fill (or centre) command begins
+        for k0 in starts[:len(onset)]:
+            delays += [_onset(rec, k0, top, 0, dt), _onset(rec, k0, bot, 1, dt)]
+        starts = np.asarray(starts[len(onset):]) + n_pre   # where each fill (or centre) command begins
         # the figures: each chamber's fill pulses near its end
         fills = [starts[j] for j, (kind, _, _) in enumerate(_chamber_slot_order(n_lv)) if kind == "fill"]
         raw[("a", top)] = {"rec": rec, "starts": fills}
@@ -507,13 +515,15 @@ def chambers(rig, known):
                     nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
                     x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
                     motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
-                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, k))
+                    g_out = _exhaust_leak_form(cx, rec, windows[j][i], i, ch)
+                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, k, g_out / nn))
     out = {"delay_s": [0.0] * 3}
     for side in "ab":
         vols, sigs = [], []
         v_nom = cx.v0a if side == "a" else cx.v0b
         for i in range(3):
-            v0, v0_sig = _dead_volume_fit(cx, np.array(rows_[(side, i)], dtype=float), n_lv, v_nom)
+            v0, v0_sig = _dead_volume_fit(cx, np.array(rows_[(side, i)], dtype=float), n_lv, v_nom,
+                                          float(c_valve[i]))
             vols.append(round(max(v0, 0.0) * 1e6, 3))
             sigs.append(round(v0_sig * 1e6, 3))
         out[f"dead_volume_{side}_cm3"] = vols
@@ -531,10 +541,20 @@ def _lsb_slope_se(cx, n_samples):
     return cx.lsb_bar * 1e5 / math.sqrt(12.0) / (span * math.sqrt(n_samples / 12.0))
 
 
-def _dead_volume_fit(cx, rows, n_levels, v_nominal):
+def _exhaust_leak_form(cx, rec, win, axis, ch):
+    """The closed exhaust edge's flow per unit sonic conductance (kg/s per m^3/(s Pa)), chamber to ambient,
+    an ISO 6358 orifice (PLANT.md 1.1, 1.3), averaged over the window's samples of the chamber's pressure."""
+    a, b = win
+    p = rec["p_bar"][a:b, axis, ch] * 1e5 + cx.p_amb
+    return float(np.mean(E.fill_normaliser(p, cx.p_amb, cx.b, cx.t_k)))
+
+
+def _dead_volume_fit(cx, rows, n_levels, v_nominal, c_valve):
     """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N,
-    pose; see chambers): weighted linear least squares for (V0, K_1..K_n, D per pose)."""
-    lv, r, mo, x, se, pose = rows.T
+    pose, the exhaust edge's leak form / N; see chambers): weighted linear least squares for (V0, K_1..K_n,
+    D per pose, the exhaust edge's leak conductance), the last with PLANT.md 1.3's range as its prior
+    (EXHAUST_LEAK_FRACTION of the valve's full-open C, ``c_valve``)."""
+    lv, r, mo, x, se, pose, g_out = rows.T
     lv = lv.astype(int)
     pose = pose.astype(int)
     cols = [r]
@@ -542,15 +562,27 @@ def _dead_volume_fit(cx, rows, n_levels, v_nominal):
         cols.append(-(lv == j).astype(float))
     for k in np.unique(pose):
         cols.append(-(pose == k).astype(float))
+    # kappa R T C_leak N(p, p_amb) / N(p_s, p) leaves the chamber at every row of the poses with fills (the
+    # others' rows only set their own D_k); D_k holds it at the hold's pressure, this column its rise with
+    # the fill's own pressure
+    with_fills = np.isin(pose, np.unique(pose[lv >= 0]))
+    cols.append(np.where(with_fills, g_out, 0.0))
     n = rows.shape[0]
 
     a = np.column_stack(cols)
     y = -cx.area_m2 * x * r - mo
     wt = 1.0 / np.maximum((v_nominal + cx.area_m2 * x) * se, 1e-30)   # 1/sigma of each equation
     aw, yw = a * wt[:, None], y * wt
+    # the prior on the leak conductance as one more equation: kappa R T C_leak = kappa R T f C +- its sigma
+    krt_c = cx.kappa * cx.rt * c_valve
+    f_mean, f_sigma = EXHAUST_LEAK_FRACTION
+    prior = np.zeros(a.shape[1])
+    prior[-1] = 1.0 / (f_sigma * krt_c)
+    aw = np.vstack([aw, prior])
+    yw = np.append(yw, f_mean / f_sigma)
     coef, *_ = np.linalg.lstsq(aw, yw, rcond=None)
     res = yw - aw @ coef
-    dof = max(1, n - a.shape[1])
+    dof = max(1, n + 1 - a.shape[1])
     chi2 = max(1.0, float(res @ res) / dof)
     cov = np.linalg.pinv(aw.T @ aw) * chi2
     return float(coef[0]), math.sqrt(max(float(cov[0, 0]), 0.0))

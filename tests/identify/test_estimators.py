@@ -57,6 +57,11 @@ def test_edge_fit_without_overlap_says_its_null_is_uncertain():
     assert fit["band"] + fit["hysteresis"] <= 0.004  # the edge met from the centre: overlap + backlash
 
 
+def _leak_form(cx, p_pa):
+    """The closed exhaust edge's flow per unit conductance over the fill normaliser, as the step's rows hold it."""
+    return float(E.fill_normaliser(p_pa, cx.p_amb, cx.b, cx.t_k)) / float(E.fill_normaliser(cx.p_s, p_pa, cx.b, cx.t_k))
+
+
 def test_dead_volume_fit_with_a_drift_that_differs_between_the_poses():
     """Rows as the chamber step builds them from the chamber equation: the same command levels at 15 mm
     and at 250 mm of swept length and centre slots at both and at 485 mm; a closed-centre drift per pose
@@ -68,6 +73,7 @@ def test_dead_volume_fit_with_a_drift_that_differs_between_the_poses():
     v0 = 6.2e-6
     k_levels = np.array([0.8, 1.4, 2.0, 2.6, 3.2, 3.8]) * 1e-6   # kappa R T C a_j per unit N (m^3/s)
     drift = {0: 0.30e-6, 1: 0.55e-6, 2: 0.80e-6}                  # per pose (m^3/s per unit N)
+    g_hold = _leak_form(cx, 5.2e5)                                 # no pressure rise: the leak is in the drift
     rows = []
     for pose, x, reps, fills in ((0, 0.015, 2, True), (1, 0.250, 1, True), (2, 0.485, 0, False)):
         vol = v0 + cx.area_m2 * x
@@ -76,15 +82,65 @@ def test_dead_volume_fit_with_a_drift_that_differs_between_the_poses():
             motion = 0.02 * flow if x < 0.1 else 0.0
             r = (flow - motion) / vol
             se = 0.004 * abs(r) + 1e-4
-            rows.append((lv, r + rng.normal(0, se), motion, x, se, pose))
+            rows.append((lv, r + rng.normal(0, se), motion, x, se, pose, g_hold))
     rows = np.array(rows)
-    got, sig = S._dead_volume_fit(cx, rows, 6, 5e-6)
+    c = config.default().valves.sonic_conductance_m3_per_s_pa
+    got, sig = S._dead_volume_fit(cx, rows, 6, 5e-6, c)
     assert abs(got - v0) <= 3.0 * sig and abs(got / v0 - 1.0) <= 0.03, (got, sig)
     # the drift per pose matters: the same rows as if from one pose are biased by more than 20 %
     one = rows.copy()
     one[:, 5] = 0
-    biased, _ = S._dead_volume_fit(cx, one, 6, 5e-6)
+    biased, _ = S._dead_volume_fit(cx, one, 6, 5e-6, c)
     assert abs(biased / v0 - 1.0) > 0.20, biased
+
+
+def _leaky_rows(cx, v0, leak_c, seed):
+    """One chamber's rows from the chamber equation with its valve's closed edges leaking leak_c (m^3/(s Pa))
+    each, ISO 6358 orifices (PLANT.md 1.1, 1.3), from the supply in and to ambient out: each fill's window-mean pressure rises from the
+    hold's by its rate times the time from its onset to the window's middle (30 ms of the 60 ms end fill,
+    125 ms of the 250 ms mid fill), so the leak grows with the fill's own pressure rise, 2.5x more at the
+    end (its rate is 10x the mid-stroke's over a quarter of the time)."""
+    rng = np.random.default_rng(seed)
+    krt = cx.kappa * cx.rt
+    k_levels = krt * 3.9e-9 * np.array([0.008, 0.014, 0.020, 0.026, 0.032, 0.038])
+    p_hold = {0: 5.0e5, 1: 5.1e5, 2: 5.2e5}
+    other = {0: 0.4e-6, 1: 0.2e-6, 2: 0.5e-6}                      # seal, supply edge, heat: per pose
+    rows = []
+    for pose, x, reps, fills, tau_s in ((0, 0.015, 2, True, 0.030), (1, 0.250, 1, True, 0.125), (2, 0.485, 0, False, 0.0)):
+        vol = v0 + cx.area_m2 * x
+        for lv in (list(range(6)) * reps if fills else []) + [-1] * 4:
+            p = p_hold[pose]
+            for _ in range(20):   # the rate sets the mean pressure, which sets the leak
+                n = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
+                # the closed supply edge's leak in (the same C_leak: N(p_s, p) / N = 1), the exhaust's out
+                lhs = (k_levels[lv] if lv >= 0 else 0.0) + other[pose] + krt * leak_c * (1.0 - _leak_form(cx, p))
+                r = lhs / vol
+                p = p_hold[pose] + (r * n * tau_s if lv >= 0 else 0.0)
+            se = 0.004 * abs(r) + 1e-4
+            rows.append((lv, r + rng.normal(0, se), 0.0, x, se, pose, _leak_form(cx, p)))
+    return np.array(rows)
+
+
+def test_dead_volume_fit_takes_the_closed_exhaust_edges_leak_rising_with_the_fills_pressure():
+    """A 2.5 % of C leak per closed edge (PLANT.md 1.3: 1-3 %) makes the end fills read weak against the
+    mid ones, as their pressure rises more: without the exhaust leak's term V0 reads high by 15 % (+6 % at
+    1 %, +18 % at 3 %), with it (its conductance bounded by the prior 2 +- 1 % of C) within 5 % and its
+    sigma; a 1 % and a 3 % leak, each at the prior's 1-sigma edge, within 10 %."""
+    from pneu import config
+    cx = S.Context(config.default())
+    c = 3.9e-9
+    v0 = 4.5e-6
+    rows = _leaky_rows(cx, v0, 0.025 * c, 3)
+    got, sig = S._dead_volume_fit(cx, rows, 6, 5e-6, c)
+    assert abs(got / v0 - 1.0) <= 0.05 and abs(got - v0) <= 3.0 * sig, (got, sig)
+    # without the term (its column zero: the prior alone sets a conductance that then acts on no row)
+    blind_rows = rows.copy()
+    blind_rows[:, 6] = 0.0
+    blind, _ = S._dead_volume_fit(cx, blind_rows, 6, 5e-6, c)
+    assert blind / v0 - 1.0 > 0.12, blind
+    for frac in (0.01, 0.03):
+        got, sig = S._dead_volume_fit(cx, _leaky_rows(cx, v0, frac * c, 4), 6, 5e-6, c)
+        assert abs(got / v0 - 1.0) <= 0.10, (frac, got)
 
 
 def test_stribeck_fit_weighted_and_on_two_steady_levels():
