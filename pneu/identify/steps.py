@@ -444,20 +444,28 @@ def chambers(rig, known):
     its edges and metering exponent cancel; 0 for the centre slots). D_k is the closed-centre drift at pose
     k, which the pose's centre slots measure: the closed edges' and the seal's leaks (PLANT.md 1.3-1.4) and
     the wall's heat exchange, (kappa - 1) h A_w (T_w - T) (PLANT.md 1.4), whose wall area A_w grows 7x from
-    the end pose to mid-stroke and whose gas temperature the pose move leaves off the wall's for minutes
-    (tau = p V / ((kappa - 1) h A_w)): a drift that differs per pose by more than any function of the
-    pressures holds (one drift for all poses, linear in p and p_o: -28 / -32 % on hard seed 3's A1 and B1
-    without sensor noise, -3 / -5 % with the walls adiabatic). No pressure terms beside D_k: within a pose
-    a fill's pressure rise grows with its level, so a term in p (or in p_o, which the 5/3 valve's coupled
-    exhaust edge lowers with the level) is collinear with K_j and V0 and only trades against V0. What the
-    fit leaves out: the closed exhaust edge's leak (1-3 % of C, PLANT.md 1.3) rising with the fill's own
-    pressure rise (half of 0.15-0.6 bar near the end, of 0.05-0.25 bar at mid-stroke), which makes the end
-    fills read weak against the mid ones (mismatched seed 4's A2, leak 2.9 % of C: 3-7 % with the true
-    V0), and the other way the fill's own heating lost to the wall (~1 % near the end, ~3 % over the mid
-    fills at h = 20 W/(m^2 K)); each moves V0 by (V0 + A x_end) / V0 = 2.1-3.1 times the difference
-    between the poses: that A2 +18 %. Weighted linear least
-    squares for V0, the six K_j and the three D_k; V0's sigma from the covariance with the chi^2 per
-    degree of freedom (at least 1).
+    the end pose to mid-stroke and whose gas temperature the pose move leaves off the wall's (settling with
+    tau = p V / ((kappa - 1) T h A_w), ~1 s): a drift that differs per pose by more than any function of
+    the pressures holds (one drift for all poses, linear in p and p_o: -28 / -32 % on hard seed 3's A1 and
+    B1 without sensor noise, -3 / -5 % with the walls adiabatic). Beside D_k the closed exhaust edge's
+    leak, - kappa R T C_l N(p, p_amb) / N(p_s, p) (an ISO 6358 orifice to ambient, PLANT.md 1.1, 1.3;
+    N(p, p_amb) the window's mean), which grows with the fill's own pressure rise (half of 0.15-0.6 bar
+    near the end, of 0.05-0.25 bar at mid-stroke) and made the end fills read weak against the mid ones:
+    V0 moves by (V0 + A x_end) / V0 = 2.1-3.1 times the difference, and mismatched seed 2 read V0 +10 /
+    +3 / +4 / +25 / +14 / +38 % without the term, with the edges' leaks off -12 / -11 / -1 / +2 / 0 /
+    +24 % (the last the seal's, below). The closed supply edge's leak in, C_l N(p_s, p) / N(p_s, p) = C_l,
+    is in D_k. That rise scales with the fill's rate at every level, as the volume's term does, so the fill
+    rows alone cannot tell C_l from V0: PLANT.md 1.3's 1-3 % of C per edge bounds it (a prior, 2 +- 1 %
+    of the valves step's C: EXHAUST_LEAK_FRACTION), and V0's sigma carries that range. No other pressure
+    terms: a term in p (or in p_o, which the 5/3 valve's coupled exhaust edge lowers with the level) is
+    collinear with K_j and V0 and only trades against V0. What the fit leaves out: the seal's leak between
+    the chambers, an orifice at nearly equal pressures whose flow turns steeply where a fill passes the
+    other chamber's pressure (mismatched seed 2's C2 with both edges' leaks and the walls' heat off: +26 %
+    with the seal, +2 % without), and the fill's own heating lost to the wall (more over the mid fills:
+    seed 2's A chambers with the edges' leaks off -12 / -11 / -1 %, and the walls adiabatic too 0 / -1 /
+    +5 %). Weighted linear least squares for
+    V0, the six K_j, the three D_k and C_l; V0's sigma from the covariance with the chi^2 per degree of
+    freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
     the third both at mid-stroke. The command-to-pressure dead time from the onset of end fills that start
     straight from the hold (ONSET_LEVELS), as the controller's commands leave the spool."""
@@ -481,8 +489,8 @@ def chambers(rig, known):
         # fit, so first: the pose move leaves each chamber's gas off the wall's temperature, and it settles
         # with tau = m c_v / (h A_w) = p V / ((kappa - 1) T h A_w) (PLANT.md 1.4: ~0.9 s for the 12 cm3
         # chamber, ~1.3 s at mid-stroke at h = 20 W/(m^2 K)), a drift that falls through the first slots
-        # (mismatched seed 2's mid-stroke A1 with the edges' leaks off: 820, 210, 70, 95 x 1e-9 over its
-        # four centre slots); the onset slots' 2.5 s take the most of it before the fit's slots begin
+        # (mismatched seed 2's mid-stroke A1 with the edges' and the seal's leaks off: 820, 210, 70, 95 x
+        # 1e-9 over its four centre slots); the onset slots' 2.5 s take the most of it before the fit's slots
         onset = []
         for lv in ONSET_LEVELS:
             sl = np.full_like(slots[0], np.nan)
