@@ -463,9 +463,8 @@ def chambers(rig, known):
     other chamber's pressure (mismatched seed 2's C2 with both edges' leaks and the walls' heat off: +26 %
     with the seal, +2 % without), and the fill's own heating lost to the wall (more over the mid fills:
     seed 2's A chambers with the edges' leaks off -12 / -11 / -1 %, and the walls adiabatic too 0 / -1 /
-    +5 %). Weighted linear least squares for
-    V0, the six K_j, the three D_k and C_l; V0's sigma from the covariance with the chi^2 per degree of
-    freedom (at least 1).
+    +5 %). Weighted linear least squares for V0, the six K_j, the three D_k and C_l; V0's sigma from the
+    covariance with the chi^2 per degree of freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
     the third both at mid-stroke. The command-to-pressure dead time from the onset of end fills that start
     straight from the hold (ONSET_LEVELS), as the controller's commands leave the spool."""
