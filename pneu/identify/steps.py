@@ -365,7 +365,7 @@ APPROACH_S = 0.009
 ONSET_LEVELS = (0, 1, 2, 3, 4, 5)  # per pose, end fills at these FILL_EXTRA levels straight from the hold: the dead time
 MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
-CHAMBER_SETTLE_S = 1.0   # closed-loop hold after each pose move, before the onset slots (see chambers)
+CHAMBER_SETTLE_S = 1.0   # closed-loop hold after each pose move, before the fill slots (see chambers)
 # the closed exhaust edge's leak, fraction of the valve's full-open C: PLANT.md 1.3's 1-3 % per edge as mean
 # +- 1 sigma. The fill's own rise cannot tell it from V0 (the leak's rise with the pressure and the volume
 # both scale with the fill's rate at every level), so its range bounds it; the fit tightens it where the
@@ -486,24 +486,30 @@ def chambers(rig, known):
         slots, plan = _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid)
         # the dead time from end fills straight from the hold, as the controller's commands leave it (the
         # approach's start at the edge, or at the null, moves the onset by 1-2 ms either way); not in the
-        # fit, so first, after a closed-loop hold of CHAMBER_SETTLE_S: the pose move leaves each chamber's
-        # gas off the wall's temperature, and it settles with tau = m c_v / (h A_w) = p V / ((kappa - 1) T
-        # h A_w) (PLANT.md 1.4: ~0.9 s for the 12 cm3 chamber, ~1.3 s at mid-stroke at h = 20 W/(m^2 K)), a
-        # drift that falls through the first slots (mismatched seed 2's mid-stroke A1 with the edges' and
-        # the seal's leaks off: 820, 210, 70, 95 x 1e-9 over its four centre slots)
-        onset = [np.full((int(round(CHAMBER_SETTLE_S / dt)), 3), np.nan)]
+        # fit. Last: played first after the pose move, hard seeds 4 and 5 read 6.3 and 6.0 ms against true
+        # totals of 7.2 and 7.1 (6.4 and 6.4 after a 1 s hold; cause not isolated)
+        onset_slots = []
         for lv in ONSET_LEVELS:
             sl = np.full_like(slots[0], np.nan)
             sl[:n_end, top] = null[top] + band[top] + FILL_EXTRA[lv]
             sl[:n_end, bot] = null[bot] - band[bot] - FILL_EXTRA[lv]
-            onset.append(sl)
+            onset_slots.append(len(slots))
+            slots.append(sl)
+            plan.append([])
+        # first a closed-loop hold of CHAMBER_SETTLE_S: the pose move leaves each chamber's gas off the wall's
+        # temperature, and it settles with tau = m c_v / (h A_w) = p V / ((kappa - 1) T h A_w) (PLANT.md
+        # 1.4: ~0.9 s for the 12 cm3 chamber, ~1.3 s at mid-stroke at h = 20 W/(m^2 K)), a drift that falls
+        # through the first slots (mismatched seed 2's mid-stroke A1 with the edges' and the seal's leaks
+        # off: 820, 210, 70, 95 x 1e-9 over its four centre slots)
+        settle = np.full((int(round(CHAMBER_SETTLE_S / dt)), 3), np.nan)
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
-        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, onset + slots,
+        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, [settle] + slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
+        starts = starts[1:]
         rec = rig.run(prg).arrays()
-        for k0 in starts[1:len(onset)]:
-            delays += [_onset(rec, k0, top, 0, dt), _onset(rec, k0, bot, 1, dt)]
-        starts = np.asarray(starts[len(onset):]) + n_pre   # where each fill (or centre) command begins
+        for j in onset_slots:
+            delays += [_onset(rec, starts[j], top, 0, dt), _onset(rec, starts[j], bot, 1, dt)]
+        starts = np.asarray(starts) + n_pre   # where the fill (or centre) command begins
         # the figures: each chamber's fill pulses near its end
         fills = [starts[j] for j, (kind, _, _) in enumerate(_chamber_slot_order(n_lv)) if kind == "fill"]
         raw[("a", top)] = {"rec": rec, "starts": fills}
@@ -730,7 +736,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 56.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 14.0, True), "chambers": (chambers, 59.5, True),
          "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
