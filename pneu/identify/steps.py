@@ -390,6 +390,12 @@ APPROACH_S = 0.009
 ONSET_LEVELS = (0, 1, 2, 3, 4, 5)  # per pose, end fills at these FILL_EXTRA levels straight from the hold: the dead time
 MID_FILL_S = 0.250      # the same commands into a mid-stroke chamber (~10x the volume): longer for the signal
 CHAMBER_RESTORE_S = 0.160
+CHAMBER_SETTLE_S = 1.0   # closed-loop hold after each pose move, before the fill slots (see chambers)
+# the closed exhaust edge's leak, fraction of the valve's full-open C: PLANT.md 1.3's 1-3 % per edge as mean
+# +- 1 sigma. The fill's own rise cannot tell it from V0 (the leak's rise with the pressure and the volume
+# both scale with the fill's rate at every level), so its range bounds it; the fit tightens it where the
+# data can
+EXHAUST_LEAK_FRACTION = (0.02, 0.01)
 
 
 def chamber_poses(kin):
@@ -464,32 +470,39 @@ def chambers(rig, known):
     its edges and metering exponent cancel; 0 for the centre slots). D_k is the closed-centre drift at pose
     k, which the pose's centre slots measure: the closed edges' and the seal's leaks (PLANT.md 1.3-1.4) and
     the wall's heat exchange, (kappa - 1) h A_w (T_w - T) (PLANT.md 1.4), whose wall area A_w grows 7x from
-    the end pose to mid-stroke and whose gas temperature the pose move leaves off the wall's for minutes
-    (tau = p V / ((kappa - 1) h A_w)): a drift that differs per pose by more than any function of the
-    pressures holds (one drift for all poses, linear in p and p_o: -28 / -32 % on hard seed 3's A1 and B1
-    without sensor noise, -3 / -5 % with the walls adiabatic). No pressure terms beside D_k: within a pose
-    a fill's pressure rise grows with its level, so a term in p (or in p_o, which the 5/3 valve's coupled
-    exhaust edge lowers with the level) is collinear with K_j and V0 and only trades against V0. What the
-    fit leaves out: the closed exhaust edge's leak (1-3 % of C, PLANT.md 1.3) rising with the fill's own
-    pressure rise (half of 0.15-0.6 bar near the end, of 0.05-0.25 bar at mid-stroke), which makes the end
-    fills read weak against the mid ones (mismatched seed 4's A2, leak 2.9 % of C: 3-7 % with the true
-    V0), and the other way the fill's own heating lost to the wall (~1 % near the end, ~3 % over the mid
-    fills at h = 20 W/(m^2 K)); each moves V0 by (V0 + A x_end) / V0 = 2.1-3.1 times the difference
-    between the poses: that A2 +18 %. Weighted linear least
-    squares for V0, the six K_j and the three D_k; V0's sigma from the covariance with the chi^2 per
-    degree of freedom (at least 1).
+    the end pose to mid-stroke and whose gas temperature the pose move leaves off the wall's (settling with
+    tau = p V / ((kappa - 1) T h A_w), ~1 s): a drift that differs per pose by more than any function of
+    the pressures holds (one drift for all poses, linear in p and p_o: -28 / -32 % on hard seed 3's A1 and
+    B1 without sensor noise, -3 / -5 % with the walls adiabatic). Beside D_k the closed exhaust edge's
+    leak, - kappa R T C_l N(p, p_amb) / N(p_s, p) (an ISO 6358 orifice to ambient, PLANT.md 1.1, 1.3;
+    N(p, p_amb) the window's mean), which grows with the fill's own pressure rise (half of 0.15-0.6 bar
+    near the end, of 0.05-0.25 bar at mid-stroke) and made the end fills read weak against the mid ones:
+    V0 moves by (V0 + A x_end) / V0 = 2.1-3.1 times the difference, and mismatched seed 2 read V0 +10 /
+    +3 / +4 / +25 / +14 / +38 % without the term, with the edges' leaks off -12 / -11 / -1 / +2 / 0 /
+    +24 % (the last the seal's, below). The closed supply edge's leak in, C_l N(p_s, p) / N(p_s, p) = C_l,
+    is in D_k. That rise scales with the fill's rate at every level, as the volume's term does, so the fill
+    rows alone cannot tell C_l from V0: PLANT.md 1.3's 1-3 % of C per edge bounds it (a prior, 2 +- 1 %
+    of the valves step's C: EXHAUST_LEAK_FRACTION), and V0's sigma carries that range. No other pressure
+    terms: a term in p (or in p_o, which the 5/3 valve's coupled exhaust edge lowers with the level) is
+    collinear with K_j and V0 and only trades against V0. What the fit leaves out: the seal's leak between
+    the chambers, an orifice at nearly equal pressures whose flow turns steeply where a fill passes the
+    other chamber's pressure (mismatched seed 2's C2 with both edges' leaks and the walls' heat off: +26 %
+    with the seal, +2 % without), and the fill's own heating lost to the wall (more over the mid fills:
+    seed 2's A chambers with the edges' leaks off -12 / -11 / -1 %, and the walls adiabatic too 0 / -1 /
+    +5 %). Weighted linear least squares for V0, the six K_j, the three D_k and C_l; V0's sigma from the
+    covariance with the chi^2 per degree of freedom (at least 1).
     Three poses (chamber_poses): at each, one axis fills A near its upper end, one B near its lower end,
     the third both at mid-stroke. The command-to-pressure dead time from the onset of end fills that start
     straight from the hold (ONSET_LEVELS), as the controller's commands leave the spool."""
     cfg = rig.cfg
     cx = Context(cfg)
-    null, band, _ = _valve_values(cfg, known)
+    null, band, c_valve = _valve_values(cfg, known)
     dt = cx.period_s
     skip = int(round(PULSE_SKIP_S / dt))
     n_end, n_mid = int(round(END_FILL_S / dt)), int(round(MID_FILL_S / dt))
     n_pre = int(round(APPROACH_S / dt))
     n_lv = FILL_EXTRA.size
-    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, pose
+    rows_ = {(sd, i): [] for sd in "ab" for i in range(3)}   # per pulse: level (-1 centre), r, motion, x, se, pose, leak
     delays = []
     raw = {}
     for k, (p_pose, q_pose) in enumerate(chamber_poses(rig.kin)):
@@ -497,7 +510,9 @@ def chambers(rig, known):
         hold = goto(rig, q_pose, f"chamber pose {k + 1}")
         slots, plan = _chamber_slots(null, band, top, bot, mid, n_pre, n_end, n_mid)
         # the dead time from end fills straight from the hold, as the controller's commands leave it (the
-        # approach's start at the edge, or at the null, moves the onset by 1-2 ms either way); not in the fit
+        # approach's start at the edge, or at the null, moves the onset by 1-2 ms either way); not in the
+        # fit. Last: played first after the pose move, hard seeds 4 and 5 read 6.3 and 6.0 ms against true
+        # totals of 7.2 and 7.1 (6.4 and 6.4 after a 1 s hold; cause not isolated)
         onset_slots = []
         for lv in ONSET_LEVELS:
             sl = np.full_like(slots[0], np.nan)
@@ -506,9 +521,16 @@ def chambers(rig, known):
             onset_slots.append(len(slots))
             slots.append(sl)
             plan.append([])
+        # first a closed-loop hold of CHAMBER_SETTLE_S: the pose move leaves each chamber's gas off the wall's
+        # temperature, and it settles with tau = m c_v / (h A_w) = p V / ((kappa - 1) T h A_w) (PLANT.md
+        # 1.4: ~0.9 s for the 12 cm3 chamber, ~1.3 s at mid-stroke at h = 20 W/(m^2 K)), a drift that falls
+        # through the first slots (mismatched seed 2's mid-stroke A1 with the edges' and the seal's leaks
+        # off: 820, 210, 70, 95 x 1e-9 over its four centre slots)
+        settle = np.full((int(round(CHAMBER_SETTLE_S / dt)), 3), np.nan)
         # a fill of the small chamber pushes the piston away from its end: 6 mm of room that way
-        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, slots,
+        prg, starts = sequence_program(cfg, f"fill pulses, chamber pose {k + 1}", hold, [settle] + slots,
                                        restore_s=CHAMBER_RESTORE_S, window_mm=END_WINDOW_MM)
+        starts = starts[1:]
         rec = rig.run(prg).arrays()
         for j in onset_slots:
             delays += [_onset(rec, starts[j], top, 0, dt), _onset(rec, starts[j], bot, 1, dt)]
@@ -532,13 +554,15 @@ def chambers(rig, known):
                     nn = float(E.fill_normaliser(cx.p_s, p, cx.b, cx.t_k))
                     x = r["y"][j, i] if ch == 0 else cx.stroke_m - r["y"][j, i]
                     motion = cx.kappa * p * cx.area_m2 * r["dy"][j, i] * (1.0 if ch == 0 else -1.0)
-                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, k))
+                    g_out = _exhaust_leak_form(cx, rec, windows[j][i], i, ch)
+                    rows_[(side, i)].append((lv, dp / nn, motion / nn, x, max(se, se_floor) / nn, k, g_out / nn))
     out = {"delay_s": [0.0] * 3}
     for side in "ab":
         vols, sigs = [], []
         v_nom = cx.v0a if side == "a" else cx.v0b
         for i in range(3):
-            v0, v0_sig = _dead_volume_fit(cx, np.array(rows_[(side, i)], dtype=float), n_lv, v_nom)
+            v0, v0_sig = _dead_volume_fit(cx, np.array(rows_[(side, i)], dtype=float), n_lv, v_nom,
+                                          float(c_valve[i]))
             vols.append(round(max(v0, 0.0) * 1e6, 3))
             sigs.append(round(v0_sig * 1e6, 3))
         out[f"dead_volume_{side}_cm3"] = vols
@@ -556,10 +580,20 @@ def _lsb_slope_se(cx, n_samples):
     return cx.lsb_bar * 1e5 / math.sqrt(12.0) / (span * math.sqrt(n_samples / 12.0))
 
 
-def _dead_volume_fit(cx, rows, n_levels, v_nominal):
+def _exhaust_leak_form(cx, rec, win, axis, ch):
+    """The closed exhaust edge's flow per unit sonic conductance (kg/s per m^3/(s Pa)), chamber to ambient,
+    an ISO 6358 orifice (PLANT.md 1.1, 1.3), averaged over the window's samples of the chamber's pressure."""
+    a, b = win
+    p = rec["p_bar"][a:b, axis, ch] * 1e5 + cx.p_amb
+    return float(np.mean(E.fill_normaliser(p, cx.p_amb, cx.b, cx.t_k)))
+
+
+def _dead_volume_fit(cx, rows, n_levels, v_nominal, c_valve):
     """V0 (m^3) and its sigma from one chamber's pulses (rows: level or -1, p'/N, motion/N, x, se(p')/N,
-    pose; see chambers): weighted linear least squares for (V0, K_1..K_n, D per pose)."""
-    lv, r, mo, x, se, pose = rows.T
+    pose, the exhaust edge's leak form / N; see chambers): weighted linear least squares for (V0, K_1..K_n,
+    D per pose, the exhaust edge's leak conductance), the last with PLANT.md 1.3's range as its prior
+    (EXHAUST_LEAK_FRACTION of the valve's full-open C, ``c_valve``)."""
+    lv, r, mo, x, se, pose, g_out = rows.T
     lv = lv.astype(int)
     pose = pose.astype(int)
     cols = [r]
@@ -567,15 +601,27 @@ def _dead_volume_fit(cx, rows, n_levels, v_nominal):
         cols.append(-(lv == j).astype(float))
     for k in np.unique(pose):
         cols.append(-(pose == k).astype(float))
+    # kappa R T C_leak N(p, p_amb) / N(p_s, p) leaves the chamber at every row of the poses with fills (the
+    # others' rows only set their own D_k); D_k holds it at the hold's pressure, this column its rise with
+    # the fill's own pressure
+    with_fills = np.isin(pose, np.unique(pose[lv >= 0]))
+    cols.append(np.where(with_fills, g_out, 0.0))
     n = rows.shape[0]
 
     a = np.column_stack(cols)
     y = -cx.area_m2 * x * r - mo
     wt = 1.0 / np.maximum((v_nominal + cx.area_m2 * x) * se, 1e-30)   # 1/sigma of each equation
     aw, yw = a * wt[:, None], y * wt
+    # the prior on the leak conductance as one more equation: kappa R T C_leak = kappa R T f C +- its sigma
+    krt_c = cx.kappa * cx.rt * c_valve
+    f_mean, f_sigma = EXHAUST_LEAK_FRACTION
+    prior = np.zeros(a.shape[1])
+    prior[-1] = 1.0 / (f_sigma * krt_c)
+    aw = np.vstack([aw, prior])
+    yw = np.append(yw, f_mean / f_sigma)
     coef, *_ = np.linalg.lstsq(aw, yw, rcond=None)
     res = yw - aw @ coef
-    dof = max(1, n - a.shape[1])
+    dof = max(1, n + 1 - a.shape[1])
     chi2 = max(1.0, float(res @ res) / dof)
     cov = np.linalg.pinv(aw.T @ aw) * chi2
     return float(coef[0]), math.sqrt(max(float(cov[0, 0]), 0.0))
@@ -715,7 +761,7 @@ def verify(rig, known):
     return run_verification(rig, known)
 
 
-STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 16.0, True), "chambers": (chambers, 56.0, True),
+STEPS = {"sensors": (sensors, 3.0, True), "valves": (valves, 16.0, True), "chambers": (chambers, 59.5, True),
          "breakaway": (breakaway, 16.0, True), "friction": (friction, 27.0, True), "verify": (verify, 56.0, True)}
 """name -> (function, estimated rig seconds, needs the supply confirmed on). Run order as listed: the
 breakaway before the friction fit (it is the fit's F_S), the valve edges before everything that opens a valve,
