@@ -84,7 +84,8 @@ def stribeck_fit(v_m_s, f_n, f_s_n: float, f_se_n=None):
 
 EDGE_GRID_STEP = 0.0005      # edge positions, fraction of half range (PLANT.md 1.3's null offset +-2 %, band 0-5 %)
 EDGE_GRID = np.round(np.arange(-0.12, 0.12 + 1e-12, EDGE_GRID_STEP), 6)
-HYSTERESIS_GRID = np.round(np.arange(0.0, 0.0060001, EDGE_GRID_STEP), 6)  # PLANT.md 5: ~0.3 %, twice that searched
+BACKLASH_MAX = 0.003  # the spool's backlash half-width h, at most (PLANT.md 5: <= ~0.3 %)
+HYSTERESIS_GRID = np.round(np.arange(0.0, 2.0 * BACKLASH_MAX + 1e-7, EDGE_GRID_STEP), 6)  # twice that searched
 # area ~ a^n: 1 a linear edge, > 1 progressive. Steps of 0.025: C is the wide pulses' k extrapolated from
 # a ~ 0.3 to 1, so a step in n moves it by 0.3^-dn (6 % at 0.05, 3 % at 0.025)
 EXPONENT_GRID = np.round(np.arange(0.80, 1.8001, 0.025), 4)

@@ -233,7 +233,6 @@ def window_rates(cx, rec, windows):
 FINE_LEVELS = np.round(np.arange(0.004, 0.0881, 0.006), 4)        # 15 per side, from the centre
 BACK_LEVELS = np.round(np.arange(0.004, 0.0801, 0.012), 4)        # 7 per side, from beyond
 BACK_OVERSHOOT, BACK_S = 0.03, 0.012   # beyond by this for this long first (> 2 h, spool settled after it)
-BACKLASH_MAX = 0.003   # the spool's backlash half-width h, at most (PLANT.md 5: <= ~0.3 %)
 WIDE_LEVELS = (0.15, 0.25, 0.35, 0.45)
 WIDE_PULSE_S = 0.036
 # C and the metering exponent come from the wide pulses alone (the fine ones reach a <= 0.07), and one wide
@@ -287,7 +286,7 @@ def pulse_approach(kinds, levels, u_prev):
     from below), so the backlash (PLANT.md 5) leaves the spool at the command -+ h by that command's side.
     A pulse within 2 h of it may have left the spool anywhere in the backlash."""
     step = np.asarray(levels, dtype=float) - np.asarray(u_prev, dtype=float)
-    from_hold = np.where(np.abs(step) >= 2.0 * BACKLASH_MAX, np.sign(step), 0.0)
+    from_hold = np.where(np.abs(step) >= 2.0 * E.BACKLASH_MAX, np.sign(step), 0.0)
     return np.where(np.asarray(kinds) == "back", -np.sign(levels), from_hold)
 
 
