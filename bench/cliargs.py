@@ -19,3 +19,14 @@ def seeds(text: str) -> list[int]:
             raise argparse.ArgumentTypeError(f"{word!r}: the range runs backwards")
         out.extend(range(a, b + 1))
     return out
+
+
+def positive_int(text: str) -> int:
+    """A count of at least 1 (argparse type: anything else is one error line, exit 2)."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{n}: needs at least 1")
+    return n

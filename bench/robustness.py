@@ -493,7 +493,7 @@ def main(argv=None) -> int:
                     help="--identify: the identifications of an earlier bench_identify / --identify run")
     ap.add_argument("--keep-verification", action="store_true",
                     help="--identified-from: keep its verification instead of repeating it")
-    ap.add_argument("--noise-runs", type=int, default=1, metavar="K",
+    ap.add_argument("--noise-runs", type=cliargs.positive_int, default=1, metavar="K",
                     help="--identify: each print on K sensor-noise realisations of the same plant draw (the seed's "
                          "own first), compared by their medians")
     a = ap.parse_args(argv)
