@@ -206,6 +206,10 @@ def run_one(case) -> dict:
     finally:
         loop_mod.Plausibility = base
     rep = build_report(res, cfg, kin, job_name=name, profile=profile, seed=seed)
+    tel = res.telemetry
+    # the standstill allowance this print needed: its largest |q_ref - y| less the per-speed part of FERROR
+    need = np.abs(tel["q_ref_mm"] - tel["q_mm"]) - cfg.limits.following_error_per_mm_s * np.abs(tel["qd_ref_mm_s"])
+    fe_need_mm = float(need.max()) if need.size else 0.0
     worst = made[-1].worst if made else np.zeros(len(MARGIN_NAMES))
     k = int(np.argmax(worst))
     fault = res.faults[0] if res.faults else None
@@ -216,7 +220,7 @@ def run_one(case) -> dict:
             "ee_max_mm": float(rep["end_effector_error"]["max_mm"]),
             "ee_rms_mm": float(rep["end_effector_error"]["rms_mm"]),
             "true_max_mm": float(rep.get("true_platform_error", {}).get("max_mm", float("nan"))),
-            "closest_margin": float(worst[k]), "closest_check": MARGIN_NAMES[k],
+            "closest_margin": float(worst[k]), "closest_check": MARGIN_NAMES[k], "fe_need_mm": fe_need_mm,
             "margins": dict(zip(MARGIN_NAMES, map(float, worst))), "wall_s": wall,
             "config": "default" if ident is None else "identified",
             "applied": None if ident is None else _applied(ident, rig_cfg)}

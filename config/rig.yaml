@@ -115,7 +115,7 @@ limits:
   corner_tolerance_mm: 0.05
   print_speed_mm_s: 100.0
   travel_speed_mm_s: 150.0
-  following_error_min_mm: 3.0   # FERROR at standstill
+  following_error_min_mm: auto  # FERROR at standstill: auto = the most a fault-free held piston lags (derivations "Following error"), or mm
   following_error_per_mm_s: 0.05 # added per mm/s of reference speed
   max_job_points: 2000000
 

@@ -34,6 +34,7 @@ class Field:
     length: int | None = None  # for lists
     item: "Field | None" = None  # for lists
     check: Callable[[Any], str | None] | None = None  # extra check: returns a reason or None
+    auto: bool = False  # the string "auto" is allowed too: the value is derived from the rig's quantities
 
 
 def _num(lo=None, hi=None, lo_open=False):
@@ -42,6 +43,10 @@ def _num(lo=None, hi=None, lo_open=False):
 
 def _pos():
     return Field(float, 0.0, None, True)
+
+
+def _pos_or_auto():
+    return Field(float, 0.0, None, True, auto=True)
 
 
 def _int(lo=None, hi=None):
@@ -172,7 +177,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "corner_tolerance_mm": _pos(),
         "print_speed_mm_s": _pos(),
         "travel_speed_mm_s": _pos(),
-        "following_error_min_mm": _pos(),
+        "following_error_min_mm": _pos_or_auto(),
         "following_error_per_mm_s": _num(0.0),
         "max_job_points": _int(1),
     },
@@ -346,6 +351,8 @@ def _suggest(key: str, choices) -> str:
 
 
 def _check_value(value: Any, spec: Field, where: str) -> Any:
+    if spec.auto and value == "auto":
+        return value
     if spec.kind is list:
         if not isinstance(value, list):
             raise ConfigError(f"{where}: expected a list of {spec.length}, got {type(value).__name__} {value!r}")
@@ -354,7 +361,8 @@ def _check_value(value: Any, spec: Field, where: str) -> Any:
         return [_check_value(v, spec.item, f"{where}[{i}]") for i, v in enumerate(value)]
     if spec.kind is float:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+            wanted = "a number or 'auto'" if spec.auto else "a number"
+            raise ConfigError(f"{where}: expected {wanted}, got {type(value).__name__} {value!r}")
         value = float(value)
         if not math.isfinite(value):
             raise ConfigError(f"{where}: must be finite, got {value!r}")

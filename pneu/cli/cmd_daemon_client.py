@@ -338,6 +338,10 @@ def run_status(args) -> int:
           f"{lat['max']} us; compute p99 {comp['p99']} us")
     for w in st["rt"]["warnings"]:
         print(w)
+    fe = st.get("following_error")
+    if fe:
+        print(f"following-error watch {fe['min_mm']:.2f} mm at standstill + {fe['per_mm_s']:g} s x reference speed"
+              + (" (auto: a held piston's breakaway lag, from the rig quantities)" if fe["derived"] else ""))
     print(f"endpoints command {st['endpoints']['command']} telemetry {st['endpoints']['telemetry']}")
     return 0
 

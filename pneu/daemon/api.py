@@ -617,6 +617,9 @@ class Daemon:
             "telemetry": {"drops": self.tel_drops, "stream": self.stream},
             "endpoints": {"command": self.command_ep, "telemetry": self.telemetry_ep},
             "protocol": protocol.VERSION,
+            "following_error": {"min_mm": round(s["fe_min_mm"], 3),
+                                "per_mm_s": self.cfg.limits.following_error_per_mm_s,
+                                "derived": self.cfg.limits.following_error_min_mm == "auto"},
             "identified": {"path": str(self.identified_path), "loaded": self.identified is not None,
                            "date": self.identified["meta"]["date"] if self.identified else None,
                            "groups": {g: ("identified" if d["use"] else "nominal") + ": " + d["why"]

@@ -74,6 +74,7 @@ class RtLoop:
         self.move_speed = cfg.motion.move_speed_mm_s
         self.centre_v = cfg.valves.centre_v
         self.safety = SafetyMonitor(cfg)
+        shared.status[_ST["fe_min_mm"]] = self.safety.fe_min_mm
         self.plaus = Plausibility(cfg)  # fast sensor/valve plausibility on a job's path
         m0 = _ST["margin_" + MARGIN_NAMES[0]]
         self.plaus.worst = shared.status[m0:m0 + len(MARGIN_NAMES)]  # the path's worst margins, for the summary

@@ -7,7 +7,8 @@ and leaves the axis, the offending value and the limit in ``axis``/``value``/``l
 - Soft limits: every piston inside [limits.soft_min_y_mm, limits.soft_max_y_mm] once homed.
 - Pressure plausibility: gauge pressures inside [safety.pressure_min_bar, safety.pressure_max_bar]; a
   reading outside cannot come from a 6 bar supply and means an open, shorted or failed sensor.
-- Encoder jump: a step larger than safety.encoder_jump_mm per period of elapsed time (2 m/s at 1 kHz;
+- Encoder jump: a step larger than safety.encoder_jump_mm per period of the time between the two samples
+  (the samples' timestamps or the wake-to-wake dt, whichever is longer; 2 m/s at 1 kHz;
   the pistons never approach that, PLANT.md 1.5). A frozen encoder has one rule set, the plausibility
   checks' (:mod:`pneu.rt.plausibility`, on a job's path); outside a path the following-error check is
   its backstop (a frozen reading with the reference moving away opens up the error), and homing drives
@@ -35,11 +36,11 @@ _FERROR = int(Fault.FOLLOWING_ERROR)
 
 # prm slots
 P_MIN, P_MAX, JUMP_MM, PERIOD_S, SOFT_MIN, SOFT_MAX, FE_MIN, FE_PER = range(8)
-# fst slots: prev_y 0..2, have_prev 3
+# fst slots: prev_y 0..2, have_prev 3, prev sample time 4 (s)
 
 
 @njit(cache=True, nogil=True)
-def _sensors(p, y, dt_s, prm, fst, res):
+def _sensors(p, y, dt_s, t_s, prm, fst, res):
     # pressure window; a NaN reading (failed conversion) counts as out of range before anything else
     k_nan, k_lo, k_hi = -1, 0, 0
     for k in range(6):
@@ -62,8 +63,11 @@ def _sensors(p, y, dt_s, prm, fst, res):
         res[0], res[1], res[2] = k_hi // 2, p.flat[k_hi], prm[P_MAX]
         return _PRESSURE
     if fst[3] != 0.0:
-        # the jump limit is a speed (jump_mm per period): a late tick legitimately sees a longer step
-        limit = prm[JUMP_MM] * max(1.0, dt_s / prm[PERIOD_S])
+        # the jump limit is a speed (jump_mm per period) times the time the two samples lie apart: the
+        # tick's wake-to-wake dt, or the samples' own timestamps when the process was held up between
+        # waking and reading (the counter ran on meanwhile; a realtime simulated rig integrates to the read)
+        elapsed_s = max(dt_s, t_s - fst[4])
+        limit = prm[JUMP_MM] * max(1.0, elapsed_s / prm[PERIOD_S])
         k_max, a_max = 0, -1.0
         for i in range(3):
             a = abs(y[i] - fst[i])
@@ -75,6 +79,7 @@ def _sensors(p, y, dt_s, prm, fst, res):
     for i in range(3):
         fst[i] = y[i]
     fst[3] = 1.0
+    fst[4] = t_s
     return 0
 
 
@@ -106,11 +111,80 @@ def _tracking(y, q_ref, qd_ref, soft, extra_mm, prm, res):
 
 
 @njit(cache=True, nogil=True)
-def _check(p, y, dt_s, q_ref, qd_ref, track, soft, extra_mm, prm, fst, res):
-    code = _sensors(p, y, dt_s, prm, fst, res)
+def _check(p, y, dt_s, t_s, q_ref, qd_ref, track, soft, extra_mm, prm, fst, res):
+    code = _sensors(p, y, dt_s, t_s, prm, fst, res)
     if code == 0 and track:
         code = _tracking(y, q_ref, qd_ref, soft, extra_mm, prm, res)
     return code
+
+
+MASS_UNCERTAINTY = 0.2  # the masses are estimates (rig.yaml ESTIMATE, PLANT.md 3.2): the gravity model within 20 %
+_POSE_GRID = 15         # poses per axis over the soft-limit box for the model's lightest axis inertia
+
+
+_INERTIA_CACHE: dict[str, float] = {}
+
+
+def _lightest_axis_inertia_kg(cfg) -> float:
+    """The least diagonal entry M_ii of the controller's lumped-mass model over the poses inside the soft
+    limits (a grid of _POSE_GRID^3 piston positions; poses that do not assemble are skipped). ~45 ms, so
+    kept per geometry, masses and limits."""
+    d = cfg.as_dict()
+    key = repr([d[k] for k in ("geometry", "cylinders", "masses", "limits")])
+    if key not in _INERTIA_CACHE:
+        _INERTIA_CACHE[key] = _lightest_axis_inertia_on_grid(cfg)
+    return _INERTIA_CACHE[key]
+
+
+def _lightest_axis_inertia_on_grid(cfg) -> float:
+    from pneu.control.models import ManipulatorModel
+    from pneu.kinematics import DeltaKinematics
+
+    model = ManipulatorModel(cfg, DeltaKinematics.from_config(cfg))
+    ys = np.linspace(cfg.limits.soft_min_y_mm, cfg.limits.soft_max_y_mm, _POSE_GRID)
+    least, zero = math.inf, np.zeros(3)
+    for a in ys:
+        for b in ys:
+            for c in ys:
+                try:
+                    m, _, _ = model.terms(np.array([a, b, c]), zero)
+                except ValueError:
+                    continue
+                least = min(least, float(np.min(np.diag(m))))
+    return least if math.isfinite(least) else model.slider_mass_kg
+
+
+def held_piston_error_mm(cfg) -> float:
+    """The largest following error a fault-free piston held by its seal can reach while the loop builds
+    the force that breaks it away (docs/security-derivations.md, "Following error"), from rig quantities:
+
+    the force the chambers must reach, F = F_S,max (safety.frozen_breakaway_n: identified x 1.3 when
+    present) + the pressure sensors' error on it, A (2 e_off + e_gain dp_max) + the gravity model's error
+    (MASS_UNCERTAINTY |G|max) + the other axes' coupling (safety.frozen_coupling_n), with nothing credited
+    to the friction feed-forward; the outer loop turns an error into force through M_ii K_P, M_ii the
+    model's lightest axis inertia inside the soft limits, less the outer integral when it opposes at its
+    clamp; and the delay predictor believes the commanded accelerations it carries N ticks ahead, which a
+    held piston does not make, so it sees 1 + K_P (N dt)^2 / 2 + K_D N dt times less error."""
+    from pneu.config import piston_area_m2
+    from pneu.control import delay
+    from pneu.control.controller import PRED_MAX
+
+    c, s = cfg.control, cfg.safety
+    gauge_max_pa = (cfg.pneumatics.supply_bar_abs - cfg.pneumatics.ambient_bar_abs) * 1e5
+    sensor_n = piston_area_m2(cfg) * (2.0 * s.pressure_offset_bar * 1e5 + s.pressure_gain_error * gauge_max_pa)
+    force_n = max(s.frozen_breakaway_n) + sensor_n + MASS_UNCERTAINTY * s.frozen_gravity_n + s.frozen_coupling_n
+    integral_m_s2 = c.outer_integral_limit_mm_s2 * 1e-3 if c.outer_ki_per_s3 > 0.0 else 0.0
+    horizon_s = delay.predictor_ticks(cfg, PRED_MAX - 1) * c.period_s
+    softening = 1.0 + c.outer_kp_per_s2 * horizon_s ** 2 / 2.0 + c.outer_kd_per_s * horizon_s
+    accel_m_s2 = force_n / _lightest_axis_inertia_kg(cfg) + integral_m_s2
+    return 1e3 * softening * accel_m_s2 / c.outer_kp_per_s2
+
+
+def following_error_min_mm(cfg) -> float:
+    """FERROR's standstill allowance: limits.following_error_min_mm as configured, or with ``auto`` the
+    largest error a fault-free held piston reaches (:func:`held_piston_error_mm`)."""
+    v = cfg.limits.following_error_min_mm
+    return held_piston_error_mm(cfg) if v == "auto" else float(v)
 
 
 class SafetyMonitor:
@@ -120,8 +194,8 @@ class SafetyMonitor:
         self.prm[P_MIN], self.prm[P_MAX] = dmn.pressure_min_bar, dmn.pressure_max_bar
         self.prm[JUMP_MM], self.prm[PERIOD_S] = dmn.encoder_jump_mm, cfg.control.period_s
         self.prm[SOFT_MIN], self.prm[SOFT_MAX] = lim.soft_min_y_mm, lim.soft_max_y_mm
-        self.prm[FE_MIN], self.prm[FE_PER] = lim.following_error_min_mm, lim.following_error_per_mm_s
-        self._fst = np.zeros(4)
+        self.prm[FE_MIN], self.prm[FE_PER] = following_error_min_mm(cfg), lim.following_error_per_mm_s
+        self._fst = np.zeros(5)
         self._res = np.array([-1.0, 0.0, 0.0])
 
     @property
@@ -162,12 +236,12 @@ class SafetyMonitor:
     def check(self, fb, dt_s: float, q_ref_mm, qd_ref_mm_s, track: bool, soft_limits: bool = True,
               extra_mm: float = 0.0) -> int:
         """One tick: :meth:`sensors`, then (``track``: closed loop on a homed rig) :meth:`tracking`."""
-        return _check(fb.pressures_bar, fb.pistons_mm, dt_s, q_ref_mm, qd_ref_mm_s, track, soft_limits,
+        return _check(fb.pressures_bar, fb.pistons_mm, dt_s, fb.t_s, q_ref_mm, qd_ref_mm_s, track, soft_limits,
                       extra_mm, self.prm, self._fst, self._res)
 
     def sensors(self, fb, dt_s: float) -> int:
         """Pressure window and encoder jump (every state, homed or not)."""
-        return _sensors(fb.pressures_bar, fb.pistons_mm, dt_s, self.prm, self._fst, self._res)
+        return _sensors(fb.pressures_bar, fb.pistons_mm, dt_s, fb.t_s, self.prm, self._fst, self._res)
 
     def tracking(self, y_mm, q_ref_mm, qd_ref_mm_s, soft_limits: bool = True, extra_mm: float = 0.0) -> int:
         """Following error and soft limits (closed loop on a homed rig). While the first move eases the

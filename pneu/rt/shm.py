@@ -55,7 +55,8 @@ STATUS_FIELDS = (
     "rt_fifo", "rt_mlock", "period_s", "virtual", "estop_count", "fault_count", "elapsed_s", "moving",
 ) + tuple(f"margin_{name}" for name in MARGIN_NAMES) + (  # the plausibility checks' worst over the current path
     "fault_seq",  # the telemetry row (seq) of the tick that tripped: where the trip snapshot ends (pneu.rt.snapshot)
-    "program_seq", "program_k", "program_n", "program_result")  # pneud's program channel: which, where, how ended
+    "program_seq", "program_k", "program_n", "program_result",  # pneud's program channel: which, where, how ended
+    "fe_min_mm")  # FERROR's standstill allowance as the loop's safety monitor holds it (pneu.rt.safety)
 STATUS_SLOT = {name: i for i, name in enumerate(STATUS_FIELDS)}
 
 TEL_FIELDS = (

@@ -13,8 +13,8 @@ fault, and adds the tripped check's statistic and threshold per tick:
   per-tick margin; threshold 1. It cannot be recomputed afterwards: those checks carry state over the
   whole path (the supply mean at its start, the run counters), which 200 rows do not hold;
 - the safety monitor's checks, which are memoryless per tick: recomputed from the recorded columns with
-  the limits the loop used (following error |q_ref - y| against limits.following_error_min_mm +
-  following_error_per_mm_s |qd_ref|; the piston against its soft limit; the chamber pressure against its
+  the limits the loop used (following error |q_ref - y| against the fault's limit, moved by
+  following_error_per_mm_s times each row's reference speed against the trip row's; the piston against its soft limit; the chamber pressure against its
   window; the step per tick against the jump limit); at the trip row they are the fault's value and limit;
 - the watchdog: the tick's lateness against daemon.late_threshold_s, or the gap between ticks.
 Faults with no per-tick statistic (HAL, underrun, homing, program bound) carry the signals only.
@@ -69,10 +69,10 @@ def statistic(code: int, axis: int, value: float, limit: float, rows: np.ndarray
     if not 0 <= axis < 3 and f in (Fault.FOLLOWING_ERROR, Fault.SOFT_LIMIT, Fault.PRESSURE, Fault.ENCODER_JUMP):
         return None
     if f is Fault.FOLLOWING_ERROR:
-        lim = cfg.limits
         err = np.abs(rows[:, _C[_axis_cols("q_ref", axis)]] - rows[:, _C[_axis_cols("y", axis)]])
         speed = np.abs(rows[:, _C[_axis_cols("qd_ref", axis)]])
-        allowed = lim.following_error_min_mm + lim.following_error_per_mm_s * speed
+        # the allowance grows with the reference speed from the one the loop tripped on (the newest row)
+        allowed = limit + cfg.limits.following_error_per_mm_s * (speed - speed[-1])
         return f"following error |q_ref - y|, axis {'ABC'[axis]}", "mm", err, allowed
     if f is Fault.SOFT_LIMIT:
         return f"piston position, axis {'ABC'[axis]}", "mm", rows[:, _C[_axis_cols("y", axis)]], np.full(n, limit)

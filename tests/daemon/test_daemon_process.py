@@ -56,6 +56,8 @@ def test_status_json_reports_endpoints_and_loop_stats(pneud, capsys):
     assert st["loop"]["period_s"] == 0.001 and st["loop"]["clock"] == "virtual" and st["loop"]["ticks"] > 0
     assert set(st["loop"]["lateness_us"]) == {"p50", "p99", "p99.9", "max"}
     assert os.stat(d.endpoint[len("ipc://"):]).st_mode & 0o777 == 0o660
+    assert pneuctl(["status", "--endpoint", d.endpoint]) == 0
+    assert "following-error watch 10.56 mm at standstill + 0.05 s x reference speed (auto" in capsys.readouterr().out
     assert pneuctl(["monitor", "--count", "2", "--rate-hz", "20", "--endpoint", d.endpoint]) == 0
     mon = capsys.readouterr().out
     assert mon.count("state SAFE") == 2 and mon.count("  A: y ") == 2 and "lateness p99" in mon
@@ -270,6 +272,9 @@ def test_cuboid_on_the_simulated_rig(pneud, capsys):
     assert rec["state"] == "done" and rec["layers"] == 3 and rec["layer"] == 3
     st = d.call("status")
     assert all(abs(s - 500.0) < 3.0 for s in st["homing"]["stroke_mm"])  # both stops of every axis found
+    # FERROR's allowance as the loop holds it: derived from the rig quantities (auto), 10.56 mm unidentified
+    assert st["following_error"]["derived"] is True and st["following_error"]["per_mm_s"] == 0.05
+    assert abs(st["following_error"]["min_mm"] - 10.557) < 0.01
     tel = telemetry.read(rec["telemetry"])
     assert tel.drops == 0 and set(np.unique(tel["layer"][tel["extrude"] > 0.5]).astype(int)) == {0, 1, 2}
     fe = np.array(rec["summary"]["following_error_max_mm"])

@@ -225,6 +225,11 @@ def test_the_plausibility_bounds_take_the_identified_rig_quantities(slice_result
     par = PL.Plausibility(applied).par
     assert par[PL._P_PRESSURE_NOISE_BAR] == pytest.approx(0.006)
     assert par[PL._P_FROZEN_BREAKAWAY_A_N:PL._P_FROZEN_BREAKAWAY_A_N + 3] == pytest.approx([39.0, 32.5, 45.5])
+    # the following-error allowance (auto) is the held piston's, on the largest identified breakaway x 1.3:
+    # 80 N -> 45.5 N takes 34.5 N x 1.52 / (1.766 kg x 10000 s^-2) = 2.97 mm off the unidentified 10.56 mm
+    from pneu.rt.safety import SafetyMonitor, following_error_min_mm
+    assert following_error_min_mm(cfg) - following_error_min_mm(applied) == pytest.approx(2.97, abs=0.01)
+    assert SafetyMonitor(applied).fe_min_mm == pytest.approx(following_error_min_mm(applied))
     # valve 4.73 sqrt(2) sigma_p, supply 7 sqrt(2) sigma_p, common mode 14 sigma_p
     assert par[PL._P_VALVE_RESIDUAL_BAR] == pytest.approx(4.728 * math.sqrt(2) * 0.006, rel=1e-3)
     assert par[PL._P_SUPPLY_RESIDUAL_BAR] == pytest.approx(7.0 * math.sqrt(2) * 0.006)

@@ -104,6 +104,7 @@ def _fb(y, p=3.0, counts=None):
 
 
 def test_following_error_limit_grows_with_speed(cfg):
+    cfg = cfg.with_overrides({"limits": {"following_error_min_mm": 3.0}})  # a number: used as configured
     s = SafetyMonitor(cfg)
     y = np.array([200.0, 200.0, 200.0])
     qd = np.array([0.0, 100.0, 0.0])
@@ -153,10 +154,29 @@ def test_safety_check_order_nan_low_reading_and_late_tick_jump(cfg):
     assert s.check(_fb([100, 100, 100]), 1e-3, z + 100, z, True) == 0
     step = 2.5 * cfg.safety.encoder_jump_mm
     assert s.check(_fb([100, 100 + step, 100]), 3e-3, z + 100, z, False) == 0  # 3 periods: allowed
-    ref_far = np.array([100.0, 100 + step, 100 + cfg.limits.following_error_min_mm + 0.5])
+    ref_far = np.array([100.0, 100 + step, 100 + s.fe_min_mm + 0.5])
     fb = _fb([100, 100 + step, 100])
     assert s.check(fb, 1e-3, ref_far, z, False) == 0  # not tracking: no FERROR
     assert s.check(fb, 1e-3, ref_far, z, True) == Fault.FOLLOWING_ERROR and s.axis == 2
+
+
+def test_encoder_jump_bound_spans_the_samples_own_timestamps(cfg):
+    """A process held up between waking and reading gets feedback 4 ms after the previous sample on a
+    1 ms wake-to-wake dt: the counter ran on meanwhile, so the bound is 2 m/s times the samples' interval,
+    while a sample 1 ms after the previous one keeps the one-period bound."""
+    s = SafetyMonitor(cfg)
+    z = np.zeros(3)
+    jump = cfg.safety.encoder_jump_mm
+    fb = _fb([100, 100, 100])
+    fb.t_s = 10.000
+    assert s.check(fb, 1e-3, z + 100, z, False) == 0
+    fb = _fb([100, 100 + 3.5 * jump, 100])
+    fb.t_s = 10.004
+    assert s.check(fb, 1e-3, z + 100, z, False) == 0
+    fb = _fb([100, 100 + 5.0 * jump, 100])  # 1.5 jumps in the next 1 ms: a step no piston makes
+    fb.t_s = 10.005
+    assert s.check(fb, 1e-3, z + 100, z, False) == Fault.ENCODER_JUMP
+    assert s.axis == 1 and s.value == pytest.approx(1.5 * jump) and s.limit == pytest.approx(jump)
 
 
 
@@ -469,3 +489,45 @@ def test_an_emergency_stop_right_after_homing_is_not_undone_by_the_park_move(cfg
     assert st.loop.state is State.ESTOP and not st.loop.move.active and not st.loop.post_home
     st.step(50)
     assert st.loop.state is State.ESTOP and (rig.u == cfg.valves.centre_v).all()
+
+
+def test_following_error_allowance_from_rig_quantities(cfg):
+    """limits.following_error_min_mm ``auto``: the most a fault-free piston held by its seal lags while the
+    loop builds its breakaway (docs/security-derivations.md, "Following error"). The default rig's 80 N
+    breakaway (PLANT.md 2.2, issue 15's ranges) behind the model's lightest axis (1.77 kg) needs 10.6 mm;
+    an identified 30 N breakaway takes (80 - 30) N x 1.52 / (1.77 kg x K_P) = 4.3 mm off it, and a number
+    in the config is used as it is."""
+    from pneu.rt.safety import _lightest_axis_inertia_kg, following_error_min_mm, held_piston_error_mm
+
+    assert cfg.limits.following_error_min_mm == "auto"
+    m_kg = _lightest_axis_inertia_kg(cfg)
+    assert 1.70 < m_kg < 1.85  # slider 0.81 kg + the platform's share at the best-conditioned pose
+    fe = held_piston_error_mm(cfg)
+    assert fe == pytest.approx(10.56, abs=0.05)
+    assert SafetyMonitor(cfg).fe_min_mm == pytest.approx(fe)
+    held = cfg.with_overrides({"safety": {"frozen_breakaway_n": [30.0, 30.0, 30.0]}})
+    c = cfg.control
+    horizon_s = 4 * c.period_s  # the predictor's shortest loop delay at the default line range
+    softening = 1 + c.outer_kp_per_s2 * horizon_s ** 2 / 2 + c.outer_kd_per_s * horizon_s
+    assert softening == pytest.approx(1.52)
+    assert fe - following_error_min_mm(held) == pytest.approx(1e3 * 50.0 * softening / (m_kg * c.outer_kp_per_s2))
+    assert following_error_min_mm(cfg.with_overrides({"limits": {"following_error_min_mm": 4.5}})) == 4.5
+    # a held piston cannot keep its error once the force exceeds any seal: FERROR names it past the bound
+    s = SafetyMonitor(cfg)
+    y, z = np.full(3, 200.0), np.zeros(3)
+    assert s.tracking(y, y + np.array([0.0, fe - 0.01, 0.0]), z) == 0
+    assert s.tracking(y, y + np.array([0.0, fe + 0.01, 0.0]), z) == Fault.FOLLOWING_ERROR and s.axis == 1
+
+
+def test_following_error_allowance_config_key(tmp_path):
+    """``auto`` or a positive number; anything else is one line naming the key."""
+    from pneu import config
+    from pneu.errors import ConfigError
+
+    text = config.default_path().read_text()
+    for bad, why in (("fast", "expected a number or 'auto', got str 'fast'"), ("-1.0", "must be > 0")):
+        p = tmp_path / "rig.yaml"
+        p.write_text(text.replace("following_error_min_mm: auto", f"following_error_min_mm: {bad}"))
+        with pytest.raises(ConfigError, match="limits.following_error_min_mm") as e:
+            config.load(p)
+        assert why in str(e.value)

@@ -13,8 +13,11 @@ changes no chamber volume. The envelope's supply thresholds, which stiction-mism
 
 stiction-mismatched's tracking is the controller's, not the checks': measured here (docs/control.md 5.1),
 seed 1 completes within the targets (circle 0.70 / 0.19 mm, sphere 0.61 / 0.20 mm), seed 2 (a 4.2 ms line
-the unidentified controller cannot predict, friction drops up to 36 N) does not: circle 3.44 / 1.34 mm, the
-sphere ends in a following error; the tracking targets on it are a strict expected failure.
+the unidentified controller cannot predict, friction drops up to 36 N) does not: circle 3.44 / 1.34 mm,
+sphere 4.45 mm; the tracking targets on it are a strict expected failure. Every print completes: the
+following-error allowance at standstill is the most a fault-free piston held by its seal lags (10.56 mm on
+an unidentified rig, docs/security-derivations.md "Following error"); the 3 mm it replaced tripped seed 2's
+sphere at 3.20 mm.
 """
 
 import importlib.util
@@ -60,9 +63,15 @@ def test_stiction_mismatched_slice_has_no_plausibility_trip(stiction_mismatched)
         assert r["closest_margin"] < 1.0, (r["seed"], r["sample"], r["closest_check"], r["closest_margin"])
 
 
+def test_stiction_mismatched_slice_completes_without_a_false_trip(stiction_mismatched):
+    """No fault is injected: neither a plausibility check nor FERROR may stop a print."""
+    bad = [(r["seed"], r["sample"], r["trip"]) for r in stiction_mismatched if not r["completed"]]
+    assert not bad, bad
+
+
 @pytest.mark.xfail(strict=True, reason="measured: seed 1 within the targets (<= 0.70 / 0.20 mm), seed 2 not "
-                                       "(circle 3.44 / 1.34 mm, sphere a following error): an unpredicted 4.2 ms "
-                                       "line and 36 N friction drops, the controller's, not a plausibility check")
+                                       "(circle 3.44 / 1.34 mm, sphere 4.45 mm): an unpredicted 4.2 ms "
+                                       "line and 36 N friction drops, the controller's, not a check's")
 def test_stiction_mismatched_slice_completes_within_the_tracking_targets(stiction_mismatched):
     for r in stiction_mismatched:
         assert r["completed"] and r["ee_max_mm"] <= 1.0 and r["ee_rms_mm"] <= 0.3, r
