@@ -13,15 +13,24 @@ import functools
 import numpy as np
 
 from pneu.rt.program import Program
+from pneu.rt.safety import following_error_min_mm
 
-WINDOW_MARGIN_MM = 4.0     # around the references: the following-error allowance at standstill plus 1 mm
+WINDOW_SLACK_MM = 1.0      # closed-loop window around the references: the following-error allowance plus this
 OPEN_WINDOW_MM = 3.0       # how far an open-loop axis may go from its start before the program trips
+
+
+def window_margin_mm(cfg) -> float:
+    """How far a closed-loop piston may be from its references before a program trips: FERROR's standstill
+    allowance (pneu.rt.safety.following_error_min_mm, the most a fault-free held piston lags) plus
+    WINDOW_SLACK_MM, so the window never trips where the following-error watch would not."""
+    return following_error_min_mm(cfg) + WINDOW_SLACK_MM
 
 
 def _window(cfg, q_ref):
     lim = cfg.limits
-    lo = np.maximum(q_ref.min(axis=0) - WINDOW_MARGIN_MM, lim.soft_min_y_mm)
-    hi = np.minimum(q_ref.max(axis=0) + WINDOW_MARGIN_MM, lim.soft_max_y_mm)
+    margin = window_margin_mm(cfg)
+    lo = np.maximum(q_ref.min(axis=0) - margin, lim.soft_min_y_mm)
+    hi = np.minimum(q_ref.max(axis=0) + margin, lim.soft_max_y_mm)
     return lo, hi
 
 
@@ -94,8 +103,7 @@ def open_loop_axis(cfg, name, q_hold, axis: int, spool_cmd, needs_supply: bool =
     valve_v = np.full((n, 3), val.centre_v)
     valve_v[:, axis] = val.centre_v + half * np.asarray(spool_cmd, dtype=float)
     lim = cfg.limits
-    lo = np.maximum(q.min(axis=0) - WINDOW_MARGIN_MM, lim.soft_min_y_mm)
-    hi = np.minimum(q.max(axis=0) + WINDOW_MARGIN_MM, lim.soft_max_y_mm)
+    lo, hi = _window(cfg, q)
     lo[axis] = max(q_hold[axis] - OPEN_WINDOW_MM, lim.soft_min_y_mm)
     hi[axis] = min(q_hold[axis] + OPEN_WINDOW_MM, lim.soft_max_y_mm)
     return Program(cfg, name, q, open_loop, valve_v, lo, hi, max_speed_mm_s, stop_axis=axis,
