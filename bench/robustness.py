@@ -477,6 +477,27 @@ def main_identify(a) -> int:
     return 0 if all(r["completed"] for r in rows) else 1
 
 
+def _check_inputs(a) -> None:
+    """The backend, its profiles, the samples and the --set keys, before anything runs (a worker would
+    meet them as a traceback)."""
+    from pneu import config
+    from pneu.errors import UserError
+    from pneu.hal import backend_class
+    from pneu.planning import samples
+    try:
+        backend_class(a.hal)
+    except UserError as exc:
+        _bad_input(f"--hal: {exc}")
+    unknown = [n for n in a.samples.split(",") if n not in samples.NAMES]
+    if unknown:
+        _bad_input(f"--samples: unknown sample {unknown[0]!r}: use one of {', '.join(samples.NAMES)}")
+    if a.hal == "sim":
+        unknown = [p for p in a.profiles.split(",") if p not in PROFILES]
+        if unknown:
+            _bad_input(f"--profiles: unknown profile {unknown[0]!r}: use one of {', '.join(PROFILES)}")
+    _with(config.default(), tuple(a.set))
+
+
 def main(argv=None) -> int:
     from pneu.planning import samples
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
@@ -501,6 +522,7 @@ def main(argv=None) -> int:
                     help="--identify: each print on K sensor-noise realisations of the same plant draw (the seed's "
                          "own first), compared by their medians")
     a = ap.parse_args(argv)
+    _check_inputs(a)
     if a.identify:
         return main_identify(a)
     cases = [c + (tuple(a.set), a.truth) for c in itertools.product([a.hal], a.profiles.split(","),

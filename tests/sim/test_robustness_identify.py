@@ -78,3 +78,17 @@ def test_noise_realisations_compare_by_their_medians():
     tripped = rows[:-1] + [row("identified", 2, 0.9, 0.3, trip={"kind": "following_error", "message": "x", "t_s": 1.0})]
     (cell,) = robustness.identify_cells(tripped)
     assert cell["better_both"] == [] and cell["trips_after"] == {"following_error": 1}
+
+
+@pytest.mark.parametrize("args, says", [
+    (["--hal", "nosuch.mod:Plant"], "--hal: HAL backend 'nosuch.mod:Plant': cannot import nosuch.mod"),
+    (["--profiles", "nominal,stiff"], "--profiles: unknown profile 'stiff'"),
+    (["--samples", "circle,cube"], "--samples: unknown sample 'cube'"),
+    (["--set", "limits.nokey=1"], "--set limits.nokey=1: config section 'limits' has no key 'nokey'"),
+    (["--identify", "--samples", "cube"], "--samples: unknown sample 'cube'"),
+])
+def test_bad_input_is_one_line_and_exit_2_before_anything_runs(args, says, capsys):
+    with pytest.raises(SystemExit) as e:
+        robustness.main(args + ["--seeds", "1"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.count("\n") == 1 and says in err, err
