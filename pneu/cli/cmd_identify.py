@@ -58,8 +58,11 @@ def run(args) -> int:
         return 0
     if args.dry_run:
         print(plan_text(names))
+        from pneu.identify.programs import window_margin_mm
         print(f"bounds: soft limits {cfg.limits.soft_min_y_mm}..{cfg.limits.soft_max_y_mm} mm, joint speed <= "
-              f"{cfg.limits.max_joint_speed_mm_s} mm/s, open-loop axes within +-3 mm of their start (+-6 mm for the fill pulses near an end), every program <= 60 s")
+              f"{cfg.limits.max_joint_speed_mm_s} mm/s, closed-loop axes within +-{window_margin_mm(cfg):.2f} mm of "
+              f"their references (the following-error allowance + 1 mm), open-loop axes within +-3 mm of their "
+              f"start (+-6 mm for the fill pulses near an end), every program <= 60 s")
         print(f"result: {sdir / identified.FILE_NAME}")
         return 0
     from pneu.identify.rig import ExperimentFault, HeadlessRig, ProgramAborted

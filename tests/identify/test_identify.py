@@ -196,6 +196,8 @@ def test_cli_dry_run_and_bad_arguments(capsys, tmp_path):
     out = capsys.readouterr().out
     for step in ("sensors", "valves", "chambers", "breakaway", "friction"):
         assert step in out
+    # the closed-loop window is the following-error allowance (auto: 10.56 mm unidentified) + 1 mm
+    assert "closed-loop axes within +-11.56 mm of their references" in out
     assert main(["identify", "--only", "valvs", "--dry-run"]) == 2
     assert "--only 'valvs': unknown step" in capsys.readouterr().err
     assert main(["identify", "--show", "--state-dir", str(tmp_path)]) == 2
