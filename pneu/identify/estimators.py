@@ -51,17 +51,18 @@ def fill_normaliser(p_up_pa, p_dn_pa, b: float, t_k: float):
     return RHO0_KG_M3 * p_up_pa * math.sqrt(T0_K / t_k) * psi(np.asarray(p_dn_pa) / np.asarray(p_up_pa), b)
 
 
-def stribeck_fit(v_m_s, f_n, f_s_n: float, f_se_n=None):
+def stribeck_fit(v_m_s, f_n, f_s_n: float, f_se_n=None, vs_max_m_s: float = 0.05):
     """Fit F(v) = F_C + (F_S - F_C) exp(-(v/v_s)^2) + sigma2 v (the steady state of LuGre, PLANT.md 2.1) to
-    constant-speed friction levels, with the breakaway F_S measured separately: a grid over v_s, linear
-    least squares for (F_C, sigma2), weighted by the levels' standard errors ``f_se_n`` when given.
+    steady friction levels, with the breakaway F_S measured separately: a grid over v_s from 2 mm/s to
+    ``vs_max_m_s``, linear least squares for (F_C, sigma2), weighted by the levels' standard errors
+    ``f_se_n`` when given.
     Returns (F_C, sigma2, v_s, rms, F_C sigma, sigma2 sigma): the sigmas from the weighted covariance,
     scaled by the chi^2 per degree of freedom where there is one and it exceeds 1."""
     v = np.abs(np.asarray(v_m_s, dtype=float))
     f = np.asarray(f_n, dtype=float)
     w = np.ones_like(f) if f_se_n is None else 1.0 / np.maximum(np.asarray(f_se_n, dtype=float), 1e-3)
     best = None
-    for vs in np.geomspace(0.002, 0.05, 60):
+    for vs in np.geomspace(0.002, vs_max_m_s, 60):
         e = np.exp(-(v / vs) ** 2)
         # F - F_S e = F_C (1 - e) + sigma2 v
         a = np.column_stack([1.0 - e, v])
@@ -204,3 +205,113 @@ def edge_fit(s, g, weight, approach, c_nominal):
             "exponent_sigma": max(0.5 * float(ok_n.max() - ok_n.min()) if ok_n.size else 0.0, 0.5 * (n[1] - n[0])),
             "c_rel_sigma": 0.5 * float(cs.max() - cs.min()) / max(0.5 * (c_pos + c_neg), 1e-30),
             "chi2_per_dof": scale}
+
+
+# ---------------------------------------------------------------------------------------------- friction
+def triangle_kernel(h: int) -> np.ndarray:
+    """Unit-sum weights of the triangle of half-width 2h ticks: the weighting a second difference with step
+    2h applies to q'' ((q[k+2h] - 2 q[k] + q[k-2h]) / (2h dt)^2 is q'' averaged with these weights)."""
+    j = np.arange(-2 * h + 1, 2 * h)
+    return (2.0 * h - np.abs(j)) / (2.0 * h) ** 2
+
+
+def derivative_half_width(mass_kg: float, encoder_res_m: float, force_sigma_n: float, dt_s: float) -> int:
+    """The least h (ticks) for which the inertia term's noise, M times the second difference of the
+    encoder's quantisation (uniform, res^2/12 per reading: sqrt(6) res/sqrt(12) / (2h dt)^2), is no larger
+    than the pressure force's per-sample noise ``force_sigma_n`` after the same triangle smoothing (its
+    sum of squared weights): the smallest window, so the least smoothing of the stick-slip's force, at
+    which the acceleration does not dominate the balance's noise."""
+    q_sigma = encoder_res_m / math.sqrt(12.0)
+    for h in range(1, 50):
+        inertia = mass_kg * math.sqrt(6.0) * q_sigma / (2.0 * h * dt_s) ** 2
+        w = triangle_kernel(h)
+        if inertia <= force_sigma_n * math.sqrt(float(w @ w)):
+            return h
+    return 50
+
+
+def smoothed_states(q_m, force_n, dt_s: float, h: int, lag_ticks: int):
+    """Per tick of one pass (rows k = 2h + lag .. n - 2h - lag - 1): piston velocity and acceleration and
+    the pressure force, each averaged with the same zero-phase triangle (triangle_kernel), the force read
+    ``lag_ticks`` later (the sensors' first-order lag delays a slow signal by its time constant, PLANT.md
+    5). ``q_m`` (n, 3) m, ``force_n`` (n, 3) A (p_A - p_B) N. Returns (rows, q, v, a, force)."""
+    q = np.asarray(q_m, dtype=float)
+    f = np.asarray(force_n, dtype=float)
+    n = q.shape[0]
+    w = triangle_kernel(h)
+    k = np.arange(2 * h + lag_ticks, n - 2 * h - lag_ticks)
+    v_raw = np.gradient(q, axis=0) / dt_s
+    v = np.stack([np.convolve(v_raw[:, i], w, "same") for i in range(q.shape[1])], axis=1)[k]
+    a = (q[k + 2 * h] - 2.0 * q[k] + q[k - 2 * h]) / (2.0 * h * dt_s) ** 2
+    fs = np.stack([np.convolve(f[:, i], w, "same") for i in range(f.shape[1])], axis=1)[k + lag_ticks]
+    return k, q[k], v, a, fs
+
+
+def slid_distance(v_signed, moving, dt_s: float) -> np.ndarray:
+    """Distance (m) slid since the current run began: the run is a stretch of consecutive ``moving``
+    samples (speed in the pass's direction above the bound), ``v_signed`` the speed along that direction."""
+    out = np.zeros(len(v_signed))
+    acc = 0.0
+    for j, (vv, m) in enumerate(zip(v_signed, moving)):
+        acc = acc + vv * dt_s if m else 0.0
+        out[j] = acc
+    return out
+
+
+def binned_levels(samples, per_sample: int, cell_m: float, iterations: int = 30):
+    """Friction samples averaged per bin, with a position profile per direction taken out.
+
+    ``samples``: {+1 (down), -1 (up): (speeds m/s > 0, friction magnitudes N, positions m, bin labels
+    (int >= 0))}. The samples are modelled as f = L(bin) + O_d(cell of q): the steady curve's level per bin
+    and, per direction d and ``cell_m`` piece of stroke, an offset of zero mean over the cells: the seals'
+    ripple and the guide friction vary along the stroke (PLANT.md 2.2), and gravity's model error and the
+    sensors' offsets (PLANT.md 5) enter the two directions with opposite signs. A bin whose samples come
+    from a few places (the speed ramps at the stroke's ends) then reads the same curve as one from the
+    whole stroke, and the mean of the two directions cancels the opposite-signed errors. Solved by
+    alternating the two means (backfitting, ``iterations``). A bin is kept where both directions have at
+    least ``per_sample`` samples (one smoothing window: closer samples share their noise). Its level is
+    the mean of the two directions' means; its standard error per direction the residuals' spread over the
+    root of the independent units among them: windows of ``per_sample`` samples, but not more than the
+    cells they cover. Returns (mean speeds m/s, levels N, standard errors N, labels) of the kept bins in
+    the order of their mean speed."""
+    n_b = 1 + max(int(np.max(x[3], initial=-1)) for x in samples.values())
+    data = {}
+    for d, (v, f, q, b) in samples.items():
+        v, f, q = (np.asarray(x, dtype=float) for x in (v, f, q))
+        c = np.floor(q / cell_m).astype(int)
+        c = c - (c.min() if c.size else 0)
+        data[d] = (v, f, np.asarray(b, dtype=int), c)
+    counts = {d: np.bincount(x[2], minlength=n_b) for d, x in data.items()}
+    ok = np.ones(n_b, dtype=bool)
+    for d in data:
+        ok &= counts[d] >= per_sample
+    offs = {d: np.zeros(int(x[3].max(initial=-1)) + 1) for d, x in data.items()}
+    lev_d = {}
+    for _ in range(iterations):
+        for d, (v, f, b, c) in data.items():
+            r = f - offs[d][c]
+            lev_d[d] = np.bincount(b, weights=r, minlength=n_b) / np.maximum(counts[d], 1)
+        for d, (v, f, b, c) in data.items():
+            # the cells' offsets from the samples of the kept bins, zero mean over the cells that hold any
+            use = ok[b]
+            r = f[use] - lev_d[d][b[use]]
+            nc = np.bincount(c[use], minlength=offs[d].size)
+            o = np.bincount(c[use], weights=r, minlength=offs[d].size) / np.maximum(nc, 1)
+            held = nc > 0
+            if held.any():
+                o[held] -= o[held].mean()
+            offs[d] = np.where(held, o, 0.0)
+    cen, lev, se, lab = [], [], [], []
+    for j in np.nonzero(ok)[0]:
+        parts = []
+        for d, (v, f, b, c) in data.items():
+            m = b == j
+            r = f[m] - offs[d][c[m]]
+            n_eff = max(1.0, min(m.sum() / per_sample, np.unique(c[m]).size))
+            parts.append((v[m].mean(), r.mean(), r.var(ddof=1) / n_eff))
+        cen.append(np.mean([p[0] for p in parts]))
+        lev.append(np.mean([p[1] for p in parts]))
+        se.append(0.5 * math.sqrt(sum(p[2] for p in parts)))
+        lab.append(j)
+    order = np.argsort(cen)
+    return tuple(np.asarray(x)[order] for x in (cen, lev, se, lab))

@@ -29,15 +29,17 @@ def _fit_figure(plt, path: Path, curves, title: str, xlabel: str, ylabel: str, m
 
 
 def _friction_curves(fit: dict, raw: dict, breakaway: dict) -> list:
-    """Measured friction against speed and the Stribeck fit (PLANT.md 1.4) per axis."""
+    """Measured friction (the speed bins of the per-tick balance) against speed and the Stribeck fit
+    (PLANT.md 2.1) per axis."""
     curves = []
     for i in range(3):
-        v = np.linspace(0.0, raw["v"].max() * 1.05, 200) * 1e-3
-        fs = breakaway.get("breakaway_n", [raw["f"][0, i]] * 3)[i]
+        v_i, f_i = np.asarray(raw["v"][i], dtype=float), np.asarray(raw["f"][i], dtype=float)
+        v = np.linspace(0.0, (v_i.max() if v_i.size else 100.0) * 1.05, 200) * 1e-3
+        fs = breakaway.get("breakaway_n", [float(f_i[0]) if f_i.size else fit["coulomb_n"][i]] * 3)[i]
         vs = fit["stribeck_speed_mm_s"][i] * 1e-3
         e = np.exp(-(v / max(vs, 1e-6)) ** 2)
         model = fit["coulomb_n"][i] + (fs - fit["coulomb_n"][i]) * e + fit["viscous_n_s_per_m"][i] * v
-        curves.append((raw["v"], raw["f"][:, i], "measured A (dP down - dP up)/2", v * 1e3, model, "Stribeck fit"))
+        curves.append((v_i, f_i, "A dP - (M q'' + C q' + G), down/up mean per speed bin", v * 1e3, model, "Stribeck fit"))
     return curves
 
 

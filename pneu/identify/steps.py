@@ -640,82 +640,158 @@ def _onset(rec, k0, axis, chamber, dt):
 
 
 # ---------------------------------------------------------------------------------------------- friction
-def friction(rig, known):
-    """Friction per axis: constant-speed passes of all three pistons down and up over the same 80 mm at
-    four speeds; at each position the pressure force is A dP = G + F going down and G - F going up (the
-    same pose, so gravity and the q'-quadratic Coriolis term cancel; no inertia at constant speed), so
-    F(v) = A (dP_down - dP_up) / 2. Stribeck curve fit with the breakaway from known (estimators.stribeck_fit)."""
+STRIBECK_SPEED_MAX_MM_S = 30.0   # the Stribeck speed's upper end for a DGC-25 (PLANT.md 2.2: 5-30 mm/s)
+FRICTION_BIN_MM_S = 2.5          # speed bins of half the lower end (5 mm/s): they resolve the exponential
+RELAX_LENGTHS = 3.0              # samples count once the run has slid this many bristle relaxation lengths
+# (LuGre, PLANT.md 2.1: z relaxes to its steady value over a slid distance g(v)/sigma0 <= F_S/sigma0_min;
+# after three the breakaway's excess F_S - F_C is down to e^-3 = 5 %)
+RIPPLE_CELL_MM = 10.0            # the seals' ripple is correlated over centimetres (PLANT.md 2.2): 10 mm pieces
+# of stroke are the independent units of a bin's standard error
+
+
+def friction_passes(rig):
+    """All three pistons down and up over the same FRICTION_STROKE_MM around mid-stroke at each speed;
+    returns [(speed mm/s, direction +1 down / -1 up, recording arrays, reference moving per tick, cruise per
+    tick)]."""
     cfg = rig.cfg
-    cx = Context(cfg)
     lo_mm = MID_MM - 0.5 * FRICTION_STROKE_MM
     goto(rig, lo_mm)
     # speed ramps at a quarter of the joint acceleration limit: a sticking seal lags the ramp and then slips past
     # it; at half the limit the hard profile's slip at the end of a 100 mm/s pass tripped the following-error watch
-    # (3.85 mm at a 17 mm/s reference, hard seed 1); the cruise, which the estimate uses, is unchanged
+    # (3.85 mm at a 17 mm/s reference, hard seed 1)
     accel = 0.25 * cfg.limits.max_joint_accel_mm_s2
-    levels, speeds, psums, level_ses = [], [], [], []
-    raw = {"v": [], "f": []}
+    passes = []
     for v in FRICTION_SPEEDS_MM_S + (float(cfg.limits.print_speed_mm_s),):
-        forces = []
         for direction in (1.0, -1.0):
             q0 = rig.pistons_mm()
             prg, cruise = P.constant_speed_pass(cfg, f"friction {v:.0f} mm/s {'down' if direction > 0 else 'up'}",
-                                                q0, direction * FRICTION_STROKE_MM, v, accel)
+                                           q0, direction * FRICTION_STROKE_MM, v, accel)
             rec = rig.run(prg).arrays()
-            m = cruise[:rec["t_s"].shape[0]]
-            dp = (rec["p_bar"][m, :, 0] - rec["p_bar"][m, :, 1]) * 1e5
-            ps = (rec["p_bar"][m, :, 0] + rec["p_bar"][m, :, 1])
-            forces.append((rec["q_mm"][m], dp * cx.area_m2, ps))
-            # steadiness of the slide: the pistons' speed over 10 ms windows against the pass's speed
-            qv = rec["q_mm"][m]
-            vel = (qv[10:] - qv[:-10]) / (10 * cx.period_s)
-            raw.setdefault("speed_spread", []).append((np.std(vel, axis=0) / v).tolist())
-        (q_d, f_d, ps_d), (q_u, f_u, ps_u) = forces
-        lvl, psum, lvl_se = np.zeros(3), np.zeros(3), np.zeros(3)
+            n = rec["t_s"].shape[0]
+            ref_moving = np.zeros(n, dtype=bool)
+            ref_moving[1:] = np.any(np.diff(prg.q_ref_mm[:n], axis=0) != 0.0, axis=1)
+            passes.append((v, direction, rec, ref_moving, cruise[:n]))
+    return passes
+
+
+def friction_estimate(cfg, kin, passes, f_s_n, sigma_p_bar):
+    """Coulomb, viscous and (where seen) Stribeck friction per axis from the passes' per-tick force balance
+    (docs/identify.md, "friction"). ``f_s_n`` (3,) the breakaway per axis, ``sigma_p_bar`` the pressure
+    sensors' noise. Returns (section, raw)."""
+    from pneu.control.models import ManipulatorModel
+    model = ManipulatorModel(cfg, kin)
+    cx = Context(cfg)
+    dt = cx.period_s
+    res_m = cfg.sensors.encoder_resolution_um * 1e-6
+    force_sigma_n = math.sqrt(2.0) * sigma_p_bar * 1e5 * cx.area_m2       # A (p_A - p_B): two sensors' noise
+    m_mid = model.terms(np.full(3, MID_MM), np.zeros(3))[0]
+    h = E.derivative_half_width(float(np.max(np.diag(m_mid))), res_m, force_sigma_n, dt)
+    window = 4 * h - 1                                   # samples in the smoothing triangle
+    lag_ticks = int(round(cfg.sensors.pressure_lag_s / dt))
+    v_min = res_m / (2.0 * h * dt)                       # less than one count over the window: not known to move
+    f_s_n = np.asarray(f_s_n, dtype=float)
+    relax_m = f_s_n / BRISTLE_STIFFNESS_MIN_N_M
+    # above v_lin the Stribeck term, at most F_S exp(-(v / v_s,max)^2), is below one pressure LSB's force:
+    # there the steady curve is F_C + sigma2 v whatever v_s is, and a sample's friction its steady value once
+    # its run has relaxed (the bristle state follows a speed change within a relaxation length while g(v)
+    # is flat)
+    lsb_force_n = cx.lsb_bar * 1e5 * cx.area_m2
+    v_lin = STRIBECK_SPEED_MAX_MM_S * 1e-3 * np.sqrt(np.log(np.maximum(f_s_n / lsb_force_n, math.e)))
+    by = {(i, d): {"v": [], "f": [], "q": [], "ps": [], "b": []} for i in range(3) for d in (1.0, -1.0)}
+    spreads = {}
+    # bin labels: speed bins up to the joint speed limit, then one per pass speed (its down and up passes)
+    n_speed_bins = int(math.ceil(cfg.limits.max_joint_speed_mm_s / FRICTION_BIN_MM_S)) + 1
+    speeds = sorted({p[0] for p in passes})
+    for speed, d, rec, ref_moving, cruise in passes:
+        pass_no = speeds.index(speed)
+        q_m = rec["q_mm"] * 1e-3
+        force = (rec["p_bar"][:, :, 0] - rec["p_bar"][:, :, 1]) * 1e5 * cx.area_m2
+        k, q, v, a, fp = E.smoothed_states(q_m, force, dt, h, lag_ticks)
+        fric = np.empty_like(fp)
+        for j in range(k.size):
+            m, nq, _ = model.terms(q[j] * 1e3, v[j] * 1e3)
+            fric[j] = fp[j] - m @ a[j] - nq
+        psum = (rec["p_bar"][:, :, 0] + rec["p_bar"][:, :, 1])[k]
+        # steadiness of the slide: the pistons' speeds over 10 ms windows of the cruise against its speed
+        qc = rec["q_mm"][cruise]
+        spread = np.std((qc[10:] - qc[:-10]) / (10 * dt), axis=0) / speed
         for i in range(3):
-            grid = np.linspace(max(q_d[:, i].min(), q_u[:, i].min()) + 2, min(q_d[:, i].max(), q_u[:, i].max()) - 2, 50)
-            od, ou = np.argsort(q_d[:, i]), np.argsort(q_u[:, i])
-            fd = np.interp(grid, q_d[od, i], f_d[od, i])
-            fu = np.interp(grid, q_u[ou, i], f_u[ou, i])
-            lvl[i] = float(np.mean(0.5 * (fd - fu)))
-            # its standard error: the stroke's scatter over ~8 independent 10 mm pieces (the seals' ripple
-            # is position-correlated over centimetres, PLANT.md 2.2)
-            lvl_se[i] = float(np.std(0.5 * (fd - fu)) / math.sqrt(FRICTION_STROKE_MM / 10.0))
-            psum[i] = 0.5 * (ps_d[:, i].mean() + ps_u[:, i].mean())
-        levels.append(lvl)
-        level_ses.append(lvl_se)
-        speeds.append(v)
-        psums.append(psum)
-    levels, psums, level_se = np.array(levels), np.array(psums), np.array(level_ses)
-    # per speed and axis the larger of the down and up passes' speed spreads
-    spread = np.array(raw["speed_spread"]).reshape(len(speeds), 2, 3).max(axis=1)
-    brk = known.get("breakaway", {}).get("breakaway_n")
+            vv = d * v[:, i]
+            moving = (vv > v_min) & ref_moving[k]
+            spreads[(speed, d, i)] = float(spread[i])
+            steady_pass = spread[i] <= STEADY_SPREAD
+            keep = moving & (E.slid_distance(vv, moving, dt) >= RELAX_LENGTHS * relax_m[i])
+            # above v_lin: bins of the instantaneous speed. Below it only the cruise of a steady pass, as one
+            # bin: in a stick-slip pass (and in the speed ramps, whose low speeds stick-slip as the slow passes
+            # do) the samples lie on the falling branch of the Stribeck curve, where a slide is unstable and
+            # the friction lags its steady value (LuGre's hysteresis, PLANT.md 2.1: low while the speed falls
+            # towards a stick, high after it); a steady pass's speed wanders about its mean on that branch
+            # too, and binned by instantaneous speed its low-speed samples read the lagging half of the loop,
+            # while its mean over the cruise takes both halves (the lag cancels to first order)
+            fast = vv >= v_lin[i]
+            slow = steady_pass & cruise[k] & ~fast
+            label = np.where(fast, np.minimum(np.floor(vv / (FRICTION_BIN_MM_S * 1e-3)), n_speed_bins - 1).astype(int),
+                             n_speed_bins + pass_no)
+            keep &= fast | slow
+            b = by[(i, d)]
+            b["v"].append(vv[keep])
+            b["f"].append(d * fric[keep, i])
+            b["q"].append(q[keep, i])
+            b["ps"].append(psum[keep, i])
+            b["b"].append(label[keep])
     out = {"coulomb_n": [], "coulomb_sigma_n": [], "viscous_n_s_per_m": [], "viscous_sigma_n_s_per_m": [],
            "stribeck_speed_mm_s": [], "friction_fit_rms_n": [], "pressure_sum_bar": [], "steady_speeds_mm_s": [],
-           "levels_n": levels.round(3).T.tolist(), "speeds_mm_s": list(speeds)}
+           "levels_n": [], "speeds_mm_s": []}
+    raw = {"v": [], "f": [], "se": [], "speed_spread": spreads, "derivative_half_width": h}
     for i in range(3):
-        f_s = float(brk[i]) if brk else float(levels[0, i])
-        # the steady-state Stribeck curve holds for a steady slide only: passes whose 10 ms speeds spread by
-        # more than a third of the pass's speed come near a stop within three sigma (stick-slip: their
-        # pressure force averages stick and slip phases, not the sliding friction at that speed)
-        steady = spread[:, i] <= STEADY_SPREAD
-        if steady.sum() >= 2:
-            fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds)[steady] * 1e-3, levels[steady, i],
-                                                                 f_s, level_se[steady, i])
-        else:  # no steady slide at two speeds: the curve is not identified (its sigma says so: not trusted)
-            fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(np.array(speeds) * 1e-3, levels[:, i], f_s,
-                                                                 level_se[:, i])
-            fc_sig, visc_sig = max(fc_sig, abs(fc)), max(visc_sig, abs(visc), 1.0)
-        out["steady_speeds_mm_s"].append([float(x) for x in np.array(speeds)[steady]])
+        cat = {d: {key: np.concatenate(by[(i, d)][key]) for key in ("v", "f", "q", "ps", "b")} for d in (1.0, -1.0)}
+        dn, up = cat[1.0], cat[-1.0]
+        ps_all = np.concatenate([dn["ps"], up["ps"]])
+        ps_mean = float(ps_all.mean()) if ps_all.size else 0.0
+        # the Coulomb level rises with the pressure sum (F_C = F_C0 + k (P1 + P2), PLANT.md 2.1), and the sum
+        # moves with the acceleration's force (the speed ramps, the slips): each sample is taken to the
+        # samples' mean sum with the config's k, so that a bin's speed does not carry its pressure sum
+        for c in (dn, up):
+            c["f"] = c["f"] - cfg.control.friction_coulomb_per_bar_n * (c["ps"] - ps_mean)
+        cen, lev, se, _ = E.binned_levels({1.0: (dn["v"], dn["f"], dn["q"], dn["b"]),
+                                           -1.0: (up["v"], up["f"], up["q"], up["b"])}, window, RIPPLE_CELL_MM * 1e-3)
+        if cen.size >= 3:
+            fc, visc, vs, rms, fc_sig, visc_sig = E.stribeck_fit(cen, lev, float(f_s_n[i]), se,
+                                                                 STRIBECK_SPEED_MAX_MM_S * 1e-3)
+        else:  # no sliding sample to fit: not identified (its sigma says so, the trust gate keeps the nominal)
+            fc, visc, vs, rms = float(cfg.control.friction_coulomb_n), float(cfg.control.friction_viscous_n_s_per_m), \
+                float(cfg.control.friction_stribeck_speed_mm_s) * 1e-3, 0.0
+            fc_sig, visc_sig = abs(fc), max(abs(visc), 1.0)
         out["coulomb_n"].append(round(fc, 3))
         out["coulomb_sigma_n"].append(round(fc_sig, 3))
         out["viscous_n_s_per_m"].append(round(visc, 2))
         out["viscous_sigma_n_s_per_m"].append(round(visc_sig, 2))
         out["stribeck_speed_mm_s"].append(round(vs * 1e3, 2))
         out["friction_fit_rms_n"].append(round(rms, 3))
-        out["pressure_sum_bar"].append(round(float(psums[:, i].mean()), 3))
-    raw["v"], raw["f"] = np.array(speeds), levels
+        out["pressure_sum_bar"].append(round(ps_mean, 3))
+        out["steady_speeds_mm_s"].append([round(float(x) * 1e3, 1) for x in cen])
+        out["levels_n"].append([round(float(x), 3) for x in lev])
+        out["speeds_mm_s"].append([round(float(x) * 1e3, 1) for x in cen])
+        raw["v"].append(cen * 1e3)
+        raw["f"].append(lev)
+        raw["se"].append(se)
     return out, raw
+
+
+def friction(rig, known):
+    """Friction per axis: constant-speed passes of all three pistons down and up over the same 80 mm at
+    four speeds; per tick the friction is the pressure force less the manipulator model's M q'' + C q' + G
+    (q', q'' from the encoder), kept where the piston slides, binned by its speed, down and up combined
+    (gravity's error and the sensors' offsets cancel) and fitted with the steady Stribeck curve, the
+    breakaway from known (estimators.stribeck_fit)."""
+    cfg = rig.cfg
+    brk = known.get("breakaway", {}).get("breakaway_n")
+    f_s = np.asarray(brk, dtype=float) if brk else \
+        np.full(3, cfg.control.friction_coulomb_n * cfg.control.friction_breakaway_ratio)
+    noise = (known.get("sensors") or {}).get("pressure_noise_bar")
+    sigma_p_bar = float(np.max(noise)) if noise is not None else float(cfg.safety.pressure_noise_bar)
+    passes = friction_passes(rig)
+    return friction_estimate(cfg, rig.kin, passes, f_s, sigma_p_bar)
 
 
 # ---------------------------------------------------------------------------------------------- breakaway
