@@ -228,12 +228,13 @@ STRIBECK_SEEN = 1.5  # a pass at v <= 1.5 v_s carries exp(-(v/v_s)^2) >= e^-2.25
 
 def stribeck_speed_mm_s(ident: dict, cfg) -> float:
     """The feed-forward's Stribeck speed: the mean over the axes whose fit saw it, the config's for the
-    others. The curve F_C + (F_S - F_C) exp(-(v/v_s)^2) + sigma2 v is fitted to the steady passes only
-    (estimators.stribeck_fit); where the slowest of them is faster than STRIBECK_SEEN v_s the exponential
-    is below 10 % of F_S - F_C at every measured speed, the fit's v_s is wherever its grid ends (2 mm/s
-    on every stiction-profile axis whose slowest steady pass was 30 mm/s, against 10 mm/s true) and says
-    nothing about the plant: the low-speed hump a stop and a reversal pass through then keeps the
-    nominal shape."""
+    others. The curve F_C + (F_S - F_C) exp(-(v/v_s)^2) + sigma2 v is fitted to steady friction only
+    (steps.friction_estimate: speed bins above the speed where the Stribeck term is negligible, and the
+    cruise means of steady passes below it; their speeds are ``steady_speeds_mm_s``); where the slowest
+    of them is faster than STRIBECK_SEEN v_s the exponential is below 10 % of F_S - F_C at every measured
+    speed, the fit's v_s is wherever its grid lands (2 mm/s on every stiction-profile axis whose slowest
+    steady pass was 30 mm/s, against 10 mm/s true) and says nothing about the plant: the low-speed hump a
+    stop and a reversal pass through then keeps the nominal shape."""
     f = ident["friction"]
     vs = np.asarray(f["stribeck_speed_mm_s"], dtype=float)
     steady = f.get("steady_speeds_mm_s")
