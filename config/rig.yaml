@@ -116,7 +116,7 @@ limits:
   print_speed_mm_s: 100.0
   travel_speed_mm_s: 150.0
   following_error_min_mm: auto  # FERROR at standstill: auto = the most a fault-free held piston lags (derivations "Following error"), or mm
-  following_error_per_mm_s: 0.05 # added per mm/s of reference speed
+  following_error_per_mm_s: 0.05 # added per mm/s of reference speed: a reference leaving a held piston lags 1/2 v T_swing, T_swing <= 97 ms (derivations "Following error")
   max_job_points: 2000000
 
 daemon:                         # pneud (docs/protocol.md); "auto" paths follow $XDG_RUNTIME_DIR etc.
