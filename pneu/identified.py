@@ -17,7 +17,7 @@ was not measured is absent; :func:`apply` only replaces what was measured:
 | breakaway.breakaway_n / friction.coulomb_n | control.friction_breakaway_ratio | friction feed-forward |
 | sensors.pressure_noise_bar (largest) | safety.pressure_noise_bar | the plausibility envelope's thresholds, the frozen encoder |
 | sensors.pressure_noise_bar (least) x (1 - 3 pressure_noise_rel_sigma) | safety.pressure_noise_min_bar | the stuck sensor's repeated-code runs |
-| breakaway.breakaway_n x 1.3 | safety.frozen_breakaway_n | the frozen encoder's force balance |
+| breakaway.breakaway_n x 1.3 | safety.frozen_breakaway_n | the frozen encoder's force balance, FERROR's standstill allowance (auto) |
 | valves.dead_band + null_offset + 3 sigma each (largest) | safety.valve_null_band | the frozen encoder's mass balance |
 | valves.sonic_conductance_* (least) x (1 - 3 flow_fit_rms) / the mean | safety.valve_flow_gain_lo | the frozen encoder's mass balance |
 """
