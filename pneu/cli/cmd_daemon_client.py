@@ -339,7 +339,7 @@ def run_status(args) -> int:
     for w in st["rt"]["warnings"]:
         print(w)
     fe = st.get("following_error")
-    if fe:
+    if fe and fe["min_mm"] > 0.0:  # 0 until the loop process has published its monitor's value
         print(f"following-error watch {fe['min_mm']:.2f} mm at standstill + {fe['per_mm_s']:g} s x reference speed"
               + (" (auto: a held piston's breakaway lag, from the rig quantities)" if fe["derived"] else ""))
     print(f"endpoints command {st['endpoints']['command']} telemetry {st['endpoints']['telemetry']}")
