@@ -14,8 +14,9 @@ fault, and adds the tripped check's statistic and threshold per tick:
   whole path (the supply mean at its start, the run counters), which 200 rows do not hold;
 - the safety monitor's checks, which are memoryless per tick: recomputed from the recorded columns with
   the limits the loop used (following error |q_ref - y| against the fault's limit, moved by
-  following_error_per_mm_s times each row's reference speed against the trip row's; the piston against its soft limit; the chamber pressure against its
-  window; the step per tick against the jump limit); at the trip row they are the fault's value and limit;
+  following_error_per_mm_s times each row's reference speed against the trip row's; the piston against
+  its soft limit; the chamber pressure against its window; the step per tick against the jump limit);
+  at the trip row they are the fault's value and limit;
 - the watchdog: the tick's lateness against daemon.late_threshold_s, or the gap between ticks.
 Faults with no per-tick statistic (HAL, underrun, homing, program bound) carry the signals only.
 
