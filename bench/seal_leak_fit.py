@@ -185,7 +185,7 @@ def main(argv=None) -> int:
             # the "none" variant is the step's own fit: it must give the step's own numbers
             got = [ident["dead_volume_a_cm3"][i] for i in range(3)] + [ident["dead_volume_b_cm3"][i] for i in range(3)]
             for key, res in variants(cx, chambers).items():
-                t = tally.setdefault(key, {"err": [], "sig": [], "corr": [], "neg": 0, "ratio": [], "miss": []})
+                t = tally.setdefault(key, {"err": [], "sig": [], "corr": [], "neg": 0, "n_g": 0, "ratio": [], "miss": []})
                 for k, d in enumerate(res):
                     if key[1] == "none" and abs(round(max(d["v0"], 0.0) * 1e6, 3) - got[k]) > 2e-3:
                         raise RuntimeError(f"{profile} {seed} {NAMES[k]}: refit {d['v0'] * 1e6:.3f} != step's {got[k]}")
@@ -197,9 +197,11 @@ def main(argv=None) -> int:
                     line = f"{profile} {seed} {key[0]:7s} {key[1]:6s} {NAMES[k]} V0 {e:+6.1%} sigma {d['sigma'] / truth[k]:5.1%}"
                     if "g" in d:
                         t["corr"].append(d["corr"])
-                        t["neg"] += d["g"] < 0
-                        if key[0] == "orifice":   # the simulated seal is an ISO 6358 orifice: comparable
-                            t["ratio"].append(d["g"] / krt / seal_truth[k % 3])
+                        if key[1] == "own" or k < 3:   # "shared": one conductance per axis, counted once
+                            t["n_g"] += 1
+                            t["neg"] += d["g"] < 0
+                            if key[0] == "orifice":   # the simulated seal is an ISO 6358 orifice: comparable
+                                t["ratio"].append(d["g"] / krt / seal_truth[k % 3])
                         line += f" kRT G {d['g']:+.2e} +- {d['g_sigma']:.1e} corr(V0, G) {d['corr']:+.2f}"
                     if args.verbose:
                         print(line)
@@ -210,7 +212,7 @@ def main(argv=None) -> int:
                  f"worst {e[np.argmax(np.abs(e))]:+.0%}, median |err| {np.median(np.abs(e)):.1%}, median sigma "
                  f"{np.median(t['sig']):.1%}")
             if t["corr"]:
-                s += f", median |corr(V0, G)| {np.median(np.abs(t['corr'])):.2f}, G < 0 in {t['neg']}/{len(t['corr'])}"
+                s += f", median |corr(V0, G)| {np.median(np.abs(t['corr'])):.2f}, G < 0 in {t['neg']}/{t['n_g']}"
             if t["ratio"]:
                 s += f", G / truth median {np.median(t['ratio']):.2f} (10-90 % {np.percentile(t['ratio'], 10):.1f} .. {np.percentile(t['ratio'], 90):.1f})"
             print(s)

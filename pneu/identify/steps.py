@@ -486,7 +486,9 @@ def chambers(rig, known):
     collinear with K_j and V0 and only trades against V0. What the fit leaves out: the seal's leak between
     the chambers, an orifice at nearly equal pressures whose flow turns steeply where a fill passes the
     other chamber's pressure (mismatched seed 2's C2 with both edges' leaks and the walls' heat off: +26 %
-    with the seal, +2 % without), and the fill's own heating lost to the wall (more over the mid fills:
+    with the seal, +2 % without; as a free column, laminar or orifice, per chamber or per axis, it is not
+    identifiable from these fills and moves the misses rather than removing them: bench/seal_leak_fit.py,
+    docs/identify.md "chambers"), and the fill's own heating lost to the wall (more over the mid fills:
     seed 2's A chambers with the edges' leaks off -12 / -11 / -1 %, and the walls adiabatic too 0 / -1 /
     +5 %). Weighted linear least squares for V0, the six K_j, the three D_k and C_l; V0's sigma from the
     covariance with the chi^2 per degree of freedom (at least 1).
