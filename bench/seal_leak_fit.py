@@ -177,7 +177,12 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", type=cliargs.seeds, default=list(range(1, 9)), help="e.g. 1-8 or 1,3")
     ap.add_argument("--verbose", action="store_true", help="every chamber's line, not only the summary")
     args = ap.parse_args(argv)
-    for profile in args.profiles.split(","):
+    from pneu.sim.params import PROFILES
+    profiles = [p.strip() for p in args.profiles.split(",")]
+    for p in profiles:
+        if p not in PROFILES:
+            ap.error(f"--profiles: unknown profile {p!r} (one of {', '.join(PROFILES)})")
+    for profile in profiles:
         tally = {}
         for seed in args.seeds:
             cx, chambers, truth, seal_truth, ident = capture(profile, seed)
