@@ -47,8 +47,9 @@ def seal_forms(cx, rec, win, axis, ch):
 
 
 def capture(profile, seed):
-    """The chamber fit's rows per chamber (A axes 0-2, then B) with the two seal forms / N appended, the
-    valves' C per axis, and the plant's truth."""
+    """Per chamber (A1 B1 C1, then A2 B2 C2) the chamber fit's rows, the two seal forms per row over the
+    same N(p_s, p), the valve's C; the plant's dead volumes (m^3) and seal conductances; the step's
+    section."""
     from pneu import config
     from pneu.hal import make_backend
     from pneu.identify import steps
