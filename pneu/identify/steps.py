@@ -153,6 +153,13 @@ def opening_flow(cx, r, ma, mb):
     return np.where(net >= 0.0, net / pos, net / neg)
 
 
+def pressure_noise_bound_bar(cfg, known) -> float:
+    """sigma_p for a step's bounds: the largest sensor noise this run's sensors step measured, else the
+    configured bound (safety.pressure_noise_bar)."""
+    noise = (known.get("sensors") or {}).get("pressure_noise_bar")
+    return float(np.max(noise)) if noise is not None else float(cfg.safety.pressure_noise_bar)
+
+
 def release_rule(cfg, known):
     """(slack mm, compliance mm/N) of the pulses' release on travel (pneu.rt.program.ProgramPlayer; it adds
     the coast of the piston's speed at the pulse's start): a piston whose seal holds moves only by the
@@ -165,8 +172,7 @@ def release_rule(cfg, known):
     pulses accelerate the platform no faster while their seals hold) and one encoder count."""
     m = cfg.masses
     rod_force_n = (m.platform_mass_kg + 1.5 * m.rod_pair_mass_kg) * cfg.limits.max_joint_accel_mm_s2 * 1e-3
-    noise = (known.get("sensors") or {}).get("pressure_noise_bar")
-    sigma_p_bar = float(np.max(noise)) if noise is not None else float(cfg.safety.pressure_noise_bar)
+    sigma_p_bar = pressure_noise_bound_bar(cfg, known)
     per_n_mm = 1e3 / BRISTLE_STIFFNESS_MIN_N_M
     noise_n = float(cfg.safety.noise_k) * 2.0 * sigma_p_bar * 1e5 * piston_area_m2(cfg)
     slack_mm = per_n_mm * (noise_n + rod_force_n) + cfg.sensors.encoder_resolution_um * 1e-3
@@ -790,8 +796,7 @@ def friction(rig, known):
     brk = known.get("breakaway", {}).get("breakaway_n")
     f_s = np.asarray(brk, dtype=float) if brk else \
         np.full(3, cfg.control.friction_coulomb_n * cfg.control.friction_breakaway_ratio)
-    noise = (known.get("sensors") or {}).get("pressure_noise_bar")
-    sigma_p_bar = float(np.max(noise)) if noise is not None else float(cfg.safety.pressure_noise_bar)
+    sigma_p_bar = pressure_noise_bound_bar(cfg, known)
     passes = friction_passes(rig)
     return friction_estimate(cfg, rig.kin, passes, f_s, sigma_p_bar)
 
