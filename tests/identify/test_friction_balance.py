@@ -7,7 +7,6 @@ And the step itself on the hard profile, whose every pass stick-slips."""
 
 from __future__ import annotations
 
-import io
 
 import numpy as np
 import pytest
@@ -18,6 +17,7 @@ from pneu.identify import estimators as E
 from pneu.identify import programs as P
 from pneu.identify import steps as S
 from pneu.kinematics import DeltaKinematics
+from simrig import identify_on_sim
 
 F_C, SIGMA2, F_S, V_S = 30.0, 80.0, 45.0, 0.012       # N, N s/m, N, m/s: the steady curve (PLANT.md 2.2 ranges)
 
@@ -184,20 +184,9 @@ def test_derivative_half_width_balances_quantisation_against_pressure_noise():
 def test_the_step_on_the_hard_profile_within_tolerance():
     """The step on the hard profile (LuGre friction x1.5: every pass stick-slips), seed 4, after the
     steps it needs (sensors for the noise, valves for the breakaway's edges, breakaway for F_S)."""
-    from pneu.hal import make_backend
-    from pneu.identify.rig import HeadlessRig
-    from pneu.identify.run import identify
     from pneu.identify.truth import rows
-    cfg = config.default()
-    kin = DeltaKinematics.from_config(cfg)
-    hal = make_backend("sim", cfg, profile="hard", seed=4, clock="virtual", start="home")
-    rig = HeadlessRig(cfg, kin, hal)
-    log = io.StringIO()
-    try:
-        data, _ = identify(rig, cfg, ["sensors", "valves", "breakaway", "friction"], supply_confirmed=True, out=log)
-    finally:
-        rig.close()
-    fr = [r for r in rows(data, hal.params) if r["name"] in ("coulomb", "viscous")]
+    data, _, params, log = identify_on_sim("hard", 4, ["sensors", "valves", "breakaway", "friction"])
+    fr = [r for r in rows(data, params) if r["name"] in ("coulomb", "viscous")]
     assert len(fr) == 6 and all(r["ok"] for r in fr), fr
     f = data["friction"]
     for r in fr:
@@ -206,5 +195,5 @@ def test_the_step_on_the_hard_profile_within_tolerance():
         assert sig > 0.0
     # its rig time is the passes' (unchanged: the estimate needs no extra motion)
     import re
-    step_s = float(re.search(r"friction: done in ([0-9.]+) s of rig time", log.getvalue()).group(1))
+    step_s = float(re.search(r"friction: done in ([0-9.]+) s of rig time", log).group(1))
     assert step_s <= S.STEPS["friction"][1] + 1.0

@@ -3,7 +3,6 @@ the fast steps), the result file, and the controller and pneud using what was id
 
 from __future__ import annotations
 
-import io
 import math
 import types
 
@@ -20,6 +19,7 @@ from pneu.identify.rig import HeadlessRig
 from pneu.identify.run import SupplyNotConfirmed, identify
 from pneu.identify.truth import rows
 from pneu.kinematics import DeltaKinematics
+from simrig import identify_on_sim
 
 
 @pytest.fixture(scope="module")
@@ -31,15 +31,9 @@ def cfg():
 @pytest.fixture(scope="module")
 def slice_result(cfg):
     """sensors, valves, breakaway and friction (no end-stop poses) on the mismatched rig, seed 2."""
-    kin = DeltaKinematics.from_config(cfg)
-    hal = make_backend("sim", cfg, profile="mismatched", seed=2, clock="virtual", start="home")
-    rig = HeadlessRig(cfg, kin, hal)
-    try:
-        data, raws = identify(rig, cfg, ["sensors", "valves", "breakaway", "friction"], supply_confirmed=True,
-                              hal_name="sim mismatched 2", out=io.StringIO())
-    finally:
-        rig.close()
-    return data, hal.params
+    data, _, params, _ = identify_on_sim("mismatched", 2, ["sensors", "valves", "breakaway", "friction"], cfg,
+                                         hal_name="sim mismatched 2")
+    return data, params
 
 
 def test_fast_steps_within_issue_tolerances(slice_result):

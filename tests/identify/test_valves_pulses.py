@@ -4,17 +4,13 @@ pulses, and the step on the second plant family (stiction seed 4, whose C read +
 
 from __future__ import annotations
 
-import io
 
 import numpy as np
 import pytest
 
-from pneu.hal import make_backend
 from pneu.identify import steps
-from pneu.identify.rig import HeadlessRig
-from pneu.identify.run import identify
 from pneu.identify.truth import rows
-from pneu.kinematics import DeltaKinematics
+from simrig import identify_on_sim
 
 
 def test_a_pulse_is_reached_from_the_side_of_the_holds_last_command():
@@ -41,17 +37,8 @@ def test_the_upper_wide_levels_repeat_and_at_most_two_valves_pulse_wide_together
 
 @pytest.fixture(scope="module")
 def stiction4():
-    from pneu import config
-    cfg = config.default()
-    kin = DeltaKinematics.from_config(cfg)
-    hal = make_backend("sim", cfg, profile="stiction", seed=4, clock="virtual", start="home")
-    rig = HeadlessRig(cfg, kin, hal)
-    log = io.StringIO()
-    try:
-        data, raws = identify(rig, cfg, ["sensors", "valves"], supply_confirmed=True, out=log)
-    finally:
-        rig.close()
-    return data, raws["valves"], {(r["name"], r["axis"]): r for r in rows(data, hal.params)}, log.getvalue()
+    data, raws, params, log = identify_on_sim("stiction", 4, ["sensors", "valves"])
+    return data, raws["valves"], {(r["name"], r["axis"]): r for r in rows(data, params)}, log
 
 
 def test_second_family_conductance_overlap_and_exponent_within_tolerance(stiction4):
