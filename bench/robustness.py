@@ -444,9 +444,11 @@ def main_identify(a) -> int:
     keys = [(a.hal, p, s) for s in seeds for p in profiles]
     earlier = {}
     if a.identified_from:
+        data = json.loads(Path(a.identified_from).read_text())
+        if isinstance(data, dict):  # an earlier --identify run's JSON; bench_identify's is the list itself
+            data = data.get("identifications", [])
         earlier = {(e.get("hal", "sim"), e["profile"], int(e["seed"])): e["identified"]
-                   for e in json.loads(Path(a.identified_from).read_text())
-                   if isinstance(e, dict) and e.get("identified")}
+                   for e in data if isinstance(e, dict) and e.get("identified")}
         missing = [k for k in keys if k not in earlier]
         for k in missing:
             print(f"--identified-from {a.identified_from}: no identification for {k}: left out", flush=True)
