@@ -148,5 +148,5 @@ def _write_result(data, raws, sdir, cfg, plots_dir, note: str = "") -> None:
         print(f"  {line}")
     if plots_dir:
         from pneu.identify.plots import draw
-        for f in draw(data, raws, plots_dir):
+        for f in draw(data, raws, plots_dir, cfg):
             print(f"figure {f}")

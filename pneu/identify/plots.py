@@ -1,6 +1,6 @@
 """Figures of an identification (``--plots DIR``), in the style of pneu.control.plots: the friction-velocity
 curve with its fit, the valve flow map (C a(s) against the command, with the dead-zone model), and the
-chamber fill responses with the model's pressure slope overlaid."""
+chamber fill responses with the identified model's pressure overlaid (:func:`fill_model_bar`)."""
 
 from __future__ import annotations
 
@@ -55,7 +55,50 @@ def _valve_curves(raw: dict) -> list:
     return curves
 
 
-def draw(data: dict, raws: dict, out_dir) -> list[str]:
+def fill_model_bar(data: dict, cfg, rec: dict, k0: int, i: int, row: int, n: int) -> np.ndarray | None:
+    """The identified model's pressure (bar gauge) of chamber ``row`` (0 = A, 1 = B) of axis ``i`` over the
+    ticks k0 .. k0 + n of a fill: silent for the measured dead time, then the adiabatic chamber equation
+    (PLANT.md 1.4) dp/dt = kappa (R T C a N(p_s, p) - p A x') / (V0 + A x), integrated from the measured
+    pressure, with the identified values only: the valve's null, overlap, hysteresis, metering exponent and
+    C of that direction (valves), V0 and the dead time (chambers); x and x' from the measured piston. The
+    opening of a fill met from the centre is command - null - (overlap + hysteresis), its area fraction
+    (opening / (1 - edge))^exponent (PLANT.md 1.3). The closed-centre leaks and the wall's heat are left
+    out (the chambers fit has them per pose; the valves step's edge at these small openings carries what
+    it measured there). None where the file lacks a group it needs."""
+    from pneu.config import valve_sign
+    from pneu.identify.estimators import fill_normaliser
+    from pneu.identify.steps import Context
+    v, ch = data.get("valves"), data.get("chambers")
+    if not v or not ch or "flow_map_exponent" not in v:
+        return None
+    cx = Context(cfg)
+    dt = cx.period_s
+    side = 1.0 if row == 0 else -1.0
+    s = valve_sign(cfg) * (rec["u_v"][:, i] - cx.centre_v) / cx.half_v   # spool command, fraction
+    edge = v["dead_band"][i] + v.get("valve_hysteresis", [0.0] * 3)[i]
+    c = (v["sonic_conductance_pos_m3_per_s_pa"] if row == 0 else v["sonic_conductance_neg_m3_per_s_pa"])[i]
+    expo = v["flow_map_exponent"][i]
+    v0 = (ch["dead_volume_a_cm3"] if row == 0 else ch["dead_volume_b_cm3"])[i] * 1e-6
+    lag = int(round(ch["delay_s"][i] / dt))
+    y = rec["q_mm"][:, i] * 1e-3
+    x = y if row == 0 else cx.stroke_m - y
+    p_amb = cx.p_amb
+    out = np.full(n + 1, np.nan)
+    p = rec["p_bar"][k0 + lag, i, row] * 1e5 + p_amb
+    b = v.get("critical_pressure_ratio_assumed", cx.b)
+    for k in range(k0 + lag, k0 + n):
+        out[k - k0] = (p - p_amb) * 1e-5
+        o = side * (s[k - lag] - v["null_offset"][i]) - edge
+        a = (max(0.0, o) / max(1e-6, 1.0 - edge)) ** expo
+        mdot = c * a * float(fill_normaliser(cx.p_s, p, b, cx.t_k))
+        vol = v0 + cx.area_m2 * max(0.0, x[k])
+        dx = (x[k + 1] - x[k - 1]) / (2.0 * dt) if 0 < k < len(x) - 1 else 0.0
+        p += dt * cx.kappa * (cx.rt * mdot - p * cx.area_m2 * dx) / vol
+    out[n] = (p - p_amb) * 1e-5
+    return out
+
+
+def draw(data: dict, raws: dict, out_dir, cfg=None) -> list[str]:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -82,9 +125,13 @@ def draw(data: dict, raws: dict, out_dir) -> list[str]:
             a = ax[row, i]
             a.plot(t, p_meas, "b-", lw=0.9, label="measured")
             d = data["chambers"]["delay_s"][i] * 1e3
-            tt = t[(t > d) & (t < 40)]
-            sl = np.polyfit(t[(t > d + 5) & (t < 40)], p_meas[(t > d + 5) & (t < 40)], 1)
-            a.plot(tt, np.polyval(sl, tt), "r--", lw=1.2, label=f"fill slope, dead time {d:.1f} ms")
+            model = fill_model_bar(data, cfg, rec, k0, i, row, 60) if cfg is not None else None
+            if model is not None:
+                a.plot(t[20:], model[:t.size - 20], "r--", lw=1.2, label=f"identified model, dead time {d:.1f} ms")
+            else:  # a file without the valve values: the fill's slope after the measured dead time
+                tt = t[(t > d) & (t < 40)]
+                sl = np.polyfit(t[(t > d + 5) & (t < 40)], p_meas[(t > d + 5) & (t < 40)], 1)
+                a.plot(tt, np.polyval(sl, tt), "r--", lw=1.2, label=f"fill slope, dead time {d:.1f} ms")
             a.set_title(f"({'abcdef'[3 * row + i]}) {'ABC'[i]}{row + 1} fill step")
             a.set_xlabel("time from command (ms)")
             a.grid(True, alpha=0.3)

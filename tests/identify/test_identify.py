@@ -31,9 +31,47 @@ def cfg():
 @pytest.fixture(scope="module")
 def slice_result(cfg):
     """sensors, valves, breakaway and friction (no end-stop poses) on the mismatched rig, seed 2."""
-    data, _, params, _ = identify_on_sim("mismatched", 2, ["sensors", "valves", "breakaway", "friction"], cfg,
-                                         hal_name="sim mismatched 2")
+    data, raws, params, _ = identify_on_sim("mismatched", 2, ["sensors", "valves", "breakaway", "friction"], cfg,
+                                            hal_name="sim mismatched 2")
+    slice_raws.update(raws)
     return data, params
+
+
+slice_raws: dict = {}  # the slice's raw step data, for the figures
+
+
+def test_the_figures_the_fit_and_the_identified_model_overlaid(slice_result, cfg, tmp_path):
+    """``--plots``: the friction-velocity curve with its fit and the valve flow map from the slice; the chamber
+    fill steps (the chambers step, on the same plant) with the identified model's pressure overlaid: the
+    chamber equation forward from the measured pressure with the identified null, overlap, hysteresis,
+    exponent and C of the valves step and the chambers step's V0 and dead time. Measured on mismatched
+    seeds 2-3 (the CLI's run): its rise over the 55 ms after the dead time within -3..+10 % of the measured
+    on the A fills, 7-25 % above it on the B fills (here up to +36 %: the valves step's edge at these
+    0.01-0.04 openings and the closed-centre leaks the overlay leaves out). What is asserted is that the
+    overlay is the model's and of the measurement's size (0.6-1.6x its rise): a figure that says where the
+    identified model and the rig part, not a second acceptance test of the values."""
+    from pneu.identify.plots import draw, fill_model_bar
+    data, _ = slice_result
+    files = draw(data, slice_raws, tmp_path / "slice", cfg)
+    assert sorted(p.rsplit("/", 1)[-1] for p in files) == ["friction_velocity.png", "valve_flow_map.png"]
+    ch, ch_raws, _, _ = identify_on_sim("mismatched", 2, ["chambers"], cfg, known=data)
+    full = {**data, **ch}
+    files = draw(full, {"chambers": ch_raws["chambers"]}, tmp_path / "chambers", cfg)
+    assert [p.rsplit("/", 1)[-1] for p in files] == ["step_responses.png"]
+    from pathlib import Path
+    assert all(Path(p).stat().st_size > 20_000 for p in files)  # a drawn figure, not an empty canvas
+    for (side, i), r in ch_raws["chambers"].items():
+        row = 0 if side == "a" else 1
+        k0 = int(r["starts"][-1])
+        model = fill_model_bar(full, cfg, r["rec"], k0, i, row, 60)
+        meas = r["rec"]["p_bar"][k0:k0 + 61, i, row]
+        lag = int(round(full["chambers"]["delay_s"][i] / cfg.control.period_s))
+        assert np.isnan(model[:lag]).all() and model[lag] == pytest.approx(meas[lag])  # silent for the dead time
+        rise = meas[-5:].mean() - meas[lag]
+        ratio = (model[-5:].mean() - model[lag]) / rise
+        assert rise > 0.2 and 0.6 <= ratio <= 1.6, (side, i, ratio)
+    # a file without the valve values: no model to overlay (the figure falls back to the fill's slope)
+    assert fill_model_bar({"chambers": ch["chambers"]}, cfg, r["rec"], k0, i, row, 60) is None
 
 
 def test_fast_steps_within_issue_tolerances(slice_result):
