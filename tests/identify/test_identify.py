@@ -46,7 +46,7 @@ def test_the_figures_the_fit_and_the_identified_model_overlaid(slice_result, cfg
     chamber equation forward from the measured pressure with the identified null, overlap, hysteresis,
     exponent and C of the valves step and the chambers step's V0 and dead time. Measured on mismatched
     seeds 2-3 (the CLI's run): its rise over the 55 ms after the dead time within -3..+10 % of the measured
-    on the A fills, 7-25 % above it on the B fills (here up to +36 %: the valves step's edge at these
+    on the A fills, 6-25 % above it on the B fills (here up to +36 %: the valves step's edge at these
     0.01-0.04 openings and the closed-centre leaks the overlay leaves out). What is asserted is that the
     overlay is the model's and of the measurement's size (0.6-1.6x its rise): a figure that says where the
     identified model and the rig part, not a second acceptance test of the values."""
