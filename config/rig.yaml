@@ -137,7 +137,9 @@ daemon:                         # pneud (docs/protocol.md); "auto" paths follow 
   late_threshold_s: 0.0005      # a tick waking later than this counts as late
   watchdog_late_ticks: 50       # this many late ticks in a row -> FAULT
   watchdog_max_gap_s: 0.100     # one tick-to-tick gap longer than this -> FAULT (stalled loop). 100 ms: the shared VM
-                                # this was developed on deschedules even SCHED_FIFO for 40-120 ms; use ~0.005 on a real RT host
+                                # this was developed on deschedules even SCHED_FIFO for 40-120 ms. On the real cards
+                                # the loop holds it to the drift bound (16.3 ms with these defaults, docs/security-
+                                # derivations.md "Watchdog"); ~0.005 on a real RT host is inside it
 
 homing:                         # pneu.rt.homing: seek the end stops, then park above the bed
   speed_mm_s: 40.0              # slider speed while seeking the end stops

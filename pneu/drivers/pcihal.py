@@ -54,6 +54,8 @@ class PciHal(Hal):
         self._daq_cfg = daq
         self._regions = regions
         self._emulator_file = emulator_file
+        # the cards themselves, found in sysfs: not injected register regions or file-backed emulators
+        self.physical = regions is None and emulator_file is None
         self._sysfs_root = sysfs_root
         self._adc_timeout_s = float(adc_timeout_s)
         self.emulated = None  # EmulatedCards when built from emulator_file

@@ -86,6 +86,9 @@ class Hal(ABC):
     """Base class of every backend. Subclasses implement the ``_do_*`` hooks; the state machine is here."""
 
     name = "abstract"
+    # a backend that drives a real machine: the loop holds it to the bounds physics gives, where a
+    # simulated or emulated one may run on a host that cannot keep them (the watchdog gap: pneu.rt.loop)
+    physical = False
 
     def __init__(self, cfg):
         self.cfg = cfg

@@ -37,7 +37,7 @@ from pneu.rt.homing import DONE, FAILED, Homing
 from pneu.control.moves import SmoothMove
 from pneu.rt.plausibility import Plausibility
 from pneu.rt.program import ABORTED, FAULTED, ProgramPlayer, SharedProgram
-from pneu.rt.safety import SafetyMonitor
+from pneu.rt.safety import SafetyMonitor, watchdog_gap_bound_s
 from pneu.rt.states import ALLOWED, LATCHED, MARGIN_NAMES, MOVING, TRANSITIONS, Cmd, Fault, PathResult, Refusal, State
 from pneu.hal.base import HalFault
 from pneu.errors import ConfigError
@@ -68,6 +68,15 @@ class RtLoop:
         self.late_ns = int(d.late_threshold_s * 1e9)
         self.watchdog_run = d.watchdog_late_ticks
         self.max_gap_ns = int(d.watchdog_max_gap_s * 1e9)
+        if getattr(hal, "physical", False):
+            # on the real cards the stall a piston may drift through is bounded by physics, whatever the
+            # config says (docs/security-derivations.md, "Watchdog"); a simulated rig keeps the configured
+            # gap, which a shared VM's descheduling needs
+            bound_s, _ = watchdog_gap_bound_s(cfg)
+            if bound_s < d.watchdog_max_gap_s:
+                self.max_gap_ns = int(bound_s * 1e9)
+                log(f"watchdog gap {bound_s * 1e3:.1f} ms on the real cards (the configured "
+                    f"{d.watchdog_max_gap_s * 1e3:g} ms exceeds what a stalled piston may drift through)")
         self.plaus_max_dt_s = 1.5 * self.period_s
         self.dt_s = self.period_s
         self.ramp_s = cfg.motion.pause_ramp_s

@@ -187,6 +187,49 @@ def following_error_min_mm(cfg) -> float:
     return held_piston_error_mm(cfg) if v == "auto" else float(v)
 
 
+_FORCE_RATE_CACHE: dict[str, float] = {}
+
+
+def _largest_force_rate_n_s(cfg) -> float:
+    """The fastest a valve at full opening can change its axis's force A d(P1 - P2)/dt, piston at rest,
+    over the soft-limit stroke (50 positions): the controller's valve and chamber model
+    (models.valve_opening_for_rate), the filling chamber at ambient (its inflow choked, the most) and the
+    venting one at supply (its outflow the most); the small chamber at a soft limit sets it."""
+    d = cfg.as_dict()
+    key = repr([d[k] for k in ("cylinders", "valves", "pneumatics", "limits")])
+    if key not in _FORCE_RATE_CACHE:
+        from pneu.config import piston_area_m2
+        from pneu.control.models import ManipulatorModel, valve_opening_for_rate
+        from pneu.kinematics import DeltaKinematics
+
+        pn = ManipulatorModel(cfg, DeltaKinematics.from_config(cfg)).pneumatics
+        p_amb, p_s = cfg.pneumatics.ambient_bar_abs * 1e5, cfg.pneumatics.supply_bar_abs * 1e5
+        best = 0.0
+        for y_mm in np.linspace(cfg.limits.soft_min_y_mm, cfg.limits.soft_max_y_mm, 50):
+            for push in (1.0, -1.0):
+                p_a, p_b = (p_amb, p_s) if push > 0.0 else (p_s, p_amb)
+                _, gain = valve_opening_for_rate(pn, y_mm * 1e-3, 0.0, p_a, p_b, push * 1e12)
+                best = max(best, gain)
+        _FORCE_RATE_CACHE[key] = best * piston_area_m2(cfg)
+    return _FORCE_RATE_CACHE[key]
+
+
+def watchdog_gap_bound_s(cfg) -> tuple[float, dict]:
+    """The longest loop stall a piston may drift through unsupervised and still stay inside FERROR's
+    standstill allowance e (docs/security-derivations.md, "Watchdog"): during a stall the valves hold the
+    last command. Tracking: v0 T + a T^2 / 2 <= e at the print speed and the joint acceleration limit;
+    saturated from rest: the force rises at most at the valve's full-open rate F', on the lightest axis
+    inertia M inside the soft limits, F' T^3 / (6 M) <= e. Returns (the lesser, its terms)."""
+    e_m = following_error_min_mm(cfg) * 1e-3
+    v0 = cfg.limits.print_speed_mm_s * 1e-3
+    a = cfg.limits.max_joint_accel_mm_s2 * 1e-3
+    tracking_s = (-v0 + math.sqrt(v0 * v0 + 2.0 * a * e_m)) / a
+    rate_n_s, mass_kg = _largest_force_rate_n_s(cfg), _lightest_axis_inertia_kg(cfg)
+    saturated_s = (6.0 * e_m * mass_kg / rate_n_s) ** (1.0 / 3.0)
+    return min(tracking_s, saturated_s), {"tracking_s": tracking_s, "saturated_s": saturated_s,
+                                          "force_rate_n_per_ms": rate_n_s * 1e-3, "allowance_mm": e_m * 1e3}
+
+
 class SafetyMonitor:
     def __init__(self, cfg):
         lim, dmn = cfg.limits, cfg.safety

@@ -531,3 +531,39 @@ def test_following_error_allowance_config_key(tmp_path):
         with pytest.raises(ConfigError, match="limits.following_error_min_mm") as e:
             config.load(p)
         assert why in str(e.value)
+
+
+def test_watchdog_gap_on_the_real_cards_is_the_bound_physics_gives(cfg, kin):
+    """docs/security-derivations.md, "Watchdog": a stalled loop leaves the last command on the valves, and
+    the piston may drift through the stall only as far as FERROR's standstill allowance. Tracking at the
+    print speed and the joint acceleration limit: 51.8 ms. A saturated command from rest on the lightest
+    axis (1.77 kg), the force rising at the valve's full-open rate, 25.9 N/ms at a soft limit (the small
+    chamber): 16.3 ms. The loop holds a physical backend (the cards found in sysfs) to it; a simulated or
+    emulated rig keeps the configured 0.1 s, which the shared VM's descheduling needs."""
+    from pneu.drivers.pcihal import EmulatedPciHal, PciHal
+    from pneu.rt.safety import watchdog_gap_bound_s
+
+    bound_s, terms = watchdog_gap_bound_s(cfg)
+    assert terms["tracking_s"] == pytest.approx(0.0518, abs=5e-4)
+    assert terms["force_rate_n_per_ms"] == pytest.approx(25.9, abs=0.2)
+    assert bound_s == terms["saturated_s"] == pytest.approx(0.0163, abs=3e-4)
+    # the drift of the saturated case reaches the allowance at the bound: F' T^3 / (6 M) = e
+    from pneu.rt.safety import _lightest_axis_inertia_kg
+    drift_mm = 1e3 * terms["force_rate_n_per_ms"] * 1e3 * bound_s ** 3 / (6.0 * _lightest_axis_inertia_kg(cfg))
+    assert drift_mm == pytest.approx(terms["allowance_mm"])
+    # a tighter allowance (a measured breakaway, or a configured one) tightens the gap
+    assert watchdog_gap_bound_s(cfg.with_overrides({"limits": {"following_error_min_mm": 3.0}}))[0] < 0.011
+    assert PciHal(cfg).physical and not PciHal(cfg, emulator_file="x").physical
+    assert not EmulatedPciHal(cfg).physical and not ToyRig(cfg, kin).physical
+
+    sim = Stepper(cfg, kin, ToyRig(cfg, kin))
+    assert sim.loop.max_gap_ns == int(cfg.daemon.watchdog_max_gap_s * 1e9)
+    real = ToyRig(cfg, kin)
+    real.physical = True  # stands in for the cards: the loop asks the backend only this
+    loop = Stepper(cfg, kin, real).loop
+    assert loop.max_gap_ns == int(bound_s * 1e9)
+    # the same 20 ms stall on a moving rig: a trip on the cards, none on the simulated rig
+    for lp, tripped in ((loop, True), (sim.loop, False)):
+        lp.state, lp.tick = State.READY, 10  # holding under closed loop: the watchdog watches
+        lp._account_lateness(0, 20_000_000)
+        assert (lp.state is State.FAULT) == tripped
