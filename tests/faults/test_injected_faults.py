@@ -179,17 +179,24 @@ def test_fault_mid_print_detected_made_safe_and_named(name, pneud, tmp_path):
         assert st3["state"] == "SAFE" and st3["fault"] is None
 
 
+# the stall test's watchdog gap: far enough above the 10-20 ms a loaded shared VM deschedules the loop for
+# that its own stalls rarely come first (at 10 ms, three runs in a row were ended by the VM's stalls
+# before the injected one on a loaded CI host), and the injected stall three times it
+WATCHDOG_TEST_GAP_S = 0.025
+
+
 def _stall_attempt(pneud, tmp_path, k):
-    """One real-time daemon with a 30 ms stall armed in hal.read(); returns its status at the trip, the
+    """One real-time daemon with a 75 ms stall armed in hal.read(); returns its status at the trip, the
     ground truth and the index of the stalled tick (-1: the daemon tripped before the stall happened)."""
     import yaml
     from pneu import config
     data = yaml.safe_load(open(config.default_path()))
-    data["daemon"]["watchdog_max_gap_s"] = 0.010
+    data["daemon"]["watchdog_max_gap_s"] = WATCHDOG_TEST_GAP_S
     cfg_path = tmp_path / f"rig{k}.yaml"
     cfg_path.write_text(yaml.safe_dump(data))
     truth_path = tmp_path / f"truth{k}.f64"
-    env = {"PNEU_TRUTH_FILE": str(truth_path), "PNEU_TEST_FAULTS": "tick_stall@0.5:duration_s=0.03",
+    env = {"PNEU_TRUTH_FILE": str(truth_path),
+           "PNEU_TEST_FAULTS": f"tick_stall@0.5:duration_s={3 * WATCHDOG_TEST_GAP_S:g}",
            "PNEU_FAULT_ARM": str(tmp_path / f"arm{k}")}
     d = pneud(["--config", str(cfg_path), "--hal", "faultrig:FaultRig", "--clock", "realtime", "--start", "home"],
               env=env)
@@ -214,22 +221,23 @@ def _stall_attempt(pneud, tmp_path, k):
 
 
 def test_stalled_tick_in_real_time_trips_the_watchdog_next_tick(pneud, tmp_path):
-    """A 30 ms stall inside hal.read() (realtime clock) while homing moves the pistons: the next tick
-    sees the gap and trips WATCHDOG_GAP. daemon.watchdog_max_gap_s is set to 10 ms here (the value for
-    a real RT host is ~5 ms; the shared development VM needs 100 ms, see rig.yaml).
+    """A 75 ms stall inside hal.read() (realtime clock) while homing moves the pistons: the next tick
+    sees the gap and trips WATCHDOG_GAP. daemon.watchdog_max_gap_s is set to 25 ms here (the value for
+    a real RT host is ~5 ms, the real cards' bound 16.3 ms; the shared development VM needs 100 ms, see
+    rig.yaml).
 
     A shared VM stalls on its own now and then for 10-150 ms (docs/security.md, the soak). When such a
     stall trips the watchdog *before* the injected one happened (the ground truth, on the wall clock, shows
-    a gap over the limit before the stalled read), that run says nothing about our detection: it is repeated, at most twice. A trip
+    a gap over the limit before the stalled read), that run says nothing about our detection: it is repeated, at most three more times. A trip
     after the injected stall is always judged, strictly."""
-    for k in range(3):
+    for k in range(4):
         d, st, truth, a = _stall_attempt(pneud, tmp_path, k)
         if a >= 0:
             break
         assert st["fault"]["code"] == "watchdog_gap", st["fault"]  # only a VM stall may end a run early
         print(f"\nattempt {k}: the VM stalled first ({st['fault']['message']}); again")
         d.stop()
-    assert a >= 0, "the VM stalled before the injected stall in three runs"
+    assert a >= 0, "the VM stalled before the injected stall in four runs"
     safe = truth[:, TF["safe_calls"]]
     det_row = a + int(np.argmax(safe[a:] > safe[a]))
     trip_tick = det_row - 1
@@ -237,7 +245,7 @@ def test_stalled_tick_in_real_time_trips_the_watchdog_next_tick(pneud, tmp_path)
     assert st["fault"]["code"] == "watchdog_gap", st["fault"]
     assert trip_tick - a <= 1  # the tick after the stalled one
     gap_ms = float(st["fault"]["message"].split("watchdog: ")[1].split(" ms")[0])
-    assert 30.0 <= gap_ms < 60.0
+    assert 75.0 <= gap_ms < 150.0
     assert np.all(truth[det_row:, TF["code_a"]:TF["code_c"] + 1] == CENTRE_CODE)
     assert f"FAULT: {st['fault']['message']}" in d.log_text()
     assert d.call("ping")["pong"] is True
