@@ -65,7 +65,6 @@ def fill_model_bar(data: dict, cfg, rec: dict, k0: int, i: int, row: int, n: int
     (opening / (1 - edge))^exponent (PLANT.md 1.3). The closed-centre leaks and the wall's heat are left
     out (the chambers fit has them per pose; the valves step's edge at these small openings carries what
     it measured there). None where the file lacks a group it needs."""
-    from pneu.config import valve_sign
     from pneu.identify.estimators import fill_normaliser
     from pneu.identify.steps import Context
     v, ch = data.get("valves"), data.get("chambers")
@@ -74,7 +73,7 @@ def fill_model_bar(data: dict, cfg, rec: dict, k0: int, i: int, row: int, n: int
     cx = Context(cfg)
     dt = cx.period_s
     side = 1.0 if row == 0 else -1.0
-    s = valve_sign(cfg) * (rec["u_v"][:, i] - cx.centre_v) / cx.half_v   # spool command, fraction
+    s = cx.command_fraction(rec["u_v"][:, i])  # in the steps' convention, as the fitted edges are
     edge = v["dead_band"][i] + v.get("valve_hysteresis", [0.0] * 3)[i]
     c = (v["sonic_conductance_pos_m3_per_s_pa"] if row == 0 else v["sonic_conductance_neg_m3_per_s_pa"])[i]
     expo = v["flow_map_exponent"][i]

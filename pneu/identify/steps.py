@@ -67,6 +67,11 @@ class Context:
         self.period_s = cfg.control.period_s
         self.lsb_bar = cfg.sensors.pressure_full_scale_bar / 4096.0
 
+    def command_fraction(self, u_v):
+        """Valve volts as the identification's command fraction of the half range, (u - centre) / half:
+        the convention every step's commands and fitted edges are in."""
+        return (np.asarray(u_v, dtype=float) - self.centre_v) / self.half_v
+
 
 def goto(rig, q_mm, name="pose"):
     """Move to piston positions (all equal for a scalar) along a straight platform line."""
@@ -227,7 +232,7 @@ def window_rates(cx, rec, windows):
             out["dpa"][j, i], out["se_dpa"][j, i] = E.slope(tt, pa)
             out["dpb"][j, i], out["se_dpb"][j, i] = E.slope(tt, pb)
             out["dy"][j, i] = E.slope(tt, y)[0]
-            out["u"][j, i] = (rec["u_v"][b - 2, i] - cx.centre_v) / cx.half_v  # row k: the command written at tick k
+            out["u"][j, i] = cx.command_fraction(rec["u_v"][b - 2, i])  # row k: the command written at tick k
     return out
 
 
@@ -338,7 +343,7 @@ def valves(rig, known):
     var = sd ** 2 + (0.02 * g) ** 2
     kinds = np.array([[pulses[p][1] for p in row] for row in order])
     levels = np.array([[pulses[p][0] for p in row] for row in order])
-    u_prev = np.array([(rec["u_v"][k0 - 1] - cx.centre_v) / cx.half_v for k0 in starts])
+    u_prev = np.array([cx.command_fraction(rec["u_v"][k0 - 1]) for k0 in starts])
     approach = pulse_approach(kinds, levels, u_prev)
     out = {k: [] for k in ("null_offset", "null_offset_sigma", "dead_band", "dead_band_sigma", "valve_hysteresis",
                            "flow_map_exponent", "sonic_conductance_pos_m3_per_s_pa", "sonic_conductance_neg_m3_per_s_pa",

@@ -122,18 +122,24 @@ MASS_UNCERTAINTY = 0.2  # the masses are estimates (rig.yaml ESTIMATE, PLANT.md 
 _POSE_GRID = 15         # poses per axis over the soft-limit box for the model's lightest axis inertia
 
 
-_INERTIA_CACHE: dict[str, float] = {}
+_MODEL_CACHE: dict[tuple, float] = {}
+
+
+def _per_config(compute, cfg, sections: tuple[str, ...]) -> float:
+    """``compute(cfg)``, kept per the values of the config sections it reads (a model scan over the stroke
+    is tens of ms: computed once per configuration, not per SafetyMonitor or loop)."""
+    d = cfg.as_dict()
+    key = (compute.__name__, repr([d[k] for k in sections]))
+    if key not in _MODEL_CACHE:
+        _MODEL_CACHE[key] = compute(cfg)
+    return _MODEL_CACHE[key]
 
 
 def _lightest_axis_inertia_kg(cfg) -> float:
     """The least diagonal entry M_ii of the controller's lumped-mass model over the poses inside the soft
     limits (a grid of _POSE_GRID^3 piston positions; poses that do not assemble are skipped). ~45 ms, so
     kept per geometry, masses and limits."""
-    d = cfg.as_dict()
-    key = repr([d[k] for k in ("geometry", "cylinders", "masses", "limits")])
-    if key not in _INERTIA_CACHE:
-        _INERTIA_CACHE[key] = _lightest_axis_inertia_on_grid(cfg)
-    return _INERTIA_CACHE[key]
+    return _per_config(_lightest_axis_inertia_on_grid, cfg, ("geometry", "cylinders", "masses", "limits"))
 
 
 def _lightest_axis_inertia_on_grid(cfg) -> float:
@@ -187,31 +193,28 @@ def following_error_min_mm(cfg) -> float:
     return held_piston_error_mm(cfg) if v == "auto" else float(v)
 
 
-_FORCE_RATE_CACHE: dict[str, float] = {}
-
-
 def _largest_force_rate_n_s(cfg) -> float:
     """The fastest a valve at full opening can change its axis's force A d(P1 - P2)/dt, piston at rest,
     over the soft-limit stroke (50 positions): the controller's valve and chamber model
     (models.valve_opening_for_rate), the filling chamber at ambient (its inflow choked, the most) and the
     venting one at supply (its outflow the most); the small chamber at a soft limit sets it."""
-    d = cfg.as_dict()
-    key = repr([d[k] for k in ("cylinders", "valves", "pneumatics", "limits")])
-    if key not in _FORCE_RATE_CACHE:
-        from pneu.config import piston_area_m2
-        from pneu.control.models import ManipulatorModel, valve_opening_for_rate
-        from pneu.kinematics import DeltaKinematics
+    return _per_config(_largest_force_rate_on_stroke, cfg, ("geometry", "cylinders", "valves", "pneumatics", "limits"))
 
-        pn = ManipulatorModel(cfg, DeltaKinematics.from_config(cfg)).pneumatics
-        p_amb, p_s = cfg.pneumatics.ambient_bar_abs * 1e5, cfg.pneumatics.supply_bar_abs * 1e5
-        best = 0.0
-        for y_mm in np.linspace(cfg.limits.soft_min_y_mm, cfg.limits.soft_max_y_mm, 50):
-            for push in (1.0, -1.0):
-                p_a, p_b = (p_amb, p_s) if push > 0.0 else (p_s, p_amb)
-                _, gain = valve_opening_for_rate(pn, y_mm * 1e-3, 0.0, p_a, p_b, push * 1e12)
-                best = max(best, gain)
-        _FORCE_RATE_CACHE[key] = best * piston_area_m2(cfg)
-    return _FORCE_RATE_CACHE[key]
+
+def _largest_force_rate_on_stroke(cfg) -> float:
+    from pneu.config import piston_area_m2
+    from pneu.control.models import ManipulatorModel, valve_opening_for_rate
+    from pneu.kinematics import DeltaKinematics
+
+    pn = ManipulatorModel(cfg, DeltaKinematics.from_config(cfg)).pneumatics
+    p_amb, p_s = cfg.pneumatics.ambient_bar_abs * 1e5, cfg.pneumatics.supply_bar_abs * 1e5
+    best = 0.0
+    for y_mm in np.linspace(cfg.limits.soft_min_y_mm, cfg.limits.soft_max_y_mm, 50):
+        for push in (1.0, -1.0):
+            p_a, p_b = (p_amb, p_s) if push > 0.0 else (p_s, p_amb)
+            _, gain = valve_opening_for_rate(pn, y_mm * 1e-3, 0.0, p_a, p_b, push * 1e12)
+            best = max(best, gain)
+    return best * piston_area_m2(cfg)
 
 
 def watchdog_gap_bound_s(cfg) -> tuple[float, dict]:
