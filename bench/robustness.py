@@ -444,11 +444,7 @@ def main_identify(a) -> int:
     keys = [(a.hal, p, s) for s in seeds for p in profiles]
     earlier = {}
     if a.identified_from:
-        data = json.loads(Path(a.identified_from).read_text())
-        if isinstance(data, dict):  # an earlier --identify run's JSON; bench_identify's is the list itself
-            data = data.get("identifications", [])
-        earlier = {(e.get("hal", "sim"), e["profile"], int(e["seed"])): e["identified"]
-                   for e in data if isinstance(e, dict) and e.get("identified")}
+        earlier = a.earlier  # read and checked by _check_inputs
         missing = [k for k in keys if k not in earlier]
         for k in missing:
             print(f"--identified-from {a.identified_from}: no identification for {k}: left out", flush=True)
@@ -498,6 +494,26 @@ def _check_inputs(a) -> None:
         if unknown:
             _bad_input(f"--profiles: unknown profile {unknown[0]!r}: use one of {', '.join(PROFILES)}")
     _with(config.default(), tuple(a.set))
+    if a.identified_from:
+        a.earlier = _earlier_identifications(a.identified_from)
+
+
+def _earlier_identifications(path: str) -> dict:
+    """(hal, profile, seed) -> identified mapping from a bench_identify JSON (a list) or an earlier
+    ``--identify`` run's (its ``identifications``); a file that is missing or not such JSON is one line."""
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        _bad_input(f"--identified-from {path}: {exc.__class__.__name__}: {exc}")
+    if isinstance(data, dict):  # an earlier --identify run's JSON; bench_identify's is the list itself
+        data = data.get("identifications", [])
+    if not isinstance(data, list):
+        _bad_input(f"--identified-from {path}: expected a list of identifications or an --identify run's JSON")
+    try:
+        return {(e.get("hal", "sim"), e["profile"], int(e["seed"])): e["identified"]
+                for e in data if isinstance(e, dict) and e.get("identified")}
+    except (KeyError, TypeError, ValueError) as exc:
+        _bad_input(f"--identified-from {path}: an identification without its profile or seed ({exc})")
 
 
 def main(argv=None) -> int:

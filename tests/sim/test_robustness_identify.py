@@ -86,6 +86,8 @@ def test_noise_realisations_compare_by_their_medians():
     (["--samples", "circle,cube"], "--samples: unknown sample 'cube'"),
     (["--set", "limits.nokey=1"], "--set limits.nokey=1: config section 'limits' has no key 'nokey'"),
     (["--identify", "--samples", "cube"], "--samples: unknown sample 'cube'"),
+    (["--identify", "--identified-from", "/nonexistent/ids.json"], "--identified-from /nonexistent/ids.json: FileNotFoundError"),
+    (["--identify", "--identified-from", __file__], "--identified-from " + __file__ + ": JSONDecodeError"),
 ])
 def test_bad_input_is_one_line_and_exit_2_before_anything_runs(args, says, capsys):
     with pytest.raises(SystemExit) as e:
