@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from pneu.config import read_yaml
+from pneu.config import read_yaml, valve_sign
 from pneu.errors import ConfigError
 
 FORMAT = 1
@@ -426,7 +426,8 @@ def null_offset_v(ident: dict | None, cfg) -> np.ndarray:
         trusted = _valve_trust(v)
     else:  # a file of an earlier pneu (its fit put a valve without overlap's null anywhere on the leak's line)
         trusted = (np.asarray(v["dead_band"]) > HYSTERESIS_BAND + 2.0 * np.asarray(v["dead_band_sigma"])) & _valve_trust(v)
-    return np.where(trusted, null, 0.0) * half
+    # the null is a command fraction toward filling A (identify.programs.command_volts): volts by the wiring
+    return np.where(trusted, null, 0.0) * half * valve_sign(cfg)
 
 
 def _valves_used(ident, cfg) -> bool:

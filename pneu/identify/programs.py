@@ -12,8 +12,23 @@ import functools
 
 import numpy as np
 
+from pneu.config import valve_sign
 from pneu.rt.program import Program
 from pneu.rt.safety import following_error_min_mm
+
+
+def command_volts(cfg, fraction):
+    """Valve volts for the identification's command fraction of the half range, positive toward filling
+    chamber A whatever the wiring (valves.positive_v_fills_chamber, config.valve_sign): the convention
+    every step's commands, fitted edges and null offsets are in."""
+    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
+    return cfg.valves.centre_v + valve_sign(cfg) * half * np.asarray(fraction, dtype=float)
+
+
+def command_fraction(cfg, u_v):
+    """The inverse of :func:`command_volts`: valve volts as the identification's command fraction."""
+    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
+    return valve_sign(cfg) * (np.asarray(u_v, dtype=float) - cfg.valves.centre_v) / half
 
 WINDOW_SLACK_MM = 1.0      # closed-loop window around the references: the following-error allowance plus this
 OPEN_WINDOW_MM = 3.0       # how far an open-loop axis may go from its start before the program trips
@@ -95,13 +110,12 @@ def open_loop_axis(cfg, name, q_hold, axis: int, spool_cmd, needs_supply: bool =
     """Axis ``axis`` open loop on the command fraction ``spool_cmd`` (per tick, (u - centre)/half range),
     the other two holding ``q_hold`` in closed loop. The open axis may not leave +-OPEN_WINDOW_MM."""
     val = cfg.valves
-    half = 0.5 * (val.max_v - val.min_v)
     n = len(spool_cmd)
     q = np.repeat(np.asarray(q_hold, dtype=float)[None], n, axis=0)
     open_loop = np.zeros((n, 3), dtype=bool)
     open_loop[:, axis] = True
     valve_v = np.full((n, 3), val.centre_v)
-    valve_v[:, axis] = val.centre_v + half * np.asarray(spool_cmd, dtype=float)
+    valve_v[:, axis] = command_volts(cfg, spool_cmd)
     lim = cfg.limits
     lo, hi = _window(cfg, q)
     lo[axis] = max(q_hold[axis] - OPEN_WINDOW_MM, lim.soft_min_y_mm)

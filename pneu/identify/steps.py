@@ -60,17 +60,15 @@ class Context:
         self.p_s = pn.supply_bar_abs * 1e5
         self.p_amb = pn.ambient_bar_abs * 1e5
         self.b = val.critical_pressure_ratio
-        self.half_v = 0.5 * (val.max_v - val.min_v)
-        self.centre_v = val.centre_v
         self.v0a = cyl.dead_volume_a_cm3 * 1e-6
         self.v0b = cyl.dead_volume_b_cm3 * 1e-6
         self.period_s = cfg.control.period_s
         self.lsb_bar = cfg.sensors.pressure_full_scale_bar / 4096.0
 
     def command_fraction(self, u_v):
-        """Valve volts as the identification's command fraction of the half range, (u - centre) / half:
-        the convention every step's commands and fitted edges are in."""
-        return (np.asarray(u_v, dtype=float) - self.centre_v) / self.half_v
+        """Valve volts as the identification's command fraction (programs.command_fraction: positive
+        toward filling A, whatever the wiring)."""
+        return P.command_fraction(self.cfg, u_v)
 
 
 def goto(rig, q_mm, name="pose"):
@@ -117,7 +115,6 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
     n = levels.shape[0] * (n_p + n_r) + n_r
     q = np.repeat(np.asarray(hold, dtype=float)[None], n, axis=0)
     open_loop = np.zeros((n, 3), dtype=bool)
-    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
     valve_v = np.full((n, 3), cfg.valves.centre_v)
     starts = []
     for j, row in enumerate(levels):
@@ -126,7 +123,7 @@ def pulse_program(cfg, name, hold, levels, pulse_s=PULSE_S, restore_s=RESTORE_S,
         for i in axes:
             if np.isfinite(row[i]):
                 open_loop[k0:k0 + n_p, i] = True
-                valve_v[k0:k0 + n_p, i] = cfg.valves.centre_v + half * row[i]
+                valve_v[k0:k0 + n_p, i] = P.command_volts(cfg, row[i])
     lim = cfg.limits
     lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)
     hi = np.minimum(np.asarray(hold) + window_mm, lim.soft_max_y_mm)
@@ -194,14 +191,13 @@ def sequence_program(cfg, name, hold, slots, restore_s=RESTORE_S, window_mm=P.OP
     n = sum(sl.shape[0] + n_r for sl in slots) + n_r
     q = np.repeat(np.asarray(hold, dtype=float)[None], n, axis=0)
     open_loop = np.zeros((n, 3), dtype=bool)
-    half = 0.5 * (cfg.valves.max_v - cfg.valves.min_v)
     valve_v = np.full((n, 3), cfg.valves.centre_v)
     starts, k0 = [], n_r
     for sl in slots:
         starts.append(k0)
         ok = np.isfinite(sl)
         open_loop[k0:k0 + sl.shape[0]] = ok
-        valve_v[k0:k0 + sl.shape[0]] = np.where(ok, cfg.valves.centre_v + half * np.nan_to_num(sl), cfg.valves.centre_v)
+        valve_v[k0:k0 + sl.shape[0]] = np.where(ok, P.command_volts(cfg, np.nan_to_num(sl)), cfg.valves.centre_v)
         k0 += sl.shape[0] + n_r
     lim = cfg.limits
     lo = np.maximum(np.asarray(hold) - window_mm, lim.soft_min_y_mm)

@@ -91,6 +91,24 @@ def test_fast_steps_within_issue_tolerances(slice_result):
     assert data["meta"]["rig_time_s"] < 90.0  # these four steps' share of the 3 minutes
 
 
+def test_identification_on_a_rig_wired_the_other_way(cfg):
+    """valves.positive_v_fills_chamber: b (a command above centre fills chamber B): the steps command and
+    read back in the identification's own terms, a fraction toward filling A (identify.programs
+    command_volts / command_fraction), so the same plant draw reads the same values, and the null offset
+    reaches the controller in volts by the wiring. (Before, the steps ignored the wiring: the chambers
+    step stopped on its window in the first pose, every fill of A filling B.)"""
+    from pneu.identify import programs as P
+    wired_b = cfg.with_overrides({"valves": {"positive_v_fills_chamber": "b"}})
+    assert P.command_volts(wired_b, 0.2) == pytest.approx(cfg.valves.centre_v - 0.2 * 5.0)
+    assert P.command_fraction(wired_b, P.command_volts(wired_b, 0.2)) == pytest.approx(0.2)
+    data, _, params, _ = identify_on_sim("mismatched", 2, ["valves"], wired_b)
+    rs = [r for r in rows(data, params) if r["name"] in ("null_offset", "dead_band")]
+    assert rs and all(r["ok"] for r in rs), rs
+    volts_a = identified.null_offset_v(data, cfg)
+    assert np.any(volts_a != 0.0)  # a trusted null to compare
+    np.testing.assert_allclose(identified.null_offset_v(data, wired_b), -volts_a)
+
+
 def test_the_result_validates_and_round_trips_with_history(slice_result, cfg, tmp_path):
     data, _ = slice_result
     p1 = identified.save(data, tmp_path)
